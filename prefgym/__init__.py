@@ -1,0 +1,54 @@
+"""prefgym: active preference-based reward learning, with query selection as an environment."""
+
+from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
+from prefgym.loop import LearningCurve, simulate
+from prefgym.metrics import (
+    alignment,
+    answer_accuracy,
+    answer_log_likelihood,
+    mean_cosine,
+    normalized_regret,
+)
+from prefgym.optimizer import QueryOptimizer, QuerySelection
+from prefgym.queries import (
+    EQUAL,
+    Demonstration,
+    FullRanking,
+    Preference,
+    Query,
+    QueryType,
+    WeakComparison,
+    make_query_type,
+)
+from prefgym.trajectories import Trajectory, TrajectorySet
+from prefgym.users import NoisyTeacher, SoftmaxUser
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EQUAL",
+    "Belief",
+    "Demonstration",
+    "FullRanking",
+    "LearningCurve",
+    "MCMCBelief",
+    "NoisyTeacher",
+    "ParticleBelief",
+    "Preference",
+    "Query",
+    "QueryOptimizer",
+    "QuerySelection",
+    "QueryType",
+    "SoftmaxUser",
+    "Trajectory",
+    "TrajectorySet",
+    "WeakComparison",
+    "alignment",
+    "answer_accuracy",
+    "answer_log_likelihood",
+    "make_query_type",
+    "mean_cosine",
+    "normalized_regret",
+    "sample_unit_sphere",
+    "simulate",
+]

@@ -1,0 +1,104 @@
+"""Argument checks shared by the public entry points (errors name the argument)."""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+
+def as_feature_matrix(value: Any, name: str) -> np.ndarray:
+    """A finite float64 array of shape (N, d) with N, d ≥ 1, or a ValueError/TypeError."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name}: expected a numeric array of shape (N, d)") from error
+    if array.ndim != 2:
+        raise ValueError(f"{name}: expected shape (N, d), got an array of shape {array.shape}")
+    if array.shape[0] == 0:
+        raise ValueError(f"{name}: the pool is empty (N = 0); expected at least one trajectory")
+    if array.shape[1] == 0:
+        raise ValueError(f"{name}: expected at least one feature column (d ≥ 1)")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return array
+
+
+def as_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
+    """A finite float64 vector, optionally of length ``dim``."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name}: expected a numeric vector") from error
+    if array.ndim != 1 or (dim is not None and array.shape[0] != dim):
+        want = f"({dim},)" if dim is not None else "(d,)"
+        raise ValueError(f"{name}: expected shape {want}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return array
+
+
+def as_unit_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
+    """A vector rescaled to unit length (must be non-zero)."""
+    vector = as_vector(value, name, dim)
+    norm = np.linalg.norm(vector)
+    if norm == 0:
+        raise ValueError(f"{name}: must be a non-zero vector")
+    return vector / norm
+
+
+def positive_float(value: Any, name: str) -> float:
+    """A finite float > 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a positive number, got {type(value).__name__}")
+    if not np.isfinite(value) or value <= 0:
+        raise ValueError(f"{name}: expected a finite number > 0, got {value}")
+    return float(value)
+
+
+def non_negative_float(value: Any, name: str) -> float:
+    """A finite float ≥ 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a number ≥ 0, got {type(value).__name__}")
+    if not np.isfinite(value) or value < 0:
+        raise ValueError(f"{name}: expected a finite number ≥ 0, got {value}")
+    return float(value)
+
+
+def probability(value: Any, name: str, *, allow_one: bool = False) -> float:
+    """A float in [0, 1) (or [0, 1] with ``allow_one``)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected a number in [0, 1), got {type(value).__name__}")
+    upper_ok = value <= 1 if allow_one else value < 1
+    if not (0 <= value and upper_ok):
+        bound = "[0, 1]" if allow_one else "[0, 1)"
+        raise ValueError(f"{name}: expected a number in {bound}, got {value}")
+    return float(value)
+
+
+def positive_int(value: Any, name: str, minimum: int = 1) -> int:
+    """An int ≥ ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name}: expected an integer ≥ {minimum}, got {value}")
+    return int(value)
+
+
+def choice(value: Any, name: str, valid: Iterable[str]) -> str:
+    """One of the ``valid`` names."""
+    options = list(valid)
+    if not isinstance(value, str) or value not in options:
+        raise ValueError(f"{name}: unknown value {value!r}; expected one of {', '.join(options)}")
+    return value
+
+
+def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
+    """A ``numpy.random.Generator`` (an int or None seeds a new one)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        return np.random.default_rng(rng)
+    raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None")

@@ -1,0 +1,417 @@
+"""Beliefs over reward weights: weighted samples of ``w`` on the unit sphere, updated by Bayes.
+
+Both beliefs represent ``p(w | answers, demonstrations) ∝ prior(w) · Π P(answer | w)`` by M
+samples ``w_m`` (shape (M, d)) with normalised weights ``π_m`` (shape (M,)):
+
+- :class:`ParticleBelief` (default) — sequential Monte Carlo: an answer multiplies each
+  particle's weight by its likelihood; when the effective sample size falls below a threshold
+  the particles are resampled and moved by a few Metropolis–Hastings steps that target the
+  full posterior (all particles at once).
+- :class:`MCMCBelief` — APReL's sampler: random-walk Metropolis–Hastings on the sphere
+  (proposal ``w + 0.05·N(0, I)``, renormalised; burn-in 200, thin 20, 100 samples), re-run
+  on the whole data set after every answer, several chains in parallel.
+
+The prior is uniform on the sphere unless a ``log_prior`` over (M, d) arrays is given.
+With ``learn_beta=True`` the rationality β is sampled jointly with ``w`` (log-uniform prior on
+``beta_range``); otherwise every sample uses the fixed ``beta``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from prefgym._validation import (
+    as_feature_matrix,
+    as_generator,
+    positive_float,
+    positive_int,
+    probability,
+)
+from prefgym.queries import Demonstration, Query, QueryType
+from prefgym.trajectories import TrajectorySet
+
+LogPrior = Callable[[np.ndarray], np.ndarray]
+
+
+def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
+    """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
+    points = rng.standard_normal((num, dim))
+    return points / np.linalg.norm(points, axis=1, keepdims=True)
+
+
+class _AnswerLog:
+    """Every answer and demonstration so far, stacked per query type for vectorised likelihoods."""
+
+    def __init__(self) -> None:
+        self._features: dict[QueryType, list[np.ndarray]] = {}
+        self._responses: dict[QueryType, list[int]] = {}
+        self._stacked: dict[QueryType, tuple[np.ndarray, np.ndarray]] = {}
+        self._demos: list[tuple[np.ndarray, int, np.ndarray]] = []
+        self.num_answers = 0
+
+    def add(self, query: Query, response: int) -> None:
+        self._features.setdefault(query.query_type, []).append(query.features)
+        self._responses.setdefault(query.query_type, []).append(response)
+        self._stacked.pop(query.query_type, None)
+        self.num_answers += 1
+
+    def add_demonstrations(self, demo_features: np.ndarray, pool_features: np.ndarray) -> None:
+        self._demos.append((demo_features.sum(axis=0), demo_features.shape[0], pool_features))
+
+    def _group(self, kind: QueryType) -> tuple[np.ndarray, np.ndarray]:
+        if kind not in self._stacked:
+            self._stacked[kind] = (np.stack(self._features[kind]),
+                                   np.array(self._responses[kind], dtype=np.intp))
+        return self._stacked[kind]
+
+    def log_likelihood(
+        self, weights: np.ndarray, betas: np.ndarray, delta: float, beta_demo: float
+    ) -> np.ndarray:
+        """Sum of the log-likelihoods of all data at each sample: (M, d), (M,) → (M,)."""
+        total = np.zeros(weights.shape[0])
+        for kind in self._features:
+            features, responses = self._group(kind)
+            n, k, d = features.shape
+            utilities = (weights @ features.reshape(n * k, d).T).reshape(-1, n, k)
+            log_p = kind.log_likelihoods(betas[:, None, None] * utilities, delta)
+            total += np.take_along_axis(log_p, responses[None, :, None], axis=2)[..., 0].sum(1)
+        for feature_sum, count, pool in self._demos:
+            pool_utilities = beta_demo * (weights @ pool.T)
+            top = pool_utilities.max(axis=1)
+            normaliser = top + np.log(np.exp(pool_utilities - top[:, None]).sum(axis=1))
+            total += beta_demo * (weights @ feature_sum) - count * normaliser
+        return total
+
+
+class Belief(ABC):
+    """Weighted samples of reward weights (and optionally β); the common interface.
+
+    Parameters
+    ----------
+    dim : int
+        Feature dimension d ≥ 2.
+    num_samples : int
+        Number of samples M.
+    beta, delta, beta_demo : float
+        The assumed user model: rationality β, weak-comparison margin δ, demonstration
+        rationality β_D (all > 0). ``beta`` is ignored when ``learn_beta``.
+    learn_beta : bool
+        Sample β jointly with w, log-uniform prior on ``beta_range``.
+    log_prior : callable, optional
+        Log-density of the prior over w up to a constant: (M, d) → (M,).
+    rng : numpy.random.Generator or int, optional
+
+    Attributes
+    ----------
+    history : list of (Query, answer)
+        Every answer incorporated so far, in order.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_samples: int,
+        *,
+        beta: float = 1.0,
+        delta: float = 1.0,
+        beta_demo: float = 1.0,
+        learn_beta: bool = False,
+        beta_range: tuple[float, float] = (0.1, 10.0),
+        log_prior: LogPrior | None = None,
+        rng: Any = None,
+    ) -> None:
+        self.dim = positive_int(dim, "dim", minimum=2)
+        self.num_samples = positive_int(num_samples, "num_samples")
+        self.beta = positive_float(beta, "beta")
+        self.delta = positive_float(delta, "delta")
+        self.beta_demo = positive_float(beta_demo, "beta_demo")
+        self.learn_beta = bool(learn_beta)
+        low, high = (positive_float(b, "beta_range") for b in beta_range)
+        if low >= high:
+            raise ValueError(f"beta_range: expected (low, high) with low < high, got {beta_range}")
+        self._log_beta_bounds = (np.log(low), np.log(high))
+        if log_prior is not None and not callable(log_prior):
+            raise TypeError("log_prior: expected a function of an (M, d) array returning (M,)")
+        self._log_prior_fn = log_prior
+        self.rng = as_generator(rng)
+        self._log = _AnswerLog()
+        self.history: list[tuple[Query, Any]] = []
+        self._samples = np.empty((0, self.dim))
+        self._log_betas = np.empty(0)
+        self._log_target = np.empty(0)  # log prior + log-likelihood of all data, per sample
+
+    # ----------------------------------------------------------------- read-only views
+    @property
+    def samples(self) -> np.ndarray:
+        """Reward-weight samples on the unit sphere, shape (M, d)."""
+        return self._samples
+
+    @property
+    @abstractmethod
+    def weights(self) -> np.ndarray:
+        """Normalised sample weights π, shape (M,)."""
+
+    @property
+    def betas(self) -> np.ndarray:
+        """Rationality β of each sample, shape (M,) (all equal unless ``learn_beta``)."""
+        return np.exp(self._log_betas)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Weighted mean direction Σ π_m w_m, renormalised to unit length, shape (d,)."""
+        mean = self.weights @ self._samples
+        norm = np.linalg.norm(mean)
+        return mean / norm if norm > 0 else mean
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Weighted covariance of the samples, shape (d, d)."""
+        centred = self._samples - self.weights @ self._samples
+        return (centred * self.weights[:, None]).T @ centred
+
+    @property
+    def effective_sample_size(self) -> float:
+        """``1 / Σ π_m²`` (M for equally weighted samples)."""
+        return float(1.0 / np.sum(self.weights**2))
+
+    @property
+    def num_answers(self) -> int:
+        """Number of answers incorporated so far."""
+        return self._log.num_answers
+
+    def log_density(self) -> np.ndarray:
+        """Unnormalised log posterior density at each sample, shape (M,)."""
+        return self._log_target.copy()
+
+    # ------------------------------------------------------------------ model pieces
+    def _log_prior(self, samples: np.ndarray) -> np.ndarray:
+        if self._log_prior_fn is None:
+            return np.zeros(samples.shape[0])
+        values = np.asarray(self._log_prior_fn(samples), dtype=np.float64)
+        if values.shape != (samples.shape[0],):
+            raise ValueError(f"log_prior: expected shape ({samples.shape[0]},), got {values.shape}")
+        return values
+
+    def _log_posterior(self, samples: np.ndarray, log_betas: np.ndarray) -> np.ndarray:
+        log_lik = self._log.log_likelihood(samples, np.exp(log_betas), self.delta, self.beta_demo)
+        return self._log_prior(samples) + log_lik
+
+    def _initial_log_betas(self, num: int) -> np.ndarray:
+        if self.learn_beta:
+            return self.rng.uniform(*self._log_beta_bounds, size=num)
+        return np.full(num, np.log(self.beta))
+
+    def _metropolis_step(
+        self, samples: np.ndarray, log_betas: np.ndarray, log_target: np.ndarray, scale: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One random-walk MH move of every chain at once (symmetric proposal on the sphere)."""
+        proposal = samples + scale * self.rng.standard_normal(samples.shape)
+        proposal /= np.linalg.norm(proposal, axis=1, keepdims=True)
+        proposed_betas = log_betas
+        if self.learn_beta:
+            proposed_betas = log_betas + 0.1 * self.rng.standard_normal(log_betas.shape)
+            low, high = self._log_beta_bounds
+            reflect_low = proposed_betas < low
+            proposed_betas[reflect_low] = 2 * low - proposed_betas[reflect_low]
+            reflect_high = proposed_betas > high
+            proposed_betas[reflect_high] = 2 * high - proposed_betas[reflect_high]
+        proposed_target = self._log_posterior(proposal, proposed_betas)
+        accept = np.log(self.rng.random(samples.shape[0])) < proposed_target - log_target
+        samples = np.where(accept[:, None], proposal, samples)
+        log_betas = np.where(accept, proposed_betas, log_betas)
+        return samples, log_betas, np.where(accept, proposed_target, log_target)
+
+    # ------------------------------------------------------------------ updates
+    def _check_query(self, query: Query) -> None:
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
+        if query.features.shape[1] != self.dim:
+            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
+                             f"the belief d = {self.dim}")
+
+    def update(self, query: Query, answer: Any) -> None:
+        """Condition on the person's ``answer`` to ``query``."""
+        self._check_query(query)
+        response = query.query_type.response_index(answer)
+        self._log.add(query, response)
+        self.history.append((query, answer))
+        self._incorporate(query, response)
+
+    def add_demonstrations(
+        self, demonstrations: Sequence[Demonstration] | np.ndarray, pool: TrajectorySet
+    ) -> None:
+        """Condition on demonstrations, each a Boltzmann choice (β_D) over ``pool``.
+
+        ``log P(ξ_D | w) = β_D·w·φ_D − logsumexp_j β_D·w·φ_j`` — normalised over the pool (the
+        reference leaves it unnormalised, which biases w towards small-reward directions).
+        """
+        if not isinstance(pool, TrajectorySet):
+            raise TypeError("pool: expected a TrajectorySet")
+        if isinstance(demonstrations, np.ndarray):
+            features = as_feature_matrix(demonstrations, "demonstrations")
+        else:
+            if not all(isinstance(demo, Demonstration) for demo in demonstrations):
+                raise TypeError("demonstrations: expected Demonstration objects or an (n, d) array")
+            if len(demonstrations) == 0:
+                return
+            features = np.stack([demo.features for demo in demonstrations])
+        if features.shape[1] != self.dim or pool.dim != self.dim:
+            raise ValueError(f"demonstrations: expected d = {self.dim} features (pool d = "
+                             f"{pool.dim}, demonstrations d = {features.shape[1]})")
+        self._log.add_demonstrations(features, pool.features)
+        self._refit()
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Predictive probability of each answer under the belief, shape (R,)."""
+        self._check_query(query)
+        utilities = self.betas[:, None] * (self._samples @ query.features.T)
+        return self.weights @ np.exp(query.query_type.log_likelihoods(utilities, self.delta))
+
+    @abstractmethod
+    def _incorporate(self, query: Query, response: int) -> None:
+        """Bring the samples up to date after one more answer."""
+
+    @abstractmethod
+    def _refit(self) -> None:
+        """Bring the samples up to date after arbitrary new data."""
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(dim={self.dim}, num_samples={self.num_samples}, "
+                f"answers={self.num_answers}, ess={self.effective_sample_size:.1f})")
+
+
+class ParticleBelief(Belief):
+    """Sequential Monte Carlo belief (the default): M weighted particles.
+
+    Parameters
+    ----------
+    dim, num_samples, beta, delta, beta_demo, learn_beta, beta_range, log_prior, rng
+        As for :class:`Belief`; ``num_samples`` defaults to 1000 particles.
+    ess_threshold : float in (0, 1]
+        Resample and move when the effective sample size drops below this fraction of M.
+    move_steps : int
+        Metropolis–Hastings moves per particle after each resampling.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_samples: int = 1000,
+        *,
+        ess_threshold: float = 0.5,
+        move_steps: int = 5,
+        **options: Any,
+    ) -> None:
+        super().__init__(dim, num_samples, **options)
+        self.ess_threshold = probability(ess_threshold, "ess_threshold", allow_one=True)
+        self.move_steps = positive_int(move_steps, "move_steps", minimum=0)
+        self._samples = sample_unit_sphere(self.num_samples, self.dim, self.rng)
+        self._log_betas = self._initial_log_betas(self.num_samples)
+        self._log_target = self._log_prior(self._samples)
+        self._log_weights = self._log_target.copy()
+        self._resample_if_degenerate()
+
+    @property
+    def weights(self) -> np.ndarray:
+        weights = np.exp(self._log_weights - self._log_weights.max())
+        return weights / weights.sum()
+
+    def _incorporate(self, query: Query, response: int) -> None:
+        utilities = self.betas[:, None] * (self._samples @ query.features.T)
+        log_lik = query.query_type.log_likelihoods(utilities, self.delta)[:, response]
+        self._log_weights = self._log_weights + log_lik
+        self._log_target = self._log_target + log_lik
+        self._resample_if_degenerate()
+
+    def _refit(self) -> None:
+        target = self._log_posterior(self._samples, self._log_betas)
+        self._log_weights = self._log_weights + target - self._log_target
+        self._log_target = target
+        self._resample_if_degenerate()
+
+    def _resample_if_degenerate(self) -> None:
+        if self.effective_sample_size >= self.ess_threshold * self.num_samples:
+            return
+        # Step size from the current spread: ~2.38/√(d−1) times the angular standard deviation.
+        spread = np.sqrt(max(np.trace(self.covariance), 0.0))
+        scale = float(np.clip(2.38 * spread / (self.dim - 1), 1e-4, 1.0))
+        # Systematic resampling.
+        positions = (self.rng.random() + np.arange(self.num_samples)) / self.num_samples
+        chosen = np.searchsorted(np.cumsum(self.weights), positions).clip(max=self.num_samples - 1)
+        samples, log_betas = self._samples[chosen], self._log_betas[chosen]
+        log_target = self._log_target[chosen]
+        for _ in range(self.move_steps):
+            samples, log_betas, log_target = self._metropolis_step(
+                samples, log_betas, log_target, scale
+            )
+        self._samples, self._log_betas, self._log_target = samples, log_betas, log_target
+        self._log_weights = np.zeros(self.num_samples)
+
+
+class MCMCBelief(Belief):
+    """APReL's Metropolis–Hastings belief, re-sampled from the whole data set after each answer.
+
+    Parameters
+    ----------
+    dim, num_samples, beta, delta, beta_demo, learn_beta, beta_range, log_prior, rng
+        As for :class:`Belief`; ``num_samples`` defaults to 100.
+    burn_in : int
+        Steps discarded at the start of each chain.
+    thin : int
+        Keep every ``thin``-th step after burn-in.
+    proposal_scale : float
+        Standard deviation of the random-walk proposal before renormalising.
+    num_chains : int
+        Chains run in parallel (vectorised); each contributes ``num_samples / num_chains``.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_samples: int = 100,
+        *,
+        burn_in: int = 200,
+        thin: int = 20,
+        proposal_scale: float = 0.05,
+        num_chains: int = 10,
+        **options: Any,
+    ) -> None:
+        super().__init__(dim, num_samples, **options)
+        self.burn_in = positive_int(burn_in, "burn_in", minimum=0)
+        self.thin = positive_int(thin, "thin")
+        self.proposal_scale = positive_float(proposal_scale, "proposal_scale")
+        self.num_chains = min(positive_int(num_chains, "num_chains"), self.num_samples)
+        self._samples = sample_unit_sphere(self.num_samples, self.dim, self.rng)
+        self._log_betas = self._initial_log_betas(self.num_samples)
+        self._log_target = self._log_prior(self._samples)
+        if options.get("log_prior") is not None:
+            self._refit()
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.full(self.num_samples, 1.0 / self.num_samples)
+
+    def _incorporate(self, query: Query, response: int) -> None:
+        self._refit()
+
+    def _refit(self) -> None:
+        starts = self.rng.choice(self.num_samples, size=self.num_chains, replace=False)
+        samples, log_betas = self._samples[starts], self._log_betas[starts]
+        log_target = self._log_posterior(samples, log_betas)
+        per_chain = -(-self.num_samples // self.num_chains)
+        kept_samples, kept_betas, kept_targets = [], [], []
+        for step in range(self.burn_in + self.thin * per_chain):
+            samples, log_betas, log_target = self._metropolis_step(
+                samples, log_betas, log_target, self.proposal_scale
+            )
+            if step >= self.burn_in and (step - self.burn_in + 1) % self.thin == 0:
+                kept_samples.append(samples)
+                kept_betas.append(log_betas)
+                kept_targets.append(log_target)
+        self._samples = np.concatenate(kept_samples)[: self.num_samples]
+        self._log_betas = np.concatenate(kept_betas)[: self.num_samples]
+        self._log_target = np.concatenate(kept_targets)[: self.num_samples]

@@ -1,0 +1,143 @@
+"""Figures for ``prefgym bench``: how fast the engine is, and how fast it learns.
+
+- :func:`speed` — time to choose one mutual-information pair over *all* pairs of a pool,
+  belief-update times, and the peak memory of the largest case (in a fresh process).
+- :func:`efficiency` — alignment curves of acquisition functions on synthetic pools.
+
+Each returns plain records (dicts) so the CLI can print them as JSON lines and a table.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from prefgym.beliefs import ParticleBelief, sample_unit_sphere
+from prefgym.loop import simulate
+from prefgym.optimizer import QueryOptimizer
+from prefgym.queries import Preference, Query
+from prefgym.trajectories import TrajectorySet
+from prefgym.users import SoftmaxUser
+
+_PEAK_MEMORY_SCRIPT = """
+import json, resource, numpy as np
+from prefgym.bench import _selection_case
+_selection_case({pool_size}, {num_samples}, np.random.default_rng(0))()
+print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+"""
+
+
+def _selection_case(pool_size: int, num_samples: int, rng: np.random.Generator):
+    """A zero-argument callable that selects one MI pair over all pairs of a random pool."""
+    pool = TrajectorySet(rng.standard_normal((pool_size, 4)))
+    belief = ParticleBelief(4, num_samples, rng=rng)
+    optimizer = QueryOptimizer("mutual_information")
+    return lambda: optimizer.select(belief, pool, rng)
+
+
+def _best_of(function, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def _answered_belief(num_answers: int, num_samples: int, rng: np.random.Generator):
+    pool = TrajectorySet(rng.standard_normal((1000, 4)))
+    user = SoftmaxUser(sample_unit_sphere(1, 4, rng)[0])
+    belief = ParticleBelief(4, num_samples, rng=rng)
+    for _ in range(num_answers):
+        query = Query.from_pool(Preference(2), rng.choice(1000, 2, replace=False), pool)
+        belief.update(query, user.respond(query, rng))
+    return belief, pool, user
+
+
+def speed(
+    pool_sizes: Sequence[int] = (200, 1000),
+    sample_counts: Sequence[int] = (100, 1000),
+    answer_counts: Sequence[int] = (10, 30, 100),
+    repeats: int = 3,
+    peak_memory: bool = True,
+) -> list[dict[str, Any]]:
+    """Timing records.
+
+    ``select`` records: seconds to choose one mutual-information pair over all C(N, 2)
+    pairs (best of ``repeats``; one run when over 2 s). ``update`` records: a ParticleBelief
+    (M = 1000) that already holds n answers takes one more — ``reweight_ms`` without
+    resampling, ``resample_move_ms`` when the answer triggers resampling and the MH moves
+    over all n + 1 answers (the worst case). ``memory``: peak RSS of a fresh process doing
+    the largest selection.
+    """
+    rng = np.random.default_rng(0)
+    records: list[dict[str, Any]] = []
+    for pool_size in pool_sizes:
+        for num_samples in sample_counts:
+            select = _selection_case(pool_size, num_samples, rng)
+            first = _best_of(select, 1)
+            seconds = first if first > 2 else min(first, _best_of(select, repeats))
+            pairs = pool_size * (pool_size - 1) // 2
+            records.append({"bench": "select", "acquisition": "mutual_information",
+                            "pool_size": pool_size, "num_samples": num_samples, "pairs": pairs,
+                            "seconds": round(seconds, 4),
+                            "us_per_pair": round(seconds / pairs * 1e6, 3)})
+    for num_answers in answer_counts:
+        belief, pool, user = _answered_belief(num_answers, 1000, rng)
+        query = Query.from_pool(Preference(2), [0, 1], pool)
+        answer = user.respond(query, rng)
+        timings = {}
+        for label, threshold in (("reweight_ms", 0.0), ("resample_move_ms", 1.0)):
+            times = []
+            for _ in range(repeats):
+                fresh = copy.deepcopy(belief)
+                fresh.ess_threshold = threshold  # 0: never resample; 1: always resample
+                start = time.perf_counter()
+                fresh.update(query, answer)
+                times.append(time.perf_counter() - start)
+            timings[label] = round(min(times) * 1e3, 3)
+        records.append({"bench": "update", "belief": "particles", "num_samples": 1000,
+                        "answers": num_answers, **timings})
+    if peak_memory:
+        pool_size, num_samples = max(pool_sizes), max(sample_counts)
+        script = _PEAK_MEMORY_SCRIPT.format(pool_size=pool_size, num_samples=num_samples)
+        output = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                                check=True).stdout
+        records.append({"bench": "memory", "pool_size": pool_size, "num_samples": num_samples,
+                        "peak_rss_mib": round(json.loads(output.strip().splitlines()[-1]), 1)})
+    return records
+
+
+def efficiency(
+    acquisitions: Iterable[str] = ("mutual_information", "volume_removal", "random"),
+    seeds: int = 20,
+    num_queries: int = 30,
+    pool_size: int = 200,
+    dim: int = 4,
+    num_samples: int = 200,
+    beta: float = 1.0,
+) -> dict[str, np.ndarray]:
+    """Alignment curves on synthetic pools, one per acquisition: (seeds, num_queries + 1).
+
+    Seed s draws a pool Φ ~ N(0, I) of ``pool_size`` × ``dim``, w* uniform on the sphere and
+    a β-softmax person; every acquisition sees the same pools and people.
+    """
+    curves = {}
+    for name in acquisitions:
+        rows = []
+        for seed in range(seeds):
+            rng = np.random.default_rng(seed)
+            pool = TrajectorySet(rng.standard_normal((pool_size, dim)))
+            user = SoftmaxUser(sample_unit_sphere(1, dim, rng)[0], beta=beta)
+            belief = ParticleBelief(dim, num_samples, rng=rng)
+            rows.append(simulate(pool, user, QueryOptimizer(name), belief, num_queries, rng)
+                        .alignment)
+        curves[name] = np.array(rows)
+    return curves

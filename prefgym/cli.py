@@ -1,0 +1,129 @@
+"""The ``prefgym`` command.
+
+Bad arguments print one line (``prefgym: error: …``) and exit with status 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+import numpy as np
+
+from prefgym import __version__
+from prefgym.acquisition import ACQUISITIONS
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"prefgym: error: {message}\n")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _print_table(records: Sequence[dict[str, Any]]) -> None:
+    """Records with the same keys as one aligned text table."""
+    if not records:
+        return
+    keys = list(records[0])
+    rows = [[str(r.get(k, "")) for k in keys] for r in records]
+    widths = [max(len(k), *(len(row[i]) for row in rows)) for i, k in enumerate(keys)]
+    print("  ".join(k.ljust(w) for k, w in zip(keys, widths, strict=True)))
+    for row in rows:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)))
+
+
+def _emit(records: list[dict[str, Any]]) -> None:
+    for record in records:
+        print(json.dumps(record))
+    print()
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for record in records:
+        groups.setdefault(record["bench"], []).append(record)
+    for group in groups.values():
+        _print_table(group)
+        print()
+
+
+def _bench_speed(args: argparse.Namespace) -> None:
+    from prefgym.bench import speed
+
+    if args.quick:
+        records = speed(pool_sizes=(100,), sample_counts=(50,), answer_counts=(10,), repeats=1)
+    else:
+        records = speed()
+    _emit(records)
+
+
+def _bench_efficiency(args: argparse.Namespace) -> None:
+    from prefgym.bench import efficiency
+
+    curves = efficiency(args.acquisitions, seeds=args.seeds, num_queries=args.queries,
+                        pool_size=args.pool_size, num_samples=args.num_samples)
+    marks = sorted({q for q in (10, 20, 30, args.queries) if q <= args.queries})
+    records = []
+    for name, curve in curves.items():
+        mean = curve.mean(axis=0)
+        spread = curve.std(axis=0, ddof=1) if len(curve) > 1 else np.zeros_like(mean)
+        half = 1.96 * spread / np.sqrt(len(curve))
+        record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": len(curve)}
+        for q in marks:
+            record[f"alignment@{q}"] = round(float(mean[q]), 3)
+            record[f"ci95@{q}"] = round(float(half[q]), 3)
+        records.append(record)
+    _emit(records)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``prefgym`` command."""
+    parser = _Parser(prog="prefgym", description="Active preference-based reward learning.")
+    parser.add_argument("--version", action="version", version=f"prefgym {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    bench = commands.add_parser("bench", help="print speed and data-efficiency figures")
+    benches = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    speed = benches.add_parser(
+        "speed", help="time MI query selection over all pairs and belief updates")
+    speed.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
+    speed.set_defaults(run=_bench_speed)
+
+    efficiency = benches.add_parser(
+        "efficiency", help="alignment after 10/20/30 queries on synthetic pools")
+    efficiency.add_argument("--acquisitions", nargs="+", choices=ACQUISITIONS,
+                            default=["mutual_information", "volume_removal", "random"],
+                            metavar="NAME", help=f"any of: {', '.join(ACQUISITIONS)}")
+    efficiency.add_argument("--seeds", type=_positive, default=20)
+    efficiency.add_argument("--queries", type=_positive, default=30)
+    efficiency.add_argument("--pool-size", type=_positive, default=200)
+    efficiency.add_argument("--num-samples", type=_positive, default=200)
+    efficiency.set_defaults(run=_bench_efficiency)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``prefgym`` command; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.run(args)
+    except (ValueError, TypeError) as error:
+        print(f"prefgym: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("prefgym: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

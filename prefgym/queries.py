@@ -1,0 +1,321 @@
+"""Query types: what a person is asked, which answers they may give, and how likely each is.
+
+Every query type turns slate utilities ``u`` (shape ``(..., K)``, with ``u_k = β·w·φ_k``)
+into log-probabilities of each response (shape ``(..., R)``), stably for |u| up to 1e4:
+
+- :class:`Preference` — best-of-K (K ≥ 2): ``log P(r) = u_r − logsumexp(u)``; R = K.
+- :class:`WeakComparison` — K = 2 with "about equal" allowed (δ > 0, not scaled by β):
+  ``log P(first) = −softplus(δ + u_1 − u_0)``, ``log P(second) = −softplus(δ + u_0 − u_1)``,
+  ``log P(equal) = log(e^{2δ} − 1) + log P(first) + log P(second)``; R = 3.
+- :class:`FullRanking` — Plackett–Luce over all K! orderings (most → least preferred):
+  ``log P(σ) = Σ_i [u_{σ_i} − logsumexp(u_{σ_i}, …, u_{σ_{K−1}})]``.
+
+A :class:`Query` is one slate of K trajectories (their indices in a pool and their
+features) together with its type. A :class:`Demonstration` is a trajectory a person showed,
+modelled as a Boltzmann choice over the whole pool with rationality β_D (see
+:meth:`prefgym.beliefs.Belief.add_demonstrations`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import numbers
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from prefgym._validation import as_feature_matrix, choice, positive_float, positive_int
+from prefgym.trajectories import TrajectorySet
+
+EQUAL = "equal"
+"""The "about equal" answer of a :class:`WeakComparison`."""
+
+_MAX_RANKING_SIZE = 6
+
+
+def _softplus(x: np.ndarray) -> np.ndarray:
+    """log(1 + e^x) without overflow, elementwise."""
+    return np.maximum(x, 0.0) + np.log1p(np.exp(-np.abs(x)))
+
+
+def _logsumexp(u: np.ndarray) -> np.ndarray:
+    """logsumexp over the last axis, shape (...,)."""
+    top = u.max(axis=-1)
+    return top + np.log(np.exp(u - top[..., None]).sum(axis=-1))
+
+
+def _is_index(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+class QueryType(ABC):
+    """A kind of question over a slate of ``size`` trajectories.
+
+    Subclasses define the response set and the softmax-family likelihood.
+    """
+
+    name: str = ""
+
+    def __init__(self, size: int) -> None:
+        self.size = positive_int(size, "size", minimum=2)
+
+    @property
+    @abstractmethod
+    def responses(self) -> list[Any]:
+        """The answers a person may give, in response-index order (length R)."""
+
+    @property
+    def num_responses(self) -> int:
+        """Number of possible answers R."""
+        return len(self.responses)
+
+    @abstractmethod
+    def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
+        """Log-probability of every response.
+
+        Parameters
+        ----------
+        utilities : ndarray, shape (..., K)
+            ``β·w·φ_k`` for each slate member.
+        delta : float
+            Indifference margin δ > 0 (used by :class:`WeakComparison` only).
+
+        Returns
+        -------
+        ndarray, shape (..., R)
+            Log-probabilities; ``exp`` sums to 1 over the last axis.
+        """
+
+    @abstractmethod
+    def response_index(self, answer: Any) -> int:
+        """Validate ``answer`` and return its index in :attr:`responses`."""
+
+    def answer(self, index: int) -> Any:
+        """The answer with response index ``index``."""
+        return self.responses[index]
+
+    def __eq__(self, other: object) -> bool:
+        return type(self) is type(other) and self.size == other.size  # type: ignore[attr-defined]
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self.size))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(size={self.size})"
+
+
+class Preference(QueryType):
+    """Best-of-K: "which of these K trajectories is best?"; the answer is a slate position.
+
+    Parameters
+    ----------
+    size : int
+        K ≥ 2 (2 is the classic "A or B?").
+    """
+
+    name = "preference"
+
+    def __init__(self, size: int = 2) -> None:
+        super().__init__(size)
+
+    @property
+    def responses(self) -> list[int]:
+        return list(range(self.size))
+
+    def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
+        u = np.asarray(utilities, dtype=np.float64)
+        if u.shape[-1] != 2:
+            return u - _logsumexp(u)[..., None]
+        # Closed form of the 2-way softmax, in place (this is the hottest loop of the library):
+        # log P(first) = log σ(g) = min(g, 0) − log1p(e^{−|g|}), log P(second) = log σ(−g).
+        gap = np.subtract(u[..., 0], u[..., 1], out=np.empty(u.shape[:-1]))
+        tail = np.abs(gap, out=np.empty_like(gap))
+        np.negative(tail, out=tail)
+        np.exp(tail, out=tail)
+        np.log1p(tail, out=tail)
+        out = np.empty(gap.shape + (2,))
+        np.subtract(np.minimum(gap, 0.0), tail, out=out[..., 0])
+        np.negative(gap, out=gap)  # exact −inf for an infinitely worse member, never NaN
+        np.subtract(np.minimum(gap, 0.0, out=gap), tail, out=out[..., 1])
+        return out
+
+    def response_index(self, answer: Any) -> int:
+        if not _is_index(answer) or not 0 <= answer < self.size:
+            raise ValueError(
+                f"answer: expected the slate position of the preferred trajectory, an integer "
+                f"in 0..{self.size - 1}, got {answer!r}"
+            )
+        return int(answer)
+
+
+class WeakComparison(QueryType):
+    """"A, B, or about equal?" over a pair; answers are 0, 1 or :data:`EQUAL`."""
+
+    name = "weak"
+
+    def __init__(self, size: int = 2) -> None:
+        if size != 2:
+            raise ValueError(f"size: a weak comparison compares exactly 2 trajectories, got {size}")
+        super().__init__(2)
+
+    @property
+    def responses(self) -> list[Any]:
+        return [0, 1, EQUAL]
+
+    def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
+        delta = positive_float(delta, "delta")
+        u = np.asarray(utilities, dtype=np.float64)
+        gap = u[..., 1] - u[..., 0]
+        first = -_softplus(delta + gap)
+        second = -_softplus(delta - gap)
+        # log(e^{2δ} − 1), without overflow for large δ.
+        log_width = 2 * delta + np.log(-np.expm1(-2 * delta))
+        return np.stack([first, second, log_width + first + second], axis=-1)
+
+    def response_index(self, answer: Any) -> int:
+        if isinstance(answer, str) and answer == EQUAL:
+            return 2
+        if _is_index(answer) and 0 <= answer < 2:
+            return int(answer)
+        raise ValueError(f"answer: expected 0, 1 or {EQUAL!r}, got {answer!r}")
+
+
+class FullRanking(QueryType):
+    """"Rank these K trajectories": the answer is a permutation of slate positions (best first).
+
+    Parameters
+    ----------
+    size : int
+        K in 2..6 (K! possible answers).
+    """
+
+    name = "ranking"
+
+    def __init__(self, size: int = 3) -> None:
+        super().__init__(size)
+        if self.size > _MAX_RANKING_SIZE:
+            raise ValueError(
+                f"size: full rankings support K ≤ {_MAX_RANKING_SIZE} (K! answers), got {size}"
+            )
+        self._orders = np.array(list(itertools.permutations(range(self.size))), dtype=np.intp)
+        self._index = {tuple(order): i for i, order in enumerate(self._orders.tolist())}
+
+    @property
+    def responses(self) -> list[tuple[int, ...]]:
+        return [tuple(order) for order in self._orders.tolist()]
+
+    def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
+        u = np.asarray(utilities, dtype=np.float64)
+        ordered = u[..., self._orders]  # (..., R, K)
+        # logsumexp over each suffix (σ_i, …, σ_{K−1}), accumulated from the last position.
+        suffix = np.logaddexp.accumulate(ordered[..., ::-1], axis=-1)[..., ::-1]
+        return (ordered - suffix).sum(axis=-1)
+
+    def response_index(self, answer: Any) -> int:
+        if isinstance(answer, str | bytes) or not isinstance(answer, Sequence | np.ndarray):
+            raise ValueError(
+                f"answer: expected a ranking, a sequence of the {self.size} slate positions "
+                f"best first (a permutation of 0..{self.size - 1}), got {answer!r}"
+            )
+        order = list(answer)
+        if not all(_is_index(v) for v in order) or tuple(order) not in self._index:
+            raise ValueError(
+                f"answer: {order!r} is not a ranking of {self.size} trajectories; expected each "
+                f"of 0..{self.size - 1} exactly once, best first"
+            )
+        return self._index[tuple(int(v) for v in order)]
+
+
+QUERY_TYPES: dict[str, type[QueryType]] = {
+    "preference": Preference,
+    "weak": WeakComparison,
+    "ranking": FullRanking,
+}
+
+
+def make_query_type(name: str | QueryType, size: int = 2) -> QueryType:
+    """A query type from its name (``"preference"``, ``"weak"``, ``"ranking"``) and size K."""
+    if isinstance(name, QueryType):
+        return name
+    return QUERY_TYPES[choice(name, "query_type", QUERY_TYPES)](size)
+
+
+@dataclass(frozen=True, eq=False)
+class Query:
+    """One question: a slate of K trajectories of a given type.
+
+    Attributes
+    ----------
+    query_type : QueryType
+    features : ndarray, shape (K, d)
+        Features of the slate members, in slate order.
+    slate : tuple of int, optional
+        Their indices in the pool the query was drawn from.
+    step_features : ndarray, shape (K, T, d), optional
+        Per-time-step features of the slate members, when the pool has them.
+    """
+
+    query_type: QueryType
+    features: np.ndarray
+    slate: tuple[int, ...] | None = None
+    step_features: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.query_type, QueryType):
+            raise TypeError("query_type: expected a QueryType (Preference, WeakComparison, ...)")
+        features = as_feature_matrix(self.features, "features")
+        if features.shape[0] != self.query_type.size:
+            raise ValueError(
+                f"features: a {self.query_type!r} needs {self.query_type.size} rows, "
+                f"got {features.shape[0]}"
+            )
+        features.flags.writeable = False
+        object.__setattr__(self, "features", features)
+
+    @classmethod
+    def from_pool(
+        cls, query_type: QueryType, slate: Sequence[int], pool: TrajectorySet
+    ) -> Query:
+        """The query asking about trajectories ``slate`` (K distinct indices) of ``pool``."""
+        if not isinstance(query_type, QueryType):
+            raise TypeError("query_type: expected a QueryType (Preference, WeakComparison, ...)")
+        if not isinstance(pool, TrajectorySet):
+            raise TypeError("pool: expected a TrajectorySet")
+        indices = np.asarray(slate)
+        if (indices.ndim != 1 or not np.issubdtype(indices.dtype, np.integer)
+                or indices.size != query_type.size):
+            raise ValueError(f"slate: expected {query_type.size} trajectory indices, got {slate!r}")
+        if np.any(indices < 0) or np.any(indices >= len(pool)):
+            raise ValueError(f"slate: indices must lie in 0..{len(pool) - 1}, got {slate!r}")
+        if len(set(indices.tolist())) != indices.size:
+            raise ValueError(f"slate: a query must not show one trajectory twice, got {slate!r}")
+        steps = None if pool.step_features is None else pool.step_features[indices]
+        return cls(query_type, pool.features[indices], tuple(int(i) for i in indices), steps)
+
+    def __repr__(self) -> str:
+        return f"Query({self.query_type!r}, slate={self.slate})"
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """A trajectory shown by the person, used to initialise the belief.
+
+    Attributes
+    ----------
+    features : ndarray, shape (d,)
+        Features of the demonstrated trajectory.
+    index : int, optional
+        Its index in the pool, when it came from one.
+    """
+
+    features: np.ndarray
+    index: int | None = None
+
+    def __post_init__(self) -> None:
+        features = as_feature_matrix(np.atleast_2d(self.features), "features")
+        if features.shape[0] != 1:
+            raise ValueError(f"features: expected one feature vector (d,), got {features.shape}")
+        object.__setattr__(self, "features", features[0])

@@ -1,0 +1,187 @@
+"""Trajectory pools: the menu of behaviours a person can be shown.
+
+A :class:`TrajectorySet` is an ``(N, d)`` feature matrix Φ (one row per trajectory) plus,
+optionally, one metadata dict per trajectory that says how to replay or render it. The
+reward of trajectory ``i`` under weights ``w`` is ``w · Φ[i]``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefgym._validation import as_feature_matrix
+
+_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One trajectory of a pool.
+
+    Attributes
+    ----------
+    features : ndarray, shape (d,)
+        Its feature vector Φ(ξ).
+    metadata : dict
+        How to replay or render it (env id, reset seed, actions, ...); may be empty.
+    """
+
+    features: np.ndarray
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+class TrajectorySet:
+    """A pool of ``N`` trajectories with ``d`` features each.
+
+    Parameters
+    ----------
+    features : array_like, shape (N, d)
+        Finite feature vectors, one row per trajectory (N ≥ 1, d ≥ 1).
+    metadata : sequence of dict, optional
+        One JSON-serialisable dict per trajectory (replay records, labels, ...).
+    feature_names : sequence of str, optional
+        One name per feature column.
+    step_features : array_like, shape (N, T, d), optional
+        Per-time-step features, for user models that weigh time steps (myopic teachers).
+
+    Examples
+    --------
+    >>> pool = TrajectorySet(np.eye(3))
+    >>> len(pool), pool.dim
+    (3, 3)
+    """
+
+    def __init__(
+        self,
+        features: Any,
+        metadata: Sequence[Mapping[str, Any]] | None = None,
+        feature_names: Sequence[str] | None = None,
+        step_features: Any = None,
+    ) -> None:
+        matrix = as_feature_matrix(features, "features")
+        if step_features is not None:
+            steps = np.asarray(step_features, dtype=np.float64)
+            expected = (matrix.shape[0], matrix.shape[1])
+            if steps.ndim != 3 or (steps.shape[0], steps.shape[2]) != expected:
+                raise ValueError(
+                    f"step_features: expected shape ({matrix.shape[0]}, T, {matrix.shape[1]}), "
+                    f"got {steps.shape}"
+                )
+            if not np.all(np.isfinite(steps)):
+                raise ValueError("step_features: contains NaN or infinite values")
+            steps = steps.copy()
+            steps.flags.writeable = False
+        if metadata is None:
+            records = [{} for _ in range(len(matrix))]
+        else:
+            if isinstance(metadata, Mapping | str) or len(metadata) != len(matrix):
+                raise ValueError(
+                    f"metadata: expected a sequence of {len(matrix)} dicts (one per trajectory)"
+                )
+            if not all(isinstance(m, Mapping) for m in metadata):
+                raise TypeError("metadata: every entry must be a dict")
+            records = [dict(m) for m in metadata]
+        if feature_names is None:
+            names = [f"f{j}" for j in range(matrix.shape[1])]
+        else:
+            names = [str(n) for n in feature_names]
+            if len(names) != matrix.shape[1]:
+                raise ValueError(
+                    f"feature_names: expected {matrix.shape[1]} names, got {len(names)}"
+                )
+        matrix = matrix.copy()
+        matrix.flags.writeable = False
+        self._features = matrix
+        self._metadata = records
+        self._feature_names = names
+        self._step_features = steps if step_features is not None else None
+
+    @property
+    def features(self) -> np.ndarray:
+        """Read-only feature matrix, shape (N, d)."""
+        return self._features
+
+    @property
+    def metadata(self) -> list[dict[str, Any]]:
+        """Per-trajectory metadata dicts (length N)."""
+        return self._metadata
+
+    @property
+    def feature_names(self) -> list[str]:
+        """Names of the d feature columns."""
+        return self._feature_names
+
+    @property
+    def step_features(self) -> np.ndarray | None:
+        """Read-only per-step features, shape (N, T, d), or None."""
+        return self._step_features
+
+    @property
+    def dim(self) -> int:
+        """Feature dimension d."""
+        return self._features.shape[1]
+
+    def __len__(self) -> int:
+        return self._features.shape[0]
+
+    def __getitem__(self, index: Any) -> Trajectory | TrajectorySet:
+        """An int gives a :class:`Trajectory`; a slice, mask or index array gives a subset."""
+        if isinstance(index, int | np.integer):
+            i = int(index)
+            if not -len(self) <= i < len(self):
+                raise IndexError(f"index: {i} is out of range for a pool of {len(self)}")
+            return Trajectory(self._features[i].copy(), dict(self._metadata[i]))
+        rows = np.arange(len(self))[index]
+        steps = None if self._step_features is None else self._step_features[rows]
+        return TrajectorySet(
+            self._features[rows], [self._metadata[i] for i in rows], self._feature_names, steps
+        )
+
+    def __repr__(self) -> str:
+        return f"TrajectorySet(N={len(self)}, d={self.dim}, features={self._feature_names})"
+
+    def save(self, path: str | Path) -> Path:
+        """Write the pool to a ``.npz`` file (features, names and metadata as JSON)."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz")
+        extra = {} if self._step_features is None else {"step_features": self._step_features}
+        np.savez_compressed(
+            path,
+            **extra,
+            features=self._features,
+            feature_names=np.array(self._feature_names),
+            metadata=np.array(json.dumps(self._metadata)),
+            format_version=np.array(_FORMAT_VERSION),
+        )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrajectorySet:
+        """Read a pool written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"path: no trajectory file at {str(path)!r}")
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as error:
+            raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file") from error
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(f"path: {str(path)!r} is not a TrajectorySet (.npz) file")
+        with data:
+            missing = {"features", "feature_names", "metadata"} - set(data.files)
+            if missing:
+                raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
+                                 f"(missing {sorted(missing)})")
+            return cls(
+                data["features"],
+                json.loads(str(data["metadata"])),
+                [str(n) for n in data["feature_names"]],
+                data["step_features"] if "step_features" in data.files else None,
+            )

@@ -1,0 +1,177 @@
+"""Simulated people: who answers the queries in benchmarks and environments.
+
+- :class:`SoftmaxUser` answers exactly as the likelihood model says (β, δ, β_D).
+- :class:`NoisyTeacher` adds the systematic irrationalities benchmarks need (after B-Pref):
+  mistakes, skipping ("can't tell"), an "equal" threshold and myopic discounting.
+
+Every draw takes a ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from prefgym._validation import (
+    as_generator,
+    as_unit_vector,
+    non_negative_float,
+    positive_float,
+    positive_int,
+    probability,
+)
+from prefgym.queries import EQUAL, Demonstration, Query, WeakComparison
+from prefgym.trajectories import TrajectorySet
+
+
+class SoftmaxUser:
+    """A simulated person with linear reward ``w · φ`` who answers by the softmax model.
+
+    Parameters
+    ----------
+    weights : array_like, shape (d,)
+        True reward weights w* (rescaled to unit length).
+    beta : float
+        Rationality β > 0 for comparisons and rankings (larger = less noisy).
+    delta : float
+        Indifference margin δ > 0 for weak comparisons.
+    beta_demo : float
+        Rationality β_D > 0 for demonstrations.
+    """
+
+    def __init__(
+        self, weights: Any, beta: float = 1.0, delta: float = 1.0, beta_demo: float = 1.0
+    ) -> None:
+        self.weights = as_unit_vector(weights, "weights")
+        self.beta = positive_float(beta, "beta")
+        self.delta = positive_float(delta, "delta")
+        self.beta_demo = positive_float(beta_demo, "beta_demo")
+
+    @property
+    def dim(self) -> int:
+        """Feature dimension d."""
+        return self.weights.shape[0]
+
+    def _check(self, query: Query) -> None:
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
+        if query.features.shape[1] != self.dim:
+            raise ValueError(
+                f"query: its features have d = {query.features.shape[1]}, "
+                f"the user's weights d = {self.dim}"
+            )
+
+    def rewards(self, query: Query) -> np.ndarray:
+        """The person's reward ``w*·φ`` of each slate member, shape (K,)."""
+        return query.features @ self.weights
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Probability of every answer in ``query.query_type.responses``, shape (R,)."""
+        self._check(query)
+        log_p = query.query_type.log_likelihoods(self.beta * self.rewards(query), self.delta)
+        return np.exp(log_p)
+
+    def _sample(self, probabilities: np.ndarray, rng: np.random.Generator) -> int:
+        return int(rng.choice(probabilities.size, p=probabilities / probabilities.sum()))
+
+    def respond(self, query: Query, rng: Any = None) -> Any:
+        """Draw an answer to ``query`` (see ``query.query_type.responses`` for the forms)."""
+        rng = as_generator(rng)
+        probabilities = self.response_probabilities(query)
+        return query.query_type.answer(self._sample(probabilities, rng))
+
+    def demonstrate(
+        self, pool: TrajectorySet, rng: Any = None, num: int = 1
+    ) -> list[Demonstration]:
+        """Draw ``num`` demonstrations from the pool, ``P(ξ) ∝ exp(β_D·w*·φ(ξ))``."""
+        if not isinstance(pool, TrajectorySet):
+            raise TypeError("pool: expected a TrajectorySet")
+        if pool.dim != self.dim:
+            raise ValueError(
+                f"pool: features have d = {pool.dim}, the user's weights d = {self.dim}"
+            )
+        num = positive_int(num, "num", minimum=0)
+        rng = as_generator(rng)
+        logits = self.beta_demo * (pool.features @ self.weights)
+        probabilities = np.exp(logits - logits.max())
+        chosen = rng.choice(len(pool), size=num, p=probabilities / probabilities.sum())
+        return [Demonstration(pool.features[i], int(i)) for i in chosen]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(d={self.dim}, beta={self.beta}, delta={self.delta})"
+
+
+class NoisyTeacher(SoftmaxUser):
+    """A :class:`SoftmaxUser` with the scripted irrationalities of B-Pref-style benchmarks.
+
+    Applied in this order to each query:
+
+    1. **skip** — if every slate member's reward ``w*·φ`` is below ``skip_below``, the
+       teacher can't tell and answers ``None`` (no update should be made).
+    2. **equal** — for a pair whose rewards differ by less than ``equal_threshold``, a weak
+       comparison is answered :data:`~prefgym.queries.EQUAL` and a strict one by a coin flip.
+    3. otherwise the softmax answer, which with probability ``mistake_rate`` is replaced by a
+       uniformly drawn *other* answer.
+
+    With ``myopic_discount`` γ < 1 and per-step features on the query, rewards weigh step t
+    of a T-step trajectory by ``γ^(T−1−t)`` (recent steps count most).
+
+    Parameters
+    ----------
+    weights, beta, delta, beta_demo
+        As for :class:`SoftmaxUser`.
+    mistake_rate : float in [0, 1)
+    skip_below : float or None
+        Reward level under which a whole slate is skipped; None never skips.
+    equal_threshold : float ≥ 0
+    myopic_discount : float in (0, 1]
+    """
+
+    def __init__(
+        self,
+        weights: Any,
+        beta: float = 1.0,
+        delta: float = 1.0,
+        beta_demo: float = 1.0,
+        *,
+        mistake_rate: float = 0.0,
+        skip_below: float | None = None,
+        equal_threshold: float = 0.0,
+        myopic_discount: float = 1.0,
+    ) -> None:
+        super().__init__(weights, beta, delta, beta_demo)
+        self.mistake_rate = probability(mistake_rate, "mistake_rate")
+        if skip_below is not None and not np.isfinite(skip_below):
+            raise ValueError(f"skip_below: expected a finite number or None, got {skip_below}")
+        self.skip_below = skip_below
+        self.equal_threshold = non_negative_float(equal_threshold, "equal_threshold")
+        self.myopic_discount = probability(myopic_discount, "myopic_discount", allow_one=True)
+        if self.myopic_discount == 0:
+            raise ValueError("myopic_discount: expected a number in (0, 1], got 0")
+
+    def rewards(self, query: Query) -> np.ndarray:
+        steps = query.step_features
+        if self.myopic_discount == 1.0 or steps is None:
+            return super().rewards(query)
+        horizon = steps.shape[1]
+        discount = self.myopic_discount ** np.arange(horizon - 1, -1, -1)
+        return np.einsum("ktd,d,t->k", steps, self.weights, discount)
+
+    def respond(self, query: Query, rng: Any = None) -> Any:
+        rng = as_generator(rng)
+        self._check(query)
+        rewards = self.rewards(query)
+        kind = query.query_type
+        if self.skip_below is not None and np.all(rewards < self.skip_below):
+            return None
+        if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
+            if isinstance(kind, WeakComparison):
+                return EQUAL
+            return kind.answer(int(rng.integers(2)))
+        probabilities = np.exp(kind.log_likelihoods(self.beta * rewards, self.delta))
+        index = self._sample(probabilities, rng)
+        if self.mistake_rate > 0 and rng.random() < self.mistake_rate:
+            others = [r for r in range(kind.num_responses) if r != index]
+            index = others[int(rng.integers(len(others)))]
+        return kind.answer(index)
