@@ -1,0 +1,46 @@
+"""Shared fixtures and exact reference computations for the tests."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+def grid_posterior_mean_angle(
+    answers: list[tuple[pg.Query, object]],
+    beta: float = 1.0,
+    delta: float = 1.0,
+    demonstrations: np.ndarray | None = None,
+    pool: np.ndarray | None = None,
+    beta_demo: float = 1.0,
+    num: int = 7200,
+) -> float:
+    """Exact posterior mean direction (degrees) for d = 2, w = (cos θ, sin θ), uniform prior."""
+    theta = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
+    w = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    log_post = np.zeros(num)
+    for query, answer in answers:
+        log_p = query.query_type.log_likelihoods(beta * (w @ query.features.T), delta)
+        log_post += log_p[:, query.query_type.response_index(answer)]
+    if demonstrations is not None:
+        utilities = beta_demo * (w @ pool.T)
+        top = utilities.max(axis=1)
+        normaliser = top + np.log(np.exp(utilities - top[:, None]).sum(axis=1))
+        log_post += beta_demo * (w @ demonstrations.sum(axis=0)) - len(demonstrations) * normaliser
+    post = np.exp(log_post - log_post.max())
+    return float(np.degrees(np.arctan2(post @ np.sin(theta), post @ np.cos(theta))))
+
+
+def angle_of(vector: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(vector[1], vector[0])))
+
+
+def angle_gap(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)

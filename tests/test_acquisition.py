@@ -1,0 +1,130 @@
+"""Acquisition functions against brute-force loops, and the reference's bugs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+from prefgym import acquisition as acq
+
+
+def brute_force_scores(log_probs: np.ndarray, weights: np.ndarray) -> tuple[list, list]:
+    """Mutual information (bits) and removed volume with plain Python loops."""
+    information, volume = [], []
+    for c in range(log_probs.shape[0]):
+        marginal = [
+            sum(weights[m] * math.exp(log_probs[c, m, r]) for m in range(log_probs.shape[1]))
+            for r in range(log_probs.shape[2])
+        ]
+        total = 0.0
+        for m in range(log_probs.shape[1]):
+            for r in range(log_probs.shape[2]):
+                p = math.exp(log_probs[c, m, r])
+                if p > 0:
+                    total += weights[m] * p * math.log2(p / marginal[r])
+        information.append(total)
+        volume.append(1.0 - sum(q * q for q in marginal))
+    return information, volume
+
+
+@pytest.mark.parametrize("kind", [pg.Preference(2), pg.Preference(3), pg.WeakComparison(),
+                                  pg.FullRanking(3)], ids=repr)
+def test_scores_match_brute_force(kind, rng):
+    utilities = 2.0 * rng.standard_normal((6, 5, kind.size))
+    log_probs = kind.log_likelihoods(utilities, delta=0.7)
+    weights = rng.random(5)
+    weights /= weights.sum()
+    information, volume = brute_force_scores(log_probs, weights)
+    np.testing.assert_allclose(acq.mutual_information(log_probs, weights), information,
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(acq.volume_removal(log_probs, weights), volume, rtol=0, atol=1e-9)
+
+
+def test_mutual_information_hand_case():
+    # Two equally likely samples that answer a pair deterministically and oppositely:
+    # the answer reveals the sample, exactly 1 bit. Two that agree: 0 bits.
+    n = -np.inf
+    log_probs = np.array([[[0.0, n], [n, 0.0]], [[0.0, n], [0.0, n]]])
+    np.testing.assert_allclose(acq.mutual_information(log_probs, np.array([0.5, 0.5])), [1, 0])
+
+
+def test_zero_probability_answers_give_no_nan():
+    # The reference computes 0·log 0 = NaN; here impossible answers contribute nothing.
+    log_probs = np.array([[[0.0, -np.inf, -np.inf], [np.log(0.5), np.log(0.5), -np.inf]]])
+    weights = np.array([0.25, 0.75])
+    information = acq.mutual_information(log_probs, weights)
+    expected, volume = brute_force_scores(log_probs, weights)
+    assert np.all(np.isfinite(information))
+    np.testing.assert_allclose(information, expected, atol=1e-12)
+    np.testing.assert_allclose(acq.volume_removal(log_probs, weights), volume, atol=1e-12)
+
+
+def test_scores_are_stable_for_huge_utilities():
+    kind = pg.Preference(2)
+    utilities = np.array([[[1e4, -1e4], [-1e4, 1e4]], [[1e4, 1e4 - 1.0], [0.0, 0.0]]])
+    weights = np.array([0.5, 0.5])
+    log_probs = kind.log_likelihoods(utilities)
+    information = acq.mutual_information(log_probs, weights)
+    assert np.all(np.isfinite(information))
+    assert information[0] == pytest.approx(1.0)  # the samples disagree with certainty
+
+
+def test_volume_removal_prefers_uncertain_queries():
+    # The reference maximised Σ p̄², choosing the most predictable query; removed volume
+    # must rank a 50/50 query above a 99/1 one.
+    certain = np.log(np.array([[0.99, 0.01]]))
+    uncertain = np.log(np.array([[0.5, 0.5]]))
+    log_probs = np.stack([certain, uncertain])
+    scores = acq.volume_removal(log_probs, np.array([1.0]))
+    np.testing.assert_allclose(scores, [1 - 0.99**2 - 0.01**2, 0.5])
+    assert np.argmax(scores) == 1
+
+
+def test_disagreement_hand_case():
+    pool = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    samples = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+    log_density = np.log(np.array([0.5, 1.0, 0.25]))
+    slates, scores = acq.disagreement(samples, log_density, pool, lam=0.01)
+    # Best trajectories: sample 0 → 0, sample 1 → 2, sample 2 → 2 (0.8 > 0.6).
+    # Pairs (0, 1) and (0, 2) both plan slate (0, 2); (1, 2) plan the same trajectory.
+    a01 = 0.5 * 1.0 + 0.01 * np.sqrt(2.0)
+    a02 = 0.5 * 0.25 + 0.01 * np.linalg.norm([0.4, -0.8])
+    np.testing.assert_array_equal(slates, [[0, 2]])
+    np.testing.assert_allclose(scores, [max(a01, a02)])
+
+
+def test_regret_hand_case():
+    pool = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
+    samples = np.array([[1.0, 0.0], [0.0, 1.0]])
+    slates, scores = acq.regret(samples, np.zeros(2), pool)
+    # Each loses 1 by following the other's plan: (1 − 0) + (1 − 0).
+    np.testing.assert_array_equal(slates, [[0, 1]])
+    np.testing.assert_allclose(scores, [2.0])
+
+
+def test_planners_never_repeat_a_trajectory(rng):
+    pool = rng.standard_normal((40, 3))
+    samples = pg.sample_unit_sphere(200, 3, rng)
+    density = rng.standard_normal(200)
+    for planner in (acq.disagreement, acq.regret):
+        slates, scores = planner(samples, density, pool)
+        assert len(slates) > 0 and slates.shape[1] == 2
+        assert np.all(slates[:, 0] != slates[:, 1])
+        assert len({tuple(s) for s in slates.tolist()}) == len(slates)
+    for size in (2, 3, 4):
+        for _ in range(20):
+            slate, mass = acq.thompson(samples, np.full(200, 1 / 200), pool, size, rng)
+            assert len(set(slate.tolist())) == size
+            assert 0.0 <= mass <= 1.0
+
+
+def test_thompson_fills_when_the_belief_is_certain(rng):
+    pool = rng.standard_normal((10, 2))
+    samples = np.tile([[1.0, 0.0]], (50, 1))  # every sample plans the same trajectory
+    slate, mass = acq.thompson(samples, np.full(50, 0.02), pool, 3, rng)
+    assert len(set(slate.tolist())) == 3
+    assert np.argmax(pool[:, 0]) in slate
+    assert mass == pytest.approx(1.0)

@@ -1,0 +1,185 @@
+"""Beliefs against exact grid posteriors in d = 2, and their bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import angle_gap, angle_of, grid_posterior_mean_angle
+
+import prefgym as pg
+
+TRUE_ANGLE = 40.0
+QUERY_TYPES = [
+    pg.Preference(2),
+    pg.Preference(3),
+    pg.WeakComparison(),
+    pg.FullRanking(3),
+]
+
+
+def fixed_answers(kind: pg.QueryType, num: int = 15, seed: int = 7):
+    """15 answers of a β = 1 person with w* at 40°, to queries over a 2-D pool."""
+    rng = np.random.default_rng(seed)
+    pool = pg.TrajectorySet(1.5 * rng.standard_normal((60, 2)))
+    truth = np.array([np.cos(np.radians(TRUE_ANGLE)), np.sin(np.radians(TRUE_ANGLE))])
+    user = pg.SoftmaxUser(truth, beta=1.0, delta=0.5)
+    answers = []
+    for _ in range(num):
+        slate = rng.choice(len(pool), size=kind.size, replace=False)
+        query = pg.Query.from_pool(kind, slate, pool)
+        answers.append((query, user.respond(query, rng)))
+    return pool, answers
+
+
+def make_belief(cls, **options):
+    if cls is pg.ParticleBelief:
+        return pg.ParticleBelief(2, 4000, delta=0.5, rng=np.random.default_rng(1), **options)
+    return pg.MCMCBelief(2, 1000, delta=0.5, rng=np.random.default_rng(1), **options)
+
+
+@pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
+@pytest.mark.parametrize("kind", QUERY_TYPES, ids=repr)
+def test_posterior_mean_matches_exact_grid(cls, kind):
+    _, answers = fixed_answers(kind)
+    exact = grid_posterior_mean_angle(answers, beta=1.0, delta=0.5)
+    belief = make_belief(cls)
+    for query, answer in answers:
+        belief.update(query, answer)
+    assert belief.num_answers == 15
+    assert angle_gap(angle_of(belief.mean), exact) < 3.0
+    # The data really moved the belief: the exact posterior is nowhere near uniform.
+    assert angle_gap(exact, TRUE_ANGLE) < 45.0
+
+
+@pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
+def test_demonstrations_match_exact_grid(cls):
+    pool, answers = fixed_answers(pg.Preference(2), num=10)
+    truth = np.array([np.cos(np.radians(TRUE_ANGLE)), np.sin(np.radians(TRUE_ANGLE))])
+    demos = pg.SoftmaxUser(truth, beta_demo=1.0).demonstrate(pool, np.random.default_rng(3), 3)
+    demo_features = np.stack([d.features for d in demos])
+    exact = grid_posterior_mean_angle(
+        answers, demonstrations=demo_features, pool=pool.features, beta_demo=1.0
+    )
+    belief = make_belief(cls, beta_demo=1.0)
+    belief.add_demonstrations(demos, pool)
+    for query, answer in answers:
+        belief.update(query, answer)
+    assert angle_gap(angle_of(belief.mean), exact) < 3.0
+
+
+def test_learned_beta_matches_joint_grid():
+    _, answers = fixed_answers(pg.Preference(2), num=15)
+    theta = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    log_beta = np.linspace(np.log(0.1), np.log(10.0), 200)
+    w = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    log_post = np.zeros((len(log_beta), len(theta)))
+    for query, answer in answers:
+        u = np.exp(log_beta)[:, None, None] * (w @ query.features.T)[None]
+        log_post += query.query_type.log_likelihoods(u)[..., answer]
+    post = np.exp(log_post - log_post.max())
+    exact_log_beta = (post.sum(axis=1) @ log_beta) / post.sum()
+    exact_angle = np.degrees(np.arctan2(post.sum(0) @ np.sin(theta), post.sum(0) @ np.cos(theta)))
+
+    belief = pg.ParticleBelief(2, 4000, learn_beta=True, rng=np.random.default_rng(2))
+    for query, answer in answers:
+        belief.update(query, answer)
+    assert angle_gap(angle_of(belief.mean), exact_angle) < 3.0
+    assert abs(belief.weights @ np.log(belief.betas) - exact_log_beta) < 0.15
+    assert np.ptp(belief.betas) > 0  # β really is sampled
+
+
+def test_particle_bookkeeping(rng):
+    belief = pg.ParticleBelief(3, 500, ess_threshold=0.01, rng=rng)
+    assert belief.samples.shape == (500, 3)
+    np.testing.assert_allclose(np.linalg.norm(belief.samples, axis=1), 1.0)
+    assert belief.weights.sum() == pytest.approx(1.0)
+    assert belief.effective_sample_size == pytest.approx(500.0)
+    np.testing.assert_allclose(belief.betas, 1.0)
+    assert np.linalg.norm(belief.mean) == pytest.approx(1.0)
+    assert belief.covariance.shape == (3, 3)
+    np.testing.assert_allclose(belief.covariance, belief.covariance.T)
+
+    pool = pg.TrajectorySet(np.array([[5.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    query = pg.Query.from_pool(pg.Preference(2), [0, 1], pool)
+    before = belief.samples.copy()
+    belief.update(query, 0)
+    # One answer reweights each particle by its likelihood σ(5·w_1), nothing else.
+    expected = 1 / (1 + np.exp(-5.0 * before[:, 0]))
+    np.testing.assert_array_equal(belief.samples, before)
+    np.testing.assert_allclose(belief.weights, expected / expected.sum())
+    ess = expected.sum() ** 2 / np.square(expected).sum()
+    assert belief.effective_sample_size == pytest.approx(ess)
+    assert belief.mean[0] > 0.3
+    assert belief.history == [(query, 0)]
+
+
+def test_resampling_keeps_particles_on_the_sphere(rng):
+    belief = pg.ParticleBelief(4, 300, rng=rng)
+    pool = pg.TrajectorySet(5 * rng.standard_normal((30, 4)))
+    truth = np.array([1.0, 0.0, 0.0, 0.0])
+    user = pg.SoftmaxUser(truth, beta=2.0)
+    for _ in range(40):
+        query = pg.Query.from_pool(pg.Preference(2), rng.choice(30, 2, replace=False), pool)
+        belief.update(query, user.respond(query, rng))
+    np.testing.assert_allclose(np.linalg.norm(belief.samples, axis=1), 1.0)
+    assert belief.effective_sample_size >= 0.5 * 300  # resampled whenever it fell below
+    assert pg.alignment(belief, truth) > 0.9
+    # log_density is prior + all-data log-likelihood at each particle.
+    manual = np.zeros(300)
+    for query, answer in belief.history:
+        u = belief.samples @ query.features.T
+        manual += query.query_type.log_likelihoods(u)[:, answer]
+    np.testing.assert_allclose(belief.log_density(), manual)
+
+
+def test_mcmc_uses_equal_weights_and_reference_defaults(rng):
+    belief = pg.MCMCBelief(3, rng=rng)
+    assert (belief.burn_in, belief.thin, belief.proposal_scale, belief.num_samples) == (
+        200, 20, 0.05, 100)
+    np.testing.assert_allclose(belief.weights, 0.01)
+    assert belief.effective_sample_size == pytest.approx(100.0)
+
+
+def test_log_prior_is_used(rng):
+    # A prior concentrated near +x pulls the particles there with no data at all.
+    belief = pg.ParticleBelief(2, 2000, log_prior=lambda w: 20.0 * w[:, 0], rng=rng)
+    assert angle_gap(angle_of(belief.mean), 0.0) < 3.0
+    mcmc = pg.MCMCBelief(2, 200, log_prior=lambda w: 20.0 * w[:, 0], rng=rng)
+    assert angle_gap(angle_of(mcmc.mean), 0.0) < 5.0
+
+
+@pytest.mark.parametrize(
+    "options, name",
+    [
+        ({"dim": 1}, "dim"),
+        ({"num_samples": 0}, "num_samples"),
+        ({"beta": 0.0}, "beta"),
+        ({"beta": -1.0}, "beta"),
+        ({"delta": 0.0}, "delta"),
+        ({"beta_demo": -2.0}, "beta_demo"),
+        ({"beta_range": (5.0, 1.0)}, "beta_range"),
+    ],
+)
+def test_bad_options_are_rejected(options, name):
+    arguments = {"dim": 2, **options}
+    for cls in (pg.ParticleBelief, pg.MCMCBelief):
+        with pytest.raises(ValueError, match=name):
+            cls(**arguments)
+
+
+def test_bad_update_changes_nothing(rng):
+    belief = pg.ParticleBelief(2, 100, rng=rng)
+    pool = pg.TrajectorySet(rng.standard_normal((5, 2)))
+    query = pg.Query.from_pool(pg.Preference(2), [0, 1], pool)
+    samples, weights = belief.samples.copy(), belief.weights.copy()
+    for answer in (2, -1, None, "0", 0.5):
+        with pytest.raises(ValueError, match="answer"):
+            belief.update(query, answer)
+    other = pg.Query(pg.Preference(2), np.ones((2, 3)))
+    with pytest.raises(ValueError, match="query"):
+        belief.update(other, 0)
+    with pytest.raises(TypeError, match="query"):
+        belief.update((0, 1), 0)
+    assert belief.num_answers == 0 and belief.history == []
+    np.testing.assert_array_equal(belief.samples, samples)
+    np.testing.assert_array_equal(belief.weights, weights)

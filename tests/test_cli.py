@@ -1,0 +1,50 @@
+"""The prefgym command: help, benches, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_help_lists_the_commands():
+    result = run("--help")
+    assert result.returncode == 0
+    assert "bench" in result.stdout
+    assert "speed" in run("bench", "--help").stdout
+
+
+def test_bench_speed_prints_json_lines_and_a_table():
+    result = run("bench", "speed", "--quick")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    records = [json.loads(line) for line in lines if line.startswith("{")]
+    kinds = {r["bench"] for r in records}
+    assert kinds == {"select", "update", "memory"}
+    select = next(r for r in records if r["bench"] == "select")
+    assert select["pairs"] == 100 * 99 // 2 and select["seconds"] > 0
+    assert any(line.startswith("bench") and "us_per_pair" in line for line in lines)
+
+
+def test_bench_efficiency_runs_small():
+    result = run("bench", "efficiency", "--seeds", "2", "--queries", "3", "--pool-size", "20",
+                 "--acquisitions", "random", "thompson")
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines() if line.startswith("{")]
+    assert [r["acquisition"] for r in records] == ["random", "thompson"]
+    assert all("alignment@3" in r for r in records)
+
+
+def test_bad_arguments_give_one_line_and_status_2():
+    for args in (("bench", "fast"), ("bench", "efficiency", "--seeds", "0"),
+                 ("bench", "efficiency", "--acquisitions", "bogus"), ()):
+        result = run(*args)
+        assert result.returncode == 2
+        assert len(result.stderr.strip().splitlines()) == 1
+        assert result.stderr.startswith("prefgym: error:")
+        assert "Traceback" not in result.stderr

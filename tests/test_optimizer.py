@@ -1,0 +1,153 @@
+"""QueryOptimizer: candidates, masking, scoring, batches and bad arguments."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+from prefgym import acquisition as acq
+from prefgym.optimizer import all_subsets, random_subsets, slate_keys
+
+
+@pytest.fixture
+def pool(rng):
+    return pg.TrajectorySet(rng.standard_normal((12, 3)))
+
+
+def test_all_subsets_are_every_sorted_k_subset():
+    for size in (2, 3):
+        subsets = all_subsets(7, size)
+        assert subsets.shape == (math.comb(7, size), size)
+        assert np.all(np.diff(subsets, axis=1) > 0)
+        assert len(set(map(tuple, subsets.tolist()))) == len(subsets)
+
+
+def test_random_subsets_are_distinct_and_valid(rng):
+    subsets = random_subsets(30, 3, 200, rng)
+    assert subsets.shape == (200, 3)
+    assert np.all(np.diff(subsets, axis=1) > 0) and subsets.max() < 30
+    assert len(np.unique(slate_keys(subsets, 30))) == 200
+    assert len(random_subsets(5, 2, 100, rng)) == 10  # asks for more than exist: all of them
+
+
+def test_slate_keys_ignore_order():
+    np.testing.assert_array_equal(slate_keys(np.array([[3, 1], [1, 3], [2, 0]]), 5),
+                                  [8, 8, 2])
+
+
+def test_scores_equal_the_acquisition_on_the_full_block(pool, rng):
+    belief = pg.ParticleBelief(3, 64, rng=rng)
+    for kind in (pg.Preference(2), pg.WeakComparison(), pg.FullRanking(3)):
+        for name, function in (("mutual_information", acq.mutual_information),
+                               ("volume_removal", acq.volume_removal)):
+            optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=500)
+            slates = optimizer.candidates(len(pool), rng)
+            utilities = np.einsum("ckd,md->cmk", pool.features[slates], belief.samples)
+            expected = function(kind.log_likelihoods(utilities, belief.delta), belief.weights)
+            np.testing.assert_allclose(optimizer.scores(belief, pool, slates), expected,
+                                       atol=1e-12)
+
+
+def test_select_returns_the_best_candidates(pool, rng):
+    belief = pg.ParticleBelief(3, 64, rng=rng)
+    optimizer = pg.QueryOptimizer("mutual_information", batch_size=3)
+    selection = optimizer.select(belief, pool, rng)
+    every = optimizer.scores(belief, pool, all_subsets(12, 2))
+    np.testing.assert_allclose(selection.scores, np.sort(every)[::-1][:3])
+    assert selection.slates.shape == (3, 2) and len(selection.queries) == 3
+    assert selection.num_candidates == math.comb(12, 2)
+    for query, slate in zip(selection.queries, selection.slates, strict=True):
+        assert query.slate == tuple(slate)
+        np.testing.assert_array_equal(query.features, pool.features[slate])
+
+
+def test_the_same_query_is_never_asked_twice(rng):
+    # The reference re-asks its favourite pair again and again; here every pair of a
+    # 10-trajectory pool is asked once, then the optimizer says none is left.
+    pool = pg.TrajectorySet(rng.standard_normal((10, 3)))
+    belief = pg.ParticleBelief(3, 100, rng=rng)
+    user = pg.SoftmaxUser(rng.standard_normal(3))
+    optimizer = pg.QueryOptimizer("mutual_information")
+    asked = set()
+    for _ in range(math.comb(10, 2)):
+        query = optimizer.select(belief, pool, rng).queries[0]
+        asked.add(tuple(sorted(query.slate)))
+        belief.update(query, user.respond(query, rng))
+    assert len(asked) == math.comb(10, 2)
+    with pytest.raises(ValueError, match="batch_size"):
+        optimizer.select(belief, pool, rng)
+
+
+def test_exclude_overrides_history(pool, rng):
+    belief = pg.ParticleBelief(3, 64, rng=rng)
+    optimizer = pg.QueryOptimizer("mutual_information")
+    first = optimizer.select(belief, pool, rng).slates[0]
+    second = optimizer.select(belief, pool, rng, exclude=[first[::-1]]).slates[0]
+    assert set(first) != set(second)
+
+
+@pytest.mark.parametrize("acquisition", acq.ACQUISITIONS)
+@pytest.mark.parametrize("batch_method", ["greedy", "medoids", "boundary_medoids",
+                                          "successive_elimination", "dpp"])
+def test_every_combination_gives_distinct_valid_batches(acquisition, batch_method, rng):
+    pool = pg.TrajectorySet(rng.standard_normal((25, 3)))
+    belief = pg.ParticleBelief(3, 80, rng=rng)
+    user = pg.SoftmaxUser(rng.standard_normal(3))
+    for _ in range(3):
+        query = pg.Query.from_pool(pg.Preference(2), rng.choice(25, 2, replace=False), pool)
+        belief.update(query, user.respond(query, rng))
+    optimizer = pg.QueryOptimizer(acquisition, batch_method, batch_size=4, top_candidates=30)
+    selection = optimizer.select(belief, pool, rng)
+    assert selection.slates.shape == (4, 2)
+    assert np.all(selection.slates[:, 0] != selection.slates[:, 1])
+    assert len(np.unique(slate_keys(selection.slates, 25))) == 4
+    asked = set(slate_keys(np.array([q.slate for q, _ in belief.history]), 25).tolist())
+    assert not asked & set(slate_keys(selection.slates, 25).tolist())
+
+
+def test_random_candidates_and_mcmc_belief(rng):
+    pool = pg.TrajectorySet(rng.standard_normal((300, 4)))
+    belief = pg.MCMCBelief(4, rng=rng)
+    selection = pg.QueryOptimizer("mutual_information", num_candidates=50, query_type="ranking",
+                                  query_size=3).select(belief, pool, rng)
+    assert selection.num_candidates == 50
+    assert isinstance(selection.queries[0].query_type, pg.FullRanking)
+
+
+@pytest.mark.parametrize(
+    "options, name",
+    [
+        ({"acquisition": "info_gain"}, "acquisition: unknown value 'info_gain'; expected one of "
+                                       "mutual_information, volume_removal, random"),
+        ({"batch_method": "kmeans"}, "batch_method: .*greedy, medoids"),
+        ({"query_type": "pairwise"}, "query_type: .*preference, weak, ranking"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"num_candidates": 0}, "num_candidates"),
+        ({"acquisition": "disagreement", "query_type": "ranking", "query_size": 3},
+         "acquisition"),
+        ({"query_type": "ranking", "query_size": 9}, "size"),
+    ],
+)
+def test_bad_arguments_name_themselves(options, name):
+    with pytest.raises(ValueError, match=name):
+        pg.QueryOptimizer(**options)
+
+
+def test_bad_select_arguments(pool, rng):
+    belief = pg.ParticleBelief(3, 32, rng=rng)
+    with pytest.raises(ValueError, match="query_size"):
+        pg.QueryOptimizer(query_size=20).select(belief, pool, rng)
+    with pytest.raises(ValueError, match="batch_size"):
+        pg.QueryOptimizer(batch_size=67).select(belief, pool, rng)
+    with pytest.raises(ValueError, match="pool"):
+        pg.QueryOptimizer().select(pg.ParticleBelief(2, 32), pool, rng)
+    with pytest.raises(TypeError, match="belief"):
+        pg.QueryOptimizer().select("belief", pool, rng)
+    with pytest.raises(TypeError, match="pool"):
+        pg.QueryOptimizer().select(belief, pool.features, rng)
+    with pytest.raises(ValueError, match="num_candidates"):
+        pg.QueryOptimizer(query_size=4).select(
+            pg.ParticleBelief(3, 8), pg.TrajectorySet(np.ones((200, 3))), rng)

@@ -1,0 +1,264 @@
+"""TrajectorySet: construction, indexing, read-only features, .npz round trip, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from prefgym import Trajectory, TrajectorySet
+
+FEATURES = np.array(
+    [
+        [1.0, 0.0, 2.0],
+        [0.5, -1.0, 0.0],
+        [3.0, 2.5, -0.5],
+        [0.0, 0.0, 1.0],
+    ]
+)
+METADATA = [
+    {"env": "Grid-v0", "seed": 0, "actions": [0, 1, 1]},
+    {"env": "Grid-v0", "seed": 1, "actions": [2]},
+    {"env": "Grid-v0", "seed": 2, "actions": []},
+    {"env": "Grid-v0", "seed": 3, "label": "idle"},
+]
+NAMES = ["speed", "safety", "comfort"]
+
+
+def _steps() -> np.ndarray:
+    """Per-step features (N=4, T=2, d=3) whose sum over steps is FEATURES."""
+    first = np.arange(12, dtype=float).reshape(4, 3) / 10.0
+    return np.stack([first, FEATURES - first], axis=1)
+
+
+@pytest.fixture
+def pool() -> TrajectorySet:
+    return TrajectorySet(FEATURES, METADATA, NAMES, _steps())
+
+
+# --------------------------------------------------------------------------- construction
+
+
+def test_built_from_plain_nested_list() -> None:
+    plain = TrajectorySet([[1, 2], [3, 4], [5, 6]])
+    assert len(plain) == 3
+    assert plain.dim == 2
+    assert plain.features.dtype == np.float64
+    np.testing.assert_array_equal(plain.features, [[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    assert plain.metadata == [{}, {}, {}]
+    assert plain.feature_names == ["f0", "f1"]
+    assert plain.step_features is None
+
+
+def test_len_dim_and_attributes(pool: TrajectorySet) -> None:
+    assert len(pool) == 4
+    assert pool.dim == 3
+    np.testing.assert_array_equal(pool.features, FEATURES)
+    assert pool.metadata == METADATA
+    assert pool.feature_names == NAMES
+    assert pool.step_features.shape == (4, 2, 3)
+    np.testing.assert_allclose(pool.step_features.sum(axis=1), FEATURES)
+
+
+def test_input_array_is_copied() -> None:
+    source = FEATURES.copy()
+    built = TrajectorySet(source)
+    source[0, 0] = 99.0
+    assert built.features[0, 0] == 1.0
+
+
+def test_features_and_step_features_are_read_only(pool: TrajectorySet) -> None:
+    with pytest.raises(ValueError, match="read-only"):
+        pool.features[0, 0] = 5.0
+    with pytest.raises(ValueError, match="read-only"):
+        pool.step_features[0, 0, 0] = 5.0
+    assert pool.features[0, 0] == 1.0
+
+
+# --------------------------------------------------------------------------- indexing
+
+
+@pytest.mark.parametrize("index", [2, np.int64(2), -2])
+def test_int_index_gives_trajectory(pool: TrajectorySet, index) -> None:
+    item = pool[index]
+    assert isinstance(item, Trajectory)
+    np.testing.assert_array_equal(item.features, FEATURES[2])
+    assert item.metadata == METADATA[2]
+
+
+def test_int_index_returns_copies(pool: TrajectorySet) -> None:
+    item = pool[0]
+    item.features[0] = -7.0
+    item.metadata["seed"] = 42
+    assert pool.features[0, 0] == 1.0
+    assert pool.metadata[0]["seed"] == 0
+
+
+@pytest.mark.parametrize("index", [4, -5])
+def test_int_index_out_of_range(pool: TrajectorySet, index: int) -> None:
+    with pytest.raises(IndexError, match="index"):
+        pool[index]
+
+
+@pytest.mark.parametrize(
+    ("index", "rows"),
+    [
+        (slice(1, 3), [1, 2]),
+        (slice(None, None, -2), [3, 1]),
+        (np.array([True, False, True, True]), [0, 2, 3]),
+        (np.array([3, 0]), [3, 0]),
+        ([1, 1, 2], [1, 1, 2]),
+    ],
+    ids=["slice", "reverse-step", "mask", "array", "list-with-repeat"],
+)
+def test_subset_carries_metadata_and_steps(pool: TrajectorySet, index, rows) -> None:
+    subset = pool[index]
+    assert isinstance(subset, TrajectorySet)
+    assert len(subset) == len(rows)
+    np.testing.assert_array_equal(subset.features, FEATURES[rows])
+    assert subset.metadata == [METADATA[i] for i in rows]
+    assert subset.feature_names == NAMES
+    np.testing.assert_array_equal(subset.step_features, _steps()[rows])
+    with pytest.raises(ValueError, match="read-only"):
+        subset.features[0, 0] = 1.0
+
+
+def test_subset_without_steps(pool: TrajectorySet) -> None:
+    plain = TrajectorySet(FEATURES)
+    assert plain[1:3].step_features is None
+
+
+# --------------------------------------------------------------------------- save / load
+
+
+def test_save_load_round_trip(pool: TrajectorySet, tmp_path) -> None:
+    written = pool.save(tmp_path / "pool.npz")
+    assert written == tmp_path / "pool.npz"
+    assert written.is_file()
+    loaded = TrajectorySet.load(written)
+    np.testing.assert_array_equal(loaded.features, FEATURES)
+    assert loaded.features.dtype == np.float64
+    assert loaded.metadata == METADATA
+    assert loaded.feature_names == NAMES
+    np.testing.assert_array_equal(loaded.step_features, _steps())
+    with pytest.raises(ValueError, match="read-only"):
+        loaded.features[0, 0] = 1.0
+
+
+def test_save_load_without_step_features(tmp_path) -> None:
+    plain = TrajectorySet(FEATURES)
+    loaded = TrajectorySet.load(plain.save(tmp_path / "plain.npz"))
+    np.testing.assert_array_equal(loaded.features, FEATURES)
+    assert loaded.metadata == [{}, {}, {}, {}]
+    assert loaded.feature_names == ["f0", "f1", "f2"]
+    assert loaded.step_features is None
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"), [("pool", "pool.npz"), ("pool.v1", "pool.v1.npz")]
+)
+def test_save_adds_npz_suffix(pool: TrajectorySet, tmp_path, name: str, expected: str) -> None:
+    written = pool.save(tmp_path / name)
+    assert written == tmp_path / expected
+    assert written.is_file()
+    assert not (tmp_path / name).exists()
+    np.testing.assert_array_equal(TrajectorySet.load(written).features, FEATURES)
+
+
+def test_save_accepts_str_path(pool: TrajectorySet, tmp_path) -> None:
+    written = pool.save(str(tmp_path / "as_str"))
+    assert written == tmp_path / "as_str.npz"
+    assert TrajectorySet.load(str(written)).metadata == METADATA
+
+
+def test_load_missing_file(tmp_path) -> None:
+    with pytest.raises(ValueError, match="path"):
+        TrajectorySet.load(tmp_path / "nowhere.npz")
+
+
+def test_load_non_trajectory_npz(tmp_path) -> None:
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.eye(2))
+    with pytest.raises(ValueError, match="path") as caught:
+        TrajectorySet.load(other)
+    assert "features" in str(caught.value)
+
+
+@pytest.mark.parametrize("kind", ["npy", "text"])
+def test_load_file_that_is_not_npz(tmp_path, kind: str) -> None:
+    target = tmp_path / f"not_a_pool.{kind}"
+    if kind == "npy":
+        np.save(target, np.eye(2))
+    else:
+        target.write_text("hello, I am not an archive")
+    with pytest.raises(ValueError, match="path"):
+        TrajectorySet.load(target)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_features(bad: float) -> None:
+    features = FEATURES.copy()
+    features[1, 2] = bad
+    with pytest.raises(ValueError, match="features"):
+        TrajectorySet(features)
+
+
+@pytest.mark.parametrize(
+    "features",
+    [np.array([1.0, 2.0, 3.0]), np.ones((2, 3, 4)), np.float64(1.0)],
+    ids=["1-D", "3-D", "scalar"],
+)
+def test_wrong_feature_rank(features) -> None:
+    with pytest.raises(ValueError, match="features"):
+        TrajectorySet(features)
+
+
+def test_empty_pool() -> None:
+    with pytest.raises(ValueError, match="features"):
+        TrajectorySet(np.zeros((0, 3)))
+
+
+def test_zero_columns() -> None:
+    with pytest.raises(ValueError, match="features"):
+        TrajectorySet(np.zeros((3, 0)))
+
+
+def test_non_numeric_features() -> None:
+    with pytest.raises(TypeError, match="features"):
+        TrajectorySet([["a", "b"], ["c", "d"]])
+
+
+@pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}], {"seed": 1}, "abcd"])
+def test_wrong_metadata_length(metadata) -> None:
+    with pytest.raises(ValueError, match="metadata"):
+        TrajectorySet(FEATURES, metadata)
+
+
+def test_metadata_entries_must_be_dicts() -> None:
+    with pytest.raises(TypeError, match="metadata"):
+        TrajectorySet(FEATURES, [{}, {}, 3, {}])
+
+
+@pytest.mark.parametrize("names", [["a", "b"], ["a", "b", "c", "d"], []])
+def test_wrong_feature_names_length(names) -> None:
+    with pytest.raises(ValueError, match="feature_names"):
+        TrajectorySet(FEATURES, feature_names=names)
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [(4, 3), (3, 2, 3), (4, 2, 2), (4, 2, 3, 1), (5, 2, 3)],
+    ids=["2-D", "wrong-N", "wrong-d", "4-D", "too-many-N"],
+)
+def test_bad_step_features_shape(shape) -> None:
+    with pytest.raises(ValueError, match="step_features"):
+        TrajectorySet(FEATURES, step_features=np.zeros(shape))
+
+
+def test_non_finite_step_features() -> None:
+    steps = _steps()
+    steps[0, 1, 2] = np.nan
+    with pytest.raises(ValueError, match="step_features"):
+        TrajectorySet(FEATURES, step_features=steps)
