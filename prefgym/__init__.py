@@ -1,6 +1,7 @@
 """prefgym: active preference-based reward learning, with query selection as an environment."""
 
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
+from prefgym.envs import QuerySelectionEnv, register_envs
 from prefgym.loop import LearningCurve, simulate
 from prefgym.metrics import (
     alignment,
@@ -25,6 +26,8 @@ from prefgym.users import NoisyTeacher, SoftmaxUser
 
 __version__ = "0.1.0"
 
+register_envs()
+
 __all__ = [
     "EQUAL",
     "Belief",
@@ -36,6 +39,7 @@ __all__ = [
     "ParticleBelief",
     "Preference",
     "Query",
+    "QuerySelectionEnv",
     "QueryOptimizer",
     "QuerySelection",
     "QueryType",
@@ -49,6 +53,7 @@ __all__ = [
     "make_query_type",
     "mean_cosine",
     "normalized_regret",
+    "register_envs",
     "sample_unit_sphere",
     "simulate",
 ]

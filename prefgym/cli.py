@@ -108,6 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--pool-size", type=_positive, default=200)
     efficiency.add_argument("--num-samples", type=_positive, default=200)
     efficiency.set_defaults(run=_bench_efficiency)
+
+    from prefgym.sources.commands import add_commands as add_source_commands
+
+    add_source_commands(commands)
     return parser
 
 

@@ -221,7 +221,7 @@ class QueryOptimizer:
             )
         considered = len(slates)
         if self.acquisition != "thompson":
-            chosen = self._batch(scores, slates, pool)
+            chosen = self.choose(scores, slates, pool)
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]
         return QuerySelection(queries, slates, scores, considered)
@@ -289,7 +289,11 @@ class QueryOptimizer:
                 scores.append(0.0)
         return np.array(slates, dtype=np.intp).reshape(-1, self.query_type.size), np.array(scores)
 
-    def _batch(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet) -> np.ndarray:
+    def choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet) -> np.ndarray:
+        """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,).
+
+        Greedy takes the top b; the other batch methods choose among the top-B.
+        """
         method = BATCH_METHODS[self.batch_method]
         if self.batch_method == "greedy":
             return method(scores, None, self.batch_size)

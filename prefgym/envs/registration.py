@@ -1,0 +1,33 @@
+"""Registers the prefgym environment ids with Gymnasium (idempotent)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+ENTRY_POINT = "prefgym.envs.query_env:QuerySelectionEnv"
+# A guard only: every env terminates itself when its query budget is spent.
+MAX_EPISODE_STEPS = 1000
+
+
+def _bundled_pools() -> dict[str, str]:
+    try:
+        from prefgym.sources.pools import BUNDLED_POOLS
+    except ImportError:
+        return {}
+    return dict(BUNDLED_POOLS)
+
+
+def env_ids() -> list[str]:
+    """Every id that :func:`register_envs` registers."""
+    return ["prefgym/Synthetic-v0"] + [f"prefgym/{stem}-v0" for stem in _bundled_pools()]
+
+
+def register_envs() -> None:
+    """Register ``prefgym/Synthetic-v0`` and one id per bundled trajectory pool."""
+    pools = {"Synthetic": "synthetic", **_bundled_pools()}
+    for stem, pool in pools.items():
+        env_id = f"prefgym/{stem}-v0"
+        if env_id in gym.registry:
+            continue
+        gym.register(env_id, entry_point=ENTRY_POINT, kwargs={"trajectories": pool},
+                     max_episode_steps=MAX_EPISODE_STEPS)

@@ -1,0 +1,90 @@
+"""Running a policy for full episodes over seeds: alignment curves and decision times."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from prefgym.policies import carry_out
+
+
+@dataclass
+class EvaluationResult:
+    """Curves of one policy on one env.
+
+    Attributes
+    ----------
+    alignment : ndarray, shape (S, T + 1)
+        Alignment before any query and after each of the T = budget queries, per seed.
+    mean_cosine : ndarray, shape (S, T + 1)
+        Cosine of the belief's mean with w*, likewise.
+    expected_bits : ndarray, shape (S, T)
+        Expected information of each asked query (bits; 0 for a wasted one).
+    seconds : ndarray, shape (S, T)
+        Decision time per query (a batch's time is shared among its queries).
+    invalid_actions : ndarray, shape (S,)
+        Masked, padded or repeated actions sent, per seed.
+    seeds : list of int
+    """
+
+    alignment: np.ndarray
+    mean_cosine: np.ndarray
+    expected_bits: np.ndarray
+    seconds: np.ndarray
+    invalid_actions: np.ndarray
+    seeds: list[int]
+
+
+def _seed_list(seeds: int | Iterable[int]) -> list[int]:
+    if isinstance(seeds, int | np.integer) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError(f"seeds: expected a positive count or a list of seeds, got {seeds}")
+        return list(range(int(seeds)))
+    values = [int(s) for s in seeds]
+    if not values:
+        raise ValueError("seeds: expected at least one seed")
+    return values
+
+
+def evaluate(
+    policy: Any, env: str | gym.Env, seeds: int | Iterable[int] = 20, **env_options: Any
+) -> EvaluationResult:
+    """Run ``policy`` for one full episode per seed of ``env`` (an id or an instance).
+
+    ``env_options`` are passed to ``gym.make`` when ``env`` is an id.
+    """
+    seed_list = _seed_list(seeds)
+    if isinstance(env, str):
+        env = gym.make(env, **env_options)
+    elif env_options:
+        raise TypeError("env_options: only allowed when env is an id to gym.make")
+    if not callable(policy):
+        raise TypeError("policy: expected a callable policy (see prefgym.policies.make)")
+    budget = env.unwrapped.budget
+    shape = (len(seed_list), budget + 1)
+    align, cosine = np.zeros(shape), np.zeros(shape)
+    bits, seconds = np.zeros((len(seed_list), budget)), np.zeros((len(seed_list), budget))
+    invalid = np.zeros(len(seed_list), dtype=np.int64)
+    for row, seed in enumerate(seed_list):
+        _, info = env.reset(seed=seed)
+        align[row, 0], cosine[row, 0] = info["alignment"], info["mean_cosine"]
+        done, used = False, 0
+        while not done:
+            start = time.perf_counter()
+            decision = policy(env)
+            elapsed = time.perf_counter() - start
+            _, _, terminated, truncated, info = carry_out(decision, env)
+            span = slice(used, info["num_queries"])
+            align[row, span.start + 1:span.stop + 1] = info["alignments"]
+            cosine[row, span.start + 1:span.stop + 1] = info["mean_cosines"]
+            bits[row, span] = info["expected_bits"]
+            seconds[row, span] = elapsed / max(span.stop - span.start, 1)
+            used = info["num_queries"]
+            done = terminated or truncated
+        invalid[row] = info["invalid_actions"]
+    return EvaluationResult(align, cosine, bits, seconds, invalid, seed_list)

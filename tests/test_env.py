@@ -1,0 +1,253 @@
+"""QuerySelectionEnv: the Gymnasium contract, masks, determinism and the live objects."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import prefgym as pg
+from prefgym.envs import QuerySelectionEnv, env_ids
+
+
+def checked(env: gym.Env) -> None:
+    """check_env with every warning turned into a failure."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped if hasattr(env, "unwrapped") else env, skip_render_check=False)
+
+
+@pytest.mark.parametrize("env_id", env_ids())
+def test_every_registered_id_passes_the_checker(env_id):
+    env = gym.make(env_id, budget=5)
+    checked(env)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert env.unwrapped.trajectories.dim == obs["candidates"].shape[2]
+
+
+COMBINATIONS = [
+    {},
+    {"query_type": "preference", "query_size": 3},
+    {"query_type": "weak"},
+    {"query_type": "ranking", "query_size": 3},
+    {"batch_size": 4},
+    {"batch_size": 3, "query_type": "weak"},
+    {"reward": "info_gain"},
+    {"reward": "info_gain", "batch_size": 2, "query_type": "ranking", "query_size": 3},
+    {"belief": "mcmc", "num_samples": 50},
+    {"num_demonstrations": 3},
+    {"num_candidates": None, "pool_size": 12},
+    {"resample_pool": True},
+    {"learn_beta": True},
+    {"teacher": {"mistake_rate": 0.1, "skip_below": -1.0}},
+]
+
+
+@pytest.mark.parametrize("options", COMBINATIONS, ids=lambda o: ",".join(map(str, o.items())))
+def test_option_combinations_pass_the_checker(options):
+    env = gym.make("prefgym/Synthetic-v0", budget=6, render_mode="ansi", **options)
+    checked(env)
+    obs, _ = env.reset(seed=3)
+    total, bits, done = 0.0, 0.0, False
+    initial = env.unwrapped._alignment
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        total += reward
+        bits += sum(info["expected_bits"])
+        done = terminated or truncated
+    assert info["num_queries"] == 6 and not truncated
+    assert "queries 6/6" in env.render()
+    if env.unwrapped.reward_mode == "alignment":
+        assert total == pytest.approx(info["alignment"] - initial)
+    else:
+        assert total == pytest.approx(bits) and total > 0
+
+
+def test_spaces_and_observation_contents():
+    env = QuerySelectionEnv("synthetic", num_candidates=16, budget=3)
+    assert env.action_space == gym.spaces.Discrete(16)
+    obs, info = env.reset(seed=1)
+    assert obs["belief"].shape == (4 + 10 + 2,)
+    assert obs["candidates"].shape == (16, 2, 4) and obs["candidates"].dtype == np.float32
+    np.testing.assert_allclose(obs["candidates"],
+                               env.trajectories.features[env.candidate_slates], rtol=1e-6)
+    np.testing.assert_allclose(obs["belief"][:4], env.belief.mean, atol=1e-6)
+    assert obs["belief"][-1] == 0.0 and obs["belief"][-2] == pytest.approx(1.0)
+    np.testing.assert_array_equal(obs["action_mask"], info["action_mask"])
+    np.testing.assert_array_equal(env.action_masks(), obs["action_mask"].astype(bool))
+    batched = QuerySelectionEnv("synthetic", num_candidates=16, batch_size=3)
+    assert batched.action_space == gym.spaces.MultiDiscrete([16, 16, 16])
+    batched.reset(seed=0)
+    assert batched.action_masks().shape == (48,)
+
+
+def test_step_asks_the_chosen_candidate_and_updates_the_belief():
+    env = QuerySelectionEnv("synthetic", budget=3)
+    env.reset(seed=2, options={"true_weights": [1.0, 0.0, 0.0, 0.0]})
+    np.testing.assert_allclose(env.user.weights, [1, 0, 0, 0])
+    slate = tuple(env.candidate_slates[5])
+    _, reward, terminated, _, info = env.step(5)
+    assert info["query"] == [slate] and len(info["answer"]) == 1
+    assert env.belief.history[0][0].slate == slate
+    assert env.belief.history[0][1] == info["answer"][0]
+    assert info["num_queries"] == 1 and not terminated
+    assert info["alignment"] == pytest.approx(pg.alignment(env.belief, [1, 0, 0, 0]))
+    # The asked slate is never offered again.
+    offered = env.candidate_slates[env.candidate_mask == 1]
+    keys = {tuple(sorted(s)) for s in offered.tolist()}
+    assert tuple(sorted(slate)) not in keys
+
+
+def test_info_gain_reward_is_the_expected_information():
+    env = QuerySelectionEnv("synthetic", reward="info_gain", budget=2)
+    env.reset(seed=4)
+    query = pg.Query.from_pool(env.query_type, env.candidate_slates[0], env.trajectories)
+    utilities = env.belief.samples @ query.features.T
+    log_probs = query.query_type.log_likelihoods(utilities)[None]
+    expected = pg.acquisition.mutual_information(log_probs, env.belief.weights)[0]
+    _, reward, *_ = env.step(0)
+    assert reward == pytest.approx(expected) and reward > 0
+
+
+def test_masked_padded_and_repeated_actions_are_counted_not_crashes():
+    env = QuerySelectionEnv("synthetic", pool_size=4, num_candidates=None, budget=6,
+                            batch_size=2)
+    env.reset(seed=0)
+    assert env.num_candidates == math.comb(4, 2)
+    env.step([0, 0])  # one real query, one repeat
+    assert env.invalid_actions == 1 and env.num_queries == 2
+    assert env.candidate_mask[0] == 0
+    env.step([0, 1])  # 0 is now masked
+    assert env.invalid_actions == 2
+    # Random candidates: when fewer than C unasked slates remain, the rest are padding.
+    small = QuerySelectionEnv("synthetic", pool_size=4, num_candidates=6, budget=6)
+    small.reset(seed=1)
+    for _ in range(5):
+        small.step(int(np.flatnonzero(small.candidate_mask)[0]))
+    assert small.candidate_mask.sum() == 1
+    padded = int(np.flatnonzero(small.candidate_mask == 0)[0])
+    obs, _, terminated, _, info = small.step(padded)
+    assert info["invalid_actions"] == 1 and terminated
+    assert obs["candidates"][small.candidate_mask == 0].sum() == 0
+
+
+def test_ask_outside_the_candidates_and_its_validation():
+    env = QuerySelectionEnv("synthetic", budget=4, batch_size=2)
+    env.reset(seed=0)
+    _, _, _, _, info = env.ask([[10, 20], [30, 40]])
+    assert info["query"] == [(10, 20), (30, 40)] and env.num_queries == 2
+    for bad in ([[1, 1]], [[1, 2, 3]], [[0, 999]], [[1, 2]] * 3, [[0.5, 1.0]]):
+        with pytest.raises(ValueError, match="slate"):
+            env.ask(bad)
+    assert env.num_queries == 2  # nothing was asked by the rejected calls
+
+
+def test_same_seed_same_episode_different_seeds_differ():
+    def episode(seed):
+        env = gym.make("prefgym/Synthetic-v0", budget=8)
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        trace = [obs["candidates"].copy()]
+        for _ in range(8):
+            obs, reward, *_rest, info = env.step(env.action_space.sample())
+            trace += [obs["candidates"].copy(), np.array([reward]), np.array(info["answer"])]
+        return trace
+
+    first, again, other = episode(5), episode(5), episode(6)
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    assert not all(np.array_equal(a, b) for a, b in zip(first, other, strict=True))
+
+
+def test_pickle_round_trip_continues_identically():
+    env = QuerySelectionEnv("synthetic", budget=10)
+    env.reset(seed=9)
+    env.step(3)
+    clone = pickle.loads(pickle.dumps(env))
+    for action in (1, 7, 2):
+        a, b = env.step(action), clone.step(action)
+        np.testing.assert_array_equal(a[0]["candidates"], b[0]["candidates"])
+        assert a[1] == b[1] and a[4]["answer"] == b[4]["answer"]
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec(mode):
+    envs = gym.make_vec("prefgym/Synthetic-v0", num_envs=4, vectorization_mode=mode, budget=3)
+    obs, info = envs.reset(seed=0)
+    assert obs["candidates"].shape == (4, 64, 2, 4)
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+    assert terminated.all() and reward.shape == (4,)
+    envs.close()
+
+
+def test_spec_round_trip_and_kwargs():
+    env = gym.make("prefgym/Synthetic-v0", budget=7, query_type="weak")
+    again = gym.make(env.spec)
+    assert again.unwrapped.budget == 7 and isinstance(again.unwrapped.query_type,
+                                                      pg.WeakComparison)
+    assert gym.spec("prefgym/Synthetic-v0").max_episode_steps >= 30
+    pg.register_envs()  # idempotent
+    assert sum(i == "prefgym/Synthetic-v0" for i in gym.registry) == 1
+
+
+def test_wrapped_env_still_exposes_masks_and_live_objects():
+    env = gym.make("prefgym/Synthetic-v0")
+    env.reset(seed=0)
+    assert env.get_wrapper_attr("action_masks")().shape == (64,)
+    assert isinstance(env.unwrapped.belief, pg.ParticleBelief)
+    assert isinstance(env.unwrapped.user, pg.SoftmaxUser)
+    assert len(env.unwrapped.trajectories) == 200
+
+
+def test_render_ansi():
+    env = gym.make("prefgym/Synthetic-v0", render_mode="ansi")
+    env.reset(seed=0)
+    env.step(0)
+    text = env.render()
+    assert "queries 1/30" in text and "asked (" in text and "belief mean: f0=" in text
+
+
+def test_trajectory_set_and_path_sources(tmp_path, rng):
+    pool = pg.TrajectorySet(rng.standard_normal((30, 3)))
+    env = QuerySelectionEnv(pool, num_candidates=10)
+    env.reset(seed=0)
+    assert env.observation_space["candidates"].shape == (10, 2, 3)
+    path = pool.save(tmp_path / "pool.npz")
+    from_file = QuerySelectionEnv(str(path))
+    np.testing.assert_array_equal(from_file.trajectories.features, pool.features)
+
+
+@pytest.mark.filterwarnings("ignore:.*render_mode")
+@pytest.mark.parametrize(
+    "options, error, name",
+    [
+        ({"query_type": "pairs"}, ValueError, "query_type"),
+        ({"query_size": 300}, ValueError, "query_size"),
+        ({"batch_size": 100}, ValueError, "batch_size"),
+        ({"budget": 0}, ValueError, "budget"),
+        ({"belief": "kalman"}, ValueError, "belief: .*particles, mcmc"),
+        ({"reward": "regret"}, ValueError, "reward: .*alignment, info_gain"),
+        ({"beta": 0}, ValueError, "beta"),
+        ({"delta": -1.0}, ValueError, "delta"),
+        ({"num_candidates": 0}, ValueError, "num_candidates"),
+        ({"colour": "red"}, TypeError, "options: unknown \\['colour'\\]"),
+        ({"render_mode": "human"}, ValueError, "render_mode"),
+    ],
+)
+def test_bad_options(options, error, name):
+    with pytest.raises(error, match=name):
+        gym.make("prefgym/Synthetic-v0", **options)
+
+
+def test_bad_trajectories():
+    with pytest.raises(TypeError, match="trajectories"):
+        QuerySelectionEnv(42)
+    with pytest.raises(ValueError, match="path"):
+        QuerySelectionEnv("missing.npz")
