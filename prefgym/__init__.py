@@ -1,7 +1,9 @@
 """prefgym: active preference-based reward learning, with query selection as an environment."""
 
+from prefgym import policies
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs import QuerySelectionEnv, register_envs
+from prefgym.evaluation import EvaluationResult, evaluate
 from prefgym.loop import LearningCurve, simulate
 from prefgym.metrics import (
     alignment,
@@ -32,6 +34,7 @@ __all__ = [
     "EQUAL",
     "Belief",
     "Demonstration",
+    "EvaluationResult",
     "FullRanking",
     "LearningCurve",
     "MCMCBelief",
@@ -50,9 +53,11 @@ __all__ = [
     "alignment",
     "answer_accuracy",
     "answer_log_likelihood",
+    "evaluate",
     "make_query_type",
     "mean_cosine",
     "normalized_regret",
+    "policies",
     "register_envs",
     "sample_unit_sphere",
     "simulate",

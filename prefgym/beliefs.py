@@ -316,9 +316,18 @@ class ParticleBelief(Belief):
         self._resample_if_degenerate()
 
     @property
+    def _log_weights(self) -> np.ndarray:
+        return self._log_weights_value
+
+    @_log_weights.setter
+    def _log_weights(self, value: np.ndarray) -> None:
+        self._log_weights_value = value
+        weights = np.exp(value - value.max())
+        self._weights = weights / weights.sum()
+
+    @property
     def weights(self) -> np.ndarray:
-        weights = np.exp(self._log_weights - self._log_weights.max())
-        return weights / weights.sum()
+        return self._weights
 
     def _incorporate(self, query: Query, response: int) -> None:
         utilities = self.betas[:, None] * (self._samples @ query.features.T)

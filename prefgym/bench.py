@@ -61,12 +61,35 @@ def _answered_belief(num_answers: int, num_samples: int, rng: np.random.Generato
     return belief, pool, user
 
 
+def env_speed(
+    env_id: str = "prefgym/Synthetic-v0", num_steps: int = 6000, num_candidates: int = 64
+) -> dict[str, Any]:
+    """Steps per second of ``gym.make(env_id)`` with random actions, resets included."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, num_candidates=num_candidates)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    start, episodes = time.perf_counter(), 1
+    for _ in range(num_steps):
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset(seed=episodes)
+            episodes += 1
+    seconds = time.perf_counter() - start
+    base = env.unwrapped
+    return {"bench": "env", "env_id": env_id, "num_candidates": num_candidates,
+            "belief": base.config["belief"], "num_samples": base.num_samples,
+            "steps": num_steps, "steps_per_s": round(num_steps / seconds, 1)}
+
+
 def speed(
     pool_sizes: Sequence[int] = (200, 1000),
     sample_counts: Sequence[int] = (100, 1000),
     answer_counts: Sequence[int] = (10, 30, 100),
     repeats: int = 3,
     peak_memory: bool = True,
+    env_steps: int = 6000,
 ) -> list[dict[str, Any]]:
     """Timing records.
 
@@ -75,7 +98,7 @@ def speed(
     (M = 1000) that already holds n answers takes one more — ``reweight_ms`` without
     resampling, ``resample_move_ms`` when the answer triggers resampling and the MH moves
     over all n + 1 answers (the worst case). ``memory``: peak RSS of a fresh process doing
-    the largest selection.
+    the largest selection. ``env``: steps per second of Synthetic-v0 (:func:`env_speed`).
     """
     rng = np.random.default_rng(0)
     records: list[dict[str, Any]] = []
@@ -105,6 +128,7 @@ def speed(
             timings[label] = round(min(times) * 1e3, 3)
         records.append({"bench": "update", "belief": "particles", "num_samples": 1000,
                         "answers": num_answers, **timings})
+    records.append(env_speed(num_steps=env_steps))
     if peak_memory:
         pool_size, num_samples = max(pool_sizes), max(sample_counts)
         script = _PEAK_MEMORY_SCRIPT.format(pool_size=pool_size, num_samples=num_samples)

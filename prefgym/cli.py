@@ -60,7 +60,8 @@ def _bench_speed(args: argparse.Namespace) -> None:
     from prefgym.bench import speed
 
     if args.quick:
-        records = speed(pool_sizes=(100,), sample_counts=(50,), answer_counts=(10,), repeats=1)
+        records = speed(pool_sizes=(100,), sample_counts=(50,), answer_counts=(10,), repeats=1,
+                        env_steps=200)
     else:
         records = speed()
     _emit(records)
@@ -94,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="print speed and data-efficiency figures")
     benches = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
     speed = benches.add_parser(
-        "speed", help="time MI query selection over all pairs and belief updates")
+        "speed", help="time MI selection over all pairs, belief updates and env steps")
     speed.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
     speed.set_defaults(run=_bench_speed)
 

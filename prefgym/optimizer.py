@@ -79,6 +79,13 @@ def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator
     return found[:num]
 
 
+def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Which ``keys`` (C,) occur in ``table`` (A,): a broadcast for small tables, else a sort."""
+    if table.size <= 64:
+        return (keys[:, None] == table[None, :]).any(axis=1)
+    return np.isin(keys, table)
+
+
 def slate_keys(slates: np.ndarray, pool_size: int) -> np.ndarray:
     """An integer key per slate that ignores order: (C, K) → (C,) int64."""
     ordered = np.sort(np.asarray(slates, dtype=np.int64), axis=1)
@@ -248,18 +255,18 @@ class QueryOptimizer:
         if self.acquisition in ("disagreement", "regret"):
             planner = acq.disagreement if self.acquisition == "disagreement" else acq.regret
             slates, scores = planner(belief.samples, belief.log_density(), pool.features)
-            keep = ~np.isin(slate_keys(slates, len(pool)), excluded)
+            keep = ~in_keys(slate_keys(slates, len(pool)), excluded)
             if keep.sum() < self.batch_size:  # every planned pair asked: widen to random pairs
                 extra = random_subsets(len(pool), 2, 10 * self.batch_size, rng)
                 slates = np.concatenate([slates[keep], extra])
                 scores = np.concatenate([scores[keep], np.full(len(extra), -np.inf)])
                 _, first = np.unique(slate_keys(slates, len(pool)), return_index=True)
                 slates, scores = slates[np.sort(first)], scores[np.sort(first)]
-                keep = ~np.isin(slate_keys(slates, len(pool)), excluded)
+                keep = ~in_keys(slate_keys(slates, len(pool)), excluded)
             return slates[keep], scores[keep]
         slates = self.candidates(len(pool), rng)
         if excluded.size:
-            slates = slates[~np.isin(slate_keys(slates, len(pool)), excluded)]
+            slates = slates[~in_keys(slate_keys(slates, len(pool)), excluded)]
         if self.acquisition == "random":
             return slates, acq.random_scores(len(slates), rng)
         return slates, self.scores(belief, pool, slates)

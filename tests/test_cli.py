@@ -25,7 +25,7 @@ def test_bench_speed_prints_json_lines_and_a_table():
     lines = result.stdout.splitlines()
     records = [json.loads(line) for line in lines if line.startswith("{")]
     kinds = {r["bench"] for r in records}
-    assert kinds == {"select", "update", "memory"}
+    assert kinds == {"select", "update", "memory", "env"}
     select = next(r for r in records if r["bench"] == "select")
     assert select["pairs"] == 100 * 99 // 2 and select["seconds"] > 0
     assert any(line.startswith("bench") and "us_per_pair" in line for line in lines)

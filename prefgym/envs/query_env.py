@@ -15,7 +15,7 @@ from prefgym._validation import choice, positive_float, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.metrics import alignment, mean_cosine
-from prefgym.optimizer import all_subsets, random_subsets, slate_keys
+from prefgym.optimizer import all_subsets, in_keys, random_subsets, slate_keys
 from prefgym.queries import Query, make_query_type
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import NoisyTeacher, SoftmaxUser
@@ -210,6 +210,7 @@ class QuerySelectionEnv(gym.Env):
         self.invalid_actions = 0
         self._asked = set()
         self._alignment = alignment(self.belief, self.user.weights)
+        self._cosine = mean_cosine(self.belief, self.user.weights)
         self._last = {}
         self._draw_candidates()
         return self._observation(), self._info()
@@ -266,8 +267,9 @@ class QuerySelectionEnv(gym.Env):
             self._asked.add(int(slate_keys(np.asarray(slate)[None], len(self.trajectories))[0]))
             self.num_queries += 1
             self._alignment = alignment(self.belief, self.user.weights)
+            self._cosine = mean_cosine(self.belief, self.user.weights)
             record["alignments"].append(self._alignment)
-            record["mean_cosines"].append(mean_cosine(self.belief, self.user.weights))
+            record["mean_cosines"].append(self._cosine)
             record["answer"].append(answer)
             record["query"].append(tuple(int(i) for i in slate))
         for _ in range(wasted):
@@ -276,7 +278,7 @@ class QuerySelectionEnv(gym.Env):
             self.num_queries += 1
             self.invalid_actions += 1
             record["alignments"].append(self._alignment)
-            record["mean_cosines"].append(mean_cosine(self.belief, self.user.weights))
+            record["mean_cosines"].append(self._cosine)
             record["bits"].append(0.0)
         self._last = record
         terminated = self.num_queries >= self.budget
@@ -298,13 +300,13 @@ class QuerySelectionEnv(gym.Env):
         asked = np.fromiter(self._asked, dtype=np.int64, count=len(self._asked))
         if self.config["num_candidates"] is None:
             keys = slate_keys(self.candidate_slates, pool_size)
-            self.candidate_mask = (~np.isin(keys, asked)).astype(np.int8)
+            self.candidate_mask = (~in_keys(keys, asked)).astype(np.int8)
             return
         want = self.num_candidates
         draw = random_subsets(pool_size, size, min(total, want + len(asked)), self.np_random)
         if len(draw) == total:  # the sample is the whole set: shuffle it
             draw = draw[self.np_random.permutation(total)]
-        fresh = draw[~np.isin(slate_keys(draw, pool_size), asked)][:want]
+        fresh = draw[~in_keys(slate_keys(draw, pool_size), asked)][:want]
         self.candidate_slates = np.zeros((want, size), dtype=np.intp)
         self.candidate_slates[: len(fresh)] = fresh
         self.candidate_mask = np.zeros(want, dtype=np.int8)
@@ -333,7 +335,7 @@ class QuerySelectionEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         return {
             "alignment": self._alignment,
-            "mean_cosine": mean_cosine(self.belief, self.user.weights),
+            "mean_cosine": self._cosine,
             "num_queries": self.num_queries,
             "query": self._last.get("query", []),
             "answer": self._last.get("answer", []),
