@@ -6,6 +6,7 @@ Bad arguments print one line (``prefgym: error: …``) and exit with status 2, n
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Sequence
@@ -15,6 +16,15 @@ import numpy as np
 
 from prefgym import __version__
 from prefgym.acquisition import ACQUISITIONS
+
+
+# Modules that add sub-commands; each has ``add_commands(subparsers)``.
+_COMMAND_MODULES = (
+    "prefgym.sources.commands",  # build-pool, render
+    "prefgym.benchmark_commands",  # compare
+    "prefgym.learned.commands",  # train
+    "prefgym.human.commands",  # ask, serve, export
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -110,9 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--num-samples", type=_positive, default=200)
     efficiency.set_defaults(run=_bench_efficiency)
 
-    from prefgym.sources.commands import add_commands as add_source_commands
-
-    add_source_commands(commands)
+    for module in _COMMAND_MODULES:
+        importlib.import_module(module).add_commands(commands)
     return parser
 
 

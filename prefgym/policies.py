@@ -8,6 +8,7 @@ A policy is called on an env (wrapped or not) and returns either an action for
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -100,13 +101,26 @@ class BaselinePolicy:
         return f"BaselinePolicy({self.acquisition!r}, {self.batch_method!r}, over={self.over!r})"
 
 
-def make(name: str, batch_method: str = "greedy", **options: Any) -> BaselinePolicy:
-    """A baseline policy by acquisition name (``mutual_information``, ``random``, ...).
+def load(path: str | Path) -> Any:
+    """A learned policy saved by ``prefgym train`` (a ``model.zip``), usable like a baseline."""
+    from prefgym.learned import load_policy
+
+    return load_policy(path)
+
+
+def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
+    """A policy by name: an acquisition (``mutual_information``, ``random``, ...) or
+    ``ppo:PATH`` for a learned policy saved by ``prefgym train``.
 
     ``options`` go to :class:`BaselinePolicy` (``over``, ``num_candidates``,
     ``top_candidates``).
     """
-    return BaselinePolicy(choice(name, "name", acq.ACQUISITIONS), batch_method, **options)
+    if isinstance(name, str) and name.startswith("ppo:"):
+        return load(name[len("ppo:"):])
+    valid = [*acq.ACQUISITIONS, "ppo:PATH"]
+    if name not in acq.ACQUISITIONS:
+        choice(name, "name", valid)
+    return BaselinePolicy(name, batch_method, **options)
 
 
 def carry_out(decision: Any, env: gym.Env) -> tuple[Any, float, bool, bool, dict[str, Any]]:

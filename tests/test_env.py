@@ -251,3 +251,22 @@ def test_bad_trajectories():
         QuerySelectionEnv(42)
     with pytest.raises(ValueError, match="path"):
         QuerySelectionEnv("missing.npz")
+
+
+class _ScriptedPerson:
+    """A user with no known weights who always prefers the first trajectory shown."""
+
+    def respond(self, query, rng):
+        return 0
+
+
+def test_a_user_without_weights_can_be_put_in_the_loop():
+    env = QuerySelectionEnv("synthetic", reward="info_gain", budget=3)
+    env.reset(seed=0, options={"user": _ScriptedPerson()})
+    _, reward, _, _, info = env.step(0)
+    assert info["answer"] == [0] and reward > 0
+    assert np.isnan(info["alignment"]) and np.isnan(info["mean_cosine"])
+    with pytest.raises(ValueError, match="info_gain"):
+        QuerySelectionEnv("synthetic").reset(seed=0, options={"user": _ScriptedPerson()})
+    with pytest.raises(TypeError, match="respond"):
+        env.reset(seed=0, options={"user": object()})

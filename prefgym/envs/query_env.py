@@ -75,7 +75,9 @@ class QuerySelectionEnv(gym.Env):
 
     ## Starting State
     ``reset(seed=..., options={"true_weights": w})``; all randomness comes from
-    ``self.np_random``. With ``num_demonstrations`` the belief starts from that many
+    ``self.np_random``. ``options={"user": person}`` puts any object with
+    ``respond(query, rng)`` in the loop instead (a ``HumanUser``, a custom model); without
+    true ``weights`` alignment is reported as NaN and the reward must be ``"info_gain"``. With ``num_demonstrations`` the belief starts from that many
     demonstrations of the person.
 
     ## Episode End
@@ -194,7 +196,9 @@ class QuerySelectionEnv(gym.Env):
         else:
             truth = sample_unit_sphere(1, dim, self.np_random)[0]
         teacher = self.config["teacher"]
-        if teacher:
+        if options.get("user") is not None:
+            self.user = self._check_user(options["user"])
+        elif teacher:
             self.user = NoisyTeacher(truth, self.beta, self.delta, **teacher)
         else:
             self.user = SoftmaxUser(truth, self.beta, self.delta)
@@ -209,8 +213,7 @@ class QuerySelectionEnv(gym.Env):
         self.num_queries = 0
         self.invalid_actions = 0
         self._asked = set()
-        self._alignment = alignment(self.belief, self.user.weights)
-        self._cosine = mean_cosine(self.belief, self.user.weights)
+        self._alignment, self._cosine = self._measure()
         self._last = {}
         self._draw_candidates()
         return self._observation(), self._info()
@@ -266,8 +269,7 @@ class QuerySelectionEnv(gym.Env):
                 self.belief.update(query, answer)
             self._asked.add(int(slate_keys(np.asarray(slate)[None], len(self.trajectories))[0]))
             self.num_queries += 1
-            self._alignment = alignment(self.belief, self.user.weights)
-            self._cosine = mean_cosine(self.belief, self.user.weights)
+            self._alignment, self._cosine = self._measure()
             record["alignments"].append(self._alignment)
             record["mean_cosines"].append(self._cosine)
             record["answer"].append(answer)
@@ -286,6 +288,25 @@ class QuerySelectionEnv(gym.Env):
         gain = float(np.sum(record["bits"]))
         reward = gain if self.reward_mode == "info_gain" else self._alignment - before
         return self._observation(), float(reward), terminated, False, self._info()
+
+    def _check_user(self, user: Any) -> Any:
+        if not callable(getattr(user, "respond", None)):
+            raise TypeError("options['user']: expected an object with respond(query, rng), "
+                            "e.g. a SoftmaxUser or a HumanUser")
+        if getattr(user, "weights", None) is None and self.reward_mode == "alignment":
+            raise ValueError("options['user']: a user without true weights (a real person) "
+                             "needs reward='info_gain'; alignment cannot be measured")
+        if self.num_demonstrations and not callable(getattr(user, "demonstrate", None)):
+            raise ValueError("options['user']: num_demonstrations needs a user who can "
+                             "demonstrate")
+        return user
+
+    def _measure(self) -> tuple[float, float]:
+        """Alignment and mean cosine with the user's true weights (NaN when unknown)."""
+        truth = getattr(self.user, "weights", None)
+        if truth is None:
+            return float("nan"), float("nan")
+        return alignment(self.belief, truth), mean_cosine(self.belief, truth)
 
     def _expected_bits(self, query: Query) -> float:
         belief = self.belief

@@ -1,0 +1,1 @@
+"""Learned query policies: a permutation-equivariant scorer trained with MaskablePPO."""
