@@ -17,7 +17,6 @@ import numpy as np
 from prefgym import __version__
 from prefgym.acquisition import ACQUISITIONS
 
-
 # Modules that add sub-commands; each has ``add_commands(subparsers)``.
 _COMMAND_MODULES = (
     "prefgym.sources.commands",  # build-pool, render

@@ -77,8 +77,8 @@ class QuerySelectionEnv(gym.Env):
     ``reset(seed=..., options={"true_weights": w})``; all randomness comes from
     ``self.np_random``. ``options={"user": person}`` puts any object with
     ``respond(query, rng)`` in the loop instead (a ``HumanUser``, a custom model); without
-    true ``weights`` alignment is reported as NaN and the reward must be ``"info_gain"``. With ``num_demonstrations`` the belief starts from that many
-    demonstrations of the person.
+    true ``weights`` alignment is reported as NaN and the reward must be ``"info_gain"``.
+    With ``num_demonstrations`` the belief starts from that many demonstrations.
 
     ## Episode End
     ``terminated`` when ``budget`` queries have been spent; never truncated by itself.
