@@ -1,0 +1,316 @@
+"""Comparing query-selection policies: every (env, policy, seed) episode, resumably.
+
+A :class:`CompareConfig` names the envs, policies, seeds and options. :func:`compare` runs
+the episodes that ``out_dir`` does not hold yet — in this process, over local worker
+processes, or on a Ray cluster — appending each finished episode to
+``out_dir/episodes.jsonl`` (flushed and fsynced) as it arrives, so an interrupted run
+resumes without redoing or losing any. The same seeds give the same curves on every backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+from tqdm.auto import tqdm
+
+from prefgym import acquisition as acq
+from prefgym._validation import choice, positive_int
+from prefgym.batch import BATCH_METHODS
+from prefgym.queries import QUERY_TYPES, make_query_type
+
+EPISODES_FILE = "episodes.jsonl"
+CONFIG_FILE = "config.json"
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """What to compare.
+
+    Attributes
+    ----------
+    envs : tuple of str
+        Registered env ids (``prefgym/...``).
+    policies : tuple of str
+        Acquisition names or ``ppo:PATH`` learned policies.
+    seeds : int
+        Episodes per (env, policy): seeds 0..seeds−1 (the same people for every policy).
+    budget, batch_size, query_type, query_size : env options
+    batch_method : str
+        For the baselines.
+    num_candidates : int or None
+        Random candidate slates a baseline scores per decision (None: every K-subset).
+    env_options : dict
+        Any further env options (JSON-serialisable).
+    """
+
+    envs: tuple[str, ...]
+    policies: tuple[str, ...]
+    seeds: int = 10
+    budget: int = 30
+    batch_size: int = 1
+    batch_method: str = "greedy"
+    query_type: str = "preference"
+    query_size: int = 2
+    num_candidates: int | None = 1000
+    env_options: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Check every name and option, building each env and policy once (no episodes)."""
+        from prefgym.policies import make
+
+        if not self.envs:
+            raise ValueError("env: expected at least one env id")
+        if not self.policies:
+            raise ValueError("policies: expected at least one policy")
+        positive_int(self.seeds, "seeds")
+        positive_int(self.budget, "budget")
+        positive_int(self.batch_size, "batch_size")
+        choice(self.batch_method, "batch_method", BATCH_METHODS)
+        choice(self.query_type, "query_type", QUERY_TYPES)
+        if self.num_candidates is not None:
+            positive_int(self.num_candidates, "num_candidates")
+        known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
+        for env_id in self.envs:
+            if env_id not in known:
+                raise ValueError(f"env: unknown id {env_id!r}; expected one of {', '.join(known)}")
+            env = gym.make(env_id, **self.env_kwargs())
+            if self.num_candidates is not None and self.num_candidates < self.batch_size:
+                raise ValueError(f"batch_size: {self.batch_size} is more than the "
+                                 f"{self.num_candidates} candidates")
+            env.close()
+        for spec in self.policies:
+            make(spec, self.batch_method, num_candidates=self.num_candidates)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make`` for every env."""
+        return {"budget": self.budget, "batch_size": self.batch_size,
+                "query_type": self.query_type, "query_size": self.query_size,
+                **self.env_options}
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def key(self) -> str:
+        """A short hash of everything that changes an episode's outcome."""
+        settings = {k: v for k, v in self.as_dict().items() if k not in ("envs", "policies",
+                                                                         "seeds")}
+        return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+
+    def tasks(self) -> list[dict[str, Any]]:
+        """One task per (env, policy, seed), in a fixed order."""
+        return [
+            {"env": env_id, "policy": spec, "seed": seed}
+            for env_id in self.envs for spec in self.policies for seed in range(self.seeds)
+        ]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> CompareConfig:
+        """Inverse of :meth:`as_dict`."""
+        data = dict(data)
+        data["envs"], data["policies"] = tuple(data["envs"]), tuple(data["policies"])
+        return cls(**data)
+
+
+def response_ceiling(query_type: str, query_size: int) -> float:
+    """log2 of the number of possible answers: the most bits one query can give."""
+    return math.log2(make_query_type(query_type, query_size).num_responses)
+
+
+@lru_cache(maxsize=32)
+def _policy(spec: str, batch_method: str, num_candidates: int | None) -> Any:
+    from prefgym.policies import make
+
+    return make(spec, batch_method, num_candidates=num_candidates)
+
+
+def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
+    """One episode of ``task`` under ``config`` (both JSON-ready); returns its record."""
+    from prefgym.evaluation import evaluate
+
+    settings = CompareConfig.from_dict(config)
+    policy = _policy(task["policy"], settings.batch_method, settings.num_candidates)
+    env = gym.make(task["env"], **settings.env_kwargs())
+    result = evaluate(policy, env, seeds=[task["seed"]])
+    env.close()
+    return {
+        **task,
+        "config_key": settings.key(),
+        "alignment": result.alignment[0].tolist(),
+        "mean_cosine": result.mean_cosine[0].tolist(),
+        "expected_bits": result.expected_bits[0].tolist(),
+        "seconds": result.seconds[0].tolist(),
+        "invalid_actions": int(result.invalid_actions[0]),
+    }
+
+
+def _task_id(record: dict[str, Any]) -> tuple[str, str, int]:
+    return record["env"], record["policy"], int(record["seed"])
+
+
+class EpisodeStore:
+    """``out_dir/episodes.jsonl``: finished episodes, appended and fsynced one at a time."""
+
+    def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.out_dir / EPISODES_FILE
+        config_path = self.out_dir / CONFIG_FILE
+        if config_path.exists():
+            stored = json.loads(config_path.read_text())
+            if stored.get("key") != config.key():
+                raise ValueError(
+                    f"out: {str(self.out_dir)!r} holds results of a different configuration "
+                    f"({stored.get('settings')}); use another --out"
+                )
+        else:
+            settings = {k: v for k, v in config.as_dict().items()
+                        if k not in ("envs", "policies", "seeds")}
+            config_path.write_text(json.dumps({"key": config.key(), "settings": settings},
+                                              indent=2))
+        self.records = self._read(config.key())
+
+    def _read(self, key: str) -> dict[tuple[str, str, int], dict[str, Any]]:
+        records: dict[tuple[str, str, int], dict[str, Any]] = {}
+        if not self.path.exists():
+            return records
+        lines = self.path.read_text().splitlines(keepends=True)
+        good = []
+        for line in lines:
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut short by a crash: that episode is simply run again
+            if record.get("config_key") == key:
+                records[_task_id(record)] = record
+                good.append(line if line.endswith("\n") else line + "\n")
+        if len(good) != len(lines):
+            self.path.write_text("".join(good))
+        return records
+
+    def add(self, record: dict[str, Any]) -> None:
+        """Append one finished episode durably."""
+        with self.path.open("a") as handle:
+            handle.write(json.dumps(record) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        self.records[_task_id(record)] = record
+
+
+def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[dict]:
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            yield run_episode(config, task)
+        return
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with context.Pool(workers, initializer=_worker_init) as pool:
+        try:
+            yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
+        except BaseException:
+            pool.terminate()
+            raise
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def _run_packed(arguments: tuple[dict, dict]) -> dict:
+    return run_episode(*arguments)
+
+
+def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
+             address: str | None) -> Iterable[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("backend: 'ray' needs the ray extra: pip install 'prefgym[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                   "configure_logging": False}
+        if address:
+            ray.init(address=address, **options)
+        else:
+            ray.init(num_cpus=workers, **options)
+    try:
+        remote = ray.remote(max_retries=3)(run_episode)  # a lost worker's task is re-run
+        pending = [remote.remote(config, task) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def compare(
+    config: CompareConfig,
+    out_dir: str | Path,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    on_episode: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every episode of ``config`` that ``out_dir`` lacks; return all its episodes.
+
+    Parameters
+    ----------
+    config : CompareConfig
+    out_dir : path
+        Holds ``episodes.jsonl`` and ``config.json`` (created if absent).
+    workers : int
+        Local processes (or Ray CPUs for a local Ray instance).
+    backend : str
+        ``"local"`` or ``"ray"``.
+    ray_address : str, optional
+        An existing Ray cluster; default starts a local one.
+    progress : bool
+        Show a tqdm bar.
+    on_episode : callable, optional
+        Called with each newly finished episode record (after it is stored).
+    """
+    config.validate()
+    workers = positive_int(workers, "workers")
+    choice(backend, "backend", BACKENDS)
+    store = EpisodeStore(out_dir, config)
+    wanted = config.tasks()
+    todo = [t for t in wanted if _task_id(t) not in store.records]
+    payload = config.as_dict()
+    runner = (_run_ray(payload, todo, workers, ray_address) if backend == "ray"
+              else _run_local(payload, todo, workers))
+    with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
+              desc="episodes", unit="ep") as bar:
+        for record in runner:
+            store.add(record)
+            bar.update()
+            if on_episode is not None:
+                on_episode(record)
+    return [store.records[_task_id(t)] for t in wanted]
+
+
+def default_config() -> CompareConfig:
+    """The embedded default: every registered env, every single-query baseline, 10 seeds."""
+    from prefgym.envs import env_ids
+
+    return CompareConfig(envs=tuple(env_ids()), policies=acq.ACQUISITIONS)

@@ -1,0 +1,213 @@
+"""Summaries of compared episodes: statistics with bootstrap CIs, files and figures.
+
+``write_report(out_dir, config, episodes)`` writes ``results.json`` (every curve, the
+configuration, library versions, the summary), ``summary.csv``, ``alignment.png`` and
+``time.png``; :func:`format_table` gives the printed table.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefgym.benchmark import CompareConfig, response_ceiling
+
+_BOOTSTRAP_RESAMPLES = 2000
+_MARKS = (10, 20, 30)
+_VERSIONED = ("prefgym", "numpy", "scipy", "gymnasium", "highway-env", "mujoco", "pettingzoo",
+              "stable-baselines3", "sb3-contrib", "torch", "ray")
+
+
+def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over the first axis and its 95% percentile-bootstrap interval.
+
+    Parameters
+    ----------
+    values : ndarray, shape (S, ...)
+
+    Returns
+    -------
+    mean, low, high : ndarrays, shape (...)
+    """
+    values = np.asarray(values, dtype=np.float64)
+    mean = values.mean(axis=0)
+    if len(values) < 2:
+        return mean, mean.copy(), mean.copy()
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(len(values), size=(_BOOTSTRAP_RESAMPLES, len(values)))
+    means = values[picks].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5], axis=0)
+    return mean, low, high
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of prefgym and the libraries that shape its results."""
+    found = {"python": platform.python_version()}
+    for name in _VERSIONED:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return found
+
+
+def _groups(episodes: Sequence[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for record in episodes:
+        groups.setdefault((record["env"], record["policy"]), []).append(record)
+    return groups
+
+
+def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
+    """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
+    reached = alignment >= level
+    first = np.argmax(reached, axis=1).astype(np.float64)
+    first[~reached.any(axis=1)] = np.nan
+    return first
+
+
+def summarize(config: CompareConfig, episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (env, policy): means with 95% bootstrap CIs over seeds."""
+    ceiling = response_ceiling(config.query_type, config.query_size)
+    rows = []
+    for (env_id, policy), records in _groups(episodes).items():
+        align = np.array([r["alignment"] for r in records])
+        budget = align.shape[1] - 1
+        per_seed = {
+            "auc": np.trapezoid(align, axis=1) / budget,
+            "bits_per_query": np.array([np.mean(r["expected_bits"]) for r in records]),
+            "ms_per_query": np.array([1e3 * np.mean(r["seconds"]) for r in records]),
+        }
+        for mark in _MARKS:
+            if mark <= budget:
+                per_seed[f"alignment@{mark}"] = align[:, mark]
+        row: dict[str, Any] = {"env": env_id, "policy": policy, "seeds": len(records)}
+        for name, values in per_seed.items():
+            mean, low, high = bootstrap_mean(values)
+            row[name], row[f"{name}_low"], row[f"{name}_high"] = (
+                round(float(mean), 5), round(float(low), 5), round(float(high), 5))
+        reach = queries_to_reach(align, 0.9)
+        row["queries_to_0.9_median"] = (float(np.nanmedian(reach)) if np.isfinite(reach).any()
+                                        else None)
+        row["reached_0.9"] = int(np.isfinite(reach).sum())
+        row["bits_ceiling"] = round(ceiling, 5)
+        row["invalid_actions"] = int(sum(r["invalid_actions"] for r in records))
+        rows.append(row)
+    return rows
+
+
+def _cell(row: dict[str, Any], name: str, digits: int) -> str:
+    if name not in row:
+        return "-"
+    half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
+    return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The printed summary: alignment at 10/20/30, AUC, bits/query, ms/query (mean ± 95% CI)."""
+    header = ["env", "policy", "align@10", "align@20", "align@30", "AUC", "bits/query",
+              "ms/query"]
+    lines = [[r["env"].removeprefix("prefgym/"), r["policy"],
+              _cell(r, "alignment@10", 3), _cell(r, "alignment@20", 3),
+              _cell(r, "alignment@30", 3), _cell(r, "auc", 3),
+              f"{_cell(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
+              _cell(r, "ms_per_query", 2)] for r in rows]
+    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(header)]
+    out = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
+    out += ["  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in lines]
+    return "\n".join(out)
+
+
+def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(r["env"] for r in episodes))
+    columns = min(len(envs), 4)
+    rows = -(-len(envs) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows),
+                                squeeze=False, sharey=True)
+    groups = _groups(episodes)
+    for axis, env_id in zip(axes.flat, envs, strict=False):
+        for policy in config.policies:
+            if (env_id, policy) not in groups:
+                continue
+            align = np.array([r["alignment"] for r in groups[env_id, policy]])
+            mean, low, high = bootstrap_mean(align)
+            steps = np.arange(len(mean))
+            (line,) = axis.plot(steps, mean, label=policy)
+            axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+        axis.set_title(env_id.removeprefix("prefgym/"))
+        axis.set_xlabel("queries")
+        axis.grid(alpha=0.3)
+    for axis in axes.flat[len(envs):]:
+        axis.set_visible(False)
+    for axis in axes[:, 0]:
+        axis.set_ylabel("alignment")
+    axes.flat[0].legend(fontsize=8, loc="lower right")
+    figure.suptitle("Alignment vs queries (mean, 95% bootstrap band)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = list(dict.fromkeys(r["env"] for r in rows))
+    width = 0.8 / len(config.policies)
+    figure, axis = plt.subplots(figsize=(max(6.0, 1.3 * len(envs) * len(config.policies) / 3),
+                                         3.8))
+    for k, policy in enumerate(config.policies):
+        chosen = [next((r for r in rows if r["env"] == e and r["policy"] == policy), None)
+                  for e in envs]
+        x = [i + k * width for i, r in enumerate(chosen) if r]
+        means = [r["ms_per_query"] for r in chosen if r]
+        errors = [[r["ms_per_query"] - r["ms_per_query_low"] for r in chosen if r],
+                  [r["ms_per_query_high"] - r["ms_per_query"] for r in chosen if r]]
+        axis.bar(x, means, width, yerr=errors, label=policy, capsize=2)
+    axis.set_xticks([i + 0.4 - width / 2 for i in range(len(envs))],
+                    [e.removeprefix("prefgym/") for e in envs], rotation=20)
+    axis.set_yscale("log")
+    axis.set_ylabel("ms per query (decision)")
+    axis.legend(fontsize=8)
+    axis.grid(alpha=0.3, axis="y")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def write_report(out_dir: str | Path, config: CompareConfig,
+                 episodes: Sequence[dict[str, Any]]) -> dict[str, Path]:
+    """Write results.json, summary.csv, alignment.png and time.png; return their paths."""
+    out = Path(out_dir)
+    rows = summarize(config, episodes)
+    paths = {name: out / name for name in ("results.json", "summary.csv", "alignment.png",
+                                           "time.png")}
+    results = {"config": config.as_dict(), "config_key": config.key(), "versions": versions(),
+               "summary": rows, "episodes": list(episodes)}
+    paths["results.json"].write_text(json.dumps(results, indent=1))
+    with paths["summary.csv"].open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    _plot_alignment(paths["alignment.png"], config, episodes)
+    _plot_time(paths["time.png"], config, rows)
+    return paths
+
+
+def load_results(path: str | Path) -> dict[str, Any]:
+    """Read a results.json written by :func:`write_report`."""
+    return json.loads(Path(path).read_text())

@@ -1,0 +1,144 @@
+"""prefgym compare: end to end, resumption, backends agree, and bad arguments."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from prefgym.benchmark import EPISODES_FILE, CompareConfig, compare
+from prefgym.report import bootstrap_mean, load_results, summarize
+
+TINY = CompareConfig(envs=("prefgym/Synthetic-v0", "prefgym/Driver-v0"),
+                     policies=("mutual_information", "random"), seeds=2, budget=5,
+                     num_candidates=200)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "prefgym", "compare", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_tiny_compare_end_to_end(tmp_path):
+    out = tmp_path / "run"
+    result = run_cli("--env", "prefgym/Synthetic-v0", "prefgym/Driver-v0",
+                     "--policies", "mutual_information", "random", "--seeds", "2",
+                     "--budget", "5", "--num-candidates", "200", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "Synthetic-v0" in result.stdout and "ms/query" in result.stdout
+    for name in ("results.json", "summary.csv", "alignment.png", "time.png", EPISODES_FILE):
+        assert (out / name).stat().st_size > 0
+    assert (out / "alignment.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    results = load_results(out / "results.json")
+    assert len(results["episodes"]) == 2 * 2 * 2
+    assert results["config"]["budget"] == 5 and "numpy" in results["versions"]
+    for record in results["episodes"]:
+        assert len(record["alignment"]) == 6 and len(record["seconds"]) == 5
+        assert len(record["expected_bits"]) == 5 and len(record["mean_cosine"]) == 6
+    # results.json round-trips: the summary recomputed from its episodes is the stored one.
+    config = CompareConfig.from_dict(results["config"])
+    assert summarize(config, results["episodes"]) == results["summary"]
+    # The same numbers as an in-process run of the same config.
+    direct = compare(TINY, tmp_path / "direct", progress=False)
+    stored = {(r["env"], r["policy"], r["seed"]): r["alignment"] for r in results["episodes"]}
+    for record in direct:
+        np.testing.assert_allclose(record["alignment"],
+                                   stored[record["env"], record["policy"], record["seed"]])
+    csv_lines = (out / "summary.csv").read_text().splitlines()
+    assert len(csv_lines) == 1 + 4 and csv_lines[0].startswith("env,policy,seeds")
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_interrupted_run_resumes_without_redoing_or_losing(tmp_path):
+    out = tmp_path / "run"
+    seen = []
+
+    def stop_after_three(record):
+        seen.append(record)
+        if len(seen) == 3:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        compare(TINY, out, progress=False, on_episode=stop_after_three)
+    lines = (out / EPISODES_FILE).read_text().splitlines()
+    assert len(lines) == 3
+    # A crash in the middle of writing leaves half a line: it is dropped and re-run.
+    with (out / EPISODES_FILE).open("a") as handle:
+        handle.write('{"env": "prefgym/Synth')
+    resumed = []
+    episodes = compare(TINY, out, progress=False, on_episode=resumed.append)
+    assert len(resumed) == 8 - 3
+    done_first = {(r["env"], r["policy"], r["seed"]) for r in seen}
+    assert not done_first & {(r["env"], r["policy"], r["seed"]) for r in resumed}
+    assert len(episodes) == 8
+    fresh = compare(TINY, tmp_path / "fresh", progress=False)
+    for a, b in zip(episodes, fresh, strict=True):
+        assert (a["env"], a["policy"], a["seed"]) == (b["env"], b["policy"], b["seed"])
+        np.testing.assert_allclose(a["alignment"], b["alignment"])
+    assert len((out / EPISODES_FILE).read_text().splitlines()) == 8
+    # A different configuration may not reuse the directory.
+    with pytest.raises(ValueError, match="out: .*different configuration"):
+        compare(CompareConfig(envs=TINY.envs, policies=TINY.policies, seeds=2, budget=6), out,
+                progress=False)
+
+
+def test_local_processes_match_in_process(tmp_path):
+    one = compare(TINY, tmp_path / "one", progress=False)
+    two = compare(TINY, tmp_path / "two", workers=2, progress=False)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_allclose(a["alignment"], b["alignment"])
+        np.testing.assert_allclose(a["expected_bits"], b["expected_bits"])
+
+
+def test_ray_backend_matches_local(tmp_path):
+    pytest.importorskip("ray")
+    local = compare(TINY, tmp_path / "local", progress=False)
+    remote = compare(TINY, tmp_path / "ray", backend="ray", workers=2, progress=False)
+    for a, b in zip(local, remote, strict=True):
+        assert (a["env"], a["policy"], a["seed"]) == (b["env"], b["policy"], b["seed"])
+        np.testing.assert_allclose(a["alignment"], b["alignment"])
+        np.testing.assert_allclose(a["mean_cosine"], b["mean_cosine"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--env", "prefgym/Nope-v0"], "env: unknown id 'prefgym/Nope-v0'"),
+        (["--policies", "oracle"], "name: unknown value 'oracle'"),
+        (["--budget", "0"], "--budget"),
+        (["--batch-size", "65", "--num-candidates", "all"], "batch_size"),
+        (["--batch-size", "5", "--num-candidates", "3"], "batch_size"),
+        (["--workers", "-1"], "--workers"),
+    ],
+)
+def test_bad_arguments_give_one_line_and_status_2(args, message, tmp_path):
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
+                     "--budget", "2", "--out", str(tmp_path / "x"), "--quiet", *args)
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("prefgym: error:") and message in lines[0]
+    assert not (tmp_path / "x" / EPISODES_FILE).exists()
+
+
+def test_bootstrap_interval():
+    values = np.array([0.0, 1.0, 2.0, 3.0])
+    mean, low, high = bootstrap_mean(values)
+    assert mean == 1.5 and 0.0 <= low < 1.5 < high <= 3.0
+    same, lo, hi = bootstrap_mean(np.full((5, 3), 0.7))
+    np.testing.assert_allclose([same, lo, hi], 0.7)
+
+
+def test_results_json_is_plain_json(tmp_path):
+    from prefgym.report import write_report
+
+    episodes = compare(TINY, tmp_path, progress=False)
+    paths = write_report(tmp_path, TINY, episodes)
+    data = json.loads(paths["results.json"].read_text())
+    assert data["config_key"] == TINY.key()
+    assert {row["policy"] for row in data["summary"]} == {"mutual_information", "random"}
