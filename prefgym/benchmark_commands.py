@@ -5,23 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from prefgym._argtypes import positive_count
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.batch import BATCH_METHODS
 from prefgym.queries import QUERY_TYPES
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def _candidates(text: str) -> int | None:
-    return None if text == "all" else _count(text)
+    return None if text == "all" else positive_count(text)
 
 
 def _run_compare(args: argparse.Namespace) -> None:
@@ -56,14 +47,14 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help=f"any of {', '.join(ACQUISITIONS)}, or ppo:PATH "
                         "(default: every acquisition)")
     parser.add_argument("--batch-method", default="greedy", choices=list(BATCH_METHODS))
-    parser.add_argument("--batch-size", type=_count, default=1)
+    parser.add_argument("--batch-size", type=positive_count, default=1)
     parser.add_argument("--query-type", default="preference", choices=list(QUERY_TYPES))
-    parser.add_argument("--query-size", type=_count, default=2, help="K")
-    parser.add_argument("--seeds", type=_count, default=10)
-    parser.add_argument("--budget", type=_count, default=30, help="queries per episode")
+    parser.add_argument("--query-size", type=positive_count, default=2, help="K")
+    parser.add_argument("--seeds", type=positive_count, default=10)
+    parser.add_argument("--budget", type=positive_count, default=30, help="queries per episode")
     parser.add_argument("--num-candidates", type=_candidates, default=1000, metavar="N|all",
                         help="random slates a baseline scores per decision (default 1000)")
-    parser.add_argument("--workers", type=_count, default=2, help="local processes")
+    parser.add_argument("--workers", type=positive_count, default=2, help="local processes")
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--ray-address", default=None, help="an existing Ray cluster")
     parser.add_argument("--out", type=Path, default=Path("compare-results"))

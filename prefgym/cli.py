@@ -15,6 +15,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from prefgym import __version__
+from prefgym._argtypes import positive_count
 from prefgym.acquisition import ACQUISITIONS
 
 # Modules that add sub-commands; each has ``add_commands(subparsers)``.
@@ -29,16 +30,6 @@ _COMMAND_MODULES = (
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"prefgym: error: {message}\n")
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _print_table(records: Sequence[dict[str, Any]]) -> None:
@@ -113,10 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--acquisitions", nargs="+", choices=ACQUISITIONS,
                             default=["mutual_information", "volume_removal", "random"],
                             metavar="NAME", help=f"any of: {', '.join(ACQUISITIONS)}")
-    efficiency.add_argument("--seeds", type=_positive, default=20)
-    efficiency.add_argument("--queries", type=_positive, default=30)
-    efficiency.add_argument("--pool-size", type=_positive, default=200)
-    efficiency.add_argument("--num-samples", type=_positive, default=200)
+    efficiency.add_argument("--seeds", type=positive_count, default=20)
+    efficiency.add_argument("--queries", type=positive_count, default=30)
+    efficiency.add_argument("--pool-size", type=positive_count, default=200)
+    efficiency.add_argument("--num-samples", type=positive_count, default=200)
     efficiency.set_defaults(run=_bench_efficiency)
 
     for module in _COMMAND_MODULES:
