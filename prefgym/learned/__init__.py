@@ -1,1 +1,29 @@
-"""Learned query policies: a permutation-equivariant scorer trained with MaskablePPO."""
+"""Learned query policies: a permutation-equivariant scorer trained with MaskablePPO.
+
+Needs the ``rl`` extra (``pip install prefgym[rl]``). ``load_policy(path)`` returns a
+policy usable wherever a baseline is (``prefgym.policies.make("ppo:PATH")``,
+``prefgym.evaluate``); ``train(TrainConfig(...))`` / ``prefgym train`` trains one.
+
+The names are imported on first use, so ``import prefgym`` and the ``prefgym`` command do
+not load torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "LearnedPolicy": "prefgym.learned.agent",
+    "load_policy": "prefgym.learned.agent",
+    "TrainConfig": "prefgym.learned.training",
+    "area_under_curve": "prefgym.learned.training",
+    "train": "prefgym.learned.training",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'prefgym.learned' has no attribute {name!r}")
+    return getattr(importlib.import_module(_EXPORTS[name]), name)

@@ -1,0 +1,88 @@
+"""A trained model acting in the env like a baseline policy: ``policy(env) -> action``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from sb3_contrib import MaskablePPO
+
+from prefgym.learned.sb3_policy import CandidatePolicy
+
+
+class LearnedPolicy:
+    """A :class:`CandidatePolicy` choosing among a :class:`QuerySelectionEnv`'s candidates.
+
+    Each call reads the env's current observation (``env.unwrapped``) and mask; nothing is
+    kept between calls. Works for any number of candidates C and feature dimension d (the
+    scorer is equivariant and dimension-agnostic), also where they differ from training.
+
+    Parameters
+    ----------
+    policy : CandidatePolicy
+    name : str
+        Shown in tables (``ppo:PATH`` for a loaded model).
+    deterministic : bool
+        Highest-logit legal candidates (default) or a sample from the masked softmax.
+    seed : int or None
+        For sampling only.
+    """
+
+    def __init__(
+        self, policy: CandidatePolicy, name: str = "ppo", *, deterministic: bool = True,
+        seed: int | None = None,
+    ) -> None:
+        if not isinstance(policy, CandidatePolicy):
+            raise TypeError(f"policy: expected a CandidatePolicy, got {type(policy).__name__}")
+        self.policy = policy
+        self.name = name
+        self.deterministic = bool(deterministic)
+        self._rng = np.random.default_rng(seed)
+
+    def __call__(self, env: gym.Env) -> int | np.ndarray:
+        """The next action for ``env``: an int (``batch_size`` 1) or b distinct indices."""
+        base = env.unwrapped
+        logits = self.policy.candidate_logits(base._observation())
+        masks = np.asarray(base.action_masks(), dtype=bool).reshape(base.batch_size, -1)
+        picks: list[int] = []
+        for slot, legal in enumerate(masks):
+            legal = legal.copy()
+            legal[picks] = False  # no candidate twice in one batch
+            if not legal.any():
+                picks.append(0)  # nothing left to ask: the env counts it as wasted
+                continue
+            head = logits[min(slot, len(logits) - 1)]
+            picks.append(self._choose(np.where(legal, head, -np.inf)))
+        return picks[0] if base.batch_size == 1 else np.asarray(picks, dtype=np.int64)
+
+    def _choose(self, logits: np.ndarray) -> int:
+        if self.deterministic:
+            return int(np.argmax(logits))
+        weights = np.exp(logits - logits.max())
+        return int(self._rng.choice(len(logits), p=weights / weights.sum()))
+
+    def __repr__(self) -> str:
+        return f"LearnedPolicy({self.name!r}, deterministic={self.deterministic})"
+
+
+def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolicy:
+    """The policy saved by ``prefgym train`` at ``path`` (a ``model.zip`` or its folder).
+
+    Sets torch to one thread (small networks run many times faster that way).
+    """
+    if not isinstance(path, str | Path):
+        raise TypeError(f"path: expected a str or Path, got {type(path).__name__}")
+    file = Path(path)
+    if file.is_dir():
+        file = file / "model.zip"
+    if not file.is_file():
+        raise ValueError(f"path: no saved model at {str(file)!r}")
+    torch.set_num_threads(1)
+    model: Any = MaskablePPO.load(file, device="cpu")
+    if not isinstance(model.policy, CandidatePolicy):
+        raise ValueError(f"path: {str(file)!r} holds a {type(model.policy).__name__}, not a "
+                         "prefgym CandidatePolicy")
+    return LearnedPolicy(model.policy, f"ppo:{path}", deterministic=deterministic)

@@ -1,0 +1,215 @@
+"""Training a :class:`CandidatePolicy` with MaskablePPO: config, validation, checkpoints.
+
+``train(config)`` writes to ``config.out``:
+
+- ``model.zip`` — the final model (``prefgym.policies.load`` / ``make("ppo:PATH")``);
+- ``config.json`` — the full configuration, library versions, steps and wall time;
+- ``evaluations.jsonl`` — one line per validation: the learned policy's area under the
+  alignment curve on held-out seeds, next to mutual information's over the same candidates
+  and over the pool (computed once);
+- ``checkpoints/model_<steps>.zip`` at every validation;
+- ``progress.csv`` (sb3's logger) and TensorBoard event files when ``tensorboard`` is
+  installed (``pip install prefgym[tensorboard]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+from tqdm import tqdm
+
+from prefgym.envs.registration import env_ids
+from prefgym.evaluation import evaluate
+from prefgym.learned.agent import LearnedPolicy
+from prefgym.learned.sb3_policy import CandidatePolicy
+from prefgym.policies import make
+
+#: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
+#: and then continue those streams, so no validation pool or person is ever trained on).
+VALIDATION_SEED = 10_000
+
+
+def area_under_curve(alignment: np.ndarray) -> np.ndarray:
+    """Area under each alignment curve over its T queries, divided by T.
+
+    Parameters
+    ----------
+    alignment : ndarray, shape (S, T + 1)
+
+    Returns
+    -------
+    ndarray, shape (S,)
+    """
+    return np.trapezoid(alignment, axis=1) / (alignment.shape[1] - 1)
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on (saved as ``config.json``).
+
+    Attributes
+    ----------
+    env_id : str
+    steps : int
+        Environment steps (queries asked) to train for.
+    out : str
+        Output folder.
+    seed : int
+    env_options : dict
+        Passed to ``gym.make`` for training and validation.
+    n_envs : int
+        Environments stepped together (one process).
+    hidden : int
+        Scorer width.
+    learning_rate, n_steps, batch_size, n_epochs, gamma, gae_lambda, clip_range, ent_coef
+        MaskablePPO's (``n_steps`` per env per update).
+    eval_every : int
+        Validate (and checkpoint) every this many steps; 0 = only at the end.
+    eval_seeds : int
+        Validation episodes, seeds ``VALIDATION_SEED …``.
+    """
+
+    env_id: str = "prefgym/Synthetic-v0"
+    steps: int = 100_000
+    out: str = "runs/ppo"
+    seed: int = 0
+    env_options: dict[str, Any] = field(default_factory=dict)
+    n_envs: int = 8
+    hidden: int = 32
+    learning_rate: float = 3e-4
+    n_steps: int = 128
+    batch_size: int = 256
+    n_epochs: int = 5
+    gamma: float = 0.95
+    gae_lambda: float = 0.9
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    eval_every: int = 20_000
+    eval_seeds: int = 10
+
+    def validate(self) -> None:
+        """Raise ValueError/TypeError naming the first bad field."""
+        if not isinstance(self.env_id, str) or not self.env_id.startswith("prefgym/"):
+            raise ValueError(f"env_id: expected a prefgym env id, got {self.env_id!r}")
+        if self.env_id not in gym.registry:
+            raise ValueError(f"env_id: unknown {self.env_id!r}; expected one of "
+                             f"{', '.join(env_ids())}")
+        for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
+                     "eval_seeds"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        if not isinstance(self.eval_every, int) or self.eval_every < 0:
+            raise ValueError(f"eval_every: expected an integer >= 0, got {self.eval_every!r}")
+        if not isinstance(self.env_options, dict):
+            raise TypeError("env_options: expected a dict of env options")
+        for name in ("learning_rate", "gamma", "gae_lambda", "clip_range"):
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
+        if self.ent_coef < 0:
+            raise ValueError(f"ent_coef: expected a number >= 0, got {self.ent_coef!r}")
+
+
+class _Validation:
+    """Validation episodes of the learned policy and the mutual-information baselines."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        self.env = gym.make(config.env_id, **config.env_options)
+        self.seeds = list(range(VALIDATION_SEED, VALIDATION_SEED + config.eval_seeds))
+        self.baselines = {
+            f"mi_{over}": float(area_under_curve(evaluate(
+                make("mutual_information", over=over), self.env, self.seeds).alignment).mean())
+            for over in ("candidates", "pool")
+        }
+
+    def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
+        result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
+        auc = area_under_curve(result.alignment)
+        return {"steps": steps, "auc": float(auc.mean()),
+                "auc_ci95": float(1.96 * auc.std(ddof=1) / np.sqrt(len(auc))),
+                "alignment_final": float(result.alignment[:, -1].mean()),
+                "invalid_actions": int(result.invalid_actions.sum()),
+                **{f"auc_{name}": value for name, value in self.baselines.items()}}
+
+
+def _versions() -> dict[str, str]:
+    found = {}
+    for name in ("prefgym", "stable-baselines3", "sb3-contrib", "torch", "gymnasium", "numpy"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return found
+
+
+def train(config: TrainConfig, *, progress: bool = True) -> Path:
+    """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
+    config.validate()
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    # env i is seeded seed + i by MaskablePPO(seed=...) on its first reset
+    vec_env = DummyVecEnv([lambda: Monitor(gym.make(config.env_id, **config.env_options))]
+                          * config.n_envs)
+    model = MaskablePPO(
+        CandidatePolicy, vec_env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+        batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
+        gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
+        policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
+    )
+    formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
+    model.set_logger(configure(str(out), formats))
+    validation = _Validation(config)
+    bar = tqdm(total=config.steps, disable=not progress, unit="step", desc="train")
+    record: dict[str, Any] = {}
+    (out / "checkpoints").mkdir(exist_ok=True)
+    timing = {"validation_seconds": 0.0}
+
+    def validate(steps: int) -> None:
+        start = time.perf_counter()
+        record.update(validation(model.policy, steps))
+        timing["validation_seconds"] += time.perf_counter() - start
+        log.write(json.dumps(record) + "\n")
+        log.flush()
+        for key, value in record.items():
+            model.logger.record(f"eval/{key}", value)
+        model.save(out / "checkpoints" / f"model_{steps}.zip")
+        bar.set_postfix(auc=f"{record['auc']:.3f}", mi=f"{record['auc_mi_candidates']:.3f}")
+
+    class Progress(BaseCallback):
+        def _on_step(self) -> bool:
+            bar.update(self.training_env.num_envs)
+            if config.eval_every and self.num_timesteps % config.eval_every < config.n_envs:
+                validate(self.num_timesteps)
+            return True
+
+    start = time.perf_counter()
+    with (out / "evaluations.jsonl").open("w") as log, bar:
+        model.learn(total_timesteps=config.steps, callback=Progress())
+        if record.get("steps") != model.num_timesteps:
+            validate(model.num_timesteps)
+    seconds = time.perf_counter() - start
+    path = out / "model.zip"
+    model.save(path)
+    summary = {"config": dataclasses.asdict(config), "trained_steps": model.num_timesteps,
+               "wall_seconds": round(seconds, 1),
+               "validation_seconds": round(timing["validation_seconds"], 1),
+               "final_validation": record, "versions": _versions()}
+    (out / "config.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return path
