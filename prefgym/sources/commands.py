@@ -1,0 +1,76 @@
+"""``prefgym build-pool`` and ``prefgym render`` (trajectory sources)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from prefgym.sources.domains import DOMAIN_NAMES
+
+
+def _count(text: str) -> int:
+    """An integer ≥ 1 (argparse type); 0 or less is reported as bad input."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _build(args: argparse.Namespace) -> None:
+    from prefgym.sources.build import build_pool
+
+    if args.domain not in DOMAIN_NAMES:
+        raise ValueError(f"domain: unknown domain {args.domain!r}; "
+                         f"expected one of {list(DOMAIN_NAMES)}")
+    start = time.perf_counter()
+    pool = build_pool(args.domain, n=args.n, horizon=args.horizon, seed=args.seed,
+                      workers=args.workers, progress=not args.quiet, cache=not args.no_cache,
+                      store_actions=args.store_actions)
+    path = pool.save(args.output or f"{args.domain}.npz")
+    print(f"{path}: {len(pool)} trajectories × {pool.dim} features "
+          f"({', '.join(pool.feature_names)}), {path.stat().st_size / 1024:.0f} KB, "
+          f"{time.perf_counter() - start:.1f} s")
+
+
+def _render(args: argparse.Namespace) -> None:
+    from prefgym.sources.replay import render_clip, resolve_pool
+
+    pool = resolve_pool(args.pool)
+    if not -len(pool) <= args.index < len(pool):
+        raise ValueError(f"index: {args.index} is out of range for a pool of {len(pool)}")
+    path, frames = render_clip(pool.metadata[args.index], Path(args.output), fps=args.fps)
+    print(f"{path}: {frames} frames")
+
+
+def add_commands(commands: argparse._SubParsersAction) -> None:
+    """Add the source commands to the ``prefgym`` sub-command parser."""
+    build = commands.add_parser(
+        "build-pool", help="roll out a simulator into a trajectory pool (.npz)",
+        description="Roll out N trajectories of a built-in domain with its behaviour mix and "
+                    "save the standardised pool. Domains: " + ", ".join(DOMAIN_NAMES))
+    build.add_argument("domain", help="one of: " + ", ".join(DOMAIN_NAMES))
+    build.add_argument("--n", type=_count, default=1000, help="trajectories (default 1000)")
+    build.add_argument("--horizon", type=_count, default=None,
+                       help="steps per trajectory (default: the domain's)")
+    build.add_argument("--seed", type=int, default=0, help="pool seed (default 0)")
+    build.add_argument("--workers", type=_count, default=1, help="processes (default 1)")
+    build.add_argument("-o", "--output", default=None, help="output file (default <domain>.npz)")
+    build.add_argument("--store-actions", action="store_true",
+                       help="also store every action in the records (large files)")
+    build.add_argument("--no-cache", action="store_true", help="ignore the on-disk cache")
+    build.add_argument("--quiet", action="store_true", help="no progress bar")
+    build.set_defaults(run=_build)
+
+    render = commands.add_parser(
+        "render", help="replay one trajectory of a pool and save it as a GIF or MP4",
+        description="Replay trajectory INDEX of a pool (a bundled pool name, an env id such as "
+                    "prefgym/Driver-v0, or a .npz file) and write its frames with imageio.")
+    render.add_argument("pool", help="bundled pool name, prefgym/<Name>-v0 id or .npz path")
+    render.add_argument("index", type=int, help="trajectory index in the pool")
+    render.add_argument("-o", "--output", required=True, help="clip file (.gif or .mp4)")
+    render.add_argument("--fps", type=_count, default=15, help="frames per second (default 15)")
+    render.set_defaults(run=_render)

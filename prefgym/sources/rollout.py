@@ -1,0 +1,169 @@
+"""The rollout engine: run a behaviour policy in a Gymnasium env and record what happened.
+
+A :class:`Rollout` holds everything a feature function may need: observations, actions,
+rewards, ``info`` dicts and, through an optional *probe*, any simulator state read after
+``reset`` and after every ``step`` (positions of other cars, body coordinates, ...).
+Actions are passed through their JSON form before they are applied, so a trajectory
+replayed from its recorded actions steps the simulator with bit-identical inputs.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+
+class Policy(Protocol):
+    """A behaviour policy: ``action = policy(observation, env, rng)``.
+
+    ``env`` is the (wrapped) environment, so scripted controllers may read simulator state
+    through ``env.unwrapped``; ``rng`` is the trajectory's own generator, the only source of
+    randomness a policy may use (that is what makes a trajectory reproducible from its seed).
+    """
+
+    def __call__(self, observation: Any, env: gym.Env, rng: np.random.Generator) -> Any: ...
+
+
+Probe = Callable[[gym.Env], Mapping[str, Any]]
+FeatureFn = Callable[["Rollout"], np.ndarray]
+
+
+@dataclass
+class Rollout:
+    """One recorded trajectory of ``T`` steps.
+
+    Attributes
+    ----------
+    observations : ndarray, shape (T + 1, ...)
+        The reset observation, then one per step.
+    actions : ndarray, shape (T, ...)
+        The actions applied (after their JSON round trip).
+    rewards : ndarray, shape (T,)
+        The env's rewards.
+    infos : list of dict, length T
+        The ``info`` of every step.
+    states : dict of str to ndarray, each of shape (T + 1, ...)
+        What the probe read after ``reset`` and after every step (empty without a probe).
+    terminated, truncated : bool
+        How the episode ended (both False when it was cut at the horizon).
+    horizon : int
+        The step limit it was run with (``T < horizon`` when the episode ended early).
+    """
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    infos: list[dict[str, Any]] = field(default_factory=list)
+    states: dict[str, np.ndarray] = field(default_factory=dict)
+    terminated: bool = False
+    truncated: bool = False
+    horizon: int = 0
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+
+def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
+             render_mode: str | None = None) -> gym.Env:
+    """Create an env from its id: a Gymnasium id (``"module:Id"`` imports ``module`` first) or
+    ``"pettingzoo:<family>.<name>"`` for a PettingZoo ParallelEnv (wrapped as one agent)."""
+    if not isinstance(env_id, str) or not env_id:
+        raise TypeError(f"env_id: expected a non-empty string, got {env_id!r}")
+    kwargs = dict(env_kwargs or {})
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    if env_id.startswith("pettingzoo:"):
+        from prefgym.sources.parallel import TeamEnv
+
+        module_name = "pettingzoo." + env_id.removeprefix("pettingzoo:")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as error:
+            raise ValueError(f"env_id: cannot import {module_name!r} ({error})") from error
+        return TeamEnv(module.parallel_env(**kwargs))
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.Error as error:
+        raise ValueError(f"env_id: {error}") from error
+
+
+def encode_action(action: Any, space: gym.Space) -> Any:
+    """The JSON-serialisable form of ``action`` (a number or nested list)."""
+    dtype = getattr(space, "dtype", None)
+    return np.asarray(action, dtype=dtype).tolist()
+
+
+def decode_action(value: Any, space: gym.Space) -> Any:
+    """The action the env is stepped with, from its JSON form."""
+    if isinstance(space, gym.spaces.Discrete):
+        return int(value)
+    return np.asarray(value, dtype=getattr(space, "dtype", None))
+
+
+def uniform_random(observation: Any, env: gym.Env, rng: np.random.Generator) -> Any:
+    """Uniform random actions over a Box or Discrete action space (drawn from ``rng``)."""
+    space = env.action_space
+    if isinstance(space, gym.spaces.Box):
+        return rng.uniform(space.low, space.high).astype(space.dtype)
+    if isinstance(space, gym.spaces.Discrete):
+        return int(space.start + rng.integers(space.n))
+    raise TypeError(f"policy: uniform_random supports Box and Discrete spaces, not {space}")
+
+
+def run_episode(
+    env: gym.Env,
+    horizon: int,
+    seed: int,
+    policy: Policy | None = None,
+    probe: Probe | None = None,
+    actions: Sequence[Any] | None = None,
+    on_step: Callable[[gym.Env], None] | None = None,
+) -> Rollout:
+    """Reset ``env`` with ``seed`` and run for at most ``horizon`` steps.
+
+    The actions come from ``policy`` (its generator is seeded from ``seed``), or, to replay a
+    recorded trajectory, from ``actions`` (a list of JSON-form actions). ``on_step`` is called
+    after the reset and after every step (used to grab rendered frames).
+    """
+    if actions is None and policy is None:
+        raise ValueError("policy: give a policy or a list of recorded actions")
+    rng = policy_generator(seed)
+    observation, _ = env.reset(seed=int(seed))
+    observations, applied, rewards, infos = [observation], [], [], []
+    states = [dict(probe(env))] if probe else []
+    if on_step:
+        on_step(env)
+    terminated = truncated = False
+    steps = horizon if actions is None else min(horizon, len(actions))
+    for t in range(steps):
+        chosen = policy(observation, env, rng) if actions is None else actions[t]
+        action = decode_action(encode_action(chosen, env.action_space), env.action_space)
+        observation, reward, terminated, truncated, info = env.step(action)
+        observations.append(observation)
+        applied.append(action)
+        rewards.append(float(reward))
+        infos.append(info)
+        if probe:
+            states.append(dict(probe(env)))
+        if on_step:
+            on_step(env)
+        if terminated or truncated:
+            break
+    stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
+    return Rollout(np.asarray(observations), np.asarray(applied), np.asarray(rewards), infos,
+                   stacked, bool(terminated), bool(truncated), int(horizon))
+
+
+def policy_generator(seed: int) -> np.random.Generator:
+    """The behaviour policy's generator for the trajectory with reset seed ``seed``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
+
+
+def trajectory_seeds(seed: int, n: int) -> list[int]:
+    """``n`` distinct per-trajectory reset seeds derived from one pool seed."""
+    return [int(s) for s in np.random.default_rng(seed).choice(2**31 - 1, size=n, replace=False)]
