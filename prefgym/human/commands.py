@@ -1,9 +1,171 @@
-"""Sub-commands of ``prefgym`` (placeholder until the feature lands)."""
+"""``prefgym ask``, ``prefgym serve`` and ``prefgym export``: sessions with real people."""
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from prefgym.human.clips import ClipStore
+from prefgym.human.session import Session, SessionConfig
+
+# Session options a command line may set; None (not given) keeps the default or the file's.
+_CONFIG_OPTIONS = ("env", "policy", "budget", "query_type", "query_size", "holdout", "seed",
+                   "participant")
+
+
+def _open_session(args: argparse.Namespace) -> Session:
+    """Resume ``--session`` if it exists (options must agree with it), else start it."""
+    given = {name: getattr(args, name) for name in _CONFIG_OPTIONS
+             if getattr(args, name) is not None}
+    path = Path(args.session or f"prefgym-session-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+    if path.exists() and path.stat().st_size > 0:
+        session = Session.resume(path)
+        recorded = asdict(session.config)
+        for name, value in given.items():
+            if recorded[name] != value:
+                session.close()
+                raise ValueError(f"--{name.replace('_', '-')}: {path} was started with "
+                                 f"{recorded[name]!r}, not {value!r}; omit it to resume")
+        print(f"Resuming {path}: {len(session.history)} of {session.total} answered.",
+              flush=True)
+        return session
+    session = Session.create(path, SessionConfig(**given))
+    print(f"Session file: {path}", flush=True)
+    return session
+
+
+def _clips(args: argparse.Namespace, session: Session) -> ClipStore | None:
+    if args.no_clips:
+        return None
+    return ClipStore(session.pool, session.path.with_name(session.path.name + ".clips"))
+
+
+def _estimate_line(session: Session) -> str:
+    names = session.pool.feature_names
+    terms = "  ".join(f"{n} {w:+.2f}" for n, w in zip(names, session.estimate, strict=True))
+    return f"Estimate: {terms}"
+
+
+def _ask(args: argparse.Namespace) -> None:
+    from prefgym.human.user import HumanUser, StopAsking
+
+    with _open_session(args) as session:
+        clips = _clips(args, session)
+        person = HumanUser(session.pool.feature_names, clips, allow_skip=not args.no_skip)
+        try:
+            while not session.done:
+                pending = session.pending
+                print(f"\n── Question {pending.number} of {session.total} ──")
+                answer = person.respond(pending.query)
+                session.submit(pending.number, answer)
+                if not pending.holdout:
+                    print(_estimate_line(session))
+                    if args.show_best:
+                        best = session.best_trajectory()
+                        clip = clips.path(best) if clips is not None else None
+                        print(f"Best trajectory so far: #{best}" + (f" ({clip})" if clip else ""))
+        except StopAsking:
+            print(f"\nStopped. {len(session.history)} answers are saved in {session.path}; "
+                  f"resume with: prefgym ask --session {session.path}")
+            return
+        print(f"\nDone: all answers are saved in {session.path}; "
+              f"summarise with: prefgym export {session.path}")
+
+
+def _serve(args: argparse.Namespace) -> None:
+    from prefgym.human.web import SessionApp, make_server, session_url
+
+    with _open_session(args) as session:
+        app = SessionApp(session, _clips(args, session), allow_skip=not args.no_skip)
+        server = make_server(app, args.host, args.port)
+        print(f"Participant URL: {session_url(server, app)}", flush=True)
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt:
+            print(f"Stopped. {len(session.history)} answers are saved in {session.path}.")
+        finally:
+            server.server_close()
+
+
+def _export(args: argparse.Namespace) -> None:
+    from prefgym.human.report import session_report
+
+    report = session_report(args.file)
+    text = json.dumps(report, indent=2)
+    if args.output is None:
+        print(text)
+        return
+    Path(args.output).write_text(text + "\n")
+    held_out = report["held_out"]
+    fit = ("no held-out answers" if held_out is None else
+           f"held-out accuracy {held_out['accuracy']:.2f} on {held_out['answers']} answers "
+           f"(chance {held_out['chance_accuracy']:.2f})")
+    print(f"{args.output}: {report['answered']} answers, {fit}")
+
+
+def _at_least(minimum: int):
+    """An argparse type: an integer ≥ ``minimum``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer ≥ {minimum}, got {text!r}")
+        return value
+    return parse
+
+
+def _session_options(parser: argparse.ArgumentParser) -> None:
+    defaults = SessionConfig()
+    parser.add_argument("--env", help=f"env id (default {defaults.env})")
+    parser.add_argument("--policy", help=f"baseline name or ppo:PATH (default {defaults.policy})")
+    parser.add_argument("--budget", type=_at_least(1),
+                        help=f"queries that teach the belief (default {defaults.budget})")
+    parser.add_argument("--query-type", choices=("preference", "weak", "ranking"),
+                        help="best-of-K, A/B/about equal, or a full ranking (default preference)")
+    parser.add_argument("--query-size", type=_at_least(1), help="K (default 2)")
+    parser.add_argument("--holdout", type=_at_least(0),
+                        help="random queries asked after the budget to test the estimate "
+                             "(default 0)")
+    parser.add_argument("--seed", type=_at_least(0), help="seed (default: drawn and recorded)")
+    parser.add_argument("--participant", help="participant id, recorded in the file")
+    parser.add_argument("--session", metavar="FILE",
+                        help="session file (.jsonl); resumed if it exists "
+                             "(default prefgym-session-<time>.jsonl)")
+    parser.add_argument("--no-clips", action="store_true", help="show feature tables only")
+    parser.add_argument("--no-skip", action="store_true", help="do not offer 'skip'")
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
-    """Add this module's sub-commands to the ``prefgym`` sub-command parser."""
+    """Add ``ask``, ``serve`` and ``export`` to the ``prefgym`` sub-command parser."""
+    ask = commands.add_parser(
+        "ask", help="teach prefgym your preferences at the terminal",
+        description="Answer queries at the terminal (options numbered from 1, '=' for about "
+                    "equal, a ranking as '2 1 3'); every answer is saved to the session file "
+                    "at once, and running again with --session FILE resumes it.")
+    _session_options(ask)
+    ask.add_argument("--show-best", action="store_true",
+                     help="after each answer, show the trajectory the estimate ranks best")
+    ask.set_defaults(run=_ask)
+
+    serve = commands.add_parser(
+        "serve", help="run a local web page where a participant answers queries",
+        description="Serve one participant's session on a local web page (the URL holds a "
+                    "random token); every answer is saved at once and --session FILE resumes.")
+    _session_options(serve)
+    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    serve.add_argument("--port", type=_at_least(0), default=8000,
+                       help="port (default 8000; 0 = any free port)")
+    serve.set_defaults(run=_serve)
+
+    export = commands.add_parser(
+        "export", help="learned weights, history and held-out fit of a session file",
+        description="Print (or write with -o) a JSON report of a session: the estimated reward "
+                    "weights, every query and answer, and accuracy on held-out answers.")
+    export.add_argument("file", help="session file (.jsonl)")
+    export.add_argument("-o", "--output", help="write the JSON here and print a summary")
+    export.set_defaults(run=_export)

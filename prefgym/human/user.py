@@ -1,0 +1,184 @@
+"""A real person at a terminal, answering queries like any simulated user.
+
+:class:`HumanUser` shows a query (a feature table, plus clip files when a
+:class:`~prefgym.human.clips.ClipStore` can render them) and reads the answer. On screen the
+slate members are numbered from 1: best-of-K is answered ``2``, a weak comparison ``1``,
+``2`` or ``=`` ("about equal"), a ranking by the numbers best first, e.g. ``2 1 3``.
+``s`` skips a query (the answer is ``None``: no update) and ``q`` or end of input stops.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from collections.abc import Sequence
+from typing import Any, TextIO
+
+from prefgym.queries import EQUAL, FullRanking, Preference, Query, QueryType, WeakComparison
+
+SKIP = ("s", "skip")
+QUIT = ("q", "quit", "exit")
+
+
+class StopAsking(Exception):  # noqa: N818 (a control-flow signal, not an error)
+    """The person ended the session (typed ``q`` or closed the input)."""
+
+
+def answer_hint(query_type: QueryType) -> str:
+    """How to type an answer to a query of this type, e.g. ``"1 or 2, = for about equal"``."""
+    size = query_type.size
+    options = ", ".join(str(i) for i in range(1, size)) + f" or {size}"
+    if isinstance(query_type, WeakComparison):
+        return f"{options}, = for about equal"
+    if isinstance(query_type, FullRanking):
+        example = " ".join(str(i) for i in [2, 1, *range(3, size + 1)])
+        return f"all {size} numbers, best first (e.g. {example})"
+    return options
+
+
+def parse_answer(text: str, query_type: QueryType) -> Any:
+    """The answer typed as ``text`` (options numbered from 1), in the library's form.
+
+    Returns a slate position (best-of-K, weak comparison), :data:`~prefgym.queries.EQUAL`, or
+    a tuple of positions best first (ranking).
+
+    Raises
+    ------
+    ValueError
+        Naming what was typed and what is expected.
+    """
+    if not isinstance(query_type, QueryType):
+        raise TypeError("query_type: expected a QueryType (Preference, WeakComparison, ...)")
+    if not isinstance(text, str):
+        raise TypeError(f"text: expected a string, got {type(text).__name__}")
+    typed = text.strip()
+    if isinstance(query_type, WeakComparison) and typed == "=":
+        return EQUAL
+    tokens = [t for t in re.split(r"[\s,]+", typed) if t]
+    problem = f"{typed!r} is not an answer; type {answer_hint(query_type)}"
+    if not tokens or not all(t.isdigit() for t in tokens):
+        raise ValueError(problem)
+    positions = [int(t) - 1 for t in tokens]
+    if isinstance(query_type, FullRanking):
+        if sorted(positions) != list(range(query_type.size)):
+            raise ValueError(problem)
+        return tuple(positions)
+    if len(positions) != 1 or not 0 <= positions[0] < query_type.size:
+        raise ValueError(problem)
+    return positions[0]
+
+
+def question_text(query_type: QueryType) -> str:
+    """The question a person is asked, e.g. ``"Which is better?"``."""
+    if isinstance(query_type, WeakComparison):
+        return "Which is better, or are they about equal?"
+    if isinstance(query_type, FullRanking):
+        return f"Rank these {query_type.size}, best first."
+    if isinstance(query_type, Preference) and query_type.size == 2:
+        return "Which is better?"
+    return f"Which of these {query_type.size} is best?"
+
+
+def feature_table(query: Query, feature_names: Sequence[str] | None = None) -> str:
+    """The slate's features as a text table, one column per member numbered from 1."""
+    names = list(feature_names) if feature_names is not None else [
+        f"f{j}" for j in range(query.features.shape[1])]
+    if len(names) != query.features.shape[1]:
+        raise ValueError(f"feature_names: expected {query.features.shape[1]} names, "
+                         f"got {len(names)}")
+    width = max(len(n) for n in names)
+    lines = [" " * width + "".join(f"{i:>10}" for i in range(1, query.query_type.size + 1))]
+    for name, column in zip(names, query.features.T, strict=True):
+        lines.append(name.ljust(width) + "".join(f"{v:>+10.2f}" for v in column))
+    return "\n".join(lines)
+
+
+class HumanUser:
+    """A person answering queries at a terminal; usable wherever a simulated user is.
+
+    Parameters
+    ----------
+    feature_names : sequence of str, optional
+        Names of the d features, for the table (``f0``, ``f1``, ... by default).
+    clips : ClipStore, optional
+        Renders the slate members of a pool with replay records; their clip files are listed
+        under the table.
+    input, output : text streams, optional
+        Where answers are read from and queries written to (stdin and stdout by default).
+    allow_skip : bool
+        Accept ``s`` ("can't tell"), answered as ``None``.
+
+    Examples
+    --------
+    >>> env.reset(options={"user": HumanUser(env.unwrapped.trajectories.feature_names)})
+    ... # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        feature_names: Sequence[str] | None = None,
+        clips: Any = None,
+        input: TextIO | None = None,  # noqa: A002 (mirrors the built-in it replaces)
+        output: TextIO | None = None,
+        allow_skip: bool = True,
+    ) -> None:
+        self.feature_names = None if feature_names is None else [str(n) for n in feature_names]
+        self.clips = clips
+        self._input = input
+        self._output = output
+        self.allow_skip = bool(allow_skip)
+
+    def _write(self, text: str) -> None:
+        stream = self._output or sys.stdout
+        stream.write(text)
+        stream.flush()
+
+    def _read(self) -> str:
+        stream = self._input or sys.stdin
+        line = stream.readline()
+        if not line:
+            raise StopAsking("end of input")
+        if not stream.isatty():  # a scripted answer: echo it so the transcript reads well
+            self._write(line if line.endswith("\n") else line + "\n")
+        return line
+
+    def show(self, query: Query) -> None:
+        """Write the question, the feature table and any clip files."""
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
+        lines = [question_text(query.query_type), feature_table(query, self.feature_names)]
+        if self.clips is not None and query.slate is not None:
+            for number, index in enumerate(query.slate, start=1):
+                path = self.clips.path(index)
+                if path is not None:
+                    lines.append(f"clip {number}: {path}")
+        self._write("\n".join(lines) + "\n")
+
+    def respond(self, query: Query, rng: Any = None) -> Any:
+        """Show ``query`` and read the answer, asking again until it is valid.
+
+        Returns the answer in the library's form (0-based positions, ``EQUAL``, a tuple for a
+        ranking), or ``None`` for a skip.
+
+        Raises
+        ------
+        StopAsking
+            On ``q`` or end of input.
+        """
+        self.show(query)
+        extra = ", s to skip" if self.allow_skip else ""
+        prompt = f"Answer ({answer_hint(query.query_type)}{extra}, q to stop): "
+        while True:
+            self._write(prompt)
+            typed = self._read().strip()
+            if typed.lower() in QUIT:
+                raise StopAsking("the person stopped")
+            if self.allow_skip and typed.lower() in SKIP:
+                return None
+            try:
+                return parse_answer(typed, query.query_type)
+            except ValueError as error:
+                self._write(f"  {error}\n")
+
+    def __repr__(self) -> str:
+        return f"HumanUser(features={self.feature_names}, clips={self.clips is not None})"
