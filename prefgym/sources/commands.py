@@ -6,18 +6,8 @@ import argparse
 import time
 from pathlib import Path
 
+from prefgym._argtypes import positive_count
 from prefgym.sources.domains import DOMAIN_NAMES
-
-
-def _count(text: str) -> int:
-    """An integer ≥ 1 (argparse type); 0 or less is reported as bad input."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _build(args: argparse.Namespace) -> None:
@@ -53,11 +43,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Roll out N trajectories of a built-in domain with its behaviour mix and "
                     "save the standardised pool. Domains: " + ", ".join(DOMAIN_NAMES))
     build.add_argument("domain", help="one of: " + ", ".join(DOMAIN_NAMES))
-    build.add_argument("--n", type=_count, default=1000, help="trajectories (default 1000)")
-    build.add_argument("--horizon", type=_count, default=None,
+    build.add_argument("--n", type=positive_count, default=1000, help="trajectories (default 1000)")
+    build.add_argument("--horizon", type=positive_count, default=None,
                        help="steps per trajectory (default: the domain's)")
     build.add_argument("--seed", type=int, default=0, help="pool seed (default 0)")
-    build.add_argument("--workers", type=_count, default=1, help="processes (default 1)")
+    build.add_argument("--workers", type=positive_count, default=1, help="processes (default 1)")
     build.add_argument("-o", "--output", default=None, help="output file (default <domain>.npz)")
     build.add_argument("--store-actions", action="store_true",
                        help="also store every action in the records (large files)")
@@ -72,5 +62,6 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     render.add_argument("pool", help="bundled pool name, prefgym/<Name>-v0 id or .npz path")
     render.add_argument("index", type=int, help="trajectory index in the pool")
     render.add_argument("-o", "--output", required=True, help="clip file (.gif or .mp4)")
-    render.add_argument("--fps", type=_count, default=15, help="frames per second (default 15)")
+    render.add_argument("--fps", type=positive_count, default=15,
+                        help="frames per second (default 15)")
     render.set_defaults(run=_render)

@@ -1,0 +1,213 @@
+"""Trajectory sources: the rollout engine, hand-checked feature functions, bundled pools."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+from prefgym.sources import (
+    BUNDLED_POOLS,
+    DOMAIN_NAMES,
+    Rollout,
+    build_pool,
+    get_domain,
+    load_pool,
+    rollout_pool,
+    standardise,
+    trajectory_seeds,
+)
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def fixed_rollout(observations=None, actions=None, states=None, terminated=False,
+                  horizon=10) -> Rollout:
+    """A hand-made rollout (only the fields a feature function reads matter)."""
+    actions = np.zeros((3, 1)) if actions is None else np.asarray(actions, dtype=float)
+    observations = np.zeros((len(actions) + 1, 1)) if observations is None else observations
+    states = {k: np.asarray(v) for k, v in (states or {}).items()}
+    return Rollout(np.asarray(observations, dtype=float), actions, np.zeros(len(actions)),
+                   [{}] * len(actions), states, terminated, False, horizon)
+
+
+# --- feature functions against hand-computed values -------------------------------------
+
+
+def test_mountaincar_features_by_hand():
+    from prefgym.sources.domains.classic import mountaincar_features
+
+    rollout = fixed_rollout([[-0.5, 0.0], [-0.6, -0.01], [-0.4, 0.02], [-0.45, -0.03]])
+    np.testing.assert_allclose(mountaincar_features(rollout), [-0.6, -0.4, 0.015])
+
+
+def test_lunarlander_features_by_hand():
+    pytest.importorskip("Box2D")
+    from prefgym.sources.domains.classic import lunarlander_features
+
+    obs = np.zeros((4, 8))
+    obs[:, 0] = [0.0, 0.3, 0.3, 0.6]  # x
+    obs[:, 1] = [1.0, 0.6, 0.6, 0.8]  # y
+    obs[:, 3] = [0, -0.5, -0.5, -0.25]  # vy
+    obs[:, 4] = [0.0, 0.2, -0.2, 0.1]  # angle
+    crashed = fixed_rollout(obs, np.zeros((3, 2)), {"crashed": [False, False, False, True]},
+                            terminated=True, horizon=12)
+    expected = [0.125, 1.0, 0.2 + 0.4 + 0.3, 0.5 + 0.0 + np.hypot(0.3, 0.2), 0.25, 3 / 12]
+    np.testing.assert_allclose(lunarlander_features(crashed), expected)
+    landed = fixed_rollout(obs, np.zeros((3, 2)), {"crashed": [False] * 4}, terminated=True)
+    assert lunarlander_features(landed)[-1] == 1.0
+
+
+def test_driver_features_by_hand():
+    pytest.importorskip("highway_env")
+    from prefgym.sources.domains.driver import features
+
+    states = {"lateral": [0.0, 1.0, -3.0, 5.0], "speed": [25.0, 20.0, 30.0, 25.0],
+              "angle": [0.0, 0.1, -0.2, 0.0], "nearest": [50.0, 0.0, 10.0, 1000.0],
+              "crashed": [False, False, True, True], "on_road": [True, True, True, False]}
+    rollout = fixed_rollout(actions=np.zeros((3, 2)), states=states, terminated=True)
+    expected = [(1 + 3 + 4) / 3, (5 + 5 + 0) / 3, 0.1, (1 + np.exp(-0.5)) / 3, 1 - 2 / 10, 1 / 3]
+    np.testing.assert_allclose(features(rollout), expected)
+
+
+def test_mujoco_features_by_hand():
+    pytest.importorskip("mujoco")
+    from prefgym.sources.domains.mujoco import (
+        halfcheetah_features,
+        reacher_features,
+        swimmer_features,
+    )
+
+    actions = np.array([[1.0, 0.0], [0.5, 0.5]])  # effort = (1 + 0.5) / 2
+    qpos = np.array([[0.0, 0.0, 0.0], [1.0, -0.5, 0.3], [3.0, 2.0, -0.5]])
+    qvel = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, -1.0], [4.0, 0.0, 3.0]])
+    body = fixed_rollout(actions=actions, states={"qpos": qpos, "qvel": qvel})
+    np.testing.assert_allclose(swimmer_features(body), [3.0, 2.0, 0.75, 2.0])
+    np.testing.assert_allclose(halfcheetah_features(body), [3.0, 0.4, 0.75, 0.75, 1.0])
+    tip = np.array([[0.0, 0.0], [0.3, 0.4], [0.3, 0.0]])
+    arm = fixed_rollout(actions=actions, states={"fingertip": tip, "target": np.zeros((3, 2))})
+    np.testing.assert_allclose(reacher_features(arm), [0.3, 0.4, 0.75, 0.9])
+
+
+def test_multiwalker_features_by_hand():
+    pytest.importorskip("pettingzoo")
+    from prefgym.sources.domains.multiwalker import features
+
+    states = {"package_x": [10.0, 11.0, 12.5], "package_angle": [0.0, 0.1, -0.3],
+              "hull_x": [[5, 10, 15], [5, 11, 16], [6, 11, 20]],
+              "hull_angle": [[0, 0, 0], [0.1, -0.1, 0.4], [0.2, 0.0, -0.4]]}
+    rollout = fixed_rollout(actions=np.full((2, 12), 0.5), states=states, terminated=True,
+                            horizon=8)
+    np.testing.assert_allclose(features(rollout), [2.5, 0.2, 12.5, 1.2 / 6, 3.0, 2 / 8])
+
+
+# --- the engine ---------------------------------------------------------------------------
+
+
+def test_standardise_and_seeds():
+    raw = np.array([[1.0, 5.0], [3.0, 5.0]])
+    features, mean, scale = standardise(raw)
+    np.testing.assert_allclose(features, [[-1, 0], [1, 0]])
+    np.testing.assert_allclose(mean, [2, 5])
+    np.testing.assert_allclose(scale, [1, 1])
+    seeds = trajectory_seeds(3, 50)
+    assert len(set(seeds)) == 50 and seeds == trajectory_seeds(3, 50)
+
+
+def test_rollout_pool_from_an_env_instance_and_an_id():
+    import gymnasium as gym
+
+    def final_x(rollout: Rollout) -> np.ndarray:
+        return np.array([rollout.observations[-1, 0], len(rollout)])
+
+    by_id = rollout_pool("CartPole-v1", final_x, n=5, horizon=8, seed=1)
+    by_instance = rollout_pool(gym.make("CartPole-v1"), final_x, n=5, horizon=8, seed=1)
+    np.testing.assert_array_equal(by_id.features, by_instance.features)
+    record = by_id.metadata[0]
+    assert record["env"] == "CartPole-v1" and record["horizon"] == 8
+    assert all(isinstance(a, int) for a in record["actions"])
+    assert len(record["actions"]) == by_id.features[0, 1]
+
+
+def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
+    one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)
+    assert len(list(tmp_path.glob("mountaincar-*.npz"))) == 1
+    cached = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)
+    two = build_pool("mountaincar", n=12, horizon=20, seed=4, workers=2, cache=False,
+                     progress=False)
+    np.testing.assert_array_equal(one.features, cached.features)
+    np.testing.assert_array_equal(one.features, two.features)
+    assert one.metadata == two.metadata
+    other = build_pool("mountaincar", n=12, horizon=20, seed=5, progress=False)
+    assert not np.array_equal(one.features, other.features)
+
+
+def test_cache_dir_honours_xdg(monkeypatch, tmp_path):
+    from prefgym.sources import cache_dir
+
+    monkeypatch.delenv("PREFGYM_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert cache_dir() == tmp_path / "prefgym" / "pools"
+
+
+def test_bad_input_names_the_argument():
+    with pytest.raises(ValueError, match="domain"):
+        get_domain("nope")
+    with pytest.raises(ValueError, match="^n:"):
+        build_pool("mountaincar", n=0, cache=False)
+    with pytest.raises(ValueError, match="seed"):
+        build_pool("mountaincar", n=2, seed=-1, cache=False)
+    with pytest.raises(TypeError, match="features"):
+        rollout_pool("CartPole-v1", "not a function", n=2, horizon=2)
+    with pytest.raises(TypeError, match="env"):
+        rollout_pool(42, lambda r: np.zeros(1), n=2, horizon=2)
+    with pytest.raises(ValueError, match="env_id"):
+        rollout_pool("NoSuchEnv-v0", lambda r: np.zeros(1), n=2, horizon=2)
+    with pytest.raises(ValueError, match="features"):
+        rollout_pool("CartPole-v1", lambda r: np.array([np.nan]), n=2, horizon=2)
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="workers"):
+        rollout_pool(gym.make("CartPole-v1"), lambda r: np.zeros(1), n=2, horizon=2, workers=2)
+    with pytest.raises(ValueError, match="name"):
+        load_pool("nope")
+
+
+# --- bundled pools ------------------------------------------------------------------------
+
+
+def test_importing_pools_imports_no_simulator():
+    code = ("import sys, prefgym.sources.pools as p; p.load_pool('driver'); "
+            "print([m for m in ('highway_env', 'mujoco', 'Box2D', 'pettingzoo', 'pygame') "
+            "if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", sorted(BUNDLED_POOLS.values()))
+def test_bundled_pool(name):
+    pool = load_pool(name)
+    assert len(pool) == 1000 and name in DOMAIN_NAMES
+    assert np.all(np.isfinite(pool.features))
+    assert np.all(pool.features.std(axis=0) > 0.1), "a constant (degenerate) feature column"
+    record = pool.metadata[0]
+    raw = np.array([m["raw_features"] for m in pool.metadata])
+    info = record["pool"]
+    np.testing.assert_allclose(pool.features, (raw - info["mean"]) / np.array(info["scale"]))
+    assert info["command"].startswith(f"prefgym build-pool {name} --n 1000")
+    assert "actions" not in record and "states" not in record
+    assert len({(m["policy"]["name"]) for m in pool.metadata}) >= 2  # a behaviour mix
+    size = (Path(pg.__file__).parent / "sources" / "data" / f"{name}.npz").stat().st_size
+    assert size < 400_000
+
+
+def test_custom_source_example_runs():
+    out = subprocess.run([sys.executable, str(EXAMPLES / "custom_source.py")],
+                         capture_output=True, text=True, check=True).stdout
+    assert "TrajectorySet(N=50, d=3" in out
