@@ -1,0 +1,149 @@
+"""HumanUser and the terminal: answers typed for every query type, re-asking, and `prefgym ask`."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import prefgym  # noqa: F401 (registers the envs)
+from prefgym.human.user import HumanUser, StopAsking, feature_table, parse_answer
+from prefgym.queries import EQUAL, FullRanking, Preference, Query, WeakComparison
+
+
+def query(kind, size=None):
+    size = kind.size if size is None else size
+    return Query(kind, np.arange(size * 2, dtype=float).reshape(size, 2), tuple(range(size)))
+
+
+def test_parse_answer_numbers_options_from_one():
+    assert parse_answer("1", Preference(2)) == 0
+    assert parse_answer(" 3 ", Preference(3)) == 2
+    assert parse_answer("2", WeakComparison()) == 1
+    assert parse_answer("=", WeakComparison()) == EQUAL
+    assert parse_answer("2 1 3", FullRanking(3)) == (1, 0, 2)
+    assert parse_answer("3,1,2", FullRanking(3)) == (2, 0, 1)
+
+
+@pytest.mark.parametrize("kind, text", [
+    (Preference(2), "0"), (Preference(2), "3"), (Preference(2), "1 2"), (Preference(2), "="),
+    (Preference(2), ""), (Preference(2), "-1"), (WeakComparison(), "equal"),
+    (FullRanking(3), "1 1 2"), (FullRanking(3), "1 2"), (FullRanking(3), "1 2 4"),
+    (FullRanking(3), "a b c"), (Preference(2), "1.0"),
+])
+def test_parse_answer_rejects_what_is_not_an_answer(kind, text):
+    with pytest.raises(ValueError, match="is not an answer; type"):
+        parse_answer(text, kind)
+
+
+def test_parse_answer_bad_arguments():
+    with pytest.raises(TypeError, match="query_type"):
+        parse_answer("1", "preference")
+    with pytest.raises(TypeError, match="text"):
+        parse_answer(1, Preference(2))
+
+
+def ask(kind, typed, **options):
+    out = io.StringIO()
+    person = HumanUser(["speed", "comfort"], input=io.StringIO(typed), output=out, **options)
+    return person.respond(query(kind)), out.getvalue()
+
+
+def test_human_user_reasks_until_valid_and_explains():
+    answer, shown = ask(Preference(3), "4\nbest\n\n2\n")
+    assert answer == 1
+    assert shown.count("Answer (1, 2 or 3") == 4
+    assert "'4' is not an answer; type 1, 2 or 3" in shown
+    assert "'best' is not an answer" in shown
+    assert "Which of these 3 is best?" in shown and "speed" in shown and "comfort" in shown
+
+
+def test_human_user_weak_comparison_ranking_and_skip():
+    assert ask(WeakComparison(), "3\n=\n")[0] == EQUAL
+    assert "= for about equal" in ask(WeakComparison(), "1\n")[1]
+    answer, shown = ask(FullRanking(3), "2 1\n2 1 3\n")
+    assert answer == (1, 0, 2) and "best first (e.g. 2 1 3)" in shown
+    assert ask(Preference(2), "s\n")[0] is None
+    answer, shown = ask(Preference(2), "s\n2\n", allow_skip=False)
+    assert answer == 1 and "'s' is not an answer" in shown
+
+
+def test_human_user_stops_cleanly_on_quit_and_end_of_input():
+    with pytest.raises(StopAsking):
+        ask(Preference(2), "q\n")
+    with pytest.raises(StopAsking):
+        ask(Preference(2), "7\n")  # re-asked, then the input ends
+
+
+def test_feature_table_and_bad_names():
+    table = feature_table(query(Preference(2)), ["a", "b"])
+    assert table.splitlines()[1].split() == ["a", "+0.00", "+2.00"]
+    with pytest.raises(ValueError, match="feature_names"):
+        feature_table(query(Preference(2)), ["a"])
+    with pytest.raises(TypeError, match="query"):
+        HumanUser().show("not a query")
+
+
+def test_human_user_in_the_env_like_any_user():
+    env = gym.make("prefgym/Synthetic-v0", budget=3, reward="info_gain", query_type="ranking",
+                   query_size=3, num_candidates=8)
+    person = HumanUser(input=io.StringIO("1 2 3\nx\n3 2 1\n2 3 1\n"), output=io.StringIO())
+    env.reset(seed=0, options={"user": person})
+    answers = []
+    for action in range(3):
+        _, reward, terminated, _, info = env.step(action)
+        answers += info["answer"]
+        assert reward > 0
+    assert terminated
+    assert answers == [(0, 1, 2), (2, 1, 0), (1, 2, 0)]
+    assert [a for _, a in env.unwrapped.belief.history] == answers
+
+
+def run_prefgym(*args, stdin=""):
+    return subprocess.run([sys.executable, "-m", "prefgym", *args], input=stdin,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
+    session = tmp_path / "p01.jsonl"
+    first = run_prefgym("ask", "--session", str(session), "--budget", "4", "--seed", "3",
+                    "--query-type", "weak", "--participant", "P01", "--show-best",
+                    stdin="1\nmaybe\n3\n=\n")
+    assert first.returncode == 0, first.stderr
+    assert "'maybe' is not an answer; type 1 or 2, = for about equal" in first.stdout
+    assert "'3' is not an answer" in first.stdout
+    assert first.stdout.count("Estimate: f0") == 2 and "Best trajectory so far: #" in first.stdout
+    assert "Stopped. 2 answers are saved" in first.stdout
+    records = [json.loads(line) for line in session.read_text().splitlines()]
+    assert [r["answer"] for r in records if r["kind"] == "answer"] == [0, "equal"]
+    assert records[0]["config"]["participant"] == "P01"
+
+    clash = run_prefgym("ask", "--session", str(session), "--budget", "9")
+    assert clash.returncode == 2
+    assert clash.stderr.startswith("prefgym: error: --budget:") and "Traceback" not in clash.stderr
+
+    second = run_prefgym("ask", "--session", str(session), stdin="2\ns\n")
+    assert second.returncode == 0, second.stderr
+    assert "Resuming" in second.stdout and "2 of 4 answered" in second.stdout
+    assert "Question 3 of 4" in second.stdout and "Question 1 of" not in second.stdout
+    assert "Done: all answers are saved" in second.stdout
+
+    report = json.loads(run_prefgym("export", str(session)).stdout)
+    assert report["answered"] == 4 and report["complete"]
+    assert [h["answer"] for h in report["history"]] == [0, "equal", 1, None]
+    assert "token" not in report["session"]
+
+
+def test_prefgym_commands_reject_bad_options(tmp_path):
+    for args in (("ask", "--budget", "0"), ("ask", "--env", "prefgym/Nope-v0",
+                                             "--session", str(tmp_path / "x.jsonl")),
+                 ("serve", "--port", "-1"), ("export", str(tmp_path / "missing.jsonl"))):
+        result = run_prefgym(*args)
+        assert result.returncode == 2, args
+        assert result.stderr.startswith("prefgym: error:") and "Traceback" not in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
