@@ -1,0 +1,182 @@
+"""Learned query policies: equivariance, masks, training, save/load and the commands."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("sb3_contrib")
+torch = pytest.importorskip("torch")
+
+import prefgym  # noqa: E402
+from prefgym.learned import TrainConfig, load_policy, train  # noqa: E402
+from prefgym.learned.agent import LearnedPolicy  # noqa: E402
+from prefgym.learned.invariants import candidate_invariants  # noqa: E402
+from prefgym.learned.sb3_policy import CandidatePolicy  # noqa: E402
+from prefgym.policies import make  # noqa: E402
+
+torch.set_num_threads(1)
+SMALL = {"budget": 8, "num_candidates": 12, "pool_size": 30, "num_samples": 100,
+         "resample_pool": True}
+
+
+def fresh_policy(env: gym.Env, seed: int = 0) -> CandidatePolicy:
+    torch.manual_seed(seed)
+    return CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> tuple:
+    out = tmp_path_factory.mktemp("run")
+    config = TrainConfig(steps=2048, out=str(out), env_options=SMALL, n_envs=4, n_steps=64,
+                         batch_size=128, n_epochs=2, eval_every=1024, eval_seeds=2)
+    return train(config, progress=False), config
+
+
+def test_logits_permute_with_the_candidates_and_ignore_slate_order():
+    env = gym.make("prefgym/Synthetic-v0", query_size=3, **SMALL)
+    observation, _ = env.reset(seed=3)
+    env.step(0)
+    observation = env.unwrapped._observation()
+    policy = fresh_policy(env)
+    for parameter in policy.parameters():  # a random, non-trivial network
+        torch.nn.init.normal_(parameter, std=0.5)
+    logits = policy.candidate_logits(observation)[0]
+    rng = np.random.default_rng(0)
+    order = rng.permutation(len(logits))
+    permuted = {**observation, "candidates": observation["candidates"][order],
+                "action_mask": observation["action_mask"][order]}
+    np.testing.assert_allclose(policy.candidate_logits(permuted)[0], logits[order], rtol=1e-5,
+                               atol=1e-6)
+    shuffled = {**observation, "candidates": observation["candidates"][:, [2, 0, 1]]}
+    np.testing.assert_allclose(policy.candidate_logits(shuffled)[0], logits, atol=1e-4)
+    assert np.ptp(logits) > 1e-3  # the check is not vacuous
+
+
+def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
+    env = gym.make("prefgym/Synthetic-v0", dim=5, **SMALL)
+    env.reset(seed=1)
+    for action in range(3):
+        env.step(action)
+    base = env.unwrapped
+    features = base.trajectories.features[base.candidate_slates]
+    tensors = [torch.as_tensor(x[None], dtype=torch.float64) for x in
+               (base._observation()["belief"], features, base.candidate_mask)]
+    members = candidate_invariants(*tensors).members[0].numpy()
+    centred = features - features.mean(axis=1, keepdims=True)
+    covariance = base.belief.covariance
+    mean = base.belief.mean * np.sqrt(1 - np.trace(covariance))
+    np.testing.assert_allclose(members[..., 0], centred @ mean, atol=1e-5)
+    np.testing.assert_allclose(members[..., 1] ** 2,
+                               np.einsum("ckd,de,cke->ck", centred, covariance, centred),
+                               atol=1e-5)
+    rotation, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((5, 5)))
+    rotated_belief = np.concatenate([base.belief.mean @ rotation.T,
+                                     (rotation @ covariance @ rotation.T)[np.triu_indices(5)],
+                                     tensors[0][0, -2:].numpy()])
+    rotated = candidate_invariants(torch.as_tensor(rotated_belief[None]),
+                                   torch.as_tensor((features @ rotation.T)[None]), tensors[2])
+    np.testing.assert_allclose(rotated.members[0].numpy(), members, atol=1e-6)
+
+
+@pytest.mark.parametrize("batch_size", [1, 3])
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_the_policy_never_picks_a_masked_candidate(batch_size, deterministic):
+    env = gym.make("prefgym/Synthetic-v0", batch_size=batch_size, **SMALL)
+    env.reset(seed=0)
+    policy = LearnedPolicy(fresh_policy(env), deterministic=deterministic, seed=0)
+    base, rng = env.unwrapped, np.random.default_rng(1)
+    for _ in range(200):
+        legal = rng.permutation(base.num_candidates)[: rng.integers(batch_size, 4)]
+        base.candidate_mask[:] = 0
+        base.candidate_mask[legal] = 1
+        picks = np.atleast_1d(policy(env))
+        assert set(picks.tolist()) <= set(legal.tolist())
+        assert len(set(picks.tolist())) == batch_size
+
+
+def test_smoke_training_saves_loads_and_evaluates(trained):
+    path, config = trained
+    summary = json.loads((path.parent / "config.json").read_text())
+    assert summary["trained_steps"] == 2048 and summary["config"]["env_options"] == SMALL
+    lines = (path.parent / "evaluations.jsonl").read_text().splitlines()
+    assert [json.loads(line)["steps"] for line in lines] == [1024, 2048]
+    assert {"auc", "auc_mi_candidates", "auc_mi_pool"} <= set(json.loads(lines[-1]))
+    assert (path.parent / "checkpoints" / "model_2048.zip").is_file()
+    policy = make(f"ppo:{path}")
+    assert policy.name == f"ppo:{path}"
+    result = prefgym.evaluate(policy, "prefgym/Synthetic-v0", [5, 6], **SMALL)
+    assert result.alignment.shape == (2, SMALL["budget"] + 1)
+    assert result.invalid_actions.sum() == 0
+    assert np.isfinite(result.alignment).all() and result.alignment[:, -1].mean() > 0.2
+
+
+def test_save_load_round_trip_gives_identical_actions(trained, tmp_path):
+    from sb3_contrib import MaskablePPO
+
+    path, _ = trained
+    model = MaskablePPO.load(path, device="cpu")
+    model.save(tmp_path / "again.zip")
+    first, second = LearnedPolicy(model.policy), load_policy(tmp_path / "again.zip")
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(SMALL["budget"]):
+            action = first(env)
+            assert second(env) == action
+            env.step(action)
+
+
+def test_a_policy_trained_at_d4_acts_on_other_pools_and_all_pairs(trained):
+    policy = load_policy(trained[0].parent)
+    env = gym.make("prefgym/Synthetic-v0", dim=6, pool_size=25, num_candidates=None, budget=3)
+    result = prefgym.evaluate(policy, env, 1)
+    assert env.unwrapped.num_candidates == 300 and result.invalid_actions.sum() == 0
+
+
+def test_bad_arguments_name_the_argument(tmp_path):
+    with pytest.raises(ValueError, match="gamma"):
+        train(TrainConfig(steps=10, out=str(tmp_path), gamma=1.5))
+    with pytest.raises(ValueError, match="env_id"):
+        train(TrainConfig(steps=10, out=str(tmp_path), env_id="prefgym/Nope-v0"))
+    with pytest.raises(ValueError, match="path"):
+        load_policy(tmp_path / "missing.zip")
+    with pytest.raises(TypeError, match="policy"):
+        LearnedPolicy(object())
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_train_command_writes_the_model_and_its_config(tmp_path):
+    result = run_cli("train", "--steps", "256", "--out", str(tmp_path), "--n-envs", "2",
+                     "--eval-every", "0", "--eval-seeds", "2", "--budget", "4",
+                     "--num-candidates", "8", "--pool-size", "20", "--resample-pool",
+                     "--seed", "7", "--quiet")
+    assert result.returncode == 0, result.stderr
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["config"]["seed"] == 7 and config["trained_steps"] >= 256
+    assert config["config"]["env_options"] == {"budget": 4, "num_candidates": 8,
+                                               "pool_size": 20, "resample_pool": True}
+    assert (tmp_path / "model.zip").is_file()
+
+
+@pytest.mark.parametrize("args", [
+    ("train", "--steps", "0", "--out", "x"),
+    ("train", "--steps", "10"),
+    ("train", "--steps", "10", "--out", "x", "--gamma", "2"),
+    ("learned", "report", "--model", "missing.zip"),
+])
+def test_bad_command_lines_print_one_line_and_exit_2(args, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
+                            text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("prefgym: error:"), result.stderr
