@@ -20,14 +20,15 @@ def test_replay_regenerates_the_features_exactly(domain, module):
     pool = build_pool(domain, n=3, horizon=6, seed=2, progress=False, cache=False,
                       store_actions=True)
     for i, record in enumerate(pool.metadata):
-        rollout, raw = replay(record)  # the behaviour policy re-run from its seed
+        from_policy = {k: v for k, v in record.items() if k != "actions"}
+        rollout, raw = replay(from_policy)  # the behaviour policy re-run from its seed
         np.testing.assert_array_equal(raw, record["raw_features"])
         np.testing.assert_array_equal(rollout.actions.tolist(), record["actions"])
         assert len(rollout) == record["steps"]
         standardised = (raw - record["pool"]["mean"]) / np.array(record["pool"]["scale"])
         np.testing.assert_allclose(standardised, pool.features[i], atol=1e-12)
-        without_policy = {k: v for k, v in record.items() if k != "policy"}
-        np.testing.assert_array_equal(replay(without_policy)[1], raw)  # from the actions
+        from_actions = {k: v for k, v in record.items() if k != "policy"}
+        np.testing.assert_array_equal(replay(from_actions)[1], raw)  # from the actions
 
 
 @pytest.mark.parametrize("name", ["driver", "lunarlander", "halfcheetah", "multiwalker"])
