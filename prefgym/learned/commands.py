@@ -106,7 +106,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--out", required=True, metavar="DIR")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--n-envs", type=_count, default=8)
-    train.add_argument("--hidden", type=_count, default=32)
+    train.add_argument("--hidden", type=_count, default=16)
     train.add_argument("--learning-rate", type=float, default=3e-4)
     train.add_argument("--gamma", type=float, default=0.95)
     train.add_argument("--eval-every", type=int, default=20_000,

@@ -59,7 +59,7 @@ def candidate_invariants(
     -------
     Invariants
     """
-    batch, _, _, dim = candidates.shape
+    batch, count, size, dim = candidates.shape
     expected = dim + dim * (dim + 1) // 2 + 2
     if belief.shape != (batch, expected):
         raise ValueError(f"belief: expected shape ({batch}, {expected}) for d = {dim}, "
@@ -71,11 +71,22 @@ def candidate_invariants(
     covariance[:, cols, rows] = upper
     spread = torch.diagonal(covariance, dim1=1, dim2=2).sum(dim=1)
     mean = belief[:, :dim] * torch.sqrt(torch.clamp(1.0 - spread, min=0.0))[:, None]
-    centred = candidates - candidates.mean(dim=2, keepdim=True)
-    advantage = torch.einsum("bckd,bd->bck", centred, mean)
-    variance = (torch.einsum("bckd,bde->bcke", centred, covariance) * centred).sum(dim=3)
-    members = torch.stack([advantage, torch.sqrt(torch.clamp(variance, min=0.0)),
-                           torch.linalg.vector_norm(centred, dim=3)], dim=3)
+    # Σ = R Rᵀ with R = V √Λ, so cᵀΣc = ‖Rᵀc‖². One matmul centres each slate and projects
+    # its members onto [m | R | I]: columns m·c, Rᵀc and c itself (written this way it is
+    # several times faster than separate reductions over the short slate axis).
+    eigenvalues, eigenvectors = torch.linalg.eigh(covariance)
+    root = eigenvectors * torch.sqrt(torch.clamp(eigenvalues, min=0.0))[:, None, :]
+    identity = torch.eye(dim, dtype=belief.dtype, device=belief.device).expand(batch, -1, -1)
+    basis = torch.cat([mean[:, :, None], root, identity], dim=2)  # (B, d, 1 + 2d)
+    centring = torch.eye(size, dtype=belief.dtype, device=belief.device) - 1.0 / size
+    weights = torch.einsum("kl,bej->blekj", centring, basis).reshape(
+        batch, size * dim, size * (1 + 2 * dim))
+    projected = (candidates.reshape(batch, count, size * dim) @ weights).reshape(
+        batch, count, size, 1 + 2 * dim)
+    selector = torch.zeros(2 * dim, 2, dtype=belief.dtype, device=belief.device)
+    selector[:dim, 0] = selector[dim:, 1] = 1.0
+    squares = projected[..., 1:].square() @ selector  # (B, C, K, 2): cᵀΣc, ‖c‖²
+    members = torch.cat([projected[..., :1], torch.sqrt(torch.clamp(squares, min=0.0))], dim=3)
     globals_ = torch.stack([spread, belief[:, -2], belief[:, -1]], dim=1)
     return Invariants(members, globals_, mask.to(members.dtype))
 

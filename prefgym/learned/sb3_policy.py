@@ -19,7 +19,7 @@ from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
-from prefgym.learned.invariants import CandidateInvariants
+from prefgym.learned.invariants import CandidateInvariants, candidate_invariants
 from prefgym.learned.scorer import EquivariantScorer
 
 
@@ -33,6 +33,7 @@ def heads_for(action_space: spaces.Space) -> int:
                     f"got {action_space}")
 
 
+_CHUNK = 8192  # candidates scored at once outside training (bounds memory, stays in cache)
 _FIXED = ("net_arch", "ortho_init", "features_extractor_class", "activation_fn")
 
 
@@ -56,7 +57,7 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         observation_space: spaces.Dict,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        hidden: int = 32,
+        hidden: int = 16,
         **kwargs: Any,
     ) -> None:
         self.hidden = hidden
@@ -83,11 +84,16 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         """Unmasked logits for one observation of any C and d, shape (heads, C).
 
         Unlike ``predict`` this does not check the observation against the training
-        spaces: the scorer is defined for every number of candidates and features.
+        spaces: the scorer is defined for every number of candidates and features. Large
+        candidate lists are scored in chunks (the logits do not depend on the chunking).
         """
-        tensors = {key: torch.as_tensor(observation[key][None], dtype=torch.float32,
-                                        device=self.device)
-                   for key in ("belief", "candidates", "action_mask")}
+        belief = torch.as_tensor(observation["belief"][None], dtype=torch.float32)
+        candidates = torch.as_tensor(observation["candidates"], dtype=torch.float32)
+        mask = torch.as_tensor(observation["action_mask"], dtype=torch.float32)
+        chunks = []
         with torch.no_grad():
-            logits = self.mlp_extractor.forward_actor(self.features_extractor(tensors))
-        return logits.reshape(self.heads, -1).cpu().numpy()
+            for start in range(0, len(candidates), _CHUNK):
+                span = slice(start, start + _CHUNK)
+                features = candidate_invariants(belief, candidates[None, span], mask[None, span])
+                chunks.append(self.mlp_extractor.forward_actor(features).reshape(self.heads, -1))
+        return torch.cat(chunks, dim=1).numpy()

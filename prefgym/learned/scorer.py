@@ -1,6 +1,6 @@
 """A permutation-equivariant scorer: one shared network per candidate, one logit each.
 
-Each slate member's invariant features go through a shared member network and are averaged
+Each slate member's invariant features go through a shared member layer and are averaged
 over the slate (so the slate's order does not matter — a Deep Sets encoder); the result,
 with the belief globals, goes through a shared candidate network that gives one logit per
 candidate and per batch slot. Permuting the candidates permutes the logits, and the number
@@ -30,7 +30,7 @@ class EquivariantScorer(nn.Module):
         Logits per candidate: 1 for ``Discrete(C)``, b for ``MultiDiscrete([C] * b)``.
     """
 
-    def __init__(self, hidden: int = 32, heads: int = 1) -> None:
+    def __init__(self, hidden: int = 16, heads: int = 1) -> None:
         super().__init__()
         if not isinstance(hidden, int) or hidden < 1:
             raise ValueError(f"hidden: expected a positive int, got {hidden!r}")
@@ -38,10 +38,8 @@ class EquivariantScorer(nn.Module):
             raise ValueError(f"heads: expected a positive int, got {heads!r}")
         self.heads = heads
         self.latent_dim_vf = hidden
-        self.member_net = nn.Sequential(
-            nn.Linear(MEMBER_FEATURES, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
-        )
+        # Small on purpose: scoring all 499,500 pairs of a 1000 pool must stay cheap.
+        self.member_net = nn.Sequential(nn.Linear(MEMBER_FEATURES, hidden), nn.ReLU())
         self.candidate_net = nn.Sequential(nn.Linear(hidden + GLOBAL_FEATURES, hidden), nn.ReLU())
         self.logit_layer = nn.Linear(hidden, heads)
         self.value_net = nn.Sequential(
@@ -52,7 +50,8 @@ class EquivariantScorer(nn.Module):
 
     def embed(self, features: Invariants) -> torch.Tensor:
         """Candidate embeddings, shape (B, C, hidden)."""
-        members = self.member_net(features.members).mean(dim=2)
+        encoded = self.member_net(features.members).unbind(dim=2)  # K tensors (B, C, hidden)
+        members = sum(encoded[1:], encoded[0]) / len(encoded)  # faster than .mean over K
         context = features.globals[:, None, :].expand(-1, members.shape[1], -1)
         return self.candidate_net(torch.cat([members, context], dim=2))
 

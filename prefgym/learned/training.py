@@ -90,7 +90,7 @@ class TrainConfig:
     seed: int = 0
     env_options: dict[str, Any] = field(default_factory=dict)
     n_envs: int = 8
-    hidden: int = 32
+    hidden: int = 16
     learning_rate: float = 3e-4
     n_steps: int = 128
     batch_size: int = 256
