@@ -1,6 +1,7 @@
 """prefgym: active preference-based reward learning, with query selection as an environment."""
 
 from prefgym import policies
+from prefgym._threads import limit_threads
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs import QuerySelectionEnv, register_envs
 from prefgym.evaluation import EvaluationResult, evaluate
@@ -54,6 +55,7 @@ __all__ = [
     "answer_accuracy",
     "answer_log_likelihood",
     "evaluate",
+    "limit_threads",
     "make_query_type",
     "mean_cosine",
     "normalized_regret",

@@ -28,7 +28,9 @@ from prefgym.users import SoftmaxUser
 
 _PEAK_MEMORY_SCRIPT = """
 import json, resource, numpy as np
+import prefgym
 from prefgym.bench import _selection_case
+prefgym.limit_threads()
 _selection_case({pool_size}, {num_samples}, np.random.default_rng(0))()
 print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
 """

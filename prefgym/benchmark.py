@@ -25,6 +25,7 @@ import gymnasium as gym
 from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
+from prefgym._threads import limit_threads
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.queries import QUERY_TYPES, make_query_type
@@ -215,7 +216,7 @@ def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[di
             yield run_episode(config, task)
         return
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with context.Pool(workers, initializer=_worker_init) as pool:
+    with context.Pool(workers, initializer=limit_threads) as pool:
         try:
             yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
         except BaseException:
@@ -223,18 +224,13 @@ def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[di
             raise
 
 
-def _worker_init() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-
-
 def _run_packed(arguments: tuple[dict, dict]) -> dict:
     return run_episode(*arguments)
+
+
+def _run_ray_task(config: dict, task: dict) -> dict:
+    limit_threads()
+    return run_episode(config, task)
 
 
 def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
@@ -252,7 +248,7 @@ def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
         else:
             ray.init(num_cpus=workers, **options)
     try:
-        remote = ray.remote(max_retries=3)(run_episode)  # a lost worker's task is re-run
+        remote = ray.remote(max_retries=3)(_run_ray_task)  # a lost worker's task is re-run
         pending = [remote.remote(config, task) for task in tasks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)

@@ -16,6 +16,7 @@ import numpy as np
 
 from prefgym import __version__
 from prefgym._argtypes import positive_count
+from prefgym._threads import limit_threads
 from prefgym.acquisition import ACQUISITIONS
 
 # Modules that add sub-commands; each has ``add_commands(subparsers)``.
@@ -118,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``prefgym`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
+    limit_threads()
     try:
         args.run(args)
     except (ValueError, TypeError) as error:
