@@ -12,8 +12,8 @@ from prefgym.human.clips import ClipStore
 from prefgym.human.session import Session, SessionConfig
 
 # Session options a command line may set; None (not given) keeps the default or the file's.
-_CONFIG_OPTIONS = ("env", "policy", "budget", "query_type", "query_size", "holdout", "seed",
-                   "participant")
+_CONFIG_OPTIONS = ("env", "policy", "budget", "query_type", "query_size", "holdout",
+                   "candidates", "seed", "participant")
 
 
 def _open_session(args: argparse.Namespace) -> Session:
@@ -131,6 +131,9 @@ def _session_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--holdout", type=_at_least(0),
                         help="random queries asked after the budget to test the estimate "
                              "(default 0)")
+    parser.add_argument("--candidates", type=_at_least(1),
+                        help="random candidate queries scored per decision "
+                             f"(default {defaults.candidates:,})")
     parser.add_argument("--seed", type=_at_least(0), help="seed (default: drawn and recorded)")
     parser.add_argument("--participant", help="participant id, recorded in the file")
     parser.add_argument("--session", metavar="FILE",

@@ -72,6 +72,9 @@ class SessionConfig:
         Extra random queries asked after the budget, never shown to the belief.
     num_samples : int
         Belief samples M.
+    candidates : int or None
+        Random candidate queries a baseline policy scores per decision (None: every
+        K-subset of the pool — slow for big pools or K > 2).
     seed : int or None
         Seed of everything the session draws; None draws one (recorded in the file).
     participant : str
@@ -85,6 +88,7 @@ class SessionConfig:
     query_size: int = 2
     holdout: int = 0
     num_samples: int = 200
+    candidates: int | None = 5_000
     seed: int | None = None
     participant: str = ""
 
@@ -97,6 +101,8 @@ class SessionConfig:
         positive_int(self.query_size, "query_size", minimum=2)
         positive_int(self.holdout, "holdout", minimum=0)
         positive_int(self.num_samples, "num_samples")
+        if self.candidates is not None:
+            positive_int(self.candidates, "candidates")
         if self.seed is not None:
             positive_int(self.seed, "seed", minimum=0)
         if not isinstance(self.participant, str):
@@ -227,7 +233,7 @@ class Session:
             raise ValueError(f"session: {str(path)!r} was recorded on a different "
                              f"{self.config.env} pool; it cannot be resumed exactly")
         self.query_type: QueryType = base.query_type
-        self.policy = policies.make(self.config.policy)
+        self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
         self._script = _Script()
         self.env.reset(seed=self.config.seed, options={"user": self._script})
         self.history: list[dict[str, Any]] = []
