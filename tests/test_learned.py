@@ -58,6 +58,20 @@ def test_logits_permute_with_the_candidates_and_ignore_slate_order():
     assert np.ptp(logits) > 1e-3  # the check is not vacuous
 
 
+def test_chunked_scoring_equals_the_training_forward_pass(monkeypatch):
+    from prefgym.learned import sb3_policy
+
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    observation, _ = env.reset(seed=2)
+    policy = fresh_policy(env)
+    tensors, _ = policy.obs_to_tensor(observation)
+    with torch.no_grad():
+        reference = policy.get_distribution(tensors).distribution.logits[0].numpy()
+    monkeypatch.setattr(sb3_policy, "_CHUNK", 5)
+    logits = policy.candidate_logits(observation)[0]
+    np.testing.assert_allclose(logits - logits.max(), reference - reference.max(), atol=1e-5)
+
+
 def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
     env = gym.make("prefgym/Synthetic-v0", dim=5, **SMALL)
     env.reset(seed=1)
