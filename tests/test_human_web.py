@@ -1,0 +1,261 @@
+"""The browser front end: bad requests over HTTP, and real headless Chromium end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+
+from prefgym.human.session import Session, SessionConfig
+from prefgym.human.web import SessionApp, make_server, session_url
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+
+
+def request(url, body=None, content_type="application/json", method=None):
+    """(status, parsed JSON or raw bytes) of one request."""
+    data = body if isinstance(body, bytes | None) else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, method=method)
+    if data is not None:
+        req.add_header("Content-Type", content_type)
+    try:
+        response = urllib.request.urlopen(req, timeout=30)
+    except urllib.error.HTTPError as error:
+        response = error
+    with response:
+        raw, kind = response.read(), response.headers.get_content_type()
+    return response.status, json.loads(raw) if kind == "application/json" else raw
+
+
+@pytest.fixture
+def served(tmp_path):
+    """An in-process server over a fresh 4-query session; yields (url, session path)."""
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(budget=4, seed=2))
+    app = SessionApp(session)
+    server = make_server(app, port=0)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield session_url(server, app), session.path
+    server.shutdown()
+    server.server_close()
+    session.close()
+
+
+def test_state_page_and_answers_over_http(served):
+    url, _ = served
+    status, page = request(url)
+    assert status == 200 and b"<script>" in page and b"http" not in page.split(b"<script>")[1]
+    status, state = request(url + "state")
+    assert status == 200
+    assert state["number"] == 1 and state["total"] == 4 and state["answered"] == 0
+    assert state["kind"] == "preference" and len(state["options"]) == 2
+    assert state["options"][0]["clip"] is None and state["options"][0]["features"][0][0] == "f0"
+    status, after = request(url + "answer", {"number": 1, "answer": 1})
+    assert status == 200 and after["number"] == 2 and after["answered"] == 1
+
+
+def test_bad_requests_get_4xx_and_change_nothing(served):
+    url, path = served
+    assert request(url + "answer", {"number": 1, "answer": 0})[0] == 200
+    token = url.rstrip("/").rsplit("/", 1)[1]
+    wrong = url.replace(token, "x" * len(token))
+    before = path.read_bytes()
+    cases = [
+        (wrong, {"number": 2, "answer": 0}, "application/json", 404),
+        (wrong + "state", None, None, 404),
+        (url + "answer", b"{not json", "application/json", 400),
+        (url + "answer", {"number": 2}, "application/json", 400),
+        (url + "answer", {"number": 2, "answer": 2}, "application/json", 400),
+        (url + "answer", {"number": 2, "answer": "equal"}, "application/json", 400),
+        (url + "answer", {"number": 2, "answer": 0, "extra": 1}, "application/json", 400),
+        (url + "answer", [2, 0], "application/json", 400),
+        (url + "answer", {"number": 1, "answer": 0}, "application/json", 409),  # replayed
+        (url + "answer", {"number": 3, "answer": 0}, "application/json", 409),  # not yet asked
+        (url + "answer", b"number=2&answer=0", "application/x-www-form-urlencoded", 415),
+        (url + "answer", b"x" * 5000, "application/json", 413),
+        (url + "clip/0.gif", None, None, 404),
+        (url + "state", b"{}", "application/json", 404),  # POST to a GET route
+    ]
+    for target, body, kind, expected in cases:
+        status, reply = request(target, body, kind or "application/json")
+        assert status == expected, (target, body, status, reply)
+        if isinstance(reply, dict):
+            assert reply["error"]
+    assert path.read_bytes() == before
+    assert request(url + "state")[1]["number"] == 2
+
+
+playwright = pytest.importorskip("playwright.sync_api", reason="needs playwright ([web] extra)")
+needs_chromium = pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
+                                    reason=f"needs Debian's chromium at {CHROMIUM}")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as driver:
+        chromium = driver.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
+
+
+def free_port():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def start_server(*args):
+    """`prefgym serve ...` in a subprocess; returns (process, participant URL)."""
+    process = subprocess.Popen([sys.executable, "-m", "prefgym", "serve", *args],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        match = re.search(r"Participant URL: (\S+)", line)
+        if match:
+            return process, match.group(1)
+        if not line and process.poll() is not None:
+            break
+    process.kill()
+    raise AssertionError("prefgym serve did not print its URL")
+
+
+def progress(page):
+    return page.locator("#progress-text").inner_text()
+
+
+@needs_chromium
+def test_a_participant_clicks_through_a_session_that_survives_a_kill(browser, tmp_path):
+    path = tmp_path / "p01.jsonl"
+    port = str(free_port())
+    options = ["--session", str(path), "--port", port, "--budget", "4", "--holdout", "1",
+               "--query-size", "3", "--seed", "7"]
+    server, url = start_server(*options)
+    page = browser.new_page(viewport={"width": 1200, "height": 700})
+    try:
+        page.goto(url)
+        clicks = [2, 0, 1]
+        for number, choice in enumerate(clicks, start=1):
+            page.wait_for_selector(f"text=Question {number} of 5")
+            assert page.locator(".card").count() == 3
+            page.locator("button.choose").nth(choice).click()
+        page.wait_for_selector("text=Question 4 of 5")
+        shown = page.locator(".card table").first.inner_text()
+        server.send_signal(signal.SIGKILL)  # mid-session: query 4 is on screen
+        server.wait()
+        server, resumed_url = start_server(*options)
+        assert resumed_url == url  # same token: the participant's page keeps working
+        page.reload()
+        page.wait_for_selector("text=Question 4 of 5")
+        assert page.locator(".card table").first.inner_text() == shown  # the same query
+        page.locator("button.choose").nth(1).click()
+        page.wait_for_selector("text=Question 5 of 5")
+        page.keyboard.press("3")  # keys work too
+        page.wait_for_selector("text=Thank you!")
+        assert "5 of 5 answered" in progress(page)
+    finally:
+        page.close()
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    answers = [r["answer"] for r in lines if r["kind"] == "answer"]
+    assert answers == [*clicks, 1, 2]
+    queries = [r for r in lines if r["kind"] == "query"]
+    assert [q["number"] for q in queries] == [1, 2, 3, 4, 5]  # query 4 not asked twice
+    assert [q["holdout"] for q in queries] == [False] * 4 + [True]
+    with Session.create(tmp_path / "whole.jsonl", SessionConfig(
+            budget=4, holdout=1, query_size=3, seed=7)) as whole:
+        for answer in answers:
+            assert whole.pending.query.slate == tuple(queries[whole.pending.number - 1]["slate"])
+            whole.submit(whole.pending.number, answer)
+
+
+@needs_chromium
+@pytest.mark.parametrize("kind", ["weak", "ranking"])
+def test_about_equal_and_drag_to_rank(browser, tmp_path, kind):
+    size = 3 if kind == "ranking" else 2
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(
+        budget=2, query_type=kind, query_size=size, seed=1, candidates=200))
+    app = SessionApp(session)
+    server = make_server(app, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    page = browser.new_page()
+    try:
+        page.goto(session_url(server, app))
+        page.wait_for_selector("text=Question 1 of 2")
+        if kind == "weak":
+            page.get_by_role("button", name="About equal").click()
+            page.wait_for_selector("text=Question 2 of 2")
+            page.get_by_role("button", name="Option 2").click()
+            expected = ["equal", 1]
+        else:
+            cards = page.locator(".card")
+            cards.nth(2).drag_to(cards.nth(0), target_position={"x": 5, "y": 5})
+            assert page.locator(".rank").all_inner_texts() == ["#1 · ", "#2 · ", "#3 · "]
+            page.get_by_role("button", name="Submit ranking").click()
+            page.wait_for_selector("text=Question 2 of 2")
+            page.locator(".card").nth(0).locator(".move-right").click()
+            page.get_by_role("button", name="Submit ranking").click()
+            expected = [(2, 0, 1), (1, 0, 2)]
+        page.wait_for_selector("text=Thank you!")
+        assert [entry["answer"] for entry in session.history] == expected
+    finally:
+        page.close()
+        server.shutdown()
+        server.server_close()
+        session.close()
+
+
+@needs_chromium
+def test_the_page_lays_the_options_out_side_by_side(browser, served):
+    url, _ = served
+    page = browser.new_page(viewport={"width": 1200, "height": 640})
+    page.goto(url)
+    page.wait_for_selector("button.choose")
+    first, second = (page.locator(".card").nth(i).bounding_box() for i in (0, 1))
+    assert first["y"] == second["y"] and first["x"] + first["width"] < second["x"]
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1200
+    page.close()
+
+
+SCREENSHOT = os.environ.get("PREFGYM_SCREENSHOT")
+
+
+@needs_chromium
+@pytest.mark.skipif(not SCREENSHOT, reason="set PREFGYM_SCREENSHOT=PATH to regenerate the docs "
+                                           "screenshot (needs highway-env for the clips)")
+def test_regenerate_the_docs_screenshot(browser, tmp_path):
+    """``PREFGYM_SCREENSHOT=docs/images/query_page.png pytest -k screenshot``."""
+    from prefgym.human.clips import ClipStore
+
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(
+        env="prefgym/Driver-v0", budget=10, holdout=2, query_size=3, seed=4))
+    session.submit(1, 0)
+    session.submit(2, 1)
+    app = SessionApp(session, ClipStore(session.pool, tmp_path / "clips"))
+    server = make_server(app, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    page = browser.new_page(viewport={"width": 1200, "height": 560}, bypass_csp=True)
+    page.goto(session_url(server, app))
+    page.wait_for_selector("img.clip")
+    page.wait_for_function("[...document.images].every(i => i.complete && i.naturalWidth > 0)",
+                           timeout=60_000)
+    time.sleep(1.0)  # let the clips play a little
+    page.screenshot(path=SCREENSHOT)
+    page.close()
+    server.shutdown()
+    server.server_close()
+    session.close()
