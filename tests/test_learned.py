@@ -42,7 +42,7 @@ def test_logits_permute_with_the_candidates_and_ignore_slate_order():
     env = gym.make("prefgym/Synthetic-v0", query_size=3, **SMALL)
     observation, _ = env.reset(seed=3)
     env.step(0)
-    observation = env.unwrapped._observation()
+    observation = env.unwrapped.observation()
     policy = fresh_policy(env)
     for parameter in policy.parameters():  # a random, non-trivial network
         torch.nn.init.normal_(parameter, std=0.5)
@@ -80,7 +80,7 @@ def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
     base = env.unwrapped
     features = base.trajectories.features[base.candidate_slates]
     tensors = [torch.as_tensor(x[None], dtype=torch.float64) for x in
-               (base._observation()["belief"], features, base.candidate_mask)]
+               (base.observation()["belief"], features, base.candidate_mask)]
     members = candidate_invariants(*tensors).members[0].numpy()
     centred = features - features.mean(axis=1, keepdims=True)
     covariance = base.belief.covariance

@@ -216,7 +216,7 @@ class QuerySelectionEnv(gym.Env):
         self._alignment, self._cosine = self._measure()
         self._last = {}
         self._draw_candidates()
-        return self._observation(), self._info()
+        return self.observation(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         if self.belief is None:
@@ -287,7 +287,7 @@ class QuerySelectionEnv(gym.Env):
         self._draw_candidates()
         gain = float(np.sum(record["bits"]))
         reward = gain if self.reward_mode == "info_gain" else self._alignment - before
-        return self._observation(), float(reward), terminated, False, self._info()
+        return self.observation(), float(reward), terminated, False, self._info()
 
     def _check_user(self, user: Any) -> Any:
         if not callable(getattr(user, "respond", None)):
@@ -338,7 +338,8 @@ class QuerySelectionEnv(gym.Env):
         return np.tile(self.candidate_mask.astype(bool), self.batch_size)
 
     # ------------------------------------------------------------------ views
-    def _observation(self) -> dict[str, np.ndarray]:
+    def observation(self) -> dict[str, np.ndarray]:
+        """The current observation (what the last ``reset``/``step`` returned)."""
         belief = self.belief
         summary = np.concatenate([
             belief.mean,

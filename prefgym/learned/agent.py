@@ -45,7 +45,7 @@ class LearnedPolicy:
     def __call__(self, env: gym.Env) -> int | np.ndarray:
         """The next action for ``env``: an int (``batch_size`` 1) or b distinct indices."""
         base = env.unwrapped
-        logits = self.policy.candidate_logits(base._observation())
+        logits = self.policy.candidate_logits(base.observation())
         masks = np.asarray(base.action_masks(), dtype=bool).reshape(base.batch_size, -1)
         picks: list[int] = []
         for slot, legal in enumerate(masks):
