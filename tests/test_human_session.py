@@ -179,3 +179,13 @@ def test_report_of_an_unfinished_session_does_not_touch_it(tmp_path):
     assert report["answered"] == 2 and not report["complete"] and report["held_out"] is None
     assert [h["answer"] for h in report["history"]] == [1, None]
     assert report["history"][1]["final_belief_probability"] is None
+
+
+def test_open_creates_then_resumes(tmp_path):
+    path = tmp_path / "s.jsonl"
+    with Session.open(path, SessionConfig(budget=2, seed=6)) as session:
+        session.submit(1, 0)
+        token = session.token
+    with Session.open(path) as session:
+        assert session.token == token and len(session.history) == 1
+        assert session.config.budget == 2 and session.pending.number == 2
