@@ -202,15 +202,33 @@ class FullRanking(QueryType):
             )
         self._orders = np.array(list(itertools.permutations(range(self.size))), dtype=np.intp)
         self._index = {tuple(order): i for i, order in enumerate(self._orders.tolist())}
+        # Every non-empty subset of slate positions as a bitmask row, and for each ranking
+        # the subsets it normalises over: its suffixes {σ_i, …, σ_{K−1}}, i = 0..K−1.
+        masks = np.arange(1, 2**self.size)
+        self._members = ((masks[:, None] >> np.arange(self.size)) & 1).astype(np.float64)
+        bits = 1 << self._orders  # (R, K)
+        suffix_masks = np.cumsum(bits[:, ::-1], axis=1)[:, ::-1]
+        self._suffixes = suffix_masks - 1  # row index into the subsets
 
     @property
     def responses(self) -> list[tuple[int, ...]]:
         return [tuple(order) for order in self._orders.tolist()]
 
     def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
+        # log P(σ) = Σ_k u_k − Σ_i logsumexp(suffix_i(σ)): one logsumexp per subset of the
+        # slate (2^K − 1 of them, shared by all K! rankings), as a product with the
+        # membership matrix after shifting by the slate maximum.
         u = np.asarray(utilities, dtype=np.float64)
+        top = u.max(axis=-1, keepdims=True)
+        sums = np.exp(u - top) @ self._members.T  # (..., 2^K − 1)
+        if np.any(sums == 0):  # some subset lies > 745 below the maximum: shift per subset
+            return self._exact_log_likelihoods(u)
+        subset_lse = np.log(sums) + top
+        return u.sum(axis=-1, keepdims=True) - subset_lse[..., self._suffixes].sum(axis=-1)
+
+    def _exact_log_likelihoods(self, u: np.ndarray) -> np.ndarray:
+        """The same, with each subset shifted by its own maximum (any |u|)."""
         ordered = u[..., self._orders]  # (..., R, K)
-        # logsumexp over each suffix (σ_i, …, σ_{K−1}), accumulated from the last position.
         suffix = np.logaddexp.accumulate(ordered[..., ::-1], axis=-1)[..., ::-1]
         return (ordered - suffix).sum(axis=-1)
 
