@@ -142,8 +142,12 @@ def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
 def test_prefgym_commands_reject_bad_options(tmp_path):
     for args in (("ask", "--budget", "0"), ("ask", "--env", "prefgym/Nope-v0",
                                              "--session", str(tmp_path / "x.jsonl")),
+                 ("ask", "--policy", "bogus", "--session", str(tmp_path / "y.jsonl")),
+                 ("ask", "--query-type", "weak", "--query-size", "3",
+                  "--session", str(tmp_path / "z.jsonl")),
                  ("serve", "--port", "-1"), ("export", str(tmp_path / "missing.jsonl"))):
         result = run_prefgym(*args)
         assert result.returncode == 2, args
         assert result.stderr.startswith("prefgym: error:") and "Traceback" not in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())  # a refused session leaves no file behind

@@ -48,7 +48,7 @@ FORMAT = "prefgym-session"
 VERSION = 1
 
 
-class StaleAnswer(ValueError):  # noqa: N818 (reads as "a stale answer was sent")
+class StaleAnswer(ValueError):
     """An answer for a query that is not the one waiting (answered already, or never asked)."""
 
 
@@ -261,6 +261,7 @@ class Session:
         if config.seed is None:
             config = SessionConfig(**{**asdict(config), "seed": secrets.randbits(31)})
         pool = gym.make(config.env, **config.env_options()).unwrapped.trajectories
+        policies.make(config.policy, num_candidates=config.candidates)  # fail before writing
         header = {
             "kind": "header", "format": FORMAT, "version": VERSION, "config": asdict(config),
             "token": secrets.token_urlsafe(16), "prefgym": prefgym.__version__,

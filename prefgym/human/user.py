@@ -20,7 +20,7 @@ SKIP = ("s", "skip")
 QUIT = ("q", "quit", "exit")
 
 
-class StopAsking(Exception):  # noqa: N818 (a control-flow signal, not an error)
+class StopAsking(Exception):
     """The person ended the session (typed ``q`` or closed the input)."""
 
 
@@ -118,7 +118,7 @@ class HumanUser:
         self,
         feature_names: Sequence[str] | None = None,
         clips: Any = None,
-        input: TextIO | None = None,  # noqa: A002 (mirrors the built-in it replaces)
+        input: TextIO | None = None,
         output: TextIO | None = None,
         allow_skip: bool = True,
     ) -> None:

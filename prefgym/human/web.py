@@ -134,7 +134,7 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
         server_version = "prefgym"
         sys_version = ""
 
-        def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (the base's name)
+        def log_message(self, format: str, *args: Any) -> None:
             message = (format % args).replace(token, "<token>")
             sys.stderr.write(f"{self.log_date_time_string()} {message}\n")
 
@@ -153,7 +153,7 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
         def _error(self, status: int, message: str) -> None:
             self._json(status, {"error": message})
 
-        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+        def do_GET(self) -> None:
             match = route.match(self.path.split("?", 1)[0])
             if match is None or match.group(1) == "answer":
                 return self._error(HTTPStatus.NOT_FOUND, "not found")
@@ -166,7 +166,7 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
                 return self._error(HTTPStatus.NOT_FOUND, "no such clip in the waiting query")
             return self._send(HTTPStatus.OK, clip, "image/gif")
 
-        def do_POST(self) -> None:  # noqa: N802 (http.server's name)
+        def do_POST(self) -> None:
             match = route.match(self.path)
             if match is None or match.group(1) != "answer":
                 return self._error(HTTPStatus.NOT_FOUND, "not found")
