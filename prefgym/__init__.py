@@ -5,6 +5,7 @@ from prefgym._threads import limit_threads
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs import QuerySelectionEnv, register_envs
 from prefgym.evaluation import EvaluationResult, evaluate
+from prefgym.human.user import HumanUser
 from prefgym.loop import LearningCurve, simulate
 from prefgym.metrics import (
     alignment,
@@ -37,6 +38,7 @@ __all__ = [
     "Demonstration",
     "EvaluationResult",
     "FullRanking",
+    "HumanUser",
     "LearningCurve",
     "MCMCBelief",
     "NoisyTeacher",

@@ -119,7 +119,7 @@ def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
         return load(name[len("ppo:"):])
     valid = [*acq.ACQUISITIONS, "ppo:PATH"]
     if name not in acq.ACQUISITIONS:
-        choice(name, "name", valid)
+        choice(name, "policy", valid)
     return BaselinePolicy(name, batch_method, **options)
 
 

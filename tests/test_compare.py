@@ -110,7 +110,7 @@ def test_ray_backend_matches_local(tmp_path):
     "args, message",
     [
         (["--env", "prefgym/Nope-v0"], "env: unknown id 'prefgym/Nope-v0'"),
-        (["--policies", "oracle"], "name: unknown value 'oracle'"),
+        (["--policies", "oracle"], "policy: unknown value 'oracle'"),
         (["--budget", "0"], "--budget"),
         (["--batch-size", "65", "--num-candidates", "all"], "batch_size"),
         (["--batch-size", "5", "--num-candidates", "3"], "batch_size"),

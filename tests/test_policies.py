@@ -50,7 +50,7 @@ def test_candidate_scoped_mi_picks_the_best_candidate():
 
 
 def test_bad_policy_names():
-    with pytest.raises(ValueError, match="name: unknown value 'ppo'; expected one of "
+    with pytest.raises(ValueError, match="policy: unknown value 'ppo'; expected one of "
                                          "mutual_information"):
         policies.make("ppo")
     with pytest.raises(ValueError, match="batch_method"):
