@@ -13,9 +13,6 @@ from prefgym.sources.domains import DOMAIN_NAMES
 def _build(args: argparse.Namespace) -> None:
     from prefgym.sources.build import build_pool
 
-    if args.domain not in DOMAIN_NAMES:
-        raise ValueError(f"domain: unknown domain {args.domain!r}; "
-                         f"expected one of {list(DOMAIN_NAMES)}")
     start = time.perf_counter()
     pool = build_pool(args.domain, n=args.n, horizon=args.horizon, seed=args.seed,
                       workers=args.workers, progress=not args.quiet, cache=not args.no_cache,
