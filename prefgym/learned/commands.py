@@ -9,31 +9,23 @@ import argparse
 import json
 from typing import Any
 
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+from prefgym._argtypes import positive_count
 
 
 def _count_or_all(text: str) -> int | str:
-    return "all" if text == "all" else _count(text)
+    return "all" if text == "all" else positive_count(text)
 
 
 #: Env options the commands accept, as (flag, option name, argparse type).
 _ENV_FLAGS: tuple[tuple[str, str, Any], ...] = (
     ("--num-candidates", "num_candidates", _count_or_all),
-    ("--budget", "budget", _count),
-    ("--pool-size", "pool_size", _count),
-    ("--dim", "dim", _count),
-    ("--num-samples", "num_samples", _count),
+    ("--budget", "budget", positive_count),
+    ("--pool-size", "pool_size", positive_count),
+    ("--dim", "dim", positive_count),
+    ("--num-samples", "num_samples", positive_count),
     ("--query-type", "query_type", str),
-    ("--query-size", "query_size", _count),
-    ("--batch-size", "batch_size", _count),
+    ("--query-size", "query_size", positive_count),
+    ("--batch-size", "batch_size", positive_count),
     ("--reward", "reward", str),
     ("--beta", "beta", float),
 )
@@ -102,16 +94,16 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Train on ENV, validating against mutual information on held-out seeds; "
         "writes model.zip, config.json, evaluations.jsonl, checkpoints/ and logs to --out.")
     train.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID")
-    train.add_argument("--steps", type=_count, required=True, help="env steps to train for")
+    train.add_argument("--steps", type=positive_count, required=True, help="env steps to train for")
     train.add_argument("--out", required=True, metavar="DIR")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--n-envs", type=_count, default=8)
-    train.add_argument("--hidden", type=_count, default=16)
+    train.add_argument("--n-envs", type=positive_count, default=8)
+    train.add_argument("--hidden", type=positive_count, default=16)
     train.add_argument("--learning-rate", type=float, default=3e-4)
     train.add_argument("--gamma", type=float, default=0.95)
     train.add_argument("--eval-every", type=int, default=20_000,
                        help="validate and checkpoint every N steps (0: only at the end)")
-    train.add_argument("--eval-seeds", type=_count, default=10)
+    train.add_argument("--eval-seeds", type=positive_count, default=10)
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_env_flags(train, resample=True)
     train.set_defaults(run=_run_train)
@@ -123,13 +115,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Test episodes (seeds 20000 …) of the learned policy and the baselines.")
     report.add_argument("--model", required=True, metavar="PATH")
     report.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID")
-    report.add_argument("--seeds", type=_count, default=20)
+    report.add_argument("--seeds", type=positive_count, default=20)
     _add_env_flags(report, resample=True)
     report.set_defaults(run=_run_report)
     timing = tools.add_parser(
         "timing", help="ms per decision vs mutual information over every pair of a pool")
     timing.add_argument("--model", required=True, metavar="PATH")
     timing.add_argument("--env", default="prefgym/Driver-v0", metavar="ID")
-    timing.add_argument("--queries", type=_count, default=5)
-    timing.add_argument("--seeds", type=_count, default=2)
+    timing.add_argument("--queries", type=positive_count, default=5)
+    timing.add_argument("--seeds", type=positive_count, default=2)
     timing.set_defaults(run=_run_timing)
