@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -231,14 +232,11 @@ def test_the_page_lays_the_options_out_side_by_side(browser, served):
     page.close()
 
 
-SCREENSHOT = os.environ.get("PREFGYM_SCREENSHOT")
-
-
 @needs_chromium
-@pytest.mark.skipif(not SCREENSHOT, reason="set PREFGYM_SCREENSHOT=PATH to regenerate the docs "
-                                           "screenshot (needs highway-env for the clips)")
-def test_regenerate_the_docs_screenshot(browser, tmp_path):
-    """``PREFGYM_SCREENSHOT=docs/images/query_page.png pytest -k screenshot``."""
+def test_query_page_with_clips_screenshot(browser, tmp_path):
+    """Driver clips render on the page; ``PREFGYM_SCREENSHOT=docs/images/query_page.png
+    pytest -k screenshot`` also regenerates the documentation screenshot."""
+    pytest.importorskip("highway_env")
     from prefgym.human.clips import ClipStore
 
     session = Session.create(tmp_path / "s.jsonl", SessionConfig(
@@ -254,7 +252,12 @@ def test_regenerate_the_docs_screenshot(browser, tmp_path):
     page.wait_for_function("[...document.images].every(i => i.complete && i.naturalWidth > 0)",
                            timeout=60_000)
     time.sleep(1.0)  # let the clips play a little
-    page.screenshot(path=SCREENSHOT)
+    assert page.locator("img.clip").count() == 3
+    shot = tmp_path / "query_page.png"
+    page.screenshot(path=str(shot))
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 10_000
+    if os.environ.get("PREFGYM_SCREENSHOT"):
+        shutil.copyfile(shot, os.environ["PREFGYM_SCREENSHOT"])
     page.close()
     server.shutdown()
     server.server_close()
