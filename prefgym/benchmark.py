@@ -58,7 +58,7 @@ class CompareConfig:
 
     envs: tuple[str, ...]
     policies: tuple[str, ...]
-    seeds: int = 10
+    seeds: int = 20
     budget: int = 30
     batch_size: int = 1
     batch_method: str = "greedy"
@@ -306,7 +306,7 @@ def compare(
 
 
 def default_config() -> CompareConfig:
-    """The embedded default: every registered env, every single-query baseline, 10 seeds."""
+    """The embedded default: every registered env, every single-query baseline, 20 seeds."""
     from prefgym.envs import env_ids
 
     return CompareConfig(envs=tuple(env_ids()), policies=acq.ACQUISITIONS)

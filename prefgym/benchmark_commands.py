@@ -40,7 +40,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "compare", help="compare query-selection policies over envs and seeds",
         description="Run every (env, policy, seed) episode, then write results.json, "
         "summary.csv, alignment.png and time.png to --out and print a summary table. "
-        "With no arguments: every registered env, every single-query baseline, 10 seeds. "
+        "With no arguments: every registered env, every single-query baseline, 20 seeds. "
         "Re-running with the same --out resumes from the finished episodes.")
     parser.add_argument("--env", nargs="+", metavar="ID", help="env ids (default: all prefgym)")
     parser.add_argument("--policies", nargs="+", metavar="NAME",
@@ -50,7 +50,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--batch-size", type=positive_count, default=1)
     parser.add_argument("--query-type", default="preference", choices=list(QUERY_TYPES))
     parser.add_argument("--query-size", type=positive_count, default=2, help="K")
-    parser.add_argument("--seeds", type=positive_count, default=10)
+    parser.add_argument("--seeds", type=positive_count, default=20)
     parser.add_argument("--budget", type=positive_count, default=30, help="queries per episode")
     parser.add_argument("--num-candidates", type=_candidates, default=1000, metavar="N|all",
                         help="random slates a baseline scores per decision (default 1000)")

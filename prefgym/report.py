@@ -162,14 +162,14 @@ def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict])
 
 def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     envs = list(dict.fromkeys(r["env"] for r in rows))
     width = 0.8 / len(config.policies)
-    figure, axis = plt.subplots(figsize=(max(6.0, 1.3 * len(envs) * len(config.policies) / 3),
-                                         3.8))
+    figure, axis = plt.subplots(figsize=(min(14.0, 3.0 + 1.4 * len(envs)), 4.6))
     for k, policy in enumerate(config.policies):
         chosen = [next((r for r in rows if r["env"] == e and r["policy"] == policy), None)
                   for e in envs]
@@ -181,8 +181,12 @@ def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
     axis.set_xticks([i + 0.4 - width / 2 for i in range(len(envs))],
                     [e.removeprefix("prefgym/") for e in envs], rotation=20)
     axis.set_yscale("log")
+    axis.yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+    axis.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+    axis.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axis.set_ylabel("ms per query (decision)")
-    axis.legend(fontsize=8)
+    axis.legend(fontsize=8, ncol=min(len(config.policies), 6), loc="lower center",
+                bbox_to_anchor=(0.5, 1.0), frameon=False)
     axis.grid(alpha=0.3, axis="y")
     figure.tight_layout()
     figure.savefig(path, dpi=110)

@@ -6,7 +6,7 @@ out=${1:-runs}
 shift || true
 envs=("$@")
 [ ${#envs[@]} -gt 0 ] || envs=(prefgym/Synthetic-v0 prefgym/Driver-v0)
-common=(--env "${envs[@]}" --seeds 10 --budget 30 --workers 2 --quiet)
+common=(--env "${envs[@]}" --seeds 20 --budget 30 --workers 2 --quiet)
 
 # Strict pairwise vs weak comparisons ("about equal" allowed).
 prefgym compare "${common[@]}" --policies mutual_information random --out "$out/pairwise"
