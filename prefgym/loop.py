@@ -55,6 +55,14 @@ def simulate(
     """
     num_queries = positive_int(num_queries, "num_queries")
     rng = as_generator(rng)
+    checks = ((pool, TrajectorySet, "pool"), (user, SoftmaxUser, "user"),
+              (optimizer, QueryOptimizer, "optimizer"), (belief, Belief, "belief"))
+    for value, kind, name in checks:
+        if not isinstance(value, kind):
+            raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
+    if not pool.dim == user.dim == belief.dim:
+        raise ValueError(f"pool: feature dimension {pool.dim} must match the user's weights "
+                         f"({user.dim}) and the belief ({belief.dim})")
     truth = user.weights
     align, cosine = [alignment(belief, truth)], [mean_cosine(belief, truth)]
     seconds: list[float] = []

@@ -30,3 +30,13 @@ def test_simulate_records_a_full_curve(rng):
     assert belief.num_answers == answered
     assert curve.alignment[-1] == pytest.approx(pg.alignment(belief, user.weights))
     assert curve.mean_cosine[-1] == pytest.approx(pg.mean_cosine(belief, user.weights))
+
+
+def test_simulate_rejects_mismatched_pieces(rng):
+    pool = pg.TrajectorySet(rng.standard_normal((20, 3)))
+    belief = pg.ParticleBelief(3, 50, rng=rng)
+    with pytest.raises(ValueError, match="pool: feature dimension 3"):
+        pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0]), pg.QueryOptimizer(), belief, 5, rng)
+    with pytest.raises(TypeError, match="optimizer"):
+        pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0, 0.0]), "mi", belief, 5, rng)
+    assert belief.num_answers == 0
