@@ -59,7 +59,7 @@ def random_scores(num_candidates: int, rng: np.random.Generator) -> np.ndarray:
     return rng.random(num_candidates)
 
 
-def _best_trajectories(samples: np.ndarray, pool_features: np.ndarray) -> np.ndarray:
+def best_trajectories(samples: np.ndarray, pool_features: np.ndarray) -> np.ndarray:
     """Each sample's highest-reward trajectory: (M, d), (N, d) → (M,) indices."""
     return np.argmax(samples @ pool_features.T, axis=1)
 
@@ -110,7 +110,7 @@ def disagreement(
         Distinct pairs of pool indices (S may be 0 if every sample plans the same trajectory).
     scores : ndarray, shape (S,)
     """
-    best = _best_trajectories(samples, pool_features)
+    best = best_trajectories(samples, pool_features)
     density = _relative_density(log_density)
     a, b = _sample_pairs(samples.shape[0])
     differ = best[a] != best[b]
@@ -148,6 +148,7 @@ def thompson(
     pool_features: np.ndarray,
     size: int,
     rng: np.random.Generator,
+    best: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """One Thompson-sampling slate of ``size`` distinct trajectories.
 
@@ -160,8 +161,12 @@ def thompson(
     slate : ndarray, shape (size,)
     score : float
         Belief mass of the samples whose best trajectory is in the slate.
+
+    ``best`` (M,), each sample's best trajectory, may be passed to skip recomputing it
+    when drawing several slates from one belief.
     """
-    best = _best_trajectories(samples, pool_features)
+    if best is None:
+        best = best_trajectories(samples, pool_features)
     drawn = rng.choice(samples.shape[0], size=10 * size, p=weights)
     proposals = best[drawn]
     _, first_seen = np.unique(proposals, return_index=True)

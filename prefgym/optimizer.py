@@ -275,9 +275,10 @@ class QueryOptimizer:
         self, belief: Belief, pool: TrajectorySet, rng: np.random.Generator, excluded: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         slates, scores, seen = [], [], set(excluded.tolist())
+        best = acq.best_trajectories(belief.samples, pool.features)
         for _ in range(20 * self.batch_size):
             slate, score = acq.thompson(
-                belief.samples, belief.weights, pool.features, self.query_type.size, rng
+                belief.samples, belief.weights, pool.features, self.query_type.size, rng, best
             )
             key = int(slate_keys(slate[None], len(pool))[0])
             if key in seen:
