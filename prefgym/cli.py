@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
@@ -16,6 +15,7 @@ import numpy as np
 
 from prefgym import __version__
 from prefgym._argtypes import positive_count
+from prefgym._text import print_records
 from prefgym._threads import limit_threads
 from prefgym.acquisition import ACQUISITIONS
 
@@ -33,30 +33,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"prefgym: error: {message}\n")
 
 
-def _print_table(records: Sequence[dict[str, Any]]) -> None:
-    """Records with the same keys as one aligned text table."""
-    if not records:
-        return
-    keys = list(records[0])
-    rows = [[str(r.get(k, "")) for k in keys] for r in records]
-    widths = [max(len(k), *(len(row[i]) for row in rows)) for i, k in enumerate(keys)]
-    print("  ".join(k.ljust(w) for k, w in zip(keys, widths, strict=True)))
-    for row in rows:
-        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)))
-
-
-def _emit(records: list[dict[str, Any]]) -> None:
-    for record in records:
-        print(json.dumps(record))
-    print()
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for record in records:
-        groups.setdefault(record["bench"], []).append(record)
-    for group in groups.values():
-        _print_table(group)
-        print()
-
-
 def _bench_speed(args: argparse.Namespace) -> None:
     from prefgym.bench import speed
 
@@ -65,7 +41,7 @@ def _bench_speed(args: argparse.Namespace) -> None:
                         env_steps=200)
     else:
         records = speed()
-    _emit(records)
+    print_records(records, group_by="bench")
 
 
 def _bench_efficiency(args: argparse.Namespace) -> None:
@@ -84,7 +60,7 @@ def _bench_efficiency(args: argparse.Namespace) -> None:
             record[f"alignment@{q}"] = round(float(mean[q]), 3)
             record[f"ci95@{q}"] = round(float(half[q]), 3)
         records.append(record)
-    _emit(records)
+    print_records(records, group_by="bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._text import aligned_table
 from prefgym.benchmark import CompareConfig, response_ceiling
 
 _BOOTSTRAP_RESAMPLES = 2000
@@ -103,7 +104,8 @@ def summarize(config: CompareConfig, episodes: Sequence[dict[str, Any]]) -> list
     return rows
 
 
-def _cell(row: dict[str, Any], name: str, digits: int) -> str:
+def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
+    """``mean ± half-width`` of a summary row's 95% interval for ``name`` ("-" if absent)."""
     if name not in row:
         return "-"
     half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
@@ -115,14 +117,11 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     header = ["env", "policy", "align@10", "align@20", "align@30", "AUC", "bits/query",
               "ms/query"]
     lines = [[r["env"].removeprefix("prefgym/"), r["policy"],
-              _cell(r, "alignment@10", 3), _cell(r, "alignment@20", 3),
-              _cell(r, "alignment@30", 3), _cell(r, "auc", 3),
-              f"{_cell(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
-              _cell(r, "ms_per_query", 2)] for r in rows]
-    widths = [max(len(h), *(len(line[i]) for line in lines)) for i, h in enumerate(header)]
-    out = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
-    out += ["  ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in lines]
-    return "\n".join(out)
+              format_interval(r, "alignment@10", 3), format_interval(r, "alignment@20", 3),
+              format_interval(r, "alignment@30", 3), format_interval(r, "auc", 3),
+              f"{format_interval(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
+              format_interval(r, "ms_per_query", 2)] for r in rows]
+    return aligned_table(header, lines)
 
 
 def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict]) -> None:

@@ -7,12 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-
-def cell(row: dict, name: str, digits: int = 3) -> str:
-    if name not in row:
-        return "-"
-    half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
-    return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
+from prefgym.report import format_interval
 
 
 def main(folder: str) -> None:
@@ -23,11 +18,13 @@ def main(folder: str) -> None:
         for row in json.loads(path.read_text())["summary"]:
             reach = row["queries_to_0.9_median"]
             reach = "-" if reach is None else f"{reach:.0f}"
-            print(f"| {path.parent.name} | {row['env'].removeprefix('prefgym/')} | "
-                  f"{row['policy']} | {cell(row, 'alignment@10')} | {cell(row, 'alignment@20')} "
-                  f"| {cell(row, 'alignment@30')} | {cell(row, 'auc')} | {reach} "
-                  f"({row['reached_0.9']}/{row['seeds']}) | {cell(row, 'bits_per_query')} / "
-                  f"{row['bits_ceiling']:.2f} | {cell(row, 'ms_per_query', 2)} |")
+            cells = [path.parent.name, row["env"].removeprefix("prefgym/"), row["policy"],
+                     *(format_interval(row, name) for name in
+                       ("alignment@10", "alignment@20", "alignment@30", "auc")),
+                     f"{reach} ({row['reached_0.9']}/{row['seeds']})",
+                     f"{format_interval(row, 'bits_per_query')} / {row['bits_ceiling']:.2f}",
+                     format_interval(row, "ms_per_query", 2)]
+            print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

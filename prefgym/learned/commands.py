@@ -6,10 +6,10 @@ Importing this module imports neither torch nor stable-baselines3; the commands 
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 from prefgym._argtypes import positive_count
+from prefgym._text import print_records
 
 
 def _count_or_all(text: str) -> int | str:
@@ -51,17 +51,6 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def _print(rows: list[dict[str, Any]]) -> None:
-    for row in rows:
-        print(json.dumps(row))
-    keys = list(rows[0])
-    cells = [[str(row[key]) for key in keys] for row in rows]
-    widths = [max(len(key), *(len(line[i]) for line in cells)) for i, key in enumerate(keys)]
-    print()
-    for line in [keys, *cells]:
-        print("  ".join(cell.ljust(width) for cell, width in zip(line, widths, strict=True)))
-
-
 def _run_train(args: argparse.Namespace) -> None:
     from prefgym.learned.training import TrainConfig, train
 
@@ -78,13 +67,13 @@ def _run_train(args: argparse.Namespace) -> None:
 def _run_report(args: argparse.Namespace) -> None:
     from prefgym.learned.results import auc_table
 
-    _print(auc_table(args.model, args.env, args.seeds, **_env_options(args)))
+    print_records(auc_table(args.model, args.env, args.seeds, **_env_options(args)))
 
 
 def _run_timing(args: argparse.Namespace) -> None:
     from prefgym.learned.results import decision_times
 
-    _print(decision_times(args.model, args.env, args.queries, args.seeds))
+    print_records(decision_times(args.model, args.env, args.queries, args.seeds))
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
