@@ -82,15 +82,14 @@ class CompareConfig:
         choice(self.query_type, "query_type", QUERY_TYPES)
         if self.num_candidates is not None:
             positive_int(self.num_candidates, "num_candidates")
+            if self.num_candidates < self.batch_size:
+                raise ValueError(f"batch_size: {self.batch_size} is more than the "
+                                 f"{self.num_candidates} candidates")
         known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
         for env_id in self.envs:
             if env_id not in known:
                 raise ValueError(f"env: unknown id {env_id!r}; expected one of {', '.join(known)}")
-            env = gym.make(env_id, **self.env_kwargs())
-            if self.num_candidates is not None and self.num_candidates < self.batch_size:
-                raise ValueError(f"batch_size: {self.batch_size} is more than the "
-                                 f"{self.num_candidates} candidates")
-            env.close()
+            gym.make(env_id, **self.env_kwargs()).close()
         for spec in self.policies:
             make(spec, self.batch_method, num_candidates=self.num_candidates)
 
@@ -104,11 +103,15 @@ class CompareConfig:
         """JSON-ready form."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
+    def settings(self) -> dict[str, Any]:
+        """Everything that changes an episode's outcome (all but which envs, policies, seeds)."""
+        return {k: v for k, v in self.as_dict().items()
+                if k not in ("envs", "policies", "seeds")}
+
     def key(self) -> str:
-        """A short hash of everything that changes an episode's outcome."""
-        settings = {k: v for k, v in self.as_dict().items() if k not in ("envs", "policies",
-                                                                         "seeds")}
-        return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+        """A short hash of :meth:`settings`."""
+        encoded = json.dumps(self.settings(), sort_keys=True).encode()
+        return hashlib.sha256(encoded).hexdigest()[:16]
 
     def tasks(self) -> list[dict[str, Any]]:
         """One task per (env, policy, seed), in a fixed order."""
@@ -177,9 +180,8 @@ class EpisodeStore:
                     f"({stored.get('settings')}); use another --out"
                 )
         else:
-            settings = {k: v for k, v in config.as_dict().items()
-                        if k not in ("envs", "policies", "seeds")}
-            config_path.write_text(json.dumps({"key": config.key(), "settings": settings},
+            config_path.write_text(json.dumps({"key": config.key(),
+                                               "settings": config.settings()},
                                               indent=2))
         self.records = self._read(config.key())
 
@@ -216,12 +218,8 @@ def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[di
             yield run_episode(config, task)
         return
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with context.Pool(workers, initializer=limit_threads) as pool:
-        try:
-            yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
-        except BaseException:
-            pool.terminate()
-            raise
+    with context.Pool(workers, initializer=limit_threads) as pool:  # exit terminates it
+        yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
 
 
 def _run_packed(arguments: tuple[dict, dict]) -> dict:
