@@ -193,8 +193,9 @@ def test_spec_round_trip_and_kwargs():
     assert again.unwrapped.budget == 7 and isinstance(again.unwrapped.query_type,
                                                       pg.WeakComparison)
     assert gym.spec("prefgym/Synthetic-v0").max_episode_steps >= 30
-    pg.register_envs()  # idempotent
-    assert sum(i == "prefgym/Synthetic-v0" for i in gym.registry) == 1
+    registered = {env_id: gym.spec(env_id) for env_id in env_ids()}
+    pg.register_envs()  # idempotent: the existing specs are kept, not replaced
+    assert all(gym.spec(env_id) is spec for env_id, spec in registered.items())
 
 
 def test_wrapped_env_still_exposes_masks_and_live_objects():

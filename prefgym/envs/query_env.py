@@ -126,8 +126,7 @@ class QuerySelectionEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected None or 'ansi', got {render_mode!r}")
         self.render_mode = render_mode
-        self._synthetic = isinstance(trajectories, str) and trajectories == "synthetic"
-        if config["resample_pool"] and not self._synthetic:
+        if config["resample_pool"] and trajectories != "synthetic":
             raise ValueError("resample_pool: only synthetic pools can be resampled")
         self.trajectories = resolve_trajectories(trajectories, config)
         self.query_type = make_query_type(config["query_type"], config["query_size"])

@@ -9,25 +9,24 @@ ENTRY_POINT = "prefgym.envs.query_env:QuerySelectionEnv"
 MAX_EPISODE_STEPS = 1000
 
 
-def _bundled_pools() -> dict[str, str]:
+def _pools() -> dict[str, str]:
+    """Env-id stem → pool name: the synthetic pool, then every bundled one."""
     try:
         from prefgym.sources.pools import BUNDLED_POOLS
     except ImportError:
-        return {}
-    return dict(BUNDLED_POOLS)
+        BUNDLED_POOLS = {}
+    return {"Synthetic": "synthetic", **BUNDLED_POOLS}
 
 
 def env_ids() -> list[str]:
     """Every id that :func:`register_envs` registers."""
-    return ["prefgym/Synthetic-v0"] + [f"prefgym/{stem}-v0" for stem in _bundled_pools()]
+    return [f"prefgym/{stem}-v0" for stem in _pools()]
 
 
 def register_envs() -> None:
     """Register ``prefgym/Synthetic-v0`` and one id per bundled trajectory pool."""
-    pools = {"Synthetic": "synthetic", **_bundled_pools()}
-    for stem, pool in pools.items():
+    for stem, pool in _pools().items():
         env_id = f"prefgym/{stem}-v0"
-        if env_id in gym.registry:
-            continue
-        gym.register(env_id, entry_point=ENTRY_POINT, kwargs={"trajectories": pool},
-                     max_episode_steps=MAX_EPISODE_STEPS)
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=ENTRY_POINT, kwargs={"trajectories": pool},
+                         max_episode_steps=MAX_EPISODE_STEPS)
