@@ -8,6 +8,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from prefgym._argtypes import at_least
 from prefgym.human.clips import ClipStore
 from prefgym.human.session import Session, SessionConfig
 
@@ -106,35 +107,22 @@ def _export(args: argparse.Namespace) -> None:
     print(f"{args.output}: {report['answered']} answers, {fit}")
 
 
-def _at_least(minimum: int):
-    """An argparse type: an integer ≥ ``minimum``."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum:
-            raise argparse.ArgumentTypeError(f"expected an integer ≥ {minimum}, got {text!r}")
-        return value
-    return parse
-
-
 def _session_options(parser: argparse.ArgumentParser) -> None:
     defaults = SessionConfig()
     parser.add_argument("--env", help=f"env id (default {defaults.env})")
     parser.add_argument("--policy", help=f"baseline name or ppo:PATH (default {defaults.policy})")
-    parser.add_argument("--budget", type=_at_least(1),
+    parser.add_argument("--budget", type=at_least(1),
                         help=f"queries that teach the belief (default {defaults.budget})")
     parser.add_argument("--query-type", choices=("preference", "weak", "ranking"),
                         help="best-of-K, A/B/about equal, or a full ranking (default preference)")
-    parser.add_argument("--query-size", type=_at_least(1), help="K (default 2)")
-    parser.add_argument("--holdout", type=_at_least(0),
+    parser.add_argument("--query-size", type=at_least(1), help="K (default 2)")
+    parser.add_argument("--holdout", type=at_least(0),
                         help="random queries asked after the budget to test the estimate "
                              "(default 0)")
-    parser.add_argument("--candidates", type=_at_least(1),
+    parser.add_argument("--candidates", type=at_least(1),
                         help="random candidate queries scored per decision "
                              f"(default {defaults.candidates:,})")
-    parser.add_argument("--seed", type=_at_least(0), help="seed (default: drawn and recorded)")
+    parser.add_argument("--seed", type=at_least(0), help="seed (default: drawn and recorded)")
     parser.add_argument("--participant", help="participant id, recorded in the file")
     parser.add_argument("--session", metavar="FILE",
                         help="session file (.jsonl); resumed if it exists "
@@ -161,7 +149,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                     "random token); every answer is saved at once and --session FILE resumes.")
     _session_options(serve)
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    serve.add_argument("--port", type=_at_least(0), default=8000,
+    serve.add_argument("--port", type=at_least(0), default=8000,
                        help="port (default 8000; 0 = any free port)")
     serve.set_defaults(run=_serve)
 
