@@ -25,8 +25,8 @@ def test_every_baseline_acts_validly_on_a_wrapped_env(name, batch_method):
         *_, info = policies.carry_out(decision, env)
         assert len(info["query"]) == 2
     assert info["num_queries"] == 4 and info["invalid_actions"] == 0
-    assert len({tuple(sorted(q)) for q, _ in
-                [(h[0].slate, h[1]) for h in env.unwrapped.belief.history]}) == 4
+    asked = {tuple(sorted(query.slate)) for query, _ in env.unwrapped.belief.history}
+    assert len(asked) == 4  # four distinct slates: nothing asked twice
 
 
 @pytest.mark.parametrize("name", ["mutual_information", "volume_removal", "random"])
