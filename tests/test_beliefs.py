@@ -34,7 +34,7 @@ def fixed_answers(kind: pg.QueryType, num: int = 15, seed: int = 7):
 def make_belief(cls, **options):
     if cls is pg.ParticleBelief:
         return pg.ParticleBelief(2, 4000, delta=0.5, rng=np.random.default_rng(1), **options)
-    return pg.MCMCBelief(2, 1000, delta=0.5, rng=np.random.default_rng(1), **options)
+    return pg.MCMCBelief(2, delta=0.5, rng=np.random.default_rng(1), **options)  # its defaults
 
 
 @pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
@@ -132,12 +132,41 @@ def test_resampling_keeps_particles_on_the_sphere(rng):
     np.testing.assert_allclose(belief.log_density(), manual)
 
 
-def test_mcmc_uses_equal_weights_and_reference_defaults(rng):
-    belief = pg.MCMCBelief(3, rng=rng)
+def test_mcmc_aprel_settings_are_kept_by_name(rng):
+    belief = pg.MCMCBelief.aprel(3, rng=rng)
     assert (belief.burn_in, belief.thin, belief.proposal_scale, belief.num_samples) == (
         200, 20, 0.05, 100)
     np.testing.assert_allclose(belief.weights, 0.01)
     assert belief.effective_sample_size == pytest.approx(100.0)
+    assert pg.MCMCBelief.aprel(3, num_samples=50).num_samples == 50  # options still apply
+
+
+def _random_answers(kind: pg.QueryType, seed: int, num: int = 15):
+    """``num`` answers of a β = 1 person with a random w* to random queries over a 2-D pool."""
+    rng = np.random.default_rng(seed)
+    pool = pg.TrajectorySet(1.5 * rng.standard_normal((60, 2)))
+    user = pg.SoftmaxUser(pg.sample_unit_sphere(1, 2, rng)[0], beta=1.0, delta=0.5)
+    answers = []
+    for _ in range(num):
+        query = pg.Query.from_pool(kind, rng.choice(60, kind.size, replace=False), pool)
+        answers.append((query, user.respond(query, rng)))
+    return answers
+
+
+def test_default_mcmc_is_accurate_where_the_reference_settings_are_not():
+    gaps = {"default": [], "aprel": []}
+    for seed in range(8):
+        kind = QUERY_TYPES[seed % len(QUERY_TYPES)]
+        answers = _random_answers(kind, 100 + seed)
+        exact = grid_posterior_mean_angle(answers, beta=1.0, delta=0.5)
+        for name, belief in (("default", pg.MCMCBelief(2, delta=0.5, rng=seed)),
+                             ("aprel", pg.MCMCBelief.aprel(2, delta=0.5, rng=seed))):
+            for query, answer in answers:
+                belief.update(query, answer)
+            gaps[name].append(angle_gap(angle_of(belief.mean), exact))
+    assert max(gaps["default"]) < 3.0 and np.mean(gaps["default"]) < 1.5
+    # The reference's small fixed step mixes too slowly on these broad posteriors.
+    assert max(gaps["aprel"]) > 4.0 and np.mean(gaps["aprel"]) > 2 * np.mean(gaps["default"])
 
 
 def test_log_prior_is_used(rng):
@@ -145,7 +174,7 @@ def test_log_prior_is_used(rng):
     belief = pg.ParticleBelief(2, 2000, log_prior=lambda w: 20.0 * w[:, 0], rng=rng)
     assert angle_gap(angle_of(belief.mean), 0.0) < 3.0
     mcmc = pg.MCMCBelief(2, 200, log_prior=lambda w: 20.0 * w[:, 0], rng=rng)
-    assert angle_gap(angle_of(mcmc.mean), 0.0) < 5.0
+    assert angle_gap(angle_of(mcmc.mean), 0.0) < 3.0
 
 
 @pytest.mark.parametrize(
