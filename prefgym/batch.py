@@ -18,7 +18,9 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-_MAX_HULL_DIM = 8
+# Above 6 dimensions nearly every point is a hull vertex and Qhull's cost explodes (100
+# random points in 8-D: 91 vertices, 46,000 facets, 0.5 s; 600 points in 6-D: 0.07 s).
+_MAX_HULL_DIM = 6
 _MAX_MEDOID_ITERATIONS = 100
 
 
@@ -38,6 +40,8 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     for order in itertools.permutations(range(size)):
         permuted = centred[:, list(order)].reshape(num, -1)
         np.maximum(best_inner, flat @ permuted.T, out=best_inner)
+    # Exactly symmetric (equal in exact arithmetic; rounding must not break medoid ties).
+    np.maximum(best_inner, best_inner.T, out=best_inner)
     squared = norms[:, None] + norms[None, :] - 2 * best_inner
     distances = np.sqrt(np.maximum(squared, 0.0))
     np.fill_diagonal(distances, 0.0)
@@ -84,35 +88,42 @@ def medoids(scores: np.ndarray, slate_features: np.ndarray, size: int) -> np.nda
     return _k_medoids(query_distances(slate_features), size)
 
 
-def _embedding(slate_features: np.ndarray) -> np.ndarray:
-    """Vector embedding of each query, shape (B, (K−1)·d): ψ = φ_a − φ_b for pairs.
+def _orbit_embeddings(slate_features: np.ndarray) -> np.ndarray:
+    """Every ordering of every query as a point, shape (K!, B, (K−1)·d).
 
-    For K > 2, the first K − 1 centred members (the last is minus their sum, so keeping it
-    would make every point set flat).
+    A query's centred members X (K × d) are mapped to ``H X`` with H an orthonormal basis of
+    the vectors orthogonal to (1, …, 1) (K−1 × K), so distances are the Frobenius distances
+    of the centred slates; all K! orderings are kept, so the point set — and its convex
+    hull — is the same however each slate is ordered. For pairs: ±(φ_a − φ_b)/√2.
     """
-    if slate_features.shape[1] == 2:
-        return slate_features[:, 0] - slate_features[:, 1]
-    centred = slate_features - slate_features.mean(axis=1, keepdims=True)
-    return centred[:, :-1].reshape(len(slate_features), -1)
+    size = slate_features.shape[1]
+    basis = np.linalg.qr(np.eye(size) - 1.0 / size)[0][:, : size - 1].T  # (K−1, K)
+    orders = np.array(list(itertools.permutations(range(size))))
+    embedded = np.einsum("jk,bokd->objd", basis, slate_features[:, orders])  # (K!, B, K−1, d)
+    return embedded.reshape(len(orders), len(slate_features), -1)
 
 
 def boundary_medoids(scores: np.ndarray, slate_features: np.ndarray, size: int) -> np.ndarray:
-    """k-medoids restricted to the vertices of the convex hull of the query embeddings.
+    """k-medoids restricted to the queries on the convex hull of the query embeddings.
 
-    Falls back to plain :func:`medoids` over all candidates when the hull cannot be used:
-    embedding dimension below 2 or above 8, a degenerate (flat) point set, or fewer hull
-    vertices than ``size``.
+    The hull is built over every ordering of every query (:func:`_orbit_embeddings`), so the
+    choice does not depend on the order of the trajectories within a slate. Falls back to
+    plain :func:`medoids` over all candidates when the hull cannot be used: embedding
+    dimension below 2 or above 6, a degenerate (flat) point set, or fewer hull queries than
+    ``size``.
     """
-    embedding = _embedding(slate_features)
+    orbits = _orbit_embeddings(slate_features)
+    num_orders, num, dim = orbits.shape
     vertices = None
-    if 2 <= embedding.shape[1] <= _MAX_HULL_DIM and len(embedding) > embedding.shape[1] + 1:
+    if 2 <= dim <= _MAX_HULL_DIM and num_orders * num > dim + 1:
         try:
-            vertices = ConvexHull(embedding).vertices
+            hull_points = ConvexHull(orbits.reshape(-1, dim)).vertices
         except QhullError:
-            vertices = None
+            hull_points = None
+        if hull_points is not None:
+            vertices = np.unique(hull_points % num)  # point o·B + i belongs to query i
     if vertices is None or vertices.size < size:
         return medoids(scores, slate_features, size)
-    vertices = np.sort(vertices)
     return vertices[_k_medoids(query_distances(slate_features[vertices]), size)]
 
 

@@ -310,14 +310,30 @@ def test_boundary_medoids_too_few_points_or_vertices() -> None:
 
 
 def test_boundary_medoids_uses_the_hull_for_triples() -> None:
-    # K = 3, d = 2: the centred slates live in a 4-dimensional space; drop the last
-    # (redundant) row to get coordinates there. Hull vertices do not depend on that choice.
+    # K = 3, d = 2: the centred slates live in a 4-dimensional space. The slates of the
+    # outer shell are far from every centre, the inner ones close: only outer ones are picked.
     rng = np.random.default_rng(90)
     coords = _cloud_with_shell(91, 4).reshape(40, 2, 2)
     slates = np.concatenate([coords, -coords.sum(axis=1, keepdims=True)], axis=1)
     slates += rng.normal(size=(40, 1, 2))  # a common shift per slate changes nothing
-    centred = slates - slates.mean(axis=1, keepdims=True)
-    vertices = set(ConvexHull(centred[:, :2].reshape(40, 4)).vertices.tolist())
+    outer = set(np.flatnonzero(np.linalg.norm(coords.reshape(40, 4), axis=1) > 1).tolist())
     scores = rng.random(40)
     chosen = boundary_medoids(scores, slates, 4)
-    assert set(chosen.tolist()) <= vertices
+    assert len(set(chosen.tolist())) == 4 and set(chosen.tolist()) <= outer
+    assert not set(medoids(scores, slates, 4).tolist()) <= outer
+
+
+@pytest.mark.parametrize("name", sorted(BATCH_METHODS))
+@pytest.mark.parametrize("slate_size, dim", [(2, 3), (2, 5), (3, 2)])
+def test_every_method_ignores_the_order_within_slates(name: str, slate_size: int,
+                                                      dim: int) -> None:
+    # Seed 11, 100 random pairs in d = 3, b = 5 once gave [12, 50, 58, 59, 86] for
+    # boundary_medoids and [1, 21, 38, 58, 59] after flipping half of the pairs.
+    rng = np.random.default_rng(11)
+    slates = rng.normal(size=(100, slate_size, dim))
+    scores = rng.random(100)
+    reordered = np.stack([slate[rng.permutation(slate_size)] for slate in slates])
+    assert not np.array_equal(reordered, slates)
+    method = BATCH_METHODS[name]
+    np.testing.assert_array_equal(np.sort(method(scores, reordered, 5)),
+                                  np.sort(method(scores, slates, 5)))
