@@ -202,6 +202,8 @@ class QueryOptimizer:
         pool: TrajectorySet,
         rng: Any = None,
         exclude: Iterable[Sequence[int]] | None = None,
+        *,
+        allow_fewer: bool = False,
     ) -> QuerySelection:
         """Choose ``batch_size`` queries.
 
@@ -213,6 +215,9 @@ class QueryOptimizer:
         exclude : iterable of slates, optional
             Slates not to ask (any order within a slate). By default, with
             ``exclude_asked``, the slates already in ``belief.history``.
+        allow_fewer : bool
+            When fewer than ``batch_size`` unasked slates remain (a small pool late in an
+            episode), return those (possibly none) instead of raising ValueError.
         """
         self._check(belief, pool)
         rng = as_generator(rng)
@@ -221,13 +226,13 @@ class QueryOptimizer:
             slates, scores = self._thompson(belief, pool, rng, excluded)
         else:
             slates, scores = self._scored_candidates(belief, pool, rng, excluded)
-        if len(slates) < self.batch_size:
+        if len(slates) < self.batch_size and not allow_fewer:
             raise ValueError(
                 f"batch_size: {self.batch_size} queries were asked for but only {len(slates)} "
                 f"unasked candidates remain"
             )
         considered = len(slates)
-        if self.acquisition != "thompson":
+        if self.acquisition != "thompson" and considered:
             chosen = self.choose(scores, slates, pool)
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]

@@ -84,8 +84,13 @@ class BaselinePolicy:
         base = env.unwrapped
         optimizer = self._optimizer(base)
         if self.over == "pool":
-            selection = optimizer.select(base.belief, base.trajectories, base.np_random)
-            return Ask(selection.slates)
+            selection = optimizer.select(base.belief, base.trajectories, base.np_random,
+                                         allow_fewer=True)
+            if len(selection.slates):
+                return Ask(selection.slates)
+            # Every slate of a small pool has been asked: an action that asks nothing (every
+            # candidate is masked), so the budget runs out with the curve flat.
+            return 0 if base.batch_size == 1 else np.zeros(base.batch_size, dtype=np.int64)
         legal = np.flatnonzero(base.candidate_mask)
         slates = base.candidate_slates[legal]
         if self.acquisition == "random":

@@ -271,3 +271,43 @@ def test_a_user_without_weights_can_be_put_in_the_loop():
         QuerySelectionEnv("synthetic").reset(seed=0, options={"user": _ScriptedPerson()})
     with pytest.raises(TypeError, match="respond"):
         env.reset(seed=0, options={"user": object()})
+
+
+def test_a_skipped_query_earns_no_information():
+    env = QuerySelectionEnv("synthetic", reward="info_gain", budget=3,
+                            teacher={"skip_below": 1e9})  # every slate is skipped
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(0)
+    assert info["answer"] == [None] and env.belief.num_answers == 0
+    assert reward == 0.0 and info["expected_bits"] == [0.0]
+    # The same query answered is worth its expected information.
+    answered = QuerySelectionEnv("synthetic", reward="info_gain", budget=3)
+    answered.reset(seed=0)
+    _, gain, _, _, info = answered.step(0)
+    assert gain > 0.1 and info["expected_bits"] == [gain]
+
+
+@pytest.mark.parametrize("make", [
+    lambda: QuerySelectionEnv(pg.TrajectorySet(np.arange(10.0)[:, None])),
+    lambda: QuerySelectionEnv("synthetic", dim=1),
+    lambda: gym.make("prefgym/Synthetic-v0", dim=1),
+])
+def test_one_feature_is_refused_at_construction(make):
+    with pytest.raises(ValueError, match="d ≥ 2|dim: expected an integer ≥ 2"):
+        make()
+
+
+@pytest.mark.parametrize("option", [{"dim": 3}, {"pool_size": 50}, {"pool_seed": 1},
+                                    {"resample_pool": True}])
+def test_synthetic_only_options_are_refused_on_other_pools(option):
+    name = next(iter(option))
+    with pytest.raises(ValueError, match=f"{name}: only for synthetic pools"):
+        gym.make("prefgym/Driver-v0", **option)
+
+
+def test_misspelled_reset_options_are_refused():
+    env = QuerySelectionEnv("synthetic")
+    with pytest.raises(ValueError, match=r"options: unknown reset option\(s\) \['tru_weights'\]"):
+        env.reset(seed=0, options={"tru_weights": [1, 0, 0, 0]})
+    env.reset(seed=0, options={"true_weights": [1, 0, 0, 0]})
+    np.testing.assert_allclose(env.user.weights, [1, 0, 0, 0])

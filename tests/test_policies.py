@@ -97,3 +97,15 @@ def test_maskable_ppo_trains_on_the_env():
     mask = env.get_wrapper_attr("action_masks")()
     action, _ = model.predict(obs, action_masks=mask, deterministic=True)
     assert mask[int(action)]
+
+
+@pytest.mark.parametrize("name", ACQUISITIONS)
+def test_a_pool_with_too_few_slates_runs_out_cleanly(name):
+    # N = 5 has 10 pairs: after 10 queries nothing is left to ask; the rest of the budget is
+    # spent on actions that ask nothing, and the curve stays flat.
+    result = evaluate(policies.make(name), "prefgym/Synthetic-v0", seeds=[0], pool_size=5,
+                      budget=14, batch_size=2)
+    assert result.alignment.shape == (1, 15)
+    assert result.invalid_actions.tolist() == [4]
+    assert np.all(result.alignment[0, 11:] == result.alignment[0, 10])
+    assert np.all(result.expected_bits[0, 10:] == 0)

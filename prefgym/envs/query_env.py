@@ -22,6 +22,8 @@ from prefgym.users import NoisyTeacher, SoftmaxUser
 
 _BELIEFS = {"particles": ParticleBelief, "mcmc": MCMCBelief}
 _REWARDS = ("alignment", "info_gain")
+_SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
+_RESET_OPTIONS = ("true_weights", "user")
 
 
 def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> TrajectorySet:
@@ -37,7 +39,9 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
     if not isinstance(trajectories, str | Path):
         raise TypeError("trajectories: expected a TrajectorySet, a pool name or a .npz path")
     if str(trajectories) == "synthetic":
-        return synthetic_pool(config["pool_size"], config["dim"], config["pool_seed"])
+        return synthetic_pool(positive_int(config["pool_size"], "pool_size"),
+                              positive_int(config["dim"], "dim", minimum=2),
+                              config["pool_seed"])
     if str(trajectories).endswith(".npz"):
         return TrajectorySet.load(trajectories)
     from prefgym.sources.pools import load_pool
@@ -71,11 +75,13 @@ class QuerySelectionEnv(gym.Env):
     ## Rewards
     ``"alignment"``: change in alignment Σ π_m cos(w_m, w*) over the step (sums to final −
     initial). ``"info_gain"``: expected information of the asked queries in bits, under the
-    belief before the answers (needs no w*).
+    belief before the answers (needs no w*). The expectation is over the belief's answer
+    model, which never skips; a query the person skipped (answer ``None``, no update) earns
+    0 bits, so its skip probability enters only through the skips that happen.
 
     ## Starting State
     ``reset(seed=..., options={"true_weights": w})``; all randomness comes from
-    ``self.np_random``. ``options={"user": person}`` puts any object with
+    ``self.np_random``; any other reset option is refused. ``options={"user": person}`` puts any object with
     ``respond(query, rng)`` in the loop instead (a ``HumanUser``, a custom model); without
     true ``weights`` alignment is reported as NaN and the reward must be ``"info_gain"``.
     With ``num_demonstrations`` the belief starts from that many demonstrations.
@@ -84,9 +90,11 @@ class QuerySelectionEnv(gym.Env):
     ``terminated`` when ``budget`` queries have been spent; never truncated by itself.
 
     ## Arguments
-    ``trajectories`` (a TrajectorySet, ``"synthetic"``, a bundled pool name, or a .npz path)
-    and the options of :meth:`default_config`. Live objects: ``trajectories``, ``belief``,
-    ``user``; :meth:`ask` asks slates outside the candidate list.
+    ``trajectories`` (a TrajectorySet, ``"synthetic"``, a bundled pool name, or a .npz path;
+    d ≥ 2 features) and the options of :meth:`default_config` (``pool_size``, ``dim``,
+    ``pool_seed`` and ``resample_pool`` only with ``"synthetic"``). Live objects:
+    ``trajectories``, ``belief``, ``user``; :meth:`ask` asks slates outside the candidate
+    list.
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
@@ -121,14 +129,19 @@ class QuerySelectionEnv(gym.Env):
         if unknown:
             raise TypeError(f"options: unknown {sorted(unknown)}; expected any of "
                             f"{', '.join(self.default_config())}")
+        ignored = [name for name in _SYNTHETIC_OPTIONS if name in options]
+        if ignored and not (isinstance(trajectories, str) and trajectories == "synthetic"):
+            raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
+                             f"{trajectories!r}, which has its own size and features")
         config = {**self.default_config(), **options}
         self.config = config
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected None or 'ansi', got {render_mode!r}")
         self.render_mode = render_mode
-        if config["resample_pool"] and trajectories != "synthetic":
-            raise ValueError("resample_pool: only synthetic pools can be resampled")
         self.trajectories = resolve_trajectories(trajectories, config)
+        if self.trajectories.dim < 2:
+            raise ValueError(f"trajectories: the pool has d = {self.trajectories.dim} feature; "
+                             "expected d ≥ 2 (reward weights live on the unit sphere)")
         self.query_type = make_query_type(config["query_type"], config["query_size"])
         self.batch_size = positive_int(config["batch_size"], "batch_size")
         self.budget = positive_int(config["budget"], "budget")
@@ -186,6 +199,10 @@ class QuerySelectionEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         options = dict(options or {})
+        unknown = sorted(set(options) - set(_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
+                             f"{', '.join(_RESET_OPTIONS)}")
         if self.config["resample_pool"]:
             self.trajectories = synthetic_pool(len(self.trajectories), self.trajectories.dim,
                                                self.np_random)
@@ -262,10 +279,11 @@ class QuerySelectionEnv(gym.Env):
             if self.num_queries >= self.budget:
                 break
             query = Query.from_pool(self.query_type, slate, self.trajectories)
-            record["bits"].append(self._expected_bits(query))
+            bits = self._expected_bits(query)
             answer = self.user.respond(query, self.np_random)
             if answer is not None:
                 self.belief.update(query, answer)
+            record["bits"].append(0.0 if answer is None else bits)  # a skip teaches nothing
             self._asked.add(int(slate_keys(np.asarray(slate)[None], len(self.trajectories))[0]))
             self.num_queries += 1
             self._alignment, self._cosine = self._measure()
