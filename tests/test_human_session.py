@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
+import stat
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
+from prefgym import cli
 from prefgym.human.report import session_report
 from prefgym.human.session import Session, SessionConfig, StaleAnswer
 from prefgym.queries import EQUAL
@@ -24,6 +30,12 @@ def answer_all(session, person, rng, stop=None):
 
 def records(path):
     return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def content(path):
+    """The query and answer lines, less what differs between two runs (times and checks)."""
+    return [{k: v for k, v in r.items() if k not in ("time", "seconds", "check")}
+            for r in records(path)[1:]]
 
 
 @pytest.mark.parametrize("kind, size", [("preference", 2), ("weak", 2), ("ranking", 3)])
@@ -45,10 +57,7 @@ def test_a_resumed_session_continues_exactly_like_an_uninterrupted_one(tmp_path,
         answer_all(second, person, rng)
         np.testing.assert_array_equal(second.estimate, whole_estimate)
         np.testing.assert_array_equal(second.belief.samples, whole_samples)
-    assert records(split)[1:] == [
-        {**r, "time": r2["time"], **({"seconds": r2["seconds"]} if "seconds" in r else {})}
-        for r, r2 in zip(records(tmp_path / "whole.jsonl")[1:], records(split)[1:],
-                         strict=True)]
+    assert content(split) == content(tmp_path / "whole.jsonl")
     slates = [tuple(sorted(r["slate"])) for r in records(split) if r["kind"] == "query"]
     assert len(slates) == len(set(slates)) == 8  # nothing asked twice, held-out included
 
@@ -100,10 +109,11 @@ def test_bad_answers_change_nothing(tmp_path):
 def test_one_process_per_session_file_and_bad_files(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=2, seed=0)):
-        with pytest.raises(ValueError, match="open in another prefgym process"):
-            Session.resume(path)
-        with pytest.raises(ValueError, match="already holds a session"):
-            Session.create(path)
+        for opening in (Session.resume, Session.create):
+            with pytest.raises(ValueError, match="open in another prefgym process"):
+                opening(path)
+    with pytest.raises(ValueError, match="already exists and is not empty"):
+        Session.create(path)
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"kind": "query"}\n')
     with pytest.raises(ValueError, match="not a prefgym session file"):
@@ -117,15 +127,156 @@ def test_one_process_per_session_file_and_bad_files(tmp_path):
             SessionConfig(**{field: value})
 
 
-def test_a_tampered_file_is_refused(tmp_path):
+def rechain(lines):
+    """``lines`` with every check recomputed as docs/human.md defines it: sha256 of the
+    previous line's check followed by the line's compact sorted-key JSON without its check."""
+    previous = ""
+    for line in lines:
+        body = json.dumps({k: v for k, v in line.items() if k != "check"}, sort_keys=True,
+                          separators=(",", ":"))
+        line["check"] = previous = hashlib.sha256((previous + body).encode()).hexdigest()[:16]
+    return lines
+
+
+def edit_slate(lines):
+    lines[1]["slate"] = [0, 1]
+
+
+def edit_answer(lines):
+    lines[2]["answer"] = 1 - lines[2]["answer"]
+
+
+def edit_policy(lines):
+    lines[0]["config"]["policy"] = "volume_removal"
+
+
+def edit_pool(lines):
+    lines[0]["pool"]["sha256"] = "0" * 16
+
+
+@pytest.mark.parametrize("edit, rewritten, version, cause", [
+    (edit_slate, False, None, r"query 1 shows \[0, 1\] but .* line 2 \(query 1\) was changed"),
+    (edit_answer, False, None, r"query 2 shows .* line 3 \(the answer to query 1\) was changed"),
+    (edit_policy, False, None, r"query 1 shows .* line 1 \(the header\) was changed"),
+    (edit_pool, False, None, r"another prefgym/Synthetic-v0 pool .* line 1 \(the header\)"),
+    (edit_slate, True, "0.0.9", r"written with prefgym 0\.0\.9 \(this is "),
+    (edit_slate, True, None, r"the versions match, so policy 'mutual_information' now decides"),
+    (edit_pool, True, None, r"the versions match, so the pool has been rebuilt"),
+])
+def test_a_file_that_replays_differently_is_refused_naming_the_cause(tmp_path, edit, rewritten,
+                                                                      version, cause):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=4, seed=4)) as session:
+        session.submit(1, 0)
+        session.submit(2, 0)
+    lines = records(path)
+    edit(lines)
+    if version is not None:
+        lines[0]["prefgym"] = version
+    if rewritten:  # as if prefgym had written it so: every check holds
+        rechain(lines)
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="cannot be resumed exactly: .*" + cause):
+        Session.resume(path)
+    assert path.read_bytes() == before
+
+
+def test_an_edited_answer_that_is_not_an_answer_is_refused_naming_its_line(tmp_path):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=3, seed=4)) as session:
+        session.submit(1, 0)
+    path.write_text(path.read_text().replace('"answer": 0', '"answer": 7'))
+    with pytest.raises(ValueError, match=r"the answer to query 1 is not valid \(answer: .*"
+                                         r"line 3 \(the answer to query 1\) was changed"):
+        Session.resume(path)
+
+
+def test_the_checks_chain_every_line(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=3, seed=4)) as session:
         session.submit(1, 0)
     lines = records(path)
-    lines[1]["slate"] = [0, 1]
-    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
-    with pytest.raises(ValueError, match="cannot be resumed exactly"):
+    assert [line["check"] for line in rechain(records(path))] == [
+        line["check"] for line in lines]
+    assert lines[0]["numpy"] == np.__version__ and lines[0]["version"] == 2
+
+
+@pytest.mark.parametrize("text", [
+    '{"participants": ["P01", "P02"]}',  # a user's JSON, no newline at the end
+    '{\n  "participants": ["P01", "P02"]\n}',
+    '{"kind": "header", "format": "prefgym-session", "vers',  # a header cut off
+    "\xff\xfe not text",
+])
+def test_a_file_that_is_not_a_session_is_never_modified(tmp_path, capsys, text):
+    path = tmp_path / "data.json"
+    path.write_bytes(text.encode("latin-1"))
+    before = path.read_bytes()
+    with pytest.raises(ValueError, match="is not a prefgym session file"):
         Session.resume(path)
+    with pytest.raises(ValueError, match="already exists and is not empty"):
+        Session.create(path)
+    assert path.read_bytes() == before
+    assert cli.main(["ask", "--session", str(path)]) == 2
+    error = capsys.readouterr().err
+    assert error == f"prefgym: error: session: {str(path)!r} is not a prefgym session file\n"
+    assert path.read_bytes() == before
+
+
+def test_session_files_are_private_and_an_empty_file_is_claimed(tmp_path):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=2, seed=0)):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o600  # it holds the web token
+    empty = tmp_path / "empty.jsonl"  # e.g. left by a creator killed before it wrote
+    empty.touch(mode=0o644)
+    with Session.create(empty, SessionConfig(budget=2, seed=0)) as session:
+        assert session.pending.number == 1
+    assert stat.S_IMODE(empty.stat().st_mode) == 0o600 and records(empty)[0]["kind"] == "header"
+
+
+RACER = """
+import json, sys
+from prefgym.human.session import Session, SessionConfig
+
+answer = int(sys.argv[1])
+for path in sys.stdin:
+    try:
+        with Session.create(path.strip(), SessionConfig(budget=6, seed=answer, policy="random",
+                                                        candidates=50)) as session:
+            while not session.done:
+                session.submit(session.pending.number, answer)
+            given = len(session.history)
+        print(json.dumps({"won": given}), flush=True)
+    except ValueError as error:
+        print(json.dumps({"lost": str(error)}), flush=True)
+"""
+
+
+def test_two_processes_creating_one_file_at_once_never_both_win(tmp_path):
+    racers = [subprocess.Popen([sys.executable, "-c", RACER, str(answer)], text=True,
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+              for answer in (0, 1)]
+    try:
+        for trial in range(40):
+            path = tmp_path / f"race{trial}.jsonl"
+            for racer in racers:  # both start within microseconds
+                racer.stdin.write(f"{path}\n")
+                racer.stdin.flush()
+            results = [json.loads(racer.stdout.readline()) for racer in racers]
+            winners = [answer for answer, result in enumerate(results) if "won" in result]
+            assert len(winners) == 1, results
+            (loser,) = (result["lost"] for result in results if "lost" in result)
+            assert re.search("is open in another prefgym process|already exists and is not "
+                             "empty", loser), loser
+            lines = records(path)
+            assert [line["kind"] for line in lines].count("header") == 1
+            assert lines[0]["config"]["seed"] == winners[0]
+            assert [line["answer"] for line in lines if line["kind"] == "answer"] == (
+                [winners[0]] * 6)
+    finally:
+        for racer in racers:
+            racer.stdin.close()
+            racer.wait(timeout=30)
 
 
 def test_shown_order_is_shuffled_and_answers_map_back(tmp_path):

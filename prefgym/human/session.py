@@ -1,11 +1,17 @@
 """Sessions with a real person that never lose an answer and resume exactly.
 
-A session is a JSON-lines file. Its first line (``"kind": "header"``) holds the
-:class:`SessionConfig` (env id, policy, budget, query type, held-out count, seed), the web
-token and a fingerprint of the pool. Then, for every query, a ``"query"`` line is appended
-before it is shown and an ``"answer"`` line as soon as it is answered, each flushed and
-fsynced before anything else happens — so a kill at any moment loses at most the answer
-being typed.
+A session is a JSON-lines file, private to its owner (mode 0600: it holds the web token).
+Its first line (``"kind": "header"``) holds the :class:`SessionConfig` (env id, policy,
+budget, query type, held-out count, seed), the web token, the prefgym and numpy versions and
+a fingerprint of the pool. Then, for every query, a ``"query"`` line is appended before it is
+shown and an ``"answer"`` line as soon as it is answered, each flushed and fsynced before
+anything else happens — so a kill at any moment loses at most the answer being typed. Every
+line carries ``check``, a hash chained over it and all lines before it, so an edited line can
+be named.
+
+One process writes a session: it holds an exclusive ``flock`` on the file from before its
+first byte is written (creating) or read (resuming) until it closes, and a file is only ever
+changed once it is known to be a session and locked.
 
 Resuming replays the file: a fresh environment is reset with the recorded seed and the
 recorded answers are fed back through the same policy, which therefore makes the same
@@ -32,7 +38,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +51,7 @@ from prefgym.queries import QUERY_TYPES, Query, QueryType
 from prefgym.trajectories import TrajectorySet
 
 FORMAT = "prefgym-session"
-VERSION = 1
+VERSION = 2  # 2: every line has a check
 
 
 class StaleAnswer(ValueError):
@@ -172,33 +178,92 @@ def _json_answer(answer: Any) -> Any:
     return list(answer) if isinstance(answer, tuple) else answer
 
 
+def _write_line(handle: BinaryIO, record: dict[str, Any]) -> None:
+    """Append ``record`` as one line and make it durable."""
+    handle.write((json.dumps(record) + "\n").encode())
+    handle.flush()
+    os.fsync(handle.fileno())
+
+
 def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
 
-def read_records(path: Path, repair: bool) -> list[dict[str, Any]]:
-    """The records of a session file; a partly written last line is ignored (and cut off
-    when ``repair``)."""
-    data = path.read_bytes()
+def _check(previous: str, record: dict[str, Any]) -> str:
+    """The ``check`` of ``record`` after a line whose check is ``previous`` ("" for the header)."""
+    body = json.dumps({k: v for k, v in record.items() if k != "check"}, sort_keys=True,
+                      separators=(",", ":"))
+    return hashlib.sha256(f"{previous}{body}".encode()).hexdigest()[:16]
+
+
+def _first_edited(records: list[dict[str, Any]]) -> int | None:
+    """Index of the first record that is not as prefgym wrote it, or None."""
+    previous = ""
+    for index, record in enumerate(records):
+        if record.get("check") != _check(previous, record):
+            return index
+        previous = record["check"]
+    return None
+
+
+def _json_line(line: bytes) -> Any:
+    try:
+        return json.loads(line)
+    except (ValueError, RecursionError):  # not JSON, not UTF-8, or nested absurdly deep
+        return None
+
+
+def parse_records(data: bytes, path: Path) -> tuple[list[dict[str, Any]], int]:
+    """The records in a session file's bytes ``data``, and where its complete lines end (a
+    partly written last line is not a record). Reads only; ``path`` names the file in errors."""
     end = data.rfind(b"\n") + 1
-    if repair and end < len(data):
-        with path.open("r+b") as handle:
-            handle.truncate(end)
-    records = []
-    for number, line in enumerate(data[:end].decode("utf-8").splitlines(), start=1):
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            raise ValueError(f"session: {str(path)!r} line {number} is not JSON") from None
+    lines = data[:end].splitlines()
+    header = _json_line(lines[0]) if lines else None
+    if not isinstance(header, dict) or header.get("format") != FORMAT or (
+            header.get("kind") != "header"):
+        raise ValueError(f"session: {str(path)!r} is not a prefgym session file")
+    if header.get("version") != VERSION:
+        raise ValueError(f"session: {str(path)!r} has format version "
+                         f"{header.get('version')}; this prefgym reads {VERSION}")
+    records = [header]
+    for number, line in enumerate(lines[1:], start=2):
+        record = _json_line(line)
         if not isinstance(record, dict) or "kind" not in record:
             raise ValueError(f"session: {str(path)!r} line {number} is not a session record")
         records.append(record)
-    if not records or records[0].get("format") != FORMAT:
-        raise ValueError(f"session: {str(path)!r} is not a prefgym session file")
-    if records[0].get("version") != VERSION:
-        raise ValueError(f"session: {str(path)!r} has format version "
-                         f"{records[0].get('version')}; this prefgym reads {VERSION}")
-    return records
+    return records, end
+
+
+def _open_locked(path: Path, create: bool) -> BinaryIO:
+    """``path`` opened to read and append, under this process's exclusive lock.
+
+    The lock is taken before anything is read or written, on the file itself; ``create``
+    makes the file (mode 0600) when it is missing.
+    """
+    flags = os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)
+    try:
+        descriptor = os.open(path, flags, 0o600)
+    except FileNotFoundError:
+        raise ValueError(f"path: no session file at {str(path)!r}") from None
+    except OSError as error:
+        raise ValueError(f"path: cannot open {str(path)!r} ({error.strerror})") from None
+    handle = os.fdopen(descriptor, "r+b")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise ValueError(f"session: {str(path)!r} is open in another prefgym process "
+                         "(one participant per session)") from None
+    return handle
+
+
+def _sync_directory(path: Path) -> None:
+    """Make a new entry in directory ``path`` durable."""
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
 
 
 class Session:
@@ -212,26 +277,32 @@ class Session:
     path : Path
     records : list of dict
         The file's records, header first.
-    read_only : bool
-        Never write (for reports); the file need not be complete.
+    handle : binary file or None
+        ``path`` open for appending under this process's lock (see :func:`_open_locked`);
+        None: read-only (for reports), never written, need not be complete.
     """
 
-    def __init__(self, path: Path, records: list[dict[str, Any]], read_only: bool) -> None:
+    def __init__(self, path: Path, records: list[dict[str, Any]],
+                 handle: BinaryIO | None) -> None:
         self.path = path
         self.header = records[0]
+        self._records = records
         try:
             self.config = SessionConfig(**self.header["config"])
+            self.token: str = self.header["token"]
+            recorded_pool = self.header["pool"]["sha256"]
         except (KeyError, TypeError) as error:
             raise ValueError(f"session: {str(path)!r} has a malformed header ({error})") from None
-        self.token: str = self.header["token"]
-        self.read_only = read_only
-        self._handle = None if read_only else self._lock(path)
+        self.read_only = handle is None
+        self._handle = handle
+        self._chain = records[-1].get("check", "")
         self.env = gym.make(self.config.env, **self.config.env_options())
         base = self.env.unwrapped
         self.pool: TrajectorySet = base.trajectories
-        if pool_fingerprint(self.pool) != self.header["pool"]["sha256"]:
-            raise ValueError(f"session: {str(path)!r} was recorded on a different "
-                             f"{self.config.env} pool; it cannot be resumed exactly")
+        if pool_fingerprint(self.pool) != recorded_pool:
+            raise ValueError(self._refusal(
+                f"it was recorded on another {self.config.env} pool than this one", 0,
+                "the pool has been rebuilt or changed since"))
         self.query_type: QueryType = base.query_type
         self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
         self._script = _Script()
@@ -256,8 +327,6 @@ class Session:
         config = SessionConfig() if config is None else config
         if not isinstance(config, SessionConfig):
             raise TypeError("config: expected a SessionConfig")
-        if path.exists() and path.stat().st_size > 0:
-            raise ValueError(f"path: {str(path)!r} already holds a session; resume it instead")
         if config.seed is None:
             config = SessionConfig(**{**asdict(config), "seed": secrets.randbits(31)})
         pool = gym.make(config.env, **config.env_options()).unwrapped.trajectories
@@ -265,23 +334,46 @@ class Session:
         header = {
             "kind": "header", "format": FORMAT, "version": VERSION, "config": asdict(config),
             "token": secrets.token_urlsafe(16), "prefgym": prefgym.__version__,
-            "created": _now(),
+            "numpy": np.__version__, "created": _now(),
             "pool": {"size": len(pool), "dim": pool.dim, "feature_names": pool.feature_names,
                      "sha256": pool_fingerprint(pool)},
         }
+        header["check"] = _check("", header)
         path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(path.name + ".new")
-        partial.write_text(json.dumps(header) + "\n")
-        os.replace(partial, path)  # the file appears complete or not at all
-        return cls(path, [header], read_only=False)
+        # Locked before its first byte: a second creator meets the lock, or (once this one has
+        # closed it) a file that is not empty. An empty file (a creator that died before
+        # writing) is claimed like a missing one.
+        handle = _open_locked(path, create=True)
+        try:
+            if os.fstat(handle.fileno()).st_size > 0:
+                raise ValueError(f"path: {str(path)!r} already exists and is not empty; "
+                                 "resume it if it is a session, or choose a new file")
+            os.fchmod(handle.fileno(), 0o600)  # for an empty file that was already there
+            _write_line(handle, header)
+            _sync_directory(path.parent)
+            return cls(path, [header], handle)
+        except BaseException:
+            handle.close()
+            raise
 
     @classmethod
     def resume(cls, path: str | Path, read_only: bool = False) -> Session:
         """Reopen the session at ``path`` exactly where it stopped."""
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"path: no session file at {str(path)!r}")
-        return cls(path, read_records(path, repair=not read_only), read_only)
+        if read_only:
+            if not path.is_file():
+                raise ValueError(f"path: no session file at {str(path)!r}")
+            return cls(path, parse_records(path.read_bytes(), path)[0], None)
+        handle = _open_locked(path, create=False)
+        try:
+            data = handle.read()
+            records, end = parse_records(data, path)
+            if end < len(data):
+                handle.truncate(end)  # a line cut off by a kill (the file is a locked session)
+            return cls(path, records, handle)
+        except BaseException:
+            handle.close()
+            raise
 
     @classmethod
     def open(cls, path: str | Path, config: SessionConfig | None = None) -> Session:
@@ -290,17 +382,6 @@ class Session:
         if path.exists() and path.stat().st_size > 0:
             return cls.resume(path)
         return cls.create(path, config)
-
-    @staticmethod
-    def _lock(path: Path) -> Any:
-        handle = path.open("a", encoding="utf-8")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            raise ValueError(f"session: {str(path)!r} is open in another prefgym process "
-                             "(one participant per session)") from None
-        return handle
 
     def close(self) -> None:
         """Release the session file and the environment."""
@@ -407,7 +488,13 @@ class Session:
             stored = self._answers[number]
             answer = stored["answer"]
             if answer is not None:
-                answer = canonical_answer(self.pending.query.query_type, answer)
+                try:
+                    answer = canonical_answer(self.pending.query.query_type, answer)
+                except ValueError as error:
+                    raise ValueError(self._refusal(
+                        f"the answer to query {number} is not valid ({error})",
+                        self._records.index(stored),
+                        "this prefgym refuses an answer that it once wrote")) from None
             self._accept(answer, stored)
 
     def _log_query(self, pending: PendingQuery) -> None:
@@ -415,10 +502,11 @@ class Session:
         recorded = self._queries.get(pending.number)
         if recorded is not None:
             if recorded["slate"] != slate:
-                raise ValueError(
-                    f"session: query {pending.number} in {str(self.path)!r} showed "
-                    f"{recorded['slate']} but replaying it gives {slate}; the file was made by "
-                    "a different prefgym version, policy or pool and cannot be resumed exactly")
+                raise ValueError(self._refusal(
+                    f"query {pending.number} shows {recorded['slate']} but replaying the "
+                    f"answers before it gives {slate}", self._records.index(recorded),
+                    f"policy {self.config.policy!r} now decides differently (a changed policy "
+                    "file, or another version of a library it uses)"))
             return
         record = {"kind": "query", "number": pending.number, "slate": slate,
                   "holdout": pending.holdout, "time": _now()}
@@ -427,10 +515,29 @@ class Session:
             self._append(record)
 
     def _append(self, record: dict[str, Any]) -> None:
-        assert self._handle is not None
-        self._handle.write(json.dumps(record) + "\n")
-        self._handle.flush()
-        os.fsync(self._handle.fileno())
+        record["check"] = self._chain = _check(self._chain, record)
+        _write_line(self._handle, record)
+
+    def _refusal(self, problem: str, line: int, otherwise: str) -> str:
+        """Why the file cannot be resumed: ``problem`` (found replaying record ``line``) and
+        its cause — a line edited at or before it, other versions, or else ``otherwise``."""
+        start = f"session: {str(self.path)!r} cannot be resumed exactly: {problem}"
+        edited = _first_edited(self._records[: line + 1])
+        if edited is not None:
+            record = self._records[edited]
+            what = ("the header" if edited == 0 else
+                    f"query {record.get('number')}" if record["kind"] == "query" else
+                    f"the answer to query {record.get('number')}")
+            return (f"{start}, because line {edited + 1} ({what}) was changed after prefgym "
+                    "wrote it; restore that line")
+        written = {"prefgym": self.header.get("prefgym"), "numpy": self.header.get("numpy")}
+        running = {"prefgym": prefgym.__version__, "numpy": np.__version__}
+        changed = [f"{name} {written[name]} (this is {running[name]})" for name in written
+                   if written[name] != running[name]]
+        if changed:
+            return (f"{start}; the file was written with {' and '.join(changed)}, which may "
+                    "choose differently: resume it with the versions it was written with")
+        return f"{start}; every line is as prefgym wrote it and the versions match, so {otherwise}"
 
     # ------------------------------------------------------------------ choosing
     def _next(self) -> PendingQuery | None:
