@@ -25,6 +25,7 @@ import gymnasium as gym
 from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
+from prefgym._files import write_text_atomically
 from prefgym._threads import limit_threads
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
@@ -164,43 +165,74 @@ def _task_id(record: dict[str, Any]) -> tuple[str, str, int]:
     return record["env"], record["policy"], int(record["seed"])
 
 
+_RECORD_FIELDS = ("env", "policy", "seed", "config_key", "alignment", "mean_cosine",
+                  "expected_bits", "seconds", "invalid_actions")
+
+
+def _is_record(value: Any) -> bool:
+    return (isinstance(value, dict) and all(name in value for name in _RECORD_FIELDS)
+            and isinstance(value["seed"], int) and not isinstance(value["seed"], bool))
+
+
 class EpisodeStore:
-    """``out_dir/episodes.jsonl``: finished episodes, appended and fsynced one at a time."""
+    """``out_dir/episodes.jsonl``: finished episodes, appended and fsynced one at a time.
+
+    A last line cut short by a crash is dropped (that episode is simply run again); any
+    other line that is not an episode record of this configuration, and a ``config.json``
+    that cannot be read, are refused with an error naming the file. ``config.json`` and the
+    repaired journal are written atomically (a temporary file renamed into place).
+    """
 
     def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
         self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.out_dir.exists() and not self.out_dir.is_dir():
+            raise ValueError(f"out: {str(self.out_dir)!r} is a file, not a folder")
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ValueError(f"out: cannot create {str(self.out_dir)!r} ({error.strerror})"
+                             ) from None
         self.path = self.out_dir / EPISODES_FILE
         config_path = self.out_dir / CONFIG_FILE
         if config_path.exists():
-            stored = json.loads(config_path.read_text())
+            stored = _read_config(config_path)
             if stored.get("key") != config.key():
                 raise ValueError(
                     f"out: {str(self.out_dir)!r} holds results of a different configuration "
                     f"({stored.get('settings')}); use another --out"
                 )
         else:
-            config_path.write_text(json.dumps({"key": config.key(),
-                                               "settings": config.settings()},
-                                              indent=2))
+            write_text_atomically(config_path, json.dumps(
+                {"key": config.key(), "settings": config.settings()}, indent=2))
         self.records = self._read(config.key())
 
     def _read(self, key: str) -> dict[tuple[str, str, int], dict[str, Any]]:
         records: dict[tuple[str, str, int], dict[str, Any]] = {}
         if not self.path.exists():
             return records
-        lines = self.path.read_text().splitlines(keepends=True)
+        lines = self.path.read_text(encoding="utf-8", errors="replace").splitlines(
+            keepends=True)
         good = []
-        for line in lines:
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
             try:
                 record = json.loads(line)
             except json.JSONDecodeError:
-                continue  # a line cut short by a crash: that episode is simply run again
-            if record.get("config_key") == key:
-                records[_task_id(record)] = record
-                good.append(line if line.endswith("\n") else line + "\n")
+                if number == len(lines) and not line.endswith("\n"):
+                    continue  # cut short by a crash: that episode is run again
+                record = None
+            where = f"out: {str(self.path)!r} line {number}"
+            if not _is_record(record):
+                raise ValueError(f"{where} is not an episode record of prefgym compare; "
+                                 "remove that line, or use another --out")
+            if record["config_key"] != key:
+                raise ValueError(f"{where} holds an episode of a different configuration; "
+                                 "use another --out")
+            records[_task_id(record)] = record
+            good.append(line if line.endswith("\n") else line + "\n")
         if len(good) != len(lines):
-            self.path.write_text("".join(good))
+            write_text_atomically(self.path, "".join(good))
         return records
 
     def add(self, record: dict[str, Any]) -> None:
@@ -210,6 +242,18 @@ class EpisodeStore:
             handle.flush()
             os.fsync(handle.fileno())
         self.records[_task_id(record)] = record
+
+
+def _read_config(path: Path) -> dict[str, Any]:
+    """The stored ``config.json``, or a ValueError naming the file and what to do."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        stored = error
+    if not isinstance(stored, dict) or "key" not in stored:
+        raise ValueError(f"out: {str(path)!r} cannot be read as a prefgym compare configuration; "
+                         "delete it to start a new run in this folder, or use another --out")
+    return stored
 
 
 def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[dict]:

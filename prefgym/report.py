@@ -8,6 +8,7 @@ configuration, library versions, the summary), ``summary.csv``, ``alignment.png`
 from __future__ import annotations
 
 import csv
+import io
 import json
 import platform
 from collections.abc import Sequence
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
 from prefgym.benchmark import CompareConfig, response_ceiling
 
@@ -155,7 +157,8 @@ def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict])
     axes.flat[0].legend(fontsize=8, loc="lower right")
     figure.suptitle("Alignment vs queries (mean, 95% bootstrap band)")
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    with replaced_atomically(path) as temporary:
+        figure.savefig(temporary, dpi=110, format="png")
     plt.close(figure)
 
 
@@ -188,7 +191,8 @@ def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
                 bbox_to_anchor=(0.5, 1.0), frameon=False)
     axis.grid(alpha=0.3, axis="y")
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    with replaced_atomically(path) as temporary:
+        figure.savefig(temporary, dpi=110, format="png")
     plt.close(figure)
 
 
@@ -201,11 +205,12 @@ def write_report(out_dir: str | Path, config: CompareConfig,
                                            "time.png")}
     results = {"config": config.as_dict(), "config_key": config.key(), "versions": versions(),
                "summary": rows, "episodes": list(episodes)}
-    paths["results.json"].write_text(json.dumps(results, indent=1))
-    with paths["summary.csv"].open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_text_atomically(paths["results.json"], json.dumps(results, indent=1))
+    table = io.StringIO()
+    writer = csv.DictWriter(table, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomically(paths["summary.csv"], table.getvalue())
     _plot_alignment(paths["alignment.png"], config, episodes)
     _plot_time(paths["time.png"], config, rows)
     return paths

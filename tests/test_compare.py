@@ -142,3 +142,76 @@ def test_results_json_is_plain_json(tmp_path):
     data = json.loads(paths["results.json"].read_text())
     assert data["config_key"] == TINY.key()
     assert {row["policy"] for row in data["summary"]} == {"mutual_information", "random"}
+
+
+SMALL = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=("random",), seeds=2, budget=2,
+                      num_candidates=50)
+
+
+@pytest.mark.parametrize("line", ["[1, 2]", '{"env": "prefgym/Synthetic-v0"}', "not json"])
+def test_a_line_that_is_not_an_episode_is_refused_naming_the_file(tmp_path, line):
+    compare(SMALL, tmp_path, progress=False)
+    journal = tmp_path / EPISODES_FILE
+    text = journal.read_text()
+    journal.write_text(text.splitlines(keepends=True)[0] + line + "\n" + "".join(
+        text.splitlines(keepends=True)[1:]))
+    before = journal.read_bytes()
+    with pytest.raises(ValueError, match=f"out: '{journal}' line 2 is not an episode record"):
+        compare(SMALL, tmp_path, progress=False)
+    assert journal.read_bytes() == before  # nothing was repaired away
+
+
+def test_episodes_of_another_configuration_are_not_dropped(tmp_path):
+    compare(SMALL, tmp_path, progress=False)
+    (tmp_path / "config.json").unlink()  # say a user deleted it, then ran something else
+    before = (tmp_path / EPISODES_FILE).read_bytes()
+    other = CompareConfig(envs=SMALL.envs, policies=SMALL.policies, seeds=2, budget=3,
+                          num_candidates=50)
+    with pytest.raises(ValueError, match="line 1 holds an episode of a different configuration"):
+        compare(other, tmp_path, progress=False)
+    assert (tmp_path / EPISODES_FILE).read_bytes() == before
+
+
+@pytest.mark.parametrize("content", ["", '{"key": "abc', "[]"])
+def test_an_unreadable_config_file_is_one_clear_error(tmp_path, content):
+    (tmp_path / "config.json").write_text(content)
+    with pytest.raises(ValueError, match=f"out: '{tmp_path / 'config.json'}' cannot be read"):
+        compare(SMALL, tmp_path, progress=False)
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
+                     "--budget", "2", "--out", str(tmp_path), "--quiet")
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and "config.json" in lines[0]
+
+
+def test_a_torn_last_line_is_repaired_atomically(tmp_path):
+    compare(SMALL, tmp_path, progress=False)
+    journal = tmp_path / EPISODES_FILE
+    complete = journal.read_text()
+    journal.write_text(complete + '{"env": "prefgym/Synth')
+    compare(SMALL, tmp_path, progress=False)
+    assert journal.read_text() == complete
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json", EPISODES_FILE]
+
+
+def test_out_must_be_a_folder_that_can_be_made(tmp_path):
+    file = tmp_path / "file"
+    file.write_text("keep me")
+    with pytest.raises(ValueError, match="out: .* is a file, not a folder"):
+        compare(SMALL, file, progress=False)
+    assert file.read_text() == "keep me"
+    with pytest.raises(ValueError, match="out: cannot create"):
+        compare(SMALL, file / "below", progress=False)
+
+
+def test_atomic_replacement_keeps_the_old_file_on_failure(tmp_path):
+    from prefgym._files import replaced_atomically, write_text_atomically
+
+    target = tmp_path / "results.json"
+    write_text_atomically(target, "old")
+    with pytest.raises(RuntimeError), replaced_atomically(target) as temporary:
+        temporary.write_text("half of the new")
+        raise RuntimeError("crash while writing")
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
+    write_text_atomically(target, "new")
+    assert target.read_text() == "new"
