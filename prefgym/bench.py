@@ -3,6 +3,8 @@
 - :func:`speed` — time to choose one mutual-information pair over *all* pairs of a pool,
   belief-update times, and the peak memory of the largest case (in a fresh process).
 - :func:`efficiency` — alignment curves of acquisition functions on synthetic pools.
+- :func:`belief_accuracy` — how far each belief's mean is from the exact posterior mean
+  (a grid over the circle, d = 2), and its time per answer.
 
 Each returns plain records (dicts) so the CLI can print them as JSON lines and a table.
 """
@@ -19,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from prefgym.beliefs import ParticleBelief, sample_unit_sphere
+from prefgym.beliefs import MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.loop import simulate
 from prefgym.optimizer import QueryOptimizer
-from prefgym.queries import Preference, Query
+from prefgym.queries import FullRanking, Preference, Query, WeakComparison
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser
 
@@ -167,3 +169,64 @@ def efficiency(
                         .alignment)
         curves[name] = np.array(rows)
     return curves
+
+
+def _exact_mean_angle(answers: Sequence[tuple[Query, Any]], delta: float, num: int = 7200
+                      ) -> float:
+    """The exact posterior mean direction (radians) in d = 2 (uniform prior, β = 1), by a grid."""
+    theta = np.linspace(0.0, 2 * np.pi, num, endpoint=False)
+    circle = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    log_posterior = np.zeros(num)
+    for query, answer in answers:
+        log_p = query.query_type.log_likelihoods(circle @ query.features.T, delta)
+        log_posterior += log_p[:, query.query_type.response_index(answer)]
+    posterior = np.exp(log_posterior - log_posterior.max())
+    return float(np.arctan2(posterior @ circle[:, 1], posterior @ circle[:, 0]))
+
+
+_BELIEFS = {
+    "particles": lambda seed: ParticleBelief(2, 1000, delta=0.5, rng=seed),
+    "mcmc": lambda seed: MCMCBelief(2, delta=0.5, rng=seed),
+    "mcmc_aprel": lambda seed: MCMCBelief.aprel(2, delta=0.5, rng=seed),
+}
+
+
+def belief_accuracy(problems: int = 10, num_answers: int = 15) -> list[dict[str, Any]]:
+    """Angle between each belief's mean and the exact posterior mean, d = 2.
+
+    Problem s of each query type (best-of-2, best-of-3, weak, ranking of 3) draws a 60 × 2
+    pool (1.5·N(0, I)), a random w* and ``num_answers`` answers of a β = 1, δ = 0.5 person
+    to random queries, with seed 100 + s; every belief (``particles``: M = 1000; ``mcmc``:
+    the defaults; ``mcmc_aprel``: APReL's settings) sees the same answers.
+
+    Returns
+    -------
+    list of dict
+        Per belief: mean and worst angle (degrees) over the problems, ms per answer.
+    """
+    kinds = (Preference(2), Preference(3), WeakComparison(), FullRanking(3))
+    gaps: dict[str, list[float]] = {name: [] for name in _BELIEFS}
+    seconds: dict[str, float] = dict.fromkeys(_BELIEFS, 0.0)
+    for kind in kinds:
+        for seed in range(100, 100 + problems):
+            rng = np.random.default_rng(seed)
+            pool = TrajectorySet(1.5 * rng.standard_normal((60, 2)))
+            user = SoftmaxUser(sample_unit_sphere(1, 2, rng)[0], beta=1.0, delta=0.5)
+            answers = []
+            for _ in range(num_answers):
+                query = Query.from_pool(kind, rng.choice(60, kind.size, replace=False), pool)
+                answers.append((query, user.respond(query, rng)))
+            exact = _exact_mean_angle(answers, delta=0.5)
+            for name, make in _BELIEFS.items():
+                belief = make(seed)
+                start = time.perf_counter()
+                for query, answer in answers:
+                    belief.update(query, answer)
+                seconds[name] += time.perf_counter() - start
+                angle = np.arctan2(belief.mean[1], belief.mean[0])
+                gaps[name].append(abs(np.degrees(np.angle(np.exp(1j * (angle - exact))))))
+    total = len(kinds) * problems * num_answers
+    return [{"bench": "beliefs", "belief": name, "problems": len(gaps[name]),
+             "answers": num_answers, "mean_deg": round(float(np.mean(gaps[name])), 2),
+             "max_deg": round(float(np.max(gaps[name])), 2),
+             "ms_per_answer": round(1e3 * seconds[name] / total, 2)} for name in _BELIEFS]

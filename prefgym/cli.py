@@ -63,6 +63,12 @@ def _bench_efficiency(args: argparse.Namespace) -> None:
     print_records(records, group_by="bench")
 
 
+def _bench_beliefs(args: argparse.Namespace) -> None:
+    from prefgym.bench import belief_accuracy
+
+    print_records(belief_accuracy(args.problems), group_by="bench")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``prefgym`` command."""
     parser = _Parser(prog="prefgym", description="Active preference-based reward learning.")
@@ -86,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--pool-size", type=positive_count, default=200)
     efficiency.add_argument("--num-samples", type=positive_count, default=200)
     efficiency.set_defaults(run=_bench_efficiency)
+
+    beliefs = benches.add_parser(
+        "beliefs", help="belief means against the exact posterior (d = 2), ms per answer")
+    beliefs.add_argument("--problems", type=positive_count, default=10,
+                         help="problems per query type (default 10)")
+    beliefs.set_defaults(run=_bench_beliefs)
 
     for module in _COMMAND_MODULES:
         importlib.import_module(module).add_commands(commands)

@@ -40,6 +40,17 @@ def test_bench_efficiency_runs_small():
     assert all("alignment@3" in r for r in records)
 
 
+def test_bench_beliefs_measures_every_belief_against_the_exact_posterior():
+    result = run("bench", "beliefs", "--problems", "1")
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines() if line.startswith("{")]
+    assert [r["belief"] for r in records] == ["particles", "mcmc", "mcmc_aprel"]
+    assert all(r["problems"] == 4 and r["answers"] == 15 for r in records)
+    assert all(0 <= r["mean_deg"] <= r["max_deg"] < 180 and r["ms_per_answer"] > 0
+               for r in records)
+    assert records[0]["max_deg"] < 3 and records[1]["max_deg"] < 3  # the accurate ones
+
+
 def test_bad_arguments_give_one_line_and_status_2():
     for args in (("bench", "fast"), ("bench", "efficiency", "--seeds", "0"),
                  ("bench", "efficiency", "--acquisitions", "bogus"), ()):
