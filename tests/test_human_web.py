@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
+import select
 import shutil
 import signal
 import socket
@@ -13,6 +15,7 @@ import sys
 import threading
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 
 import pytest
@@ -41,18 +44,48 @@ def request(url, body=None, content_type="application/json", method=None):
     return response.status, json.loads(raw) if kind == "application/json" else raw
 
 
+@contextlib.contextmanager
+def serving(path, host="127.0.0.1", **options):
+    """An in-process server over a fresh 4-query session at ``path``; yields its URL."""
+    session = Session.create(path, SessionConfig(budget=4, seed=2))
+    app = SessionApp(session)
+    server = make_server(app, host, port=0, **options)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        yield session_url(server, app)
+    finally:
+        server.shutdown()
+        server.server_close()
+        session.close()
+
+
 @pytest.fixture
 def served(tmp_path):
-    """An in-process server over a fresh 4-query session; yields (url, session path)."""
-    session = Session.create(tmp_path / "s.jsonl", SessionConfig(budget=4, seed=2))
-    app = SessionApp(session)
-    server = make_server(app, port=0)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    yield session_url(server, app), session.path
-    server.shutdown()
-    server.server_close()
-    session.close()
+    """(url, session path) of an in-process server whose connections time out after 2 s."""
+    with serving(tmp_path / "s.jsonl", timeout=2.0) as url:
+        yield url, tmp_path / "s.jsonl"
+
+
+def exchange(url, data, close_sending=True, timeout=10):
+    """(status, headers and body) of the raw bytes ``data`` sent to ``url``'s server."""
+    address = urllib.parse.urlsplit(url)
+    with socket.create_connection((address.hostname, address.port), timeout=timeout) as sock:
+        sock.sendall(data)
+        if close_sending:
+            sock.shutdown(socket.SHUT_WR)
+        reply = b""
+        while chunk := sock.recv(65536):
+            reply += chunk
+    match = re.match(rb"HTTP/1\.[01] (\d{3}) ", reply)
+    assert match, f"no response to {data[:80]!r}: {reply[:80]!r}"
+    return int(match.group(1)), reply
+
+
+def post(path, body, length=None, content_type="application/json"):
+    """A raw POST of ``body`` (bytes), with ``length`` as its Content-Length header."""
+    length = len(body) if length is None else length
+    return (f"POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: {content_type}\r\n"
+            f"Content-Length: {length}\r\n\r\n").encode() + body
 
 
 def test_state_page_and_answers_over_http(served):
@@ -99,6 +132,166 @@ def test_bad_requests_get_4xx_and_change_nothing(served):
     assert request(url + "state")[1]["number"] == 2
 
 
+def test_malformed_requests_get_4xx_never_a_dropped_connection(served):
+    url, path = served
+    answer = urllib.parse.urlsplit(url).path + "answer"
+    clip = urllib.parse.urlsplit(url).path + "clip/" + "9" * 5000 + ".gif"
+    before = path.read_bytes()
+    cases = [
+        (post(answer, b"[" * 2000 + b"]" * 2000), 400),  # nested too deep for json
+        (post(answer, b'{"number": 1, "answer": ' + b"[" * 990 + b"]" * 990 + b"}"), 400),
+        (f"GET {clip} HTTP/1.1\r\nHost: x\r\n\r\n".encode(), 404),  # past int() limits
+        (post(answer, b'{"number": 1, "answer": 0}', length="-1"), 411),
+        (post(answer, b'{"number": 1, "answer": 0}', length="1_0"), 411),
+        (post(answer, b'{"number": 1, "answer": 0}', length="nine"), 411),
+        (post(answer, b'{"number": 1, "answer": 0}', length="9" * 30), 411),
+        (post(answer, b'{"number": 1}', length=40), 400),  # shorter than it says
+        (post(answer, b'{"number": 1, "answer": "\xff"}'), 400),  # not UTF-8
+        (post(answer, '{"number": 1, "answer": 0}'.encode("utf-16")), 400),
+        (post(answer, b'{"number": 1, "answer": NaN}'), 400),
+        (post(answer, b'{"number": 1, "answer": 0}', content_type=""), 415),
+        (post(answer, b"x" * 5000), 413),
+        (b"GET / HTTP/1.1\r\nHost: x\r\nX-Pad: " + b"a" * 20_000 + b"\r\n\r\n", 431),
+        (b"\r\n\r\n", 400),  # an empty request line
+        (b"HELLO\r\n\r\n", 400),
+        (b"GET /s/\xff/state HTTP/1.1\r\nHost: \xfe\r\n\r\n", 404),
+    ]
+    for data, expected in cases:
+        status, reply = exchange(url, data)
+        assert status == expected, (data[:80], reply[:300])
+    assert path.read_bytes() == before
+    assert request(url + "state")[1]["number"] == 1
+    assert request(url + "answer", {"number": 1, "answer": 0})[0] == 200
+
+
+def test_idle_and_half_sent_connections_hold_no_thread_nor_delay_answers(tmp_path):
+    with serving(tmp_path / "s.jsonl", timeout=60.0, max_connections=400, workers=4) as url:
+        address = urllib.parse.urlsplit(url)
+        answer = post(address.path + "answer", b'{"number": 1, "answer": 0}')
+        threads = threading.active_count()
+        idle = [socket.create_connection((address.hostname, address.port)) for _ in range(300)]
+        try:
+            for sock in idle[::3]:
+                sock.sendall(answer[:-5])  # half-sent: a body that never finishes
+            for sock in idle[1::3]:
+                sock.sendall(b"GET /")  # half a request line
+            status, state = request(url + "state")
+            assert status == 200 and state["number"] == 1
+            assert exchange(url, answer)[0] == 200
+            assert threading.active_count() <= threads + 4  # the workers, not one per socket
+            ready, _, _ = select.select(idle, [], [], 0)
+            assert ready == []  # answered while all 300 are still open, waiting, unanswered
+        finally:
+            for sock in idle:
+                sock.close()
+
+
+def test_a_connection_without_a_whole_request_in_time_gets_408_and_is_closed(tmp_path):
+    with serving(tmp_path / "s.jsonl", timeout=0.5) as url:
+        path = urllib.parse.urlsplit(url).path
+        started = time.monotonic()
+        for data in (b"", b"GET " + path.encode(), post(path + "answer", b'{"numb', 30)):
+            status, reply = exchange(url, data, close_sending=False)
+            assert status == 408 and reply.endswith(b'"no whole request within 0.5 s"}')
+        assert time.monotonic() - started >= 1.5
+        assert request(url + "state")[1]["answered"] == 0
+
+
+def test_past_max_connections_the_longest_waiting_one_gets_503(tmp_path):
+    with serving(tmp_path / "s.jsonl", max_connections=3) as url:
+        address = urllib.parse.urlsplit(url)
+        idle = [socket.create_connection((address.hostname, address.port), timeout=10)
+                for _ in range(3)]
+        try:
+            time.sleep(0.2)  # all three accepted
+            assert request(url + "state")[0] == 200  # room made for it
+            assert idle[0].recv(100).startswith(b"HTTP/1.0 503 ")
+            assert select.select(idle[1:], [], [], 0)[0] == []
+        finally:
+            for sock in idle:
+                sock.close()
+
+
+def test_the_page_may_not_be_framed(served):
+    url, _ = served
+    with urllib.request.urlopen(url, timeout=10) as response:
+        policy = response.headers["Content-Security-Policy"]
+    assert "frame-ancestors 'none'" in policy.split(";")[-1]
+
+
+def test_an_ipv6_loopback_server(tmp_path):
+    if not socket.has_ipv6:
+        pytest.skip("no IPv6 on this machine")
+    with serving(tmp_path / "s.jsonl", host="::1") as url:
+        assert url.startswith("http://[::1]:")
+        status, state = request(url + "state")
+        assert status == 200 and state["number"] == 1
+
+
+def test_bad_server_arguments(tmp_path):
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(budget=2, seed=0))
+    app = SessionApp(session)
+    try:
+        for options, kind, name in (({"timeout": 0}, ValueError, "timeout"),
+                                    ({"workers": 0}, ValueError, "workers"),
+                                    ({"max_connections": 1.5}, TypeError, "max_connections"),
+                                    ({"host": 1}, TypeError, "host"),
+                                    ({"host": "no-such-host.invalid"}, ValueError, "host")):
+            with pytest.raises(kind, match=name):
+                make_server(app, **{"port": 0, **options})
+    finally:
+        session.close()
+
+
+def free_port():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def start_server(*args, stderr=subprocess.DEVNULL):
+    """`prefgym serve ...` in a subprocess; returns (process, participant URL)."""
+    process = subprocess.Popen([sys.executable, "-m", "prefgym", "serve", *args],
+                               stdout=subprocess.PIPE, stderr=stderr, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = process.stdout.readline()
+        match = re.search(r"Participant URL: (\S+)", line)
+        if match:
+            return process, match.group(1)
+        if not line and process.poll() is not None:
+            break
+    process.kill()
+    raise AssertionError("prefgym serve did not print its URL")
+
+
+@pytest.mark.parametrize("host, reachable", [("::1", False), ("0.0.0.0", True)])
+def test_prefgym_serve_on_ipv6_loopback_and_a_warning_beyond_loopback(tmp_path, host, reachable):
+    if host == "::1" and not socket.has_ipv6:
+        pytest.skip("no IPv6 on this machine")
+    log = tmp_path / "stderr.txt"
+    with log.open("w") as stderr:
+        server, url = start_server("--session", str(tmp_path / "s.jsonl"), "--host", host,
+                                   "--port", "0", "--budget", "2", stderr=stderr)
+    try:
+        local = url.replace("0.0.0.0", "127.0.0.1")
+        assert url.startswith("http://[::1]:" if host == "::1" else "http://0.0.0.0:")
+        assert request(local + "state")[1]["number"] == 1
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    warnings = [line for line in log.read_text().splitlines() if "warning" in line]
+    if reachable:
+        assert warnings == [f"prefgym: warning: --host {host} is not loopback, so the page is "
+                            "reachable from the network, over plain HTTP: whoever learns the URL "
+                            "can answer, and anyone on the way can read it (with its token) and "
+                            "the answers; use 127.0.0.1 unless the participant is on another "
+                            "machine"]
+    else:
+        assert warnings == []
+    assert "Traceback" not in log.read_text()
+
+
 playwright = pytest.importorskip("playwright.sync_api", reason="needs playwright ([web] extra)")
 needs_chromium = pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
                                     reason=f"needs Debian's chromium at {CHROMIUM}")
@@ -110,28 +303,6 @@ def browser():
         chromium = driver.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield chromium
         chromium.close()
-
-
-def free_port():
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-def start_server(*args):
-    """`prefgym serve ...` in a subprocess; returns (process, participant URL)."""
-    process = subprocess.Popen([sys.executable, "-m", "prefgym", "serve", *args],
-                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        line = process.stdout.readline()
-        match = re.search(r"Participant URL: (\S+)", line)
-        if match:
-            return process, match.group(1)
-        if not line and process.poll() is not None:
-            break
-    process.kill()
-    raise AssertionError("prefgym serve did not print its URL")
 
 
 def progress(page):
@@ -229,6 +400,17 @@ def test_the_page_lays_the_options_out_side_by_side(browser, served):
     first, second = (page.locator(".card").nth(i).bounding_box() for i in (0, 1))
     assert first["y"] == second["y"] and first["x"] + first["width"] < second["x"]
     assert page.evaluate("document.documentElement.scrollWidth") <= 1200
+    page.close()
+
+
+@needs_chromium
+def test_chromium_will_not_show_the_page_in_a_frame(browser, served):
+    url, _ = served
+    page = browser.new_page()
+    page.set_content(f'<iframe src="{url}"></iframe>', wait_until="load")
+    frame = page.frames[1]
+    assert frame.url.startswith("chrome-error://")  # blocked by frame-ancestors 'none'
+    assert frame.locator("#progress-text").count() == 0
     page.close()
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -82,6 +83,12 @@ def _serve(args: argparse.Namespace) -> None:
     with _open_session(args) as session:
         app = SessionApp(session, _clips(args, session), allow_skip=not args.no_skip)
         server = make_server(app, args.host, args.port)
+        if not server.loopback:
+            print(f"prefgym: warning: --host {args.host} is not loopback, so the page is reachable "
+                  "from the network, over plain HTTP: whoever learns the URL can answer, and "
+                  "anyone on the way can read it (with its token) and the answers; use "
+                  "127.0.0.1 unless the participant is on another machine", file=sys.stderr,
+                  flush=True)
         print(f"Participant URL: {session_url(server, app)}", flush=True)
         try:
             server.serve_forever()
@@ -148,7 +155,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Serve one participant's session on a local web page (the URL holds a "
                     "random token); every answer is saved at once and --session FILE resumes.")
     _session_options(serve)
-    serve.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    serve.add_argument("--host", default="127.0.0.1",
+                       help="address to bind, IPv4 or IPv6 (default 127.0.0.1; anything but "
+                            "loopback is reachable from the network over plain HTTP)")
     serve.add_argument("--port", type=at_least(0), default=8000,
                        help="port (default 8000; 0 = any free port)")
     serve.set_defaults(run=_serve)

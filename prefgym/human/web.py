@@ -1,8 +1,8 @@
 """The browser front end: a small local web app over one :class:`~prefgym.human.session.Session`.
 
-Built on the standard library's :class:`http.server.ThreadingHTTPServer` (no dependency; the
-app has four routes and one participant). Everything lives under ``/s/<token>/``, the
-session's random token, so only whoever was given the URL can answer:
+Built on the standard library only (no dependency; the app has four routes and one
+participant). Everything lives under ``/s/<token>/``, the session's random token, so only
+whoever was given the URL can answer:
 
 ==============================  ==================================================
 ``GET  /s/<token>/``            the page (:mod:`prefgym.human.page`)
@@ -12,33 +12,54 @@ session's random token, so only whoever was given the URL can answer:
 ==============================  ==================================================
 
 Answers are validated on the server: a wrong token is 404, a body that is not a JSON object
-with an answer valid for the waiting query is 400 (415 without a JSON content type, 413 when
-too large), and an answer to a query that is not the one waiting (a replay, a second tab) is
-409. None of these change the session.
+with an answer valid for the waiting query is 400 (415 without a JSON content type, 411
+without a plain Content-Length, 413 when too large), and an answer to a query that is not the
+one waiting (a replay, a second tab) is 409. None of these change the session.
+
+:class:`SessionServer` reads every request in one thread that never blocks: a connection
+costs no thread until its whole request has arrived, gets 408 and is closed when that takes
+longer than ``timeout``, and the longest-waiting one gets 503 when ``max_connections`` are
+open. Whole requests are answered by a few worker threads
+(:class:`http.server.BaseHTTPRequestHandler` parses them), one request per connection
+(HTTP/1.0).
 """
 
 from __future__ import annotations
 
+import http.client
+import io
+import ipaddress
 import json
 import re
+import selectors
+import socket
 import sys
 import threading
+import time
+import traceback
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler
 from typing import Any
 
-from prefgym._validation import positive_int
+from prefgym._validation import positive_float, positive_int
 from prefgym.human.clips import ClipStore
 from prefgym.human.page import PAGE
 from prefgym.human.session import Session, StaleAnswer
 from prefgym.human.user import answer_hint, question_text
 
 _MAX_BODY = 4096
+_MAX_HEAD = 16 * 1024  # request line and headers
+_BACKLOG = 128
+_HEAD_END = re.compile(rb"\n\r?\n")  # the blank line after the headers
+_LENGTH = re.compile(r"[0-9]{1,12}")
 _SECURITY_HEADERS = {
     "Cache-Control": "no-store",
     "X-Content-Type-Options": "nosniff",
     "Referrer-Policy": "no-referrer",  # the token is in the URL
-    "Content-Security-Policy": "default-src 'self' 'unsafe-inline'; img-src 'self'",
+    "Content-Security-Policy":
+        "default-src 'self' 'unsafe-inline'; img-src 'self'; frame-ancestors 'none'",
 }
 
 
@@ -127,25 +148,67 @@ class SessionApp:
         return None if path is None else path.read_bytes()
 
 
+def _response(status: int, body: bytes, content_type: str) -> bytes:
+    """A whole HTTP/1.0 response with the security headers (the connection closes after it)."""
+    headers = {"Server": "prefgym", "Content-Type": content_type,
+               "Content-Length": str(len(body)), "Connection": "close", **_SECURITY_HEADERS}
+    lines = [f"HTTP/1.0 {status} {HTTPStatus(status).phrase}",
+             *(f"{name}: {value}" for name, value in headers.items()), "", ""]
+    return "\r\n".join(lines).encode("latin-1") + body
+
+
+def _error_response(status: int, message: str) -> bytes:
+    return _response(status, json.dumps({"error": message}).encode(), "application/json")
+
+
+def _content_length(value: str | None) -> int | None:
+    """A Content-Length header's value; None when missing or not a plain decimal number."""
+    text = (value or "").strip()
+    return int(text) if _LENGTH.fullmatch(text) else None
+
+
 def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
-    route = re.compile(rf"^/s/{re.escape(token)}/(state|answer|clip/(\d+)\.gif)?$")
+    route = re.compile(rf"^/s/{re.escape(token)}/(state|answer|clip/([0-9]{{1,9}})\.gif)?$")
 
     class Handler(BaseHTTPRequestHandler):
+        """Answers one request that :class:`SessionServer` has read in full.
+
+        ``request`` is ``(socket, bytes received)``; the response is made in memory and sent
+        at the end, so whatever happens the client gets one: 500 for a bug (which is still
+        raised, and logged by the server), 400 for a request the parser ignores silently.
+        """
+
         server_version = "prefgym"
         sys_version = ""
+        default_request_version = "HTTP/1.0"
+
+        def setup(self) -> None:
+            self.connection, received = self.request
+            self.rfile = io.BytesIO(received)
+            self.wfile = io.BytesIO()
+            self.requestline, self.request_version, self.command = "-", "HTTP/1.0", ""
+
+        def handle(self) -> None:
+            try:
+                super().handle()
+            except Exception:
+                if not self.wfile.getvalue():
+                    self._error(HTTPStatus.INTERNAL_SERVER_ERROR, "internal error; see the log")
+                raise
+            finally:
+                if not self.wfile.getvalue():  # e.g. an empty request line
+                    self._error(HTTPStatus.BAD_REQUEST, "expected an HTTP request")
+
+        def finish(self) -> None:
+            self.connection.sendall(self.wfile.getvalue())
 
         def log_message(self, format: str, *args: Any) -> None:
             message = (format % args).replace(token, "<token>")
             sys.stderr.write(f"{self.log_date_time_string()} {message}\n")
 
         def _send(self, status: int, body: bytes, content_type: str) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", content_type)
-            self.send_header("Content-Length", str(len(body)))
-            for name, value in _SECURITY_HEADERS.items():
-                self.send_header(name, value)
-            self.end_headers()
-            self.wfile.write(body)
+            self.log_request(status, len(body))
+            self.wfile.write(_response(status, body, content_type))
 
         def _json(self, status: int, payload: dict[str, Any]) -> None:
             self._send(status, json.dumps(payload).encode(), "application/json")
@@ -173,41 +236,262 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
             if self.headers.get_content_type() != "application/json":
                 return self._error(HTTPStatus.UNSUPPORTED_MEDIA_TYPE,
                                    "expected Content-Type: application/json")
+            length = _content_length(self.headers.get("Content-Length"))
+            if length is None:
+                return self._error(HTTPStatus.LENGTH_REQUIRED,
+                                   "expected a Content-Length (a decimal number of bytes)")
+            if length > _MAX_BODY:
+                return self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                                   f"body too large (at most {_MAX_BODY} bytes)")
+            raw = self.rfile.read(length)
+            if len(raw) < length:
+                return self._error(HTTPStatus.BAD_REQUEST, "body shorter than its Content-Length")
             try:
-                length = int(self.headers.get("Content-Length", ""))
-            except ValueError:
-                return self._error(HTTPStatus.LENGTH_REQUIRED, "expected a Content-Length")
-            if not 0 <= length <= _MAX_BODY:
-                return self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, "body too large")
+                body = json.loads(raw.decode("utf-8"))  # JSON on the wire is UTF-8 (RFC 8259)
+            except (ValueError, RecursionError):  # not UTF-8, not JSON, or nested too deep
+                return self._error(HTTPStatus.BAD_REQUEST, "body: expected a JSON object in UTF-8")
             try:
-                body = json.loads(self.rfile.read(length))
                 state = app.answer(body)
             except StaleAnswer as error:
                 return self._error(HTTPStatus.CONFLICT, str(error))
-            except (ValueError, TypeError) as error:  # bad JSON, body or answer
+            except (ValueError, TypeError) as error:  # a bad body or answer
                 return self._error(HTTPStatus.BAD_REQUEST, str(error))
             return self._json(HTTPStatus.OK, state)
 
     return Handler
 
 
-def make_server(app: SessionApp, host: str = "127.0.0.1", port: int = 8000
-                ) -> ThreadingHTTPServer:
+def _request_state(data: bytearray) -> bool | tuple[int, str]:
+    """Whether ``data`` holds a whole request (headers, and a body the handler will read),
+    or the refusal it has earned already."""
+    end = _HEAD_END.search(data, 0, _MAX_HEAD)
+    if end is None:
+        too_large = (HTTPStatus.REQUEST_HEADER_FIELDS_TOO_LARGE, "request header too large")
+        return too_large if len(data) >= _MAX_HEAD else False
+    try:
+        headers = http.client.parse_headers(io.BytesIO(data[data.find(b"\n") + 1:end.end()]))
+    except http.client.HTTPException:  # too many headers, or one too long
+        return HTTPStatus.REQUEST_HEADER_FIELDS_TOO_LARGE, "request header too large"
+    length = _content_length(headers.get("Content-Length"))
+    return length is None or length > _MAX_BODY or len(data) - end.end() >= length
+
+
+@dataclass(eq=False)
+class _Incoming:
+    """A connection whose request has not all arrived."""
+
+    socket: socket.socket
+    address: Any
+    deadline: float
+    data: bytearray = field(default_factory=bytearray)
+
+
+class SessionServer:
+    """The HTTP server of one :class:`SessionApp`; make it with :func:`make_server`.
+
+    Attributes
+    ----------
+    server_address : tuple
+        The bound address (host, port[, flowinfo, scope]).
+    server_port : int
+    loopback : bool
+        Bound to a loopback address only (else the page is reachable from the network).
+    """
+
+    def __init__(self, app: SessionApp, host: str, port: int, timeout: float, workers: int,
+                 max_connections: int) -> None:
+        try:
+            family, _, _, _, address = socket.getaddrinfo(
+                host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+        except socket.gaierror as error:
+            raise ValueError(f"host: cannot resolve {host!r} ({error.strerror})") from None
+        try:
+            self.socket = socket.create_server(address, family=family, backlog=_BACKLOG)
+        except OSError as error:
+            raise ValueError(f"host: cannot listen on {host!r} port {port} "
+                             f"({error.strerror})") from None
+        self.socket.setblocking(False)
+        self.server_address = self.socket.getsockname()
+        self.server_port: int = self.server_address[1]
+        self.loopback = ipaddress.ip_address(self.server_address[0].split("%")[0]).is_loopback
+        self.timeout, self.max_connections = timeout, max_connections
+        self._handler = _handler(app, app.session.token)
+        self._workers = ThreadPoolExecutor(workers, thread_name_prefix="prefgym-web")
+        self._waiting: dict[socket.socket, _Incoming] = {}  # oldest first
+        self._answering = 0  # connections handed to the workers and not yet closed
+        self._count_lock = threading.Lock()
+        self._wake, self._waker = socket.socketpair()
+        self._selector = selectors.DefaultSelector()
+        self._selector.register(self.socket, selectors.EVENT_READ)
+        self._selector.register(self._wake, selectors.EVENT_READ)
+        self._stop = threading.Event()
+        self._stopped = threading.Event()
+        self._stopped.set()
+
+    # ------------------------------------------------------------------ the reading thread
+    def serve_forever(self) -> None:
+        """Serve until :meth:`shutdown` is called from another thread."""
+        self._stopped.clear()
+        try:
+            while not self._stop.is_set():
+                oldest = next(iter(self._waiting.values()), None)
+                wait = None if oldest is None else max(0.0, oldest.deadline - time.monotonic())
+                for key, _ in self._selector.select(wait):
+                    if key.fileobj is self.socket:
+                        self._accept()
+                    elif key.fileobj is self._wake:
+                        self._wake.recv(64)
+                    elif key.fileobj in self._waiting:  # not closed earlier in this round
+                        self._receive(self._waiting[key.fileobj])
+                self._expire()
+        finally:
+            self._stop.clear()
+            self._stopped.set()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                connection, address = self.socket.accept()
+            except BlockingIOError:
+                return
+            except OSError as error:  # aborted by the client, or out of file descriptors
+                self._log("-", f"cannot accept a connection: {error.strerror}")
+                return
+            connection.setblocking(False)
+            incoming = _Incoming(connection, address, time.monotonic() + self.timeout)
+            with self._count_lock:
+                full = len(self._waiting) + self._answering >= self.max_connections
+            if full:  # make room: the one that has waited longest goes
+                victim = next(iter(self._waiting.values()), incoming)
+                self._refuse(victim, HTTPStatus.SERVICE_UNAVAILABLE,
+                             f"too many connections (at most {self.max_connections})")
+                if victim is incoming:
+                    continue
+            self._waiting[connection] = incoming
+            self._selector.register(connection, selectors.EVENT_READ)
+
+    def _receive(self, incoming: _Incoming) -> None:
+        try:
+            chunk = incoming.socket.recv(65536)
+        except BlockingIOError:
+            return
+        except OSError:  # reset by the client
+            chunk = b""
+        if not chunk:  # the client has stopped sending: answer what came, if anything
+            if incoming.data:
+                self._answer(incoming)
+            else:
+                self._forget(incoming)
+                incoming.socket.close()
+            return
+        incoming.data += chunk
+        state = _request_state(incoming.data)
+        if isinstance(state, tuple):
+            self._refuse(incoming, *state)
+        elif state:
+            self._answer(incoming)
+
+    def _expire(self) -> None:
+        now = time.monotonic()
+        while self._waiting:
+            oldest = next(iter(self._waiting.values()))
+            if oldest.deadline > now:
+                return
+            self._refuse(oldest, HTTPStatus.REQUEST_TIMEOUT,
+                         f"no whole request within {self.timeout:g} s")
+
+    def _forget(self, incoming: _Incoming) -> None:
+        if self._waiting.pop(incoming.socket, None) is not None:
+            self._selector.unregister(incoming.socket)
+
+    def _refuse(self, incoming: _Incoming, status: int, message: str) -> None:
+        """Answer ``status`` without a worker and close (the reply fits the socket buffer)."""
+        self._forget(incoming)
+        try:
+            incoming.socket.send(_error_response(status, message))
+        except OSError:
+            pass  # the client is gone; nothing is left to tell it
+        incoming.socket.close()
+        self._log(incoming.address[0], f"{int(status)} {message}")
+
+    @staticmethod
+    def _log(client: str, message: str) -> None:
+        sys.stderr.write(f"{time.strftime('%d/%b/%Y %H:%M:%S')} {client} {message}\n")
+
+    def _answer(self, incoming: _Incoming) -> None:
+        self._forget(incoming)
+        with self._count_lock:
+            self._answering += 1
+        self._workers.submit(self._work, incoming)
+
+    # ------------------------------------------------------------------ the workers
+    def _work(self, incoming: _Incoming) -> None:
+        connection = incoming.socket
+        try:
+            connection.setblocking(True)
+            connection.settimeout(self.timeout)  # a client that stops reading is let go
+            self._handler((connection, bytes(incoming.data)), incoming.address, self)
+        except Exception:  # a worker's last word: log it, as socketserver does
+            sys.stderr.write(f"error answering {incoming.address[0]}:\n{traceback.format_exc()}")
+        finally:
+            connection.close()
+            with self._count_lock:
+                self._answering -= 1
+
+    # ------------------------------------------------------------------ stopping
+    def shutdown(self) -> None:
+        """Make :meth:`serve_forever` return, and wait until it has."""
+        self._stop.set()
+        self._waker.send(b"\0")
+        self._stopped.wait()
+
+    def server_close(self) -> None:
+        """Finish the requests being answered, then close every socket."""
+        self._workers.shutdown(wait=True)
+        for incoming in list(self._waiting.values()):
+            self._forget(incoming)
+            incoming.socket.close()
+        self._selector.close()
+        for sock in (self.socket, self._wake, self._waker):
+            sock.close()
+
+
+def make_server(app: SessionApp, host: str = "127.0.0.1", port: int = 8000,
+                timeout: float = 15.0, workers: int = 8, max_connections: int = 128
+                ) -> SessionServer:
     """An HTTP server for ``app`` bound to ``host:port`` (port 0: any free port).
 
-    Its URL is ``f"http://{host}:{server.server_port}/s/{app.session.token}/"``.
+    Parameters
+    ----------
+    app : SessionApp
+    host : str
+        An address or name; IPv6 works (``"::1"``). Anything but loopback makes the page
+        reachable from the network over plain HTTP (see :attr:`SessionServer.loopback`).
+    port : int
+    timeout : float
+        Seconds a connection may take to send its whole request (then 408) and to take in
+        the response.
+    workers : int
+        Threads answering whole requests.
+    max_connections : int
+        Connections open at once; a new one beyond it closes the longest-waiting one (503).
+
+    Its URL is :func:`session_url` (``http://host:port/s/<token>/``).
     """
     if not isinstance(app, SessionApp):
         raise TypeError("app: expected a SessionApp")
+    if not isinstance(host, str):
+        raise TypeError(f"host: expected an address such as '127.0.0.1', got {host!r}")
     port = positive_int(port, "port", minimum=0)
     if port > 65535:
         raise ValueError(f"port: expected 0..65535, got {port}")
-    server = ThreadingHTTPServer((host, port), _handler(app, app.session.token))
-    server.daemon_threads = True
-    return server
+    return SessionServer(app, host, port, positive_float(timeout, "timeout"),
+                         positive_int(workers, "workers"),
+                         positive_int(max_connections, "max_connections"))
 
 
-def session_url(server: ThreadingHTTPServer, app: SessionApp) -> str:
+def session_url(server: SessionServer, app: SessionApp) -> str:
     """The participant's URL of ``app`` served by ``server``."""
     host, port = server.server_address[:2]
+    host = f"[{host}]" if ":" in host else host
     return f"http://{host}:{port}/s/{app.session.token}/"
