@@ -28,7 +28,6 @@ After the budget, ``holdout`` random unasked queries are asked that the belief n
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import math
@@ -240,6 +239,8 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
     The lock is taken before anything is read or written, on the file itself; ``create``
     makes the file (mode 0600) when it is missing.
     """
+    import fcntl  # POSIX-only: here, so that importing prefgym (which loads this) works anywhere
+
     flags = os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)
     try:
         descriptor = os.open(path, flags, 0o600)
