@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -68,10 +69,60 @@ class Rollout:
         return len(self.rewards)
 
 
+# PettingZoo renames an env (``_v9`` → ``_v10``) for any change of behaviour, and a release
+# ships only the newest version. pettingzoo 1.28 renamed multiwalker_v9 to multiwalker_v10; the
+# code is otherwise identical (diffed against 1.27): v10 reports the step that reaches
+# ``max_cycles`` as a truncation instead of a termination. A trajectory that ends before
+# ``max_cycles`` (every multiwalker domain trajectory: horizon 150 < max_cycles 500) is the same
+# in both, so a record of either replays on the other — tests/test_sources_versions.py checks
+# it bit for bit. (Past ``max_cycles`` only ``Rollout.terminated`` would differ, and a domain
+# record's raw_features check reports it as a pettingzoo version change.)
+PETTINGZOO_TWINS = {"sisl.multiwalker_v9": "sisl.multiwalker_v10",
+                    "sisl.multiwalker_v10": "sisl.multiwalker_v9"}
+
+
+def _pettingzoo_creator(name: str) -> tuple[str, Callable[..., Any]]:
+    """``(name the installed PettingZoo has, parallel_env factory)`` for ``<family>.<env>_vN``:
+    ``name`` itself or its twin."""
+    try:
+        import pettingzoo
+    except ImportError as error:
+        raise ValueError(f"env_id: 'pettingzoo:{name}' needs PettingZoo ({error}); install it "
+                         "with: pip install 'prefgym[pettingzoo]'") from error
+    # ≥ 1.28 makes envs through a registry (importing an env module is deprecated there);
+    # 1.27 has only the modules.
+    registry = hasattr(pettingzoo, "parallel_registry")
+    errors: tuple[type[Exception], ...] = (ImportError,)
+    if registry:
+        errors += (pettingzoo.env_registry.exceptions.PettingZooRegistryError,)
+    reasons = []
+    for candidate in dict.fromkeys((name, PETTINGZOO_TWINS.get(name, name))):
+        try:
+            if registry:
+                registry_id = candidate.replace(".", "/", 1)
+                pettingzoo.spec("parallel", registry_id)
+                return candidate, partial(pettingzoo.make, "parallel", registry_id)
+            return candidate, importlib.import_module(f"pettingzoo.{candidate}").parallel_env
+        except errors as error:
+            reasons.append(str(error))
+    raise ValueError(f"env_id: pettingzoo {pettingzoo.__version__} has no {name!r} "
+                     f"({'; '.join(reasons)})")
+
+
+def resolve_env_id(env_id: str) -> str:
+    """The id :func:`make_env` actually makes for ``env_id`` with the installed libraries:
+    ``env_id`` itself, or for a renamed PettingZoo env its twin (:data:`PETTINGZOO_TWINS`)."""
+    if env_id.startswith("pettingzoo:"):
+        return "pettingzoo:" + _pettingzoo_creator(env_id.removeprefix("pettingzoo:"))[0]
+    return env_id
+
+
 def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
              render_mode: str | None = None) -> gym.Env:
     """Create an env from its id: a Gymnasium id (``"module:Id"`` imports ``module`` first) or
-    ``"pettingzoo:<family>.<name>"`` for a PettingZoo ParallelEnv (wrapped as one agent)."""
+    ``"pettingzoo:<family>.<name>"`` for a PettingZoo ParallelEnv (wrapped as one agent; a
+    renamed env is made under the name the installed PettingZoo has, see
+    :data:`PETTINGZOO_TWINS`)."""
     if not isinstance(env_id, str) or not env_id:
         raise TypeError(f"env_id: expected a non-empty string, got {env_id!r}")
     kwargs = dict(env_kwargs or {})
@@ -80,12 +131,8 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
     if env_id.startswith("pettingzoo:"):
         from prefgym.sources.parallel import TeamEnv
 
-        module_name = "pettingzoo." + env_id.removeprefix("pettingzoo:")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as error:
-            raise ValueError(f"env_id: cannot import {module_name!r} ({error})") from error
-        return TeamEnv(module.parallel_env(**kwargs))
+        _, create = _pettingzoo_creator(env_id.removeprefix("pettingzoo:"))
+        return TeamEnv(create(**kwargs))
     try:
         return gym.make(env_id, **kwargs)
     except gym.error.Error as error:
