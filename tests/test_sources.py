@@ -190,6 +190,19 @@ def test_importing_pools_imports_no_simulator():
     assert out.strip() == "[]"
 
 
+def test_bundled_envs_need_no_simulator():
+    blocked = ("highway_env", "mujoco", "Box2D", "pettingzoo", "pygame")
+    code = (f"import sys; sys.modules.update(dict.fromkeys({blocked!r}))\n"  # import → error
+            "import gymnasium as gym, prefgym\n"
+            f"for stem in {sorted(BUNDLED_POOLS)!r}:\n"
+            "    env = gym.make(f'prefgym/{stem}-v0', budget=2)\n"
+            "    env.reset(seed=0); env.step(0)\n"
+            "print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "ok"
+
+
 @pytest.mark.parametrize("name", sorted(BUNDLED_POOLS.values()))
 def test_bundled_pool(name):
     pool = load_pool(name)

@@ -31,10 +31,12 @@ from prefgym.sources.rollout import (
     Probe,
     encode_action,
     make_env,
+    resolve_env_id,
     run_episode,
     trajectory_seeds,
     uniform_random,
 )
+from prefgym.sources.versions import installed_versions
 from prefgym.trajectories import TrajectorySet
 
 RECIPE_VERSION = 1  # bump when a feature function or behaviour mix changes
@@ -242,7 +244,8 @@ def build_pool(
     progress : bool
         Show a tqdm progress bar.
     cache : bool
-        Read/write the pool under :func:`cache_dir`, keyed by a hash of the full recipe.
+        Read/write the pool under :func:`cache_dir`, keyed by a hash of the full recipe and
+        the installed versions of the domain's packages.
     store_actions : bool
         Also store every action in the records (large; replay does not need them).
 
@@ -251,33 +254,36 @@ def build_pool(
     TrajectorySet
         Features standardised per column, shape (n, d). ``metadata[i]`` is the replay record
         ``{"domain", "env", "env_kwargs", "seed", "horizon", "policy": {"name", "params"},
-        "steps", "raw_features", "pool": {"mean", "scale", "command", "recipe_version"}}``.
+        "steps", "raw_features", "pool": {"mean", "scale", "command", "recipe_version",
+        "versions"}}``; ``env`` is the id actually made (see
+        :data:`~prefgym.sources.rollout.PETTINGZOO_TWINS`) and ``versions`` the installed
+        versions of ``Domain.packages``.
     """
     spec = domain if isinstance(domain, Domain) else get_domain(domain)
     n, workers = positive_int(n, "n"), positive_int(workers, "workers")
     horizon = spec.horizon if horizon is None else positive_int(horizon, "horizon")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
-    recipe_key = {"domain": spec.name, "env": spec.env_id, "env_kwargs": spec.env_kwargs,
+    env_id, versions = resolve_env_id(spec.env_id), installed_versions(spec.packages)
+    recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
                   "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,
-                  "recipe_version": RECIPE_VERSION}
+                  "recipe_version": RECIPE_VERSION, "versions": versions}
     digest = hashlib.sha256(json.dumps(recipe_key, sort_keys=True).encode()).hexdigest()[:16]
     path = cache_dir() / f"{spec.name}-{digest}.npz"
     if cache and path.is_file():
         return TrajectorySet.load(path)
     seeds = trajectory_seeds(int(seed), n)
     items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
-    recipe = _Recipe(spec.env_id, spec.env_kwargs, horizon, spec.features, spec.policies,
-                     spec.probe)
+    recipe = _Recipe(env_id, spec.env_kwargs, horizon, spec.features, spec.policies, spec.probe)
     results = _collect(recipe, items, workers, progress, label=spec.name)
     raw = _check_raw(results, spec.feature_names)
     features, mean, scale = standardise(raw)
     pool_info = {"mean": mean.tolist(), "scale": scale.tolist(),
                  "command": rebuild_command(spec.name, n, horizon, int(seed)),
-                 "recipe_version": RECIPE_VERSION}
+                 "recipe_version": RECIPE_VERSION, "versions": versions}
     records = []
     for (s, name, params), result in zip(items, results, strict=True):
-        record = {"domain": spec.name, "env": spec.env_id, "env_kwargs": spec.env_kwargs,
+        record = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
                   "seed": s, "horizon": horizon, "policy": {"name": name, "params": params},
                   "steps": result.steps, "raw_features": result.raw.tolist(), "pool": pool_info}
         if store_actions:

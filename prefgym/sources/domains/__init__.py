@@ -49,6 +49,8 @@ class Domain:
         Behaviour policy factories, ``factory(**params) -> Policy``.
     sample_policy : callable
         ``sample_policy(rng) -> (name, params)``: the behaviour mix of a pool.
+    packages : tuple of str
+        The distributions whose versions the rollouts depend on (recorded in built pools).
     probe : callable, optional
         Simulator state recorded after reset and every step.
     """
@@ -61,6 +63,7 @@ class Domain:
     features: FeatureFn
     policies: Mapping[str, Callable[..., Policy]]
     sample_policy: Callable[[np.random.Generator], tuple[str, dict[str, Any]]]
+    packages: tuple[str, ...]
     probe: Probe | None = None
 
 

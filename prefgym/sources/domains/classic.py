@@ -130,6 +130,7 @@ DOMAINS = {
                                            "noise": r.uniform(0, 0.5)}),
             (0.1, "random", lambda r: {}),
         ]),
+        packages=("gymnasium", "numpy"),
     ),
     "lunarlander": Domain(
         name="lunarlander",
@@ -149,6 +150,7 @@ DOMAINS = {
                                           "noise": r.uniform(0, 0.5)}),
             (0.15, "random", lambda r: {}),
         ]),
+        packages=("gymnasium", "box2d", "numpy"),
         probe=lander_probe,
     ),
 }

@@ -116,6 +116,7 @@ DOMAINS = {
                 "period": r.integers(3, 10)}),
             (0.1, "random", lambda r: {}),
         ]),
+        packages=("gymnasium", "highway-env", "numpy"),
         probe=probe,
     ),
 }

@@ -143,16 +143,17 @@ def _reach_mix(rng: np.random.Generator) -> tuple[str, dict[str, Any]]:
 
 
 _GAITS = {"gait": gait, "random": random_policy}
+PACKAGES = ("gymnasium", "mujoco", "numpy")  # the models are gymnasium's XML files
 DOMAINS = {
     "swimmer": Domain("swimmer", "Swimmer-v5", {}, 200,
                       ("forward_progress", "lateral_drift", "control_effort", "turn_rate"),
-                      swimmer_features, _GAITS, _gait_mix, body_probe),
+                      swimmer_features, _GAITS, _gait_mix, PACKAGES, body_probe),
     "halfcheetah": Domain("halfcheetah", "HalfCheetah-v5", {}, 200,
                           ("forward_progress", "mean_pitch", "control_effort", "mean_height",
                            "speed_variability"),
-                          halfcheetah_features, _GAITS, _gait_mix, body_probe),
+                          halfcheetah_features, _GAITS, _gait_mix, PACKAGES, body_probe),
     "reacher": Domain("reacher", "Reacher-v5", {}, 50,
                       ("final_distance", "mean_distance", "control_effort", "path_length"),
                       reacher_features, {"reach": reach, "random": random_policy}, _reach_mix,
-                      reacher_probe),
+                      PACKAGES, reacher_probe),
 }

@@ -1,4 +1,5 @@
-"""MultiWalker (PettingZoo ``sisl.multiwalker_v9``): three bipeds carrying a package.
+"""MultiWalker (PettingZoo ``sisl.multiwalker_v10``, ``_v9`` before 1.28): three bipeds carrying a
+package.
 
 The ParallelEnv is driven as one team (:class:`~prefgym.sources.parallel.TeamEnv`, actions of
 the walkers concatenated). Behaviour mix: uniform random torques, noisy open-loop gaits (a
@@ -81,7 +82,7 @@ def team_gait(amplitude: float, frequency: float, lag: float, bias: float,
 DOMAINS = {
     "multiwalker": Domain(
         name="multiwalker",
-        env_id="pettingzoo:sisl.multiwalker_v9",
+        env_id="pettingzoo:sisl.multiwalker_v10",  # _v9 under pettingzoo 1.27 (PETTINGZOO_TWINS)
         env_kwargs={"n_walkers": 3, "max_cycles": 500, "remove_on_fall": False},
         horizon=150,
         feature_names=("package_progress", "package_tilt", "walker_spread", "hull_tilt",
@@ -97,6 +98,7 @@ DOMAINS = {
                                       "bias": r.uniform(-0.2, 0.2), "noise": r.uniform(0, 0.3)}),
             (0.15, "random", lambda r: {}),
         ]),
+        packages=("pettingzoo", "box2d", "gymnasium", "numpy"),
         probe=probe,
     ),
 }

@@ -1,0 +1,47 @@
+"""The library versions a pool was built with, and what to say when a replay needs others.
+
+A built-in domain names the distributions its rollouts depend on (``Domain.packages``);
+:func:`~prefgym.sources.build_pool` records their installed versions in every record's
+``pool["versions"]``. A replay that does not reproduce a record compares those with what is
+installed, so the error can say which version to install.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from importlib.metadata import PackageNotFoundError, version
+
+
+def installed_version(package: str) -> str | None:
+    """The installed version of distribution ``package``, or None when it is not installed."""
+    try:
+        return version(package)
+    except PackageNotFoundError:
+        return None
+
+
+def installed_versions(packages: Sequence[str]) -> dict[str, str]:
+    """``{package: installed version}`` for the installed ones of ``packages``."""
+    found = {package: installed_version(package) for package in packages}
+    return {package: v for package, v in found.items() if v is not None}
+
+
+def version_changes(recorded: Mapping[str, str]) -> list[tuple[str, str, str | None]]:
+    """``(package, recorded version, installed version or None)`` for every package whose
+    installed version differs from ``recorded``, in the record's order."""
+    changes = [(p, v, installed_version(p)) for p, v in recorded.items()]
+    return [change for change in changes if change[1] != change[2]]
+
+
+def needs(changes: Sequence[tuple[str, str, str | None]]) -> str:
+    """One clause saying what was recorded, what is installed and what to install.
+
+    ``needs([("mujoco", "4.0.1", "4.1.0")])`` → ``"it was built with mujoco 4.0.1 and
+    mujoco 4.1.0 is installed; install the recorded version: pip install 'mujoco==4.0.1'"``.
+    """
+    built = ", ".join(f"{p} {v}" for p, v, _ in changes)
+    present = ", ".join(f"{p} {v}" if v else f"no {p}" for p, _, v in changes)
+    verb = "is" if len(changes) == 1 else "are"
+    pins = " ".join(f"'{p}=={v}'" for p, v, _ in changes)
+    return (f"it was built with {built} and {present} {verb} installed; install the recorded "
+            f"version{'s' if len(changes) > 1 else ''}: pip install {pins}")
