@@ -101,7 +101,8 @@ def test_either_multiwalker_name_makes_the_installed_env_without_deprecation():
     assert build_pool("multiwalker", n=1, horizon=3, progress=False,
                       cache=False).metadata[0]["env"] == installed
     with pytest.raises(ValueError, match=r"^env_id: pettingzoo 1\.2[78]\.0 has no "
-                                         r"'sisl\.multiwalker_v8'"):
+                                         r"'sisl\.multiwalker_v8' \(.+\); prefgym is tested "
+                                         r"with: pip install 'pettingzoo\[sisl\][^']+'$"):
         make_env("pettingzoo:sisl.multiwalker_v8")
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
 from prefgym.trajectories import TrajectorySet
@@ -53,8 +54,6 @@ def _version_changes(record: Mapping[str, Any]) -> list[tuple[str, str, str | No
 
 def _check_reproduced(record: Mapping[str, Any], raw: np.ndarray) -> None:
     """Raise unless ``raw`` (d,) is bit for bit the record's ``raw_features``, saying why."""
-    from prefgym.sources.build import RECIPE_VERSION
-
     expected = np.asarray(record["raw_features"], dtype=np.float64)
     if np.array_equal(raw, expected):
         return
@@ -63,10 +62,10 @@ def _check_reproduced(record: Mapping[str, Any], raw: np.ndarray) -> None:
     what = f"record: the replayed raw features differ from its raw_features ({gap})"
     pool = _pool_info(record)
     rebuild = f"rebuild the pool: {pool.get('command', 'prefgym build-pool ' + record['domain'])}"
-    changes = _version_changes(record)
     if pool.get("recipe_version", RECIPE_VERSION) != RECIPE_VERSION:
         raise ValueError(f"{what}; it was built by feature recipe {pool.get('recipe_version')} "
                          f"and this prefgym computes recipe {RECIPE_VERSION}; {rebuild}")
+    changes = _version_changes(record)
     if changes:
         raise ValueError(f"{what}; {needs(changes)}")
     if "versions" not in pool:

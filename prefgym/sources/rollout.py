@@ -18,6 +18,8 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from prefgym.sources.versions import requirement
+
 
 class Policy(Protocol):
     """A behaviour policy: ``action = policy(observation, env, rng)``.
@@ -105,8 +107,10 @@ def _pettingzoo_creator(name: str) -> tuple[str, Callable[..., Any]]:
             return candidate, importlib.import_module(f"pettingzoo.{candidate}").parallel_env
         except errors as error:
             reasons.append(str(error))
+    wanted = requirement("pettingzoo")
+    tested = f"; prefgym is tested with: pip install '{wanted}'" if wanted else ""
     raise ValueError(f"env_id: pettingzoo {pettingzoo.__version__} has no {name!r} "
-                     f"({'; '.join(reasons)})")
+                     f"({'; '.join(reasons)}){tested}")
 
 
 def resolve_env_id(env_id: str) -> str:

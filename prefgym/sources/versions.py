@@ -8,8 +8,9 @@ installed, so the error can say which version to install.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import PackageNotFoundError, requires, version
 
 
 def installed_version(package: str) -> str | None:
@@ -18,6 +19,22 @@ def installed_version(package: str) -> str | None:
         return version(package)
     except PackageNotFoundError:
         return None
+
+
+def requirement(package: str) -> str | None:
+    """This prefgym's requirement on ``package`` from its installed metadata (e.g.
+    ``"pettingzoo[sisl]<1.29,>=1.27"``); None when prefgym is not installed or has none."""
+    try:
+        lines = requires("prefgym") or []
+    except PackageNotFoundError:
+        return None
+    canonical = re.sub(r"[-_.]+", "-", package).lower()
+    for line in lines:
+        spec = line.split(";")[0].strip()
+        name = re.split(r"[\[<>=!~ ]", spec, maxsplit=1)[0]
+        if re.sub(r"[-_.]+", "-", name).lower() == canonical and spec != name:
+            return spec
+    return None
 
 
 def installed_versions(packages: Sequence[str]) -> dict[str, str]:
