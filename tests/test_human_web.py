@@ -164,6 +164,16 @@ def test_malformed_requests_get_4xx_never_a_dropped_connection(served):
     assert request(url + "answer", {"number": 1, "answer": 0})[0] == 200
 
 
+def test_a_bug_in_the_app_is_answered_500_and_logged(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(SessionApp, "state", lambda self: {}["no such key"])
+    with serving(tmp_path / "s.jsonl") as url:
+        status, reply = exchange(url, f"GET {urllib.parse.urlsplit(url).path}state HTTP/1.1"
+                                      "\r\nHost: x\r\n\r\n".encode())
+    assert status == 500 and reply.endswith(b'{"error": "internal error; see the log"}')
+    log = capsys.readouterr().err
+    assert "Traceback" in log and "KeyError: 'no such key'" in log
+
+
 def test_idle_and_half_sent_connections_hold_no_thread_nor_delay_answers(tmp_path):
     with serving(tmp_path / "s.jsonl", timeout=60.0, max_connections=400, workers=4) as url:
         address = urllib.parse.urlsplit(url)
