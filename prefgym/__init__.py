@@ -1,12 +1,19 @@
-"""prefgym: active preference-based reward learning, with query selection as an environment."""
+"""prefgym: active preference-based reward learning, with query selection as an environment.
+
+Importing it registers the env ids and loads no torch, no human or web module and nothing
+POSIX-only; :class:`HumanUser` is imported on first use.
+"""
+
+from typing import Any
 
 from prefgym import policies
 from prefgym._threads import limit_threads
+from prefgym._version import __version__
+from prefgym.baselines import BaselinePolicy
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs import QuerySelectionEnv, register_envs
 from prefgym.evaluation import EvaluationResult, evaluate
-from prefgym.human.user import HumanUser
-from prefgym.loop import LearningCurve, simulate
+from prefgym.loop import Asked, LearningCurve, LearningLoop, simulate
 from prefgym.metrics import (
     alignment,
     answer_accuracy,
@@ -25,21 +32,33 @@ from prefgym.queries import (
     WeakComparison,
     make_query_type,
 )
+from prefgym.streams import Streams
 from prefgym.trajectories import Trajectory, TrajectorySet
-from prefgym.users import NoisyTeacher, SoftmaxUser
-
-__version__ = "0.1.0"
+from prefgym.users import NoisyTeacher, RecordedUser, SoftmaxUser, User
 
 register_envs()
 
+
+def __getattr__(name: str) -> Any:
+    if name == "HumanUser":  # the human front ends load only when used
+        from prefgym.human.user import HumanUser
+
+        return HumanUser
+    raise AttributeError(f"module 'prefgym' has no attribute {name!r}")
+
+
 __all__ = [
+    "__version__",
     "EQUAL",
+    "Asked",
+    "BaselinePolicy",
     "Belief",
     "Demonstration",
     "EvaluationResult",
     "FullRanking",
     "HumanUser",
     "LearningCurve",
+    "LearningLoop",
     "MCMCBelief",
     "NoisyTeacher",
     "ParticleBelief",
@@ -49,9 +68,12 @@ __all__ = [
     "QueryOptimizer",
     "QuerySelection",
     "QueryType",
+    "RecordedUser",
     "SoftmaxUser",
+    "Streams",
     "Trajectory",
     "TrajectorySet",
+    "User",
     "WeakComparison",
     "alignment",
     "answer_accuracy",

@@ -1,27 +1,33 @@
 """Acquisition functions: how informative a candidate query is under the current belief.
 
-Two families, each a small pure function:
+Everything starts from the belief's utilities U (N × M: each trajectory under each sample,
+see :mod:`prefgym.beliefs`) and sample weights π. Two kinds, each in a registry with one
+signature; adding one is one function and one registry line:
 
-- **Scores over candidate likelihoods** (any query type): take ``log_probs`` of shape
-  ``(C, M, R)`` — log P(response r | candidate c, sample m) — and sample weights ``π`` (M,),
-  and return one score per candidate (C,), to be maximised: :func:`mutual_information`,
-  :func:`volume_removal` (and :func:`random_scores`, which ignores the belief).
-- **Planners over belief samples** (they plan over the pool: each sample's best trajectory):
-  :func:`disagreement`, :func:`regret` (pairs only) and :func:`thompson`; they return slates
-  of pool indices with their scores. No slate ever shows a trajectory twice.
+- :data:`SCORES` — score acquisitions over a :class:`CandidateBlock` (a chunk of candidate
+  slates, their (c, M, K) utilities and (c, M, R) answer log-likelihoods), returning one
+  score per candidate to maximise: mutual information, volume removal, random. The math
+  lives in small pure functions over log-likelihoods (:func:`mutual_information`,
+  :func:`volume_removal`).
+- :data:`PLANNERS` — planners over belief samples, each sample's best trajectory being its
+  plan, given a :class:`PlanInput`; they propose slates with scores: disagreement, regret
+  (pairs only) and Thompson sampling. No slate ever shows a trajectory twice.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
 import numpy as np
 from scipy.special import xlogy
 
+from prefgym.candidates import slate_keys
+from prefgym.queries import QueryType
+
 _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 0
 _DISAGREEMENT_LAMBDA = 0.01
-
-SCORE_ACQUISITIONS = ("mutual_information", "volume_removal", "random")
-PLANNER_ACQUISITIONS = ("disagreement", "regret", "thompson")
-ACQUISITIONS = SCORE_ACQUISITIONS + PLANNER_ACQUISITIONS
 
 
 def predictive(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -54,14 +60,101 @@ def volume_removal(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return 1.0 - np.square(marginal).sum(axis=1)
 
 
-def random_scores(num_candidates: int, rng: np.random.Generator) -> np.ndarray:
-    """Independent uniform scores, shape (C,): picking the top ones is uniform sampling."""
-    return rng.random(num_candidates)
+# --------------------------------------------------------------------------- score acquisitions
 
 
-def best_trajectories(samples: np.ndarray, pool_features: np.ndarray) -> np.ndarray:
-    """Each sample's highest-reward trajectory: (M, d), (N, d) → (M,) indices."""
-    return np.argmax(samples @ pool_features.T, axis=1)
+@dataclass(frozen=True)
+class CandidateBlock:
+    """A chunk of candidate slates, as a score acquisition sees it.
+
+    Attributes
+    ----------
+    slates : ndarray, shape (c, K)
+        Pool indices of each candidate's trajectories.
+    pool_utilities : ndarray, shape (N, M)
+        The belief's utilities of every pool trajectory.
+    weights : ndarray, shape (M,)
+        Sample weights π.
+    query_type : QueryType
+    delta : float
+        The belief's weak-comparison margin.
+    rng : numpy.random.Generator
+        The only randomness an acquisition may use.
+    """
+
+    slates: np.ndarray
+    pool_utilities: np.ndarray
+    weights: np.ndarray
+    query_type: QueryType
+    delta: float
+    rng: np.random.Generator
+
+    def __len__(self) -> int:
+        return len(self.slates)
+
+    @cached_property
+    def utilities(self) -> np.ndarray:
+        """Utilities of each candidate's members under each sample, shape (c, M, K)."""
+        return self.pool_utilities[self.slates].transpose(0, 2, 1)
+
+    @cached_property
+    def log_probs(self) -> np.ndarray:
+        """log P(answer r | candidate c, sample m), shape (c, M, R)."""
+        return self.query_type.log_likelihoods(self.utilities, self.delta)
+
+
+Score = Callable[[CandidateBlock], np.ndarray]
+
+SCORES: dict[str, Score] = {
+    "mutual_information": lambda block: mutual_information(block.log_probs, block.weights),
+    "volume_removal": lambda block: volume_removal(block.log_probs, block.weights),
+    # Independent uniform scores: taking the top ones samples candidates uniformly.
+    "random": lambda block: block.rng.random(len(block)),
+}
+"""Score acquisitions by name: ``score(block) -> (c,)``, larger is better."""
+
+
+# --------------------------------------------------------------------------- planners
+
+
+@dataclass(frozen=True)
+class PlanInput:
+    """What a planner sees.
+
+    Attributes
+    ----------
+    pool_utilities : ndarray, shape (N, M)
+        The belief's utilities of every pool trajectory.
+    weights : ndarray, shape (M,)
+        Sample weights π.
+    log_density : ndarray, shape (M,)
+        Unnormalised log posterior density at each sample.
+    size : int
+        Trajectories per slate K.
+    batch_size : int
+        Slates wanted b.
+    asked : ndarray, shape (A,)
+        :func:`~prefgym.candidates.slate_keys` of slates not to propose.
+    rng : numpy.random.Generator
+    """
+
+    pool_utilities: np.ndarray
+    weights: np.ndarray
+    log_density: np.ndarray
+    size: int
+    batch_size: int
+    asked: np.ndarray
+    rng: np.random.Generator
+
+    @cached_property
+    def best(self) -> np.ndarray:
+        """Each sample's highest-utility trajectory, shape (M,)."""
+        return np.argmax(self.pool_utilities, axis=0)
+
+    @property
+    def pool_size(self) -> int:
+        """N."""
+        return self.pool_utilities.shape[0]
 
 
 def _unique_slates(
@@ -75,34 +168,27 @@ def _unique_slates(
     return np.stack([low[keep], high[keep]], axis=1), scores[keep]
 
 
-def _sample_pairs(num: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(num, k=1)
-
-
 def _relative_density(log_density: np.ndarray) -> np.ndarray:
     """Posterior density at each sample, rescaled so that the largest is 1 (no underflow)."""
     return np.exp(log_density - log_density.max())
 
 
-def disagreement(
-    samples: np.ndarray,
-    log_density: np.ndarray,
-    pool_features: np.ndarray,
-    lam: float = _DISAGREEMENT_LAMBDA,
-) -> tuple[np.ndarray, np.ndarray]:
+def _planning_pairs(plan: PlanInput) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs of samples (a < b) whose best trajectories differ: two (P,) index arrays."""
+    a, b = np.triu_indices(plan.weights.shape[0], k=1)
+    differ = plan.best[a] != plan.best[b]
+    return a[differ], b[differ]
+
+
+def disagreement(plan: PlanInput, lam: float = _DISAGREEMENT_LAMBDA
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Katz et al.'s disagreement over pairs of belief samples (pairwise queries).
 
-    For samples a, b the score is ``ρ_a·ρ_b + λ·‖w_a − w_b‖`` (ρ: posterior density, max 1)
-    and the query pairs the best trajectory under ``w_a`` with the best under ``w_b``.
-
-    Parameters
-    ----------
-    samples : ndarray, shape (M, d)
-    log_density : ndarray, shape (M,)
-        Unnormalised log posterior density at each sample.
-    pool_features : ndarray, shape (N, d)
-    lam : float
-        Weight λ of the disagreement term.
+    For samples a, b the score is ``ρ_a·ρ_b + λ·D_ab`` (ρ: posterior density, max 1) and the
+    query pairs the best trajectory under a with the best under b. ``D_ab`` is the
+    root-mean-square difference of the two samples' utilities over the pool: for a linear
+    belief with β = 1 on standardised, uncorrelated features it is ``‖w_a − w_b‖``, Katz et
+    al.'s term, and it needs nothing but utilities.
 
     Returns
     -------
@@ -110,68 +196,82 @@ def disagreement(
         Distinct pairs of pool indices (S may be 0 if every sample plans the same trajectory).
     scores : ndarray, shape (S,)
     """
-    best = best_trajectories(samples, pool_features)
-    density = _relative_density(log_density)
-    a, b = _sample_pairs(samples.shape[0])
-    differ = best[a] != best[b]
-    a, b = a[differ], b[differ]
-    scores = density[a] * density[b] + lam * np.linalg.norm(samples[a] - samples[b], axis=1)
-    return _unique_slates(best[a], best[b], scores, pool_features.shape[0])
+    a, b = _planning_pairs(plan)
+    gram = plan.pool_utilities.T @ plan.pool_utilities  # (M, M)
+    squared = np.diag(gram)[a] + np.diag(gram)[b] - 2 * gram[a, b]
+    distance = np.sqrt(np.maximum(squared, 0.0) / plan.pool_size)
+    density = _relative_density(plan.log_density)
+    scores = density[a] * density[b] + lam * distance
+    return _unique_slates(plan.best[a], plan.best[b], scores, plan.pool_size)
 
 
-def regret(
-    samples: np.ndarray, log_density: np.ndarray, pool_features: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def regret(plan: PlanInput) -> tuple[np.ndarray, np.ndarray]:
     """Wilde et al.'s regret over pairs of belief samples (pairwise queries).
 
     For samples a, b with planned trajectories ξ_a, ξ_b the score is
-    ``ρ_a·ρ_b·[(R_a(ξ_a) − R_a(ξ_b)) + (R_b(ξ_b) − R_b(ξ_a))]`` with ``R_a(ξ) = w_a·φ(ξ)``:
-    how much each reward loses by following the other's plan. A difference of rewards,
-    not the reference's ratio (which assumes rewards are positive).
-
-    Shapes as for :func:`disagreement`.
+    ``ρ_a·ρ_b·[(U_a(ξ_a) − U_a(ξ_b)) + (U_b(ξ_b) − U_b(ξ_a))]``: how much each sample's
+    utility loses by following the other's plan. A difference of utilities, not the
+    reference's ratio (which assumes rewards are positive). Returns as :func:`disagreement`.
     """
-    rewards = samples @ pool_features.T  # (M, N)
-    best = np.argmax(rewards, axis=1)
-    density = _relative_density(log_density)
-    a, b = _sample_pairs(samples.shape[0])
-    differ = best[a] != best[b]
-    a, b = a[differ], b[differ]
-    loss = (rewards[a, best[a]] - rewards[a, best[b]]) + (rewards[b, best[b]] - rewards[b, best[a]])
-    scores = density[a] * density[b] * loss
-    return _unique_slates(best[a], best[b], scores, pool_features.shape[0])
+    a, b = _planning_pairs(plan)
+    utilities, best = plan.pool_utilities, plan.best
+    loss = (utilities[best[a], a] - utilities[best[b], a]) + (
+        utilities[best[b], b] - utilities[best[a], b])
+    scores = _relative_density(plan.log_density)[a] * _relative_density(plan.log_density)[b] * loss
+    return _unique_slates(best[a], best[b], scores, plan.pool_size)
 
 
-def thompson(
-    samples: np.ndarray,
-    weights: np.ndarray,
-    pool_features: np.ndarray,
-    size: int,
-    rng: np.random.Generator,
-    best: np.ndarray | None = None,
-) -> tuple[np.ndarray, float]:
-    """One Thompson-sampling slate of ``size`` distinct trajectories.
+def thompson_slate(plan: PlanInput) -> tuple[np.ndarray, float]:
+    """One Thompson-sampling slate of K distinct trajectories, and its belief mass.
 
     Samples are drawn by their weights π (not re-weighted by density); each proposes its
-    best trajectory; duplicates are drawn again (up to 10·K draws in all), and any places
-    still empty are filled with distinct random trajectories.
-
-    Returns
-    -------
-    slate : ndarray, shape (size,)
-    score : float
-        Belief mass of the samples whose best trajectory is in the slate.
-
-    ``best`` (M,), each sample's best trajectory, may be passed to skip recomputing it
-    when drawing several slates from one belief.
+    best trajectory; duplicates are drawn again (up to 10·K draws in all), and places still
+    empty are filled with distinct random trajectories. The mass is the weight of the
+    samples whose best trajectory is in the slate.
     """
-    if best is None:
-        best = best_trajectories(samples, pool_features)
-    drawn = rng.choice(samples.shape[0], size=10 * size, p=weights)
-    proposals = best[drawn]
+    drawn = plan.rng.choice(plan.weights.shape[0], size=10 * plan.size, p=plan.weights)
+    proposals = plan.best[drawn]
     _, first_seen = np.unique(proposals, return_index=True)
-    slate = proposals[np.sort(first_seen)][:size]
-    if slate.size < size:
-        unused = np.setdiff1d(np.arange(pool_features.shape[0]), slate)
-        slate = np.concatenate([slate, rng.choice(unused, size=size - slate.size, replace=False)])
-    return slate, float(weights[np.isin(best, slate)].sum())
+    slate = proposals[np.sort(first_seen)][: plan.size]
+    if slate.size < plan.size:
+        unused = np.setdiff1d(np.arange(plan.pool_size), slate)
+        slate = np.concatenate([slate, plan.rng.choice(unused, size=plan.size - slate.size,
+                                                       replace=False)])
+    return slate, float(plan.weights[np.isin(plan.best, slate)].sum())
+
+
+def thompson(plan: PlanInput) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``batch_size`` distinct unasked Thompson slates (20·b draws at most), in the
+    order drawn: (S, K) and their belief masses (S,)."""
+    slates, scores, seen = [], [], set(plan.asked.tolist())
+    for _ in range(20 * plan.batch_size):
+        slate, mass = thompson_slate(plan)
+        key = int(slate_keys(slate[None], plan.pool_size)[0])
+        if key in seen:
+            continue
+        seen.add(key)
+        slates.append(slate)
+        scores.append(mass)
+        if len(slates) == plan.batch_size:
+            break
+    return np.array(slates, dtype=np.intp).reshape(-1, plan.size), np.array(scores)
+
+
+@dataclass(frozen=True)
+class Planner:
+    """A registered planner: ``plan(PlanInput) -> (slates (S, K), scores (S,))``."""
+
+    plan: Callable[[PlanInput], tuple[np.ndarray, np.ndarray]]
+    pairs_only: bool = False
+
+
+PLANNERS: dict[str, Planner] = {
+    "disagreement": Planner(disagreement, pairs_only=True),
+    "regret": Planner(regret, pairs_only=True),
+    "thompson": Planner(thompson),
+}
+"""Planners by name."""
+
+ACQUISITIONS: tuple[str, ...] = (*SCORES, *PLANNERS)
+"""Every acquisition name: the score acquisitions, then the planners."""
+

@@ -6,8 +6,8 @@ Every method has the signature ``method(scores, slate_features, size) -> indices
 - ``slate_features`` : (B, K, d) features of each candidate's K trajectories;
 - ``size`` : b ≤ B; returns b distinct indices into the B candidates.
 
-The query optimizer passes all candidates to :func:`greedy` and the top-B (100 by default)
-to the others. Distances between queries come from :func:`query_distances`.
+The query optimizer passes every method the top-B candidates (100 by default, at least b;
+:func:`top_indices`). Distances between queries come from :func:`query_distances`.
 """
 
 from __future__ import annotations
@@ -48,12 +48,17 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     return distances
 
 
+def top_indices(scores: np.ndarray, count: int) -> np.ndarray:
+    """The ``count`` highest-scoring indices of ``scores`` (C,), best first (ties by index)."""
+    if count >= scores.size:
+        return np.argsort(-scores, kind="stable")
+    top = np.argpartition(-scores, count - 1)[:count]
+    return top[np.lexsort((top, -scores[top]))]
+
+
 def greedy(scores: np.ndarray, slate_features: np.ndarray, size: int) -> np.ndarray:
     """The ``size`` highest-scoring candidates, best first (ties broken by index)."""
-    if size >= scores.size:
-        return np.argsort(-scores, kind="stable")
-    top = np.argpartition(-scores, size - 1)[:size]
-    return top[np.lexsort((top, -scores[top]))]
+    return top_indices(scores, size)
 
 
 def _k_medoids(distances: np.ndarray, size: int) -> np.ndarray:

@@ -1,7 +1,22 @@
-"""Beliefs over reward weights: weighted samples of ``w`` on the unit sphere, updated by Bayes.
+"""Beliefs over the person's reward: weighted samples, updated by Bayes' rule.
 
-Both beliefs represent ``p(w | answers, demonstrations) ∝ prior(w) · Π P(answer | w)`` by M
-samples ``w_m`` (shape (M, d)) with normalised weights ``π_m`` (shape (M,)):
+**The contract every belief keeps** — :class:`UtilityBelief` — is what the optimizer, the
+acquisitions, the batch methods, the loop core, the env's rewards and candidate observations
+and the learned policies use, and all they use:
+
+- ``utilities(features)``: the utility of each trajectory under each sample, (N, d) → (N, M)
+  — for a linear belief ``β_m·φ·w_m``; a Gaussian-process or ensemble belief returns M
+  function samples at those points. It is the one place utilities are made.
+- ``weights``: normalised sample weights π, (M,); ``num_samples`` M;
+  ``effective_sample_size``; ``log_density()``, (M,), the unnormalised posterior density at
+  each sample (planners weigh sample pairs by it); ``delta``, the weak-comparison margin.
+- ``update(query, answer)``, ``history``, ``num_answers``, ``dim`` (feature dimension);
+  :func:`predictive_probabilities` follows from ``utilities``.
+
+Linear beliefs (everything here) add the weight samples themselves — ``samples`` (M, d) on
+the unit sphere, ``betas``, ``mean``, ``covariance`` — which alignment metrics and the env's
+belief summary read. They represent ``p(w | answers, demonstrations) ∝ prior(w) · Π
+P(answer | w)``:
 
 - :class:`ParticleBelief` (default) — sequential Monte Carlo: an answer multiplies each
   particle's weight by its likelihood; when the effective sample size falls below a threshold
@@ -22,10 +37,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from prefgym._numerics import logsumexp
 from prefgym._validation import (
     as_feature_matrix,
     as_generator,
@@ -43,6 +59,56 @@ def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarr
     """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
     points = rng.standard_normal((num, dim))
     return points / np.linalg.norm(points, axis=1, keepdims=True)
+
+
+def linear_utilities(weights: np.ndarray, betas: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """``β_m · φ · w_m`` for every feature row and sample: (M, d), (M,), (..., d) → (..., M)."""
+    rows = features.reshape(-1, features.shape[-1])  # one 2-D product: batched matmul is slower
+    return (rows @ (weights * betas[:, None]).T).reshape(*features.shape[:-1], len(weights))
+
+
+@runtime_checkable
+class UtilityBelief(Protocol):
+    """What any belief over the person's reward provides (see the module docstring).
+
+    A Gaussian-process or ensemble belief implements exactly this, and every acquisition,
+    batch method, the loop core and the env's candidate observations work with it unchanged.
+    """
+
+    dim: int
+    num_samples: int
+    delta: float
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised sample weights π, shape (M,)."""
+
+    @property
+    def effective_sample_size(self) -> float:
+        """``1 / Σ π_m²``."""
+
+    @property
+    def history(self) -> list[tuple[Query, Any]]:
+        """Every (query, answer) incorporated so far."""
+
+    @property
+    def num_answers(self) -> int:
+        """Answers incorporated so far."""
+
+    def utilities(self, features: np.ndarray) -> np.ndarray:
+        """Utility of each feature row under each sample: (..., d) → (..., M)."""
+
+    def log_density(self) -> np.ndarray:
+        """Unnormalised log posterior density at each sample, shape (M,)."""
+
+    def update(self, query: Query, answer: Any) -> None:
+        """Condition on ``answer`` to ``query``."""
+
+
+def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
+    """``Σ_m π_m P(answer | sample m)`` for every answer of ``query``, shape (R,)."""
+    utilities = belief.utilities(query.features).T  # (M, K)
+    return belief.weights @ np.exp(query.query_type.log_likelihoods(utilities, belief.delta))
 
 
 class _AnswerLog:
@@ -77,14 +143,11 @@ class _AnswerLog:
         total = np.zeros(weights.shape[0])
         for kind in self._features:
             features, responses = self._group(kind)
-            n, k, d = features.shape
-            utilities = (weights @ features.reshape(n * k, d).T).reshape(-1, n, k)
-            log_p = kind.log_likelihoods(betas[:, None, None] * utilities, delta)
+            utilities = linear_utilities(weights, betas, features).transpose(2, 0, 1)  # (M, n, K)
+            log_p = kind.log_likelihoods(utilities, delta)
             total += np.take_along_axis(log_p, responses[None, :, None], axis=2)[..., 0].sum(1)
         for feature_sum, count, pool in self._demos:
-            pool_utilities = beta_demo * (weights @ pool.T)
-            top = pool_utilities.max(axis=1)
-            normaliser = top + np.log(np.exp(pool_utilities - top[:, None]).sum(axis=1))
+            normaliser = logsumexp(beta_demo * (weights @ pool.T))
             total += beta_demo * (weights @ feature_sum) - count * normaliser
         return total
 
@@ -185,6 +248,10 @@ class Belief(ABC):
         """Number of answers incorporated so far."""
         return self._log.num_answers
 
+    def utilities(self, features: np.ndarray) -> np.ndarray:
+        """Utility ``β_m·φ·w_m`` of each feature row under each sample: (..., d) → (..., M)."""
+        return linear_utilities(self._samples, self.betas, features)
+
     def log_density(self) -> np.ndarray:
         """Unnormalised log posterior density at each sample, shape (M,)."""
         return self._log_target.copy()
@@ -275,8 +342,7 @@ class Belief(ABC):
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Predictive probability of each answer under the belief, shape (R,)."""
         self._check_query(query)
-        utilities = self.betas[:, None] * (self._samples @ query.features.T)
-        return self.weights @ np.exp(query.query_type.log_likelihoods(utilities, self.delta))
+        return predictive_probabilities(self, query)
 
     @abstractmethod
     def _incorporate(self, query: Query, response: int) -> None:
@@ -337,7 +403,7 @@ class ParticleBelief(Belief):
         return self._weights
 
     def _incorporate(self, query: Query, response: int) -> None:
-        utilities = self.betas[:, None] * (self._samples @ query.features.T)
+        utilities = self.utilities(query.features).T  # (M, K)
         log_lik = query.query_type.log_likelihoods(utilities, self.delta)[:, response]
         self._log_weights = self._log_weights + log_lik
         self._log_target = self._log_target + log_lik

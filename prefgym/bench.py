@@ -2,7 +2,8 @@
 
 - :func:`speed` — time to choose one mutual-information pair over *all* pairs of a pool,
   belief-update times, and the peak memory of the largest case (in a fresh process).
-- :func:`efficiency` — alignment curves of acquisition functions on synthetic pools.
+- :func:`efficiency` — alignment of acquisition functions on synthetic pools (through the
+  compare harness).
 - :func:`belief_accuracy` — how far each belief's mean is from the exact posterior mean
   (a grid over the circle, d = 2), and its time per answer.
 
@@ -22,9 +23,9 @@ from typing import Any
 import numpy as np
 
 from prefgym.beliefs import MCMCBelief, ParticleBelief, sample_unit_sphere
-from prefgym.loop import simulate
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import FullRanking, Preference, Query, WeakComparison
+from prefgym.stats import MARKS, bootstrap_mean
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser
 
@@ -151,24 +152,33 @@ def efficiency(
     dim: int = 4,
     num_samples: int = 200,
     beta: float = 1.0,
-) -> dict[str, np.ndarray]:
-    """Alignment curves on synthetic pools, one per acquisition: (seeds, num_queries + 1).
+    workers: int = 1,
+) -> list[dict[str, Any]]:
+    """Alignment after 10/20/30 queries on synthetic pools, one record per acquisition.
 
     Seed s draws a pool Φ ~ N(0, I) of ``pool_size`` × ``dim``, w* uniform on the sphere and
-    a β-softmax person; every acquisition sees the same pools and people.
+    a β-softmax person; every acquisition meets the same pools, people and answer noise and
+    scores all pairs, with a ParticleBelief of ``num_samples``. Runs through
+    :func:`prefgym.benchmark.compare`; intervals are 95 % bootstrap intervals.
     """
-    curves = {}
-    for name in acquisitions:
-        rows = []
-        for seed in range(seeds):
-            rng = np.random.default_rng(seed)
-            pool = TrajectorySet(rng.standard_normal((pool_size, dim)))
-            user = SoftmaxUser(sample_unit_sphere(1, dim, rng)[0], beta=beta)
-            belief = ParticleBelief(dim, num_samples, rng=rng)
-            rows.append(simulate(pool, user, QueryOptimizer(name), belief, num_queries, rng)
-                        .alignment)
-        curves[name] = np.array(rows)
-    return curves
+    from prefgym.benchmark import CompareConfig, compare
+
+    config = CompareConfig(
+        envs=("prefgym/Synthetic-v0",), policies=tuple(acquisitions), seeds=seeds,
+        budget=num_queries, num_candidates=None,
+        env_options={"resample_pool": True, "pool_size": pool_size, "dim": dim,
+                     "num_samples": num_samples, "beta": beta})
+    episodes = compare(config, workers=workers, progress=False)
+    records = []
+    for name in config.policies:
+        curves = np.array([e["alignment"] for e in episodes if e["policy"] == name])
+        mean, low, high = bootstrap_mean(curves)
+        record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": seeds}
+        for mark in sorted({m for m in (*MARKS, num_queries) if m <= num_queries}):
+            record[f"alignment@{mark}"] = round(float(mean[mark]), 3)
+            record[f"ci95@{mark}"] = round(float(high[mark] - low[mark]) / 2, 3)
+        records.append(record)
+    return records
 
 
 def _exact_mean_angle(answers: Sequence[tuple[Query, Any]], delta: float, num: int = 7200

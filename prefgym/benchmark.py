@@ -1,10 +1,16 @@
 """Comparing query-selection policies: every (env, policy, seed) episode, resumably.
 
-A :class:`CompareConfig` names the envs, policies, seeds and options. :func:`compare` runs
-the episodes that ``out_dir`` does not hold yet — in this process, over local worker
-processes, or on a Ray cluster — appending each finished episode to
-``out_dir/episodes.jsonl`` (flushed and fsynced) as it arrives, so an interrupted run
-resumes without redoing or losing any. The same seeds give the same curves on every backend.
+The one evaluation harness: ``prefgym compare``, ``prefgym bench efficiency`` and
+``prefgym learned report`` all run through :func:`compare`. A :class:`CompareConfig` names
+the envs, policies, seeds and options. :func:`compare` runs the episodes that ``out_dir``
+does not hold yet — in this process, over local worker processes, or on a Ray cluster —
+appending each finished episode to ``out_dir/episodes.jsonl`` (flushed and fsynced) as it
+arrives, so an interrupted run resumes without redoing or losing any. The same seeds give
+the same curves on every backend.
+
+**Common random numbers.** Seed s is the same person for every policy, with the same
+answer noise query by query (:mod:`prefgym.streams`): differences between policies are
+paired, seed by seed.
 """
 
 from __future__ import annotations
@@ -12,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Sequence
@@ -29,7 +34,8 @@ from prefgym._files import write_text_atomically
 from prefgym._threads import limit_threads
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
-from prefgym.queries import QUERY_TYPES, make_query_type
+from prefgym.envs.actions import ACTION_MODES
+from prefgym.queries import QUERY_TYPES
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.json"
@@ -52,7 +58,13 @@ class CompareConfig:
     batch_method : str
         For the baselines.
     num_candidates : int or None
-        Random candidate slates a baseline scores per decision (None: every K-subset).
+        Random candidate slates a baseline scores per decision (None: every K-subset); in
+        candidate mode, the env's candidate list.
+    action_mode : str or None
+        The env's action mode for every policy (``"slates"`` or ``"candidates"``); None:
+        each policy's own (baselines: slates, learned policies: candidates).
+    first_seed : int
+        Seeds run are ``first_seed … first_seed + seeds − 1``.
     env_options : dict
         Any further env options (JSON-serialisable).
     """
@@ -66,6 +78,8 @@ class CompareConfig:
     query_type: str = "preference"
     query_size: int = 2
     num_candidates: int | None = 1000
+    action_mode: str | None = None
+    first_seed: int = 0
     env_options: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -77,6 +91,9 @@ class CompareConfig:
         if not self.policies:
             raise ValueError("policies: expected at least one policy")
         positive_int(self.seeds, "seeds")
+        positive_int(self.first_seed, "first_seed", minimum=0)
+        if self.action_mode is not None:
+            choice(self.action_mode, "action_mode", ACTION_MODES)
         positive_int(self.budget, "budget")
         positive_int(self.batch_size, "batch_size")
         choice(self.batch_method, "batch_method", BATCH_METHODS)
@@ -87,27 +104,33 @@ class CompareConfig:
                 raise ValueError(f"batch_size: {self.batch_size} is more than the "
                                  f"{self.num_candidates} candidates")
         known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
+        modes = {self.action_mode or make(spec, self.batch_method,
+                                          num_candidates=self.num_candidates).action_mode
+                 for spec in self.policies}
         for env_id in self.envs:
             if env_id not in known:
                 raise ValueError(f"env: unknown id {env_id!r}; expected one of {', '.join(known)}")
-            gym.make(env_id, **self.env_kwargs()).close()
-        for spec in self.policies:
-            make(spec, self.batch_method, num_candidates=self.num_candidates)
+            for mode in modes:
+                gym.make(env_id, **self.env_kwargs(mode)).close()
 
-    def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``gym.make`` for every env."""
+    def env_kwargs(self, action_mode: str) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make`` for a policy meant for ``action_mode`` (this
+        config's ``action_mode`` wins when set)."""
+        mode = self.action_mode or action_mode
+        candidates = {"num_candidates": self.num_candidates} if mode == "candidates" else {}
         return {"budget": self.budget, "batch_size": self.batch_size,
                 "query_type": self.query_type, "query_size": self.query_size,
-                **self.env_options}
+                "action_mode": mode, **candidates, **self.env_options}
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
     def settings(self) -> dict[str, Any]:
-        """Everything that changes an episode's outcome (all but which envs, policies, seeds)."""
+        """Everything that changes an episode's outcome (all but which envs, policies and
+        seeds)."""
         return {k: v for k, v in self.as_dict().items()
-                if k not in ("envs", "policies", "seeds")}
+                if k not in ("envs", "policies", "seeds", "first_seed")}
 
     def key(self) -> str:
         """A short hash of :meth:`settings`."""
@@ -118,7 +141,8 @@ class CompareConfig:
         """One task per (env, policy, seed), in a fixed order."""
         return [
             {"env": env_id, "policy": spec, "seed": seed}
-            for env_id in self.envs for spec in self.policies for seed in range(self.seeds)
+            for env_id in self.envs for spec in self.policies
+            for seed in range(self.first_seed, self.first_seed + self.seeds)
         ]
 
     @classmethod
@@ -127,11 +151,6 @@ class CompareConfig:
         data = dict(data)
         data["envs"], data["policies"] = tuple(data["envs"]), tuple(data["policies"])
         return cls(**data)
-
-
-def response_ceiling(query_type: str, query_size: int) -> float:
-    """log2 of the number of possible answers: the most bits one query can give."""
-    return math.log2(make_query_type(query_type, query_size).num_responses)
 
 
 @lru_cache(maxsize=32)
@@ -147,7 +166,7 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
 
     settings = CompareConfig.from_dict(config)
     policy = _policy(task["policy"], settings.batch_method, settings.num_candidates)
-    env = gym.make(task["env"], **settings.env_kwargs())
+    env = gym.make(task["env"], **settings.env_kwargs(policy.action_mode))
     result = evaluate(policy, env, seeds=[task["seed"]])
     env.close()
     return {
@@ -302,7 +321,7 @@ def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
 
 def compare(
     config: CompareConfig,
-    out_dir: str | Path,
+    out_dir: str | Path | None = None,
     *,
     workers: int = 1,
     backend: str = "local",
@@ -315,8 +334,9 @@ def compare(
     Parameters
     ----------
     config : CompareConfig
-    out_dir : path
-        Holds ``episodes.jsonl`` and ``config.json`` (created if absent).
+    out_dir : path, optional
+        Holds ``episodes.jsonl`` and ``config.json`` (created if absent); None keeps the
+        episodes in memory only (nothing to resume).
     workers : int
         Local processes (or Ray CPUs for a local Ray instance).
     backend : str
@@ -331,20 +351,24 @@ def compare(
     config.validate()
     workers = positive_int(workers, "workers")
     choice(backend, "backend", BACKENDS)
-    store = EpisodeStore(out_dir, config)
+    store = None if out_dir is None else EpisodeStore(out_dir, config)
+    records = {} if store is None else store.records
     wanted = config.tasks()
-    todo = [t for t in wanted if _task_id(t) not in store.records]
+    todo = [t for t in wanted if _task_id(t) not in records]
     payload = config.as_dict()
     runner = (_run_ray(payload, todo, workers, ray_address) if backend == "ray"
               else _run_local(payload, todo, workers))
     with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
               desc="episodes", unit="ep") as bar:
         for record in runner:
-            store.add(record)
+            if store is None:
+                records[_task_id(record)] = record
+            else:
+                store.add(record)
             bar.update()
             if on_episode is not None:
                 on_episode(record)
-    return [store.records[_task_id(t)] for t in wanted]
+    return [records[_task_id(t)] for t in wanted]
 
 
 def default_config() -> CompareConfig:

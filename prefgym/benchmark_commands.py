@@ -17,6 +17,7 @@ def _candidates(text: str) -> int | None:
 
 def _run_compare(args: argparse.Namespace) -> None:
     from prefgym.benchmark import CompareConfig, compare, default_config
+    from prefgym.queries import make_query_type
     from prefgym.report import format_table, summarize, write_report
 
     default = default_config()
@@ -26,11 +27,14 @@ def _run_compare(args: argparse.Namespace) -> None:
         seeds=args.seeds, budget=args.budget, batch_size=args.batch_size,
         batch_method=args.batch_method, query_type=args.query_type,
         query_size=args.query_size, num_candidates=args.num_candidates,
+        action_mode=args.action_mode,
     )
     episodes = compare(config, args.out, workers=args.workers, backend=args.backend,
                        ray_address=args.ray_address, progress=not args.quiet)
-    paths = write_report(args.out, config, episodes)
-    print(format_table(summarize(config, episodes)))
+    max_bits = make_query_type(config.query_type, config.query_size).max_bits
+    paths = write_report(args.out, episodes, max_bits,
+                         {"config": config.as_dict(), "config_key": config.key()})
+    print(format_table(summarize(episodes, max_bits)))
     print(f"\nwrote {', '.join(str(p) for p in paths.values())}")
 
 
@@ -41,7 +45,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Run every (env, policy, seed) episode, then write results.json, "
         "summary.csv, alignment.png and time.png to --out and print a summary table. "
         "With no arguments: every registered env, every single-query baseline, 20 seeds. "
-        "Re-running with the same --out resumes from the finished episodes.")
+        "Seed s is the same simulated person, with the same answer noise, for every policy "
+        "(common random numbers). Re-running with the same --out resumes from the finished "
+        "episodes.")
     parser.add_argument("--env", nargs="+", metavar="ID", help="env ids (default: all prefgym)")
     parser.add_argument("--policies", nargs="+", metavar="NAME",
                         help=f"any of {', '.join(ACQUISITIONS)}, or ppo:PATH "
@@ -54,6 +60,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--budget", type=positive_count, default=30, help="queries per episode")
     parser.add_argument("--num-candidates", type=_candidates, default=1000, metavar="N|all",
                         help="random slates a baseline scores per decision (default 1000)")
+    parser.add_argument("--action-mode", choices=["slates", "candidates"], default=None,
+                        help="the env's action mode for every policy (default: each policy's "
+                        "own — baselines name slates from the pool, learned policies pick "
+                        "among the env's candidates)")
     parser.add_argument("--workers", type=positive_count, default=2, help="local processes")
     parser.add_argument("--backend", default="local", choices=["local", "ray"])
     parser.add_argument("--ray-address", default=None, help="an existing Ray cluster")

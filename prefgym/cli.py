@@ -9,21 +9,19 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
-from typing import Any, NoReturn
+from typing import NoReturn
 
-import numpy as np
-
-from prefgym import __version__
 from prefgym._argtypes import positive_count
 from prefgym._text import print_records
 from prefgym._threads import limit_threads
+from prefgym._version import __version__
 from prefgym.acquisition import ACQUISITIONS
 
 # Modules that add sub-commands; each has ``add_commands(subparsers)``.
 _COMMAND_MODULES = (
     "prefgym.sources.commands",  # build-pool, render
     "prefgym.benchmark_commands",  # compare
-    "prefgym.learned.commands",  # train
+    "prefgym.learned_commands",  # train, learned report|timing
     "prefgym.human.commands",  # ask, serve, export
 )
 
@@ -47,19 +45,9 @@ def _bench_speed(args: argparse.Namespace) -> None:
 def _bench_efficiency(args: argparse.Namespace) -> None:
     from prefgym.bench import efficiency
 
-    curves = efficiency(args.acquisitions, seeds=args.seeds, num_queries=args.queries,
-                        pool_size=args.pool_size, num_samples=args.num_samples)
-    marks = sorted({q for q in (10, 20, 30, args.queries) if q <= args.queries})
-    records = []
-    for name, curve in curves.items():
-        mean = curve.mean(axis=0)
-        spread = curve.std(axis=0, ddof=1) if len(curve) > 1 else np.zeros_like(mean)
-        half = 1.96 * spread / np.sqrt(len(curve))
-        record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": len(curve)}
-        for q in marks:
-            record[f"alignment@{q}"] = round(float(mean[q]), 3)
-            record[f"ci95@{q}"] = round(float(half[q]), 3)
-        records.append(record)
+    records = efficiency(args.acquisitions, seeds=args.seeds, num_queries=args.queries,
+                         pool_size=args.pool_size, num_samples=args.num_samples,
+                         workers=args.workers)
     print_records(records, group_by="bench")
 
 
@@ -91,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--queries", type=positive_count, default=30)
     efficiency.add_argument("--pool-size", type=positive_count, default=200)
     efficiency.add_argument("--num-samples", type=positive_count, default=200)
+    efficiency.add_argument("--workers", type=positive_count, default=2, help="local processes")
     efficiency.set_defaults(run=_bench_efficiency)
 
     beliefs = benches.add_parser(

@@ -10,8 +10,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym.policies import carry_out
-
 
 @dataclass
 class EvaluationResult:
@@ -24,7 +22,7 @@ class EvaluationResult:
     mean_cosine : ndarray, shape (S, T + 1)
         Cosine of the belief's mean with w*, likewise.
     expected_bits : ndarray, shape (S, T)
-        Expected information of each asked query (bits; 0 for a wasted one).
+        Expected information of each asked query (bits; 0 for a wasted or skipped one).
     seconds : ndarray, shape (S, T)
         Decision time per query (a batch's time is shared among its queries).
     invalid_actions : ndarray, shape (S,)
@@ -56,29 +54,34 @@ def evaluate(
 ) -> EvaluationResult:
     """Run ``policy`` for one full episode per seed of ``env`` (an id or an instance).
 
-    ``env_options`` are passed to ``gym.make`` when ``env`` is an id.
+    Each episode is ``env.reset(seed=s)`` and ``policy.reset(s)``, then ``env.step(policy(
+    observation, env))`` until it ends. ``env_options`` are passed to ``gym.make`` when
+    ``env`` is an id; the env's ``action_mode`` defaults to the policy's.
     """
     seed_list = _seed_list(seeds)
+    if not callable(policy) or not callable(getattr(policy, "reset", None)):
+        raise TypeError("policy: expected a policy with reset(seed) and __call__(observation, "
+                        "env) (see prefgym.policies.make)")
     if isinstance(env, str):
+        env_options.setdefault("action_mode", getattr(policy, "action_mode", "candidates"))
         env = gym.make(env, **env_options)
     elif env_options:
         raise TypeError("env_options: only allowed when env is an id to gym.make")
-    if not callable(policy):
-        raise TypeError("policy: expected a callable policy (see prefgym.policies.make)")
     budget = env.unwrapped.budget
     shape = (len(seed_list), budget + 1)
     align, cosine = np.zeros(shape), np.zeros(shape)
     bits, seconds = np.zeros((len(seed_list), budget)), np.zeros((len(seed_list), budget))
     invalid = np.zeros(len(seed_list), dtype=np.int64)
     for row, seed in enumerate(seed_list):
-        _, info = env.reset(seed=seed)
+        observation, info = env.reset(seed=seed)
+        policy.reset(seed)
         align[row, 0], cosine[row, 0] = info["alignment"], info["mean_cosine"]
         done, used = False, 0
         while not done:
             start = time.perf_counter()
-            decision = policy(env)
+            action = policy(observation, env)
             elapsed = time.perf_counter() - start
-            _, _, terminated, truncated, info = carry_out(decision, env)
+            observation, _, terminated, truncated, info = env.step(action)
             span = slice(used, info["num_queries"])
             align[row, span.start + 1:span.stop + 1] = info["alignments"]
             cosine[row, span.start + 1:span.stop + 1] = info["mean_cosines"]

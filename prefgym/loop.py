@@ -1,20 +1,132 @@
-"""The active-learning loop without an environment: select, ask a simulated person, update."""
+"""The loop core — ask, update, measure — and :func:`simulate`, the loop without an env.
+
+:class:`LearningLoop` holds the pool, the person, the belief, the query type and the answer
+streams; :meth:`LearningLoop.ask` puts slates to the person, updates the belief with every
+answer and measures what was learned. The Gymnasium env, :func:`simulate`,
+:func:`prefgym.evaluate` (through the env) and human sessions all ask through it.
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from prefgym._validation import as_generator, positive_int
-from prefgym.beliefs import Belief
+from prefgym.acquisition import mutual_information
+from prefgym.beliefs import Belief, UtilityBelief
+from prefgym.candidates import slate_keys
 from prefgym.metrics import alignment, mean_cosine
 from prefgym.optimizer import QueryOptimizer
-from prefgym.queries import Query
+from prefgym.queries import Query, QueryType
+from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import SoftmaxUser
+from prefgym.users import User
+
+
+@dataclass(frozen=True)
+class Asked:
+    """One query put to the person, and what it did.
+
+    Attributes
+    ----------
+    slate : tuple of int
+        Pool indices, in the order shown.
+    answer : Any
+        The person's answer (None: skipped, the belief was not updated).
+    expected_bits : float
+        Mutual information between the answer and the reward under the belief before it
+        (0 for a skipped query: a skip teaches the belief nothing).
+    alignment, mean_cosine : float
+        After the update (NaN when the person's true weights are unknown).
+    """
+
+    slate: tuple[int, ...]
+    answer: Any
+    expected_bits: float
+    alignment: float
+    mean_cosine: float
+
+
+class LearningLoop:
+    """The loop core: asks a person slates of a pool, updates a belief, measures.
+
+    Parameters
+    ----------
+    pool : TrajectorySet
+    user : User
+        Anything with ``respond(query, rng)``; true ``weights``, when it has them, are used
+        to measure alignment.
+    belief : UtilityBelief
+        Any belief (see :class:`prefgym.beliefs.UtilityBelief`).
+    query_type : QueryType
+    streams : Streams
+        Answer noise: query t draws from its own child stream.
+    """
+
+    def __init__(self, pool: TrajectorySet, user: User, belief: UtilityBelief,
+                 query_type: QueryType,
+                 streams: Streams) -> None:
+        if not callable(getattr(user, "respond", None)):
+            raise TypeError("user: expected an object with respond(query, rng), e.g. a "
+                            "SoftmaxUser or a HumanUser")
+        self.pool = pool
+        self.user = user
+        self.belief = belief
+        self.query_type = query_type
+        self._streams = streams
+        self._asked_keys: list[int] = []
+        self.asked: list[Asked] = []
+        self.alignment, self.mean_cosine = self._measure()
+
+    @property
+    def asked_keys(self) -> np.ndarray:
+        """:func:`~prefgym.candidates.slate_keys` of every slate asked so far, shape (A,)."""
+        return np.array(self._asked_keys, dtype=np.int64)
+
+    @property
+    def asked_slates(self) -> list[tuple[int, ...]]:
+        """Every slate asked so far, in order (skipped ones included)."""
+        return [record.slate for record in self.asked]
+
+    def is_asked(self, slates: np.ndarray) -> np.ndarray:
+        """Whether each slate (C, K) was asked already (in any order), shape (C,)."""
+        return np.isin(slate_keys(slates, len(self.pool)), self._asked_keys)
+
+    def expected_bits(self, query: Query) -> float:
+        """Mutual information (bits) between the answer to ``query`` and the reward, under
+        the current belief."""
+        utilities = self.belief.utilities(query.features).T  # (M, K)
+        log_probs = query.query_type.log_likelihoods(utilities, self.belief.delta)
+        return float(mutual_information(log_probs[None], self.belief.weights)[0])
+
+    def ask(self, slates: Sequence[Sequence[int]]) -> list[Asked]:
+        """Ask each slate in turn: answer, update the belief, measure; returns the records."""
+        records = []
+        for slate in slates:
+            query = Query.from_pool(self.query_type, slate, self.pool)
+            bits = self.expected_bits(query)
+            answer = self.user.respond(query, self._streams.answer_generator())
+            if answer is not None:
+                self.belief.update(query, answer)
+            self.alignment, self.mean_cosine = self._measure()
+            record = Asked(query.slate, answer, 0.0 if answer is None else bits,
+                           self.alignment, self.mean_cosine)
+            self._asked_keys.append(int(slate_keys(np.asarray(slate)[None], len(self.pool))[0]))
+            self.asked.append(record)
+            records.append(record)
+        return records
+
+    def _measure(self) -> tuple[float, float]:
+        """Alignment and mean cosine with the user's true weights (NaN when the person has no
+        known weights or the belief no weight samples)."""
+        truth = getattr(self.user, "weights", None)
+        if truth is None or not isinstance(self.belief, Belief):
+            return float("nan"), float("nan")
+        return alignment(self.belief, truth), mean_cosine(self.belief, truth)
 
 
 @dataclass
@@ -42,43 +154,43 @@ class LearningCurve:
 
 def simulate(
     pool: TrajectorySet,
-    user: SoftmaxUser,
+    user: User,
     optimizer: QueryOptimizer,
-    belief: Belief,
+    belief: UtilityBelief,
     num_queries: int,
     rng: Any = None,
 ) -> LearningCurve:
     """Ask ``num_queries`` queries of ``user``, chosen by ``optimizer``, updating ``belief``.
 
     With ``batch_size`` b > 1 the optimizer is called every b queries and all b are asked.
-    A ``None`` answer (a teacher who skipped) costs a query and changes nothing.
+    A ``None`` answer (a teacher who skipped) costs a query and changes nothing. ``rng`` (a
+    seed or Generator) seeds two separate streams: the optimizer's and the answers'.
     """
     num_queries = positive_int(num_queries, "num_queries")
-    rng = as_generator(rng)
-    checks = ((pool, TrajectorySet, "pool"), (user, SoftmaxUser, "user"),
-              (optimizer, QueryOptimizer, "optimizer"), (belief, Belief, "belief"))
+    checks = ((pool, TrajectorySet, "pool"), (optimizer, QueryOptimizer, "optimizer"),
+              (belief, UtilityBelief, "belief"))
     for value, kind, name in checks:
         if not isinstance(value, kind):
             raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
-    if not pool.dim == user.dim == belief.dim:
+    weights = getattr(user, "weights", None)
+    if pool.dim != belief.dim or (weights is not None and len(weights) != pool.dim):
         raise ValueError(f"pool: feature dimension {pool.dim} must match the user's weights "
-                         f"({user.dim}) and the belief ({belief.dim})")
-    truth = user.weights
-    align, cosine = [alignment(belief, truth)], [mean_cosine(belief, truth)]
-    seconds: list[float] = []
+                         f"({None if weights is None else len(weights)}) and the belief "
+                         f"({belief.dim})")
+    choosing, answering = np.random.SeedSequence(
+        as_generator(rng).integers(2**63, size=2)).spawn(2)
+    choosing = np.random.default_rng(choosing)
+    loop = LearningLoop(pool, user, belief, optimizer.query_type, Streams.spawn(answering))
+    align, cosine, seconds = [loop.alignment], [loop.mean_cosine], []
     queries: list[Query] = []
-    answers: list[Any] = []
     while len(queries) < num_queries:
         start = time.perf_counter()
-        selection = optimizer.select(belief, pool, rng)
+        selection = optimizer.select(belief, pool, choosing, exclude=loop.asked_slates)
         batch = selection.queries[: num_queries - len(queries)]
         seconds.extend([(time.perf_counter() - start) / len(selection.queries)] * len(batch))
-        for query in batch:
-            answer = user.respond(query, rng)
-            if answer is not None:
-                belief.update(query, answer)
-            queries.append(query)
-            answers.append(answer)
-            align.append(alignment(belief, truth))
-            cosine.append(mean_cosine(belief, truth))
-    return LearningCurve(np.array(align), np.array(cosine), np.array(seconds), queries, answers)
+        for record in loop.ask([query.slate for query in batch]):
+            align.append(record.alignment)
+            cosine.append(record.mean_cosine)
+        queries.extend(batch)
+    return LearningCurve(np.array(align), np.array(cosine), np.array(seconds), queries,
+                         [record.answer for record in loop.asked])

@@ -15,14 +15,21 @@ from typing import Any
 import numpy as np
 
 from prefgym._validation import as_unit_vector
-from prefgym.beliefs import Belief
+from prefgym.beliefs import Belief, UtilityBelief, predictive_probabilities
 from prefgym.queries import Query
 from prefgym.trajectories import TrajectorySet
 
 
 def _check_belief(belief: Any) -> Belief:
     if not isinstance(belief, Belief):
-        raise TypeError("belief: expected a ParticleBelief or MCMCBelief")
+        raise TypeError("belief: expected a belief over reward weights (ParticleBelief, "
+                        "MCMCBelief): alignment compares weight samples with w*")
+    return belief
+
+
+def _check_utility_belief(belief: Any) -> UtilityBelief:
+    if not isinstance(belief, UtilityBelief):
+        raise TypeError("belief: expected a prefgym belief (utilities, weights, update, ...)")
     return belief
 
 
@@ -52,21 +59,21 @@ def answer_log_likelihood(
     belief: Belief, queries: Sequence[Query], answers: Sequence[Any]
 ) -> float:
     """Mean log predictive probability (nats) of held-out ``answers`` to ``queries``."""
-    belief = _check_belief(belief)
+    belief = _check_utility_belief(belief)
     _check_answers(queries, answers)
     total = 0.0
     for query, answer in zip(queries, answers, strict=True):
         response = query.query_type.response_index(answer)
-        total += float(np.log(belief.response_probabilities(query)[response]))
+        total += float(np.log(predictive_probabilities(belief, query)[response]))
     return total / len(queries)
 
 
 def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[Any]) -> float:
     """Fraction of held-out ``answers`` that equal the belief's most probable answer."""
-    belief = _check_belief(belief)
+    belief = _check_utility_belief(belief)
     _check_answers(queries, answers)
     hits = [
-        int(np.argmax(belief.response_probabilities(q))) == q.query_type.response_index(a)
+        int(np.argmax(predictive_probabilities(belief, q))) == q.query_type.response_index(a)
         for q, a in zip(queries, answers, strict=True)
     ]
     return float(np.mean(hits))

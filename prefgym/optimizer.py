@@ -1,15 +1,16 @@
 """The query optimizer: candidate slates → acquisition scores → a batch of queries.
 
-Candidates are every K-subset of the pool (``num_candidates=None``) or a random sample of
-distinct K-subsets; slates already asked are masked out. Score-based acquisitions are
-evaluated in chunks of candidates (bounded memory) over a (chunk × samples × responses)
-block of likelihoods; planner-based ones propose slates from the belief's samples.
+Score acquisitions (:data:`prefgym.acquisition.SCORES`) rate candidates from
+:func:`prefgym.candidates.draw_candidates` — every unasked K-subset (``num_candidates=None``)
+or a random sample — in chunks (bounded memory) over (chunk × samples × responses) blocks
+of likelihoods. Planners (:data:`prefgym.acquisition.PLANNERS`) propose slates from the
+belief's samples instead. Either way the unasked proposals go to the batch method
+(:data:`prefgym.batch.BATCH_METHODS`), which picks b of the best B. Everything starts from
+``belief.utilities(pool.features)``.
 """
 
 from __future__ import annotations
 
-import itertools
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -18,16 +19,11 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym._validation import as_generator, choice, positive_int
-from prefgym.batch import BATCH_METHODS, greedy
-from prefgym.beliefs import Belief
+from prefgym.batch import BATCH_METHODS, top_indices
+from prefgym.beliefs import UtilityBelief
+from prefgym.candidates import draw_candidates, drop_asked, random_subsets, slate_keys
 from prefgym.queries import Query, QueryType, make_query_type
 from prefgym.trajectories import TrajectorySet
-
-_MAX_ALL_SUBSETS = 5_000_000
-_SCORE_FUNCTIONS = {
-    "mutual_information": acq.mutual_information,
-    "volume_removal": acq.volume_removal,
-}
 
 
 @dataclass(frozen=True)
@@ -52,54 +48,14 @@ class QuerySelection:
     num_candidates: int
 
 
-def all_subsets(pool_size: int, size: int) -> np.ndarray:
-    """Every K-subset of ``range(pool_size)`` as sorted rows, shape (C(N, K), K)."""
-    if size == 2:
-        return np.stack(np.triu_indices(pool_size, k=1), axis=1)
-    count = math.comb(pool_size, size)
-    flat = np.fromiter(
-        itertools.chain.from_iterable(itertools.combinations(range(pool_size), size)),
-        dtype=np.intp, count=count * size,
-    )
-    return flat.reshape(count, size)
-
-
-def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator) -> np.ndarray:
-    """``num`` distinct K-subsets drawn uniformly, as sorted rows, shape (num, K)."""
-    total = math.comb(pool_size, size)
-    if num >= total:
-        return all_subsets(pool_size, size)
-    found = np.empty((0, size), dtype=np.intp)
-    while len(found) < num:
-        draws = np.sort(rng.integers(pool_size, size=(2 * (num - len(found)) + 8, size)), axis=1)
-        draws = draws[np.all(np.diff(draws, axis=1) > 0, axis=1)]
-        merged = np.concatenate([found, draws])
-        _, first = np.unique(slate_keys(merged, pool_size), return_index=True)
-        found = merged[np.sort(first)]
-    return found[:num]
-
-
-def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Which ``keys`` (C,) occur in ``table`` (A,): a broadcast for small tables, else a sort."""
-    if table.size <= 64:
-        return (keys[:, None] == table[None, :]).any(axis=1)
-    return np.isin(keys, table)
-
-
-def slate_keys(slates: np.ndarray, pool_size: int) -> np.ndarray:
-    """An integer key per slate that ignores order: (C, K) → (C,) int64."""
-    ordered = np.sort(np.asarray(slates, dtype=np.int64), axis=1)
-    return ordered @ (pool_size ** np.arange(ordered.shape[1] - 1, -1, -1, dtype=np.int64))
-
-
 class QueryOptimizer:
     """Chooses the next query (or batch of queries) to ask.
 
     Parameters
     ----------
     acquisition : str
-        One of ``mutual_information``, ``volume_removal``, ``random``, ``disagreement``,
-        ``regret``, ``thompson``.
+        A score acquisition (``mutual_information``, ``volume_removal``, ``random``) or a
+        planner (``disagreement``, ``regret``, ``thompson``).
     batch_method : str
         One of ``greedy``, ``medoids``, ``boundary_medoids``, ``successive_elimination``, ``dpp``.
     batch_size : int
@@ -109,11 +65,11 @@ class QueryOptimizer:
     query_size : int
         K, when ``query_type`` is a name.
     num_candidates : int or None
-        None scores every K-subset of the pool; an int scores that many random ones.
+        None scores every unasked K-subset of the pool; an int scores that many random ones.
     top_candidates : int
-        B: the best-scoring candidates handed to a non-greedy batch method.
+        B: the best-scoring candidates handed to the batch method.
     exclude_asked : bool
-        Mask out slates already in the belief's history.
+        Leave out slates already in the belief's history.
     chunk_elements : int
         Upper bound on the elements of one (chunk × M × R) likelihood block.
     """
@@ -135,7 +91,8 @@ class QueryOptimizer:
         self.batch_method = choice(batch_method, "batch_method", BATCH_METHODS)
         self.batch_size = positive_int(batch_size, "batch_size")
         self.query_type = make_query_type(query_type, query_size)
-        if self.acquisition in ("disagreement", "regret") and self.query_type.size != 2:
+        planner = acq.PLANNERS.get(self.acquisition)
+        if planner is not None and planner.pairs_only and self.query_type.size != 2:
             raise ValueError(
                 f"acquisition: {self.acquisition!r} plans pairs of trajectories; use it with "
                 f"query_size 2, not {self.query_type!r}"
@@ -151,42 +108,40 @@ class QueryOptimizer:
         return (f"QueryOptimizer({self.acquisition!r}, {self.batch_method!r}, "
                 f"batch_size={self.batch_size}, query_type={self.query_type!r})")
 
-    # ---------------------------------------------------------------- candidates
-    def candidates(self, pool_size: int, rng: np.random.Generator) -> np.ndarray:
-        """Candidate slates for a pool of ``pool_size``, shape (C, K)."""
-        size = self.query_type.size
-        if self.num_candidates is None:
-            if math.comb(pool_size, size) > _MAX_ALL_SUBSETS:
-                raise ValueError(
-                    f"num_candidates: all {math.comb(pool_size, size):,} {size}-subsets of a pool "
-                    f"of {pool_size} are too many to score; pass num_candidates (e.g. 10000)"
-                )
-            return all_subsets(pool_size, size)
-        return random_subsets(pool_size, size, self.num_candidates, rng)
+    @property
+    def plans(self) -> bool:
+        """Whether the acquisition is a planner (it proposes slates rather than scoring any)."""
+        return self.acquisition in acq.PLANNERS
 
-    def scores(self, belief: Belief, pool: TrajectorySet, slates: np.ndarray) -> np.ndarray:
-        """Acquisition scores of candidate ``slates`` (C, K) under ``belief``, shape (C,).
+    # ---------------------------------------------------------------- scoring
+    def scores(
+        self, belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray, rng: Any = None
+    ) -> np.ndarray:
+        """Scores of candidate ``slates`` (C, K) under ``belief``, shape (C,).
 
-        Only for score-based acquisitions (mutual information, volume removal).
+        Only for score acquisitions (not planners); ``rng`` feeds ``random``.
         """
-        score = _SCORE_FUNCTIONS[self.acquisition]
-        # Utilities of every pool trajectory under every sample, computed once: (N, M).
-        utilities = pool.features @ (belief.samples * belief.betas[:, None]).T
-        weights = belief.weights
+        if self.plans:
+            raise ValueError(f"acquisition: {self.acquisition!r} is a planner; it proposes "
+                             "slates from the pool and scores no given candidates")
+        score = acq.SCORES[self.acquisition]
+        rng = as_generator(rng)
+        utilities = belief.utilities(pool.features)  # (N, M), once
         per_candidate = belief.num_samples * max(self.query_type.size,
                                                  self.query_type.num_responses)
         chunk = max(1, self.chunk_elements // per_candidate)
         out = np.empty(len(slates))
         for start in range(0, len(slates), chunk):
-            block = utilities[slates[start:start + chunk]].transpose(0, 2, 1)  # (c, M, K)
-            log_probs = self.query_type.log_likelihoods(block, belief.delta)
-            out[start:start + chunk] = score(log_probs, weights)
+            block = acq.CandidateBlock(slates[start:start + chunk], utilities, belief.weights,
+                                       self.query_type, belief.delta, rng)
+            out[start:start + chunk] = score(block)
         return out
 
     # ---------------------------------------------------------------- selection
-    def _check(self, belief: Belief, pool: TrajectorySet) -> None:
-        if not isinstance(belief, Belief):
-            raise TypeError("belief: expected a ParticleBelief or MCMCBelief")
+    def _check(self, belief: UtilityBelief, pool: TrajectorySet) -> None:
+        if not isinstance(belief, UtilityBelief):
+            raise TypeError("belief: expected a prefgym belief (utilities, weights, update, ...; "
+                            "see prefgym.beliefs.UtilityBelief)")
         if not isinstance(pool, TrajectorySet):
             raise TypeError("pool: expected a TrajectorySet")
         if pool.dim != belief.dim:
@@ -198,7 +153,7 @@ class QueryOptimizer:
 
     def select(
         self,
-        belief: Belief,
+        belief: UtilityBelief,
         pool: TrajectorySet,
         rng: Any = None,
         exclude: Iterable[Sequence[int]] | None = None,
@@ -209,9 +164,10 @@ class QueryOptimizer:
 
         Parameters
         ----------
-        belief : Belief
+        belief : UtilityBelief
         pool : TrajectorySet
         rng : numpy.random.Generator or int, optional
+            The only randomness used (candidate draws, random scores, Thompson draws).
         exclude : iterable of slates, optional
             Slates not to ask (any order within a slate). By default, with
             ``exclude_asked``, the slates already in ``belief.history``.
@@ -221,25 +177,27 @@ class QueryOptimizer:
         """
         self._check(belief, pool)
         rng = as_generator(rng)
-        excluded = self._excluded_keys(belief, pool, exclude)
-        if self.acquisition == "thompson":
-            slates, scores = self._thompson(belief, pool, rng, excluded)
+        asked = self._excluded_keys(belief, pool, exclude)
+        if self.plans:
+            slates, scores = self._planned(belief, pool, rng, asked)
         else:
-            slates, scores = self._scored_candidates(belief, pool, rng, excluded)
+            slates = draw_candidates(len(pool), self.query_type.size, self.num_candidates, rng,
+                                     asked)
+            scores = self.scores(belief, pool, slates, rng)
         if len(slates) < self.batch_size and not allow_fewer:
             raise ValueError(
                 f"batch_size: {self.batch_size} queries were asked for but only {len(slates)} "
                 f"unasked candidates remain"
             )
         considered = len(slates)
-        if self.acquisition != "thompson" and considered:
+        if considered:
             chosen = self.choose(scores, slates, pool)
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]
         return QuerySelection(queries, slates, scores, considered)
 
     def _excluded_keys(
-        self, belief: Belief, pool: TrajectorySet, exclude: Iterable[Sequence[int]] | None
+        self, belief: UtilityBelief, pool: TrajectorySet, exclude: Iterable[Sequence[int]] | None
     ) -> np.ndarray:
         if exclude is None:
             if not self.exclude_asked:
@@ -254,61 +212,29 @@ class QueryOptimizer:
             raise ValueError(f"exclude: expected slates of {self.query_type.size} indices")
         return slate_keys(array, len(pool))
 
-    def _scored_candidates(
-        self, belief: Belief, pool: TrajectorySet, rng: np.random.Generator, excluded: np.ndarray
+    def _planned(
+        self, belief: UtilityBelief, pool: TrajectorySet, rng: np.random.Generator,
+        asked: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
-        if self.acquisition in ("disagreement", "regret"):
-            planner = acq.disagreement if self.acquisition == "disagreement" else acq.regret
-            slates, scores = planner(belief.samples, belief.log_density(), pool.features)
-            keep = ~in_keys(slate_keys(slates, len(pool)), excluded)
-            if keep.sum() < self.batch_size:  # every planned pair asked: widen to random pairs
-                extra = random_subsets(len(pool), 2, 10 * self.batch_size, rng)
-                slates = np.concatenate([slates[keep], extra])
-                scores = np.concatenate([scores[keep], np.full(len(extra), -np.inf)])
-                _, first = np.unique(slate_keys(slates, len(pool)), return_index=True)
-                slates, scores = slates[np.sort(first)], scores[np.sort(first)]
-                keep = ~in_keys(slate_keys(slates, len(pool)), excluded)
-            return slates[keep], scores[keep]
-        slates = self.candidates(len(pool), rng)
-        if excluded.size:
-            slates = slates[~in_keys(slate_keys(slates, len(pool)), excluded)]
-        if self.acquisition == "random":
-            return slates, acq.random_scores(len(slates), rng)
-        return slates, self.scores(belief, pool, slates)
-
-    def _thompson(
-        self, belief: Belief, pool: TrajectorySet, rng: np.random.Generator, excluded: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        slates, scores, seen = [], [], set(excluded.tolist())
-        best = acq.best_trajectories(belief.samples, pool.features)
-        for _ in range(20 * self.batch_size):
-            slate, score = acq.thompson(
-                belief.samples, belief.weights, pool.features, self.query_type.size, rng, best
-            )
-            key = int(slate_keys(slate[None], len(pool))[0])
-            if key in seen:
-                continue
-            seen.add(key)
-            slates.append(slate)
-            scores.append(score)
-            if len(slates) == self.batch_size:
-                break
-        if len(slates) < self.batch_size:  # the belief keeps proposing asked slates: fill at random
-            extra = random_subsets(len(pool), self.query_type.size, 10 * self.batch_size, rng)
-            for slate in extra[~np.isin(slate_keys(extra, len(pool)), list(seen))]:
-                if len(slates) == self.batch_size:
-                    break
-                slates.append(slate)
-                scores.append(0.0)
-        return np.array(slates, dtype=np.intp).reshape(-1, self.query_type.size), np.array(scores)
+        """The planner's unasked proposals, padded with random unasked slates (score −inf)
+        when it has fewer than b."""
+        plan = acq.PlanInput(belief.utilities(pool.features), belief.weights,
+                             belief.log_density(), self.query_type.size, self.batch_size,
+                             asked, rng)
+        slates, scores = drop_asked(*acq.PLANNERS[self.acquisition].plan(plan), asked, len(pool))
+        if len(slates) < self.batch_size:
+            taken = np.concatenate([asked, slate_keys(slates, len(pool))])
+            draw = random_subsets(len(pool), self.query_type.size,
+                                  10 * self.batch_size + len(taken), rng)
+            extra = drop_asked(draw, np.zeros(len(draw)), taken, len(pool))[0]
+            extra = extra[: self.batch_size - len(slates)]
+            slates = np.concatenate([slates, extra]).astype(np.intp)
+            scores = np.concatenate([scores, np.full(len(extra), -np.inf)])
+        return slates, scores
 
     def choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet) -> np.ndarray:
-        """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,).
-
-        Greedy takes the top b; the other batch methods choose among the top-B.
-        """
+        """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,): the
+        batch method's pick among the top B = ``top_candidates`` (at least b)."""
+        top = top_indices(scores, max(self.top_candidates, self.batch_size))
         method = BATCH_METHODS[self.batch_method]
-        if self.batch_method == "greedy":
-            return method(scores, None, self.batch_size)
-        top = greedy(scores, None, min(max(self.top_candidates, self.batch_size), len(scores)))
         return top[method(scores[top], pool.features[slates[top]], self.batch_size)]

@@ -19,6 +19,7 @@ modelled as a Boltzmann choice over the whole pool with rationality β_D (see
 from __future__ import annotations
 
 import itertools
+import math
 import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -27,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._numerics import logsumexp, softplus
 from prefgym._validation import as_feature_matrix, choice, positive_float, positive_int
 from prefgym.trajectories import TrajectorySet
 
@@ -34,17 +36,6 @@ EQUAL = "equal"
 """The "about equal" answer of a :class:`WeakComparison`."""
 
 _MAX_RANKING_SIZE = 6
-
-
-def _softplus(x: np.ndarray) -> np.ndarray:
-    """log(1 + e^x) without overflow, elementwise."""
-    return np.maximum(x, 0.0) + np.log1p(np.exp(-np.abs(x)))
-
-
-def _logsumexp(u: np.ndarray) -> np.ndarray:
-    """logsumexp over the last axis, shape (...,)."""
-    top = u.max(axis=-1)
-    return top + np.log(np.exp(u - top[..., None]).sum(axis=-1))
 
 
 def _is_index(value: Any) -> bool:
@@ -71,6 +62,11 @@ class QueryType(ABC):
     def num_responses(self) -> int:
         """Number of possible answers R."""
         return len(self.responses)
+
+    @property
+    def max_bits(self) -> float:
+        """``log2 R``: the most information one answer can carry, in bits."""
+        return math.log2(self.num_responses)
 
     @abstractmethod
     def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
@@ -128,7 +124,7 @@ class Preference(QueryType):
     def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
         u = np.asarray(utilities, dtype=np.float64)
         if u.shape[-1] != 2:
-            return u - _logsumexp(u)[..., None]
+            return u - logsumexp(u)[..., None]
         # Closed form of the 2-way softmax, in place (this is the hottest loop of the library):
         # log P(first) = log σ(g) = min(g, 0) − log1p(e^{−|g|}), log P(second) = log σ(−g).
         gap = np.subtract(u[..., 0], u[..., 1], out=np.empty(u.shape[:-1]))
@@ -169,8 +165,8 @@ class WeakComparison(QueryType):
         delta = positive_float(delta, "delta")
         u = np.asarray(utilities, dtype=np.float64)
         gap = u[..., 1] - u[..., 0]
-        first = -_softplus(delta + gap)
-        second = -_softplus(delta - gap)
+        first = -softplus(delta + gap)
+        second = -softplus(delta - gap)
         # log(e^{2δ} − 1), without overflow for large δ.
         log_width = 2 * delta + np.log(-np.expm1(-2 * delta))
         return np.stack([first, second, log_width + first + second], axis=-1)

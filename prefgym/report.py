@@ -1,8 +1,9 @@
 """Summaries of compared episodes: statistics with bootstrap CIs, files and figures.
 
-``write_report(out_dir, config, episodes)`` writes ``results.json`` (every curve, the
-configuration, library versions, the summary), ``summary.csv``, ``alignment.png`` and
-``time.png``; :func:`format_table` gives the printed table.
+``write_report(out_dir, episodes, max_bits, header)`` writes ``results.json`` (every curve,
+the header — configuration and library versions —, the summary), ``summary.csv``,
+``alignment.png`` and ``time.png``; :func:`format_table` gives the printed table. Every
+statistic comes from :mod:`prefgym.stats`.
 """
 
 from __future__ import annotations
@@ -10,9 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import platform
-from collections.abc import Sequence
-from importlib import metadata
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,45 +19,7 @@ import numpy as np
 
 from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
-from prefgym.benchmark import CompareConfig, response_ceiling
-
-_BOOTSTRAP_RESAMPLES = 2000
-_MARKS = (10, 20, 30)
-_VERSIONED = ("prefgym", "numpy", "scipy", "gymnasium", "highway-env", "mujoco", "pettingzoo",
-              "stable-baselines3", "sb3-contrib", "torch", "ray")
-
-
-def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over the first axis and its 95% percentile-bootstrap interval.
-
-    Parameters
-    ----------
-    values : ndarray, shape (S, ...)
-
-    Returns
-    -------
-    mean, low, high : ndarrays, shape (...)
-    """
-    values = np.asarray(values, dtype=np.float64)
-    mean = values.mean(axis=0)
-    if len(values) < 2:
-        return mean, mean.copy(), mean.copy()
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(len(values), size=(_BOOTSTRAP_RESAMPLES, len(values)))
-    means = values[picks].mean(axis=1)
-    low, high = np.percentile(means, [2.5, 97.5], axis=0)
-    return mean, low, high
-
-
-def versions() -> dict[str, str]:
-    """Installed versions of prefgym and the libraries that shape its results."""
-    found = {"python": platform.python_version()}
-    for name in _VERSIONED:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            continue
-    return found
+from prefgym.stats import MARKS, area_under_curve, bootstrap_mean, queries_to_reach, versions
 
 
 def _groups(episodes: Sequence[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
@@ -68,27 +29,19 @@ def _groups(episodes: Sequence[dict[str, Any]]) -> dict[tuple[str, str], list[di
     return groups
 
 
-def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
-    """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
-    reached = alignment >= level
-    first = np.argmax(reached, axis=1).astype(np.float64)
-    first[~reached.any(axis=1)] = np.nan
-    return first
-
-
-def summarize(config: CompareConfig, episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (env, policy): means with 95% bootstrap CIs over seeds."""
-    ceiling = response_ceiling(config.query_type, config.query_size)
+def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[str, Any]]:
+    """One row per (env, policy): means with 95% bootstrap CIs over seeds; ``max_bits`` is
+    the most one answer can carry (``QueryType.max_bits``)."""
     rows = []
     for (env_id, policy), records in _groups(episodes).items():
         align = np.array([r["alignment"] for r in records])
         budget = align.shape[1] - 1
         per_seed = {
-            "auc": np.trapezoid(align, axis=1) / budget,
+            "auc": area_under_curve(align),
             "bits_per_query": np.array([np.mean(r["expected_bits"]) for r in records]),
             "ms_per_query": np.array([1e3 * np.mean(r["seconds"]) for r in records]),
         }
-        for mark in _MARKS:
+        for mark in MARKS:
             if mark <= budget:
                 per_seed[f"alignment@{mark}"] = align[:, mark]
         row: dict[str, Any] = {"env": env_id, "policy": policy, "seeds": len(records)}
@@ -100,7 +53,7 @@ def summarize(config: CompareConfig, episodes: Sequence[dict[str, Any]]) -> list
         row["queries_to_0.9_median"] = (float(np.nanmedian(reach)) if np.isfinite(reach).any()
                                         else None)
         row["reached_0.9"] = int(np.isfinite(reach).sum())
-        row["bits_ceiling"] = round(ceiling, 5)
+        row["bits_ceiling"] = round(max_bits, 5)
         row["invalid_actions"] = int(sum(r["invalid_actions"] for r in records))
         rows.append(row)
     return rows
@@ -126,7 +79,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return aligned_table(header, lines)
 
 
-def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict]) -> None:
+def _plot_alignment(path: Path, episodes: Sequence[dict]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -138,8 +91,9 @@ def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict])
     figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows),
                                 squeeze=False, sharey=True)
     groups = _groups(episodes)
+    policies = list(dict.fromkeys(r["policy"] for r in episodes))
     for axis, env_id in zip(axes.flat, envs, strict=False):
-        for policy in config.policies:
+        for policy in policies:
             if (env_id, policy) not in groups:
                 continue
             align = np.array([r["alignment"] for r in groups[env_id, policy]])
@@ -162,7 +116,7 @@ def _plot_alignment(path: Path, config: CompareConfig, episodes: Sequence[dict])
     plt.close(figure)
 
 
-def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
+def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     import matplotlib
     import matplotlib.ticker
 
@@ -170,9 +124,10 @@ def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
     import matplotlib.pyplot as plt
 
     envs = list(dict.fromkeys(r["env"] for r in rows))
-    width = 0.8 / len(config.policies)
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    width = 0.8 / len(policies)
     figure, axis = plt.subplots(figsize=(min(14.0, 3.0 + 1.4 * len(envs)), 4.6))
-    for k, policy in enumerate(config.policies):
+    for k, policy in enumerate(policies):
         chosen = [next((r for r in rows if r["env"] == e and r["policy"] == policy), None)
                   for e in envs]
         x = [i + k * width for i, r in enumerate(chosen) if r]
@@ -187,7 +142,7 @@ def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
     axis.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     axis.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axis.set_ylabel("ms per query (decision)")
-    axis.legend(fontsize=8, ncol=min(len(config.policies), 6), loc="lower center",
+    axis.legend(fontsize=8, ncol=min(len(policies), 6), loc="lower center",
                 bbox_to_anchor=(0.5, 1.0), frameon=False)
     axis.grid(alpha=0.3, axis="y")
     figure.tight_layout()
@@ -196,23 +151,26 @@ def _plot_time(path: Path, config: CompareConfig, rows: Sequence[dict]) -> None:
     plt.close(figure)
 
 
-def write_report(out_dir: str | Path, config: CompareConfig,
-                 episodes: Sequence[dict[str, Any]]) -> dict[str, Path]:
-    """Write results.json, summary.csv, alignment.png and time.png; return their paths."""
+def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bits: float,
+                 header: Mapping[str, Any]) -> dict[str, Path]:
+    """Write results.json, summary.csv, alignment.png and time.png; return their paths.
+
+    ``header`` (the run's configuration, JSON-ready) heads results.json, with the library
+    versions, the summary and every episode.
+    """
     out = Path(out_dir)
-    rows = summarize(config, episodes)
+    rows = summarize(episodes, max_bits)
     paths = {name: out / name for name in ("results.json", "summary.csv", "alignment.png",
                                            "time.png")}
-    results = {"config": config.as_dict(), "config_key": config.key(), "versions": versions(),
-               "summary": rows, "episodes": list(episodes)}
+    results = {**header, "versions": versions(), "summary": rows, "episodes": list(episodes)}
     write_text_atomically(paths["results.json"], json.dumps(results, indent=1))
     table = io.StringIO()
     writer = csv.DictWriter(table, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomically(paths["summary.csv"], table.getvalue())
-    _plot_alignment(paths["alignment.png"], config, episodes)
-    _plot_time(paths["time.png"], config, rows)
+    _plot_alignment(paths["alignment.png"], episodes)
+    _plot_time(paths["time.png"], rows)
     return paths
 
 

@@ -1,17 +1,25 @@
 """Simulated people: who answers the queries in benchmarks and environments.
 
+Anyone who answers is a :class:`User`: an object with ``respond(query, rng)``, and, when
+they have them, true reward ``weights`` (for alignment) and ``demonstrate(pool, rng, num)``.
+
 - :class:`SoftmaxUser` answers exactly as the likelihood model says (β, δ, β_D).
 - :class:`NoisyTeacher` adds the systematic irrationalities benchmarks need (after B-Pref):
   mistakes, skipping ("can't tell"), an "equal" threshold and myopic discounting.
+- :class:`RecordedUser` gives answers someone already gave, in order (replaying a session).
+- :class:`prefgym.human.HumanUser` asks a real person at the terminal.
 
 Every draw takes a ``numpy.random.Generator``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections import deque
+from collections.abc import Iterable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from scipy.special import softmax
 
 from prefgym._validation import (
     as_generator,
@@ -23,6 +31,15 @@ from prefgym._validation import (
 )
 from prefgym.queries import EQUAL, Demonstration, Query, WeakComparison
 from prefgym.trajectories import TrajectorySet
+
+
+@runtime_checkable
+class User(Protocol):
+    """Whoever answers queries: ``respond(query, rng)`` returns an answer of
+    ``query.query_type`` (or None for "can't tell"). Optional: ``weights`` (d,), the true
+    reward weights, and ``demonstrate(pool, rng, num)``."""
+
+    def respond(self, query: Query, rng: np.random.Generator) -> Any: ...
 
 
 class SoftmaxUser:
@@ -93,9 +110,8 @@ class SoftmaxUser:
             )
         num = positive_int(num, "num", minimum=0)
         rng = as_generator(rng)
-        logits = self.beta_demo * (pool.features @ self.weights)
-        probabilities = np.exp(logits - logits.max())
-        chosen = rng.choice(len(pool), size=num, p=probabilities / probabilities.sum())
+        probabilities = softmax(self.beta_demo * (pool.features @ self.weights))
+        chosen = rng.choice(len(pool), size=num, p=probabilities)
         return [Demonstration(pool.features[i], int(i)) for i in chosen]
 
     def __repr__(self) -> str:
@@ -175,3 +191,47 @@ class NoisyTeacher(SoftmaxUser):
             others = [r for r in range(kind.num_responses) if r != index]
             index = others[int(rng.integers(len(others)))]
         return kind.answer(index)
+
+
+class RecordedUser:
+    """Answers that were given before, handed out in order (to replay a session exactly).
+
+    Parameters
+    ----------
+    answers : iterable of (slate, answer)
+        The slate each answer was given to (pool indices, in the order asked) and the answer.
+
+    ``respond`` refuses, with a ValueError naming both slates, a query other than the one
+    the next answer was given to; :meth:`add` queues more answers.
+    """
+
+    def __init__(self, answers: Iterable[tuple[Any, Any]] = ()) -> None:
+        self._answers: deque[tuple[tuple[int, ...], Any]] = deque()
+        for slate, answer in answers:
+            self.add(slate, answer)
+
+    def add(self, slate: Any, answer: Any) -> None:
+        """Queue ``answer``, given to ``slate``."""
+        self._answers.append((tuple(int(i) for i in slate), answer))
+
+    @property
+    def pending(self) -> int:
+        """Answers not handed out yet."""
+        return len(self._answers)
+
+    def clear(self) -> None:
+        """Forget the answers not handed out."""
+        self._answers.clear()
+
+    def respond(self, query: Query, rng: Any = None) -> Any:
+        if not self._answers:
+            raise ValueError(f"query: no recorded answer is left for slate {query.slate}")
+        slate, answer = self._answers[0]
+        if query.slate != slate:
+            raise ValueError(f"query: asked slate {query.slate}, but the next recorded answer "
+                             f"was given to slate {slate}")
+        self._answers.popleft()
+        return answer
+
+    def __repr__(self) -> str:
+        return f"RecordedUser(pending={self.pending})"

@@ -83,23 +83,42 @@ def test_volume_removal_prefers_uncertain_queries():
     assert np.argmax(scores) == 1
 
 
+def plan_input(samples, log_density, pool, weights=None, size=2, batch_size=1, rng=None):
+    """A planner's input for a linear belief with β = 1: utilities U = Φ·Wᵀ."""
+    weights = np.full(len(samples), 1 / len(samples)) if weights is None else weights
+    return acq.PlanInput(np.asarray(pool) @ np.asarray(samples).T, weights,
+                         np.asarray(log_density, dtype=float), size, batch_size,
+                         np.empty(0, dtype=np.int64), np.random.default_rng(rng))
+
+
 def test_disagreement_hand_case():
     pool = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
     samples = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
     log_density = np.log(np.array([0.5, 1.0, 0.25]))
-    slates, scores = acq.disagreement(samples, log_density, pool, lam=0.01)
+    slates, scores = acq.disagreement(plan_input(samples, log_density, pool), lam=0.01)
     # Best trajectories: sample 0 → 0, sample 1 → 2, sample 2 → 2 (0.8 > 0.6).
     # Pairs (0, 1) and (0, 2) both plan slate (0, 2); (1, 2) plan the same trajectory.
-    a01 = 0.5 * 1.0 + 0.01 * np.sqrt(2.0)
-    a02 = 0.5 * 0.25 + 0.01 * np.linalg.norm([0.4, -0.8])
+    # The diversity term is the RMS utility difference over the 3 trajectories:
+    # u_0 = (1, 0, 0), u_1 = (0, 0, 1), u_2 = (0.6, 0, 0.8).
+    a01 = 0.5 * 1.0 + 0.01 * np.sqrt((1 + 1) / 3)
+    a02 = 0.5 * 0.25 + 0.01 * np.sqrt((0.4**2 + 0.8**2) / 3)
     np.testing.assert_array_equal(slates, [[0, 2]])
     np.testing.assert_allclose(scores, [max(a01, a02)])
+
+
+def test_disagreement_distance_is_the_weight_distance_on_standardised_features(rng):
+    # On many standardised, uncorrelated features the RMS utility difference is ‖w_a − w_b‖.
+    pool = rng.standard_normal((200_000, 3))
+    samples = pg.sample_unit_sphere(2, 3, rng)
+    utilities = pool @ samples.T
+    rms = np.sqrt(np.mean((utilities[:, 0] - utilities[:, 1]) ** 2))
+    assert rms == pytest.approx(np.linalg.norm(samples[0] - samples[1]), rel=0.01)
 
 
 def test_regret_hand_case():
     pool = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
     samples = np.array([[1.0, 0.0], [0.0, 1.0]])
-    slates, scores = acq.regret(samples, np.zeros(2), pool)
+    slates, scores = acq.regret(plan_input(samples, np.zeros(2), pool))
     # Each loses 1 by following the other's plan: (1 − 0) + (1 − 0).
     np.testing.assert_array_equal(slates, [[0, 1]])
     np.testing.assert_allclose(scores, [2.0])
@@ -110,21 +129,30 @@ def test_planners_never_repeat_a_trajectory(rng):
     samples = pg.sample_unit_sphere(200, 3, rng)
     density = rng.standard_normal(200)
     for planner in (acq.disagreement, acq.regret):
-        slates, scores = planner(samples, density, pool)
+        slates, scores = planner(plan_input(samples, density, pool))
         assert len(slates) > 0 and slates.shape[1] == 2
         assert np.all(slates[:, 0] != slates[:, 1])
         assert len({tuple(s) for s in slates.tolist()}) == len(slates)
     for size in (2, 3, 4):
+        plan = plan_input(samples, density, pool, size=size, batch_size=5, rng=size)
         for _ in range(20):
-            slate, mass = acq.thompson(samples, np.full(200, 1 / 200), pool, size, rng)
+            slate, mass = acq.thompson_slate(plan)
             assert len(set(slate.tolist())) == size
             assert 0.0 <= mass <= 1.0
+        slates, masses = acq.thompson(plan)
+        assert slates.shape == (5, size) and len({tuple(sorted(s)) for s in slates}) == 5
 
 
 def test_thompson_fills_when_the_belief_is_certain(rng):
     pool = rng.standard_normal((10, 2))
     samples = np.tile([[1.0, 0.0]], (50, 1))  # every sample plans the same trajectory
-    slate, mass = acq.thompson(samples, np.full(50, 0.02), pool, 3, rng)
+    slate, mass = acq.thompson_slate(plan_input(samples, np.zeros(50), pool, size=3, rng=1))
     assert len(set(slate.tolist())) == 3
     assert np.argmax(pool[:, 0]) in slate
     assert mass == pytest.approx(1.0)
+
+
+def test_registries_hold_every_acquisition_once():
+    assert acq.ACQUISITIONS == ("mutual_information", "volume_removal", "random",
+                                "disagreement", "regret", "thompson")
+    assert set(acq.SCORES).isdisjoint(acq.PLANNERS)

@@ -39,8 +39,7 @@ def test_tiny_compare_end_to_end(tmp_path):
         assert len(record["alignment"]) == 6 and len(record["seconds"]) == 5
         assert len(record["expected_bits"]) == 5 and len(record["mean_cosine"]) == 6
     # results.json round-trips: the summary recomputed from its episodes is the stored one.
-    config = CompareConfig.from_dict(results["config"])
-    assert summarize(config, results["episodes"]) == results["summary"]
+    assert summarize(results["episodes"], 1.0) == results["summary"]  # pairs: 1 bit at most
     # The same numbers as an in-process run of the same config.
     direct = compare(TINY, tmp_path / "direct", progress=False)
     stored = {(r["env"], r["policy"], r["seed"]): r["alignment"] for r in results["episodes"]}
@@ -112,7 +111,7 @@ def test_ray_backend_matches_local(tmp_path):
         (["--env", "prefgym/Nope-v0"], "env: unknown id 'prefgym/Nope-v0'"),
         (["--policies", "oracle"], "policy: unknown value 'oracle'"),
         (["--budget", "0"], "--budget"),
-        (["--batch-size", "65", "--num-candidates", "all"], "batch_size"),
+        (["--batch-size", "20000", "--num-candidates", "all"], "batch_size"),
         (["--batch-size", "5", "--num-candidates", "3"], "batch_size"),
         (["--workers", "-1"], "--workers"),
     ],
@@ -138,9 +137,11 @@ def test_results_json_is_plain_json(tmp_path):
     from prefgym.report import write_report
 
     episodes = compare(TINY, tmp_path, progress=False)
-    paths = write_report(tmp_path, TINY, episodes)
+    paths = write_report(tmp_path, episodes, 1.0, {"config": TINY.as_dict(),
+                                                   "config_key": TINY.key()})
     data = json.loads(paths["results.json"].read_text())
-    assert data["config_key"] == TINY.key()
+    assert data["config_key"] == TINY.key() and data["config"]["seeds"] == 2
+    assert "numpy" in data["versions"] and len(data["episodes"]) == 8
     assert {row["policy"] for row in data["summary"]} == {"mutual_information", "random"}
 
 

@@ -46,6 +46,9 @@ COMBINATIONS = [
     {"resample_pool": True},
     {"learn_beta": True},
     {"teacher": {"mistake_rate": 0.1, "skip_below": -1.0}},
+    {"action_mode": "slates"},
+    {"action_mode": "slates", "batch_size": 3, "query_type": "ranking", "query_size": 3},
+    {"action_mode": "slates", "reward": "info_gain", "belief": "mcmc", "num_samples": 50},
 ]
 
 
@@ -53,9 +56,9 @@ COMBINATIONS = [
 def test_option_combinations_pass_the_checker(options):
     env = gym.make("prefgym/Synthetic-v0", budget=6, render_mode="ansi", **options)
     checked(env)
-    obs, _ = env.reset(seed=3)
+    obs, info = env.reset(seed=3)
     total, bits, done = 0.0, 0.0, False
-    initial = env.unwrapped._alignment
+    initial = info["alignment"]
     while not done:
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert env.observation_space.contains(obs)
@@ -192,7 +195,9 @@ def test_spec_round_trip_and_kwargs():
     again = gym.make(env.spec)
     assert again.unwrapped.budget == 7 and isinstance(again.unwrapped.query_type,
                                                       pg.WeakComparison)
-    assert gym.spec("prefgym/Synthetic-v0").max_episode_steps >= 30
+    # No TimeLimit: the budget ends every episode, so no second limit can disagree with it.
+    assert gym.spec("prefgym/Synthetic-v0").max_episode_steps is None
+    assert "TimeLimit" not in str(gym.make("prefgym/Synthetic-v0", budget=3))
     registered = {env_id: gym.spec(env_id) for env_id in env_ids()}
     pg.register_envs()  # idempotent: the existing specs are kept, not replaced
     assert all(gym.spec(env_id) is spec for env_id, spec in registered.items())
@@ -311,3 +316,85 @@ def test_misspelled_reset_options_are_refused():
         env.reset(seed=0, options={"tru_weights": [1, 0, 0, 0]})
     env.reset(seed=0, options={"true_weights": [1, 0, 0, 0]})
     np.testing.assert_allclose(env.user.weights, [1, 0, 0, 0])
+
+
+def test_slate_mode_asks_the_named_slates_and_wastes_the_rest():
+    env = QuerySelectionEnv("synthetic", action_mode="slates", batch_size=3, budget=9)
+    assert env.action_space == gym.spaces.MultiDiscrete([200] * 6)
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == {"belief"} and env.candidate_slates is None
+    _, _, _, _, info = env.step([4, 9, 9, 4, 7, 7])  # a fresh slate, its repeat, a (7, 7) slate
+    assert info["query"] == [(4, 9)] and info["invalid_actions"] == 2 and env.num_queries == 3
+    _, _, _, _, info = env.step([9, 4, 1, 2, 3, 5])  # (9, 4) was asked as (4, 9)
+    assert info["query"] == [(1, 2), (3, 5)] and info["invalid_actions"] == 3
+    assert env.asked_slates == [(4, 9), (1, 2), (3, 5)]
+    assert env.slates_for([0, 1, 1, 3, 1, 3]) == ([(0, 1), (1, 3)], 1)  # (1, 3) twice
+    assert env.num_queries == 6  # slates_for asks nothing
+
+
+@pytest.mark.parametrize("mode, bad", [("candidates", 64), ("candidates", -1),
+                                       ("candidates", 2.5), ("slates", [0, 200]),
+                                       ("slates", [0, 1, 2])])
+def test_actions_outside_the_action_space_are_errors(mode, bad):
+    env = QuerySelectionEnv("synthetic", action_mode=mode)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    assert env.num_queries == 0 and env.invalid_actions == 0
+
+
+def test_the_same_query_at_the_same_step_gets_the_same_answer_noise():
+    # Common random numbers: query t draws its answer from stream t, whatever came before.
+    def answers(first, second, seed=5):
+        env = QuerySelectionEnv("synthetic", action_mode="slates", beta=0.3, budget=2)
+        env.reset(seed=seed)
+        return [env.step(first)[4]["answer"][0], env.step(second)[4]["answer"][0],
+                env.user.weights]
+    outcomes = [answers([3, 8], [10, 11]), answers([3, 8], [20, 21]), answers([40, 41], [10, 11])]
+    assert all(np.array_equal(o[2], outcomes[0][2]) for o in outcomes)  # one person
+    assert outcomes[0][0] == outcomes[1][0]  # same first query, same first answer
+    # Stream 1 decides the second answer whatever the first query was. At β = 0.3 the
+    # answers are noisy, so over many seeds a shared stream shows as perfect agreement.
+    agree = [answers([3, 8], [10, 11], s)[1] == answers([40, 41], [10, 11], s)[1]
+             for s in range(30)]
+    assert all(agree)
+    independent = [answers([3, 8], [10, 11], s)[1] == answers([3, 8], [10, 11], s + 100)[1]
+                   for s in range(30)]
+    assert not all(independent)
+
+
+def test_the_person_does_not_depend_on_the_action_mode():
+    weights = []
+    for options in ({}, {"action_mode": "slates"}, {"num_candidates": 5}):
+        env = QuerySelectionEnv("synthetic", **options)
+        env.reset(seed=11)
+        weights.append(env.user.weights)
+    assert all(np.array_equal(w, weights[0]) for w in weights)
+
+
+@pytest.mark.parametrize("query_size", [2, 3])
+def test_utilities_observation_is_the_belief_spread_of_each_advantage(query_size):
+    from prefgym.envs.observation import member_statistics
+
+    env = QuerySelectionEnv("synthetic", pool_size=30, num_candidates=20, query_size=query_size,
+                            learn_beta=True)
+    env.reset(seed=2)
+    for action in range(3):
+        obs, *_ = env.step(action)
+    belief, slates = env.belief, env.candidate_slates
+    u = np.einsum("ckd,md->ckm", env.trajectories.features[slates],
+                  belief.samples * belief.betas[:, None])
+    advantage = u - u.mean(axis=1, keepdims=True)
+    mean = advantage @ belief.weights
+    sd = np.sqrt(np.square(advantage - mean[..., None]) @ belief.weights)
+    visible = env.candidate_mask == 1
+    np.testing.assert_allclose(obs["utilities"][visible, :, 0], mean[visible], rtol=1e-5,
+                               atol=1e-6)
+    np.testing.assert_allclose(obs["utilities"][visible, :, 1], sd[visible], rtol=1e-5,
+                               atol=1e-6)
+    assert np.all(obs["utilities"][~visible] == 0)
+    # The Gram-matrix path (many candidates for a small pool) gives the same numbers.
+    every = pg.candidates.all_subsets(30, query_size)
+    np.testing.assert_allclose(member_statistics(belief, env.trajectories, every[:5]),
+                               member_statistics(belief, env.trajectories, every)[:5],
+                               atol=1e-9)

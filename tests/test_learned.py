@@ -50,10 +50,12 @@ def test_logits_permute_with_the_candidates_and_ignore_slate_order():
     rng = np.random.default_rng(0)
     order = rng.permutation(len(logits))
     permuted = {**observation, "candidates": observation["candidates"][order],
+                "utilities": observation["utilities"][order],
                 "action_mask": observation["action_mask"][order]}
     np.testing.assert_allclose(policy.candidate_logits(permuted)[0], logits[order], rtol=1e-5,
                                atol=1e-6)
-    shuffled = {**observation, "candidates": observation["candidates"][:, [2, 0, 1]]}
+    shuffled = {**observation, "candidates": observation["candidates"][:, [2, 0, 1]],
+                "utilities": observation["utilities"][:, [2, 0, 1]]}
     np.testing.assert_allclose(policy.candidate_logits(shuffled)[0], logits, atol=1e-4)
     assert np.ptp(logits) > 1e-3  # the check is not vacuous
 
@@ -76,12 +78,13 @@ def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
     env = gym.make("prefgym/Synthetic-v0", dim=5, **SMALL)
     env.reset(seed=1)
     for action in range(3):
-        env.step(action)
+        observation, *_ = env.step(action)
     base = env.unwrapped
-    features = base.trajectories.features[base.candidate_slates]
-    tensors = [torch.as_tensor(x[None], dtype=torch.float64) for x in
-               (base.observation()["belief"], features, base.candidate_mask)]
+    tensors = [torch.as_tensor(observation[key][None], dtype=torch.float64)
+               for key in ("belief", "candidates", "utilities", "action_mask")]
     members = candidate_invariants(*tensors).members[0].numpy()
+    # For a linear belief with β = 1 the utility statistics are m·c and √(cᵀΣc).
+    features = base.trajectories.features[base.candidate_slates]
     centred = features - features.mean(axis=1, keepdims=True)
     covariance = base.belief.covariance
     mean = base.belief.mean * np.sqrt(1 - np.trace(covariance))
@@ -89,27 +92,33 @@ def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
     np.testing.assert_allclose(members[..., 1] ** 2,
                                np.einsum("ckd,de,cke->ck", centred, covariance, centred),
                                atol=1e-5)
+    np.testing.assert_allclose(members[..., 2], np.linalg.norm(centred, axis=2), atol=1e-5)
+    globals_ = candidate_invariants(*tensors).globals[0].numpy()
+    np.testing.assert_allclose(globals_[0], np.trace(covariance), atol=1e-5)
+    # Rotating the feature space (and the belief with it) changes none of the invariants.
     rotation, _ = np.linalg.qr(np.random.default_rng(0).standard_normal((5, 5)))
     rotated_belief = np.concatenate([base.belief.mean @ rotation.T,
                                      (rotation @ covariance @ rotation.T)[np.triu_indices(5)],
                                      tensors[0][0, -2:].numpy()])
     rotated = candidate_invariants(torch.as_tensor(rotated_belief[None]),
-                                   torch.as_tensor((features @ rotation.T)[None]), tensors[2])
+                                   torch.as_tensor((features @ rotation.T)[None]),
+                                   tensors[2], tensors[3])
     np.testing.assert_allclose(rotated.members[0].numpy(), members, atol=1e-6)
+    np.testing.assert_allclose(rotated.globals[0].numpy(), globals_, atol=1e-6)
 
 
 @pytest.mark.parametrize("batch_size", [1, 3])
 @pytest.mark.parametrize("deterministic", [True, False])
 def test_the_policy_never_picks_a_masked_candidate(batch_size, deterministic):
     env = gym.make("prefgym/Synthetic-v0", batch_size=batch_size, **SMALL)
-    env.reset(seed=0)
+    observation, _ = env.reset(seed=0)
     policy = LearnedPolicy(fresh_policy(env), deterministic=deterministic, seed=0)
     base, rng = env.unwrapped, np.random.default_rng(1)
     for _ in range(200):
         legal = rng.permutation(base.num_candidates)[: rng.integers(batch_size, 4)]
-        base.candidate_mask[:] = 0
-        base.candidate_mask[legal] = 1
-        picks = np.atleast_1d(policy(env))
+        mask = np.zeros(base.num_candidates, dtype=np.int8)
+        mask[legal] = 1
+        picks = np.atleast_1d(policy({**observation, "action_mask": mask}, env))
         assert set(picks.tolist()) <= set(legal.tolist())
         assert len(set(picks.tolist())) == batch_size
 
@@ -139,11 +148,11 @@ def test_save_load_round_trip_gives_identical_actions(trained, tmp_path):
     first, second = LearnedPolicy(model.policy), load_policy(tmp_path / "again.zip")
     env = gym.make("prefgym/Synthetic-v0", **SMALL)
     for seed in range(3):
-        env.reset(seed=seed)
+        observation, _ = env.reset(seed=seed)
         for _ in range(SMALL["budget"]):
-            action = first(env)
-            assert second(env) == action
-            env.step(action)
+            action = first(observation, env)
+            assert second(observation, env) == action
+            observation, *_ = env.step(action)
 
 
 def test_a_policy_trained_at_d4_acts_on_other_pools_and_all_pairs(trained):
@@ -162,6 +171,11 @@ def test_bad_arguments_name_the_argument(tmp_path):
         load_policy(tmp_path / "missing.zip")
     with pytest.raises(TypeError, match="policy"):
         LearnedPolicy(object())
+    env = gym.make("prefgym/Synthetic-v0", action_mode="slates", budget=2)
+    observation, _ = env.reset(seed=0)
+    learned = LearnedPolicy(fresh_policy(gym.make("prefgym/Synthetic-v0")))
+    with pytest.raises(ValueError, match="action_mode='candidates'"):
+        learned(observation, env)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:

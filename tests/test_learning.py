@@ -2,21 +2,32 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import prefgym as pg
 from prefgym.bench import efficiency
+from prefgym.benchmark import CompareConfig, compare
 
 
 def test_mutual_information_learns_and_beats_random():
     # N = 200, d = 4, β = 1 softmax person, w* uniform on the sphere, 20 seeds, 30 pairs.
-    curves = efficiency(("mutual_information", "random"), seeds=20, num_queries=30)
-    information, random = curves["mutual_information"][:, 30].mean(), curves["random"][:, 30].mean()
+    records = {r["acquisition"]: r for r in efficiency(("mutual_information", "random"),
+                                                        seeds=20, num_queries=30, workers=2)}
+    information = records["mutual_information"]["alignment@30"]
     assert information >= 0.90
-    assert information >= random + 0.05
-    # Before any query both start from the same prior (same seeds, same particles).
-    np.testing.assert_allclose(curves["mutual_information"][:, 0], curves["random"][:, 0])
+    assert information >= records["random"]["alignment@30"] + 0.05
+    assert records["mutual_information"]["ci95@30"] < 0.05
+
+
+def test_every_policy_meets_the_same_people_and_pools():
+    config = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=("mutual_information",
+                           "random"), seeds=3, budget=2, num_candidates=None,
+                           env_options={"resample_pool": True, "pool_size": 30})
+    episodes = compare(config, progress=False)
+    first = {(e["policy"], e["seed"]): e["alignment"][0] for e in episodes}
+    for seed in range(3):  # before any query: the same person, pool and prior particles
+        assert first["mutual_information", seed] == first["random", seed]
+    assert len({first["random", seed] for seed in range(3)}) == 3
 
 
 def test_simulate_records_a_full_curve(rng):

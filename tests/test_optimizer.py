@@ -9,7 +9,7 @@ import pytest
 
 import prefgym as pg
 from prefgym import acquisition as acq
-from prefgym.optimizer import all_subsets, random_subsets, slate_keys
+from prefgym.candidates import all_subsets, random_subsets, slate_keys
 
 
 @pytest.fixture
@@ -44,7 +44,7 @@ def test_scores_equal_the_acquisition_on_the_full_block(pool, rng):
         for name, function in (("mutual_information", acq.mutual_information),
                                ("volume_removal", acq.volume_removal)):
             optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=500)
-            slates = optimizer.candidates(len(pool), rng)
+            slates = all_subsets(len(pool), kind.size)
             utilities = np.einsum("ckd,md->cmk", pool.features[slates], belief.samples)
             expected = function(kind.log_likelihoods(utilities, belief.delta), belief.weights)
             np.testing.assert_allclose(optimizer.scores(belief, pool, slates), expected,

@@ -15,38 +15,43 @@ from prefgym.evaluation import evaluate
 
 @pytest.mark.parametrize("name", ACQUISITIONS)
 @pytest.mark.parametrize("batch_method", list(BATCH_METHODS))
-def test_every_baseline_acts_validly_on_a_wrapped_env(name, batch_method):
-    env = gym.make("prefgym/Synthetic-v0", budget=4, batch_size=2, pool_size=40)
-    env.reset(seed=0)
+def test_every_baseline_acts_through_the_action_space_of_a_wrapped_env(name, batch_method):
+    env = gym.wrappers.RecordEpisodeStatistics(
+        gym.make("prefgym/Synthetic-v0", action_mode="slates", budget=4, batch_size=2,
+                 pool_size=40))
+    obs, _ = env.reset(seed=0)
     policy = policies.make(name, batch_method=batch_method, top_candidates=30)
+    policy.reset(0)
     for _ in range(2):
-        decision = policy(env)
-        assert isinstance(decision, policies.Ask) and decision.slates.shape == (2, 2)
-        *_, info = policies.carry_out(decision, env)
+        action = policy(obs, env)
+        assert env.action_space.contains(action)
+        obs, *_, info = env.step(action)
         assert len(info["query"]) == 2
     assert info["num_queries"] == 4 and info["invalid_actions"] == 0
+    assert info["episode"]["l"] == 2  # the wrapper saw every step
     asked = {tuple(sorted(query.slate)) for query, _ in env.unwrapped.belief.history}
     assert len(asked) == 4  # four distinct slates: nothing asked twice
 
 
 @pytest.mark.parametrize("name", ["mutual_information", "volume_removal", "random"])
-def test_candidate_scoped_baselines_return_legal_actions(name):
+def test_candidate_mode_baselines_return_legal_actions(name):
     env = gym.make("prefgym/Synthetic-v0", budget=5, num_candidates=8)
     obs, _ = env.reset(seed=1)
-    policy = policies.make(name, over="candidates")
+    policy = policies.make(name)
+    policy.reset(1)
     for _ in range(5):
-        action = policy(env)
+        action = policy(obs, env)
         assert env.action_space.contains(action) and obs["action_mask"][action] == 1
         obs, *_rest, info = env.step(action)
     assert info["invalid_actions"] == 0
 
 
-def test_candidate_scoped_mi_picks_the_best_candidate():
+def test_candidate_mode_mi_picks_the_best_candidate():
     env = pg.QuerySelectionEnv("synthetic", num_candidates=20)
-    env.reset(seed=2)
+    obs, _ = env.reset(seed=2)
     optimizer = pg.QueryOptimizer("mutual_information")
     scores = optimizer.scores(env.belief, env.trajectories, env.candidate_slates)
-    assert policies.make("mutual_information", over="candidates")(env) == int(np.argmax(scores))
+    assert policies.make("mutual_information")(obs, env) == int(np.argmax(scores))
 
 
 def test_bad_policy_names():
@@ -55,18 +60,68 @@ def test_bad_policy_names():
         policies.make("ppo")
     with pytest.raises(ValueError, match="batch_method"):
         policies.make("random", batch_method="kmeans")
-    with pytest.raises(ValueError, match="over"):
-        policies.make("thompson", over="candidates")
+    env = pg.QuerySelectionEnv("synthetic")
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="action_mode='slates'"):
+        policies.make("thompson")(obs, env)  # a planner needs the whole pool
+
+
+def test_the_policy_draws_from_its_own_stream():
+    # Random over the pool: the same episode seed gives the same choices, and the env's
+    # streams are untouched by the policy's draws (same person, same candidates).
+    def first_actions(seed):
+        env = pg.QuerySelectionEnv("synthetic", action_mode="slates")
+        obs, _ = env.reset(seed=seed)
+        policy = policies.make("random", num_candidates=50)
+        policy.reset(seed)
+        return [tuple(policy(obs, env)) for _ in range(3)], env.user.weights
+
+    (a, person_a), (b, person_b), (c, _) = first_actions(4), first_actions(4), first_actions(5)
+    assert a == b and a != c and np.array_equal(person_a, person_b)
+    assert len(set(a)) == 3  # three calls, three different draws
+
+
+def test_two_policies_whose_first_queries_coincide_get_the_same_first_answer():
+    class FirstLikeMutualInformation:
+        """Asks what mutual information would ask first, then random slates."""
+
+        action_mode = "slates"
+
+        def __init__(self):
+            self.mi, self.random = policies.make("mutual_information"), policies.make("random")
+
+        def reset(self, seed):
+            self.mi.reset(seed)
+            self.random.reset(seed)
+            self.first = True
+
+        def __call__(self, observation, env):
+            chooser, self.first = (self.mi if self.first else self.random), False
+            return chooser(observation, env)
+
+    for seed in range(5):
+        runs = []
+        for policy in (policies.make("mutual_information"), FirstLikeMutualInformation()):
+            env = gym.make("prefgym/Synthetic-v0", action_mode="slates", budget=3, beta=0.5)
+            obs, _ = env.reset(seed=seed)
+            policy.reset(seed)
+            steps = [env.step(policy(obs, env))[4] for _ in range(3)]
+            runs.append(steps)
+        assert runs[0][0]["query"] == runs[1][0]["query"]
+        assert runs[0][0]["answer"] == runs[1][0]["answer"]
+        assert runs[0][1]["query"] != runs[1][1]["query"]
 
 
 def test_evaluate_shapes_and_determinism():
-    policy = policies.make("mutual_information", over="candidates")
-    result = evaluate(policy, "prefgym/Synthetic-v0", seeds=[3, 4], budget=6, batch_size=2)
+    policy = policies.make("mutual_information")
+    result = evaluate(policy, "prefgym/Synthetic-v0", seeds=[3, 4], budget=6, batch_size=2,
+                      action_mode="candidates")
     assert result.alignment.shape == (2, 7) and result.mean_cosine.shape == (2, 7)
     assert result.seconds.shape == (2, 6) and result.expected_bits.shape == (2, 6)
     assert np.all(result.seconds > 0) and np.all(result.expected_bits > 0)
     assert result.seeds == [3, 4] and result.invalid_actions.tolist() == [0, 0]
-    again = evaluate(policy, "prefgym/Synthetic-v0", seeds=[3, 4], budget=6, batch_size=2)
+    again = evaluate(policy, "prefgym/Synthetic-v0", seeds=[3, 4], budget=6, batch_size=2,
+                     action_mode="candidates")
     np.testing.assert_array_equal(result.alignment, again.alignment)
     # Alignment after each query equals the env's own record.
     env = gym.make("prefgym/Synthetic-v0", budget=6, batch_size=2)
@@ -76,11 +131,14 @@ def test_evaluate_shapes_and_determinism():
         evaluate(policy, "prefgym/Synthetic-v0", seeds=0)
     with pytest.raises(TypeError, match="env_options"):
         evaluate(policy, env, seeds=1, budget=3)
+    with pytest.raises(TypeError, match="policy"):
+        evaluate(lambda obs, env: 0, env, seeds=1)
 
 
 def test_mutual_information_reaches_090_and_beats_random():
     mi = evaluate(policies.make("mutual_information"), "prefgym/Synthetic-v0", seeds=20)
     rnd = evaluate(policies.make("random"), "prefgym/Synthetic-v0", seeds=20)
+    assert mi.invalid_actions.sum() == 0 and rnd.invalid_actions.sum() == 0
     assert mi.alignment.shape == (20, 31)
     assert mi.alignment[:, 30].mean() >= 0.9
     assert rnd.alignment[:, 30].mean() < mi.alignment[:, 30].mean() - 0.05

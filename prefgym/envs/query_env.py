@@ -2,26 +2,25 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from prefgym._validation import choice, positive_float, positive_int
-from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
-from prefgym.metrics import alignment, mean_cosine
-from prefgym.optimizer import all_subsets, in_keys, random_subsets, slate_keys
+from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions
+from prefgym.envs.observation import ObservationEncoder
+from prefgym.envs.rewards import REWARDS
+from prefgym.loop import Asked, LearningLoop
 from prefgym.queries import Query, make_query_type
+from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import NoisyTeacher, SoftmaxUser
 
 _BELIEFS = {"particles": ParticleBelief, "mcmc": MCMCBelief}
-_REWARDS = ("alignment", "info_gain")
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 _RESET_OPTIONS = ("true_weights", "user")
 
@@ -49,28 +48,38 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
     return load_pool(str(trajectories))
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
+
+
 class QuerySelectionEnv(gym.Env):
     """Pick the next question to ask a simulated person, to learn their reward quickly.
 
     ## Description
     A pool of N trajectories with d features each is fixed. Each episode draws a person
     with reward weights w* (uniform on the unit sphere unless given) and a fresh belief over
-    w. Every step the agent sees the belief and C candidate queries (K trajectories each)
-    and chooses which to ask (or b of them at once); the person answers by the softmax
-    model and the belief is updated by Bayes' rule.
+    w. Every step the agent sees the belief (and, in candidate mode, C candidate queries of
+    K trajectories each) and chooses which query to ask (or b of them at once); the person
+    answers by the softmax model and the belief is updated by Bayes' rule.
 
     ## Observation Space
-    ``Dict``:
+    ``Dict`` (:mod:`prefgym.envs.observation`):
     - ``belief``: ``Box(-1, 1, (d + d(d+1)/2 + 2,), float32)`` — belief mean direction (d),
       upper triangle of its covariance, effective sample size / M, queries used / budget.
-    - ``candidates``: ``Box(-B, B, (C, K, d), float32)`` — features of each candidate's
-      trajectories (zeros for padded slots); B bounds the pool's |features|.
-    - ``action_mask``: ``MultiBinary(C)`` — 1 for a candidate that may be asked.
+    - candidate mode only: ``candidates`` ``Box((C, K, d))`` (each candidate's features),
+      ``utilities`` ``Box((C, K, 2))`` (mean and s.d. under the belief of each member's
+      utility advantage over its slate), ``action_mask`` ``MultiBinary(C)``; zeros for
+      masked or padded candidates.
 
     ## Action Space
-    ``Discrete(C)`` (one query) or ``MultiDiscrete([C] * b)`` (a batch of b). Every action
-    is legal to send: a masked or padded candidate, or a repeat within a batch, spends its
-    query without asking anything and is counted in ``info["invalid_actions"]``.
+    ``action_mode="candidates"`` (default): ``Discrete(C)``, or ``MultiDiscrete([C] * b)``
+    for a batch of b. ``action_mode="slates"``: ``MultiDiscrete([N] * (K·b))``, b slates of
+    K pool indices straight from the pool. Any action in the space may be sent: a masked or
+    padded candidate, a slate that repeats a trajectory or was asked before, or a repeat
+    within a batch spends its query without asking anything and is counted in
+    ``info["invalid_actions"]``. An action outside the space is a ValueError.
 
     ## Rewards
     ``"alignment"``: change in alignment Σ π_m cos(w_m, w*) over the step (sums to final −
@@ -80,21 +89,28 @@ class QuerySelectionEnv(gym.Env):
     0 bits, so its skip probability enters only through the skips that happen.
 
     ## Starting State
-    ``reset(seed=..., options={"true_weights": w})``; all randomness comes from
-    ``self.np_random``; any other reset option is refused. ``options={"user": person}`` puts any object with
-    ``respond(query, rng)`` in the loop instead (a ``HumanUser``, a custom model); without
-    true ``weights`` alignment is reported as NaN and the reward must be ``"info_gain"``.
-    With ``num_demonstrations`` the belief starts from that many demonstrations.
+    ``reset(seed=..., options={"true_weights": w})``. The seed is split into separate
+    streams (:class:`prefgym.streams.Streams`) for the person, their answers (one per
+    query), the belief's moves, the candidate draws and a resampled pool, so every policy
+    meets the same person and the same answer noise; any other reset option is refused.
+    ``options={"user": person}`` puts any object with ``respond(query, rng)`` in the loop
+    instead (a ``HumanUser``, a custom model); without true ``weights`` alignment is
+    reported as NaN and the reward must be ``"info_gain"``. With ``num_demonstrations``
+    the belief starts from that many demonstrations.
 
     ## Episode End
-    ``terminated`` when ``budget`` queries have been spent; never truncated by itself.
+    ``terminated`` when ``budget`` queries have been spent; never truncated by itself (the
+    registered ids have no ``TimeLimit``).
 
     ## Arguments
     ``trajectories`` (a TrajectorySet, ``"synthetic"``, a bundled pool name, or a .npz path;
     d ≥ 2 features) and the options of :meth:`default_config` (``pool_size``, ``dim``,
-    ``pool_seed`` and ``resample_pool`` only with ``"synthetic"``). Live objects:
-    ``trajectories``, ``belief``, ``user``; :meth:`ask` asks slates outside the candidate
-    list.
+    ``pool_seed`` and ``resample_pool`` only with ``"synthetic"``).
+
+    Public views, read-only: ``trajectories``, ``belief``, ``user``, ``asked_slates``,
+    ``candidate_slates`` and ``candidate_mask`` (candidate mode); :meth:`slates_for` says
+    what an action would ask; :meth:`ask` asks any slates (a tool for people and scripts,
+    not a second action channel).
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
@@ -103,11 +119,12 @@ class QuerySelectionEnv(gym.Env):
     def default_config(cls) -> dict[str, Any]:
         """Every option and its default."""
         return {
+            "action_mode": "candidates",  # "candidates" | "slates"
             "query_type": "preference",  # "preference" | "weak" | "ranking"
             "query_size": 2,  # K
             "batch_size": 1,  # b queries per step
             "budget": 30,  # queries per episode
-            "num_candidates": 64,  # C; None = every K-subset of the pool
+            "num_candidates": 64,  # C; None = every K-subset of the pool (candidate mode)
             "belief": "particles",  # "particles" | "mcmc"
             "num_samples": 200,  # M
             "beta": 1.0,  # person's (and belief's) rationality
@@ -142,6 +159,7 @@ class QuerySelectionEnv(gym.Env):
         if self.trajectories.dim < 2:
             raise ValueError(f"trajectories: the pool has d = {self.trajectories.dim} feature; "
                              "expected d ≥ 2 (reward weights live on the unit sphere)")
+        self.action_mode = choice(config["action_mode"], "action_mode", ACTION_MODES)
         self.query_type = make_query_type(config["query_type"], config["query_size"])
         self.batch_size = positive_int(config["batch_size"], "batch_size")
         self.budget = positive_int(config["budget"], "budget")
@@ -149,7 +167,7 @@ class QuerySelectionEnv(gym.Env):
         self.num_samples = positive_int(config["num_samples"], "num_samples")
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
-        self.reward_mode = choice(config["reward"], "reward", _REWARDS)
+        self.reward_mode = choice(config["reward"], "reward", REWARDS)
         self.num_demonstrations = positive_int(config["num_demonstrations"],
                                                "num_demonstrations", minimum=0)
         if config["teacher"] is not None and not isinstance(config["teacher"], dict):
@@ -157,41 +175,35 @@ class QuerySelectionEnv(gym.Env):
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
-        total = math.comb(pool_size, size)
-        if config["num_candidates"] is None:
-            if total > 1_000_000:
-                raise ValueError(f"num_candidates: all {total:,} {size}-subsets are too many "
-                                 "for an observation; pass a number such as 64")
-            self.num_candidates = total
+        if self.action_mode == "slates":
+            self._actions: CandidateActions | SlateActions = SlateActions(
+                pool_size, size, self.batch_size)
+            self.num_candidates = None
         else:
-            self.num_candidates = min(positive_int(config["num_candidates"], "num_candidates"),
-                                      total)
-        if self.batch_size > self.num_candidates:
-            raise ValueError(f"batch_size: {self.batch_size} is more than the "
-                             f"{self.num_candidates} candidates")
-        dim = self.trajectories.dim
-        summary = dim + dim * (dim + 1) // 2 + 2
-        # Feature bound: the pool's largest |φ| rounded up (resampled N(0, I) pools: 1e3).
-        bound = 1e3 if config["resample_pool"] else float(
-            np.ceil(np.abs(self.trajectories.features).max()) + 1.0)
-        self.observation_space = spaces.Dict({
-            "belief": spaces.Box(-1.0, 1.0, (summary,), np.float32),
-            "candidates": spaces.Box(-bound, bound, (self.num_candidates, size, dim),
-                                     np.float32),
-            "action_mask": spaces.MultiBinary(self.num_candidates),
-        })
-        self.action_space = (spaces.Discrete(self.num_candidates) if self.batch_size == 1
-                             else spaces.MultiDiscrete([self.num_candidates] * self.batch_size))
-        self._triu = np.triu_indices(dim)
+            wanted = config["num_candidates"]
+            self._actions = CandidateActions(
+                pool_size, size, self.batch_size,
+                None if wanted is None else positive_int(wanted, "num_candidates"))
+            self.num_candidates = self._actions.num_candidates
+        self.action_space = self._actions.space
+        self._encoder = ObservationEncoder(
+            self.trajectories, self.budget, size, self.num_candidates,
+            *self._bounds(config["resample_pool"]))
+        self.observation_space = self._encoder.space
         self.belief: Belief | None = None
-        self.user: SoftmaxUser | None = None
-        if config["num_candidates"] is None:  # a fixed list: action i is always subset i
-            self.candidate_slates = all_subsets(pool_size, size)
+        self.user: Any = None
+        self._loop: LearningLoop | None = None
+        self._last: tuple[list[Asked], int] = ([], 0)
+
+    def _bounds(self, resampled: bool) -> tuple[float, float]:
+        """Bounds on |features| and on |utility advantages| for the observation boxes."""
+        if resampled:  # fresh N(0, I) pools: far beyond any draw
+            features, norm = 1e3, 1e3 * np.sqrt(self.trajectories.dim)
         else:
-            self.candidate_slates = np.zeros((self.num_candidates, size), dtype=np.intp)
-        self.candidate_mask = np.zeros(self.num_candidates, dtype=np.int8)
-        self._asked: set[int] = set()
-        self._last: dict[str, Any] = {}
+            features = float(np.ceil(np.abs(self.trajectories.features).max()) + 1.0)
+            norm = float(np.linalg.norm(self.trajectories.features, axis=1).max())
+        beta = 10.0 if self.config["learn_beta"] else self.beta  # the belief's β range
+        return features, float(np.ceil(2 * beta * norm) + 1.0)
 
     # ------------------------------------------------------------------ episode
     def reset(
@@ -203,61 +215,63 @@ class QuerySelectionEnv(gym.Env):
         if unknown:
             raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
                              f"{', '.join(_RESET_OPTIONS)}")
+        user = options.get("user")
+        if user is not None:
+            self._check_user(user)
+        self._streams = Streams.spawn(
+            np.random.SeedSequence(self.np_random.integers(2**63, size=4)))
         if self.config["resample_pool"]:
             self.trajectories = synthetic_pool(len(self.trajectories), self.trajectories.dim,
-                                               self.np_random)
+                                               self._streams.pool)
         dim = self.trajectories.dim
         if options.get("true_weights") is not None:
             truth = np.asarray(options["true_weights"], dtype=np.float64)
         else:
-            truth = sample_unit_sphere(1, dim, self.np_random)[0]
+            truth = sample_unit_sphere(1, dim, self._streams.person)[0]
         teacher = self.config["teacher"]
-        if options.get("user") is not None:
-            self.user = self._check_user(options["user"])
+        if user is not None:
+            self.user = user
         elif teacher:
             self.user = NoisyTeacher(truth, self.beta, self.delta, **teacher)
         else:
             self.user = SoftmaxUser(truth, self.beta, self.delta)
         self.belief = self._belief_class(
             dim, self.num_samples, beta=self.beta, delta=self.delta,
-            learn_beta=self.config["learn_beta"], rng=self.np_random,
+            learn_beta=self.config["learn_beta"], rng=self._streams.belief,
         )
         if self.num_demonstrations:
-            demos = self.user.demonstrate(self.trajectories, self.np_random,
+            demos = self.user.demonstrate(self.trajectories, self._streams.person,
                                           self.num_demonstrations)
             self.belief.add_demonstrations(demos, self.trajectories)
+        self._loop = LearningLoop(self.trajectories, self.user, self.belief, self.query_type,
+                                  self._streams)
         self.num_queries = 0
         self.invalid_actions = 0
-        self._asked = set()
-        self._alignment, self._cosine = self._measure()
-        self._last = {}
-        self._draw_candidates()
+        self._last = ([], 0)
+        self._actions.refresh(self._loop.asked_keys, self._streams.candidates)
         return self.observation(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
-        if self.belief is None:
-            raise RuntimeError("step: call reset() before step()")
-        chosen = np.atleast_1d(np.asarray(action)).astype(np.int64).ravel()
-        if chosen.size != self.batch_size:
-            raise ValueError(f"action: expected {self.batch_size} candidate indices, "
-                             f"got {chosen.size}")
-        slates, seen, wasted = [], set(), 0
-        for index in chosen.tolist():
-            legal = 0 <= index < self.num_candidates and self.candidate_mask[index] == 1
-            if not legal or index in seen:
-                wasted += 1
-                continue
-            seen.add(index)
-            slates.append(self.candidate_slates[index])
-        return self._ask(slates, wasted)
+        loop = self._running("step")
+        slates, wasted = self._actions.decode(action, loop.is_asked)
+        return self._advance(slates, wasted)
+
+    def slates_for(self, action: Any) -> tuple[list[tuple[int, ...]], int]:
+        """The slates ``action`` would ask now (in order, as shown) and how many of its
+        places it would waste, without asking anything."""
+        loop = self._running("slates_for")
+        slates, wasted = self._actions.decode(action, loop.is_asked)
+        room = self.budget - self.num_queries
+        slates = [tuple(int(i) for i in slate) for slate in slates[:room]]
+        return slates, min(wasted, room - len(slates))
 
     def ask(self, slates: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         """Ask the given slates (pool indices; one slate or up to ``batch_size`` of them).
 
-        Works like :meth:`step` but for any queries, not only the current candidates.
+        Works like :meth:`step` but for any slates, asked or not: a tool for people and
+        scripts. Everything is validated before anything is asked.
         """
-        if self.belief is None:
-            raise RuntimeError("ask: call reset() before ask()")
+        self._running("ask")
         array = np.asarray(slates)
         if array.ndim == 1:
             array = array[None]
@@ -268,45 +282,55 @@ class QuerySelectionEnv(gym.Env):
                              f"trajectory indices, got shape {array.shape}")
         for slate in array:  # validates indices and distinct members before anything changes
             Query.from_pool(self.query_type, slate, self.trajectories)
-        return self._ask(list(array), 0)
+        return self._advance(list(array), 0)
 
-    def _ask(self, slates: Sequence[np.ndarray], wasted: int):
-        assert self.belief is not None and self.user is not None
-        before = self._alignment
-        record: dict[str, list] = {"query": [], "answer": [], "alignments": [],
-                                   "mean_cosines": [], "bits": []}
-        for slate in slates:
-            if self.num_queries >= self.budget:
-                break
-            query = Query.from_pool(self.query_type, slate, self.trajectories)
-            bits = self._expected_bits(query)
-            answer = self.user.respond(query, self.np_random)
-            if answer is not None:
-                self.belief.update(query, answer)
-            record["bits"].append(0.0 if answer is None else bits)  # a skip teaches nothing
-            self._asked.add(int(slate_keys(np.asarray(slate)[None], len(self.trajectories))[0]))
-            self.num_queries += 1
-            self._alignment, self._cosine = self._measure()
-            record["alignments"].append(self._alignment)
-            record["mean_cosines"].append(self._cosine)
-            record["answer"].append(answer)
-            record["query"].append(tuple(int(i) for i in slate))
-        for _ in range(wasted):
-            if self.num_queries >= self.budget:
-                break
-            self.num_queries += 1
-            self.invalid_actions += 1
-            record["alignments"].append(self._alignment)
-            record["mean_cosines"].append(self._cosine)
-            record["bits"].append(0.0)
-        self._last = record
-        terminated = self.num_queries >= self.budget
-        self._draw_candidates()
-        gain = float(np.sum(record["bits"]))
-        reward = gain if self.reward_mode == "info_gain" else self._alignment - before
-        return self.observation(), float(reward), terminated, False, self._info()
+    def _running(self, method: str) -> LearningLoop:
+        if self._loop is None:
+            raise RuntimeError(f"{method}: call reset() first")
+        return self._loop
 
-    def _check_user(self, user: Any) -> Any:
+    def _advance(self, slates: Sequence[np.ndarray], wasted: int):
+        """Ask ``slates`` and waste ``wasted`` places, within the budget; the step tuple."""
+        loop = self._running("step")
+        room = self.budget - self.num_queries
+        slates = list(slates)[:room]
+        wasted = min(wasted, room - len(slates))
+        before = loop.alignment
+        asked = loop.ask(slates)
+        self.num_queries += len(asked) + wasted
+        self.invalid_actions += wasted
+        self._last = (asked, wasted)
+        self._actions.refresh(loop.asked_keys, self._streams.candidates)
+        return (self.observation(), self._reward(asked, before), self._is_terminated(), False,
+                self._info())
+
+    # ------------------------------------------------------------------ hooks
+    def _reward(self, asked: Sequence[Asked], before: float) -> float:
+        return float(REWARDS[self.reward_mode](asked, before, self._running("step").alignment))
+
+    def _is_terminated(self) -> bool:
+        return self.num_queries >= self.budget
+
+    def _info(self) -> dict[str, Any]:
+        loop = self._running("reset")
+        asked, wasted = self._last
+        info = {
+            "alignment": loop.alignment,
+            "mean_cosine": loop.mean_cosine,
+            "num_queries": self.num_queries,
+            "query": [record.slate for record in asked],
+            "answer": [record.answer for record in asked],
+            "alignments": [record.alignment for record in asked] + [loop.alignment] * wasted,
+            "mean_cosines": [record.mean_cosine for record in asked]
+            + [loop.mean_cosine] * wasted,
+            "expected_bits": [record.expected_bits for record in asked] + [0.0] * wasted,
+            "invalid_actions": self.invalid_actions,
+        }
+        if self.action_mode == "candidates":
+            info["action_mask"] = self.candidate_mask.copy()
+        return info
+
+    def _check_user(self, user: Any) -> None:
         if not callable(getattr(user, "respond", None)):
             raise TypeError("options['user']: expected an object with respond(query, rng), "
                             "e.g. a SoftmaxUser or a HumanUser")
@@ -316,89 +340,50 @@ class QuerySelectionEnv(gym.Env):
         if self.num_demonstrations and not callable(getattr(user, "demonstrate", None)):
             raise ValueError("options['user']: num_demonstrations needs a user who can "
                              "demonstrate")
-        return user
-
-    def _measure(self) -> tuple[float, float]:
-        """Alignment and mean cosine with the user's true weights (NaN when unknown)."""
-        truth = getattr(self.user, "weights", None)
-        if truth is None:
-            return float("nan"), float("nan")
-        return alignment(self.belief, truth), mean_cosine(self.belief, truth)
-
-    def _expected_bits(self, query: Query) -> float:
-        belief = self.belief
-        utilities = belief.betas[:, None] * (belief.samples @ query.features.T)
-        log_probs = query.query_type.log_likelihoods(utilities, belief.delta)[None]
-        return float(mutual_information(log_probs, belief.weights)[0])
-
-    # ------------------------------------------------------------------ candidates
-    def _draw_candidates(self) -> None:
-        pool_size, size = len(self.trajectories), self.query_type.size
-        total = math.comb(pool_size, size)
-        asked = np.fromiter(self._asked, dtype=np.int64, count=len(self._asked))
-        if self.config["num_candidates"] is None:
-            keys = slate_keys(self.candidate_slates, pool_size)
-            self.candidate_mask = (~in_keys(keys, asked)).astype(np.int8)
-            return
-        want = self.num_candidates
-        draw = random_subsets(pool_size, size, min(total, want + len(asked)), self.np_random)
-        if len(draw) == total:  # the sample is the whole set: shuffle it
-            draw = draw[self.np_random.permutation(total)]
-        fresh = draw[~in_keys(slate_keys(draw, pool_size), asked)][:want]
-        self.candidate_slates = np.zeros((want, size), dtype=np.intp)
-        self.candidate_slates[: len(fresh)] = fresh
-        self.candidate_mask = np.zeros(want, dtype=np.int8)
-        self.candidate_mask[: len(fresh)] = 1
-
-    def action_masks(self) -> np.ndarray:
-        """Legal actions, as sb3-contrib's MaskablePPO expects: (C,) or (b·C,) booleans."""
-        return np.tile(self.candidate_mask.astype(bool), self.batch_size)
 
     # ------------------------------------------------------------------ views
+    @property
+    def candidate_slates(self) -> np.ndarray | None:
+        """The candidate list's pool indices, (C, K), read-only (None in slate mode)."""
+        return _read_only(self._actions.slates) if self.action_mode == "candidates" else None
+
+    @property
+    def candidate_mask(self) -> np.ndarray | None:
+        """1 for a candidate that may be asked, (C,), read-only (None in slate mode)."""
+        return _read_only(self._actions.mask) if self.action_mode == "candidates" else None
+
+    @property
+    def asked_slates(self) -> list[tuple[int, ...]]:
+        """Every slate asked this episode, in order (skipped ones included)."""
+        return [] if self._loop is None else self._loop.asked_slates
+
+    def action_masks(self) -> np.ndarray:
+        """Legal actions, as sb3-contrib's MaskablePPO expects: (b·C,) booleans (slate mode:
+        (K·b·N,), all True)."""
+        return self._actions.masks()
+
     def observation(self) -> dict[str, np.ndarray]:
         """The current observation (what the last ``reset``/``step`` returned)."""
-        belief = self.belief
-        summary = np.concatenate([
-            belief.mean,
-            belief.covariance[self._triu],
-            [belief.effective_sample_size / belief.num_samples, self.num_queries / self.budget],
-        ])
-        features = self.trajectories.features[self.candidate_slates]
-        features[self.candidate_mask == 0] = 0.0
-        return {
-            "belief": np.clip(summary, -1.0, 1.0).astype(np.float32),
-            "candidates": features.astype(np.float32),
-            "action_mask": self.candidate_mask.copy(),
-        }
-
-    def _info(self) -> dict[str, Any]:
-        return {
-            "alignment": self._alignment,
-            "mean_cosine": self._cosine,
-            "num_queries": self.num_queries,
-            "query": self._last.get("query", []),
-            "answer": self._last.get("answer", []),
-            "alignments": self._last.get("alignments", []),
-            "mean_cosines": self._last.get("mean_cosines", []),
-            "expected_bits": self._last.get("bits", []),
-            "invalid_actions": self.invalid_actions,
-            "action_mask": self.candidate_mask.copy(),
-        }
+        loop = self._running("observation")
+        if self.action_mode == "slates":
+            return self._encoder.encode(loop.belief, self.trajectories, self.num_queries)
+        return self._encoder.encode(loop.belief, self.trajectories, self.num_queries,
+                                    self._actions.slates, self._actions.mask)
 
     def render(self) -> str | None:
         if self.render_mode != "ansi":
             return None
-        if self.belief is None:
+        if self._loop is None:
             return "QuerySelectionEnv (not reset)\n"
+        loop = self._loop
         names = self.trajectories.feature_names
-        mean = ", ".join(f"{n}={v:+.2f}" for n, v in zip(names, self.belief.mean, strict=True))
+        mean = ", ".join(f"{n}={v:+.2f}" for n, v in zip(names, loop.belief.mean, strict=True))
         lines = [
-            f"queries {self.num_queries}/{self.budget}   alignment {self._alignment:.3f}   "
-            f"ESS {self.belief.effective_sample_size:.0f}/{self.belief.num_samples}",
+            f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.3f}   "
+            f"ESS {loop.belief.effective_sample_size:.0f}/{loop.belief.num_samples}",
             f"belief mean: {mean}",
         ]
-        for slate, answer in zip(self._last.get("query", []), self._last.get("answer", []),
-                                 strict=True):
-            lines.append(f"asked {slate} -> answer {answer!r}")
-        lines.append(f"{int(self.candidate_mask.sum())} candidates available")
+        lines += [f"asked {record.slate} -> answer {record.answer!r}" for record in self._last[0]]
+        if self.action_mode == "candidates":
+            lines.append(f"{int(self._actions.mask.sum())} candidates available")
         return "\n".join(lines) + "\n"

@@ -1,20 +1,20 @@
-"""Registers the prefgym environment ids with Gymnasium (idempotent)."""
+"""Registers the prefgym environment ids with Gymnasium (idempotent).
+
+The ids carry no ``TimeLimit``: every env terminates itself when its query budget is spent,
+so ``gym.spec(id).max_episode_steps`` is None rather than a second, disagreeing limit.
+"""
 
 from __future__ import annotations
 
 import gymnasium as gym
 
+from prefgym.sources.pools import BUNDLED_POOLS
+
 ENTRY_POINT = "prefgym.envs.query_env:QuerySelectionEnv"
-# A guard only: every env terminates itself when its query budget is spent.
-MAX_EPISODE_STEPS = 1000
 
 
 def _pools() -> dict[str, str]:
     """Env-id stem → pool name: the synthetic pool, then every bundled one."""
-    try:
-        from prefgym.sources.pools import BUNDLED_POOLS
-    except ImportError:
-        BUNDLED_POOLS = {}
     return {"Synthetic": "synthetic", **BUNDLED_POOLS}
 
 
@@ -28,5 +28,4 @@ def register_envs() -> None:
     for stem, pool in _pools().items():
         env_id = f"prefgym/{stem}-v0"
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=ENTRY_POINT, kwargs={"trajectories": pool},
-                         max_episode_steps=MAX_EPISODE_STEPS)
+            gym.register(env_id, entry_point=ENTRY_POINT, kwargs={"trajectories": pool})

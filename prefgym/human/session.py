@@ -13,7 +13,10 @@ One process writes a session: it holds an exclusive ``flock`` on the file from b
 first byte is written (creating) or read (resuming) until it closes, and a file is only ever
 changed once it is known to be a session and locked.
 
-Resuming replays the file: a fresh environment is reset with the recorded seed and the
+Queries are asked through the env like any other: the policy's action goes to
+``env.step``, whose person is a :class:`~prefgym.users.RecordedUser` holding the answers
+given to that action's slates (which the env itself names, :meth:`slates_for`). Resuming
+replays the file the same way: a fresh environment is reset with the recorded seed and the
 recorded answers are fed back through the same policy, which therefore makes the same
 decisions and leaves the same belief; each recomputed query is checked against the file.
 The next query is then exactly the one an uninterrupted session would have asked, and no
@@ -34,7 +37,6 @@ import math
 import os
 import secrets
 import time
-from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -42,12 +44,13 @@ from typing import Any, BinaryIO
 import gymnasium as gym
 import numpy as np
 
-import prefgym
 from prefgym import policies
 from prefgym._validation import choice, positive_int
+from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
 from prefgym.queries import QUERY_TYPES, Query, QueryType
 from prefgym.trajectories import TrajectorySet
+from prefgym.users import RecordedUser
 
 FORMAT = "prefgym-session"
 VERSION = 2  # 2: every line has a check
@@ -140,18 +143,6 @@ class PendingQuery:
     query: Query
     holdout: bool
     order: tuple[int, ...]
-
-
-class _Script:
-    """The env's user inside a session: hands over, in order, answers the person gave."""
-
-    def __init__(self) -> None:
-        self.answers: deque[tuple[tuple[int, ...], Any]] = deque()
-
-    def respond(self, query: Query, rng: Any = None) -> Any:
-        slate, answer = self.answers.popleft()
-        assert query.slate == slate, "the env asked a different query than the one answered"
-        return answer
 
 
 def pool_fingerprint(pool: TrajectorySet) -> str:
@@ -297,7 +288,9 @@ class Session:
         self.read_only = handle is None
         self._handle = handle
         self._chain = records[-1].get("check", "")
-        self.env = gym.make(self.config.env, **self.config.env_options())
+        self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
+        self.env = gym.make(self.config.env, **self.config.env_options(),
+                            action_mode=self.policy.action_mode)
         base = self.env.unwrapped
         self.pool: TrajectorySet = base.trajectories
         if pool_fingerprint(self.pool) != recorded_pool:
@@ -305,13 +298,16 @@ class Session:
                 f"it was recorded on another {self.config.env} pool than this one", 0,
                 "the pool has been rebuilt or changed since"))
         self.query_type: QueryType = base.query_type
-        self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
-        self._script = _Script()
-        self.env.reset(seed=self.config.seed, options={"user": self._script})
+        # The env's person: the answers given, handed over once a decision's slates are
+        # all answered (the env checks each against the slate it asks).
+        self._person = RecordedUser()
+        self._observation, _ = self.env.reset(seed=self.config.seed,
+                                              options={"user": self._person})
+        self.policy.reset(self.config.seed)
         self.history: list[dict[str, Any]] = []
         self._queries = {r["number"]: r for r in records if r["kind"] == "query"}
         self._answers = {r["number"]: r for r in records if r["kind"] == "answer"}
-        self._decision: Any = None
+        self._action: Any = None
         self._slates: list[tuple[int, ...]] = []
         self._given: list[Any] = []
         self._asked: set[tuple[int, ...]] = set()
@@ -334,7 +330,7 @@ class Session:
         policies.make(config.policy, num_candidates=config.candidates)  # fail before writing
         header = {
             "kind": "header", "format": FORMAT, "version": VERSION, "config": asdict(config),
-            "token": secrets.token_urlsafe(16), "prefgym": prefgym.__version__,
+            "token": secrets.token_urlsafe(16), "prefgym": __version__,
             "numpy": np.__version__, "created": _now(),
             "pool": {"size": len(pool), "dim": pool.dim, "feature_names": pool.feature_names,
                      "sha256": pool_fingerprint(pool)},
@@ -451,12 +447,11 @@ class Session:
                               f"(query {self.pending.number}); was it answered already?")
         if answer is not None:
             answer = canonical_answer(self.pending.query.query_type, answer)
-        self._accept(answer, None)
+        self._accept(self.pending, answer, None)
         self._advance()
 
-    def _accept(self, answer: Any, recorded: dict[str, Any] | None) -> None:
-        pending = self.pending
-        assert pending is not None
+    def _accept(self, pending: PendingQuery, answer: Any, recorded: dict[str, Any] | None
+                ) -> None:
         if recorded is None:
             recorded = {"kind": "answer", "number": pending.number,
                         "answer": _json_answer(answer),
@@ -469,9 +464,9 @@ class Session:
         env_answer = None if answer is None else _to_env_order(answer, pending.order)
         self._given.append(env_answer)
         if len(self._given) == len(self._slates):
-            self._script.answers.extend(zip(self._slates, self._given, strict=True))
-            _, _, terminated, _, _ = policies.carry_out(self._decision, self.env)
-            self._script.answers.clear()  # answers past the budget are not used
+            for slate, given in zip(self._slates, self._given, strict=True):
+                self._person.add(slate, given)
+            self._observation, _, terminated, _, _ = self.env.step(self._action)
             self._slates, self._given = [], []
             self._env_done = bool(terminated)
 
@@ -496,7 +491,7 @@ class Session:
                         f"the answer to query {number} is not valid ({error})",
                         self._records.index(stored),
                         "this prefgym refuses an answer that it once wrote")) from None
-            self._accept(answer, stored)
+            self._accept(self.pending, answer, stored)
 
     def _log_query(self, pending: PendingQuery) -> None:
         slate = list(pending.query.slate)
@@ -532,7 +527,7 @@ class Session:
             return (f"{start}, because line {edited + 1} ({what}) was changed after prefgym "
                     "wrote it; restore that line")
         written = {"prefgym": self.header.get("prefgym"), "numpy": self.header.get("numpy")}
-        running = {"prefgym": prefgym.__version__, "numpy": np.__version__}
+        running = {"prefgym": __version__, "numpy": np.__version__}
         changed = [f"{name} {written[name]} (this is {running[name]})" for name in written
                    if written[name] != running[name]]
         if changed:
@@ -567,23 +562,20 @@ class Session:
         return np.random.default_rng([self.config.seed, number])
 
     def _decide(self) -> None:
-        """Let the policy decide; a decision that asks nothing spends budget, so decide again."""
+        """Let the policy decide; a decision that asks nothing spends budget, so decide again.
+
+        The env itself says which slates an action asks (:meth:`QuerySelectionEnv.slates_for`);
+        they are shown and answered one by one, and the action is stepped once all are.
+        """
         base = self.env.unwrapped
         while not self._env_done:
-            decision = self.policy(self.env)
-            if isinstance(decision, policies.Ask):
-                chosen = [tuple(int(i) for i in s) for s in np.atleast_2d(decision.slates)]
-            else:
-                actions = np.atleast_1d(np.asarray(decision)).astype(int).tolist()
-                legal = [a for a in dict.fromkeys(actions)
-                         if 0 <= a < len(base.candidate_mask) and base.candidate_mask[a]]
-                chosen = [tuple(int(i) for i in base.candidate_slates[a]) for a in legal]
-            chosen = chosen[: base.budget - base.num_queries]
+            action = self.policy(self._observation, self.env)
+            chosen, _ = base.slates_for(action)
             if chosen:
-                self._decision, self._slates = decision, chosen
+                self._action, self._slates = action, chosen
                 self._asked.update(tuple(sorted(s)) for s in chosen)
                 return
-            _, _, terminated, _, _ = policies.carry_out(decision, self.env)
+            self._observation, _, terminated, _, _ = self.env.step(action)
             self._env_done = bool(terminated)
 
     def _holdout_slate(self, number: int) -> list[int] | None:

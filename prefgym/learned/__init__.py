@@ -17,7 +17,6 @@ _EXPORTS = {
     "LearnedPolicy": "prefgym.learned.agent",
     "load_policy": "prefgym.learned.agent",
     "TrainConfig": "prefgym.learned.training",
-    "area_under_curve": "prefgym.learned.training",
     "train": "prefgym.learned.training",
 }
 __all__ = sorted(_EXPORTS)

@@ -1,4 +1,4 @@
-"""A trained model acting in the env like a baseline policy: ``policy(env) -> action``."""
+"""A trained model acting in the env like a baseline policy: ``policy(observation, env)``."""
 
 from __future__ import annotations
 
@@ -9,16 +9,19 @@ import gymnasium as gym
 import numpy as np
 import torch
 from sb3_contrib import MaskablePPO
+from scipy.special import softmax
 
 from prefgym.learned.sb3_policy import CandidatePolicy
+from prefgym.streams import policy_generator
 
 
 class LearnedPolicy:
     """A :class:`CandidatePolicy` choosing among a :class:`QuerySelectionEnv`'s candidates.
 
-    Each call reads the env's current observation (``env.unwrapped``) and mask; nothing is
-    kept between calls. Works for any number of candidates C and feature dimension d (the
-    scorer is equivariant and dimension-agnostic), also where they differ from training.
+    Each call reads the observation it is given (belief summary, candidates, their
+    utilities and the mask); nothing is kept between calls. Works for any number of
+    candidates C and feature dimension d (the scorer is equivariant and dimension-agnostic),
+    also where they differ from training.
 
     Parameters
     ----------
@@ -28,8 +31,10 @@ class LearnedPolicy:
     deterministic : bool
         Highest-logit legal candidates (default) or a sample from the masked softmax.
     seed : int or None
-        For sampling only.
+        For sampling only; :meth:`reset` reseeds it from each episode's seed.
     """
+
+    action_mode = "candidates"
 
     def __init__(
         self, policy: CandidatePolicy, name: str = "ppo", *, deterministic: bool = True,
@@ -40,16 +45,23 @@ class LearnedPolicy:
         self.policy = policy
         self.name = name
         self.deterministic = bool(deterministic)
-        self._rng = np.random.default_rng(seed)
+        self._rng = policy_generator(seed)
 
-    def __call__(self, env: gym.Env) -> int | np.ndarray:
-        """The next action for ``env``: an int (``batch_size`` 1) or b distinct indices."""
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode: reseed the sampling generator from the episode's seed."""
+        self._rng = policy_generator(seed)
+
+    def __call__(self, observation: dict[str, np.ndarray], env: gym.Env) -> int | np.ndarray:
+        """The next action: an int (``batch_size`` 1) or b distinct candidate indices."""
         base = env.unwrapped
-        logits = self.policy.candidate_logits(base.observation())
-        masks = np.asarray(base.action_masks(), dtype=bool).reshape(base.batch_size, -1)
+        if base.action_mode != "candidates":
+            raise ValueError("env: a learned policy chooses among the env's candidates; make "
+                             "the env with action_mode='candidates'")
+        logits = self.policy.candidate_logits(observation)
+        mask = np.asarray(observation["action_mask"], dtype=bool)
         picks: list[int] = []
-        for slot, legal in enumerate(masks):
-            legal = legal.copy()
+        for slot in range(base.batch_size):
+            legal = mask.copy()
             legal[picks] = False  # no candidate twice in one batch
             if not legal.any():
                 picks.append(0)  # nothing left to ask: the env counts it as wasted
@@ -61,8 +73,7 @@ class LearnedPolicy:
     def _choose(self, logits: np.ndarray) -> int:
         if self.deterministic:
             return int(np.argmax(logits))
-        weights = np.exp(logits - logits.max())
-        return int(self._rng.choice(len(logits), p=weights / weights.sum()))
+        return int(self._rng.choice(len(logits), p=softmax(logits)))
 
     def __repr__(self) -> str:
         return f"LearnedPolicy({self.name!r}, deterministic={self.deterministic})"

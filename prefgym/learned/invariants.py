@@ -1,17 +1,18 @@
 """What a learned policy sees: each candidate's slate measured against the belief.
 
-The env observes the belief by its mean direction μ and covariance Σ, and each candidate by
-the raw features of its K trajectories. A linear reward w·φ only ever meets a slate through
-projections, so each slate member is described by three numbers that do not depend on the
-feature dimension d, on the order of the features, or on the order of the slate:
+Each slate member is described by three numbers that depend neither on the feature
+dimension d, nor on the order of the features, nor on the order of the slate — all read
+from the env's observation:
 
-- ``m·c``: the member's expected utility advantage, with c = φ_k − mean of the slate and
-  m = μ·√(1 − tr Σ) the belief's (unnormalised) mean of w;
-- ``√(cᵀΣc)``: how uncertain that advantage is under the belief;
-- ``‖c‖``: how different the member is from the rest of its slate.
+- the belief's mean of the member's utility advantage ``u_k − mean_j u_j`` over its slate
+  (``observation["utilities"][..., 0]``, from ``belief.utilities``);
+- the belief's standard deviation of that advantage (``[..., 1]``): how uncertain it is;
+- ``‖c‖`` with ``c = φ_k −`` the slate's mean features: how different the member is from
+  the rest of its slate.
 
-Together with three belief globals (tr Σ, effective sample size / M, budget used) this lets
-one network trained at d = 4 act on any pool, and on any number of candidates.
+For a linear belief with β = 1 the first two are ``m·c`` and ``√(cᵀΣc)`` (m, Σ: mean and
+covariance of w). With three belief globals (tr Σ, effective sample size / M, budget used)
+this lets one network trained at d = 4 act on any pool, and on any number of candidates.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class Invariants(NamedTuple):
 
 
 def candidate_invariants(
-    belief: torch.Tensor, candidates: torch.Tensor, mask: torch.Tensor
+    belief: torch.Tensor, candidates: torch.Tensor, utilities: torch.Tensor, mask: torch.Tensor
 ) -> Invariants:
     """Invariant features of candidates under a belief (see the module docstring).
 
@@ -53,6 +54,8 @@ def candidate_invariants(
     belief : Tensor, shape (B, d + d(d+1)/2 + 2)
         The env's belief summary: μ, upper triangle of Σ (row-major), ESS / M, used / budget.
     candidates : Tensor, shape (B, C, K, d)
+    utilities : Tensor, shape (B, C, K, 2)
+        The env's mean and s.d. of each member's utility advantage.
     mask : Tensor, shape (B, C)
 
     Returns
@@ -64,29 +67,14 @@ def candidate_invariants(
     if belief.shape != (batch, expected):
         raise ValueError(f"belief: expected shape ({batch}, {expected}) for d = {dim}, "
                          f"got {tuple(belief.shape)}")
+    if utilities.shape != (batch, count, size, 2):
+        raise ValueError(f"utilities: expected shape {(batch, count, size, 2)}, "
+                         f"got {tuple(utilities.shape)}")
     rows, cols = torch.triu_indices(dim, dim)
-    covariance = belief.new_zeros(batch, dim, dim)
-    upper = belief[:, dim:expected - 2]
-    covariance[:, rows, cols] = upper
-    covariance[:, cols, rows] = upper
-    spread = torch.diagonal(covariance, dim1=1, dim2=2).sum(dim=1)
-    mean = belief[:, :dim] * torch.sqrt(torch.clamp(1.0 - spread, min=0.0))[:, None]
-    # Σ = R Rᵀ with R = V √Λ, so cᵀΣc = ‖Rᵀc‖². One matmul centres each slate and projects
-    # its members onto [m | R | I]: columns m·c, Rᵀc and c itself (written this way it is
-    # several times faster than separate reductions over the short slate axis).
-    eigenvalues, eigenvectors = torch.linalg.eigh(covariance)
-    root = eigenvectors * torch.sqrt(torch.clamp(eigenvalues, min=0.0))[:, None, :]
-    identity = torch.eye(dim, dtype=belief.dtype, device=belief.device).expand(batch, -1, -1)
-    basis = torch.cat([mean[:, :, None], root, identity], dim=2)  # (B, d, 1 + 2d)
-    centring = torch.eye(size, dtype=belief.dtype, device=belief.device) - 1.0 / size
-    weights = torch.einsum("kl,bej->blekj", centring, basis).reshape(
-        batch, size * dim, size * (1 + 2 * dim))
-    projected = (candidates.reshape(batch, count, size * dim) @ weights).reshape(
-        batch, count, size, 1 + 2 * dim)
-    selector = torch.zeros(2 * dim, 2, dtype=belief.dtype, device=belief.device)
-    selector[:dim, 0] = selector[dim:, 1] = 1.0
-    squares = projected[..., 1:].square() @ selector  # (B, C, K, 2): cᵀΣc, ‖c‖²
-    members = torch.cat([projected[..., :1], torch.sqrt(torch.clamp(squares, min=0.0))], dim=3)
+    spread = belief[:, dim:expected - 2][:, rows == cols].sum(dim=1)  # tr Σ
+    centred = candidates - candidates.mean(dim=2, keepdim=True)
+    distinct = torch.linalg.vector_norm(centred, dim=3, keepdim=True)
+    members = torch.cat([utilities, distinct], dim=3)
     globals_ = torch.stack([spread, belief[:, -2], belief[:, -1]], dim=1)
     return Invariants(members, globals_, mask.to(members.dtype))
 
@@ -99,4 +87,4 @@ class CandidateInvariants(BaseFeaturesExtractor):
 
     def forward(self, observations: dict[str, torch.Tensor]) -> Invariants:  # type: ignore[override]
         return candidate_invariants(observations["belief"], observations["candidates"],
-                                    observations["action_mask"])
+                                    observations["utilities"], observations["action_mask"])

@@ -89,11 +89,13 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         """
         belief = torch.as_tensor(observation["belief"][None], dtype=torch.float32)
         candidates = torch.as_tensor(observation["candidates"], dtype=torch.float32)
+        utilities = torch.as_tensor(observation["utilities"], dtype=torch.float32)
         mask = torch.as_tensor(observation["action_mask"], dtype=torch.float32)
         chunks = []
         with torch.no_grad():
             for start in range(0, len(candidates), _CHUNK):
                 span = slice(start, start + _CHUNK)
-                features = candidate_invariants(belief, candidates[None, span], mask[None, span])
+                features = candidate_invariants(belief, candidates[None, span],
+                                                utilities[None, span], mask[None, span])
                 chunks.append(self.mlp_extractor.forward_actor(features).reshape(self.heads, -1))
         return torch.cat(chunks, dim=1).numpy()

@@ -19,12 +19,10 @@ import importlib.util
 import json
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -33,29 +31,16 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
+from prefgym.baselines import BaselinePolicy
 from prefgym.envs.registration import env_ids
 from prefgym.evaluation import evaluate
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
-from prefgym.policies import make
+from prefgym.stats import area_under_curve, bootstrap_mean, versions
 
 #: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
 #: and then continue those streams, so no validation pool or person is ever trained on).
 VALIDATION_SEED = 10_000
-
-
-def area_under_curve(alignment: np.ndarray) -> np.ndarray:
-    """Area under each alignment curve over its T queries, divided by T.
-
-    Parameters
-    ----------
-    alignment : ndarray, shape (S, T + 1)
-
-    Returns
-    -------
-    ndarray, shape (S,)
-    """
-    return np.trapezoid(alignment, axis=1) / (alignment.shape[1] - 1)
 
 
 @dataclass
@@ -127,35 +112,27 @@ class TrainConfig:
 
 
 class _Validation:
-    """Validation episodes of the learned policy and the mutual-information baselines."""
+    """Validation episodes of the learned policy and the mutual-information baselines: MI
+    choosing among the same candidates, and MI scoring every pair of the pool."""
 
     def __init__(self, config: TrainConfig) -> None:
         self.env = gym.make(config.env_id, **config.env_options)
         self.seeds = list(range(VALIDATION_SEED, VALIDATION_SEED + config.eval_seeds))
+        mi = BaselinePolicy("mutual_information")
+        pool_env = gym.make(config.env_id, **{**config.env_options, "action_mode": "slates"})
         self.baselines = {
-            f"mi_{over}": float(area_under_curve(evaluate(
-                make("mutual_information", over=over), self.env, self.seeds).alignment).mean())
-            for over in ("candidates", "pool")
+            f"mi_{name}": float(area_under_curve(evaluate(mi, env, self.seeds).alignment).mean())
+            for name, env in (("candidates", self.env), ("pool", pool_env))
         }
 
     def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
         result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
         auc = area_under_curve(result.alignment)
-        return {"steps": steps, "auc": float(auc.mean()),
-                "auc_ci95": float(1.96 * auc.std(ddof=1) / np.sqrt(len(auc))),
+        _, low, high = bootstrap_mean(auc)
+        return {"steps": steps, "auc": float(auc.mean()), "auc_ci95": float(high - low) / 2,
                 "alignment_final": float(result.alignment[:, -1].mean()),
                 "invalid_actions": int(result.invalid_actions.sum()),
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
-
-
-def _versions() -> dict[str, str]:
-    found = {}
-    for name in ("prefgym", "stable-baselines3", "sb3-contrib", "torch", "gymnasium", "numpy"):
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            continue
-    return found
 
 
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
@@ -210,6 +187,6 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
     summary = {"config": dataclasses.asdict(config), "trained_steps": model.num_timesteps,
                "wall_seconds": round(seconds, 1),
                "validation_seconds": round(timing["validation_seconds"], 1),
-               "final_validation": record, "versions": _versions()}
+               "final_validation": record, "versions": versions()}
     (out / "config.json").write_text(json.dumps(summary, indent=2) + "\n")
     return path

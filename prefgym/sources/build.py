@@ -36,7 +36,7 @@ from prefgym.sources.rollout import (
     trajectory_seeds,
     uniform_random,
 )
-from prefgym.sources.versions import installed_versions
+from prefgym.stats import installed_versions
 from prefgym.trajectories import TrajectorySet
 
 RECIPE_VERSION = 1  # bump when a feature function or behaviour mix changes

@@ -10,15 +10,9 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping, Sequence
-from importlib.metadata import PackageNotFoundError, requires, version
+from importlib.metadata import PackageNotFoundError, requires
 
-
-def installed_version(package: str) -> str | None:
-    """The installed version of distribution ``package``, or None when it is not installed."""
-    try:
-        return version(package)
-    except PackageNotFoundError:
-        return None
+from prefgym.stats import installed_version
 
 
 def requirement(package: str) -> str | None:
@@ -35,12 +29,6 @@ def requirement(package: str) -> str | None:
         if re.sub(r"[-_.]+", "-", name).lower() == canonical and spec != name:
             return spec
     return None
-
-
-def installed_versions(packages: Sequence[str]) -> dict[str, str]:
-    """``{package: installed version}`` for the installed ones of ``packages``."""
-    found = {package: installed_version(package) for package in packages}
-    return {package: v for package, v in found.items() if v is not None}
 
 
 def version_changes(recorded: Mapping[str, str]) -> list[tuple[str, str, str | None]]:

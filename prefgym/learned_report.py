@@ -13,51 +13,59 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from prefgym.baselines import BaselinePolicy
+from prefgym.benchmark import CompareConfig, compare
+from prefgym.envs import QuerySelectionEnv
 from prefgym.evaluation import evaluate
-from prefgym.learned.agent import load_policy
-from prefgym.learned.training import area_under_curve
-from prefgym.policies import make
+from prefgym.learned import load_policy
+from prefgym.stats import area_under_curve, bootstrap_mean, paired_difference
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
 TEST_SEED = 20_000
 BASELINES = ("mutual_information", "volume_removal", "random")
 
 
-def _half_width(values: np.ndarray) -> float:
-    return float(1.96 * values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else 0.0
-
-
 def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> list[dict[str, Any]]:
     """The learned policy at ``model`` and the baselines on ``seeds`` test episodes.
 
     Every policy chooses among the same candidates: the env's (``num_candidates`` random
-    slates per step, or every slate with ``num_candidates=None``).
+    slates per step, or every slate with ``num_candidates=None``). Runs through
+    :func:`prefgym.benchmark.compare`.
 
     Returns
     -------
     list of dict
-        Per policy: ``policy``, ``auc``, ``auc_ci95``, ``auc_minus_mi``, ``minus_mi_ci95``
-        (paired: same seeds, so the same people and pools), ``alignment@T`` (T = budget)
-        and ``ms_per_query``.
+        Per policy: ``policy``, ``auc`` and its 95 % bootstrap half-width ``auc_ci95``,
+        ``auc_minus_mi`` and ``minus_mi_ci95`` (paired by seed: the same people, pools and
+        answer noise), ``alignment@T`` (T = budget) and ``ms_per_query``.
     """
     if not isinstance(seeds, int) or seeds < 2:
         raise ValueError(f"seeds: expected an integer >= 2, got {seeds!r}")
-    env = gym.make(env_id, **env_options)
-    seed_list = list(range(TEST_SEED, TEST_SEED + seeds))
-    policies = {"learned": load_policy(model)}
-    policies.update({name: make(name, over="candidates") for name in BASELINES})
-    results = {label: evaluate(policy, env, seed_list) for label, policy in policies.items()}
-    reference = area_under_curve(results["mutual_information"].alignment)
+    load_policy(model)  # a clear error before any episode runs
+    options = {**QuerySelectionEnv.default_config(), **env_options}
+    num_candidates, budget = options.pop("num_candidates"), options.pop("budget")
+    options = {k: v for k, v in options.items() if k in env_options}
+    learned = f"ppo:{model}"
+    config = CompareConfig(envs=(env_id,), policies=(learned, *BASELINES), seeds=seeds,
+                           first_seed=TEST_SEED, budget=budget,
+                           num_candidates=num_candidates, action_mode="candidates",
+                           env_options=options)
+    episodes = compare(config, progress=False)
+    curves = {name: np.array([e["alignment"] for e in episodes if e["policy"] == name])
+              for name in config.policies}
+    reference = area_under_curve(curves["mutual_information"])
     rows = []
-    for label, result in results.items():
-        auc = area_under_curve(result.alignment)
+    for name, curve in curves.items():
+        auc = area_under_curve(curve)
+        _, low, high = bootstrap_mean(auc)
+        difference, below, above = paired_difference(auc, reference)
+        seconds = [np.mean(e["seconds"]) for e in episodes if e["policy"] == name]
         rows.append({
-            "policy": label, "candidates": env.unwrapped.num_candidates,
-            "auc": round(float(auc.mean()), 4), "auc_ci95": round(_half_width(auc), 4),
-            "auc_minus_mi": round(float((auc - reference).mean()), 4),
-            "minus_mi_ci95": round(_half_width(auc - reference), 4),
-            f"alignment@{env.unwrapped.budget}": round(float(result.alignment[:, -1].mean()), 4),
-            "ms_per_query": round(1e3 * float(result.seconds.mean()), 3),
+            "policy": "learned" if name == learned else name, "candidates": num_candidates,
+            "auc": round(float(auc.mean()), 4), "auc_ci95": round((high - low) / 2, 4),
+            "auc_minus_mi": round(difference, 4), "minus_mi_ci95": round((above - below) / 2, 4),
+            f"alignment@{config.budget}": round(float(curve[:, -1].mean()), 4),
+            "ms_per_query": round(1e3 * float(np.mean(seconds)), 3),
         })
     return rows
 
@@ -79,7 +87,7 @@ def decision_times(
         raise ValueError(f"queries: expected a positive integer, got {queries!r}")
     env = gym.make(env_id, num_candidates=None, budget=queries, **env_options)
     policies = {"learned": load_policy(model),
-                "mutual_information": make("mutual_information", over="candidates")}
+                "mutual_information": BaselinePolicy("mutual_information")}
     times = {label: float(evaluate(policy, env, seeds).seconds.mean())
              for label, policy in policies.items()}
     return [{"policy": label, "candidates": env.unwrapped.num_candidates,

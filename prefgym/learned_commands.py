@@ -65,13 +65,13 @@ def _run_train(args: argparse.Namespace) -> None:
 
 
 def _run_report(args: argparse.Namespace) -> None:
-    from prefgym.learned.results import auc_table
+    from prefgym.learned_report import auc_table
 
     print_records(auc_table(args.model, args.env, args.seeds, **_env_options(args)))
 
 
 def _run_timing(args: argparse.Namespace) -> None:
-    from prefgym.learned.results import decision_times
+    from prefgym.learned_report import decision_times
 
     print_records(decision_times(args.model, args.env, args.queries, args.seeds))
 

@@ -1,0 +1,114 @@
+"""Candidate slates: which K-subsets of a pool are on offer, and which were asked already.
+
+A slate is K distinct pool indices; its order does not matter to "was it asked?", so slates
+are compared by :func:`slate_keys`. :func:`draw_candidates` is the one candidate generator,
+shared by the query optimizer and the env's candidate list: every unasked K-subset, or
+``num`` distinct unasked ones drawn uniformly.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+MAX_ALL_SUBSETS = 5_000_000
+"""The most K-subsets that are ever listed at once (every pair of a pool of ~3,160)."""
+
+
+def all_subsets(pool_size: int, size: int) -> np.ndarray:
+    """Every K-subset of ``range(pool_size)`` as sorted rows, shape (C(N, K), K)."""
+    if size == 2:
+        return np.stack(np.triu_indices(pool_size, k=1), axis=1)
+    count = math.comb(pool_size, size)
+    flat = np.fromiter(
+        itertools.chain.from_iterable(itertools.combinations(range(pool_size), size)),
+        dtype=np.intp, count=count * size,
+    )
+    return flat.reshape(count, size)
+
+
+def check_listable(pool_size: int, size: int) -> int:
+    """The number of K-subsets, or a ValueError naming ``num_candidates`` when there are too
+    many to list."""
+    total = math.comb(pool_size, size)
+    if total > MAX_ALL_SUBSETS:
+        raise ValueError(
+            f"num_candidates: all {total:,} {size}-subsets of a pool of {pool_size} are too "
+            f"many to list (more than {MAX_ALL_SUBSETS:,}); pass a number such as 10000"
+        )
+    return total
+
+
+def slate_keys(slates: np.ndarray, pool_size: int) -> np.ndarray:
+    """An integer key per slate that ignores order: (C, K) → (C,) int64."""
+    ordered = np.sort(np.asarray(slates, dtype=np.int64), axis=1)
+    return ordered @ (pool_size ** np.arange(ordered.shape[1] - 1, -1, -1, dtype=np.int64))
+
+
+def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Which ``keys`` (C,) occur in ``table`` (A,): a broadcast for small tables, else a sort."""
+    if table.size <= 64:
+        return (keys[:, None] == table[None, :]).any(axis=1)
+    return np.isin(keys, table)
+
+
+def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator) -> np.ndarray:
+    """``num`` distinct K-subsets drawn uniformly, as sorted rows, shape (num, K).
+
+    When ``num`` is at least C(N, K), every subset, in order.
+    """
+    if num >= math.comb(pool_size, size):
+        return all_subsets(pool_size, size)
+    found = np.empty((0, size), dtype=np.intp)
+    while len(found) < num:
+        draws = np.sort(rng.integers(pool_size, size=(2 * (num - len(found)) + 8, size)), axis=1)
+        draws = draws[np.all(np.diff(draws, axis=1) > 0, axis=1)]
+        merged = np.concatenate([found, draws])
+        _, first = np.unique(slate_keys(merged, pool_size), return_index=True)
+        found = merged[np.sort(first)]
+    return found[:num]
+
+
+def draw_candidates(
+    pool_size: int,
+    size: int,
+    num: int | None,
+    rng: np.random.Generator,
+    asked: np.ndarray,
+) -> np.ndarray:
+    """Unasked candidate slates, shape (C, K), C ≤ ``num``.
+
+    Parameters
+    ----------
+    pool_size, size : int
+        N and K.
+    num : int or None
+        None: every unasked K-subset, in order (at most :data:`MAX_ALL_SUBSETS` subsets).
+        An int: that many distinct unasked K-subsets drawn uniformly (all that remain, in
+        random order, when fewer do).
+    rng : numpy.random.Generator
+    asked : ndarray, shape (A,)
+        :func:`slate_keys` of the slates to leave out.
+    """
+    if num is None:
+        check_listable(pool_size, size)
+        slates = all_subsets(pool_size, size)
+        return slates[~in_keys(slate_keys(slates, pool_size), asked)] if asked.size else slates
+    total = math.comb(pool_size, size)
+    drawn = random_subsets(pool_size, size, min(total, num + asked.size), rng)
+    if len(drawn) == total:  # the whole set: put it in random order
+        drawn = drawn[rng.permutation(total)]
+    if asked.size:
+        drawn = drawn[~in_keys(slate_keys(drawn, pool_size), asked)]
+    return drawn[:num]
+
+
+def drop_asked(slates: np.ndarray, scores: np.ndarray, asked: np.ndarray, pool_size: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """The slates (S, K) and their scores (S,) whose keys are not in ``asked`` (A,)."""
+    if not asked.size:
+        return slates, scores
+    keep = ~in_keys(slate_keys(slates, pool_size), asked)
+    return slates[keep], scores[keep]

@@ -1,0 +1,94 @@
+"""Statistics of learning curves — the one place they are computed — and the library
+versions that results are reported with.
+
+Intervals are 95 % percentile-bootstrap intervals over seeds (2,000 resamples, fixed seed);
+a difference between two methods is paired by seed (the same person, pool and answer
+noise for both, see :mod:`prefgym.streams`).
+"""
+
+from __future__ import annotations
+
+import platform
+from collections.abc import Sequence
+from importlib import metadata
+
+import numpy as np
+
+MARKS = (10, 20, 30)
+"""Query counts at which alignment is reported."""
+
+_BOOTSTRAP_RESAMPLES = 2000
+_VERSIONED = ("prefgym", "numpy", "scipy", "gymnasium", "highway-env", "mujoco", "pettingzoo",
+              "stable-baselines3", "sb3-contrib", "torch", "ray")
+
+
+def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over the first axis and its 95% percentile-bootstrap interval.
+
+    Parameters
+    ----------
+    values : ndarray, shape (S, ...)
+
+    Returns
+    -------
+    mean, low, high : ndarrays, shape (...)
+    """
+    values = np.asarray(values, dtype=np.float64)
+    mean = values.mean(axis=0)
+    if len(values) < 2:
+        return mean, mean.copy(), mean.copy()
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(len(values), size=(_BOOTSTRAP_RESAMPLES, len(values)))
+    means = values[picks].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5], axis=0)
+    return mean, low, high
+
+
+def paired_difference(values: np.ndarray, reference: np.ndarray
+                      ) -> tuple[float, float, float]:
+    """Mean of ``values − reference`` (both (S,), paired by seed) and its 95% bootstrap
+    interval: (mean, low, high)."""
+    mean, low, high = bootstrap_mean(np.asarray(values) - np.asarray(reference))
+    return float(mean), float(low), float(high)
+
+
+def area_under_curve(alignment: np.ndarray) -> np.ndarray:
+    """Area under each alignment curve over its T queries (trapezoid), divided by T.
+
+    Parameters
+    ----------
+    alignment : ndarray, shape (S, T + 1)
+
+    Returns
+    -------
+    ndarray, shape (S,)
+    """
+    alignment = np.asarray(alignment, dtype=np.float64)
+    return np.trapezoid(alignment, axis=1) / (alignment.shape[1] - 1)
+
+
+def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
+    """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
+    reached = alignment >= level
+    first = np.argmax(reached, axis=1).astype(np.float64)
+    first[~reached.any(axis=1)] = np.nan
+    return first
+
+
+def installed_version(package: str) -> str | None:
+    """The installed version of distribution ``package``, or None when it is not installed."""
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def installed_versions(packages: Sequence[str]) -> dict[str, str]:
+    """``{package: installed version}`` for the installed ones of ``packages``."""
+    found = {package: installed_version(package) for package in packages}
+    return {package: v for package, v in found.items() if v is not None}
+
+
+def versions() -> dict[str, str]:
+    """Installed versions of Python, prefgym and the libraries that shape its results."""
+    return {"python": platform.python_version(), **installed_versions(_VERSIONED)}

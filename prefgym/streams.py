@@ -1,0 +1,61 @@
+"""Separate random streams, so that every policy compared meets the same person and noise.
+
+One episode seed is split (``numpy.random.SeedSequence.spawn``) into independent streams:
+the person (w*, demonstrations), their answers, the belief's moves, the env's candidate
+draws and a synthetic pool. Answers come from a fresh child stream per query
+(:meth:`Streams.answer_generator`), so query t's answer noise is the same whichever
+queries came before: two policies whose t-th queries coincide get the same t-th answer
+(common random numbers). A policy draws from :func:`policy_generator`, seeded from the
+episode's seed but independent of all of these.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+_POLICY_ENTROPY = 0x706F6C696379  # "policy": keeps policy streams apart from the env's
+
+
+@dataclass
+class Streams:
+    """The random streams of one episode.
+
+    Attributes
+    ----------
+    person, belief, candidates, pool : numpy.random.Generator
+    answer_key : ndarray of 2 uint64
+        Key of the answer streams: query t's stream is Philox(key, counter block t), so the
+        streams of different queries never overlap (each has 2^64 blocks of its own).
+    """
+
+    person: np.random.Generator
+    belief: np.random.Generator
+    candidates: np.random.Generator
+    pool: np.random.Generator
+    answer_key: np.ndarray
+    _asked: int = field(default=0, repr=False)
+
+    @classmethod
+    def spawn(cls, seed: Any) -> Streams:
+        """Streams from a ``SeedSequence`` (its next children), an int seed or None."""
+        sequence = seed if isinstance(seed, np.random.SeedSequence) else (
+            np.random.SeedSequence(seed))
+        person, belief, candidates, pool, answers = sequence.spawn(5)
+        return cls(*(np.random.default_rng(s) for s in (person, belief, candidates, pool)),
+                   answers.generate_state(2, np.uint64))
+
+    def answer_generator(self) -> np.random.Generator:
+        """The stream for the next query's answer (query t gets stream t)."""
+        counter = np.array([0, self._asked, 0, 0], dtype=np.uint64)
+        self._asked += 1
+        return np.random.Generator(np.random.Philox(key=self.answer_key, counter=counter))
+
+
+def policy_generator(seed: int | None) -> np.random.Generator:
+    """A policy's generator for the episode reset with ``seed`` (None: fresh entropy)."""
+    if seed is None:
+        return np.random.default_rng()
+    return np.random.default_rng([int(seed), _POLICY_ENTROPY])
