@@ -164,24 +164,35 @@ class TrajectorySet:
 
     @classmethod
     def load(cls, path: str | Path) -> TrajectorySet:
-        """Read a pool written by :meth:`save`."""
+        """Read a pool written by :meth:`save`; a missing, truncated or corrupt file is a
+        ValueError naming it."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"path: no trajectory file at {str(path)!r}")
+        arrays = _read_arrays(path)
+        missing = {"features", "feature_names", "metadata"} - set(arrays)
+        if missing:
+            raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
+                             f"(missing {sorted(missing)})")
         try:
-            data = np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError) as error:
-            raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file") from error
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise ValueError(f"path: {str(path)!r} is not a TrajectorySet (.npz) file")
-        with data:
-            missing = {"features", "feature_names", "metadata"} - set(data.files)
-            if missing:
-                raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
-                                 f"(missing {sorted(missing)})")
             return cls(
-                data["features"],
-                json.loads(str(data["metadata"])),
-                [str(n) for n in data["feature_names"]],
-                data["step_features"] if "step_features" in data.files else None,
+                arrays["features"],
+                json.loads(str(arrays["metadata"])),
+                [str(n) for n in arrays["feature_names"]],
+                arrays.get("step_features"),
             )
+        except (ValueError, TypeError) as error:
+            raise ValueError(f"path: {str(path)!r} holds no valid pool ({error})") from None
+
+
+def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` file at ``path``, or a ValueError naming the file."""
+    try:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("not an .npz archive")
+        with data:
+            return {name: data[name] for name in data.files}
+    except Exception as error:  # zipfile, zlib and numpy's header parser each raise their own
+        raise ValueError(f"path: {str(path)!r} is not a readable TrajectorySet file, "
+                         f"truncated or corrupt? ({error})") from None

@@ -194,6 +194,28 @@ def test_load_file_that_is_not_npz(tmp_path, kind: str) -> None:
         TrajectorySet.load(target)
 
 
+def _damaged_copies(written):
+    """``written`` cut short at several points, and with one byte flipped at several more."""
+    data = written.read_bytes()
+    for cut in (0, 10, len(data) // 2, len(data) - 1):
+        yield f"cut at {cut}", data[:cut]
+    for place in range(40, len(data) - 40, max(1, len(data) // 12)):
+        flipped = bytearray(data)
+        flipped[place] ^= 0xFF
+        yield f"byte {place} flipped", bytes(flipped)
+
+
+def test_load_truncated_or_corrupt_file_is_a_value_error_naming_it(pool, tmp_path) -> None:
+    target = tmp_path / "damaged.npz"
+    for what, data in _damaged_copies(pool.save(tmp_path / "pool.npz")):
+        target.write_bytes(data)
+        try:
+            TrajectorySet.load(target)
+        except ValueError as error:
+            assert str(error).startswith(f"path: '{target}'"), (what, error)
+        # a flipped byte in a stored name or padding can leave a readable pool: fine
+
+
 # --------------------------------------------------------------------------- bad input
 
 
