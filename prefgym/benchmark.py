@@ -15,12 +15,14 @@ paired, seed by seed.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable, Sequence
+import signal
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -83,13 +85,19 @@ class CompareConfig:
     env_options: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
-        """Check every name and option, building each env and policy once (no episodes)."""
+        """Check every name and option, and that each policy can act in each env (one
+        decision each, no episodes)."""
         from prefgym.policies import make
 
         if not self.envs:
-            raise ValueError("env: expected at least one env id")
+            raise ValueError("envs: expected at least one env id")
         if not self.policies:
             raise ValueError("policies: expected at least one policy")
+        for name in ("envs", "policies"):
+            twice = sorted({v for v in getattr(self, name) if getattr(self, name).count(v) > 1})
+            if twice:
+                raise ValueError(f"{name}: {', '.join(map(repr, twice))} given twice; each "
+                                 "would run the same episodes again and count them as more seeds")
         positive_int(self.seeds, "seeds")
         positive_int(self.first_seed, "first_seed", minimum=0)
         if self.action_mode is not None:
@@ -104,14 +112,24 @@ class CompareConfig:
                 raise ValueError(f"batch_size: {self.batch_size} is more than the "
                                  f"{self.num_candidates} candidates")
         known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
-        modes = {self.action_mode or make(spec, self.batch_method,
-                                          num_candidates=self.num_candidates).action_mode
-                 for spec in self.policies}
         for env_id in self.envs:
             if env_id not in known:
-                raise ValueError(f"env: unknown id {env_id!r}; expected one of {', '.join(known)}")
-            for mode in modes:
-                gym.make(env_id, **self.env_kwargs(mode)).close()
+                raise ValueError(f"envs: unknown id {env_id!r}; expected one of "
+                                 f"{', '.join(known)}")
+        policies = {spec: make(spec, self.batch_method, num_candidates=self.num_candidates)
+                    for spec in self.policies}
+        for env_id in self.envs:
+            for spec, policy in policies.items():
+                env = gym.make(env_id, **self.env_kwargs(policy.action_mode))
+                try:
+                    observation, _ = env.reset(seed=self.first_seed)
+                    policy.reset(self.first_seed)
+                    env.step(policy(observation, env))
+                except (ValueError, TypeError) as error:
+                    raise ValueError(f"policies: {spec!r} cannot act in {env_id} with these "
+                                     f"options ({error})") from None
+                finally:
+                    env.close()
 
     def env_kwargs(self, action_mode: str) -> dict[str, Any]:
         """Keyword arguments of ``gym.make`` for a policy meant for ``action_mode`` (this
@@ -218,7 +236,8 @@ class EpisodeStore:
             if stored.get("key") != config.key():
                 raise ValueError(
                     f"out: {str(self.out_dir)!r} holds results of a different configuration "
-                    f"({stored.get('settings')}); use another --out"
+                    f"({_differences(stored.get('settings'), config.settings())}); use "
+                    "another --out, or the options it was run with"
                 )
         else:
             write_text_atomically(config_path, json.dumps(
@@ -263,6 +282,15 @@ class EpisodeStore:
         self.records[_task_id(record)] = record
 
 
+def _differences(old: Any, new: dict[str, Any]) -> str:
+    """The settings that differ, as ``name old → new``."""
+    if not isinstance(old, dict):
+        return "its settings are not recorded"
+    changed = [f"{name} {old.get(name)!r} → {new.get(name)!r}"
+               for name in dict.fromkeys([*new, *old]) if old.get(name) != new.get(name)]
+    return ", ".join(changed) or "written by another prefgym version"
+
+
 def _read_config(path: Path) -> dict[str, Any]:
     """The stored ``config.json``, or a ValueError naming the file and what to do."""
     try:
@@ -275,14 +303,22 @@ def _read_config(path: Path) -> dict[str, Any]:
     return stored
 
 
-def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Iterable[dict]:
+def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Generator[dict]:
     if workers == 1 or len(tasks) <= 1:
         for task in tasks:
             yield run_episode(config, task)
         return
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with context.Pool(workers, initializer=limit_threads) as pool:  # exit terminates it
+    with context.Pool(workers, initializer=_start_worker) as pool:  # exit terminates it
         yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
+
+
+def _start_worker() -> None:
+    """A local worker: one BLAS thread; SIGTERM (how the pool stops it) ends it at once,
+    whatever handler it was forked with, and SIGINT is the parent's to handle."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    limit_threads()
 
 
 def _run_packed(arguments: tuple[dict, dict]) -> dict:
@@ -295,7 +331,7 @@ def _run_ray_task(config: dict, task: dict) -> dict:
 
 
 def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
-             address: str | None) -> Iterable[dict]:
+             address: str | None) -> Generator[dict]:
     try:
         import ray
     except ImportError:
@@ -342,15 +378,18 @@ def compare(
     backend : str
         ``"local"`` or ``"ray"``.
     ray_address : str, optional
-        An existing Ray cluster; default starts a local one.
+        An existing Ray cluster (backend ``"ray"`` only); default starts a local one.
     progress : bool
         Show a tqdm bar.
     on_episode : callable, optional
         Called with each newly finished episode record (after it is stored).
     """
-    config.validate()
     workers = positive_int(workers, "workers")
     choice(backend, "backend", BACKENDS)
+    if ray_address is not None and backend != "ray":
+        raise ValueError(f"ray_address: a Ray cluster is only used with the ray backend "
+                         f"(backend is {backend!r})")
+    config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
     records = {} if store is None else store.records
     wanted = config.tasks()
@@ -359,7 +398,7 @@ def compare(
     runner = (_run_ray(payload, todo, workers, ray_address) if backend == "ray"
               else _run_local(payload, todo, workers))
     with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
-              desc="episodes", unit="ep") as bar:
+              desc="episodes", unit="ep") as bar, contextlib.closing(runner):
         for record in runner:
             if store is None:
                 records[_task_id(record)] = record
@@ -369,6 +408,18 @@ def compare(
             if on_episode is not None:
                 on_episode(record)
     return [records[_task_id(t)] for t in wanted]
+
+
+def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str, Any]]:
+    """Every episode ``out_dir`` holds for ``config``'s settings — of all the envs, policies
+    and seeds ever run there, not only ``config``'s —, in ``config``'s order, then the rest
+    in the order they were run."""
+    records = list(EpisodeStore(out_dir, config).records.values())
+    envs = {name: rank for rank, name in enumerate(dict.fromkeys(
+        [*config.envs, *(r["env"] for r in records)]))}
+    policies = {name: rank for rank, name in enumerate(dict.fromkeys(
+        [*config.policies, *(r["policy"] for r in records)]))}
+    return sorted(records, key=lambda r: (envs[r["env"]], policies[r["policy"]], r["seed"]))
 
 
 def default_config() -> CompareConfig:

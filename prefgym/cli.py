@@ -1,15 +1,18 @@
 """The ``prefgym`` command.
 
-Bad arguments print one line (``prefgym: error: …``) and exit with status 2, no traceback.
+Bad arguments print one line (``prefgym: error: …``) naming the flag, and exit with status
+2, no traceback. SIGINT exits 130, SIGTERM 143, both after an orderly shutdown (worker
+processes stopped, finished episodes kept).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from prefgym._argtypes import positive_count
 from prefgym._text import print_records
@@ -26,9 +29,64 @@ _COMMAND_MODULES = (
 )
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless the help states it already or
+    there is none to state (None, a flag that is off)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (not action.option_strings or default in (None, False, argparse.SUPPRESS)
+                or "default" in text):
+            return action.help
+        shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else default
+        return f"{text} (default: {str(shown).replace('%', '%%')})".lstrip()
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"prefgym: error: {message}\n")
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised where the program is so that it shuts down in order."""
+
+
+def _terminate(signum: int, frame: Any) -> NoReturn:
+    raise _Terminated
+
+
+def _leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers below ``parser`` that run a command."""
+    groups = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not groups:
+        return [parser]
+    return [leaf for group in groups for child in dict.fromkeys(group.choices.values())
+            for leaf in _leaf_parsers(child)]
+
+
+def _name_flags(parser: argparse.ArgumentParser) -> None:
+    """Give each command its ``flags``: library argument names → the flag a user types.
+
+    An option's dest names its own flag (``query_size`` → ``--query-size``); a command's
+    ``error_names`` default maps other names its library code uses to a dest."""
+    for leaf in _leaf_parsers(parser):
+        flags = {a.dest: max(a.option_strings, key=len) for a in leaf._actions
+                 if a.option_strings and a.help is not argparse.SUPPRESS}
+        for name, dest in (leaf.get_default("error_names") or {}).items():
+            flags[name] = flags[dest]
+        leaf.set_defaults(flags=flags)
+
+
+def _message(error: Exception, flags: dict[str, str]) -> str:
+    """``error``'s text, its leading ``name:`` replaced by the flag that sets ``name``."""
+    text = str(error)
+    name, colon, rest = text.partition(": ")
+    return f"{flags[name]}: {rest}" if colon and name in flags else text
 
 
 def _bench_speed(args: argparse.Namespace) -> None:
@@ -90,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for module in _COMMAND_MODULES:
         importlib.import_module(module).add_commands(commands)
+    _name_flags(parser)
     return parser
 
 
@@ -97,14 +156,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``prefgym`` command; returns the exit status."""
     args = build_parser().parse_args(argv)
     limit_threads()
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         args.run(args)
     except (ValueError, TypeError) as error:
-        print(f"prefgym: error: {error}", file=sys.stderr)
+        print(f"prefgym: error: {_message(error, args.flags)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("prefgym: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("prefgym: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 

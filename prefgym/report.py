@@ -67,31 +67,47 @@ def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
     return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
 
 
+TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ π·cos(w, w*) "
+              "after T queries; AUC: its mean over the budget; bits/query: the expected "
+              "information of an answer / the most one answer can carry (log2 of the number "
+              "of possible answers).")
+"""Printed once under :func:`format_table`'s table."""
+
+
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The printed summary: alignment at 10/20/30, AUC, bits/query, ms/query (mean ± 95% CI)."""
-    header = ["env", "policy", "align@10", "align@20", "align@30", "AUC", "bits/query",
-              "ms/query"]
-    lines = [[r["env"].removeprefix("prefgym/"), r["policy"],
+    """The printed summary: alignment at 10/20/30, AUC, bits/query, ms/query (mean ± 95% CI),
+    with :data:`TABLE_NOTE` under it."""
+    header = ["env", "policy", "seeds", "align@10", "align@20", "align@30", "AUC",
+              "bits/query", "ms/query"]
+    lines = [[r["env"].removeprefix("prefgym/"), r["policy"], str(r["seeds"]),
               format_interval(r, "alignment@10", 3), format_interval(r, "alignment@20", 3),
               format_interval(r, "alignment@30", 3), format_interval(r, "auc", 3),
               f"{format_interval(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
               format_interval(r, "ms_per_query", 2)] for r in rows]
-    return aligned_table(header, lines)
+    return f"{aligned_table(header, lines)}\n{TABLE_NOTE}"
 
 
-def _plot_alignment(path: Path, episodes: Sequence[dict]) -> None:
+ALIGNMENT_LABEL = "alignment = E[cos(w, w*)]\nover the belief"
+"""The y axis of alignment.png: the belief's mean cosine to the true weights w*."""
+
+
+def alignment_figure(episodes: Sequence[dict]) -> Any:
+    """The figure of alignment.png: one panel per env, a curve per policy (mean, 95 %
+    bootstrap band), one legend for all panels below them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     envs = list(dict.fromkeys(r["env"] for r in episodes))
+    policies = list(dict.fromkeys(r["policy"] for r in episodes))
+    colors = dict(zip(policies, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10,
+                      strict=False))
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
-    figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows),
-                                squeeze=False, sharey=True)
+    figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows + 0.8),
+                                squeeze=False, sharey=True, layout="constrained")
     groups = _groups(episodes)
-    policies = list(dict.fromkeys(r["policy"] for r in episodes))
     for axis, env_id in zip(axes.flat, envs, strict=False):
         for policy in policies:
             if (env_id, policy) not in groups:
@@ -99,20 +115,30 @@ def _plot_alignment(path: Path, episodes: Sequence[dict]) -> None:
             align = np.array([r["alignment"] for r in groups[env_id, policy]])
             mean, low, high = bootstrap_mean(align)
             steps = np.arange(len(mean))
-            (line,) = axis.plot(steps, mean, label=policy)
-            axis.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+            axis.plot(steps, mean, color=colors[policy], label=policy)
+            axis.fill_between(steps, low, high, color=colors[policy], alpha=0.2)
         axis.set_title(env_id.removeprefix("prefgym/"))
         axis.set_xlabel("queries")
         axis.grid(alpha=0.3)
     for axis in axes.flat[len(envs):]:
         axis.set_visible(False)
     for axis in axes[:, 0]:
-        axis.set_ylabel("alignment")
-    axes.flat[0].legend(fontsize=8, loc="lower right")
-    figure.suptitle("Alignment vs queries (mean, 95% bootstrap band)")
-    figure.tight_layout()
+        axis.set_ylabel(ALIGNMENT_LABEL)
+    figure.suptitle("Alignment vs queries: mean over seeds, 95 % bootstrap band")
+    handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in policies]
+    entry_inches = 0.6 + 0.075 * max(map(len, policies))  # a line and its label at 9 pt
+    fitting = int(figure.get_figwidth() // entry_inches)
+    figure.legend(handles, policies, loc="outside lower center", frameon=False, fontsize=9,
+                  ncol=max(1, min(len(policies), fitting)))
+    return figure
+
+
+def _plot_alignment(path: Path, episodes: Sequence[dict]) -> None:
+    import matplotlib.pyplot as plt
+
+    figure = alignment_figure(episodes)
     with replaced_atomically(path) as temporary:
-        figure.savefig(temporary, dpi=110, format="png")
+        figure.savefig(temporary, dpi=110, format="png", bbox_inches="tight")
     plt.close(figure)
 
 

@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from prefgym.benchmark import EPISODES_FILE, CompareConfig, compare
-from prefgym.report import bootstrap_mean, load_results, summarize
+from prefgym.report import TABLE_NOTE, alignment_figure, bootstrap_mean, load_results, summarize
 
 TINY = CompareConfig(envs=("prefgym/Synthetic-v0", "prefgym/Driver-v0"),
                      policies=("mutual_information", "random"), seeds=2, budget=5,
                      num_candidates=200)
+SMALL = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=("random",), seeds=2, budget=2,
+                      num_candidates=50)
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -105,24 +109,123 @@ def test_ray_backend_matches_local(tmp_path):
         np.testing.assert_allclose(a["mean_cosine"], b["mean_cosine"])
 
 
+def _one_error_line(result: subprocess.CompletedProcess) -> str:
+    """The single ``prefgym: error:`` line of a refused run (status 2, no traceback)."""
+    assert result.returncode == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("prefgym: error: "), result.stderr
+    return lines[0]
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--env", "prefgym/Nope-v0"], "env: unknown id 'prefgym/Nope-v0'"),
-        (["--policies", "oracle"], "policy: unknown value 'oracle'"),
+        (["--env", "prefgym/Nope-v0"], "--env: unknown id 'prefgym/Nope-v0'"),
+        (["--policies", "oracle"], "--policies: unknown value 'oracle'"),
         (["--budget", "0"], "--budget"),
-        (["--batch-size", "20000", "--num-candidates", "all"], "batch_size"),
-        (["--batch-size", "5", "--num-candidates", "3"], "batch_size"),
+        (["--batch-size", "20000", "--num-candidates", "all"], "--batch-size: "),
+        (["--batch-size", "5", "--num-candidates", "3"], "--batch-size: 5 is more than"),
         (["--workers", "-1"], "--workers"),
+        (["--query-size", "1"], "--query-size: expected an integer ≥ 2"),
+        (["--query-type", "weak", "--query-size", "3"], "--query-size: a weak comparison"),
+        (["--query-size", "201"], "--query-size: K = 201 is larger than the pool (N = 200)"),
+        # K = N is a legal query, but no planner can propose one: refused before any episode
+        (["--policies", "random", "disagreement", "--query-size", "200"],
+         "--policies: 'disagreement' cannot act in prefgym/Synthetic-v0"),
+        (["--policies", "random", "random"], "--policies: 'random' given twice"),
+        (["--env", "prefgym/Synthetic-v0", "prefgym/Synthetic-v0"],
+         "--env: 'prefgym/Synthetic-v0' given twice"),
+        (["--ray-address", "127.0.0.1:6379"], "--ray-address: a Ray cluster is only used "
+                                              "with the ray backend"),
     ],
 )
 def test_bad_arguments_give_one_line_and_status_2(args, message, tmp_path):
     result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
                      "--budget", "2", "--out", str(tmp_path / "x"), "--quiet", *args)
-    assert result.returncode == 2, result.stdout + result.stderr
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("prefgym: error:") and message in lines[0]
-    assert not (tmp_path / "x" / EPISODES_FILE).exists()
+    assert message in _one_error_line(result)
+    assert not (tmp_path / "x").exists()  # refused before anything is written
+
+
+def test_out_that_is_a_file_or_cannot_be_made_is_one_line(tmp_path):
+    file = tmp_path / "passwd"
+    file.write_text("root:x:0:0\n")
+    for out, message in ((file, f"--out: '{file}' is a file, not a folder"),
+                         (file / "x", f"--out: cannot create '{file / 'x'}'")):
+        result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds",
+                         "1", "--budget", "2", "--out", str(out), "--quiet")
+        assert message in _one_error_line(result)
+    assert file.read_text() == "root:x:0:0\n"
+
+
+def test_a_zip_that_is_not_a_model_is_one_line(tmp_path):
+    pytest.importorskip("sb3_contrib")
+    from prefgym import TrajectorySet
+
+    archive = TrajectorySet(np.eye(3)).save(tmp_path / "mc.npz")  # a zip, but no model
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", f"ppo:{archive}",
+                     "--seeds", "1", "--budget", "2", "--out", str(tmp_path / "x"), "--quiet")
+    assert (f"--policies: '{archive}' is not a model saved by prefgym train"
+            in _one_error_line(result))
+    assert not (tmp_path / "x").exists()
+
+
+def test_another_configuration_is_refused_naming_what_differs(tmp_path):
+    compare(SMALL, tmp_path, progress=False)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "2",
+                     "--budget", "3", "--num-candidates", "all", "--out", str(tmp_path),
+                     "--quiet")
+    line = _one_error_line(result)
+    assert f"--out: '{tmp_path}' holds results of a different configuration" in line
+    assert "budget 2 → 3, num_candidates 50 → None" in line and "query_type" not in line
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_a_smaller_rerun_reports_everything_in_the_folder(tmp_path):
+    compare(dataclasses.replace(SMALL, policies=("random", "mutual_information")), tmp_path,
+            progress=False)
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
+                     "--budget", "2", "--num-candidates", "50", "--out", str(tmp_path),
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "covers all 4 episodes" in result.stdout and "this run asked for 1" in result.stdout
+    results = load_results(tmp_path / "results.json")
+    assert len(results["episodes"]) == 4
+    assert results["config"]["policies"] == ["random", "mutual_information"]
+    assert [(r["policy"], r["seeds"]) for r in results["summary"]] == [
+        ("random", 2), ("mutual_information", 2)]
+    assert len((tmp_path / "summary.csv").read_text().splitlines()) == 1 + 2
+
+
+def test_the_table_says_once_what_its_numbers_are(tmp_path):
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "2",
+                     "--budget", "2", "--num-candidates", "50", "--out", str(tmp_path),
+                     "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.count(TABLE_NOTE) == 1
+    assert "95 % bootstrap interval over seeds" in TABLE_NOTE
+    assert "the most one answer can carry" in TABLE_NOTE
+
+
+def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tmp_path):
+    import matplotlib.pyplot as plt
+
+    figure = alignment_figure(compare(TINY, progress=False))
+    panels = [axis for axis in figure.axes if axis.get_visible()]
+    assert len(panels) == 2 and all(axis.get_legend() is None for axis in panels)
+    assert "E[cos(w, w*)]" in panels[0].get_ylabel()
+    (legend,) = figure.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["mutual_information", "random"]
+    plt.close(figure)
+
+
+def test_compare_results_are_ignored_by_git():
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    result = subprocess.run(["git", "check-ignore", "-q", "compare-results/results.json"],
+                            cwd=root)
+    assert result.returncode == 0
 
 
 def test_bootstrap_interval():
@@ -144,9 +247,6 @@ def test_results_json_is_plain_json(tmp_path):
     assert "numpy" in data["versions"] and len(data["episodes"]) == 8
     assert {row["policy"] for row in data["summary"]} == {"mutual_information", "random"}
 
-
-SMALL = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=("random",), seeds=2, budget=2,
-                      num_candidates=50)
 
 
 @pytest.mark.parametrize("line", ["[1, 2]", '{"env": "prefgym/Synthetic-v0"}', "not json"])

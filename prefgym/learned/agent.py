@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +94,13 @@ def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolic
     if not file.is_file():
         raise ValueError(f"path: no saved model at {str(file)!r}")
     torch.set_num_threads(1)
-    model: Any = MaskablePPO.load(file, device="cpu")
+    try:
+        model: Any = MaskablePPO.load(file, device="cpu")
+    # sb3 reports a file it cannot use with whichever of these its reader meets first
+    except (AssertionError, KeyError, ValueError, TypeError, EOFError, RuntimeError, OSError,
+            zipfile.BadZipFile, pickle.UnpicklingError) as error:
+        raise ValueError(f"path: {str(file)!r} is not a model saved by prefgym train "
+                         f"({error or type(error).__name__})") from None
     if not isinstance(model.policy, CandidatePolicy):
         raise ValueError(f"path: {str(file)!r} holds a {type(model.policy).__name__}, not a "
                          "prefgym CandidatePolicy")

@@ -1,0 +1,47 @@
+"""Stopping ``prefgym compare`` with a signal: one line, no worker tracebacks, episodes kept."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from prefgym.benchmark import EPISODES_FILE
+
+
+def _default_sigint() -> None:
+    """The child handles SIGINT as at a terminal (a background shell would ignore it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("signum, group, status, line", [
+    (signal.SIGTERM, False, 143, "prefgym: terminated"),  # `kill PID`, a scheduler, a container
+    (signal.SIGINT, True, 130, "prefgym: interrupted"),  # Ctrl-C: the whole process group
+])
+def test_a_signal_stops_compare_in_one_line_keeping_the_episodes(tmp_path, signum, group,
+                                                                status, line):
+    out = tmp_path / "run"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "prefgym", "compare", "--env", "prefgym/Synthetic-v0",
+         "--policies", "random", "mutual_information", "--seeds", "500", "--budget", "30",
+         "--num-candidates", "200", "--workers", "2", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=_default_sigint)
+    journal = out / EPISODES_FILE
+    deadline = time.monotonic() + 60
+    while not (journal.exists() and journal.read_text().count("\n") >= 2):
+        assert child.poll() is None and time.monotonic() < deadline, child.communicate()
+        time.sleep(0.05)
+    (os.killpg if group else os.kill)(child.pid, signum)
+    _, stderr = child.communicate(timeout=60)
+    assert child.returncode == status, stderr
+    assert stderr.splitlines() == [line]
+    with pytest.raises(ProcessLookupError):  # no worker outlives it
+        os.killpg(child.pid, 0)
+    records = [json.loads(x) for x in journal.read_text().splitlines()]
+    assert 2 <= len(records) < 1000 and all(len(r["alignment"]) == 31 for r in records)
