@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import importlib
+import sys
+import threading
+
 import numpy as np
 import pytest
 
 from prefgym.cli import main
-from prefgym.sources import build_pool, load_pool, replay, rollout_pool, save_clip
+from prefgym.sources import build_pool, load_pool, render_frames, replay, rollout_pool, save_clip
 from prefgym.sources.domains.classic import mountaincar_features
+
+replay_module = importlib.import_module("prefgym.sources.replay")  # the name `replay` is taken
 
 # one domain of each simulator family: (domain, its simulator module)
 FAMILIES = [("mountaincar", "gymnasium"), ("lunarlander", "Box2D"), ("swimmer", "mujoco"),
@@ -93,3 +99,113 @@ def test_bad_command_input_is_one_line_and_exit_2(argv, capsys):
     assert status == 2
     err = capsys.readouterr().err
     assert err.startswith("prefgym: error: ") and err.count("\n") == 1
+
+
+# --- fast clips: stride, size, one renderer per thread, up-front checks ------------------------
+
+
+def _cli(argv, capsys):
+    """(exit status, stderr) of ``prefgym argv``."""
+    try:
+        status = main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    return status, capsys.readouterr().err
+
+
+def _no_work(monkeypatch):
+    """Make any replay fail loudly, to show that a command refuses before doing work."""
+    def run_episode(*args, **kwargs):
+        raise AssertionError("a trajectory was replayed")
+    monkeypatch.setattr(replay_module, "run_episode", run_episode)
+
+
+def test_render_names_every_missing_extra_before_any_work(tmp_path, monkeypatch, capsys):
+    _no_work(monkeypatch)
+    monkeypatch.setitem(sys.modules, "imageio", None)  # the render extra is not installed
+    monkeypatch.setitem(sys.modules, "imageio.v2", None)
+    clip = tmp_path / "c.mp4"
+    status, err = _cli(["render", "prefgym/Driver-v0", "42", "-o", str(clip)], capsys)
+    assert status == 2 and err.count("\n") == 1 and err.startswith("prefgym: error: ")
+    assert "pip install 'prefgym[render]'" in err and "imageio" in err
+    assert not clip.exists()
+    # the simulator's extra missing too: both named in the one line
+    monkeypatch.setitem(sys.modules, "highway_env", None)
+    monkeypatch.delitem(sys.modules, "prefgym.sources.domains.driver", raising=False)
+    status, err = _cli(["render", "prefgym/Driver-v0", "42", "-o", str(clip)], capsys)
+    assert status == 2 and err.count("\n") == 1
+    assert "pip install 'prefgym[driver]'" in err and "pip install 'prefgym[render]'" in err
+
+
+def test_gif_clips_need_no_render_extra(tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    monkeypatch.setitem(sys.modules, "imageio", None)
+    monkeypatch.setitem(sys.modules, "imageio.v2", None)
+    clip = tmp_path / "c.gif"
+    assert main(["render", "mountaincar", "3", "-o", str(clip), "--stride", "4",
+                 "--size", "150"]) == 0
+    with Image.open(clip) as gif:  # 201 frames (reset + 200 steps), every 4th; 600×400 / 4
+        assert (gif.n_frames, gif.size, gif.info["loop"]) == (51, (150, 100), 0)
+    assert capsys.readouterr().out.startswith(f"{clip}: 51 frames, ")
+
+
+@pytest.mark.parametrize("output", ["/nonexistent/dir/c.gif", "{tmp}"])
+def test_render_to_an_impossible_output_is_one_line_before_any_work(
+        output, tmp_path, monkeypatch, capsys):
+    _no_work(monkeypatch)
+    folder = tmp_path / "c.gif"
+    folder.mkdir()  # "{tmp}": an output that is a folder
+    status, err = _cli(["render", "mountaincar", "0", "-o",
+                        output.format(tmp=folder)], capsys)
+    assert status == 2 and err.count("\n") == 1 and err.startswith("prefgym: error: ")
+    assert "folder" in err
+
+
+def test_render_of_a_truncated_pool_is_one_line(tmp_path, capsys):
+    pool_file = tmp_path / "pool.npz"
+    load_pool("mountaincar").save(pool_file)
+    trunc = tmp_path / "trunc.npz"
+    trunc.write_bytes(pool_file.read_bytes()[:5000])
+    status, err = _cli(["render", str(trunc), "0", "-o", str(tmp_path / "c.gif")], capsys)
+    assert status == 2 and err.count("\n") == 1 and str(trunc) in err
+    assert "Traceback" not in err and not (tmp_path / "c.gif").exists()
+
+
+def test_frames_stride_and_size():
+    from PIL import Image
+
+    record = load_pool("mountaincar").metadata[5]
+    full = render_frames(record)
+    assert len(full) == record["steps"] + 1 and full[0].shape == (400, 600, 3)
+    strided = render_frames(record, stride=3)
+    assert len(strided) == len(full[::3])
+    for a, b in zip(strided, full[::3], strict=True):
+        np.testing.assert_array_equal(a, b)
+    small = render_frames(record, stride=3, size=300)  # 600×400 → 2×2 blocks → 300×200
+    np.testing.assert_array_equal(small[4], np.asarray(Image.fromarray(full[12]).reduce(2)))
+    with pytest.raises(ValueError, match="stride"):
+        render_frames(record, stride=0)
+
+
+def test_mujoco_frames_at_their_size_from_one_renderer_per_thread(monkeypatch):
+    pytest.importorskip("mujoco")
+    made = []
+    real = replay_module.make_env
+    monkeypatch.setattr(replay_module, "make_env", lambda *a: made.append(a) or real(*a))
+    pool = load_pool("reacher")
+    clips = {}
+
+    def render():  # in a thread of its own: it starts with no renderer
+        clips["a"] = render_frames(pool.metadata[3], stride=5, size=64)
+        clips["b"] = render_frames(pool.metadata[4], stride=5, size=64)
+        clips["a again"] = render_frames(pool.metadata[3], stride=5, size=64)
+
+    thread = threading.Thread(target=render)
+    thread.start()
+    thread.join()
+    assert [args[2] for args in made] == ["rgb_array"]  # one env (and renderer) for all three
+    assert len(clips["a"]) == 11 and clips["a"][0].shape == (64, 64, 3)  # 51 frames, every 5th
+    for a, b in zip(clips["a"], clips["a again"], strict=True):  # the reused env reproduces it
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(clips["a"][-1], clips["b"][-1])

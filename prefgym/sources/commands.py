@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-from prefgym._argtypes import positive_count
+from prefgym._argtypes import at_least, positive_count
 from prefgym.sources.domains import DOMAIN_NAMES
 
 
@@ -29,8 +28,10 @@ def _render(args: argparse.Namespace) -> None:
     pool = resolve_pool(args.pool)
     if not -len(pool) <= args.index < len(pool):
         raise ValueError(f"index: {args.index} is out of range for a pool of {len(pool)}")
-    path, frames = render_clip(pool.metadata[args.index], Path(args.output), fps=args.fps)
-    print(f"{path}: {frames} frames")
+    start = time.perf_counter()  # render_clip names every missing extra before any work
+    path, frames = render_clip(pool.metadata[args.index], args.output, fps=args.fps,
+                               stride=args.stride, size=args.size)
+    print(f"{path}: {frames} frames, {time.perf_counter() - start:.1f} s")
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -61,4 +62,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     render.add_argument("-o", "--output", required=True, help="clip file (.gif or .mp4)")
     render.add_argument("--fps", type=positive_count, default=15,
                         help="frames per second (default 15)")
+    render.add_argument("--stride", type=positive_count, default=1,
+                        help="keep every STRIDE-th frame (default 1: all)")
+    render.add_argument("--size", type=at_least(16), default=None,
+                        help="at most about SIZE×SIZE pixels (default: the env's own size)")
     render.set_defaults(run=_render)

@@ -10,13 +10,18 @@ rebuilt), never a clip of a different trajectory.
 
 from __future__ import annotations
 
+import json
 import os
+import tempfile
+import threading
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+from prefgym._validation import positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
@@ -76,9 +81,85 @@ def _check_reproduced(record: Mapping[str, Any], raw: np.ndarray) -> None:
                      "record was altered or this simulator is not deterministic here")
 
 
+def _make_env(record: Mapping[str, Any], render_mode: str | None) -> Any:
+    try:
+        return make_env(record["env"], record.get("env_kwargs"), render_mode)
+    except ValueError as error:
+        changes = _version_changes(record)
+        raise ValueError(f"{str(error).rstrip('.')}; {needs(changes)}" if changes
+                         else str(error)) from error
+
+
+# Renderers (a GL context, a pygame surface) take longer to make than most clips take to draw,
+# and a GL context belongs to the thread that made it: each thread keeps one rgb_array env per
+# (env id, kwargs, size) and resets it for every clip. The raw-features check after each
+# rendered replay makes sure a reused env still reproduces the record.
+_RENDER_ENVS = threading.local()
+
+
+def _render_env(record: Mapping[str, Any], size: int | None) -> Any:
+    """This thread's rgb_array env for ``record``, made on first use and kept."""
+    envs = _RENDER_ENVS.__dict__.setdefault("envs", {})
+    key = (record["env"], json.dumps(record.get("env_kwargs") or {}, sort_keys=True), size)
+    if key not in envs:
+        _headless()
+        env = _make_env(record, "rgb_array")
+        _fast_mujoco(env, size)
+        envs[key] = env
+    return envs[key]
+
+
+def _fast_mujoco(env: Any, size: int | None) -> None:
+    """Draw a MuJoCo env without shadows, reflections or multisampling (in software GL they
+    cost ~90 % of a frame: 138 → 12 ms for Swimmer at 480×480), at size×size pixels. Only
+    visual fields of the model change, none the simulation reads."""
+    renderer = getattr(env.unwrapped, "mujoco_renderer", None)
+    if renderer is None:
+        return
+    model = env.unwrapped.model
+    model.light_castshadow[:] = 0
+    model.mat_reflectance[:] = 0
+    model.vis.quality.offsamples = 0
+    if size is not None:
+        renderer.width = renderer.height = size
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, size)
+
+
+def _shrink(frame: np.ndarray, size: int | None) -> np.ndarray:
+    """``frame`` averaged over f×f blocks, f the smallest integer that leaves at most about
+    size² pixels (unchanged without a size or when it is small enough)."""
+    frame = np.asarray(frame, dtype=np.uint8)
+    factor = 1 if size is None else int(np.ceil(np.sqrt(frame.shape[0] * frame.shape[1]) / size))
+    if factor <= 1:
+        return frame
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(frame).reduce(factor))
+
+
+class _Frames:
+    """``on_step`` for :func:`run_episode`: keeps the frame after every ``stride``-th call."""
+
+    def __init__(self, stride: int, size: int | None) -> None:
+        self.stride, self.size = stride, size
+        self.frames: list[np.ndarray] = []
+        self._calls = 0
+
+    def __call__(self, env: Any) -> None:
+        if self._calls % self.stride == 0:
+            try:
+                frame = env.render()
+            except gym.error.DependencyNotInstalled as error:
+                raise ValueError(f"record: rendering {env.spec.id if env.spec else 'it'} "
+                                 f"needs a package that is not installed: {error}") from error
+            if frame is not None and np.ndim(frame) == 3:
+                self.frames.append(_shrink(frame, self.size))
+        self._calls += 1
+
+
 def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe | None,
-            render_mode: str | None = None, frames: list | None = None
-            ) -> tuple[Rollout, np.ndarray | None]:
+            frames: _Frames | None = None) -> tuple[Rollout, np.ndarray | None]:
     policy = None
     check = False
     if "domain" in record:
@@ -91,18 +172,13 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
         if "actions" not in record:
             spec = record["policy"]
             policy = domain.policies[spec["name"]](**spec["params"])
+    env = _make_env(record, None) if frames is None else _render_env(record, frames.size)
     try:
-        env = make_env(record["env"], record.get("env_kwargs"), render_mode)
-    except ValueError as error:
-        changes = _version_changes(record)
-        raise ValueError(f"{str(error).rstrip('.')}; {needs(changes)}" if changes
-                         else str(error)) from error
-    try:
-        on_step = (lambda e: frames.append(np.array(e.render()))) if frames is not None else None
         rollout = run_episode(env, int(record["horizon"]), int(record["seed"]), policy, probe,
-                              record.get("actions"), on_step)
+                              record.get("actions"), frames)
     finally:
-        env.close()
+        if frames is None:
+            env.close()
     raw = None if features is None else np.asarray(features(rollout), dtype=np.float64)
     if check:
         _check_reproduced(record, raw)
@@ -140,40 +216,107 @@ def replay(record: Mapping[str, Any], features: FeatureFn | None = None,
     return _replay(_check_record(record), features, probe)
 
 
-def render_frames(record: Mapping[str, Any]) -> list[np.ndarray]:
-    """The ``rgb_array`` frames (H×W×3 uint8) of a replayed trajectory, reset frame first
-    (a built-in domain's trajectory must reproduce its record, as in :func:`replay`)."""
+def render_frames(record: Mapping[str, Any], stride: int = 1,
+                  size: int | None = None) -> list[np.ndarray]:
+    """The ``rgb_array`` frames (H×W×3 uint8) of a replayed trajectory, reset frame first.
+
+    Parameters
+    ----------
+    record : dict
+        ``pool.metadata[i]``; a built-in domain's trajectory must reproduce its record, as in
+        :func:`replay` (checked after the rendered replay: a clip of a different trajectory
+        is never returned).
+    stride : int
+        Keep the frame after every ``stride``-th step (the others are not drawn).
+    size : int, optional
+        At most about size×size pixels: MuJoCo draws at size×size, other frames are averaged
+        over blocks. None keeps the env's own size (MuJoCo 480×480).
+    """
     record = _check_record(record)
-    if "raw_features" in record:
-        replay(record)  # a version mismatch fails in a fraction of the time rendering takes
-    _headless()
-    frames: list[np.ndarray] = []
-    _replay(record, None, None, "rgb_array", frames)
-    return [f.astype(np.uint8) for f in frames if f.ndim == 3]
+    frames = _Frames(positive_int(stride, "stride"),
+                     None if size is None else positive_int(size, "size", minimum=16))
+    _replay(record, None, None, frames)
+    return frames.frames
+
+
+def check_clip_output(record: Mapping[str, Any], path: str | Path) -> Path:
+    """Raise unless ``record`` can be rendered to ``path`` here: a .gif or .mp4 name in a
+    folder that exists and is writable, the record's simulator and, for .mp4, imageio-ffmpeg
+    installed — every problem named at once, before any work. Returns ``path``."""
+    path = Path(path)
+    record = _check_record(record)
+    if path.suffix.lower() not in _CLIP_SUFFIXES:
+        raise ValueError(f"output: expected a .gif or .mp4 file name, got {str(path)!r}")
+    folder = path.parent
+    problems = []
+    if not folder.is_dir():
+        problems.append(f"output: the folder {str(folder)!r} does not exist")
+    elif not os.access(folder, os.W_OK):
+        problems.append(f"output: the folder {str(folder)!r} is not writable")
+    elif path.is_dir():
+        problems.append(f"output: {str(path)!r} is a folder")
+    if "domain" in record:
+        from prefgym.sources.domains import get_domain
+
+        try:
+            get_domain(record["domain"])
+        except ValueError as error:
+            problems.append(str(error))
+    if path.suffix.lower() == ".mp4":
+        try:
+            import imageio.v2  # noqa: F401
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError as error:
+            problems.append(f"output: an .mp4 clip needs imageio and imageio-ffmpeg ({error}); "
+                            "install them with: pip install 'prefgym[render]' (a .gif needs "
+                            "neither)")
+    if problems:
+        raise ValueError("; ".join(problems))
+    return path
+
+
+def _write_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
+    """A looping GIF with one palette for the whole clip, taken from a few frames spread over
+    it: quantising every frame on its own (what imageio does) is ~10× slower and flickers."""
+    from PIL import Image
+
+    picks = np.unique(np.linspace(0, len(frames) - 1, 8).round().astype(int))
+    palette = Image.fromarray(np.concatenate([frames[i] for i in picks])).quantize(
+        256, method=Image.Quantize.FASTOCTREE)
+    images = [Image.fromarray(frame).quantize(palette=palette, dither=Image.Dither.NONE)
+              for frame in frames]
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
+                   duration=round(1000 / fps), loop=0)
 
 
 def save_clip(frames: list[np.ndarray], path: str | Path, fps: int = 15) -> Path:
-    """Write frames to ``path`` (``.gif`` or ``.mp4``, chosen by the suffix) with imageio."""
+    """Write frames to ``path`` (``.gif`` with Pillow, ``.mp4`` with imageio-ffmpeg, chosen by
+    the suffix) in one step: a half-written clip never has the final name."""
     path = Path(path)
     if path.suffix.lower() not in _CLIP_SUFFIXES:
         raise ValueError(f"path: expected a .gif or .mp4 file name, got {str(path)!r}")
     if not frames:
         raise ValueError("frames: nothing to write (the env rendered no frames)")
-    import imageio.v2 as imageio
+    if not path.parent.is_dir():
+        raise ValueError(f"path: the folder {str(path.parent)!r} does not exist")
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".clip-") as folder:
+        partial = Path(folder) / path.name
+        if path.suffix.lower() == ".gif":
+            _write_gif(frames, partial, fps)
+        else:
+            import imageio.v2 as imageio
 
-    if path.suffix.lower() == ".gif":
-        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
-    else:
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=1)
+            imageio.mimsave(partial, frames, fps=fps, macro_block_size=1)
+        os.replace(partial, path)
     return path
 
 
-def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15) -> tuple[Path, int]:
-    """Replay a trajectory and save it as a clip; returns the path and the frame count."""
-    path = Path(path)
-    if path.suffix.lower() not in _CLIP_SUFFIXES:
-        raise ValueError(f"output: expected a .gif or .mp4 file name, got {str(path)!r}")
-    frames = render_frames(record)
+def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stride: int = 1,
+                size: int | None = None) -> tuple[Path, int]:
+    """Replay a trajectory and save it as a clip (:func:`render_frames`, :func:`save_clip`),
+    after :func:`check_clip_output`; returns the path and the frame count."""
+    path = check_clip_output(record, path)
+    frames = render_frames(record, stride, size)
     return save_clip(frames, path, fps), len(frames)
 
 
