@@ -435,7 +435,7 @@ def test_query_page_with_clips_screenshot(browser, tmp_path):
         env="prefgym/Driver-v0", budget=10, holdout=2, query_size=3, seed=4))
     session.submit(1, 0)
     session.submit(2, 1)
-    app = SessionApp(session, ClipStore(session.pool, tmp_path / "clips"))
+    app = SessionApp(session, ClipStore(session.pool, tmp_path / "clips", cache=False))
     server = make_server(app, port=0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     page = browser.new_page(viewport={"width": 1200, "height": 560}, bypass_csp=True)

@@ -1,22 +1,39 @@
-"""Clips of pool trajectories for people to watch: rendered once from replay records, cached.
+"""Clips of pool trajectories for people to watch: rendered ahead in the background, cached.
 
 A pool built by :mod:`prefgym.sources` stores in ``pool.metadata[i]`` how to replay
-trajectory ``i``. :class:`ClipStore` replays it with :func:`prefgym.sources.replay.render_frames`
-and writes a looping GIF into a cache folder. A pool without replay records (such as the
-synthetic one), or a machine without the simulator, has no clips; callers then show the
-feature table alone.
+trajectory ``i``. :class:`ClipStore` turns it into a looping GIF with
+:func:`prefgym.sources.replay.render_frames` — every ``stride``-th frame at about size×size
+pixels — on one background thread per process, which keeps its renderers (GL contexts,
+pygame surfaces) from clip to clip. :meth:`ClipStore.prefetch` queues clips as soon as a query
+is chosen; :meth:`ClipStore.path` moves a clip to the front of the queue and waits for it.
+A clip is cached under ``<cache_dir()>/clips/`` by a hash of its record and its look, so every
+session on the same pool reuses it, and linked into the store's folder. A pool without
+replay records (such as the synthetic one), or a machine without the simulator, has no clips;
+callers then show the feature table alone.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
+import os
+import shutil
 import threading
+from collections import deque
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 from prefgym._validation import positive_int
 from prefgym.trajectories import TrajectorySet
 
 _log = logging.getLogger(__name__)
+
+# Part of every cached clip's key: change it when the drawing (prefgym.sources.replay) changes.
+_LOOK = "flat-1"
 
 
 def has_replay_records(pool: TrajectorySet) -> bool:
@@ -24,54 +41,158 @@ def has_replay_records(pool: TrajectorySet) -> bool:
     return all({"env", "seed", "horizon"} <= set(record) for record in pool.metadata)
 
 
+def clip_cache_dir() -> Path:
+    """Where clips are cached for every session: ``<cache_dir()>/clips`` (beside the built
+    pools, :func:`prefgym.sources.cache_dir`; ``$PREFGYM_CACHE_DIR`` moves both)."""
+    from prefgym.sources.build import cache_dir
+
+    return cache_dir() / "clips"
+
+
+class _RenderThread:
+    """The one thread that renders clips, started on first use: GL contexts belong to the
+    thread that made them, and this one keeps them. Urgent jobs go to the front."""
+
+    def __init__(self) -> None:
+        self._queue: deque[tuple[Future, Callable[[], Any]]] = deque()
+        self._wake = threading.Condition()
+        self._thread: threading.Thread | None = None
+
+    def submit(self, work: Callable[[], Any], urgent: bool) -> Future:
+        future: Future = Future()
+        with self._wake:
+            (self._queue.appendleft if urgent else self._queue.append)((future, work))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="prefgym-clips",
+                                                daemon=True)
+                self._thread.start()
+            self._wake.notify()
+        return future
+
+    def hurry(self, future: Future) -> None:
+        """Move ``future``'s job to the front if it is still waiting."""
+        with self._wake:
+            for job in self._queue:
+                if job[0] is future:
+                    self._queue.remove(job)
+                    self._queue.appendleft(job)
+                    return
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while not self._queue:
+                    self._wake.wait()
+                future, work = self._queue.popleft()
+            if future.set_running_or_notify_cancel():
+                try:
+                    future.set_result(work())
+                except BaseException as error:  # handed to whoever waits for the clip
+                    future.set_exception(error)
+
+
+_RENDERER = _RenderThread()
+
+
+def _record_key(value: Any) -> Any:
+    return value.tolist() if hasattr(value, "tolist") else str(value)
+
+
 class ClipStore:
-    """GIF clips of a pool's trajectories, rendered on first request (thread-safe).
+    """GIF clips of a pool's trajectories, rendered ahead in the background (thread-safe).
 
     Parameters
     ----------
     pool : TrajectorySet
     directory : str or Path
-        Cache folder; ``<directory>/<index>.gif`` once rendered.
+        The store's folder; ``<directory>/<index>.gif`` once rendered.
     fps : int
-        Playback speed of the clip.
+        Playback speed of the full clip (``fps // stride`` frames a second are shown).
     stride : int
-        Keep every ``stride``-th frame (smaller files, same duration).
+        Draw every ``stride``-th frame (smaller, faster, same duration).
+    size : int or None
+        At most about size×size pixels (MuJoCo draws at size×size); None: the env's size.
+    cache : bool
+        Share rendered clips between sessions under :func:`clip_cache_dir`.
     """
 
     def __init__(self, pool: TrajectorySet, directory: str | Path, fps: int = 15,
-                 stride: int = 2) -> None:
+                 stride: int = 2, size: int | None = 320, cache: bool = True) -> None:
         if not isinstance(pool, TrajectorySet):
             raise TypeError("pool: expected a TrajectorySet")
         self.pool = pool
         self.directory = Path(directory)
         self.fps = positive_int(fps, "fps")
         self.stride = positive_int(stride, "stride")
+        self.size = None if size is None else positive_int(size, "size", minimum=16)
+        self.cache = bool(cache)
         self.available = has_replay_records(pool)
+        self._clips: dict[int, Future] = {}
         self._lock = threading.Lock()
 
+    def prefetch(self, indices: Iterable[int]) -> None:
+        """Queue the clips of ``indices`` (in order) for rendering in the background."""
+        for index in indices:
+            self._clip(int(index), urgent=False)
+
+    def ready(self, index: int) -> bool:
+        """Whether :meth:`path` would answer ``index`` at once (rendered, or no clip)."""
+        return not self.available or self._clip(index, urgent=False).done()
+
     def path(self, index: int) -> Path | None:
-        """The clip of trajectory ``index``, rendering it if needed; None when there is none."""
-        if not 0 <= index < len(self.pool):
-            raise ValueError(f"index: expected 0..{len(self.pool) - 1}, got {index}")
+        """The clip of trajectory ``index``, rendered first if needed (ahead of the queue);
+        None when there is none."""
+        future = self._clip(index, urgent=True)
         if not self.available:
             return None
-        target = self.directory / f"{index}.gif"
-        with self._lock:
-            if target.exists():
-                return target
-            try:
-                from prefgym.sources.replay import render_frames, save_clip
-
-                frames = render_frames(self.pool.metadata[index])[:: self.stride]
-                self.directory.mkdir(parents=True, exist_ok=True)
-                partial = target.with_suffix(".part.gif")
-                save_clip(frames, partial, fps=max(1, self.fps // self.stride))
-                partial.replace(target)  # never leave a half-written clip under the final name
-            except Exception as error:  # a missing simulator or renderer: fall back to tables
+        try:
+            return future.result()
+        except Exception as error:  # a missing simulator or renderer: fall back to tables
+            if self.available:
                 _log.warning("no clips for this pool (%s: %s); showing features only",
                              type(error).__name__, error)
-                self.available = False
-                return None
+            self.available = False
+            return None
+
+    def _clip(self, index: int, urgent: bool) -> Future:
+        if isinstance(index, bool) or not 0 <= index < len(self.pool):
+            raise ValueError(f"index: expected 0..{len(self.pool) - 1}, got {index}")
+        with self._lock:
+            future = self._clips.get(index)
+            if future is None:
+                target = self.directory / f"{index}.gif"
+                if target.exists() or not self.available:
+                    future = Future()
+                    future.set_result(target)
+                else:
+                    future = _RENDERER.submit(partial(self._render, index, target), urgent)
+                self._clips[index] = future
+            elif urgent:
+                _RENDERER.hurry(future)
+            return future
+
+    def _cached(self, index: int) -> Path:
+        record = json.dumps(self.pool.metadata[index], sort_keys=True, default=_record_key)
+        look = f"{_LOOK}|fps={self.fps}|stride={self.stride}|size={self.size}|{record}"
+        return clip_cache_dir() / f"{hashlib.sha256(look.encode()).hexdigest()[:32]}.gif"
+
+    def _render(self, index: int, target: Path) -> Path:
+        """Render (or take from the cache) trajectory ``index``'s clip to ``target``."""
+        from prefgym.sources.replay import render_frames, save_clip
+
+        source = self._cached(index) if self.cache else target
+        if not source.exists():
+            frames = render_frames(self.pool.metadata[index], self.stride, self.size)
+            source.parent.mkdir(parents=True, exist_ok=True)
+            save_clip(frames, source, fps=max(1, self.fps // self.stride))
+        if source != target:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(source, target)
+            except FileExistsError:
+                pass
+            except OSError:  # another file system, or no hard links there
+                shutil.copyfile(source, target)
         return target
 
     def __repr__(self) -> str:

@@ -1,7 +1,7 @@
 """A real person at a terminal, answering queries like any simulated user.
 
-:class:`HumanUser` shows a query (a feature table, plus clip files when a
-:class:`~prefgym.human.clips.ClipStore` can render them) and reads the answer. On screen the
+:class:`HumanUser` shows a query (a feature table at once, then clip files as a
+:class:`~prefgym.human.clips.ClipStore` renders them) and reads the answer. On screen the
 slate members are numbered from 1: best-of-K is answered ``2``, a weak comparison ``1``,
 ``2`` or ``=`` ("about equal"), a ranking by the numbers best first, e.g. ``2 1 3``.
 ``s`` skips a query (the answer is ``None``: no update) and ``q`` or end of input stops.
@@ -143,16 +143,23 @@ class HumanUser:
         return line
 
     def show(self, query: Query) -> None:
-        """Write the question, the feature table and any clip files."""
+        """Write the question and the feature table at once, then each clip file as soon as
+        it is rendered (clips render in the background, in the order shown)."""
         if not isinstance(query, Query):
             raise TypeError("query: expected a prefgym.Query")
-        lines = [question_text(query.query_type), feature_table(query, self.feature_names)]
-        if self.clips is not None and query.slate is not None:
-            for number, index in enumerate(query.slate, start=1):
-                path = self.clips.path(index)
-                if path is not None:
-                    lines.append(f"clip {number}: {path}")
-        self._write("\n".join(lines) + "\n")
+        self._write(question_text(query.query_type) + "\n"
+                    + feature_table(query, self.feature_names) + "\n")
+        clips = self.clips
+        if clips is None or query.slate is None or not clips.available:
+            return
+        clips.prefetch(query.slate)
+        waiting = sum(not clips.ready(index) for index in query.slate)
+        if waiting:
+            self._write(f"Rendering {waiting} clip{'s' if waiting > 1 else ''}…\n")
+        for number, index in enumerate(query.slate, start=1):
+            path = clips.path(index)
+            if path is not None:
+                self._write(f"clip {number}: {path}\n")
 
     def respond(self, query: Query, rng: Any = None) -> Any:
         """Show ``query`` and read the answer, asking again until it is valid.

@@ -86,12 +86,11 @@ class SessionApp:
         self._prefetch()
 
     def _prefetch(self) -> None:
-        """Render the waiting query's clips in the background, so the page gets them fast."""
+        """Queue the waiting query's clips as soon as it is chosen, so they render while the
+        page loads (a clip request then waits only for what is left of its own)."""
         pending = self.session.pending
-        if self.clips is None or not self.clips.available or pending is None:
-            return
-        slate = pending.query.slate
-        threading.Thread(target=lambda: [self.clips.path(i) for i in slate], daemon=True).start()
+        if self.clips is not None and pending is not None:
+            self.clips.prefetch(pending.query.slate)
 
     def state(self) -> dict[str, Any]:
         """The waiting query (options left to right) and the progress, JSON-serialisable."""

@@ -1,0 +1,123 @@
+"""Clips for people: rendered ahead on one background thread, shared between sessions, and
+shown at the terminal as they arrive (never a silent wait)."""
+
+from __future__ import annotations
+
+import importlib
+import threading
+import time
+
+import pytest
+from PIL import Image
+
+from prefgym.human.clips import ClipStore, clip_cache_dir
+from prefgym.human.session import Session, SessionConfig
+from prefgym.human.user import HumanUser
+from prefgym.human.web import SessionApp
+from prefgym.queries import Preference, Query
+from prefgym.sources import build_pool
+
+replay_module = importlib.import_module("prefgym.sources.replay")
+
+
+@pytest.fixture
+def pool(tmp_path, monkeypatch):
+    """Three 10-step MountainCar trajectories; clips cached under ``tmp_path``."""
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path / "cache"))
+    return build_pool("mountaincar", n=3, horizon=10, progress=False, cache=False)
+
+
+def wait_until(condition, seconds=60.0):
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError("gave up waiting")
+        time.sleep(0.01)
+
+
+def test_prefetched_clips_render_in_the_background_and_are_shared(pool, tmp_path, monkeypatch):
+    store = ClipStore(pool, tmp_path / "a")
+    store.prefetch([0, 1])
+    wait_until(lambda: store.ready(0) and store.ready(1))  # nobody asked for a path
+    clip = tmp_path / "a" / "1.gif"
+    with Image.open(clip) as gif:  # 11 frames, every 2nd; 600×400 averaged to 300×200
+        assert (gif.n_frames, gif.size, gif.info["duration"]) == (6, (300, 200), 140)
+    assert len(list(clip_cache_dir().glob("*.gif"))) == 2
+
+    def no_rendering(*args, **kwargs):
+        raise AssertionError("rendered again")
+    monkeypatch.setattr(replay_module, "render_frames", no_rendering)
+    other = ClipStore(pool, tmp_path / "b")  # another session on the same pool
+    assert other.path(1) == tmp_path / "b" / "1.gif"
+    assert other.path(1).read_bytes() == clip.read_bytes()
+    assert ClipStore(pool, tmp_path / "c", stride=5).path(1) is None  # another look: rendered
+    assert len(list(clip_cache_dir().glob("*.gif"))) == 2
+
+
+def test_a_clip_asked_for_jumps_the_queue(pool, tmp_path, monkeypatch):
+    real = replay_module.render_frames
+    seeds = [record["seed"] for record in pool.metadata]
+    order, started, go = [], threading.Event(), threading.Event()
+
+    def held(record, *args):
+        order.append(seeds.index(record["seed"]))
+        started.set()
+        go.wait(30)
+        return real(record, *args)
+    monkeypatch.setattr(replay_module, "render_frames", held)
+    store = ClipStore(pool, tmp_path / "clips", cache=False)
+    store.prefetch([0, 1, 2])
+    started.wait(30)  # clip 0 is being rendered; 1 and 2 wait in that order
+    paths = []
+    asking = threading.Thread(target=lambda: paths.append(store.path(2)))
+    asking.start()
+    time.sleep(0.5)  # path(2) has moved its clip to the front and waits
+    go.set()
+    asking.join(60)
+    assert paths == [tmp_path / "clips" / "2.gif"] and order[:2] == [0, 2]
+    wait_until(lambda: store.ready(1))
+    assert order == [0, 2, 1]
+
+
+class Chunks:
+    """An output stream that keeps every write apart."""
+
+    def __init__(self):
+        self.chunks = []
+
+    def write(self, text):
+        self.chunks.append(text)
+
+    def flush(self):
+        pass
+
+
+def test_the_terminal_shows_the_table_at_once_then_each_clip_as_it_is_ready(pool, tmp_path):
+    store = ClipStore(pool, tmp_path / "clips")
+    out = Chunks()
+    person = HumanUser(pool.feature_names, store, output=out)
+    shown = Query.from_pool(Preference(2), [2, 0], pool)
+    person.show(shown)
+    first, progress, *clips = out.chunks
+    assert first.startswith("Which is better?\n") and pool.feature_names[0] in first
+    assert "clip" not in first  # written before any clip was waited for
+    assert progress == "Rendering 2 clips…\n"
+    assert clips == [f"clip 1: {tmp_path / 'clips' / '2.gif'}\n",
+                     f"clip 2: {tmp_path / 'clips' / '0.gif'}\n"]
+    out.chunks.clear()
+    person.show(shown)  # rendered already: nothing to wait for, no progress line
+    assert len(out.chunks) == 3 and out.chunks[1].startswith("clip 1: ")
+
+
+def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path / "cache"))
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(
+        env="prefgym/MountainCar-v0", budget=3, seed=1, candidates=200))
+    store = ClipStore(session.pool, tmp_path / "clips")
+    app = SessionApp(session, store)
+    for number in (1, 2):
+        slate = session.pending.query.slate
+        wait_until(lambda slate=slate: all(store.ready(i) for i in slate))  # no request made
+        assert app.clip(slate[0])[:6] == b"GIF89a"
+        app.answer({"number": number, "answer": 0})
+    session.close()
