@@ -219,7 +219,7 @@ def test_a_file_that_is_not_a_session_is_never_modified(tmp_path, capsys, text):
     assert path.read_bytes() == before
     assert cli.main(["ask", "--session", str(path)]) == 2
     error = capsys.readouterr().err
-    assert error == f"prefgym: error: session: {str(path)!r} is not a prefgym session file\n"
+    assert error == f"prefgym: error: --session: {str(path)!r} is not a prefgym session file\n"
     assert path.read_bytes() == before
 
 

@@ -139,15 +139,56 @@ def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
     assert "token" not in report["session"]
 
 
-def test_prefgym_commands_reject_bad_options(tmp_path):
-    for args in (("ask", "--budget", "0"), ("ask", "--env", "prefgym/Nope-v0",
-                                             "--session", str(tmp_path / "x.jsonl")),
-                 ("ask", "--policy", "bogus", "--session", str(tmp_path / "y.jsonl")),
-                 ("ask", "--query-type", "weak", "--query-size", "3",
-                  "--session", str(tmp_path / "z.jsonl")),
-                 ("serve", "--port", "-1"), ("export", str(tmp_path / "missing.jsonl"))):
-        result = run_prefgym(*args)
-        assert result.returncode == 2, args
-        assert result.stderr.startswith("prefgym: error:") and "Traceback" not in result.stderr
-        assert len(result.stderr.strip().splitlines()) == 1
+@pytest.mark.parametrize("args, message", [
+    (("ask", "--budget", "0"), "argument --budget: expected a positive integer"),
+    (("ask", "--env", "prefgym/Nope-v0"), "--env: unknown value 'prefgym/Nope-v0'"),
+    (("ask", "--policy", "bogus"), "--policy: unknown value 'bogus'"),
+    (("ask", "--query-type", "weak", "--query-size", "3"), "--query-size: a weak comparison"),
+    # refused by the policy's first decision: still before the file is written
+    (("ask", "--policy", "disagreement", "--query-size", "3"),
+     "--policy: 'disagreement' plans pairs of trajectories"),
+    (("serve", "--port", "-1"), "argument --port: expected an integer from 0 to 65535"),
+    (("serve", "--port", "99999"), "argument --port: expected an integer from 0 to 65535"),
+    (("serve", "--host", "999.1.1.1", "--port", "0"), "--host: cannot resolve '999.1.1.1'"),
+    (("export", "missing.jsonl"), "path: no session file at 'missing.jsonl'"),
+])
+def test_prefgym_commands_reject_bad_options_before_writing(tmp_path, args, message):
+    session = ("--session", "s.jsonl") if args[0] != "export" else ()
+    result = subprocess.run([sys.executable, "-m", "prefgym", *args, *session],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"prefgym: error: {message}"), lines
     assert not list(tmp_path.iterdir())  # a refused session leaves no file behind
+
+
+def test_a_session_or_export_that_cannot_be_written_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    result = run_prefgym("ask", "--session", str(blocker / "s.jsonl"))
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        f"prefgym: error: --session: cannot create '{blocker / 's.jsonl'}': '{blocker}' is a "
+        "file, not a folder"]
+    session = tmp_path / "s.jsonl"
+    assert run_prefgym("ask", "--session", str(session), "--budget", "2", "--candidates",
+                       "50", stdin="1\nq\n").returncode == 0
+    for target, why in ((tmp_path / "nowhere" / "x.json", "No such file or directory"),
+                        (tmp_path, "Is a directory")):
+        result = run_prefgym("export", str(session), "-o", str(target))
+        assert result.returncode == 2 and result.stderr.splitlines() == [
+            f"prefgym: error: --output: cannot write '{target}' ({why})"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.jsonl"]
+
+
+def test_old_option_spellings_still_work_with_a_warning(tmp_path):
+    session = tmp_path / "s.jsonl"
+    result = run_prefgym("ask", "--session", str(session), "--budget", "2", "--candidates",
+                         "50", stdin="q\n")
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.splitlines() == [
+        "prefgym: warning: --candidates is deprecated; use --num-candidates"]
+    assert json.loads(session.read_text().splitlines()[0])["config"]["candidates"] == 50
+    clash = run_prefgym("ask", "--session", str(session), "--num-candidates", "60")
+    assert clash.returncode == 2 and clash.stderr.splitlines() == [
+        f"prefgym: error: --num-candidates: {session} was started with 50, not 60; "
+        "omit it to resume"]

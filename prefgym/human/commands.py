@@ -9,9 +9,12 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from prefgym._argtypes import at_least
+from prefgym._argtypes import add_deprecated, at_least
+from prefgym._files import write_text_atomically
+from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
 from prefgym.human.session import Session, SessionConfig
+from prefgym.queries import QUERY_TYPES
 
 # Session options a command line may set; None (not given) keeps the default or the file's.
 _CONFIG_OPTIONS = ("env", "policy", "budget", "query_type", "query_size", "holdout",
@@ -19,7 +22,8 @@ _CONFIG_OPTIONS = ("env", "policy", "budget", "query_type", "query_size", "holdo
 
 
 def _open_session(args: argparse.Namespace) -> Session:
-    """Resume ``--session`` if it exists (options must agree with it), else start it."""
+    """Resume ``--session`` if it exists (options must agree with it), else draft a new one:
+    every option checked through its first query, nothing written until :func:`_begin`."""
     given = {name: getattr(args, name) for name in _CONFIG_OPTIONS
              if getattr(args, name) is not None}
     path = Path(args.session or f"prefgym-session-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
@@ -29,14 +33,19 @@ def _open_session(args: argparse.Namespace) -> Session:
         for name, value in given.items():
             if recorded[name] != value:
                 session.close()
-                raise ValueError(f"--{name.replace('_', '-')}: {path} was started with "
-                                 f"{recorded[name]!r}, not {value!r}; omit it to resume")
+                raise ValueError(f"{name}: {path} was started with {recorded[name]!r}, not "
+                                 f"{value!r}; omit it to resume")
         print(f"Resuming {path}: {len(session.history)} of {session.total} answered.",
               flush=True)
         return session
-    session = Session.create(path, SessionConfig(**given))
-    print(f"Session file: {path}", flush=True)
-    return session
+    return Session.draft(path, SessionConfig(**given))
+
+
+def _begin(session: Session) -> None:
+    """Write a drafted session's file, once the command has checked all it needs."""
+    if session.read_only:
+        session.begin()
+        print(f"Session file: {session.path}", flush=True)
 
 
 def _clips(args: argparse.Namespace, session: Session) -> ClipStore | None:
@@ -57,6 +66,7 @@ def _ask(args: argparse.Namespace) -> None:
     with _open_session(args) as session:
         clips = _clips(args, session)
         person = HumanUser(session.pool.feature_names, clips, allow_skip=not args.no_skip)
+        _begin(session)
         try:
             while not session.done:
                 pending = session.pending
@@ -82,7 +92,12 @@ def _serve(args: argparse.Namespace) -> None:
 
     with _open_session(args) as session:
         app = SessionApp(session, _clips(args, session), allow_skip=not args.no_skip)
-        server = make_server(app, args.host, args.port)
+        server = make_server(app, args.host, args.port)  # bound: the address is usable
+        try:
+            _begin(session)
+        except BaseException:
+            server.server_close()
+            raise
         if not server.loopback:
             print(f"prefgym: warning: --host {args.host} is not loopback, so the page is reachable "
                   "from the network, over plain HTTP: whoever learns the URL can answer, and "
@@ -106,7 +121,10 @@ def _export(args: argparse.Namespace) -> None:
     if args.output is None:
         print(text)
         return
-    Path(args.output).write_text(text + "\n")
+    try:
+        write_text_atomically(args.output, text + "\n")
+    except OSError as error:
+        raise ValueError(f"output: cannot write {args.output!r} ({error.strerror})") from None
     held_out = report["held_out"]
     fit = ("no held-out answers" if held_out is None else
            f"held-out accuracy {held_out['accuracy']:.2f} on {held_out['answers']} answers "
@@ -116,26 +134,34 @@ def _export(args: argparse.Namespace) -> None:
 
 def _session_options(parser: argparse.ArgumentParser) -> None:
     defaults = SessionConfig()
-    parser.add_argument("--env", help=f"env id (default {defaults.env})")
-    parser.add_argument("--policy", help=f"baseline name or ppo:PATH (default {defaults.policy})")
-    parser.add_argument("--budget", type=at_least(1),
+    parser.add_argument("--env", metavar="ID", help=f"env id (default {defaults.env})")
+    parser.add_argument("--policy", metavar="NAME",
+                        help=f"one of {', '.join(ACQUISITIONS)}, or ppo:PATH "
+                             f"(default {defaults.policy})")
+    parser.add_argument("--budget", type=at_least(1), metavar="T",
                         help=f"queries that teach the belief (default {defaults.budget})")
-    parser.add_argument("--query-type", choices=("preference", "weak", "ranking"),
-                        help="best-of-K, A/B/about equal, or a full ranking (default preference)")
-    parser.add_argument("--query-size", type=at_least(1), help="K (default 2)")
-    parser.add_argument("--holdout", type=at_least(0),
+    parser.add_argument("--query-type", choices=list(QUERY_TYPES),
+                        help="best-of-K, A/B/about equal, or a full ranking "
+                             f"(default {defaults.query_type})")
+    parser.add_argument("--query-size", type=at_least(2), metavar="K",
+                        help=f"trajectories per query (default {defaults.query_size})")
+    parser.add_argument("--holdout", type=at_least(0), metavar="N",
                         help="random queries asked after the budget to test the estimate "
-                             "(default 0)")
-    parser.add_argument("--candidates", type=at_least(1),
-                        help="random candidate queries scored per decision "
+                             f"(default {defaults.holdout})")
+    parser.add_argument("--num-candidates", dest="candidates", type=at_least(1), metavar="N",
+                        help="random candidate queries a baseline scores per decision "
                              f"(default {defaults.candidates:,})")
-    parser.add_argument("--seed", type=at_least(0), help="seed (default: drawn and recorded)")
+    add_deprecated(parser, "--candidates", "--num-candidates")
+    parser.add_argument("--seed", type=at_least(0), metavar="S",
+                        help="seed of the session (default: drawn and recorded)")
     parser.add_argument("--participant", help="participant id, recorded in the file")
     parser.add_argument("--session", metavar="FILE",
                         help="session file (.jsonl); resumed if it exists "
                              "(default prefgym-session-<time>.jsonl)")
     parser.add_argument("--no-clips", action="store_true", help="show feature tables only")
     parser.add_argument("--no-skip", action="store_true", help="do not offer 'skip'")
+    parser.set_defaults(error_names={"path": "session", "size": "query_size",
+                                     "acquisition": "policy"})
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -158,7 +184,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     serve.add_argument("--host", default="127.0.0.1",
                        help="address to bind, IPv4 or IPv6 (default 127.0.0.1; anything but "
                             "loopback is reachable from the network over plain HTTP)")
-    serve.add_argument("--port", type=at_least(0), default=8000,
+    serve.add_argument("--port", type=at_least(0, 65535), default=8000,
                        help="port (default 8000; 0 = any free port)")
     serve.set_defaults(run=_serve)
 
@@ -167,5 +193,6 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Print (or write with -o) a JSON report of a session: the estimated reward "
                     "weights, every query and answer, and accuracy on held-out answers.")
     export.add_argument("file", help="session file (.jsonl)")
-    export.add_argument("-o", "--output", help="write the JSON here and print a summary")
+    export.add_argument("-o", "--output", metavar="FILE",
+                        help="write the JSON here and print a summary")
     export.set_defaults(run=_export)

@@ -235,10 +235,11 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
     flags = os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)
     try:
         descriptor = os.open(path, flags, 0o600)
-    except FileNotFoundError:
-        raise ValueError(f"path: no session file at {str(path)!r}") from None
     except OSError as error:
-        raise ValueError(f"path: cannot open {str(path)!r} ({error.strerror})") from None
+        if isinstance(error, FileNotFoundError) and not create:
+            raise ValueError(f"path: no session file at {str(path)!r}") from None
+        raise ValueError(f"path: cannot {'create' if create else 'open'} {str(path)!r} "
+                         f"({error.strerror})") from None
     handle = os.fdopen(descriptor, "r+b")
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -261,8 +262,9 @@ def _sync_directory(path: Path) -> None:
 class Session:
     """One participant's session: the journal, the environment, the policy and the belief.
 
-    Use :meth:`create`, :meth:`resume` or :meth:`open`; then show :attr:`pending` and pass
-    the person's answer to :meth:`submit` until :attr:`done`.
+    Use :meth:`create`, :meth:`resume` or :meth:`open` (or :meth:`draft`, then :meth:`begin`
+    once the rest of a program is ready); then show :attr:`pending` and pass the person's
+    answer to :meth:`submit` until :attr:`done`.
 
     Parameters
     ----------
@@ -320,6 +322,15 @@ class Session:
     @classmethod
     def create(cls, path: str | Path, config: SessionConfig | None = None) -> Session:
         """Start a new session file at ``path`` (which must not exist or be empty)."""
+        session = cls.draft(path, config)
+        session.begin()
+        return session
+
+    @classmethod
+    def draft(cls, path: str | Path, config: SessionConfig | None = None) -> Session:
+        """A new session for ``path``, checked up to its first query but not yet written:
+        every option is tried (env, policy, the first decision) before :meth:`begin` writes
+        the file, so a refused session leaves nothing behind."""
         path = Path(path)
         config = SessionConfig() if config is None else config
         if not isinstance(config, SessionConfig):
@@ -327,7 +338,6 @@ class Session:
         if config.seed is None:
             config = SessionConfig(**{**asdict(config), "seed": secrets.randbits(31)})
         pool = gym.make(config.env, **config.env_options()).unwrapped.trajectories
-        policies.make(config.policy, num_candidates=config.candidates)  # fail before writing
         header = {
             "kind": "header", "format": FORMAT, "version": VERSION, "config": asdict(config),
             "token": secrets.token_urlsafe(16), "prefgym": __version__,
@@ -336,22 +346,39 @@ class Session:
                      "sha256": pool_fingerprint(pool)},
         }
         header["check"] = _check("", header)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        return cls(path, [header], None)
+
+    def begin(self) -> None:
+        """Write a :meth:`draft` to its file: the header and the waiting query."""
+        if not self.read_only:
+            raise ValueError(f"session: {str(self.path)!r} is written already")
+        folder = self.path.parent
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"path: cannot create {str(self.path)!r}: {str(folder)!r} is a "
+                             "file, not a folder")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ValueError(f"path: cannot create {str(self.path)!r} ({error.strerror})"
+                             ) from None
         # Locked before its first byte: a second creator meets the lock, or (once this one has
         # closed it) a file that is not empty. An empty file (a creator that died before
         # writing) is claimed like a missing one.
-        handle = _open_locked(path, create=True)
+        handle = _open_locked(self.path, create=True)
         try:
             if os.fstat(handle.fileno()).st_size > 0:
-                raise ValueError(f"path: {str(path)!r} already exists and is not empty; "
+                raise ValueError(f"path: {str(self.path)!r} already exists and is not empty; "
                                  "resume it if it is a session, or choose a new file")
             os.fchmod(handle.fileno(), 0o600)  # for an empty file that was already there
-            _write_line(handle, header)
-            _sync_directory(path.parent)
-            return cls(path, [header], handle)
+            _write_line(handle, self.header)
+            _sync_directory(self.path.parent)
         except BaseException:
             handle.close()
             raise
+        self._handle, self.read_only = handle, False
+        for number in sorted(self._queries):  # the queries the draft has shown
+            self._append(self._queries[number])
+        self._shown_at = time.monotonic()
 
     @classmethod
     def resume(cls, path: str | Path, read_only: bool = False) -> Session:
