@@ -224,3 +224,26 @@ def test_custom_source_example_runs():
     out = subprocess.run([sys.executable, str(EXAMPLES / "custom_source.py")],
                          capture_output=True, text=True, check=True).stdout
     assert "TrajectorySet(N=50, d=3" in out
+
+
+def _build_pool_command(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "prefgym", "build-pool", "mountaincar",
+                           "--horizon", "5", "--no-cache", "--quiet", *args],
+                          capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+def test_build_pool_command_names_pool_size_and_keeps_n_with_a_warning(tmp_path):
+    built = _build_pool_command("--pool-size", "3", "-o", "new.npz", cwd=tmp_path)
+    assert built.returncode == 0 and built.stderr == "", built.stderr
+    assert len(pg.TrajectorySet.load(tmp_path / "new.npz")) == 3
+    old = _build_pool_command("--n", "4", "-o", "old.npz", cwd=tmp_path)  # as pools record
+    assert old.returncode == 0
+    assert old.stderr.splitlines() == ["prefgym: warning: --n is deprecated; use --pool-size"]
+    assert len(pg.TrajectorySet.load(tmp_path / "old.npz")) == 4
+
+
+def test_build_pool_refuses_an_output_it_cannot_write_before_any_rollout(tmp_path):
+    result = _build_pool_command("--pool-size", "3", "-o", "nowhere/x.npz", cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        "prefgym: error: --output: cannot write 'nowhere/x.npz': no folder 'nowhere'"]
+    assert not list(tmp_path.iterdir())

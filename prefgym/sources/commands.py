@@ -4,19 +4,27 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
-from prefgym._argtypes import at_least, positive_count
+from prefgym._argtypes import add_deprecated, at_least, positive_count
 from prefgym.sources.domains import DOMAIN_NAMES
 
 
 def _build(args: argparse.Namespace) -> None:
     from prefgym.sources.build import build_pool
 
+    output = Path(args.output or f"{args.domain}.npz")
+    if not output.parent.is_dir():  # before the rollouts, not after
+        raise ValueError(f"output: cannot write {str(output)!r}: no folder "
+                         f"{str(output.parent)!r}")
     start = time.perf_counter()
-    pool = build_pool(args.domain, n=args.n, horizon=args.horizon, seed=args.seed,
+    pool = build_pool(args.domain, n=args.pool_size, horizon=args.horizon, seed=args.seed,
                       workers=args.workers, progress=not args.quiet, cache=not args.no_cache,
                       store_actions=args.store_actions)
-    path = pool.save(args.output or f"{args.domain}.npz")
+    try:
+        path = pool.save(output)
+    except OSError as error:
+        raise ValueError(f"output: cannot write {str(output)!r} ({error.strerror})") from None
     print(f"{path}: {len(pool)} trajectories × {pool.dim} features "
           f"({', '.join(pool.feature_names)}), {path.stat().st_size / 1024:.0f} KB, "
           f"{time.perf_counter() - start:.1f} s")
@@ -41,17 +49,21 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Roll out N trajectories of a built-in domain with its behaviour mix and "
                     "save the standardised pool. Domains: " + ", ".join(DOMAIN_NAMES))
     build.add_argument("domain", help="one of: " + ", ".join(DOMAIN_NAMES))
-    build.add_argument("--n", type=positive_count, default=1000, help="trajectories (default 1000)")
-    build.add_argument("--horizon", type=positive_count, default=None,
+    build.add_argument("--pool-size", type=positive_count, default=1000, metavar="N",
+                       help="trajectories")
+    add_deprecated(build, "--n", "--pool-size")
+    build.add_argument("--horizon", type=positive_count, default=None, metavar="T",
                        help="steps per trajectory (default: the domain's)")
-    build.add_argument("--seed", type=int, default=0, help="pool seed (default 0)")
-    build.add_argument("--workers", type=positive_count, default=1, help="processes (default 1)")
-    build.add_argument("-o", "--output", default=None, help="output file (default <domain>.npz)")
+    build.add_argument("--seed", type=int, default=0, metavar="S", help="pool seed")
+    build.add_argument("--workers", type=positive_count, default=1, metavar="W",
+                       help="processes")
+    build.add_argument("-o", "--output", default=None, metavar="FILE",
+                       help="output file (default <domain>.npz)")
     build.add_argument("--store-actions", action="store_true",
                        help="also store every action in the records (large files)")
     build.add_argument("--no-cache", action="store_true", help="ignore the on-disk cache")
     build.add_argument("--quiet", action="store_true", help="no progress bar")
-    build.set_defaults(run=_build)
+    build.set_defaults(run=_build, error_names={"n": "pool_size"})
 
     render = commands.add_parser(
         "render", help="replay one trajectory of a pool and save it as a GIF or MP4",
