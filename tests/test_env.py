@@ -244,7 +244,7 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"delta": -1.0}, ValueError, "delta"),
         ({"num_candidates": 0}, ValueError, "num_candidates"),
         ({"colour": "red"}, TypeError, "options: unknown \\['colour'\\]"),
-        ({"render_mode": "human"}, ValueError, "render_mode"),
+        ({"render_mode": "depth_array"}, ValueError, "render_mode"),
     ],
 )
 def test_bad_options(options, error, name):
@@ -398,3 +398,106 @@ def test_utilities_observation_is_the_belief_spread_of_each_advantage(query_size
     np.testing.assert_allclose(member_statistics(belief, env.trajectories, every[:5]),
                                member_statistics(belief, env.trajectories, every)[:5],
                                atol=1e-9)
+
+
+# --- render_mode="rgb_array": a picture of the episode ---------------------------------------
+
+
+def test_rgb_array_passes_the_checker_with_render_checks():
+    checked(gym.make("prefgym/Synthetic-v0", render_mode="rgb_array", budget=5))
+    checked(gym.make("prefgym/Driver-v0", render_mode="rgb_array", budget=3,
+                     query_type="ranking", query_size=3))
+
+
+def test_rgb_array_frames_follow_the_episode():
+    env = gym.make("prefgym/Synthetic-v0", render_mode="rgb_array", budget=4)
+    obs, _ = env.reset(seed=3)
+    frames = [env.render()]
+    for _ in range(4):
+        obs, *_ = env.step(int(np.flatnonzero(obs["action_mask"])[0]))
+        frames.append(env.render())
+    assert all(f.shape == (360, 640, 3) and f.dtype == np.uint8 for f in frames)
+    assert all(not np.array_equal(a, b) for a, b in zip(frames, frames[1:], strict=False))
+    again = gym.make("prefgym/Synthetic-v0", render_mode="rgb_array", budget=4)
+    obs, _ = again.reset(seed=3)
+    for _ in range(4):
+        obs, *_ = again.step(int(np.flatnonzero(obs["action_mask"])[0]))
+    np.testing.assert_array_equal(again.render(), frames[-1])  # same seed, same picture
+
+
+def test_the_picture_puts_the_belief_truth_and_query_where_they_are():
+    from prefgym.envs.render import EpisodePicture, feature_pair
+
+    assert feature_pair(np.array([0.1, -0.9, 0.2, 0.4]), None) == (1, 3)
+    assert feature_pair(np.array([0.1, -0.9, 0.2, 0.4]), np.array([0.8, 0, 0.6, 0])) == (0, 2)
+    picture = EpisodePicture(["a", "b", "c"], query_size=2, budget=10, feature_bound=3.0)
+    truth = np.array([0.6, 0.0, -0.8])  # drawn over (a, c)
+    samples = np.tile([[-0.6, 0.0, 0.8]], (50, 1))  # every sample opposite the truth
+    query = (np.array([[2.0, 0.0, 0.0], [0.0, 0.0, 2.0]]), 1)  # option 2 preferred
+    mean = np.array([0.0, 0.0, 1.0])  # an arrow from 0 to (0, 1)
+    frame = picture.draw(samples, np.full(50, 0.02), mean, truth, query, [0.1, -0.2], "heading")
+
+    def colour_at(axes, x, y):
+        column, row = axes.transData.transform((x, y))
+        return frame[frame.shape[0] - int(round(row)), int(round(column))].astype(int)
+
+    belief = picture.belief_axes
+    assert np.abs(colour_at(belief, 0.6, -0.8) - [220, 38, 38]).max() < 40  # the red star
+    dot = colour_at(belief, -0.6, 0.8)  # the samples' dot: grey
+    assert np.all(dot < 200) and dot.max() - dot.min() < 60
+    assert np.abs(colour_at(belief, 0.0, 0.5) - [37, 99, 235]).max() < 40  # the blue mean
+    assert np.all(colour_at(belief, 0.5, -0.3) > 240)  # nothing there: white
+    # the tie line of (φ1 − φ2) over (a, c) = (2, −2): the diagonal w_a = w_c
+    orange = [(r > 200 and r - b > 100) for r, _, b in
+              (colour_at(belief, t, t) for t in np.linspace(0.2, 0.8, 7))]
+    assert sum(orange) >= 3 and np.all(colour_at(belief, 0.4, -0.4) > 240)  # a dashed line
+    bars = picture.query_axes  # feature a of option 1 (blue), c of option 2 (red), both 2.0
+    pale, full = colour_at(bars, -0.2, 1.0), colour_at(bars, 2.2, 1.0)
+    assert np.abs(full - [220, 38, 38]).max() < 10  # option 2 was preferred: full colour
+    assert pale[2] > 240 and pale[0] > 150  # option 1: pale blue
+
+
+def test_record_video_writes_the_episode(tmp_path):
+    pytest.importorskip("moviepy")
+    imageio = pytest.importorskip("imageio.v2")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gym.make("prefgym/Synthetic-v0", render_mode="rgb_array", budget=5),
+                      str(tmp_path / "videos"), episode_trigger=lambda episode: True)
+    obs, _ = env.reset(seed=0)
+    done = False
+    while not done:
+        obs, _, done, _, _ = env.step(int(np.flatnonzero(obs["action_mask"])[0]))
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    frames = imageio.mimread(video, format="FFMPEG", memtest=False)
+    assert len(frames) == 6 and frames[0].shape == (360, 640, 3)  # the reset and 5 queries
+
+
+def test_rgb_array_imports_neither_pyplot_nor_a_gui_backend():
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import gymnasium as gym
+import prefgym
+before = sorted(m for m in sys.modules if m.startswith("matplotlib"))
+env = gym.make("prefgym/Synthetic-v0", render_mode="rgb_array")
+env.reset(seed=0)
+env.render()
+gui = ("pyplot", "tkinter", "backend_tk", "backend_qt", "backend_gtk", "backend_wx", "backend_mac")
+print(before, sorted(m for m in sys.modules if any(name in m for name in gui)))
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert run.stdout.strip() == "[] []"  # `import prefgym` loads no matplotlib at all
+
+
+@pytest.mark.filterwarnings("ignore:.*HumanRendering")
+def test_human_render_mode_is_gymnasiums_window_over_rgb_array():
+    with pytest.raises(ValueError, match="render_mode: expected None, 'ansi' or 'rgb_array'"):
+        QuerySelectionEnv(render_mode="human")
+    env = gym.make("prefgym/Synthetic-v0", render_mode="human")  # Gymnasium wraps rgb_array
+    assert isinstance(env, gym.wrappers.HumanRendering)
+    assert env.unwrapped.render_mode == "rgb_array"

@@ -102,6 +102,11 @@ class QuerySelectionEnv(gym.Env):
     ``terminated`` when ``budget`` queries have been spent; never truncated by itself (the
     registered ids have no ``TimeLimit``).
 
+    ## Rendering
+    ``render_mode="ansi"``: the belief and the last query as text. ``"rgb_array"``: a
+    360×640 picture (the belief over two features, the asked query, alignment so far;
+    :mod:`prefgym.envs.render`) that ``gymnasium.wrappers.RecordVideo`` records.
+
     ## Arguments
     ``trajectories`` (a TrajectorySet, ``"synthetic"``, a bundled pool name, or a .npz path;
     d ≥ 2 features) and the options of :meth:`default_config` (``pool_size``, ``dim``,
@@ -113,7 +118,7 @@ class QuerySelectionEnv(gym.Env):
     not a second action channel).
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -153,8 +158,10 @@ class QuerySelectionEnv(gym.Env):
         config = {**self.default_config(), **options}
         self.config = config
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode: expected None or 'ansi', got {render_mode!r}")
+            raise ValueError(f"render_mode: expected None, 'ansi' or 'rgb_array', got "
+                             f"{render_mode!r}")
         self.render_mode = render_mode
+        self._picture: Any = None  # the rgb_array figure, made on the first render
         self.trajectories = resolve_trajectories(trajectories, config)
         if self.trajectories.dim < 2:
             raise ValueError(f"trajectories: the pool has d = {self.trajectories.dim} feature; "
@@ -370,7 +377,12 @@ class QuerySelectionEnv(gym.Env):
         return self._encoder.encode(loop.belief, self.trajectories, self.num_queries,
                                     self._actions.slates, self._actions.mask)
 
-    def render(self) -> str | None:
+    def render(self) -> str | np.ndarray | None:
+        """``"ansi"``: the belief and the last query as text. ``"rgb_array"``: a 360×640×3
+        uint8 picture of the episode (:mod:`prefgym.envs.render`: the belief over the two
+        features that matter most, the asked query, alignment so far)."""
+        if self.render_mode == "rgb_array":
+            return self._picture_of_episode()
         if self.render_mode != "ansi":
             return None
         if self._loop is None:
@@ -387,3 +399,20 @@ class QuerySelectionEnv(gym.Env):
         if self.action_mode == "candidates":
             lines.append(f"{int(self._actions.mask.sum())} candidates available")
         return "\n".join(lines) + "\n"
+
+    def _picture_of_episode(self) -> np.ndarray:
+        loop = self._running("render")
+        if self._picture is None:
+            from prefgym.envs.render import EpisodePicture
+
+            self._picture = EpisodePicture(
+                self.trajectories.feature_names, self.query_type.size, self.budget,
+                float(np.abs(self.trajectories.features).max()) * 1.1)
+        belief, last = loop.belief, loop.asked[-1] if loop.asked else None
+        query = None if last is None else (self.trajectories.features[list(last.slate)],
+                                           last.answer)
+        heading = (f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.2f}"
+                   f"   ESS {belief.effective_sample_size:.0f}/{belief.num_samples}")
+        return self._picture.draw(belief.samples, belief.weights, belief.mean,
+                                  getattr(self.user, "weights", None), query,
+                                  [record.alignment for record in loop.asked], heading)
