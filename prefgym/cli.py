@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from prefgym._argtypes import positive_count
+from prefgym._argtypes import add_deprecated, positive_count
 from prefgym._text import print_records
 from prefgym._threads import limit_threads
 from prefgym._version import __version__
@@ -36,8 +36,8 @@ class _HelpFormatter(argparse.HelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
         default = action.default
-        if (not action.option_strings or default in (None, False, argparse.SUPPRESS)
-                or "default" in text):
+        unset = default is None or default is False or default is argparse.SUPPRESS
+        if not action.option_strings or unset or "default" in text:
             return action.help
         shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else default
         return f"{text} (default: {str(shown).replace('%', '%%')})".lstrip()
@@ -103,7 +103,7 @@ def _bench_speed(args: argparse.Namespace) -> None:
 def _bench_efficiency(args: argparse.Namespace) -> None:
     from prefgym.bench import efficiency
 
-    records = efficiency(args.acquisitions, seeds=args.seeds, num_queries=args.queries,
+    records = efficiency(args.policies, seeds=args.seeds, num_queries=args.budget,
                          pool_size=args.pool_size, num_samples=args.num_samples,
                          workers=args.workers)
     print_records(records, group_by="bench")
@@ -130,20 +130,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     efficiency = benches.add_parser(
         "efficiency", help="alignment after 10/20/30 queries on synthetic pools")
-    efficiency.add_argument("--acquisitions", nargs="+", choices=ACQUISITIONS,
+    efficiency.add_argument("--policies", nargs="+", choices=ACQUISITIONS,
                             default=["mutual_information", "volume_removal", "random"],
                             metavar="NAME", help=f"any of: {', '.join(ACQUISITIONS)}")
-    efficiency.add_argument("--seeds", type=positive_count, default=20)
-    efficiency.add_argument("--queries", type=positive_count, default=30)
-    efficiency.add_argument("--pool-size", type=positive_count, default=200)
-    efficiency.add_argument("--num-samples", type=positive_count, default=200)
-    efficiency.add_argument("--workers", type=positive_count, default=2, help="local processes")
-    efficiency.set_defaults(run=_bench_efficiency)
+    add_deprecated(efficiency, "--acquisitions", "--policies")
+    efficiency.add_argument("--seeds", type=positive_count, default=20, metavar="N",
+                            help="how many seeds (a pool and a person each)")
+    efficiency.add_argument("--budget", type=positive_count, default=30, metavar="T",
+                            help="queries per episode")
+    add_deprecated(efficiency, "--queries", "--budget")
+    efficiency.add_argument("--pool-size", type=positive_count, default=200, metavar="N",
+                            help="trajectories per synthetic pool")
+    efficiency.add_argument("--num-samples", type=positive_count, default=200, metavar="M",
+                            help="belief samples")
+    efficiency.add_argument("--workers", type=positive_count, default=2, metavar="W",
+                            help="local processes")
+    efficiency.set_defaults(run=_bench_efficiency, error_names={
+        "num_queries": "budget", "acquisitions": "policies", "policy": "policies"})
 
     beliefs = benches.add_parser(
         "beliefs", help="belief means against the exact posterior (d = 2), ms per answer")
-    beliefs.add_argument("--problems", type=positive_count, default=10,
-                         help="problems per query type (default 10)")
+    beliefs.add_argument("--problems", type=positive_count, default=10, metavar="N",
+                         help="problems per query type")
     beliefs.set_defaults(run=_bench_beliefs)
 
     for module in _COMMAND_MODULES:

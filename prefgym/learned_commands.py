@@ -8,42 +8,50 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from prefgym._argtypes import positive_count
+from prefgym._argtypes import add_deprecated, count_or_all, positive_count
 from prefgym._text import print_records
+from prefgym.envs.rewards import REWARDS
+from prefgym.queries import QUERY_TYPES
 
+#: Env options the commands accept: flag → argparse keywords (the dest is the option name).
+_ENV_FLAGS: dict[str, dict[str, Any]] = {
+    "--num-candidates": {"type": count_or_all, "metavar": "N|all",
+                         "help": "candidates per step ('all': every K-subset)"},
+    "--budget": {"type": positive_count, "metavar": "T", "help": "queries per episode"},
+    "--pool-size": {"type": positive_count, "metavar": "N",
+                    "help": "trajectories in a synthetic pool"},
+    "--dim": {"type": positive_count, "metavar": "d", "help": "features of a synthetic pool"},
+    "--num-samples": {"type": positive_count, "metavar": "M", "help": "belief samples"},
+    "--query-type": {"choices": list(QUERY_TYPES),
+                     "help": "best-of-K, A/B/about equal, or a full ranking"},
+    "--query-size": {"type": positive_count, "metavar": "K", "help": "trajectories per query"},
+    "--batch-size": {"type": positive_count, "metavar": "B", "help": "queries per step"},
+    "--reward": {"choices": list(REWARDS),
+                 "help": "change in alignment, or expected bits of the answer"},
+    "--beta": {"type": float, "help": "rationality of the simulated person"},
+}
 
-def _count_or_all(text: str) -> int | str:
-    return "all" if text == "all" else positive_count(text)
-
-
-#: Env options the commands accept, as (flag, option name, argparse type).
-_ENV_FLAGS: tuple[tuple[str, str, Any], ...] = (
-    ("--num-candidates", "num_candidates", _count_or_all),
-    ("--budget", "budget", positive_count),
-    ("--pool-size", "pool_size", positive_count),
-    ("--dim", "dim", positive_count),
-    ("--num-samples", "num_samples", positive_count),
-    ("--query-type", "query_type", str),
-    ("--query-size", "query_size", positive_count),
-    ("--batch-size", "batch_size", positive_count),
-    ("--reward", "reward", str),
-    ("--beta", "beta", float),
-)
+#: Library names in errors → the dest of the flag that sets them.
+_ERROR_NAMES = {"env_id": "env", "size": "query_size"}
 
 
 def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:
+    from prefgym.envs.query_env import QuerySelectionEnv
+
+    defaults = QuerySelectionEnv.default_config()
     group = parser.add_argument_group("env options (default: the env's own)")
-    for flag, _, kind in _ENV_FLAGS:
-        group.add_argument(flag, type=kind, default=None,
-                           help="a number, or 'all' K-subsets" if kind is _count_or_all else None)
+    for flag, keywords in _ENV_FLAGS.items():
+        default = defaults[flag.removeprefix("--").replace("-", "_")]
+        group.add_argument(flag, default=None, **{
+            **keywords, "help": f"{keywords['help']} (env default: {default})"})
     if resample:
         group.add_argument("--resample-pool", action="store_true",
                            help="a fresh synthetic pool every episode (Synthetic-v0 only)")
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
-    options = {name: getattr(args, name) for _, name, _ in _ENV_FLAGS
-               if getattr(args, name) is not None}
+    names = (flag.removeprefix("--").replace("-", "_") for flag in _ENV_FLAGS)
+    options = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
     if options.get("num_candidates") == "all":
         options["num_candidates"] = None  # every K-subset of the pool
     if getattr(args, "resample_pool", False):
@@ -52,7 +60,7 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _run_train(args: argparse.Namespace) -> None:
-    from prefgym.learned.training import TrainConfig, train
+    from prefgym.learned.training import TrainConfig, planned_steps, train
 
     config = TrainConfig(
         env_id=args.env, steps=args.steps, out=str(args.out), seed=args.seed,
@@ -61,7 +69,7 @@ def _run_train(args: argparse.Namespace) -> None:
         eval_seeds=args.eval_seeds,
     )
     path = train(config, progress=not args.quiet)
-    print(f"wrote {path} and {path.parent / 'config.json'}")
+    print(f"wrote {path} and {path.parent / 'config.json'} ({planned_steps(config):,} steps)")
 
 
 def _run_report(args: argparse.Namespace) -> None:
@@ -73,7 +81,7 @@ def _run_report(args: argparse.Namespace) -> None:
 def _run_timing(args: argparse.Namespace) -> None:
     from prefgym.learned_report import decision_times
 
-    print_records(decision_times(args.model, args.env, args.queries, args.seeds))
+    print_records(decision_times(args.model, args.env, args.budget, args.seeds))
 
 
 def add_commands(commands: argparse._SubParsersAction) -> None:
@@ -82,35 +90,46 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "train", help="train a learned query policy (MaskablePPO, equivariant scorer)",
         description="Train on ENV, validating against mutual information on held-out seeds; "
         "writes model.zip, config.json, evaluations.jsonl, checkpoints/ and logs to --out.")
-    train.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID")
-    train.add_argument("--steps", type=positive_count, required=True, help="env steps to train for")
-    train.add_argument("--out", required=True, metavar="DIR")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--n-envs", type=positive_count, default=8)
-    train.add_argument("--hidden", type=positive_count, default=16)
-    train.add_argument("--learning-rate", type=float, default=3e-4)
-    train.add_argument("--gamma", type=float, default=0.95)
-    train.add_argument("--eval-every", type=int, default=20_000,
+    train.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID", help="env id")
+    train.add_argument("--steps", type=positive_count, required=True, metavar="N",
+                       help="env steps to train for, rounded up to whole rollouts "
+                       "(n-envs × 128 steps)")
+    train.add_argument("--out", required=True, metavar="DIR",
+                       help="a new or empty folder for the model and its logs")
+    train.add_argument("--seed", type=int, default=0, metavar="S", help="training seed")
+    train.add_argument("--n-envs", type=positive_count, default=8, metavar="E",
+                       help="envs stepped together")
+    train.add_argument("--hidden", type=positive_count, default=16, metavar="H",
+                       help="scorer width")
+    train.add_argument("--learning-rate", type=float, default=3e-4, metavar="LR",
+                       help="Adam step size")
+    train.add_argument("--gamma", type=float, default=0.95, help="discount")
+    train.add_argument("--eval-every", type=int, default=20_000, metavar="N",
                        help="validate and checkpoint every N steps (0: only at the end)")
-    train.add_argument("--eval-seeds", type=positive_count, default=10)
+    train.add_argument("--eval-seeds", type=positive_count, default=10, metavar="N",
+                       help="validation episodes")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_env_flags(train, resample=True)
-    train.set_defaults(run=_run_train)
+    train.set_defaults(run=_run_train, error_names=_ERROR_NAMES)
 
     learned = commands.add_parser("learned", help="results of a trained policy")
     tools = learned.add_subparsers(dest="learned", required=True, parser_class=type(learned))
     report = tools.add_parser(
         "report", help="AUC of alignment vs mutual information, volume removal, random",
         description="Test episodes (seeds 20000 …) of the learned policy and the baselines.")
-    report.add_argument("--model", required=True, metavar="PATH")
-    report.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID")
-    report.add_argument("--seeds", type=positive_count, default=20)
+    report.add_argument("--model", required=True, metavar="PATH", help="a model.zip or its folder")
+    report.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID", help="env id")
+    report.add_argument("--seeds", type=positive_count, default=20, metavar="N",
+                        help="how many test episodes per policy")
     _add_env_flags(report, resample=True)
-    report.set_defaults(run=_run_report)
+    report.set_defaults(run=_run_report, error_names={**_ERROR_NAMES, "path": "model"})
     timing = tools.add_parser(
         "timing", help="ms per decision vs mutual information over every pair of a pool")
-    timing.add_argument("--model", required=True, metavar="PATH")
-    timing.add_argument("--env", default="prefgym/Driver-v0", metavar="ID")
-    timing.add_argument("--queries", type=positive_count, default=5)
-    timing.add_argument("--seeds", type=positive_count, default=2)
-    timing.set_defaults(run=_run_timing)
+    timing.add_argument("--model", required=True, metavar="PATH", help="a model.zip or its folder")
+    timing.add_argument("--env", default="prefgym/Driver-v0", metavar="ID", help="env id")
+    timing.add_argument("--budget", type=positive_count, default=5, metavar="T",
+                        help="decisions timed per episode")
+    add_deprecated(timing, "--queries", "--budget")
+    timing.add_argument("--seeds", type=positive_count, default=2, metavar="N",
+                        help="how many episodes")
+    timing.set_defaults(run=_run_timing, error_names={"path": "model", "queries": "budget"})

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
+
+import pytest
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -59,3 +62,73 @@ def test_bad_arguments_give_one_line_and_status_2():
         assert len(result.stderr.strip().splitlines()) == 1
         assert result.stderr.startswith("prefgym: error:")
         assert "Traceback" not in result.stderr
+
+
+def _commands():
+    from prefgym.cli import _leaf_parsers, build_parser
+
+    return {parser.prog: parser for parser in _leaf_parsers(build_parser())}
+
+
+def test_every_option_of_every_command_says_what_it_does_and_its_default():
+    commands = _commands()
+    assert {"prefgym compare", "prefgym train", "prefgym ask", "prefgym serve",
+            "prefgym build-pool", "prefgym learned timing"} <= set(commands)
+    for name, parser in commands.items():
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            if not action.option_strings or action.help == argparse.SUPPRESS:
+                continue
+            assert action.help, f"{name} {action.option_strings}: no help"
+            shown = " ".join(parser._get_formatter()._expand_help(action).split())
+            assert shown in text
+            if not any(action.default is unset for unset in (None, False, argparse.SUPPRESS)):
+                assert "default" in shown, f"{name} {action.option_strings}: no default shown"
+            if action.choices:  # listed in the usage, or in the help when named by a metavar
+                listed = ("{" + ",".join(action.choices) + "}" in text
+                          or ", ".join(action.choices) in shown)
+                assert listed, (name, action.dest)
+    train = " ".join(commands["prefgym train"].format_help().split())
+    assert "--query-type {preference,weak,ranking}" in train
+    assert "--reward {alignment,info_gain}" in train
+    assert "--env ID env id (default: prefgym/Synthetic-v0)" in train
+    compare = " ".join(commands["prefgym compare"].format_help().split())
+    for shown in ("--seeds N how many seeds", "(default: 20)", "--budget T queries per "
+                  "episode (default: 30)", "--workers W local processes (default: 2)",
+                  "--out DIR results folder (default: compare-results)"):
+        assert shown in compare
+
+
+def test_one_flag_per_idea_across_commands():
+    """The same idea has the same flag (the env option's name) in every command."""
+    spellings = {"budget": "--budget", "num_candidates": "--num-candidates",
+                 "pool_size": "--pool-size", "query_type": "--query-type",
+                 "query_size": "--query-size", "batch_size": "--batch-size"}
+    for name, parser in _commands().items():
+        flags = {flag for action in parser._actions if action.help != argparse.SUPPRESS
+                 for flag in action.option_strings}
+        assert not flags & {"--queries", "--candidates", "--n", "--acquisitions"}, name
+        for action in parser._actions:
+            if action.help == argparse.SUPPRESS or not action.option_strings:
+                continue
+            idea = {"candidates": "num_candidates"}.get(action.dest, action.dest)
+            if idea in spellings:
+                assert max(action.option_strings, key=len) == spellings[idea], (name, idea)
+
+
+@pytest.mark.parametrize("args, dest, value, warning", [
+    (("bench", "efficiency", "--queries", "3"), "budget", 3,
+     "--queries is deprecated; use --budget"),
+    (("bench", "efficiency", "--acquisitions", "random"), "policies", ["random"],
+     "--acquisitions is deprecated; use --policies"),
+    (("build-pool", "driver", "--n", "5"), "pool_size", 5, "--n is deprecated; use --pool-size"),
+    (("ask", "--candidates", "7"), "candidates", 7,
+     "--candidates is deprecated; use --num-candidates"),
+    (("learned", "timing", "--model", "m", "--queries", "2"), "budget", 2,
+     "--queries is deprecated; use --budget"),
+])
+def test_old_spellings_still_work_with_one_warning(args, dest, value, warning, capsys):
+    from prefgym.cli import build_parser
+
+    assert getattr(build_parser().parse_args(args), dest) == value
+    assert capsys.readouterr().err == f"prefgym: warning: {warning}\n"

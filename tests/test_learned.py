@@ -183,28 +183,55 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
-def test_train_command_writes_the_model_and_its_config(tmp_path):
-    result = run_cli("train", "--steps", "256", "--out", str(tmp_path), "--n-envs", "2",
-                     "--eval-every", "0", "--eval-seeds", "2", "--budget", "4",
-                     "--num-candidates", "8", "--pool-size", "20", "--resample-pool",
-                     "--seed", "7", "--quiet")
+def test_train_command_writes_the_model_and_its_config_and_never_overwrites(tmp_path):
+    args = ("train", "--steps", "300", "--out", str(tmp_path), "--n-envs", "2",
+            "--eval-every", "0", "--eval-seeds", "2", "--budget", "4", "--num-candidates", "8",
+            "--pool-size", "20", "--resample-pool", "--seed", "7")
+    result = run_cli(*args)
     assert result.returncode == 0, result.stderr
     config = json.loads((tmp_path / "config.json").read_text())
-    assert config["config"]["seed"] == 7 and config["trained_steps"] >= 256
+    assert config["config"]["seed"] == 7 and config["trained_steps"] == 512  # 2 rollouts
     assert config["config"]["env_options"] == {"budget": 4, "num_candidates": 8,
                                                "pool_size": 20, "resample_pool": True}
-    assert (tmp_path / "model.zip").is_file()
+    assert (tmp_path / "model.zip").is_file() and "(512 steps)" in result.stdout
+    # The bar counts to the steps trained: 300 rounded up to whole rollouts of 2 × 128.
+    assert "512/512" in result.stderr and "/300" not in result.stderr
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    again = run_cli(*args, "--quiet")
+    assert again.returncode == 2 and again.stderr.splitlines() == [
+        f"prefgym: error: --out: '{tmp_path}' is not empty (a previous run?); prefgym train "
+        "never overwrites one: use another folder, or delete it"]
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
-@pytest.mark.parametrize("args", [
-    ("train", "--steps", "0", "--out", "x"),
-    ("train", "--steps", "10"),
-    ("train", "--steps", "10", "--out", "x", "--gamma", "2"),
-    ("learned", "report", "--model", "missing.zip"),
+@pytest.mark.parametrize("args, message", [
+    (("train", "--steps", "0", "--out", "x"), "argument --steps"),
+    (("train", "--steps", "10"), "the following arguments are required: --out"),
+    (("train", "--steps", "10", "--out", "x", "--gamma", "2"), "--gamma: expected a number"),
+    (("train", "--steps", "10", "--out", "x", "--env", "prefgym/Nope-v0"),
+     "--env: unknown 'prefgym/Nope-v0'"),
+    (("train", "--steps", "10", "--out", "x", "--query-type", "essay"),
+     "argument --query-type: invalid choice: 'essay'"),
+    (("train", "--steps", "10", "--out", "x", "--reward", "money"),
+     "argument --reward: invalid choice: 'money'"),
+    (("train", "--steps", "10", "--out", "x", "--query-size", "1"),
+     "--query-size: expected an integer ≥ 2"),
+    (("learned", "report", "--model", "missing.zip"), "--model: no saved model at"),
+    (("learned", "timing", "--model", "missing.zip"), "--model: no saved model at"),
 ])
-def test_bad_command_lines_print_one_line_and_exit_2(args, tmp_path):
+def test_bad_command_lines_print_one_line_and_exit_2(args, message, tmp_path):
     result = subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
                             text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("prefgym: error:"), result.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"prefgym: error: {message}"), lines
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path):
+    result = run_cli("learned", "timing", "--model", str(tmp_path / "missing.zip"),
+                     "--queries", "3")
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        "prefgym: warning: --queries is deprecated; use --budget",
+        f"prefgym: error: --model: no saved model at '{tmp_path / 'missing.zip'}'"]
+    assert "--budget T" in run_cli("learned", "timing", "--help").stdout

@@ -51,9 +51,10 @@ class TrainConfig:
     ----------
     env_id : str
     steps : int
-        Environment steps (queries asked) to train for.
+        Environment steps (queries asked) to train for, rounded up to whole rollouts
+        (:func:`planned_steps`).
     out : str
-        Output folder.
+        Output folder: new or empty (a run never overwrites another).
     seed : int
     env_options : dict
         Passed to ``gym.make`` for training and validation.
@@ -135,11 +136,30 @@ class _Validation:
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
 
 
+def planned_steps(config: TrainConfig) -> int:
+    """The steps a run trains for: ``config.steps`` rounded up to whole rollouts
+    (``n_envs × n_steps`` each), as MaskablePPO collects them."""
+    rollout = config.n_envs * config.n_steps
+    return -(-config.steps // rollout) * rollout
+
+
+def _new_folder(out: Path) -> Path:
+    """``out``, created if missing; a ValueError if it holds anything (a previous run)."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out: {str(out)!r} is a file, not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        raise ValueError(f"out: {str(out)!r} is not empty (a previous run?); prefgym train "
+                         "never overwrites one: use another folder, or delete it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"out: cannot create {str(out)!r} ({error.strerror})") from None
+    return out
+
+
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     # env i is seeded seed + i by MaskablePPO(seed=...) on its first reset
     vec_env = DummyVecEnv([lambda: Monitor(gym.make(config.env_id, **config.env_options))]
@@ -150,10 +170,11 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
     )
+    out = _new_folder(Path(config.out))  # once the envs and the model could be made
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
     model.set_logger(configure(str(out), formats))
     validation = _Validation(config)
-    bar = tqdm(total=config.steps, disable=not progress, unit="step", desc="train")
+    bar = tqdm(total=planned_steps(config), disable=not progress, unit="step", desc="train")
     record: dict[str, Any] = {}
     (out / "checkpoints").mkdir(exist_ok=True)
     timing = {"validation_seconds": 0.0}
