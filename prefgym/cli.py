@@ -117,7 +117,12 @@ def _bench_beliefs(args: argparse.Namespace) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``prefgym`` command."""
-    parser = _Parser(prog="prefgym", description="Active preference-based reward learning.")
+    parser = _Parser(
+        prog="prefgym", description="Active preference-based reward learning.",
+        epilog="Options are named after the env options they set (--budget, "
+        "--num-candidates, --query-size, --pool-size). --seed S is one seed, --seeds N a "
+        "count (seeds 0 … N−1); --policy NAME is one policy, --policies NAME … several. "
+        "Bad arguments print one line and exit 2.")
     parser.add_argument("--version", action="version", version=f"prefgym {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
