@@ -61,7 +61,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         difference, below, above = paired_difference(auc, reference)
         seconds = [np.mean(e["seconds"]) for e in episodes if e["policy"] == name]
         rows.append({
-            "policy": "learned" if name == learned else name, "candidates": num_candidates,
+            "policy": "learned" if name == learned else name,
+            "candidates": "all" if num_candidates is None else num_candidates,
             "auc": round(float(auc.mean()), 4), "auc_ci95": round((high - low) / 2, 4),
             "auc_minus_mi": round(difference, 4), "minus_mi_ci95": round((above - below) / 2, 4),
             f"alignment@{config.budget}": round(float(curve[:, -1].mean()), 4),
