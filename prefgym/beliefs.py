@@ -54,6 +54,9 @@ from prefgym.trajectories import TrajectorySet
 
 LogPrior = Callable[[np.ndarray], np.ndarray]
 
+BETA_RANGE = (0.1, 10.0)
+"""Default bounds of the log-uniform prior on β when it is learned."""
+
 
 def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
@@ -185,7 +188,7 @@ class Belief(ABC):
         delta: float = 1.0,
         beta_demo: float = 1.0,
         learn_beta: bool = False,
-        beta_range: tuple[float, float] = (0.1, 10.0),
+        beta_range: tuple[float, float] = BETA_RANGE,
         log_prior: LogPrior | None = None,
         rng: Any = None,
     ) -> None:

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._validation import choice, positive_float, positive_int
-from prefgym.beliefs import Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
+from prefgym.beliefs import BETA_RANGE, Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.rewards import REWARDS
@@ -209,7 +209,7 @@ class QuerySelectionEnv(gym.Env):
         else:
             features = float(np.ceil(np.abs(self.trajectories.features).max()) + 1.0)
             norm = float(np.linalg.norm(self.trajectories.features, axis=1).max())
-        beta = 10.0 if self.config["learn_beta"] else self.beta  # the belief's β range
+        beta = BETA_RANGE[1] if self.config["learn_beta"] else self.beta
         return features, float(np.ceil(2 * beta * norm) + 1.0)
 
     # ------------------------------------------------------------------ episode
