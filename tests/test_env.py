@@ -501,3 +501,19 @@ def test_human_render_mode_is_gymnasiums_window_over_rgb_array():
     env = gym.make("prefgym/Synthetic-v0", render_mode="human")  # Gymnasium wraps rgb_array
     assert isinstance(env, gym.wrappers.HumanRendering)
     assert env.unwrapped.render_mode == "rgb_array"
+
+
+def test_the_picture_relabels_its_axes_when_the_feature_pair_changes():
+    from prefgym.envs.render import EpisodePicture
+
+    picture = EpisodePicture(["speed", "lane", "gap"], query_size=2, budget=5, feature_bound=2.0)
+    samples, weights = np.eye(3)[[0, 1, 2] * 10], np.full(30, 1 / 30)
+
+    def frame(mean):
+        return picture.draw(samples, weights, np.asarray(mean), None, None, [], "h")
+
+    first = frame([0.8, 0.6, 0.0])  # (speed, lane)
+    other = frame([0.0, 0.6, 0.8])  # (lane, gap)
+    below = slice(first.shape[0] - 40, first.shape[0] - 20)  # the belief's x label
+    assert not np.array_equal(first[below, :250], other[below, :250])
+    np.testing.assert_array_equal(frame([0.8, 0.6, 0.0]), first)

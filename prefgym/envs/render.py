@@ -78,10 +78,10 @@ class EpisodePicture:
                                         bottom=0.17, top=0.86, wspace=0.22, hspace=0.55)
         moving = []
 
-        def text(axes: Any, x: float, y: float, **style: Any) -> Any:
-            moving.append(axes.text(x, y, "", transform=axes.transAxes, animated=True,
-                                    **{"fontsize": 8, "ha": "center", **style}))
-            return moving[-1]
+        def text(axes: Any, x: float, y: float, into: list, **style: Any) -> Any:
+            into.append(axes.text(x, y, "", transform=axes.transAxes, animated=True,
+                                  **{"fontsize": 8, "ha": "center", **style}))
+            return into[-1]
 
         belief = self.figure.add_subplot(grid[:, 0], aspect="equal")
         belief.set(xlim=(-1.1, 1.1), ylim=(-1.1, 1.1), xticks=[-1, 0, 1], yticks=[-1, 0, 1])
@@ -97,9 +97,10 @@ class EpisodePicture:
                                     animated=True)
         moving += [self.samples, self.tie, self.mean, self.truth]
         self.belief_axes = belief
-        self.x_label = text(belief, 0.5, -0.1, va="top")
-        self.y_label = text(belief, -0.11, 0.5, va="center", rotation=90)
-        self.belief_title = text(belief, 0.5, 1.03, va="bottom")
+        self._labels: list = []  # drawn into the background once per feature pair
+        text(belief, 0.5, -0.1, self._labels, va="top")
+        text(belief, -0.11, 0.5, self._labels, va="center", rotation=90)
+        text(belief, 0.5, 1.03, self._labels, va="bottom")
         key = [Line2D([], [], color="#64748b", marker="o", ls="none", alpha=0.5, label="sample"),
                Line2D([], [], color="#2563eb", lw=2.5, label="mean"),
                Line2D([], [], color="#dc2626", marker="*", ms=10, ls="none", label="true w*"),
@@ -123,7 +124,7 @@ class EpisodePicture:
         bars.legend(handles=[Line2D([], [], color=c, lw=5, label=f"option {k + 1}")
                              for k, c in enumerate(colours)],
                     loc="upper right", fontsize=6, ncol=query_size, frameon=False)
-        self.query_title = text(bars, 0.5, 1.04, va="bottom")
+        self.query_title = text(bars, 0.5, 1.04, moving, va="bottom")
         self.query_axes = bars
 
         curve = self.figure.add_subplot(grid[1, 1])
@@ -141,6 +142,8 @@ class EpisodePicture:
         self._moving = moving
         self.canvas.draw()  # everything that never changes, once
         self._background = self.canvas.copy_from_bbox(self.figure.bbox)
+        self._pair: tuple[int, int] | None = None
+        self._labelled = self._background
 
     def draw(self, samples: np.ndarray, weights: np.ndarray, mean: np.ndarray,
              truth: np.ndarray | None, query: tuple[np.ndarray, Any] | None,
@@ -163,10 +166,14 @@ class EpisodePicture:
             The figure's title line.
         """
         i, j = feature_pair(mean, truth)
-        self.x_label.set_text(f"w[{self.names[i]}]")
-        self.y_label.set_text(f"w[{self.names[j]}]")
-        self.belief_title.set_text(f"belief over ({self.names[i]}, {self.names[j]}), "
-                                   f"{len(weights)} samples")
+        if self._pair != (i, j):  # the axis labels join the background until the pair changes
+            texts = (f"w[{self.names[i]}]", f"w[{self.names[j]}]",
+                     f"belief over ({self.names[i]}, {self.names[j]}), {len(weights)} samples")
+            self.canvas.restore_region(self._background)
+            for label, words in zip(self._labels, texts, strict=True):
+                label.set_text(words)
+                self.figure.draw_artist(label)
+            self._labelled, self._pair = self.canvas.copy_from_bbox(self.figure.bbox), (i, j)
         self.samples.set_offsets(samples[:, [i, j]])
         self.samples.set_sizes(np.clip(weights * len(weights) * 8.0, 1.0, 120.0))
         self.mean.set_data([0.0, mean[i]], [0.0, mean[j]])
@@ -175,7 +182,7 @@ class EpisodePicture:
         finite = [(t + 1, a) for t, a in enumerate(alignments) if np.isfinite(a)]
         self.alignment.set_data([t for t, _ in finite], [a for _, a in finite])
         self.heading.set_text(heading)
-        self.canvas.restore_region(self._background)
+        self.canvas.restore_region(self._labelled)
         for artist in self._moving:
             self.figure.draw_artist(artist)
         return np.asarray(self.canvas.buffer_rgba())[:, :, :3].copy()
