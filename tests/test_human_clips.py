@@ -54,6 +54,14 @@ def test_prefetched_clips_render_in_the_background_and_are_shared(pool, tmp_path
     assert len(list(clip_cache_dir().glob("*.gif"))) == 2
 
 
+def test_without_a_writable_cache_clips_go_to_the_folder_alone(pool, tmp_path, monkeypatch):
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("")
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(blocked))
+    clip = ClipStore(pool, tmp_path / "clips").path(0)
+    assert clip == tmp_path / "clips" / "0.gif" and clip.read_bytes()[:6] == b"GIF89a"
+
+
 def test_a_clip_asked_for_jumps_the_queue(pool, tmp_path, monkeypatch):
     real = replay_module.render_frames
     seeds = [record["seed"] for record in pool.metadata]
@@ -120,4 +128,5 @@ def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):
         wait_until(lambda slate=slate: all(store.ready(i) for i in slate))  # no request made
         assert app.clip(slate[0])[:6] == b"GIF89a"
         app.answer({"number": number, "answer": 0})
+    wait_until(lambda: all(store.ready(i) for i in session.pending.query.slate))
     session.close()

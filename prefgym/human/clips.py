@@ -165,7 +165,9 @@ class ClipStore:
                     future = Future()
                     future.set_result(target)
                 else:
-                    future = _RENDERER.submit(partial(self._render, index, target), urgent)
+                    source = self._cached(index) if self.cache else target
+                    future = _RENDERER.submit(partial(self._render, index, source, target),
+                                              urgent)
                 self._clips[index] = future
             elif urgent:
                 _RENDERER.hurry(future)
@@ -176,17 +178,23 @@ class ClipStore:
         look = f"{_LOOK}|fps={self.fps}|stride={self.stride}|size={self.size}|{record}"
         return clip_cache_dir() / f"{hashlib.sha256(look.encode()).hexdigest()[:32]}.gif"
 
-    def _render(self, index: int, target: Path) -> Path:
-        """Render (or take from the cache) trajectory ``index``'s clip to ``target``."""
+    def _render(self, index: int, source: Path, target: Path) -> Path:
+        """Trajectory ``index``'s clip at ``target``: rendered to ``source`` (the shared cache,
+        or ``target`` itself) unless it is there, then linked."""
         from prefgym.sources.replay import render_frames, save_clip
 
-        source = self._cached(index) if self.cache else target
+        self.directory.mkdir(parents=True, exist_ok=True)
+        fps = max(1, self.fps // self.stride)
         if not source.exists():
             frames = render_frames(self.pool.metadata[index], self.stride, self.size)
-            source.parent.mkdir(parents=True, exist_ok=True)
-            save_clip(frames, source, fps=max(1, self.fps // self.stride))
+            try:
+                source.parent.mkdir(parents=True, exist_ok=True)
+                save_clip(frames, source, fps=fps)
+            except OSError:  # no writable cache: this store's folder only
+                if source == target:
+                    raise
+                source = save_clip(frames, target, fps=fps)
         if source != target:
-            self.directory.mkdir(parents=True, exist_ok=True)
             try:
                 os.link(source, target)
             except FileExistsError:
