@@ -102,7 +102,7 @@ class HumanUser:
         Names of the d features, for the table (``f0``, ``f1``, ... by default).
     clips : ClipStore, optional
         Renders the slate members of a pool with replay records; their clip files are listed
-        under the table.
+        under the table as each is ready.
     input, output : text streams, optional
         Where answers are read from and queries written to (stdin and stdout by default).
     allow_skip : bool
