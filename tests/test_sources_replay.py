@@ -69,7 +69,7 @@ def test_build_pool_and_render_commands(tmp_path, capsys):
     imageio = pytest.importorskip("imageio.v2")
     pytest.importorskip("mujoco")
     pool_file = tmp_path / "reacher.npz"
-    assert main(["build-pool", "reacher", "--n", "3", "--horizon", "8", "--seed", "1",
+    assert main(["build-pool", "reacher", "--pool-size", "3", "--horizon", "8", "--seed", "1",
                  "--quiet", "--no-cache", "-o", str(pool_file)]) == 0
     pool = load_pool("reacher").__class__.load(pool_file)
     assert len(pool) == 3 and pool.metadata[0]["pool"]["command"] == (
@@ -84,8 +84,8 @@ def test_build_pool_and_render_commands(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv", [
-    ["build-pool", "nope", "--n", "3"],
-    ["build-pool", "mountaincar", "--n", "0"],
+    ["build-pool", "nope", "--pool-size", "3"],
+    ["build-pool", "mountaincar", "--pool-size", "0"],
     ["build-pool", "mountaincar", "--workers", "-1"],
     ["render", "nope", "0", "-o", "clip.gif"],
     ["render", "mountaincar", "1000", "-o", "clip.gif"],
