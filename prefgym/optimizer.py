@@ -131,10 +131,14 @@ class QueryOptimizer:
                                                  self.query_type.num_responses)
         chunk = max(1, self.chunk_elements // per_candidate)
         out = np.empty(len(slates))
+        held = None
         for start in range(0, len(slates), chunk):
             block = acq.CandidateBlock(slates[start:start + chunk], utilities, belief.weights,
                                        self.query_type, belief.delta, rng)
             out[start:start + chunk] = score(block)
+            # Keep each chunk's arrays until the next chunk's exist: freed first, the allocator
+            # hands the memory back to the OS and faults it in again — 2× slower here.
+            held = block  # noqa: F841
         return out
 
     # ---------------------------------------------------------------- selection
