@@ -213,6 +213,7 @@ def test_bundled_pool(name):
     raw = np.array([m["raw_features"] for m in pool.metadata])
     info = record["pool"]
     np.testing.assert_allclose(pool.features, (raw - info["mean"]) / np.array(info["scale"]))
+    # Built before --n became --pool-size: the recorded command still works (with a warning).
     assert info["command"].startswith(f"prefgym build-pool {name} --n 1000")
     assert "actions" not in record and "states" not in record
     assert len({(m["policy"]["name"]) for m in pool.metadata}) >= 2  # a behaviour mix

@@ -73,7 +73,7 @@ def test_build_pool_and_render_commands(tmp_path, capsys):
                  "--quiet", "--no-cache", "-o", str(pool_file)]) == 0
     pool = load_pool("reacher").__class__.load(pool_file)
     assert len(pool) == 3 and pool.metadata[0]["pool"]["command"] == (
-        "prefgym build-pool reacher --n 3 --horizon 8 --seed 1")
+        "prefgym build-pool reacher --pool-size 3 --horizon 8 --seed 1")
     gif = tmp_path / "clip.gif"
     assert main(["render", str(pool_file), "2", "-o", str(gif)]) == 0
     assert len(imageio.mimread(gif)) == 9  # the reset frame and 8 steps

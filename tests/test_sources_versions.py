@@ -168,7 +168,7 @@ def test_mismatches_that_no_version_explains():
     record["raw_features"] = [record["raw_features"][0] + 1e-9, *record["raw_features"][1:]]
     differ = ("record: the replayed raw features differ from its raw_features (largest "
               "difference 1e-09)")
-    rebuild = "rebuild the pool: prefgym build-pool mountaincar --n 1 --horizon 5 --seed 0"
+    rebuild = "rebuild the pool: prefgym build-pool mountaincar --pool-size 1 --horizon 5 --seed 0"
     same = (f"{differ} under the library versions it was built with (gymnasium "
             f"{version('gymnasium')}, numpy {version('numpy')}): the record was altered or "
             "this simulator is not deterministic here")

@@ -214,7 +214,7 @@ def cache_dir() -> Path:
 
 def rebuild_command(domain: str, n: int, horizon: int, seed: int) -> str:
     """The ``prefgym build-pool`` command line that rebuilds a pool exactly."""
-    return f"prefgym build-pool {domain} --n {n} --horizon {horizon} --seed {seed}"
+    return f"prefgym build-pool {domain} --pool-size {n} --horizon {horizon} --seed {seed}"
 
 
 def build_pool(
