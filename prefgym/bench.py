@@ -162,16 +162,17 @@ def efficiency(
     :func:`prefgym.benchmark.compare`; intervals are 95 % bootstrap intervals.
     """
     from prefgym.benchmark import CompareConfig, compare
+    from prefgym.report import group_episodes
 
     config = CompareConfig(
         envs=("prefgym/Synthetic-v0",), policies=tuple(acquisitions), seeds=seeds,
         budget=num_queries, num_candidates=None,
         env_options={"resample_pool": True, "pool_size": pool_size, "dim": dim,
                      "num_samples": num_samples, "beta": beta})
-    episodes = compare(config, workers=workers, progress=False)
+    groups = group_episodes(compare(config, workers=workers, progress=False))
     records = []
     for name in config.policies:
-        curves = np.array([e["alignment"] for e in episodes if e["policy"] == name])
+        curves = np.array([e["alignment"] for e in groups[config.envs[0], name]])
         mean, low, high = bootstrap_mean(curves)
         record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": seeds}
         for mark in sorted({m for m in (*MARKS, num_queries) if m <= num_queries}):

@@ -18,6 +18,7 @@ from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
+from prefgym.report import group_episodes
 from prefgym.stats import area_under_curve, bootstrap_mean, paired_difference
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
@@ -50,8 +51,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            first_seed=TEST_SEED, budget=budget,
                            num_candidates=num_candidates, action_mode="candidates",
                            env_options=options)
-    episodes = compare(config, progress=False)
-    curves = {name: np.array([e["alignment"] for e in episodes if e["policy"] == name])
+    groups = group_episodes(compare(config, progress=False))
+    curves = {name: np.array([e["alignment"] for e in groups[env_id, name]])
               for name in config.policies}
     reference = area_under_curve(curves["mutual_information"])
     rows = []
@@ -59,7 +60,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         auc = area_under_curve(curve)
         _, low, high = bootstrap_mean(auc)
         difference, below, above = paired_difference(auc, reference)
-        seconds = [np.mean(e["seconds"]) for e in episodes if e["policy"] == name]
+        seconds = [np.mean(e["seconds"]) for e in groups[env_id, name]]
         rows.append({
             "policy": "learned" if name == learned else name,
             "candidates": "all" if num_candidates is None else num_candidates,

@@ -22,7 +22,9 @@ from prefgym._text import aligned_table
 from prefgym.stats import MARKS, area_under_curve, bootstrap_mean, queries_to_reach, versions
 
 
-def _groups(episodes: Sequence[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+def group_episodes(episodes: Sequence[dict[str, Any]]
+                   ) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """Episode records by (env, policy), in the order they first appear."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for record in episodes:
         groups.setdefault((record["env"], record["policy"]), []).append(record)
@@ -33,7 +35,7 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
     """One row per (env, policy): means with 95% bootstrap CIs over seeds; ``max_bits`` is
     the most one answer can carry (``QueryType.max_bits``)."""
     rows = []
-    for (env_id, policy), records in _groups(episodes).items():
+    for (env_id, policy), records in group_episodes(episodes).items():
         align = np.array([r["alignment"] for r in records])
         budget = align.shape[1] - 1
         per_seed = {
@@ -107,7 +109,7 @@ def alignment_figure(episodes: Sequence[dict]) -> Any:
     rows = -(-len(envs) // columns)
     figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows + 0.8),
                                 squeeze=False, sharey=True, layout="constrained")
-    groups = _groups(episodes)
+    groups = group_episodes(episodes)
     for axis, env_id in zip(axes.flat, envs, strict=False):
         for policy in policies:
             if (env_id, policy) not in groups:

@@ -70,13 +70,14 @@ class CandidateActions:
                       else spaces.MultiDiscrete([self.num_candidates] * batch_size))
         self.slates = (all_subsets(pool_size, size) if self._fixed
                        else np.zeros((self.num_candidates, size), dtype=np.intp))
+        # The fixed list's keys, computed once (every step only re-masks them).
+        self._keys = slate_keys(self.slates, pool_size) if self._fixed else None
         self.mask = np.zeros(self.num_candidates, dtype=np.int8)
 
     def refresh(self, asked: np.ndarray, rng: np.random.Generator) -> None:
         """A new candidate list without the ``asked`` slate keys (A,)."""
         if self._fixed:
-            self.mask = (~in_keys(slate_keys(self.slates, self.pool_size), asked)).astype(
-                np.int8)
+            self.mask = (~in_keys(self._keys, asked)).astype(np.int8)
             return
         fresh = draw_candidates(self.pool_size, self.size, self.num_candidates, rng, asked)
         self.slates = np.zeros((self.num_candidates, self.size), dtype=np.intp)
