@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._files import replaced_atomically
 from prefgym._validation import as_feature_matrix
 
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2  # 2: metadata values equal in every record are stored once
 
 
 @dataclass(frozen=True)
@@ -147,19 +148,28 @@ class TrajectorySet:
         return f"TrajectorySet(N={len(self)}, d={self.dim}, features={self._feature_names})"
 
     def save(self, path: str | Path) -> Path:
-        """Write the pool to a ``.npz`` file (features, names and metadata as JSON)."""
+        """Write the pool to a ``.npz`` file (features, names and metadata as JSON), in one
+        step: a crash leaves the old file or the new one.
+
+        A metadata value that every record holds under the same key (a built pool's
+        ``pool`` info, its env id, ...) is stored once, not N times; :meth:`load` gives
+        every record that same object back.
+        """
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz")
         extra = {} if self._step_features is None else {"step_features": self._step_features}
-        np.savez_compressed(
-            path,
-            **extra,
-            features=self._features,
-            feature_names=np.array(self._feature_names),
-            metadata=np.array(json.dumps(self._metadata)),
-            format_version=np.array(_FORMAT_VERSION),
-        )
+        shared, own = _split_shared(self._metadata)
+        with replaced_atomically(path) as temporary, temporary.open("wb") as handle:
+            np.savez_compressed(
+                handle,
+                **extra,
+                features=self._features,
+                feature_names=np.array(self._feature_names),
+                metadata=_utf8(json.dumps(own)),
+                shared_metadata=_utf8(json.dumps(shared)),
+                format_version=np.array(_FORMAT_VERSION),
+            )
         return path
 
     @classmethod
@@ -174,15 +184,50 @@ class TrajectorySet:
         if missing:
             raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
                              f"(missing {sorted(missing)})")
+        version = int(arrays.get("format_version", 1))
+        if version > _FORMAT_VERSION:
+            raise ValueError(f"path: {str(path)!r} was written by a newer prefgym (file format "
+                             f"{version}; this one reads up to {_FORMAT_VERSION})")
         try:
+            shared = json.loads(_text(arrays.get("shared_metadata", np.array("{}"))))
             return cls(
                 arrays["features"],
-                json.loads(str(arrays["metadata"])),
+                _join_shared(shared, json.loads(_text(arrays["metadata"]))),
                 [str(n) for n in arrays["feature_names"]],
                 arrays.get("step_features"),
             )
-        except (ValueError, TypeError) as error:
+        except (ValueError, TypeError, AttributeError) as error:
             raise ValueError(f"path: {str(path)!r} holds no valid pool ({error})") from None
+
+
+def _utf8(text: str) -> np.ndarray:
+    """``text`` as UTF-8 bytes, shape (n,) uint8 (a numpy str array takes 4 bytes a char)."""
+    return np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+
+
+def _text(array: np.ndarray) -> str:
+    """Inverse of :func:`_utf8`; format 1 stored a numpy str scalar."""
+    return array.tobytes().decode("utf-8") if array.dtype == np.uint8 else str(array)
+
+
+def _split_shared(records: list[dict[str, Any]]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``({"values", "order"}, own)``: ``values`` holds the keys whose value is equal in
+    every record, ``order`` the first record's keys, ``own[i]`` the rest of record i."""
+    first = records[0] if records else {}
+    values = {key: value for key, value in first.items()
+              if all(key in r and r[key] == value for r in records)}
+    own = [{k: v for k, v in r.items() if k not in values} for r in records]
+    return {"values": values, "order": list(first)}, own
+
+
+def _join_shared(shared: dict[str, Any], own: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Inverse of :func:`_split_shared`, keys in the writer's order; every record gets the
+    same shared objects, not copies."""
+    values, order = shared.get("values", {}), shared.get("order", [])
+    if not values:
+        return own
+    return [{**{k: r[k] if k in r else values[k] for k in order if k in r or k in values}, **r}
+            for r in own]
 
 
 def _read_arrays(path: Path) -> dict[str, np.ndarray]:
