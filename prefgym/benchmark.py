@@ -19,10 +19,8 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import os
-import signal
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -32,8 +30,8 @@ import gymnasium as gym
 from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
+from prefgym._backends import check_backend, run_tasks
 from prefgym._files import write_text_atomically
-from prefgym._threads import limit_threads
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.envs.actions import ACTION_MODES
@@ -41,7 +39,6 @@ from prefgym.queries import QUERY_TYPES
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.json"
-BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -303,58 +300,6 @@ def _read_config(path: Path) -> dict[str, Any]:
     return stored
 
 
-def _run_local(config: dict, tasks: Sequence[dict], workers: int) -> Generator[dict]:
-    if workers == 1 or len(tasks) <= 1:
-        for task in tasks:
-            yield run_episode(config, task)
-        return
-    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
-    with context.Pool(workers, initializer=_start_worker) as pool:  # exit terminates it
-        yield from pool.imap_unordered(_run_packed, [(config, t) for t in tasks])
-
-
-def _start_worker() -> None:
-    """A local worker: one BLAS thread; SIGTERM (how the pool stops it) ends it at once,
-    whatever handler it was forked with, and SIGINT is the parent's to handle."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    limit_threads()
-
-
-def _run_packed(arguments: tuple[dict, dict]) -> dict:
-    return run_episode(*arguments)
-
-
-def _run_ray_task(config: dict, task: dict) -> dict:
-    limit_threads()
-    return run_episode(config, task)
-
-
-def _run_ray(config: dict, tasks: Sequence[dict], workers: int,
-             address: str | None) -> Generator[dict]:
-    try:
-        import ray
-    except ImportError:
-        raise ValueError("backend: 'ray' needs the ray extra: pip install 'prefgym[ray]'") from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                   "configure_logging": False}
-        if address:
-            ray.init(address=address, **options)
-        else:
-            ray.init(num_cpus=workers, **options)
-    try:
-        remote = ray.remote(max_retries=3)(_run_ray_task)  # a lost worker's task is re-run
-        pending = [remote.remote(config, task) for task in tasks]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        if started_here:
-            ray.shutdown()
-
-
 def compare(
     config: CompareConfig,
     out_dir: str | Path | None = None,
@@ -384,19 +329,15 @@ def compare(
     on_episode : callable, optional
         Called with each newly finished episode record (after it is stored).
     """
-    workers = positive_int(workers, "workers")
-    choice(backend, "backend", BACKENDS)
-    if ray_address is not None and backend != "ray":
-        raise ValueError(f"ray_address: a Ray cluster is only used with the ray backend "
-                         f"(backend is {backend!r})")
+    workers = check_backend(workers, backend, ray_address)
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
     records = {} if store is None else store.records
     wanted = config.tasks()
     todo = [t for t in wanted if _task_id(t) not in records]
     payload = config.as_dict()
-    runner = (_run_ray(payload, todo, workers, ray_address) if backend == "ray"
-              else _run_local(payload, todo, workers))
+    runner = run_tasks(run_episode, [(payload, task) for task in todo], workers, backend,
+                       ray_address)
     with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
               desc="episodes", unit="ep") as bar, contextlib.closing(runner):
         for record in runner:

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from prefgym._argtypes import count_or_all, positive_count
+from prefgym._backends import add_backend_arguments
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.batch import BATCH_METHODS
 from prefgym.queries import QUERY_TYPES
@@ -78,10 +79,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         "among the env's candidates)")
     parser.add_argument("--workers", type=positive_count, default=2, metavar="W",
                         help="local processes")
-    parser.add_argument("--backend", default="local", choices=["local", "ray"],
-                        help="where episodes run")
-    parser.add_argument("--ray-address", default=None, metavar="ADDR",
-                        help="an existing Ray cluster (with --backend ray)")
+    add_backend_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("compare-results"), metavar="DIR",
                         help="results folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

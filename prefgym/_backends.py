@@ -1,0 +1,129 @@
+"""Where independent tasks run: this process, local worker processes, or a Ray cluster.
+
+``prefgym compare`` (one task per episode) and ``prefgym build-pool`` (one task per shard of
+trajectories) hand their tasks to :func:`run_tasks` and store each result as it arrives. A
+task's result never depends on where it ran, so every backend gives the same answers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable, Generator, Sequence
+from typing import Any
+
+from prefgym._threads import limit_threads
+from prefgym._validation import choice, positive_int
+
+BACKENDS = ("local", "ray")
+
+
+def check_backend(workers: int, backend: str, ray_address: str | None) -> int:
+    """Check the backend options before any work; returns ``workers``.
+
+    A Ray address needs the ray backend, and the ray backend needs ray installed.
+    """
+    workers = positive_int(workers, "workers")
+    choice(backend, "backend", BACKENDS)
+    if ray_address is not None and backend != "ray":
+        raise ValueError(f"ray_address: a Ray cluster is only used with the ray backend "
+                         f"(backend is {backend!r})")
+    if backend == "ray":
+        _ray()
+    return workers
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--ray-address``, the same for every command that has them."""
+    parser.add_argument("--backend", default="local", choices=list(BACKENDS),
+                        help="where the work runs: local processes (--workers) or Ray")
+    parser.add_argument("--ray-address", default=None, metavar="ADDR",
+                        help="an existing Ray cluster (with --backend ray; default: start a "
+                        "local one with --workers CPUs)")
+
+
+def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], workers: int = 1,
+              backend: str = "local", ray_address: str | None = None) -> Generator[Any]:
+    """``function(*task)`` for every task, yielding the results as they finish.
+
+    Parameters
+    ----------
+    function : callable
+        A module-level function (it is pickled by reference to reach other processes).
+    tasks : sequence of tuple
+        Its arguments, one tuple per task (picklable, except with one local worker, where
+        every task runs in this process).
+    workers : int
+        Local processes; for the ray backend, the CPUs of a Ray instance started here.
+    backend : str
+        ``"local"`` or ``"ray"`` (see :func:`check_backend`).
+    ray_address : str, optional
+        An existing Ray cluster; default starts a local one and shuts it down at the end.
+
+    Closing the generator early (an error, SIGINT, SIGTERM) stops the local workers at once.
+    """
+    if backend == "ray":
+        return _run_ray(function, tasks, workers, ray_address)
+    return _run_local(function, tasks, workers)
+
+
+def _run_local(function: Callable[..., Any], tasks: Sequence[tuple],
+               workers: int) -> Generator[Any]:
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            yield function(*task)
+        return
+    context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
+    with context.Pool(min(workers, len(tasks)), initializer=_start_worker) as pool:
+        # leaving the block (also when the generator is closed) terminates the workers
+        yield from pool.imap_unordered(_call, [(function, task) for task in tasks])
+
+
+def _start_worker() -> None:
+    """A local worker: one BLAS thread; SIGTERM (how the pool stops it) ends it at once,
+    whatever handler it was forked with, and SIGINT is the parent's to handle."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    limit_threads()
+
+
+def _call(packed: tuple[Callable[..., Any], tuple]) -> Any:
+    function, task = packed
+    return function(*task)
+
+
+def _ray_task(function: Callable[..., Any], task: tuple) -> Any:
+    limit_threads()
+    return function(*task)
+
+
+def _ray() -> Any:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("backend: 'ray' needs the ray extra: pip install 'prefgym[ray]'") from None
+    return ray
+
+
+def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], workers: int,
+             address: str | None) -> Generator[Any]:
+    ray = _ray()
+    started_here = not ray.is_initialized()
+    if started_here:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                   "configure_logging": False}
+        if address:
+            ray.init(address=address, **options)
+        else:
+            ray.init(num_cpus=workers, **options)
+    try:
+        remote = ray.remote(max_retries=3)(_ray_task)  # a lost worker's task is re-run
+        pending = [remote.remote(function, task) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
