@@ -9,13 +9,14 @@ Two entry points share one engine:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,8 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
+from prefgym._backends import check_backend, run_tasks
+from prefgym._files import replaced_atomically
 from prefgym._validation import positive_int
 from prefgym.sources.domains import Domain, get_domain
 from prefgym.sources.rollout import (
@@ -52,18 +55,32 @@ class _Recipe:
     features: FeatureFn
     policies: Mapping[str, Callable[..., Policy]]
     probe: Probe | None
+    actions: bool  # send every action back (records that store them)
 
 
 @dataclass(frozen=True)
 class _Result:
     raw: np.ndarray
-    actions: list[Any]
+    actions: list[Any] | None
     steps: int
 
 
-def _run_items(recipe: _Recipe, items: Sequence[tuple[int, str, dict[str, Any]]],
-               env: gym.Env | None = None) -> list[_Result]:
-    """Roll out ``(seed, policy name, policy params)`` items in one env."""
+_Item = tuple[int, str, dict[str, Any]]  # (reset seed, policy name, policy params)
+_MAX_SHARD = 250  # trajectories per shard: a kill loses at most this much work per worker
+
+
+def _shards(n: int) -> list[range]:
+    """The split of trajectories 0 … n−1 into shards of at most ``_MAX_SHARD`` (about 64
+    shards for small pools). It depends on ``n`` alone, so any number of workers, either
+    backend and a resumed run all roll out the same shards."""
+    size = min(_MAX_SHARD, -(-n // 64))
+    return [range(start, min(start + size, n)) for start in range(0, n, size)]
+
+
+def _run_shard(recipe: _Recipe, index: int, items: Sequence[_Item],
+               env: gym.Env | None = None) -> tuple[int, list[_Result]]:
+    """Roll out shard ``index``'s items one after another in one env (made here unless
+    given): ``(index, one result per item)``."""
     own = env is None
     env = make_env(recipe.env_id, recipe.env_kwargs) if own else env
     results = []
@@ -72,36 +89,70 @@ def _run_items(recipe: _Recipe, items: Sequence[tuple[int, str, dict[str, Any]]]
             policy = recipe.policies[name](**params)
             rollout = run_episode(env, recipe.horizon, seed, policy, recipe.probe)
             raw = np.asarray(recipe.features(rollout), dtype=np.float64)
-            actions = [encode_action(a, env.action_space) for a in rollout.actions]
+            actions = ([encode_action(a, env.action_space) for a in rollout.actions]
+                       if recipe.actions else None)
             results.append(_Result(raw, actions, len(rollout)))
     finally:
         if own:
             env.close()
-    return results
+    return index, results
 
 
-def _collect(recipe: _Recipe, items: list[tuple[int, str, dict[str, Any]]], workers: int,
-             progress: bool, env: gym.Env | None = None, label: str = "rollouts"
-             ) -> list[_Result]:
-    """Run all items, in order, over ``workers`` processes with a progress bar."""
-    bar = tqdm(total=len(items), desc=label, unit="traj", disable=not progress)
-    if workers == 1 or env is not None:
-        results = []
-        for item in items:
-            results.extend(_run_items(recipe, [item], env))
-            bar.update()
-        bar.close()
-        return results
-    size = max(1, min(25, len(items) // (4 * workers)))  # trajectories per worker task
-    chunks = [items[i:i + size] for i in range(0, len(items), size)]
-    done: dict[int, list[_Result]] = {}
-    with ProcessPoolExecutor(workers, mp_context=get_context("fork")) as pool:
-        futures = {pool.submit(_run_items, recipe, chunk): k for k, chunk in enumerate(chunks)}
-        for future in as_completed(futures):
-            done[futures[future]] = future.result()
-            bar.update(len(done[futures[future]]))
-    bar.close()
-    return [r for k in range(len(chunks)) for r in done[k]]
+def _roll_out(recipe: _Recipe, items: Sequence[_Item], todo: Sequence[int], workers: int,
+              backend: str = "local", ray_address: str | None = None,
+              env: gym.Env | None = None) -> Iterator[tuple[int, list[_Result]]]:
+    """The shards ``todo`` of :func:`_shards`, ``(index, results)`` as each finishes."""
+    shards = _shards(len(items))
+    tasks = [(recipe, k, [items[i] for i in shards[k]], env) for k in todo]
+    return run_tasks(_run_shard, tasks, workers, backend, ray_address)
+
+
+def _shard_path(work: Path, index: int) -> Path:
+    return work / f"shard-{index:06d}.npz"
+
+
+def _write_shard(path: Path, results: list[_Result]) -> None:
+    """One finished shard: ``raw`` (S, d), ``steps`` (S,) and the actions as UTF-8 JSON."""
+    arrays = {"raw": np.stack([r.raw for r in results]),
+              "steps": np.array([r.steps for r in results])}
+    if results[0].actions is not None:
+        text = json.dumps([r.actions for r in results])
+        arrays["actions"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    with replaced_atomically(path) as temporary, temporary.open("wb") as handle:
+        np.savez(handle, **arrays)
+
+
+def _read_shard(path: Path, size: int) -> list[_Result]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            raw, steps = data["raw"], data["steps"]
+            actions = (json.loads(data["actions"].tobytes().decode("utf-8"))
+                       if "actions" in data.files else [None] * size)
+    except Exception as error:  # zipfile, zlib and numpy each raise their own
+        raise ValueError(f"work: the shard {str(path)!r} cannot be read ({error}); delete it "
+                         "and run again to roll it out again") from None
+    if not len(raw) == len(steps) == len(actions) == size:
+        raise ValueError(f"work: the shard {str(path)!r} holds {len(raw)} trajectories, "
+                         f"expected {size}; delete it and run again")
+    return [_Result(r, a, int(t)) for r, a, t in zip(raw, actions, steps, strict=True)]
+
+
+def _build_shards(recipe: _Recipe, items: Sequence[_Item], work: Path, workers: int,
+                  backend: str, ray_address: str | None, progress: bool, label: str
+                  ) -> list[_Result]:
+    """Roll out every shard that ``work`` lacks, writing each as it finishes; then every
+    trajectory's result, in order, read back from ``work``."""
+    shards = _shards(len(items))
+    todo = [k for k in range(len(shards)) if not _shard_path(work, k).is_file()]
+    done = len(items) - sum(len(shards[k]) for k in todo)
+    runner = _roll_out(recipe, items, todo, workers, backend, ray_address)
+    with tqdm(total=len(items), initial=done, desc=label, unit="traj",
+              disable=not progress) as bar, contextlib.closing(runner):
+        for index, results in runner:
+            _write_shard(_shard_path(work, index), results)
+            bar.update(len(results))
+    return [r for k, shard in enumerate(shards)
+            for r in _read_shard(_shard_path(work, k), len(shard))]
 
 
 def _check_raw(results: list[_Result], names: Sequence[str]) -> np.ndarray:
@@ -184,9 +235,18 @@ def rollout_pool(
     else:
         raise TypeError(f"env: expected an env id or a gymnasium.Env, got {type(env).__name__}")
     kwargs = dict(env_kwargs or {})
-    recipe = _Recipe(env_id, kwargs, horizon, features, {"policy": _Fixed(policy)}, probe)
+    recipe = _Recipe(env_id, kwargs, horizon, features, {"policy": _Fixed(policy)}, probe,
+                     actions=True)
     seeds = trajectory_seeds(seed, n)
-    results = _collect(recipe, [(s, "policy", {}) for s in seeds], workers, progress, instance)
+    items = [(s, "policy", {}) for s in seeds]
+    runner = _roll_out(recipe, items, range(len(_shards(n))), workers, env=instance)
+    done: dict[int, list[_Result]] = {}
+    with tqdm(total=n, desc="rollouts", unit="traj", disable=not progress) as bar, \
+            contextlib.closing(runner):
+        for index, shard in runner:
+            done[index] = shard
+            bar.update(len(shard))
+    results = [r for k in sorted(done) for r in done[k]]
     raw = _check_raw(results, feature_names or [f"f{j}" for j in range(len(results[0].raw))])
     records = [{"env": env_id, "env_kwargs": kwargs, "seed": s, "horizon": horizon,
                 "actions": r.actions} for s, r in zip(seeds, results, strict=True)]
@@ -226,8 +286,17 @@ def build_pool(
     progress: bool = True,
     cache: bool = True,
     store_actions: bool = False,
+    *,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> TrajectorySet:
     """Roll out a built-in domain into a standardised :class:`TrajectorySet`.
+
+    The trajectories are rolled out in shards (at most 250 each); with ``cache``, each
+    finished shard is written at once to a work folder beside the cache entry
+    (``<cache entry>.work/``), so a build that is killed resumes where it stopped when it
+    is run again with the same arguments. Once every shard exists the pool is assembled
+    and saved in the cache, and the work folder removed.
 
     Parameters
     ----------
@@ -240,14 +309,21 @@ def build_pool(
     seed : int
         Pool seed: fixes every trajectory's reset seed and behaviour policy.
     workers : int
-        Processes to roll out in (the result does not depend on it).
+        Local processes to roll out in; for ``backend="ray"``, the CPUs of a Ray instance
+        started here. The pool does not depend on it, on the backend, or on being resumed.
     progress : bool
-        Show a tqdm progress bar.
+        Show a tqdm progress bar (a resumed build starts at the trajectories already done).
     cache : bool
         Read/write the pool under :func:`cache_dir`, keyed by a hash of the full recipe and
-        the installed versions of the domain's packages.
+        the installed versions of the domain's packages. Without it nothing is kept on disk
+        (the shards go to a temporary folder) and a killed build starts again from zero.
     store_actions : bool
         Also store every action in the records (large; replay does not need them).
+    backend : str
+        ``"local"`` (processes on this machine) or ``"ray"`` (a Ray cluster: shards run as
+        Ray tasks and come back here to be written).
+    ray_address : str, optional
+        An existing Ray cluster (``backend="ray"`` only); default starts a local one.
 
     Returns
     -------
@@ -257,42 +333,67 @@ def build_pool(
         "steps", "raw_features", "pool": {"mean", "scale", "command", "recipe_version",
         "versions"}}``; ``env`` is the id actually made (see
         :data:`~prefgym.sources.rollout.PETTINGZOO_TWINS`) and ``versions`` the installed
-        versions of ``Domain.packages``.
+        versions of ``Domain.packages``. The ``pool`` dict is one object shared by every
+        record (saved once).
     """
-    spec = domain if isinstance(domain, Domain) else get_domain(domain)
-    n, workers = positive_int(n, "n"), positive_int(workers, "workers")
-    horizon = spec.horizon if horizon is None else positive_int(horizon, "horizon")
+    n = positive_int(n, "n")
+    workers = check_backend(workers, backend, ray_address)
+    if horizon is not None:
+        horizon = positive_int(horizon, "horizon")
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+    spec = domain if isinstance(domain, Domain) else get_domain(domain)
+    horizon = spec.horizon if horizon is None else horizon
     env_id, versions = resolve_env_id(spec.env_id), installed_versions(spec.packages)
     recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
                   "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,
                   "recipe_version": RECIPE_VERSION, "versions": versions}
     digest = hashlib.sha256(json.dumps(recipe_key, sort_keys=True).encode()).hexdigest()[:16]
     path = cache_dir() / f"{spec.name}-{digest}.npz"
+    work = path.with_suffix(".work")
     if cache and path.is_file():
+        shutil.rmtree(work, ignore_errors=True)  # left behind by a kill after the save
         return TrajectorySet.load(path)
     seeds = trajectory_seeds(int(seed), n)
     items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
-    recipe = _Recipe(env_id, spec.env_kwargs, horizon, spec.features, spec.policies, spec.probe)
-    results = _collect(recipe, items, workers, progress, label=spec.name)
-    raw = _check_raw(results, spec.feature_names)
-    features, mean, scale = standardise(raw)
-    pool_info = {"mean": mean.tolist(), "scale": scale.tolist(),
-                 "command": rebuild_command(spec.name, n, horizon, int(seed)),
-                 "recipe_version": RECIPE_VERSION, "versions": versions}
-    records = []
-    for (s, name, params), result in zip(items, results, strict=True):
-        record = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
-                  "seed": s, "horizon": horizon, "policy": {"name": name, "params": params},
-                  "steps": result.steps, "raw_features": result.raw.tolist(), "pool": pool_info}
-        if store_actions:
-            record["actions"] = result.actions
-        records.append(record)
-    pool = TrajectorySet(features, records, spec.feature_names)
-    if cache:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        temporary = path.with_name(path.stem + f".{os.getpid()}.tmp.npz")
-        pool.save(temporary)
-        temporary.replace(path)
+    recipe = _Recipe(env_id, spec.env_kwargs, horizon, spec.features, spec.policies, spec.probe,
+                     actions=store_actions)
+    with _work_folder(work if cache else None, spec.name) as folder:
+        results = _build_shards(recipe, items, folder, workers, backend, ray_address, progress,
+                                spec.name)
+        raw = _check_raw(results, spec.feature_names)
+        features, mean, scale = standardise(raw)
+        pool_info = {"mean": mean.tolist(), "scale": scale.tolist(),
+                     "command": rebuild_command(spec.name, n, horizon, int(seed)),
+                     "recipe_version": RECIPE_VERSION, "versions": versions}
+        records = []
+        for (s, name, params), result in zip(items, results, strict=True):
+            record = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
+                      "seed": s, "horizon": horizon, "policy": {"name": name, "params": params},
+                      "steps": result.steps, "raw_features": result.raw.tolist(),
+                      "pool": pool_info}
+            if store_actions:
+                record["actions"] = result.actions
+            records.append(record)
+        pool = TrajectorySet(features, records, spec.feature_names)
+        if cache:
+            pool.save(path)
     return pool
+
+
+@contextlib.contextmanager
+def _work_folder(work: Path | None, name: str) -> Iterator[Path]:
+    """``work`` (created if absent), removed when the block succeeds; None: a temporary
+    folder, removed in any case."""
+    if work is None:
+        with tempfile.TemporaryDirectory(prefix=f"prefgym-{name}-") as folder:
+            yield Path(folder)
+        return
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"cache: cannot create the work folder {str(work)!r} "
+                         f"({error.strerror}); set PREFGYM_CACHE_DIR or build without the "
+                         "cache") from None
+    yield work
+    shutil.rmtree(work)

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, positive_count
+from prefgym._backends import add_backend_arguments
 from prefgym.sources.domains import DOMAIN_NAMES
 
 
@@ -20,7 +21,8 @@ def _build(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     pool = build_pool(args.domain, n=args.pool_size, horizon=args.horizon, seed=args.seed,
                       workers=args.workers, progress=not args.quiet, cache=not args.no_cache,
-                      store_actions=args.store_actions)
+                      store_actions=args.store_actions, backend=args.backend,
+                      ray_address=args.ray_address)
     try:
         path = pool.save(output)
     except OSError as error:
@@ -47,21 +49,27 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     build = commands.add_parser(
         "build-pool", help="roll out a simulator into a trajectory pool (.npz)",
         description="Roll out N trajectories of a built-in domain with its behaviour mix and "
-                    "save the standardised pool. Domains: " + ", ".join(DOMAIN_NAMES))
+                    "save the standardised pool. The work is done in shards, each kept in the "
+                    "cache as soon as it is finished: run the same command again after a kill "
+                    "and it goes on where it stopped. The pool does not depend on --workers, "
+                    "--backend or being resumed. Domains: " + ", ".join(DOMAIN_NAMES))
     build.add_argument("domain", help="one of: " + ", ".join(DOMAIN_NAMES))
-    build.add_argument("--pool-size", type=positive_count, default=1000, metavar="N",
+    build.add_argument("--pool-size", "--size", type=positive_count, default=1000, metavar="N",
                        help="trajectories")
     add_deprecated(build, "--n", "--pool-size")
     build.add_argument("--horizon", type=positive_count, default=None, metavar="T",
                        help="steps per trajectory (default: the domain's)")
     build.add_argument("--seed", type=int, default=0, metavar="S", help="pool seed")
     build.add_argument("--workers", type=positive_count, default=1, metavar="W",
-                       help="processes")
+                       help="local processes (with --backend ray and no --ray-address: the "
+                       "CPUs of the Ray instance started here)")
+    add_backend_arguments(build)
     build.add_argument("-o", "--output", default=None, metavar="FILE",
                        help="output file (default <domain>.npz)")
     build.add_argument("--store-actions", action="store_true",
                        help="also store every action in the records (large files)")
-    build.add_argument("--no-cache", action="store_true", help="ignore the on-disk cache")
+    build.add_argument("--no-cache", action="store_true",
+                       help="ignore the on-disk cache (nothing kept: a killed build starts over)")
     build.add_argument("--quiet", action="store_true", help="no progress bar")
     build.set_defaults(run=_build, error_names={"n": "pool_size"})
 

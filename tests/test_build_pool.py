@@ -1,0 +1,159 @@
+"""Building large pools: shards, workers and backends agree, a killed build resumes to the same
+pool, the shared part of the records is stored once, bad input is refused before any work."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import prefgym  # noqa: F401  (registers the envs)
+from prefgym.sources import build_pool, replay
+from prefgym.sources.build import _shards
+from prefgym.trajectories import TrajectorySet
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch) -> Path:
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(folder))
+    return folder
+
+
+def _same(a: TrajectorySet, b: TrajectorySet) -> None:
+    np.testing.assert_array_equal(a.features, b.features)
+    assert a.metadata == b.metadata
+    assert a.feature_names == b.feature_names
+
+
+def test_shards_depend_on_the_pool_size_only():
+    assert [len(s) for s in _shards(3)] == [1, 1, 1]
+    assert [len(s) for s in _shards(130)] == [3] * 43 + [1]
+    big = _shards(100_000)
+    assert len(big) == 400 and {len(s) for s in big} == {250}
+    assert [i for s in _shards(1001) for i in s] == list(range(1001))
+
+
+def test_one_or_two_workers_give_the_same_pool_and_its_records_replay(cache):
+    one = build_pool("mountaincar", n=130, horizon=20, seed=3, progress=False)
+    two = build_pool("mountaincar", n=130, horizon=20, seed=3, workers=2, cache=False,
+                     progress=False)
+    _same(one, two)
+    assert [p.suffix for p in cache.iterdir()] == [".npz"]  # the pool, no work folder left
+    # trajectories 4 and 5 were rolled out after others in the same env: a fresh env agrees
+    for record in one.metadata[4:6]:
+        np.testing.assert_array_equal(replay(record)[1], record["raw_features"])
+
+
+def test_ray_backend_gives_the_same_pool_as_local(cache):
+    pytest.importorskip("ray")
+    local = build_pool("mountaincar", n=20, horizon=10, seed=1, progress=False, cache=False)
+    remote = build_pool("mountaincar", n=20, horizon=10, seed=1, workers=2, backend="ray",
+                        progress=False)
+    _same(local, remote)
+    assert not list(cache.glob("*.work"))  # assembled, and the work folder removed
+
+
+def _build_command(output: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "prefgym", "build-pool", "mountaincar", "--size", "300",
+            "--horizon", "60", "--seed", "7", "-o", str(output), *extra]
+
+
+def test_a_build_killed_mid_run_resumes_to_the_uninterrupted_pool(cache, tmp_path):
+    environment = {**os.environ, "PREFGYM_CACHE_DIR": str(cache)}
+    output = tmp_path / "pool.npz"
+    command = _build_command(output, "--workers", "2")
+    child = subprocess.Popen(command, env=environment, start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while len(list(cache.glob("*.work/shard-*.npz"))) < 3:
+        assert child.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+    os.killpg(child.pid, signal.SIGKILL)  # the command and its workers, no clean-up
+    child.wait(timeout=30)
+    done = len(list(cache.glob("*.work/shard-*.npz")))
+    assert 3 <= done < len(_shards(300)) and not output.exists()
+    assert not list(cache.glob("*.npz"))  # no pool until every shard exists
+
+    rerun = subprocess.run(command, env=environment, capture_output=True, text=True,
+                           timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"| {done * 5}/300 [" in rerun.stderr  # the bar starts at the shards already done
+    assert not list(cache.glob("*.work"))  # the work folder is gone
+    resumed = TrajectorySet.load(output)
+    _same(resumed, build_pool("mountaincar", n=300, horizon=60, seed=7, progress=False,
+                              cache=False))
+    _same(resumed, TrajectorySet.load(next(cache.glob("mountaincar-*.npz"))))
+
+
+def test_a_large_pool_stores_what_its_records_share_once(tmp_path):
+    shared = {"mean": [0.5, 1.5], "scale": [2.0, 3.0], "command": "prefgym build-pool x"}
+    records = [{"seed": s, "env": "E-v0", "pool": shared, "raw_features": [s, 2.0 * s]}
+               for s in range(1000)]
+    records[3]["actions"] = [1, 2]  # a key only one record has
+    pool = TrajectorySet(np.arange(2000.0).reshape(1000, 2), records)
+    path = pool.save(tmp_path / "big.npz")
+    with np.load(path) as data:
+        own = json.loads(data["metadata"].tobytes())
+        assert int(data["format_version"]) == 2
+    assert own[0] == {"seed": 0, "raw_features": [0, 0.0]} and "actions" in own[3]
+    loaded = TrajectorySet.load(path)
+    assert loaded.metadata == records
+    assert [list(r) for r in loaded.metadata] == [list(r) for r in records]  # key order kept
+    assert loaded.metadata[0]["pool"] is loaded.metadata[999]["pool"]  # one object, not 1000
+
+
+def test_a_file_from_a_newer_prefgym_is_refused(tmp_path):
+    path = tmp_path / "new.npz"
+    np.savez(path, features=np.eye(2), feature_names=np.array(["a", "b"]),
+             metadata=np.array("[{}, {}]"), format_version=np.array(99))
+    with pytest.raises(ValueError, match="newer prefgym"):
+        TrajectorySet.load(path)
+
+
+def test_a_built_pool_is_an_env_pool(cache):
+    pool = build_pool("mountaincar", n=130, horizon=20, seed=3, progress=False)
+    path = next(cache.glob("mountaincar-*.npz"))
+    for trajectories in (pool, path, str(path)):
+        env = gym.make("prefgym/MountainCar-v0", trajectories=trajectories, budget=2)
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        assert len(env.unwrapped.trajectories) == 130
+        env.close()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"n": 0}, "^n:"), ({"workers": 0}, "^workers:"), ({"backend": "spark"}, "^backend:"),
+    ({"ray_address": "127.0.0.1:6379"}, "^ray_address: a Ray cluster is only used"),
+    ({"horizon": -1}, "^horizon:"), ({"seed": -1}, "^seed:"), ({"domain": "nope"}, "^domain:"),
+])
+def test_bad_arguments_are_refused_before_any_work(cache, kwargs, message):
+    arguments = {"domain": "mountaincar", "n": 5, **kwargs}
+    with pytest.raises((ValueError, TypeError), match=message):
+        build_pool(**arguments, progress=False)
+    assert not cache.exists()
+
+
+@pytest.mark.parametrize("args, line", [
+    (["--ray-address", "127.0.0.1:6379"],
+     "prefgym: error: --ray-address: a Ray cluster is only used with the ray backend "
+     "(backend is 'local')"),
+    (["--seed", "-1"], "prefgym: error: --seed: expected a non-negative integer, got -1"),
+    (["--backend", "spark"], None),
+])
+def test_the_command_refuses_bad_arguments_in_one_line(cache, tmp_path, args, line):
+    result = subprocess.run(_build_command(tmp_path / "x.npz", *args),
+                            env={**os.environ, "PREFGYM_CACHE_DIR": str(cache)},
+                            capture_output=True, text=True, timeout=60)
+    lines = result.stderr.splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("prefgym: error:")
+    assert line is None or lines[0] == line
+    assert not cache.exists() and not (tmp_path / "x.npz").exists()
