@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from prefgym import acquisition as acq
+from prefgym import fast_scores
 from prefgym._validation import as_generator, choice, positive_int
 from prefgym.batch import BATCH_METHODS, top_indices
 from prefgym.beliefs import UtilityBelief
@@ -70,8 +71,13 @@ class QueryOptimizer:
         B: the best-scoring candidates handed to the batch method.
     exclude_asked : bool
         Leave out slates already in the belief's history.
+    precision : str
+        Arithmetic of mutual information and volume removal over many candidates
+        (:mod:`prefgym.fast_scores`): ``"float32"`` (fastest; the top B candidates are then
+        re-scored exactly, so every reported score is exact) or ``"float64"``.
     chunk_elements : int
-        Upper bound on the elements of one (chunk × M × R) likelihood block.
+        Upper bound on the elements of one (chunk × M × R) likelihood block of the
+        log-space path (other score acquisitions, and utilities beyond float64's range).
     """
 
     def __init__(
@@ -85,6 +91,7 @@ class QueryOptimizer:
         num_candidates: int | None = None,
         top_candidates: int = 100,
         exclude_asked: bool = True,
+        precision: str = "float32",
         chunk_elements: int = 1 << 17,
     ) -> None:
         self.acquisition = choice(acquisition, "acquisition", acq.ACQUISITIONS)
@@ -102,6 +109,7 @@ class QueryOptimizer:
         )
         self.top_candidates = positive_int(top_candidates, "top_candidates")
         self.exclude_asked = bool(exclude_asked)
+        self.precision = choice(precision, "precision", ("float32", "float64"))
         self.chunk_elements = positive_int(chunk_elements, "chunk_elements")
 
     def __repr__(self) -> str:
@@ -119,14 +127,35 @@ class QueryOptimizer:
     ) -> np.ndarray:
         """Scores of candidate ``slates`` (C, K) under ``belief``, shape (C,).
 
-        Only for score acquisitions (not planners); ``rng`` feeds ``random``.
+        Only for score acquisitions (not planners); ``rng`` feeds ``random``. Mutual
+        information and volume removal use :mod:`prefgym.fast_scores` in :attr:`precision`;
+        in float32 the best B = ``top_candidates`` are re-scored in log space (exact), the
+        others are within :func:`~prefgym.fast_scores.float32_error_bound`.
         """
         if self.plans:
             raise ValueError(f"acquisition: {self.acquisition!r} is a planner; it proposes "
                              "slates from the pool and scores no given candidates")
-        score = acq.SCORES[self.acquisition]
         rng = as_generator(rng)
         utilities = belief.utilities(pool.features)  # (N, M), once
+        slates = np.asarray(slates)
+        if (self.acquisition in fast_scores.SCORE_NAMES and len(slates)
+                and fast_scores.supports(self.query_type)):
+            for dtype in dict.fromkeys((self.precision, "float64")):
+                exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(dtype))
+                if exp is not None:
+                    out = fast_scores.scores(self.acquisition, self.query_type, exp, slates,
+                                             belief.delta)
+                    if dtype == "float32":  # the candidates the batch method sees: exact
+                        top = top_indices(out, max(self.top_candidates, self.batch_size))
+                        out[top] = self._log_space_scores(belief, utilities, slates[top], rng)
+                    return out
+        return self._log_space_scores(belief, utilities, slates, rng)
+
+    def _log_space_scores(self, belief: UtilityBelief, utilities: np.ndarray,
+                          slates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Scores of ``slates`` (C, K) by :data:`prefgym.acquisition.SCORES` over chunked
+        (chunk × M × R) blocks of log-likelihoods, shape (C,)."""
+        score = acq.SCORES[self.acquisition]
         per_candidate = belief.num_samples * max(self.query_type.size,
                                                  self.query_type.num_responses)
         chunk = max(1, self.chunk_elements // per_candidate)

@@ -210,6 +210,18 @@ class FullRanking(QueryType):
     def responses(self) -> list[tuple[int, ...]]:
         return [tuple(order) for order in self._orders.tolist()]
 
+    @property
+    def subset_members(self) -> np.ndarray:
+        """Every non-empty subset of slate positions as a 0/1 row, shape (2^K − 1, K); row
+        ``m − 1`` is the subset with bitmask ``m``."""
+        return self._members
+
+    @property
+    def suffix_subsets(self) -> np.ndarray:
+        """For each ranking σ (response order), the rows of :attr:`subset_members` of its
+        suffixes {σ_i, …, σ_{K−1}}, i = 0..K−1, shape (R, K)."""
+        return self._suffixes
+
     def log_likelihoods(self, utilities: np.ndarray, delta: float = 1.0) -> np.ndarray:
         # log P(σ) = Σ_k u_k − Σ_i logsumexp(suffix_i(σ)): one logsumexp per subset of the
         # slate (2^K − 1 of them, shared by all K! rankings), as a product with the

@@ -43,7 +43,8 @@ def test_scores_equal_the_acquisition_on_the_full_block(pool, rng):
     for kind in (pg.Preference(2), pg.WeakComparison(), pg.FullRanking(3)):
         for name, function in (("mutual_information", acq.mutual_information),
                                ("volume_removal", acq.volume_removal)):
-            optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=500)
+            optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=500,
+                                          precision="float64")
             slates = all_subsets(len(pool), kind.size)
             utilities = np.einsum("ckd,md->cmk", pool.features[slates], belief.samples)
             expected = function(kind.log_likelihoods(utilities, belief.delta), belief.weights)

@@ -1,0 +1,97 @@
+"""The exponentiated-utility fast path against the log-space scores it replaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+from prefgym import acquisition as acq
+from prefgym import fast_scores
+from prefgym.candidates import all_subsets
+
+KINDS = (pg.Preference(2), pg.Preference(3), pg.WeakComparison(), pg.FullRanking(3))
+LOG_SPACE = {"mutual_information": acq.mutual_information,
+             "volume_removal": acq.volume_removal}
+
+
+def _utilities(rng, pool_size, num_samples, spread):
+    """Utilities of a linear belief with β up to 10 over a heavy-tailed pool: (N, M)."""
+    features = rng.standard_t(4, (pool_size, 3))
+    weights = rng.standard_normal((num_samples, 3))
+    weights /= np.linalg.norm(weights, axis=1, keepdims=True)
+    betas = np.exp(rng.uniform(np.log(0.1), np.log(10.0), num_samples))
+    utilities = features @ (weights * betas[:, None]).T
+    return utilities * spread / np.ptp(utilities, axis=0).max()  # widest sample spans `spread`
+
+
+def _reference(name, kind, utilities, weights, slates, delta):
+    log_probs = kind.log_likelihoods(utilities[slates].transpose(0, 2, 1), delta)
+    return LOG_SPACE[name](log_probs, weights)
+
+
+@pytest.mark.parametrize("kind", KINDS, ids=repr)
+@pytest.mark.parametrize("name", LOG_SPACE)
+@pytest.mark.parametrize("spread", [1.0, 30.0, 159.0])
+def test_fast_scores_match_the_log_space_scores(kind, name, spread, rng):
+    utilities = _utilities(rng, 14, 40, spread)
+    weights = rng.dirichlet(np.ones(40))
+    slates = all_subsets(14, kind.size)
+    delta = 0.7
+    expected = _reference(name, kind, utilities, weights, slates, delta)
+    exact = fast_scores.exp_utilities(utilities, weights, np.float64)
+    np.testing.assert_allclose(fast_scores.scores(name, kind, exact, slates, delta), expected,
+                               rtol=0, atol=1e-12)
+    single = fast_scores.exp_utilities(utilities, weights, np.float32)
+    bound = fast_scores.float32_error_bound(single.half_range, kind.size)
+    error = np.abs(fast_scores.scores(name, kind, single, slates, delta) - expected).max()
+    assert error <= bound
+    assert bound < 1e-3  # a bound that says something even at the widest range
+
+
+def test_utilities_beyond_the_exponent_range_are_refused_by_the_fast_path(rng):
+    utilities = _utilities(rng, 10, 8, 161.0)
+    weights = np.full(8, 1 / 8)
+    assert fast_scores.exp_utilities(utilities, weights, np.float32) is None
+    assert fast_scores.exp_utilities(utilities, weights, np.float64) is not None
+    assert fast_scores.exp_utilities(utilities * 9, weights, np.float64) is None
+
+
+def test_the_optimizer_falls_back_to_log_space_beyond_float64(rng):
+    # Utilities spanning ~3000 per sample: neither float has the range, log space still works.
+    pool = pg.TrajectorySet(300 * rng.standard_normal((9, 3)))
+    belief = pg.ParticleBelief(3, 30, beta=10.0, rng=rng)
+    slates = all_subsets(9, 2)
+    utilities = belief.utilities(pool.features)
+    assert fast_scores.exp_utilities(utilities, belief.weights, np.float64) is None
+    expected = _reference("mutual_information", pg.Preference(2), utilities, belief.weights,
+                          slates, belief.delta)
+    scores = pg.QueryOptimizer().scores(belief, pool, slates)
+    np.testing.assert_allclose(scores, expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", KINDS, ids=repr)
+def test_float32_selection_is_the_float64_selection_with_exact_scores(kind):
+    # Top candidates are re-scored exactly, so float32 picks the same batch as float64
+    # (unless two candidates tie within the bound) and reports exact scores.
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        pool = pg.TrajectorySet(rng.standard_normal((40, 4)))
+        belief = pg.ParticleBelief(4, 50, rng=rng)
+        user = pg.SoftmaxUser(rng.standard_normal(4))
+        for _ in range(seed):
+            query = pg.Query.from_pool(kind, rng.choice(40, kind.size, replace=False), pool)
+            belief.update(query, user.respond(query, rng))
+        chosen = {}
+        for precision in ("float32", "float64"):
+            optimizer = pg.QueryOptimizer(query_type=kind, batch_size=3, top_candidates=20,
+                                          precision=precision)
+            chosen[precision] = optimizer.select(belief, pool, rng=0)
+        np.testing.assert_array_equal(chosen["float32"].slates, chosen["float64"].slates)
+        np.testing.assert_allclose(chosen["float32"].scores, chosen["float64"].scores,
+                                   rtol=0, atol=1e-12)
+
+
+def test_precision_is_checked():
+    with pytest.raises(ValueError, match="precision"):
+        pg.QueryOptimizer(precision="half")
