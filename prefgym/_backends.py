@@ -11,6 +11,7 @@ import argparse
 import multiprocessing
 import os
 import signal
+import socket
 from collections.abc import Callable, Generator, Sequence
 from typing import Any
 
@@ -23,7 +24,8 @@ BACKENDS = ("local", "ray")
 def check_backend(workers: int, backend: str, ray_address: str | None) -> int:
     """Check the backend options before any work; returns ``workers``.
 
-    A Ray address needs the ray backend, and the ray backend needs ray installed.
+    A Ray address needs the ray backend, and the ray backend needs ray installed; a
+    ``host:port`` address must accept connections (``ray.init`` would retry for minutes).
     """
     workers = positive_int(workers, "workers")
     choice(backend, "backend", BACKENDS)
@@ -32,7 +34,21 @@ def check_backend(workers: int, backend: str, ray_address: str | None) -> int:
                          f"(backend is {backend!r})")
     if backend == "ray":
         _ray()
+    if ray_address is not None:
+        _check_reachable(ray_address)
     return workers
+
+
+def _check_reachable(address: str) -> None:
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", "local": Ray looks for the cluster itself
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as error:
+        raise ValueError(f"ray_address: nothing answers at {address!r} "
+                         f"({error.strerror or error}); start the cluster with "
+                         "`ray start --head`, or check the address") from None
 
 
 def add_backend_arguments(parser: argparse.ArgumentParser) -> None:

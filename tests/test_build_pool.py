@@ -148,8 +148,13 @@ def test_bad_arguments_are_refused_before_any_work(cache, kwargs, message):
      "(backend is 'local')"),
     (["--seed", "-1"], "prefgym: error: --seed: expected a non-negative integer, got -1"),
     (["--backend", "spark"], None),
+    (["--backend", "ray", "--ray-address", "127.0.0.1:1"],  # at once, not after Ray's retries
+     "prefgym: error: --ray-address: nothing answers at '127.0.0.1:1' (Connection refused); "
+     "start the cluster with `ray start --head`, or check the address"),
 ])
 def test_the_command_refuses_bad_arguments_in_one_line(cache, tmp_path, args, line):
+    if "ray" in args:
+        pytest.importorskip("ray")
     result = subprocess.run(_build_command(tmp_path / "x.npz", *args),
                             env={**os.environ, "PREFGYM_CACHE_DIR": str(cache)},
                             capture_output=True, text=True, timeout=60)
