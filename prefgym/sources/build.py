@@ -1,10 +1,12 @@
-"""Turning rollouts into TrajectorySets: per-trajectory seeds, processes, progress, cache.
+"""Turning rollouts into TrajectorySets: per-trajectory seeds, shards, workers, progress, cache.
 
-Two entry points share one engine:
+Two entry points share one engine (trajectories in fixed shards, each shard one task for
+:func:`prefgym._backends.run_tasks`: this process, local processes or Ray):
 
 - :func:`rollout_pool` for *your* env, feature function and policy (records the actions);
 - :func:`build_pool` for a built-in domain (records the behaviour policy and its seed, which
-  regenerate the actions exactly, so bundled pools stay small), standardised and cached.
+  regenerate the actions exactly, so bundled pools stay small), standardised and cached;
+  each finished shard is kept on disk, so a killed build resumes.
 """
 
 from __future__ import annotations
