@@ -1,0 +1,209 @@
+"""E particle beliefs as one set of arrays, for the vector env.
+
+:class:`ParticleStack` holds E :class:`~prefgym.beliefs.ParticleBelief` s with a fixed β
+(the env's default belief) stacked: samples (E, M, d), log-weights and log-targets (E, M),
+and every answer so far as an (E, T, K, d) block. An update, the resampling test and the
+Metropolis–Hastings moves of the rows that resample are each one array computation over
+the rows concerned; each row draws from its own generator in the order a ParticleBelief
+draws from its own, so row e follows exactly the belief one env would have (to rounding:
+stacked products may round differently in the last bit).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from prefgym.beliefs import sample_unit_sphere
+from prefgym.queries import QueryType
+
+ESS_THRESHOLD = 0.5
+"""Resample when the effective sample size drops below this fraction of M
+(:class:`ParticleBelief`'s default)."""
+
+MOVE_STEPS = 5
+"""Metropolis–Hastings moves per particle after each resampling (ParticleBelief's default)."""
+
+
+def _dots(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Row-by-row dot products (E, d), (E, d) → (E,), rounded as ``left[e] @ right[e]``."""
+    return np.matmul(left[:, None, :], right[:, :, None])[:, 0, 0]
+
+
+def mean_directions(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each belief's weighted mean direction Σ π_m w_m, renormalised (``Belief.mean``):
+    (E, M, d), (E, M) → (E, d)."""
+    mean = np.matmul(weights[:, None, :], samples)[:, 0]
+    norm = np.sqrt(_dots(mean, mean))[:, None]
+    return np.divide(mean, norm, out=mean.copy(), where=norm > 0)
+
+
+def weighted_covariances(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each belief's weighted covariance (``Belief.covariance``): → (E, d, d)."""
+    centred = samples - np.matmul(weights[:, None, :], samples)
+    return np.matmul((centred * weights[..., None]).transpose(0, 2, 1), centred)
+
+
+def effective_sample_sizes(weights: np.ndarray) -> np.ndarray:
+    """``1 / Σ π_m²`` of each belief: (E, M) → (E,)."""
+    return 1.0 / np.sum(weights**2, axis=1)
+
+
+def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
+    """:func:`prefgym.metrics.alignment` of each belief with its unit ``truths`` (E, d):
+    Σ π_m cos(w_m, w*), shape (E,)."""
+    cosines = np.matmul(samples, truths[..., None])  # (E, M, 1)
+    return np.matmul(weights[:, None, :], cosines)[:, 0, 0]
+
+
+def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
+    """:func:`prefgym.metrics.mean_cosine` of each belief, shape (E,)."""
+    return _dots(mean_directions(samples, weights), truths)
+
+
+def _normalised(log_weights: np.ndarray) -> np.ndarray:
+    """``exp(l − max l) / Σ``, row by row: (E, M) → (E, M)."""
+    weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
+    return weights / weights.sum(axis=1, keepdims=True)
+
+
+class ParticleStack:
+    """E particle beliefs over reward weights with a fixed rationality β.
+
+    Parameters
+    ----------
+    num_beliefs, dim, num_samples : int
+        E, d, M.
+    query_type : QueryType
+        The type of every query answered.
+    capacity : int
+        The most answers one row can hold (the env's budget).
+    beta, delta : float
+        The assumed user model (as for :class:`~prefgym.beliefs.Belief`).
+
+    Attributes
+    ----------
+    samples : ndarray, shape (E, M, d)
+        Reward-weight samples on the unit sphere.
+    weights : ndarray, shape (E, M)
+        Normalised sample weights π.
+    betas : ndarray, shape (E, M)
+        β of every sample (all equal).
+    num_answers : ndarray of int, shape (E,)
+    """
+
+    def __init__(self, num_beliefs: int, dim: int, num_samples: int, query_type: QueryType,
+                 capacity: int, *, beta: float, delta: float) -> None:
+        self.num_samples, self.dim = num_samples, dim
+        self.query_type, self.delta = query_type, delta
+        self.num_responses = query_type.num_responses
+        self.beta = float(np.exp(np.log(beta)))  # as a ParticleBelief stores it: exp(log β)
+        shape = (num_beliefs, num_samples)
+        self.samples = np.zeros(shape + (dim,))
+        self.betas = np.full(shape, self.beta)
+        self.weights = np.full(shape, 1.0 / num_samples)
+        self._log_weights = np.zeros(shape)
+        self._log_target = np.zeros(shape)
+        self._features = np.zeros((num_beliefs, capacity, query_type.size, dim))
+        self._responses = np.zeros((num_beliefs, capacity), dtype=np.intp)
+        self.num_answers = np.zeros(num_beliefs, dtype=np.intp)
+        self._rngs: list[np.random.Generator | None] = [None] * num_beliefs
+
+    def reset(self, rows: Sequence[int], rngs: Sequence[np.random.Generator]) -> None:
+        """Fresh beliefs (uniform prior, no answers) in ``rows``, each drawing from its rng."""
+        for row, rng in zip(rows, rngs, strict=True):
+            self.samples[row] = sample_unit_sphere(self.num_samples, self.dim, rng)
+            self._rngs[row] = rng
+        self._log_weights[rows] = 0.0
+        self._log_target[rows] = 0.0
+        self.weights[rows] = _normalised(self._log_weights[rows])
+        self.num_answers[rows] = 0
+
+    # ------------------------------------------------------------------ views
+    def utilities(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``β·φ·w_m`` under row e's samples: features (r, n, d) → (r, n, M)."""
+        scaled = self.samples[rows] * self.betas[rows][..., None]
+        return np.matmul(features, scaled.transpose(0, 2, 1))
+
+    def log_likelihoods(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Log-probability of each answer to one slate per row under each sample:
+        features (r, K, d) → (r, M, R)."""
+        utilities = self.utilities(features, rows).transpose(0, 2, 1)  # (r, M, K)
+        return self.query_type.log_likelihoods(utilities, self.delta)
+
+    # ------------------------------------------------------------------ updates
+    def update(self, rows: np.ndarray, features: np.ndarray, responses: np.ndarray,
+               log_likelihoods: np.ndarray) -> None:
+        """Condition row ``rows[i]`` on answer ``responses[i]`` to the slate ``features[i]``
+        (K, d), whose ``log_likelihoods`` (r, M, R) are :meth:`log_likelihoods`'s."""
+        slots = self.num_answers[rows]
+        self._features[rows, slots] = features
+        self._responses[rows, slots] = responses
+        self.num_answers[rows] += 1
+        gained = log_likelihoods[np.arange(len(rows))[:, None], np.arange(self.num_samples),
+                                 responses[:, None]]
+        self._log_weights[rows] += gained
+        self._log_target[rows] += gained
+        self.weights[rows] = _normalised(self._log_weights[rows])
+        ess = effective_sample_sizes(self.weights[rows])
+        degenerate = rows[ess < ESS_THRESHOLD * self.num_samples]
+        if degenerate.size:
+            self._resample(degenerate)
+
+    def _resample(self, rows: np.ndarray) -> None:
+        """Systematic resampling, then MOVE_STEPS Metropolis–Hastings moves of all particles
+        of ``rows`` at once (ParticleBelief's ``_resample_if_degenerate``, row by row)."""
+        count, rngs = self.num_samples, [self._rngs[row] for row in rows.tolist()]
+        covariances = weighted_covariances(self.samples[rows], self.weights[rows])
+        spread = np.sqrt(np.maximum(np.trace(covariances, axis1=1, axis2=2), 0.0))
+        scales = np.clip(2.38 * spread / (self.dim - 1), 1e-4, 1.0)[:, None, None]
+        cumulative = np.cumsum(self.weights[rows], axis=1)
+        offsets = np.array([rng.random() for rng in rngs])[:, None]
+        chosen = np.stack([np.searchsorted(row, positions) for row, positions in
+                           zip(cumulative, (offsets + np.arange(count)) / count, strict=True)])
+        chosen = chosen.clip(max=count - 1)
+        samples = np.take_along_axis(self.samples[rows], chosen[..., None], axis=1)
+        target = np.take_along_axis(self._log_target[rows], chosen, axis=1)
+        log_likelihood = self._history(rows)
+        noise, uniforms = np.empty(samples.shape), np.empty(target.shape)
+        for _ in range(MOVE_STEPS):
+            for rng, out in zip(rngs, noise, strict=True):
+                rng.standard_normal(out=out)
+            proposal = samples + scales * noise
+            # np.linalg.norm's own arithmetic, without its overhead
+            proposal /= np.sqrt(np.add.reduce(proposal * proposal, axis=2, keepdims=True))
+            proposed = log_likelihood(proposal)
+            for rng, out in zip(rngs, uniforms, strict=True):
+                rng.random(out=out)
+            accept = np.log(uniforms) < proposed - target
+            samples = np.where(accept[..., None], proposal, samples)
+            target = np.where(accept, proposed, target)
+        self.samples[rows], self._log_target[rows] = samples, target
+        self._log_weights[rows] = 0.0
+        self.weights[rows] = _normalised(self._log_weights[rows])
+
+    def _history(self, rows: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """The log-likelihood of each row's answers as a function of samples, (r, M, d) →
+        (r, M), with all that does not depend on the samples done once."""
+        answered = self.num_answers[rows]
+        count, depth, size = len(rows), int(answered.max()), self.query_type.size
+        shape = (count, self.num_samples, depth)
+        # (r, d, n·K): its product with (r, M, d) samples comes out (M, n, K)-contiguous,
+        # the layout log_likelihoods reads fastest
+        features = self._features[rows, :depth].reshape(count, depth * size, self.dim)
+        features = features.transpose(0, 2, 1)
+        picks = (np.arange(math.prod(shape)).reshape(shape) * self.num_responses
+                 + self._responses[rows, None, :depth]).ravel()  # each answer's response
+        unanswered = np.arange(depth) >= answered[:, None, None]  # padding of shorter rows
+
+        def log_likelihood(samples: np.ndarray) -> np.ndarray:
+            utilities = np.matmul(samples * self.beta, features).reshape(shape + (size,))
+            log_p = self.query_type.log_likelihoods(utilities, self.delta)  # (r, M, n, R)
+            chosen = log_p.ravel()[picks].reshape(shape)
+            if unanswered.any():
+                chosen = np.where(unanswered, 0.0, chosen)
+            return chosen.sum(axis=2)
+
+        return log_likelihood
