@@ -6,6 +6,9 @@
 - :class:`SlateActions` (``action_mode="slates"``): ``MultiDiscrete([N] * (K·b))`` — the
   pool indices of b slates of K trajectories, row after row.
 
+Both work on stacks of E envs (``draw``, ``places``), which the vector env calls; the
+single env's ``refresh`` and ``decode`` are those for E = 1.
+
 Every action inside the action space may be sent. A masked or padded candidate, a slate
 that shows one trajectory twice or was asked already, and a repeat within a batch each
 waste their place (they spend a query and ask nothing). An action outside the action space
@@ -15,12 +18,31 @@ is a ValueError.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from prefgym.candidates import all_subsets, check_listable, draw_candidates, in_keys, slate_keys
+from prefgym.candidates import all_subsets, check_listable, in_keys, slate_keys
+from prefgym.envs.candidate_draws import draw_candidate_stack
+
+
+def action_indices(action: Any, shape: tuple[int, ...], high: int) -> np.ndarray:
+    """``action`` as an int64 array of ``shape`` with every entry in [0, high), or a
+    ValueError (the vector env passes (E, count) actions, the single env (count,))."""
+    array = np.asarray(action)
+    if array.dtype == object or not (np.issubdtype(array.dtype, np.integer) or (
+            np.issubdtype(array.dtype, np.floating) and np.all(array == np.round(array)))):
+        raise ValueError(f"action: expected integers, got {action!r}")
+    values = array.astype(np.int64)
+    if values.size != math.prod(shape):
+        raise ValueError(f"action: expected {math.prod(shape)} indices, got {values.size}")
+    values = values.reshape(shape)
+    if np.any(values < 0) or np.any(values >= high):
+        raise ValueError(f"action: every index must lie in 0..{high - 1} (the action space), "
+                         f"got {values.tolist()}")
+    return values
 
 
 def _indices(action: Any, count: int, high: int) -> list[int]:
@@ -30,17 +52,13 @@ def _indices(action: Any, count: int, high: int) -> list[int]:
             raise ValueError(f"action: every index must lie in 0..{high - 1} (the action "
                              f"space), got {[int(action)]}")
         return [int(action)]
-    array = np.asarray(action)
-    if array.dtype == object or not (np.issubdtype(array.dtype, np.integer) or (
-            np.issubdtype(array.dtype, np.floating) and np.all(array == np.round(array)))):
-        raise ValueError(f"action: expected integers, got {action!r}")
-    values = array.astype(np.int64).ravel()
-    if values.size != count:
-        raise ValueError(f"action: expected {count} indices, got {values.size}")
-    if np.any(values < 0) or np.any(values >= high):
-        raise ValueError(f"action: every index must lie in 0..{high - 1} (the action space), "
-                         f"got {values.tolist()}")
-    return values.tolist()
+    return action_indices(action, (count,), high).tolist()
+
+
+def _repeats(keys: np.ndarray, counted: np.ndarray) -> np.ndarray:
+    """Whether each place's key (E, b) equals a ``counted`` (E, b) earlier place's."""
+    same = (keys[:, :, None] == keys[:, None, :]) & counted[:, None, :]
+    return np.any(same & np.tri(keys.shape[1], k=-1, dtype=bool), axis=2)
 
 
 class CandidateActions:
@@ -74,27 +92,37 @@ class CandidateActions:
         self._keys = slate_keys(self.slates, pool_size) if self._fixed else None
         self.mask = np.zeros(self.num_candidates, dtype=np.int8)
 
+    def draw(self, asked: np.ndarray, rngs: Sequence[np.random.Generator]
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate lists of E envs without their ``asked`` slate keys (E, A), padded
+        with −1: slates (E, C, K) and mask (E, C)."""
+        if self._fixed:
+            mask = np.stack([~in_keys(self._keys, keys[keys >= 0]) for keys in asked])
+            return (np.broadcast_to(self.slates, (len(asked),) + self.slates.shape),
+                    mask.astype(np.int8))
+        return draw_candidate_stack(self.pool_size, self.size, self.num_candidates, rngs, asked)
+
     def refresh(self, asked: np.ndarray, rng: np.random.Generator) -> None:
         """A new candidate list without the ``asked`` slate keys (A,)."""
-        if self._fixed:
-            self.mask = (~in_keys(self._keys, asked)).astype(np.int8)
-            return
-        fresh = draw_candidates(self.pool_size, self.size, self.num_candidates, rng, asked)
-        self.slates = np.zeros((self.num_candidates, self.size), dtype=np.intp)
-        self.slates[: len(fresh)] = fresh
-        self.mask = np.zeros(self.num_candidates, dtype=np.int8)
-        self.mask[: len(fresh)] = 1
+        slates, mask = self.draw(asked[None], [rng])
+        self.slates, self.mask = slates[0], mask[0]
 
-    def decode(self, action: Any, is_asked: Any) -> tuple[list[np.ndarray], int]:
+    def places(self, indices: np.ndarray, mask: np.ndarray, asked: np.ndarray) -> np.ndarray:
+        """Which places of E actions (E, b) ask their candidate (the rest are wasted: masked,
+        or a repeat within the action), given the candidate masks (E, C); shape (E, b)."""
+        valid = np.take_along_axis(mask, indices, axis=1) == 1
+        if self.batch_size == 1:
+            return valid
+        return valid & ~_repeats(indices, np.ones_like(valid))
+
+    def decode(self, action: Any, asked: np.ndarray) -> tuple[list[np.ndarray], int]:
         """The slates ``action`` asks, in order, and how many places it wastes."""
-        slates, seen, wasted = [], set(), 0
-        for index in _indices(action, self.batch_size, self.num_candidates):
-            if not self.mask[index] or index in seen:
-                wasted += 1
-                continue
-            seen.add(index)
-            slates.append(self.slates[index])
-        return slates, wasted
+        indices = _indices(action, self.batch_size, self.num_candidates)
+        if self.batch_size == 1:  # one place: no repeats, and no arrays to build
+            return ([self.slates[indices[0]]], 0) if self.mask[indices[0]] else ([], 1)
+        asks = self.places(np.array([indices]), self.mask[None], asked[None])[0]
+        slates = [self.slates[i] for i, ok in zip(indices, asks.tolist(), strict=True) if ok]
+        return slates, self.batch_size - len(slates)
 
     def masks(self) -> np.ndarray:
         """Legal actions as sb3-contrib's MaskablePPO expects: (b·C,) booleans."""
@@ -119,22 +147,32 @@ class SlateActions:
                              f"{math.comb(pool_size, size)} {size}-subsets of the pool")
         self.space = spaces.MultiDiscrete([pool_size] * (size * batch_size))
 
+    def draw(self, asked: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
+        """Nothing to draw."""
+
     def refresh(self, asked: np.ndarray, rng: np.random.Generator) -> None:
         """Nothing to redraw."""
 
-    def decode(self, action: Any, is_asked: Any) -> tuple[list[np.ndarray], int]:
-        """The slates ``action`` asks, in order, and how many places it wastes
-        (``is_asked(slates) -> bool mask`` says which were asked before this step)."""
-        rows = np.array(_indices(action, self.size * self.batch_size, self.pool_size),
-                        dtype=np.intp).reshape(self.batch_size, self.size)
-        distinct = np.array([len(set(row.tolist())) == self.size for row in rows])
-        keys = slate_keys(rows, self.pool_size)
-        fresh = distinct & ~np.asarray(is_asked(rows), dtype=bool)
-        slates, seen = [], set()
-        for row, key, ok in zip(rows, keys.tolist(), fresh, strict=True):
-            if ok and key not in seen:
-                seen.add(key)
-                slates.append(row)
+    def places(self, indices: np.ndarray, mask: None, asked: np.ndarray) -> np.ndarray:
+        """Which slates of E actions (E, K·b) ask (the rest repeat a trajectory, were asked
+        before — row e of ``asked``, slate keys padded with −1 — or repeat a slate of the
+        action); (E, b)."""
+        rows = indices.reshape(len(indices), self.batch_size, self.size)
+        ordered = np.sort(rows, axis=2)
+        distinct = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
+        keys = slate_keys(ordered.reshape(-1, self.size), self.pool_size).reshape(distinct.shape)
+        fresh = distinct & ~np.stack([in_keys(row, table[table >= 0])
+                                      for row, table in zip(keys, asked, strict=True)])
+        return fresh & ~_repeats(keys, fresh)
+
+    def decode(self, action: Any, asked: np.ndarray) -> tuple[list[np.ndarray], int]:
+        """The slates ``action`` asks, in order, and how many places it wastes (``asked``:
+        the slate keys asked before this step)."""
+        indices = np.array([_indices(action, self.size * self.batch_size, self.pool_size)],
+                           dtype=np.intp)
+        asks = self.places(indices, None, asked[None])[0]
+        rows = indices.reshape(self.batch_size, self.size)
+        slates = [row for row, ok in zip(rows, asks.tolist(), strict=True) if ok]
         return slates, self.batch_size - len(slates)
 
     def masks(self) -> np.ndarray:

@@ -4,9 +4,14 @@
   effective sample size / M, queries used / budget — clipped to [−1, 1].
 - With a candidate list: ``candidates`` (C, K, d) features, ``action_mask`` (C,), and
   ``utilities`` (C, K, 2): for each slate member, the belief's mean and standard deviation
-  of its utility advantage ``u_k − mean_j u_j`` over the rest of its slate. These come from
-  ``belief.utilities`` alone, so they mean the same for any kind of belief.
+  of its utility advantage ``u_k − mean_j u_j`` over the rest of its slate. These are
+  statistics of ``belief.utilities``, so they mean the same for any kind of belief; a
+  linear belief (``u = β·w·φ``) gets them in closed form from the first two moments of
+  β·w, d² numbers per member instead of M (:func:`linear_member_statistics`).
 Masked or padded candidates are all zeros.
+
+The encoder works on stacks of E beliefs (:meth:`ObservationEncoder.encode_stack`): the
+vector env encodes all its envs in one call, the single env is the stack of one.
 """
 
 from __future__ import annotations
@@ -14,10 +19,50 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from prefgym.belief_stack import effective_sample_sizes, mean_directions, weighted_covariances
 from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.trajectories import TrajectorySet
 
 _CHUNK_ELEMENTS = 1 << 17
+
+
+def linear_member_statistics(features: np.ndarray, samples: np.ndarray, betas: np.ndarray,
+                             weights: np.ndarray) -> np.ndarray:
+    """:func:`member_statistics` of E linear beliefs at once, from the moments of β·w.
+
+    A member's advantage ``β·w·a_k`` with ``a_k = φ_k − mean_j φ_j`` has mean
+    ``a_k·Σ_m π_m β_m w_m`` and second moment ``a_kᵀ (Σ_m π_m β_m² w_m w_mᵀ) a_k``.
+
+    Parameters
+    ----------
+    features : ndarray, shape (E, C, K, d)
+        The members' features.
+    samples : ndarray, shape (E, M, d)
+    betas, weights : ndarray, shape (E, M)
+
+    Returns
+    -------
+    ndarray, shape (E, C, K, 2)
+        Mean and standard deviation of each member's advantage under its belief.
+    """
+    count, num, size, dim = features.shape
+    scaled = weights * betas
+    first = np.matmul(scaled[:, None, :], samples).transpose(0, 2, 1)  # (E, d, 1)
+    second = np.matmul((samples * (scaled * betas)[..., None]).transpose(0, 2, 1), samples)
+    # Slices and one (C·K, d) product per belief: numpy reduces over tiny axes and
+    # multiplies stacks of tiny matrices slowly.
+    centre = features[:, :, 0].copy()
+    for member in range(1, size):
+        centre += features[:, :, member]
+    advantages = (features - (centre / size)[:, :, None]).reshape(count, num * size, dim)
+    out = np.empty((count, num * size, 2))
+    out[..., 0] = np.matmul(advantages, first)[..., 0]
+    spread = np.matmul(advantages, second)
+    moments = spread[..., 0] * advantages[..., 0]
+    for axis in range(1, dim):
+        moments += spread[..., axis] * advantages[..., axis]
+    out[..., 1] = np.sqrt(np.maximum(moments - out[..., 0] ** 2, 0.0))
+    return out.reshape(count, num, size, 2)
 
 
 def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray) -> np.ndarray:
@@ -26,7 +71,8 @@ def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.nda
     Parameters
     ----------
     belief : UtilityBelief
-        Any belief: only its utilities and weights are used.
+        Any belief: only its utilities and weights are used (a linear
+        :class:`~prefgym.beliefs.Belief`: its samples, β and weights, in closed form).
     pool : TrajectorySet
     slates : ndarray, shape (C, K)
 
@@ -36,6 +82,9 @@ def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.nda
         ``[..., 0]``: ``E_π[u_k − s]``, ``[..., 1]``: ``sd_π[u_k − s]`` with s the slate's
         mean utility.
     """
+    if isinstance(belief, Belief):
+        return linear_member_statistics(pool.features[slates][None], belief.samples[None],
+                                        belief.betas[None], belief.weights[None])[0]
     count, size = slates.shape
     weights = belief.weights
     out = np.empty((count, size, 2))
@@ -104,20 +153,45 @@ class ObservationEncoder:
     def encode(self, belief: Belief, pool: TrajectorySet, used: int,
                candidate_slates: np.ndarray | None = None,
                candidate_mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """The observation; the candidate parts only with a candidate list."""
+        """One env's observation; the candidate parts only with a candidate list."""
+        stacked = self.encode_stack(
+            belief.samples[None], belief.betas[None], belief.weights[None], np.array([used]),
+            pool, None if candidate_slates is None else candidate_slates[None],
+            None if candidate_mask is None else candidate_mask[None])
+        return {name: part[0] for name, part in stacked.items()}
+
+    def encode_stack(self, samples: np.ndarray, betas: np.ndarray, weights: np.ndarray,
+                     used: np.ndarray, pool: TrajectorySet,
+                     candidate_slates: np.ndarray | None = None,
+                     candidate_mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The observations of E envs with linear beliefs, each part stacked (E, ...).
+
+        Parameters
+        ----------
+        samples : ndarray, shape (E, M, d)
+        betas, weights : ndarray, shape (E, M)
+        used : ndarray, shape (E,)
+            Queries used so far.
+        pool : TrajectorySet
+        candidate_slates : ndarray, shape (E, C, K), optional
+        candidate_mask : ndarray of int8, shape (E, C), optional
+        """
+        covariances = weighted_covariances(samples, weights)
         summary = np.concatenate([
-            belief.mean,
-            belief.covariance[self._triu],
-            [belief.effective_sample_size / belief.num_samples, used / self.budget],
-        ])
+            mean_directions(samples, weights),
+            covariances[:, self._triu[0], self._triu[1]],
+            (effective_sample_sizes(weights) / samples.shape[1])[:, None],
+            (used / self.budget)[:, None],
+        ], axis=1)
         observation = {"belief": np.clip(summary, -1.0, 1.0).astype(np.float32)}
         if self.num_candidates is None:
             return observation
         hidden = candidate_mask == 0
         features = pool.features[candidate_slates]
-        features[hidden] = 0.0
-        statistics = member_statistics(belief, pool, candidate_slates)
-        statistics[hidden] = 0.0
+        statistics = linear_member_statistics(features, samples, betas, weights)
+        if hidden.any():
+            features[hidden] = 0.0
+            statistics[hidden] = 0.0
         observation.update({"candidates": features.astype(np.float32),
                             "utilities": statistics.astype(np.float32),
                             "action_mask": candidate_mask.copy()})

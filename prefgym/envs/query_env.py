@@ -260,14 +260,14 @@ class QuerySelectionEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         loop = self._running("step")
-        slates, wasted = self._actions.decode(action, loop.is_asked)
+        slates, wasted = self._actions.decode(action, loop.asked_keys)
         return self._advance(slates, wasted)
 
     def slates_for(self, action: Any) -> tuple[list[tuple[int, ...]], int]:
         """The slates ``action`` would ask now (in order, as shown) and how many of its
         places it would waste, without asking anything."""
         loop = self._running("slates_for")
-        slates, wasted = self._actions.decode(action, loop.is_asked)
+        slates, wasted = self._actions.decode(action, loop.asked_keys)
         room = self.budget - self.num_queries
         slates = [tuple(int(i) for i in slate) for slate in slates[:room]]
         return slates, min(wasted, room - len(slates))
@@ -313,7 +313,9 @@ class QuerySelectionEnv(gym.Env):
 
     # ------------------------------------------------------------------ hooks
     def _reward(self, asked: Sequence[Asked], before: float) -> float:
-        return float(REWARDS[self.reward_mode](asked, before, self._running("step").alignment))
+        bits = np.array([[record.expected_bits for record in asked]])
+        after = np.array([self._running("step").alignment])
+        return float(REWARDS[self.reward_mode](bits, np.array([before]), after)[0])
 
     def _is_terminated(self) -> bool:
         return self.num_queries >= self.budget

@@ -1,28 +1,28 @@
 """Rewards of the query-selection env: one function per name, one signature.
 
-``reward(asked, before, after) -> float`` over the queries asked in a step (their
-:class:`~prefgym.loop.Asked` records; wasted places ask nothing) and the alignment before
-and after the step.
+``reward(bits, before, after) -> rewards`` over E envs at once (the single env is E = 1):
+the expected information of each place of the step, ``bits`` (E, b) (0 for a wasted place
+or a skipped query), and the alignment before and after the step, (E,) each.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
-from prefgym.loop import Asked
+import numpy as np
 
-Reward = Callable[[Sequence[Asked], float, float], float]
+Reward = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def alignment_gain(asked: Sequence[Asked], before: float, after: float) -> float:
+def alignment_gain(bits: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """Change in alignment Σ π_m cos(w_m, w*) over the step (sums to final − initial)."""
     return after - before
 
 
-def information_gain(asked: Sequence[Asked], before: float, after: float) -> float:
+def information_gain(bits: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """Expected information of the asked queries, in bits, under the belief before each
     (needs no w*; a skipped query earns 0)."""
-    return float(sum(record.expected_bits for record in asked))
+    return bits.sum(axis=1)
 
 
 REWARDS: dict[str, Reward] = {"alignment": alignment_gain, "info_gain": information_gain}
