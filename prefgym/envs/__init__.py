@@ -2,5 +2,7 @@
 
 from prefgym.envs.query_env import QuerySelectionEnv, synthetic_pool
 from prefgym.envs.registration import env_ids, register_envs
+from prefgym.envs.vector import QuerySelectionVectorEnv
 
-__all__ = ["QuerySelectionEnv", "env_ids", "register_envs", "synthetic_pool"]
+__all__ = ["QuerySelectionEnv", "QuerySelectionVectorEnv", "env_ids", "register_envs",
+           "synthetic_pool"]

@@ -1,0 +1,348 @@
+"""E query-selection envs stepped as one array computation: a native Gymnasium VectorEnv."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from scipy.special import xlogy
+
+from prefgym._validation import as_unit_vector, positive_int
+from prefgym.belief_stack import ParticleStack, alignments, mean_cosines
+from prefgym.beliefs import sample_unit_sphere
+from prefgym.candidates import slate_keys
+from prefgym.envs.actions import action_indices
+from prefgym.envs.philox import first_uniforms
+from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.envs.rewards import REWARDS
+from prefgym.streams import Streams
+
+# Options the single env has and this one refuses: (name, the value it supports).
+_UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
+                ("teacher", None), ("resample_pool", False))
+_LOG_FLOOR = np.finfo(np.float64).min  # as acquisition.mutual_information: 0·log 0 = 0
+
+
+def expected_bits(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """:func:`prefgym.acquisition.mutual_information` of one query per belief, each belief
+    with its own weights: log_probs (E, M, R), weights (E, M) → bits (E,)."""
+    finite = np.maximum(log_probs, _LOG_FLOOR)
+    probs = np.exp(finite)
+    marginal = np.matmul(probs.transpose(0, 2, 1), weights[..., None])[..., 0]  # (E, R)
+    finite *= probs
+    repeated = np.repeat(weights, finite.shape[2], axis=1)[..., None]
+    conditional = np.matmul(finite.reshape(len(finite), 1, -1), repeated)[:, 0, 0]
+    information = (conditional - xlogy(marginal, marginal).sum(axis=1)) / np.log(2.0)
+    return np.maximum(information, 0.0)
+
+
+class QuerySelectionVectorEnv(VectorEnv):
+    """E :class:`~prefgym.envs.query_env.QuerySelectionEnv` s as one batched computation.
+
+    ## Description
+    Env e of the batch plays exactly the episodes the single env plays with the same seed
+    (same observations, rewards, terminations and infos, to the last bit of the float64
+    arithmetic in all that was checked), but every step is done for all E envs at once:
+    the E particle beliefs are one :class:`~prefgym.belief_stack.ParticleStack`, the
+    candidate lists are drawn in one call
+    (:func:`~prefgym.envs.candidate_draws.draw_candidate_stack`), the observations encoded
+    in one call (:meth:`ObservationEncoder.encode_stack`), answers, updates, measures and
+    rewards are arrays over envs. Each env keeps its own random streams
+    (:class:`~prefgym.streams.Streams`); the answer noise is computed for the whole
+    episode at reset (:func:`~prefgym.envs.philox.first_uniforms`).
+
+    ## Spaces
+    ``single_observation_space`` / ``single_action_space`` are the single env's;
+    ``observation_space`` / ``action_space`` are them batched over E.
+
+    ## Options
+    The single env's options, except that the belief is always ``"particles"`` and these
+    are refused with a ValueError naming them: ``belief="mcmc"``, ``learn_beta``,
+    ``num_demonstrations``, ``teacher``, ``resample_pool`` (use
+    ``vectorization_mode="sync"`` for them), and ``render_mode``. ``autoreset_mode``:
+    ``AutoresetMode.NEXT_STEP`` (default, as ``SyncVectorEnv``), ``SAME_STEP`` (terminal
+    observation and info in ``info["final_obs"]`` / ``info["final_info"]``) or
+    ``DISABLED``.
+
+    ## Reset
+    ``reset(seed=s)`` seeds env e with s + e, ``reset(seed=[s_0, …])`` each env with its
+    own; ``options={"reset_mask": mask}`` resets only the envs in the boolean mask (E,).
+    The person (w*) is always drawn from the prior: no other reset option is taken.
+
+    Attributes: ``trajectories`` and ``query_type`` (shared by all envs), ``belief`` (the
+    ParticleStack), ``true_weights`` (E, d); :meth:`action_masks` gives MaskablePPO's
+    masks, (E, b·C).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, trajectories: Any = "synthetic",
+                 render_mode: str | None = None,
+                 autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+                 **options: Any) -> None:
+        self.num_envs = positive_int(num_envs, "num_envs")
+        if render_mode is not None:
+            raise ValueError(f"render_mode: the vector env does not render, got "
+                             f"{render_mode!r}; use vectorization_mode='sync' to render")
+        template = QuerySelectionEnv(trajectories, **options)  # checks every option
+        for name, supported in _UNSUPPORTED:
+            if template.config[name] != supported:
+                raise ValueError(f"{name}: the vector env supports only {name}={supported!r}, "
+                                 f"got {template.config[name]!r}; use "
+                                 "gym.make_vec(..., vectorization_mode='sync') for it")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode: expected one of "
+                             f"{[mode.value for mode in AutoresetMode]}, got "
+                             f"{autoreset_mode!r}") from None
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
+        self.config = template.config
+        self.trajectories, self.query_type = template.trajectories, template.query_type
+        self.budget, self.batch_size = template.budget, template.batch_size
+        self.beta, self.delta = template.beta, template.delta
+        self.action_mode, self.num_candidates = template.action_mode, template.num_candidates
+        self._reward = REWARDS[template.reward_mode]
+        self._actions, self._encoder = template._actions, template._encoder
+        self.single_observation_space = template.observation_space
+        self.single_action_space = template.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        count, dim = self.num_envs, self.trajectories.dim
+        self.belief = ParticleStack(count, dim, template.num_samples, self.query_type,
+                                    self.budget, beta=self.beta, delta=self.delta)
+        self._np_randoms: list[np.random.Generator | None] = [None] * count
+        self._streams: list[Streams | None] = [None] * count
+        self.true_weights = np.zeros((count, dim))
+        self._truths = np.zeros((count, dim))  # as metrics.alignment normalises them
+        self._uniforms = np.zeros((count, self.budget))  # each query's answer noise
+        self._asked_keys = np.full((count, self.budget), -1, dtype=np.int64)  # −1: none
+        self._num_asked = np.zeros(count, dtype=np.intp)
+        self.num_queries = np.zeros(count, dtype=np.int64)
+        self.invalid_actions = np.zeros(count, dtype=np.int64)
+        self._alignment, self._mean_cosine = np.zeros(count), np.zeros(count)
+        self._records: list[list[tuple]] = [[] for _ in range(count)]
+        self._wasted = np.zeros(count, dtype=np.int64)
+        self._slates = np.zeros((count, self.num_candidates or 0, self.query_type.size),
+                                dtype=np.intp)
+        self._mask = np.zeros((count, self.num_candidates or 0), dtype=np.int8)
+        self._autoreset = np.zeros(count, dtype=bool)
+        self._started = False
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        """Reset every env (or those in ``options["reset_mask"]``); see the class docstring."""
+        count = self.num_envs
+        if seed is None or isinstance(seed, int | np.integer):
+            seeds = [None if seed is None else int(seed) + i for i in range(count)]
+            if seed is not None:
+                super().reset(seed=int(seed))
+        else:
+            seeds = list(seed)
+            if len(seeds) != count:
+                raise ValueError(f"seed: a list of seeds needs one per env ({count}), got "
+                                 f"{len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"options: unknown reset option(s) {sorted(options)}; the vector "
+                             "env takes only 'reset_mask'")
+        if mask is None:
+            mask = np.ones(count, dtype=bool)
+        elif (not isinstance(mask, np.ndarray) or mask.dtype != bool or mask.shape != (count,)
+              or not mask.any()):
+            raise ValueError(f"options['reset_mask']: expected a boolean array of shape "
+                             f"({count},) with at least one True, got {mask!r}")
+        elif not self._started and not mask.all():
+            raise ValueError("options['reset_mask']: the first reset must reset every env")
+        rows = np.flatnonzero(mask)
+        self._reset_rows(rows, [seeds[row] for row in rows.tolist()])
+        self._draw_candidates(rows)
+        return self._observe(), self._infos(mask)
+
+    def _reset_rows(self, rows: np.ndarray, seeds: list[int | None]) -> None:
+        """A new person and a fresh belief in each of ``rows`` (QuerySelectionEnv.reset)."""
+        streams = []
+        for row, seed in zip(rows.tolist(), seeds, strict=True):
+            if seed is not None or self._np_randoms[row] is None:
+                self._np_randoms[row], _ = seeding.np_random(seed)
+            stream = Streams.spawn(np.random.SeedSequence(
+                self._np_randoms[row].integers(2**63, size=4)))
+            person = as_unit_vector(sample_unit_sphere(1, self.trajectories.dim,
+                                                       stream.person)[0], "weights")
+            self.true_weights[row] = person
+            self._truths[row] = as_unit_vector(person, "true_weights")
+            self._streams[row] = stream
+            self._records[row] = []
+            streams.append(stream)
+        self.belief.reset(rows, [stream.belief for stream in streams])
+        keys = np.stack([stream.answer_key for stream in streams])
+        steps = np.arange(self.budget, dtype=np.uint64)
+        self._uniforms[rows] = first_uniforms(np.repeat(keys, self.budget, axis=0),
+                                              np.tile(steps, len(rows))).reshape(-1, self.budget)
+        self._num_asked[rows] = 0
+        self._asked_keys[rows] = -1
+        self.num_queries[rows] = 0
+        self.invalid_actions[rows] = 0
+        self._wasted[rows] = 0
+        self._autoreset[rows] = False
+        self._measure(rows)
+        self._started = True
+
+    def step(self, actions: Any) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray,
+                                          np.ndarray, dict]:
+        """Step every env; with ``NEXT_STEP`` an env that ended last step resets instead
+        (its action ignored, reward 0)."""
+        if not self._started:
+            raise RuntimeError("step: call reset() first")
+        count = self.num_envs
+        places = self.batch_size * (self.query_type.size if self.action_mode == "slates" else 1)
+        high = len(self.trajectories) if self.action_mode == "slates" else self.num_candidates
+        indices = action_indices(actions, (count, places), high)
+        restart = self._autoreset.copy()
+        going = np.flatnonzero(~restart)
+        rewards = np.zeros(count)
+        if going.size:
+            rewards[going] = self._advance(going, indices[going])
+        if restart.any():
+            rows = np.flatnonzero(restart)
+            self._reset_rows(rows, [None] * len(rows))
+        self._draw_candidates(np.arange(count))
+        terminated = np.zeros(count, dtype=bool)
+        terminated[going] = self.num_queries[going] >= self.budget
+        truncated = np.zeros(count, dtype=bool)
+        observation, infos = self._observe(), self._infos(np.ones(count, dtype=bool))
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = terminated.copy()
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP and terminated.any():
+            observation, infos = self._restart_same_step(terminated, observation)
+        return observation, rewards, terminated, truncated, infos
+
+    def _advance(self, rows: np.ndarray, indices: np.ndarray) -> np.ndarray:
+        """Ask what ``rows``' actions (r, places) ask, within each budget; their rewards."""
+        ok = self._actions.places(indices, self._mask[rows] if self.num_candidates else None,
+                                  self._asked_keys[rows])  # (r, b)
+        room = self.budget - self.num_queries[rows]
+        asks = ok & (np.cumsum(ok, axis=1) <= room[:, None])
+        wasted = np.minimum(self.batch_size - ok.sum(axis=1), room - asks.sum(axis=1))
+        if self.action_mode == "slates":
+            slates = indices.reshape(len(rows), self.batch_size, self.query_type.size)
+        else:
+            slates = self._slates[rows[:, None], indices]  # (r, b, K)
+        before = self._alignment[rows].copy()
+        bits = np.zeros(asks.shape)
+        for row in rows.tolist():
+            self._records[row] = []
+        for place in range(self.batch_size):
+            chosen = np.flatnonzero(asks[:, place])
+            if chosen.size:
+                bits[chosen, place] = self._ask(rows[chosen], slates[chosen, place])
+        self.num_queries[rows] += asks.sum(axis=1) + wasted
+        self.invalid_actions[rows] += wasted
+        self._wasted[rows] = wasted
+        return self._reward(bits, before, self._alignment[rows])
+
+    def _ask(self, rows: np.ndarray, slates: np.ndarray) -> np.ndarray:
+        """Ask one slate (K,) per row: answer, update, measure; the expected bits (r,)."""
+        features = self.trajectories.features[slates]  # (r, K, d)
+        log_probs = self.belief.log_likelihoods(features, rows)
+        bits = expected_bits(log_probs, self.belief.weights[rows])
+        responses = self._answers(rows, features)
+        self.belief.update(rows, features, responses, log_probs)
+        self._asked_keys[rows, self._num_asked[rows]] = slate_keys(slates, len(self.trajectories))
+        self._num_asked[rows] += 1
+        self._measure(rows)
+        answer = self.query_type.answer
+        for row, slate, response, gained in zip(rows.tolist(), slates.tolist(),
+                                                responses.tolist(), bits.tolist(), strict=True):
+            self._records[row].append((tuple(slate), answer(response), gained,
+                                       float(self._alignment[row]),
+                                       float(self._mean_cosine[row])))
+        return bits
+
+    def _answers(self, rows: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """Each row's person's answer (response index, (r,)) as ``SoftmaxUser.respond``
+        draws it from the query's answer stream: one uniform against the answers' cdf."""
+        rewards = np.matmul(features, self.true_weights[rows][..., None])[..., 0]  # (r, K)
+        probabilities = np.exp(self.query_type.log_likelihoods(self.beta * rewards, self.delta))
+        probabilities /= probabilities.sum(axis=1, keepdims=True)
+        cdf = np.cumsum(probabilities, axis=1)
+        cdf /= cdf[:, -1:]
+        uniforms = self._uniforms[rows, self._num_asked[rows]]
+        return np.sum(cdf <= uniforms[:, None], axis=1)
+
+    def _measure(self, rows: np.ndarray) -> None:
+        samples, weights = self.belief.samples[rows], self.belief.weights[rows]
+        self._alignment[rows] = alignments(samples, weights, self._truths[rows])
+        self._mean_cosine[rows] = mean_cosines(samples, weights, self._truths[rows])
+
+    def _draw_candidates(self, rows: np.ndarray) -> None:
+        if self.num_candidates is None:
+            return
+        slates, mask = self._actions.draw(self._asked_keys[rows],
+                                          [self._streams[row].candidates for row in rows.tolist()])
+        self._slates[rows], self._mask[rows] = slates, mask
+
+    def _restart_same_step(self, ended: np.ndarray, observation: dict
+                           ) -> tuple[dict[str, np.ndarray], dict]:
+        """SAME_STEP autoreset: reset the ``ended`` envs now, their last observation and
+        info in ``final_obs`` / ``final_info``."""
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for row in np.flatnonzero(ended).tolist():
+            final_obs[row] = {name: part[row] for name, part in observation.items()}
+        final_info = self._infos(ended)
+        rows = np.flatnonzero(ended)
+        self._reset_rows(rows, [None] * len(rows))
+        self._draw_candidates(rows)
+        infos = self._infos(np.ones(self.num_envs, dtype=bool))
+        infos.update({"final_obs": final_obs, "_final_obs": ended.copy(),
+                      "final_info": final_info, "_final_info": ended.copy()})
+        return self._observe(), infos
+
+    # ------------------------------------------------------------------ views
+    def _observe(self) -> dict[str, np.ndarray]:
+        stack = self.belief
+        if self.num_candidates is None:
+            return self._encoder.encode_stack(stack.samples, stack.betas, stack.weights,
+                                              self.num_queries, self.trajectories)
+        return self._encoder.encode_stack(stack.samples, stack.betas, stack.weights,
+                                          self.num_queries, self.trajectories,
+                                          self._slates, self._mask)
+
+    def _infos(self, rows: np.ndarray) -> dict[str, Any]:
+        """The envs' infos as SyncVectorEnv gathers them: one array per key (object arrays
+        for lists) and a ``_key`` mask; ``rows`` (E,) says which envs report."""
+        count = self.num_envs
+        lists = {name: np.full(count, None, dtype=object) for name in
+                 ("query", "answer", "alignments", "mean_cosines", "expected_bits")}
+        for row in np.flatnonzero(rows).tolist():
+            records, wasted = self._records[row], int(self._wasted[row])
+            lists["query"][row] = [record[0] for record in records]
+            lists["answer"][row] = [record[1] for record in records]
+            lists["expected_bits"][row] = [record[2] for record in records] + [0.0] * wasted
+            lists["alignments"][row] = ([record[3] for record in records]
+                                        + [float(self._alignment[row])] * wasted)
+            lists["mean_cosines"][row] = ([record[4] for record in records]
+                                          + [float(self._mean_cosine[row])] * wasted)
+        infos: dict[str, Any] = {"alignment": np.where(rows, self._alignment, 0.0),
+                                 "mean_cosine": np.where(rows, self._mean_cosine, 0.0),
+                                 "num_queries": np.where(rows, self.num_queries, 0), **lists,
+                                 "invalid_actions": np.where(rows, self.invalid_actions, 0)}
+        if self.num_candidates is not None:
+            infos["action_mask"] = np.where(rows[:, None], self._mask, 0).astype(np.int8)
+        for name in list(infos):
+            infos[f"_{name}"] = rows.copy()
+        return infos
+
+    def action_masks(self) -> np.ndarray:
+        """Legal actions of every env, as MaskablePPO expects: (E, b·C) booleans (slate
+        mode: (E, K·b·N), all True)."""
+        if self.num_candidates is None:
+            return np.ones((self.num_envs, self._actions.masks().size), dtype=bool)
+        return np.tile(self._mask.astype(bool), self.batch_size)
