@@ -1,0 +1,131 @@
+"""SB3's ``VecEnv`` interface over a Gymnasium ``VectorEnv``, such as prefgym's native one.
+
+Stable-Baselines3 (and sb3-contrib's MaskablePPO) take only their own ``VecEnv``.
+:class:`VectorEnvAdapter` wraps a Gymnasium 1.x vector env that resets an env in the step
+it ends (``autoreset_mode=AutoresetMode.SAME_STEP``, SB3's own convention):
+
+- ``reset()`` → the batched observation (dict of (E, ...) arrays), seeded by
+  ``seed(s)`` (env e gets s + e) as SB3's vec envs are;
+- ``step_wait()`` → observations, float32 rewards (E,), ``dones`` = terminated or
+  truncated, and a list of E info dicts, each with ``terminal_observation`` and
+  ``TimeLimit.truncated`` when its episode ended (from ``final_obs``);
+- ``env_method("action_masks")`` → one mask per env, what MaskablePPO asks for.
+
+``VectorEnvAdapter.make("prefgym/Synthetic-v0", num_envs=16, **options)`` builds one
+over the native vector env::
+
+    from sb3_contrib import MaskablePPO
+    from prefgym.learned.sb3_policy import CandidatePolicy
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    envs = VectorEnvAdapter.make("prefgym/Synthetic-v0", num_envs=16, budget=30)
+    model = MaskablePPO(CandidatePolicy, envs, n_steps=64, seed=0, device="cpu")
+    model.learn(10_000)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+
+
+class VectorEnvAdapter(VecEnv):
+    """A Gymnasium ``VectorEnv`` with ``SAME_STEP`` autoreset, as an SB3 ``VecEnv``.
+
+    Parameters
+    ----------
+    env : gymnasium.vector.VectorEnv
+        Its ``metadata["autoreset_mode"]`` must be ``AutoresetMode.SAME_STEP``. Attributes
+        and methods asked for by name (``get_attr``, ``env_method``) are the vector env's
+        own, the same for every index (``action_masks`` is split per env).
+    """
+
+    def __init__(self, env: VectorEnv) -> None:
+        if not isinstance(env, VectorEnv):
+            raise TypeError(f"env: expected a gymnasium.vector.VectorEnv, got "
+                            f"{type(env).__name__}")
+        mode = env.metadata.get("autoreset_mode")
+        if mode != AutoresetMode.SAME_STEP:
+            raise ValueError(f"env: SB3 resets an env in the step its episode ends; make the "
+                             f"vector env with autoreset_mode=AutoresetMode.SAME_STEP (it has "
+                             f"{mode})")
+        self.env = env  # before VecEnv's constructor, which reads render_mode from it
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    @classmethod
+    def make(cls, env_id: str, num_envs: int, **options: Any) -> VectorEnvAdapter:
+        """The adapter over ``gym.make_vec(env_id, num_envs, "vector_entry_point")``."""
+        return cls(gym.make_vec(env_id, num_envs=num_envs,
+                                vectorization_mode="vector_entry_point",
+                                autoreset_mode=AutoresetMode.SAME_STEP, **options))
+
+    def reset(self) -> dict[str, np.ndarray]:
+        seeds = None if all(seed is None for seed in self._seeds) else list(self._seeds)
+        observation, infos = self.env.reset(seed=seeds)
+        self.reset_infos = self._split(infos)
+        self._reset_seeds()
+        self._reset_options()
+        return observation
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        observation, rewards, terminated, truncated, infos = self.env.step(self._actions)
+        dones = terminated | truncated
+        split = self._split(infos)
+        for row in np.flatnonzero(dones).tolist():
+            split[row]["terminal_observation"] = infos["final_obs"][row]
+            split[row]["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
+        return observation, rewards.astype(np.float32), dones, split
+
+    def _split(self, infos: dict[str, Any]) -> list[dict[str, Any]]:
+        """Gymnasium's batched infos (arrays with ``_key`` masks) as one dict per env."""
+        split: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for name, values in infos.items():
+            if name.startswith("_") or name in ("final_obs", "final_info"):
+                continue
+            for row in np.flatnonzero(infos[f"_{name}"]).tolist():
+                split[row][name] = values[row]
+        return split
+
+    def close(self) -> None:
+        self.env.close()
+
+    def action_masks(self) -> np.ndarray:
+        """Every env's legal actions, (E, …) booleans."""
+        return self.env.action_masks()
+
+    def _indices(self, indices: VecEnvIndices) -> Sequence[int]:
+        return list(self._get_indices(indices))
+
+    def has_attr(self, attr_name: str) -> bool:
+        return hasattr(self.env, attr_name)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self.env, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"attr_name: the envs of a vector env share their attributes; "
+                             f"set {attr_name!r} on the vector env itself")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        rows = self._indices(indices)
+        if method_name == "action_masks":
+            masks = self.env.action_masks()
+            return [masks[row] for row in rows]
+        result = getattr(self.env, method_name)(*method_args, **method_kwargs)
+        return [result for _ in rows]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
