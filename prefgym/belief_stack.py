@@ -5,8 +5,9 @@
 and every answer so far as an (E, T, K, d) block. An update, the resampling test and the
 Metropolis–Hastings moves of the rows that resample are each one array computation over
 the rows concerned; each row draws from its own generator in the order a ParticleBelief
-draws from its own, so row e follows exactly the belief one env would have (to rounding:
-stacked products may round differently in the last bit).
+draws from its own, so row e follows exactly the belief one env would have: the tests
+find every sample and weight equal to the last bit. The stacked statistics (mean
+direction, covariance, ESS, alignment, expected bits) are rounded as the single belief's.
 """
 
 from __future__ import annotations
@@ -15,9 +16,12 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from scipy.special import xlogy
 
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.queries import QueryType
+
+_LOG_FLOOR = np.finfo(np.float64).min  # as acquisition.mutual_information: 0·log 0 = 0
 
 ESS_THRESHOLD = 0.5
 """Resample when the effective sample size drops below this fraction of M
@@ -61,6 +65,20 @@ def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> 
 def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
     """:func:`prefgym.metrics.mean_cosine` of each belief, shape (E,)."""
     return _dots(mean_directions(samples, weights), truths)
+
+
+def expected_bits(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """:func:`prefgym.acquisition.mutual_information` of one query per belief, each belief
+    with its own weights (that function takes one weight vector for all its candidates):
+    log_probs (E, M, R), weights (E, M) → bits (E,), rounded as it rounds."""
+    finite = np.maximum(log_probs, _LOG_FLOOR)
+    probs = np.exp(finite)
+    marginal = np.matmul(probs.transpose(0, 2, 1), weights[..., None])[..., 0]  # (E, R)
+    finite *= probs
+    repeated = np.repeat(weights, finite.shape[2], axis=1)[..., None]
+    conditional = np.matmul(finite.reshape(len(finite), 1, -1), repeated)[:, 0, 0]
+    information = (conditional - xlogy(marginal, marginal).sum(axis=1)) / np.log(2.0)
+    return np.maximum(information, 0.0)
 
 
 def _normalised(log_weights: np.ndarray) -> np.ndarray:
@@ -123,15 +141,13 @@ class ParticleStack:
 
     # ------------------------------------------------------------------ views
     def utilities(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """``β·φ·w_m`` under row e's samples: features (r, n, d) → (r, n, M)."""
-        scaled = self.samples[rows] * self.betas[rows][..., None]
-        return np.matmul(features, scaled.transpose(0, 2, 1))
+        """``β·φ·w_m`` under row e's samples: features (r, n, d) → (r, M, n)."""
+        return np.matmul(self.samples[rows] * self.beta, features.transpose(0, 2, 1))
 
     def log_likelihoods(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Log-probability of each answer to one slate per row under each sample:
         features (r, K, d) → (r, M, R)."""
-        utilities = self.utilities(features, rows).transpose(0, 2, 1)  # (r, M, K)
-        return self.query_type.log_likelihoods(utilities, self.delta)
+        return self.query_type.log_likelihoods(self.utilities(features, rows), self.delta)
 
     # ------------------------------------------------------------------ updates
     def update(self, rows: np.ndarray, features: np.ndarray, responses: np.ndarray,
@@ -178,8 +194,8 @@ class ParticleStack:
             for rng, out in zip(rngs, uniforms, strict=True):
                 rng.random(out=out)
             accept = np.log(uniforms) < proposed - target
-            samples = np.where(accept[..., None], proposal, samples)
-            target = np.where(accept, proposed, target)
+            np.copyto(samples, proposal, where=accept[..., None])
+            np.copyto(target, proposed, where=accept)
         self.samples[rows], self._log_target[rows] = samples, target
         self._log_weights[rows] = 0.0
         self.weights[rows] = _normalised(self._log_weights[rows])
@@ -199,7 +215,7 @@ class ParticleStack:
         unanswered = np.arange(depth) >= answered[:, None, None]  # padding of shorter rows
 
         def log_likelihood(samples: np.ndarray) -> np.ndarray:
-            utilities = np.matmul(samples * self.beta, features).reshape(shape + (size,))
+            utilities = np.matmul(samples * self.beta, features).reshape(*shape, size)
             log_p = self.query_type.log_likelihoods(utilities, self.delta)  # (r, M, n, R)
             chosen = log_p.ravel()[picks].reshape(shape)
             if unanswered.any():

@@ -179,7 +179,7 @@ def test_pickle_round_trip_continues_identically():
         assert a[1] == b[1] and a[4]["answer"] == b[4]["answer"]
 
 
-@pytest.mark.parametrize("mode", ["sync", "async"])
+@pytest.mark.parametrize("mode", ["sync", "async", "vector_entry_point"])
 def test_make_vec(mode):
     envs = gym.make_vec("prefgym/Synthetic-v0", num_envs=4, vectorization_mode=mode, budget=3)
     obs, info = envs.reset(seed=0)

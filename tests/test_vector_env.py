@@ -12,12 +12,11 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import prefgym as pg
-from prefgym.belief_stack import ParticleStack, alignments, mean_directions
+from prefgym.belief_stack import ParticleStack, alignments, expected_bits, mean_directions
 from prefgym.candidates import draw_candidates, slate_keys
 from prefgym.envs import QuerySelectionVectorEnv, env_ids
 from prefgym.envs.candidate_draws import draw_candidate_stack
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.vector import expected_bits
 
 ID = "prefgym/Synthetic-v0"
 

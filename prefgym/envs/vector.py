@@ -8,10 +8,9 @@ import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from scipy.special import xlogy
 
 from prefgym._validation import as_unit_vector, positive_int
-from prefgym.belief_stack import ParticleStack, alignments, mean_cosines
+from prefgym.belief_stack import ParticleStack, alignments, expected_bits, mean_cosines
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices
@@ -23,22 +22,6 @@ from prefgym.streams import Streams
 # Options the single env has and this one refuses: (name, the value it supports).
 _UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
                 ("teacher", None), ("resample_pool", False))
-_LOG_FLOOR = np.finfo(np.float64).min  # as acquisition.mutual_information: 0·log 0 = 0
-
-
-def expected_bits(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """:func:`prefgym.acquisition.mutual_information` of one query per belief, each belief
-    with its own weights: log_probs (E, M, R), weights (E, M) → bits (E,)."""
-    finite = np.maximum(log_probs, _LOG_FLOOR)
-    probs = np.exp(finite)
-    marginal = np.matmul(probs.transpose(0, 2, 1), weights[..., None])[..., 0]  # (E, R)
-    finite *= probs
-    repeated = np.repeat(weights, finite.shape[2], axis=1)[..., None]
-    conditional = np.matmul(finite.reshape(len(finite), 1, -1), repeated)[:, 0, 0]
-    information = (conditional - xlogy(marginal, marginal).sum(axis=1)) / np.log(2.0)
-    return np.maximum(information, 0.0)
-
-
 class QuerySelectionVectorEnv(VectorEnv):
     """E :class:`~prefgym.envs.query_env.QuerySelectionEnv` s as one batched computation.
 
