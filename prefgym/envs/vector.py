@@ -22,6 +22,8 @@ from prefgym.streams import Streams
 # Options the single env has and this one refuses: (name, the value it supports).
 _UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
                 ("teacher", None), ("resample_pool", False))
+
+
 class QuerySelectionVectorEnv(VectorEnv):
     """E :class:`~prefgym.envs.query_env.QuerySelectionEnv` s as one batched computation.
 
@@ -72,7 +74,7 @@ class QuerySelectionVectorEnv(VectorEnv):
                              f"{render_mode!r}; use vectorization_mode='sync' to render")
         template = QuerySelectionEnv(trajectories, **options)  # checks every option
         for name, supported in _UNSUPPORTED:
-            if template.config[name] != supported:
+            if (template.config[name] or supported) != supported:  # teacher={} is no teacher
                 raise ValueError(f"{name}: the vector env supports only {name}={supported!r}, "
                                  f"got {template.config[name]!r}; use "
                                  "gym.make_vec(..., vectorization_mode='sync') for it")
