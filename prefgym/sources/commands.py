@@ -61,8 +61,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                        help="steps per trajectory (default: the domain's)")
     build.add_argument("--seed", type=int, default=0, metavar="S", help="pool seed")
     build.add_argument("--workers", type=positive_count, default=1, metavar="W",
-                       help="local processes (with --backend ray and no --ray-address: the "
-                       "CPUs of the Ray instance started here)")
+                       help="local processes (with --backend ray: the CPUs of a Ray instance "
+                       "started here)")
     add_backend_arguments(build)
     build.add_argument("-o", "--output", default=None, metavar="FILE",
                        help="output file (default <domain>.npz)")
