@@ -1,7 +1,8 @@
 """Trajectory sources: simulators turned into TrajectorySets (rollouts, features, bundled pools).
 
 - :func:`rollout_pool`: your own Gymnasium env + feature function + policy → TrajectorySet.
-- :func:`build_pool`: a built-in domain (``DOMAIN_NAMES``) → standardised, cached pool.
+- :func:`build_pool`: a built-in domain (``DOMAIN_NAMES``) → standardised, cached pool (built
+  in resumable shards, on local processes or Ray).
 - :func:`load_pool`: a bundled pool (no simulator needed).
 - :func:`replay`, :func:`render_clip`: re-run a trajectory from its record, show it.
 
