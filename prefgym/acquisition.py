@@ -114,6 +114,26 @@ SCORES: dict[str, Score] = {
 """Score acquisitions by name: ``score(block) -> (c,)``, larger is better."""
 
 
+def block_scores(name: str, slates: np.ndarray, pool_utilities: np.ndarray, weights: np.ndarray,
+                 query_type: QueryType, delta: float, rng: np.random.Generator,
+                 chunk_elements: int = 1 << 17) -> np.ndarray:
+    """``SCORES[name]`` of every slate (C, K), over chunks of at most ``chunk_elements``
+    (chunk × M × R) likelihoods, shape (C,)."""
+    score = SCORES[name]
+    per_candidate = pool_utilities.shape[1] * max(query_type.size, query_type.num_responses)
+    chunk = max(1, chunk_elements // per_candidate)
+    out = np.empty(len(slates))
+    held = None
+    for start in range(0, len(slates), chunk):
+        block = CandidateBlock(slates[start:start + chunk], pool_utilities, weights, query_type,
+                               delta, rng)
+        out[start:start + chunk] = score(block)
+        # Keep each chunk's arrays until the next chunk's exist: freed first, the allocator
+        # hands the memory back to the OS and faults it in again — 2× slower here.
+        held = block  # noqa: F841
+    return out
+
+
 # --------------------------------------------------------------------------- planners
 
 

@@ -15,13 +15,15 @@ Exactness: in float64 the scores agree with :mod:`prefgym.acquisition`'s to abou
 In float32 every probability and log-probability is exact to a few units of 2⁻²⁴ times
 the largest |u − c_m| (r, at most half of a sample's utility range over the pool), so a
 score is off by at most :func:`float32_error_bound` bits; the query optimizer re-scores its
-top candidates in float64, so the scores it reports are exact. A shift keeps ``e^{±r}``
-finite only up to r = 80 in float32 and 700 in float64; :func:`exp_utilities` returns None
-beyond, and the caller falls back to the log-space path.
+top candidates in float64, so the scores it reports are exact. Products of two exponentials
+(``E_r/S ≥ e^{−2r}/K``) must stay above the smallest normal number — subnormal arithmetic
+is about 100× slower on x86 — so the path takes r ≤ 40 in float32 and r ≤ 350 in float64;
+:func:`exp_utilities` returns None beyond, and the caller falls back to the log-space path.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,8 +33,9 @@ from prefgym.queries import FullRanking, Preference, QueryType, WeakComparison
 SCORE_NAMES = ("mutual_information", "volume_removal")
 """The score acquisitions this path computes."""
 
-_MAX_HALF_RANGE = {np.dtype(np.float32): 80.0, np.dtype(np.float64): 700.0}
-_CHUNK_ELEMENTS = 1 << 16  # one (chunk × M) array: 256 KB in float32, stays in L2
+_MAX_HALF_RANGE = {np.dtype(np.float32): 40.0, np.dtype(np.float64): 350.0}
+_MIN_LOG = {np.dtype(np.float32): -80.0, np.dtype(np.float64): -700.0}  # e^x stays normal
+_CHUNK_ELEMENTS = 1 << 15  # one (chunk × M) array: 128 KB in float32; a chunk stays in L2
 _LN2 = float(np.log(2.0))
 
 
@@ -76,7 +79,7 @@ class ExpUtilities:
 def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.float32
                   ) -> ExpUtilities | None:
     """:class:`ExpUtilities` of a pool's utilities (N, M) in ``dtype``, or None when some
-    sample's utilities span more than its exponent range (2·80 in float32, 2·700 in float64)."""
+    sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64)."""
     dtype = np.dtype(dtype)
     top, bottom = utilities.max(axis=0), utilities.min(axis=0)
     half_range = float(np.max(top - bottom)) / 2
@@ -90,98 +93,164 @@ def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.f
 def scores(name: str, query_type: QueryType, pool: ExpUtilities, slates: np.ndarray,
            delta: float) -> np.ndarray:
     """``name``'s score (see :data:`SCORE_NAMES`) of each slate (C, K), in float64, shape (C,)."""
+    def gather(array: np.ndarray, rows: slice, out: list[np.ndarray]) -> list[np.ndarray]:
+        chunk = slates[rows]
+        return [np.take(array, chunk[:, k], axis=0, out=out[k][:len(chunk)], mode="clip")
+                for k in range(chunk.shape[1])]
+
+    return _chunked(name, query_type, pool, len(slates), gather, delta)
+
+
+def anchored_scores(name: str, query_type: QueryType, pool: ExpUtilities, anchors: np.ndarray,
+                    delta: float) -> np.ndarray:
+    """Scores of the slates ``(*anchors, j)`` for every pool trajectory j, shape (N,).
+
+    One pass over the pool's rows with no gathers: the climb step of
+    :mod:`prefgym.search`. Entries where j is an anchor are meaningless; mask them.
+    """
+    def anchored(array: np.ndarray, rows: slice, out: list[np.ndarray]) -> list[np.ndarray]:
+        last = out[-1][:rows.stop - rows.start]
+        np.copyto(last, array[rows])
+        return [array[a][None] for a in anchors] + [last]
+
+    return _chunked(name, query_type, pool, pool.exp.shape[0], anchored, delta)
+
+
+class _Scratch:
+    """Reused (rows, M) buffers, so that no chunk allocates: ``members[slot][k]`` for the
+    gathered members, ``work[i]`` for a kernel's intermediates."""
+
+    def __init__(self, rows: int, num_samples: int, size: int, dtype: np.dtype) -> None:
+        def buffers(count: int) -> list[np.ndarray]:
+            return [np.empty((rows, num_samples), dtype) for _ in range(count)]
+
+        self.members = [buffers(size), buffers(size)]
+        self.work = buffers(5)
+        self.rows = rows
+
+
+def _chunked(name: str, query_type: QueryType, pool: ExpUtilities, count: int,
+             members: Callable[[np.ndarray, slice, list[np.ndarray]], list[np.ndarray]],
+             delta: float) -> np.ndarray:
+    """Scores of ``count`` slates whose K members' rows of a pool array come from
+    ``members(array, rows, buffers)`` (K arrays of shape (c, M) or (1, M), read only)."""
     kernel = _KERNELS[type(query_type)]
     information = name == "mutual_information"
-    rows = max(1, _CHUNK_ELEMENTS // pool.exp.shape[1])
-    marginal = np.empty((len(slates), query_type.num_responses))
-    conditional = np.empty(len(slates)) if information else None
-    for start in range(0, len(slates), rows):
-        end = start + rows
-        kernel(pool, slates[start:end], query_type, delta, marginal[start:end],
-               None if conditional is None else conditional[start:end])
+    step = max(1, _CHUNK_ELEMENTS // pool.exp.shape[1])
+    scratch = _Scratch(min(step, count), pool.exp.shape[1], query_type.size, pool.exp.dtype)
+    marginal = np.empty((count, query_type.num_responses))
+    conditional = np.empty(count) if information else None
+    for start in range(0, count, step):
+        rows = slice(start, min(count, start + step))
+        c = rows.stop - rows.start
+
+        def take(array: np.ndarray, slot: int = 0, rows: slice = rows) -> list[np.ndarray]:
+            return members(array, rows, scratch.members[slot])
+
+        kernel(pool, take, [w[:c] for w in scratch.work], query_type, delta, marginal[rows],
+               None if conditional is None else conditional[rows])
     if not information:
         return 1.0 - np.square(marginal).sum(axis=1)
     entropy = -np.sum(marginal * np.log(np.maximum(marginal, 1e-300)), axis=1)
     return np.maximum((entropy - conditional) / _LN2, 0.0)
 
 
-# Each kernel writes the belief-averaged answer probabilities p̄ of a chunk of c slates into
-# ``marginal`` (c, R) and, unless it is None, the belief-averaged answer entropy
-# Σ_m π_m H_m (in nats) into ``conditional`` (c,).
+# Each kernel gets the K members' rows of a pool array from ``take(array, slot)`` (shapes
+# (c, M) or (1, M), read only but for the last, a (c, M) copy the kernel may overwrite; a
+# second ``take`` into the same slot overwrites the first),
+# five (c, M) ``work`` buffers, and writes the belief-averaged answer probabilities p̄ of the
+# c slates into ``marginal`` (c, R) and, unless it is None, the belief-averaged answer
+# entropy Σ_m π_m H_m (in nats) into ``conditional`` (c,).
+_Take = Callable[..., list[np.ndarray]]
 
 
-def _preference(pool: ExpUtilities, slates: np.ndarray, query_type: QueryType, delta: float,
-                marginal: np.ndarray, conditional: np.ndarray | None) -> None:
-    size = slates.shape[1]
-    members = [pool.exp.take(slates[:, k], axis=0) for k in range(size - 1)]
-    inverse = pool.exp.take(slates[:, size - 1], axis=0)
-    for member in members:
+def _preference(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: QueryType,
+                delta: float, marginal: np.ndarray, conditional: np.ndarray | None) -> None:
+    # Few buffers (a chunk's working set stays in L2): S and 1/S overwrite the last member.
+    *exp, inverse = take(pool.exp)
+    for member in exp:
         inverse += member
+    log_sum, product = work[:2]
     if conditional is not None:
-        weighted = pool.weighted.take(slates[:, 0], axis=0)
-        for k in range(1, size):
-            weighted += pool.weighted.take(slates[:, k], axis=0)
-        log_sum = np.log(inverse)
-        np.reciprocal(inverse, out=inverse)
-        weighted *= inverse
-        log_sum -= weighted  # H = log S − ΣF / S
-        conditional[:] = log_sum @ pool.weights
-    else:
-        np.reciprocal(inverse, out=inverse)
-    for k, member in enumerate(members):  # P(r) = E_r / S; the last answer takes the rest
-        member *= inverse
-        marginal[:, k] = member @ pool.weights
+        np.log(inverse, out=log_sum)
+    np.reciprocal(inverse, out=inverse)
+    for k, member in enumerate(exp):  # P(r) = E_r / S; the last answer takes the rest
+        marginal[:, k] = np.multiply(member, inverse, out=product) @ pool.weights
     marginal[:, -1] = 1.0 - marginal[:, :-1].sum(axis=1)
+    if conditional is not None:
+        *weighted, weighted_sum = take(pool.weighted, 1)
+        for member in weighted:
+            weighted_sum += member
+        weighted_sum *= inverse
+        log_sum -= weighted_sum  # H = log S − ΣF / S
+        conditional[:] = log_sum @ pool.weights
 
 
-def _weak(pool: ExpUtilities, slates: np.ndarray, query_type: QueryType, delta: float,
-          marginal: np.ndarray, conditional: np.ndarray | None) -> None:
-    # P0 = E0 / (E0 + e^δ E1), P1 = E1 / (E1 + e^δ E0), P(equal) = 1 − P0 − P1, and
-    # log P(equal) = log(e^{2δ} − 1) + log P0 + log P1 (see queries.WeakComparison).
+def _weak(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: QueryType,
+          delta: float, marginal: np.ndarray, conditional: np.ndarray | None) -> None:
+    # P0 = E0 / S0, S0 = E0 + e^δ E1; P1 = E1 / S1, S1 = E1 + e^δ E0; P(equal) = 1 − P0 − P1,
+    # and log P(equal) = log(e^{2δ} − 1) + log P0 + log P1 (see queries.WeakComparison).
     scale = pool.exp.dtype.type(np.exp(delta))
-    first, second = pool.exp.take(slates[:, 0], axis=0), pool.exp.take(slates[:, 1], axis=0)
-    sum_first, sum_second = first + scale * second, second + scale * first
-    p_first, p_second = first / sum_first, second / sum_second
+    first, second = take(pool.exp)
+    sum_first, sum_second, p_first, p_second, p_equal = work
+    np.multiply(second, scale, out=sum_first)
+    sum_first += first
+    np.multiply(first, scale, out=sum_second)
+    sum_second += second
+    np.divide(first, sum_first, out=p_first)
+    np.divide(second, sum_second, out=p_second)
     marginal[:, 0], marginal[:, 1] = p_first @ pool.weights, p_second @ pool.weights
     marginal[:, 2] = 1.0 - marginal[:, 0] - marginal[:, 1]
     if conditional is None:
         return
-    p_equal = 1 - p_first - p_second
+    np.add(p_first, p_second, out=p_equal)
+    np.subtract(1, p_equal, out=p_equal)
     np.maximum(p_equal, 0, out=p_equal)
     # log P0 = (u0 − c) − log S0, finite even where P0 underflows
-    log_first = pool.shifted.take(slates[:, 0], axis=0) - np.log(sum_first)
-    log_second = pool.shifted.take(slates[:, 1], axis=0) - np.log(sum_second)
-    # −H = P0 log P0 + P1 log P1 + Pe (log(e^{2δ} − 1) + log P0 + log P1)
-    negative = (p_first + p_equal) * log_first
-    negative += (p_second + p_equal) * log_second
-    negative += pool.exp.dtype.type(2 * delta + np.log(-np.expm1(-2 * delta))) * p_equal
-    conditional[:] = -(negative @ pool.weights)
+    shifted_first, shifted_second = take(pool.shifted)
+    log_first = np.subtract(shifted_first, np.log(sum_first, out=sum_first), out=sum_first)
+    log_second = np.subtract(shifted_second, np.log(sum_second, out=sum_second), out=sum_second)
+    # −H = (P0 + Pe) log P0 + (P1 + Pe) log P1 + Pe log(e^{2δ} − 1)
+    p_first += p_equal
+    p_first *= log_first
+    p_second += p_equal
+    p_second *= log_second
+    p_first += p_second
+    p_equal *= pool.exp.dtype.type(2 * delta + np.log(-np.expm1(-2 * delta)))
+    p_first += p_equal
+    conditional[:] = -(p_first @ pool.weights)
 
 
-def _ranking(pool: ExpUtilities, slates: np.ndarray, query_type: QueryType, delta: float,
-             marginal: np.ndarray, conditional: np.ndarray | None) -> None:
+def _ranking(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: QueryType,
+             delta: float, marginal: np.ndarray, conditional: np.ndarray | None) -> None:
     # log P(σ) = Σ_{i<K−1} (u_{σ_i} − log S(suffix_i(σ))), one sum S per subset of ≥ 2 members.
     ranking: FullRanking = query_type  # type: ignore[assignment]
-    exp = [pool.exp.take(slates[:, k], axis=0) for k in range(ranking.size)]
-    shifted = [pool.shifted.take(slates[:, k], axis=0) for k in range(ranking.size)]
+    exp, shifted = take(pool.exp, 0), take(pool.shifted, 1)
     log_sums = {}
     for row, members in enumerate(ranking.subset_members.astype(bool)):
         if members.sum() > 1:
-            total = sum(exp[k] for k in np.flatnonzero(members))
+            first, *rest = np.flatnonzero(members)
+            total = exp[first] + exp[rest[0]]
+            for k in rest[1:]:
+                total += exp[k]
             log_sums[row] = np.log(total, out=total)
-    negative = None if conditional is None else np.zeros_like(exp[0])
+    log_p, negative = work[0], work[1]
+    if conditional is not None:
+        negative[:] = 0
     for r, (order, suffixes) in enumerate(zip(ranking.responses, ranking.suffix_subsets,
                                               strict=True)):
-        log_p = shifted[order[0]] - log_sums[suffixes[0]]
+        np.subtract(shifted[order[0]], log_sums[suffixes[0]], out=log_p)
         for i in range(1, ranking.size - 1):
             log_p += shifted[order[i]]
             log_p -= log_sums[suffixes[i]]
-        probs = np.exp(log_p)
+        # Rankings rarer than e^−80 (float32) count as e^−80: no subnormal exponentials.
+        np.maximum(log_p, _MIN_LOG[log_p.dtype], out=log_p)
+        probs = np.exp(log_p, out=work[2])
         marginal[:, r] = probs @ pool.weights
-        if negative is not None:
+        if conditional is not None:
             log_p *= probs
             negative += log_p
-    if negative is not None:
+    if conditional is not None:
         conditional[:] = -(negative @ pool.weights)
 
 

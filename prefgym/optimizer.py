@@ -153,22 +153,8 @@ class QueryOptimizer:
 
     def _log_space_scores(self, belief: UtilityBelief, utilities: np.ndarray,
                           slates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Scores of ``slates`` (C, K) by :data:`prefgym.acquisition.SCORES` over chunked
-        (chunk × M × R) blocks of log-likelihoods, shape (C,)."""
-        score = acq.SCORES[self.acquisition]
-        per_candidate = belief.num_samples * max(self.query_type.size,
-                                                 self.query_type.num_responses)
-        chunk = max(1, self.chunk_elements // per_candidate)
-        out = np.empty(len(slates))
-        held = None
-        for start in range(0, len(slates), chunk):
-            block = acq.CandidateBlock(slates[start:start + chunk], utilities, belief.weights,
-                                       self.query_type, belief.delta, rng)
-            out[start:start + chunk] = score(block)
-            # Keep each chunk's arrays until the next chunk's exist: freed first, the allocator
-            # hands the memory back to the OS and faults it in again — 2× slower here.
-            held = block  # noqa: F841
-        return out
+        return acq.block_scores(self.acquisition, slates, utilities, belief.weights,
+                                self.query_type, belief.delta, rng, self.chunk_elements)
 
     # ---------------------------------------------------------------- selection
     def _check(self, belief: UtilityBelief, pool: TrajectorySet) -> None:

@@ -79,7 +79,7 @@ def test_the_toy_belief_keeps_the_contract():
 def test_score_acquisitions_use_the_belief_utilities(kind, name, pool):
     belief = QuadraticEnsemble(3)
     slates = pg.candidates.all_subsets(len(pool), kind.size)
-    optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=700)
+    optimizer = pg.QueryOptimizer(name, query_type=kind, chunk_elements=700, precision="float64")
     scores = optimizer.scores(belief, pool, slates, rng=0)
     utilities = belief.utilities(pool.features[slates]).transpose(0, 2, 1)  # (C, M, K)
     log_probs = kind.log_likelihoods(utilities, belief.delta)

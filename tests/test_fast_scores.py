@@ -32,7 +32,7 @@ def _reference(name, kind, utilities, weights, slates, delta):
 
 @pytest.mark.parametrize("kind", KINDS, ids=repr)
 @pytest.mark.parametrize("name", LOG_SPACE)
-@pytest.mark.parametrize("spread", [1.0, 30.0, 159.0])
+@pytest.mark.parametrize("spread", [1.0, 30.0, 79.0, 690.0])
 def test_fast_scores_match_the_log_space_scores(kind, name, spread, rng):
     utilities = _utilities(rng, 14, 40, spread)
     weights = rng.dirichlet(np.ones(40))
@@ -43,6 +43,9 @@ def test_fast_scores_match_the_log_space_scores(kind, name, spread, rng):
     np.testing.assert_allclose(fast_scores.scores(name, kind, exact, slates, delta), expected,
                                rtol=0, atol=1e-12)
     single = fast_scores.exp_utilities(utilities, weights, np.float32)
+    if spread > 80:  # beyond float32's range: refused (see the next test)
+        assert single is None
+        return
     bound = fast_scores.float32_error_bound(single.half_range, kind.size)
     error = np.abs(fast_scores.scores(name, kind, single, slates, delta) - expected).max()
     assert error <= bound
@@ -50,7 +53,7 @@ def test_fast_scores_match_the_log_space_scores(kind, name, spread, rng):
 
 
 def test_utilities_beyond_the_exponent_range_are_refused_by_the_fast_path(rng):
-    utilities = _utilities(rng, 10, 8, 161.0)
+    utilities = _utilities(rng, 10, 8, 81.0)
     weights = np.full(8, 1 / 8)
     assert fast_scores.exp_utilities(utilities, weights, np.float32) is None
     assert fast_scores.exp_utilities(utilities, weights, np.float64) is not None
