@@ -80,14 +80,35 @@ def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.f
                   ) -> ExpUtilities | None:
     """:class:`ExpUtilities` of a pool's utilities (N, M) in ``dtype``, or None when some
     sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64)."""
+    return exp_utilities_of(lambda rows: utilities[rows], len(utilities),
+                            utilities.max(axis=0), utilities.min(axis=0), weights, dtype)
+
+
+def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
+                     bottom: np.ndarray, weights: np.ndarray, dtype: type = np.float32,
+                     chunk_rows: int = 1024) -> ExpUtilities | None:
+    """:class:`ExpUtilities` of ``count`` utility rows produced chunk by chunk, as
+    :func:`exp_utilities`, with no (N, M) temporary.
+
+    Parameters
+    ----------
+    rows_of : callable
+        ``rows_of(slice) -> (n, M)``: the utilities of those pool rows.
+    top, bottom : ndarray, shape (M,)
+        Each sample's largest and smallest utility over the pool.
+    """
     dtype = np.dtype(dtype)
-    top, bottom = utilities.max(axis=0), utilities.min(axis=0)
     half_range = float(np.max(top - bottom)) / 2
     if not half_range <= _MAX_HALF_RANGE[dtype]:
         return None
-    shifted = (utilities - (top + bottom) / 2).astype(dtype)
-    exp = np.exp(shifted)
-    return ExpUtilities(shifted, exp, exp * shifted, weights.astype(dtype), half_range)
+    middle = (top + bottom) / 2
+    shifted, exp, weighted = (np.empty((count, len(middle)), dtype) for _ in range(3))
+    for start in range(0, count, chunk_rows):
+        rows = slice(start, min(count, start + chunk_rows))
+        np.subtract(rows_of(rows), middle, out=shifted[rows], casting="same_kind")
+        np.exp(shifted[rows], out=exp[rows])
+        np.multiply(exp[rows], shifted[rows], out=weighted[rows])
+    return ExpUtilities(shifted, exp, weighted, weights.astype(dtype), half_range)
 
 
 def scores(name: str, query_type: QueryType, pool: ExpUtilities, slates: np.ndarray,
@@ -232,7 +253,7 @@ def _ranking(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type
             first, *rest = np.flatnonzero(members)
             total = exp[first] + exp[rest[0]]
             for k in rest[1:]:
-                total += exp[k]
+                total = total + exp[k]  # not in place: anchored members are (1, M)
             log_sums[row] = np.log(total, out=total)
     log_p, negative = work[0], work[1]
     if conditional is not None:

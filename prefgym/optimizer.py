@@ -11,6 +11,7 @@ belief's samples instead. Either way the unasked proposals go to the batch metho
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -22,8 +23,15 @@ from prefgym import fast_scores
 from prefgym._validation import as_generator, choice, positive_int
 from prefgym.batch import BATCH_METHODS, top_indices
 from prefgym.beliefs import UtilityBelief
-from prefgym.candidates import draw_candidates, drop_asked, random_subsets, slate_keys
+from prefgym.candidates import (
+    MAX_ALL_SUBSETS,
+    draw_candidates,
+    drop_asked,
+    random_subsets,
+    slate_keys,
+)
 from prefgym.queries import Query, QueryType, make_query_type
+from prefgym.search import search_slates
 from prefgym.trajectories import TrajectorySet
 
 
@@ -66,7 +74,12 @@ class QueryOptimizer:
     query_size : int
         K, when ``query_type`` is a name.
     num_candidates : int or None
-        None scores every unasked K-subset of the pool; an int scores that many random ones.
+        None scores every unasked K-subset of the pool — or, for mutual information and
+        volume removal over more than :data:`~prefgym.candidates.MAX_ALL_SUBSETS` of them,
+        searches the pool (:mod:`prefgym.search`); an int scores that many random ones.
+    search : bool
+        Always search the pool instead of listing subsets (mutual information and volume
+        removal with ``num_candidates=None``).
     top_candidates : int
         B: the best-scoring candidates handed to the batch method.
     exclude_asked : bool
@@ -90,6 +103,7 @@ class QueryOptimizer:
         query_size: int = 2,
         num_candidates: int | None = None,
         top_candidates: int = 100,
+        search: bool = False,
         exclude_asked: bool = True,
         precision: str = "float32",
         chunk_elements: int = 1 << 17,
@@ -108,6 +122,11 @@ class QueryOptimizer:
             None if num_candidates is None else positive_int(num_candidates, "num_candidates")
         )
         self.top_candidates = positive_int(top_candidates, "top_candidates")
+        self.search = bool(search)
+        if self.search and (num_candidates is not None
+                            or self.acquisition not in fast_scores.SCORE_NAMES):
+            raise ValueError("search: the pool search chooses mutual_information or "
+                             "volume_removal queries with num_candidates=None")
         self.exclude_asked = bool(exclude_asked)
         self.precision = choice(precision, "precision", ("float32", "float64"))
         self.chunk_elements = positive_int(chunk_elements, "chunk_elements")
@@ -199,6 +218,11 @@ class QueryOptimizer:
         asked = self._excluded_keys(belief, pool, exclude)
         if self.plans:
             slates, scores = self._planned(belief, pool, rng, asked)
+        elif self._searches(len(pool)):
+            slates, scores = search_slates(
+                self.acquisition, self.query_type, belief.utilities, pool.features,
+                belief.weights, belief.delta, asked,
+                max(self.top_candidates, self.batch_size), rng)
         else:
             slates = draw_candidates(len(pool), self.query_type.size, self.num_candidates, rng,
                                      asked)
@@ -214,6 +238,12 @@ class QueryOptimizer:
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]
         return QuerySelection(queries, slates, scores, considered)
+
+    def _searches(self, pool_size: int) -> bool:
+        """Whether :meth:`select` searches the pool rather than listing candidates."""
+        if self.num_candidates is not None or self.acquisition not in fast_scores.SCORE_NAMES:
+            return False
+        return self.search or math.comb(pool_size, self.query_type.size) > MAX_ALL_SUBSETS
 
     def _excluded_keys(
         self, belief: UtilityBelief, pool: TrajectorySet, exclude: Iterable[Sequence[int]] | None

@@ -1,0 +1,93 @@
+"""The large-pool search against exhaustive scoring, and its place in the optimizer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import prefgym as pg
+from prefgym import acquisition as acq
+from prefgym import fast_scores
+from prefgym.candidates import MAX_ALL_SUBSETS, all_subsets, slate_keys
+from prefgym.search import search_slates
+
+NONE_ASKED = np.empty(0, dtype=np.int64)
+
+
+def _answered_belief(pool, num_answers, seed, kind=pg.Preference(2)):
+    rng = np.random.default_rng(seed)
+    belief = pg.ParticleBelief(pool.dim, 60, rng=rng)
+    user = pg.SoftmaxUser(pg.sample_unit_sphere(1, pool.dim, rng)[0])
+    for _ in range(num_answers):
+        query = pg.Query.from_pool(kind, rng.choice(len(pool), kind.size, replace=False), pool)
+        belief.update(query, user.respond(query, rng))
+    return belief
+
+
+def _exhaustive(belief, pool, kind):
+    slates = all_subsets(len(pool), kind.size)
+    exp = fast_scores.exp_utilities(belief.utilities(pool.features), belief.weights, np.float64)
+    return fast_scores.scores("mutual_information", kind, exp, slates, belief.delta).max()
+
+
+@pytest.mark.parametrize("kind, pool_size", [(pg.Preference(2), 1500), (pg.WeakComparison(), 1500),
+                                              (pg.Preference(3), 110), (pg.FullRanking(3), 80)],
+                         ids=repr)
+def test_the_search_finds_at_least_99_percent_of_the_exhaustive_best(kind, pool_size):
+    pool = pg.TrajectorySet(np.random.default_rng(7).standard_normal((pool_size, 4)))
+    for num_answers, seed in ((0, 1), (8, 2)):
+        belief = _answered_belief(pool, num_answers, seed, kind)
+        slates, scores = search_slates("mutual_information", kind, belief.utilities,
+                                       pool.features, belief.weights, belief.delta, NONE_ASKED,
+                                       10, np.random.default_rng(seed))
+        assert scores[0] >= 0.99 * _exhaustive(belief, pool, kind)
+        assert np.all(np.diff(scores) <= 0) and len(np.unique(slate_keys(slates, pool_size))) == 10
+
+
+def test_search_scores_are_exact_and_asked_slates_stay_out():
+    pool = pg.TrajectorySet(np.random.default_rng(3).standard_normal((800, 3)))
+    belief = _answered_belief(pool, 5, 4)
+    slates, scores = search_slates("mutual_information", pg.Preference(2), belief.utilities,
+                                   pool.features, belief.weights, belief.delta, NONE_ASKED, 20,
+                                   np.random.default_rng(0))
+    utilities = belief.utilities(pool.features)
+    exact = acq.block_scores("mutual_information", slates, utilities, belief.weights,
+                             pg.Preference(2), belief.delta, np.random.default_rng(0))
+    np.testing.assert_allclose(scores, exact, rtol=0, atol=1e-12)
+    asked = slate_keys(slates[:3], len(pool))
+    again, _ = search_slates("mutual_information", pg.Preference(2), belief.utilities,
+                             pool.features, belief.weights, belief.delta, asked, 20,
+                             np.random.default_rng(0))
+    assert not np.isin(slate_keys(again, len(pool)), asked).any()
+    np.testing.assert_array_equal(again[:5], slates[3:8])
+
+
+def test_the_optimizer_searches_pools_too_large_to_list():
+    pool_size = 3200
+    assert math.comb(pool_size, 2) > MAX_ALL_SUBSETS
+    pool = pg.TrajectorySet(np.random.default_rng(5).standard_normal((pool_size, 4)))
+    belief = pg.ParticleBelief(4, 40, rng=1)
+    for method in ("greedy", "dpp"):
+        selection = pg.QueryOptimizer(batch_method=method, batch_size=5).select(belief, pool, 0)
+        assert selection.slates.shape == (5, 2)
+        assert len(np.unique(slate_keys(selection.slates, pool_size))) == 5
+    with pytest.raises(ValueError, match="num_candidates"):  # random lists every pair
+        pg.QueryOptimizer("random").select(belief, pool, 0)
+
+
+def test_search_on_request_agrees_with_listing_on_a_small_pool():
+    pool = pg.TrajectorySet(np.random.default_rng(9).standard_normal((60, 3)))
+    belief = _answered_belief(pool, 3, 6)
+    listed = pg.QueryOptimizer().select(belief, pool, 0)
+    searched = pg.QueryOptimizer(search=True).select(belief, pool, 0)
+    np.testing.assert_array_equal(np.sort(searched.slates, axis=1), np.sort(listed.slates, axis=1))
+    np.testing.assert_allclose(searched.scores, listed.scores, rtol=0, atol=1e-12)
+
+
+def test_search_is_refused_where_it_does_not_apply():
+    with pytest.raises(ValueError, match="search"):
+        pg.QueryOptimizer("random", search=True)
+    with pytest.raises(ValueError, match="search"):
+        pg.QueryOptimizer(search=True, num_candidates=100)
