@@ -20,6 +20,7 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym import fast_scores
+from prefgym._threads import one_blas_thread
 from prefgym._validation import as_generator, choice, positive_int
 from prefgym.batch import BATCH_METHODS, top_indices
 from prefgym.beliefs import UtilityBelief
@@ -141,6 +142,7 @@ class QueryOptimizer:
         return self.acquisition in acq.PLANNERS
 
     # ---------------------------------------------------------------- scoring
+    @one_blas_thread
     def scores(
         self, belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray, rng: Any = None
     ) -> np.ndarray:
@@ -189,6 +191,7 @@ class QueryOptimizer:
                 f"query_size: K = {self.query_type.size} is larger than the pool (N = {len(pool)})"
             )
 
+    @one_blas_thread
     def select(
         self,
         belief: UtilityBelief,

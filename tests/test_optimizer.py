@@ -149,6 +149,6 @@ def test_bad_select_arguments(pool, rng):
         pg.QueryOptimizer().select("belief", pool, rng)
     with pytest.raises(TypeError, match="pool"):
         pg.QueryOptimizer().select(belief, pool.features, rng)
-    with pytest.raises(ValueError, match="num_candidates"):
-        pg.QueryOptimizer(query_size=4).select(
+    with pytest.raises(ValueError, match="num_candidates"):  # MI would search instead
+        pg.QueryOptimizer("random", query_size=4).select(
             pg.ParticleBelief(3, 8), pg.TrajectorySet(np.ones((200, 3))), rng)
