@@ -30,22 +30,37 @@ _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 
 _DISAGREEMENT_LAMBDA = 0.01
 
 
+def _weighted(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``Σ_m values[c, ..., m] π_m``: (C, ..., M) → (C, ...), with π (M,) for every row or
+    (C, M), one per row (a stack of matrix-vector products, rounded as ``values[c] @ π_c``)."""
+    if weights.ndim == 1:
+        return values @ weights
+    stacked = values.reshape(len(values), -1, values.shape[-1])
+    return np.matmul(stacked, weights[:, :, None]).reshape(values.shape[:-1])
+
+
 def predictive(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Belief-averaged answer probabilities ``p̄_{c,r} = Σ_m π_m P_{c,m,r}``: (C, M, R) → (C, R)."""
-    return np.matmul(np.exp(log_probs).transpose(0, 2, 1), weights)
+    """Belief-averaged answer probabilities ``p̄_{c,r} = Σ_m π_m P_{c,m,r}``: (C, M, R) → (C, R).
+
+    ``weights`` is one weight vector π (M,) for every candidate, or one per candidate
+    (C, M) (the vector env: one query under each env's belief).
+    """
+    return _weighted(np.exp(log_probs).transpose(0, 2, 1), weights)
 
 
 def mutual_information(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Mutual information between the answer and w, in bits, shape (C,).
 
-    ``I = Σ_m π_m Σ_r P_{m,r} log2(P_{m,r} / p̄_r)``, with 0·log 0 = 0.
+    ``I = Σ_m π_m Σ_r P_{m,r} log2(P_{m,r} / p̄_r)``, with 0·log 0 = 0. ``log_probs`` is
+    (C, M, R); ``weights`` π is (M,) for every candidate or (C, M), one row per candidate.
     """
     finite = np.maximum(log_probs, _LOG_FLOOR)
     probs = np.exp(finite)
-    marginal = np.matmul(probs.transpose(0, 2, 1), weights)
+    marginal = _weighted(probs.transpose(0, 2, 1), weights)
     # Σ_m π_m Σ_r P log P as one matrix-vector product over the flattened (M·R) axis.
     finite *= probs
-    conditional = finite.reshape(len(finite), -1) @ np.repeat(weights, finite.shape[2])
+    conditional = _weighted(finite.reshape(len(finite), -1),
+                            np.repeat(weights, finite.shape[2], axis=-1))
     information = (conditional - xlogy(marginal, marginal).sum(axis=1)) / np.log(2.0)
     return np.maximum(information, 0.0)
 

@@ -43,6 +43,19 @@ def test_scores_match_brute_force(kind, rng):
     np.testing.assert_allclose(acq.volume_removal(log_probs, weights), volume, rtol=0, atol=1e-9)
 
 
+def test_one_weight_vector_per_candidate_is_each_row_alone(rng):
+    kind = pg.FullRanking(3)
+    log_probs = kind.log_likelihoods(2.0 * rng.standard_normal((5, 7, 3)), delta=0.7)
+    weights = rng.random((5, 7))
+    weights /= weights.sum(axis=1, keepdims=True)
+    for score in (acq.mutual_information, acq.predictive):
+        rows = [score(log_probs[c:c + 1], weights[c])[0] for c in range(5)]
+        np.testing.assert_array_equal(score(log_probs, weights), rows)
+    information, _ = brute_force_scores(log_probs[:1], weights[0])
+    np.testing.assert_allclose(acq.mutual_information(log_probs, weights)[0], information[0],
+                               rtol=0, atol=1e-9)
+
+
 def test_mutual_information_hand_case():
     # Two equally likely samples that answer a pair deterministically and oppositely:
     # the answer reveals the sample, exactly 1 bit. Two that agree: 0 bits.
