@@ -7,7 +7,7 @@ Metropolis–Hastings moves of the rows that resample are each one array computa
 the rows concerned; each row draws from its own generator in the order a ParticleBelief
 draws from its own, so row e follows exactly the belief one env would have: the tests
 find every sample and weight equal to the last bit. The stacked statistics (mean
-direction, covariance, ESS, alignment, expected bits) are rounded as the single belief's.
+direction, covariance, ESS, alignment) are rounded as the single belief's.
 """
 
 from __future__ import annotations
@@ -16,12 +16,9 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.special import xlogy
 
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.queries import QueryType
-
-_LOG_FLOOR = np.finfo(np.float64).min  # as acquisition.mutual_information: 0·log 0 = 0
 
 ESS_THRESHOLD = 0.5
 """Resample when the effective sample size drops below this fraction of M
@@ -65,20 +62,6 @@ def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> 
 def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
     """:func:`prefgym.metrics.mean_cosine` of each belief, shape (E,)."""
     return _dots(mean_directions(samples, weights), truths)
-
-
-def expected_bits(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """:func:`prefgym.acquisition.mutual_information` of one query per belief, each belief
-    with its own weights (that function takes one weight vector for all its candidates):
-    log_probs (E, M, R), weights (E, M) → bits (E,), rounded as it rounds."""
-    finite = np.maximum(log_probs, _LOG_FLOOR)
-    probs = np.exp(finite)
-    marginal = np.matmul(probs.transpose(0, 2, 1), weights[..., None])[..., 0]  # (E, R)
-    finite *= probs
-    repeated = np.repeat(weights, finite.shape[2], axis=1)[..., None]
-    conditional = np.matmul(finite.reshape(len(finite), 1, -1), repeated)[:, 0, 0]
-    information = (conditional - xlogy(marginal, marginal).sum(axis=1)) / np.log(2.0)
-    return np.maximum(information, 0.0)
 
 
 def _normalised(log_weights: np.ndarray) -> np.ndarray:

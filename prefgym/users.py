@@ -29,8 +29,24 @@ from prefgym._validation import (
     positive_int,
     probability,
 )
-from prefgym.queries import EQUAL, Demonstration, Query, WeakComparison
+from prefgym.queries import EQUAL, Demonstration, Query, QueryType, WeakComparison
 from prefgym.trajectories import TrajectorySet
+
+
+def answer_probabilities(query_type: QueryType, rewards: np.ndarray, beta: float,
+                         delta: float) -> np.ndarray:
+    """The softmax person's probability of every answer: rewards ``w*·φ`` (..., K) →
+    (..., R) (β scales the rewards, δ is the weak-comparison margin)."""
+    return np.exp(query_type.log_likelihoods(beta * rewards, delta))
+
+
+def draw_answers(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """Answer indices drawn from ``probabilities`` (..., R) with one uniform each (...,):
+    the first answer whose normalised cdf exceeds the uniform — exactly what
+    ``Generator.choice(R, p=probabilities / sum)`` draws from its ``random()``."""
+    cdf = np.cumsum(probabilities / probabilities.sum(axis=-1, keepdims=True), axis=-1)
+    cdf /= cdf[..., -1:]
+    return np.sum(cdf <= uniforms[..., None], axis=-1)
 
 
 @runtime_checkable
@@ -86,11 +102,10 @@ class SoftmaxUser:
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Probability of every answer in ``query.query_type.responses``, shape (R,)."""
         self._check(query)
-        log_p = query.query_type.log_likelihoods(self.beta * self.rewards(query), self.delta)
-        return np.exp(log_p)
+        return answer_probabilities(query.query_type, self.rewards(query), self.beta, self.delta)
 
     def _sample(self, probabilities: np.ndarray, rng: np.random.Generator) -> int:
-        return int(rng.choice(probabilities.size, p=probabilities / probabilities.sum()))
+        return int(draw_answers(probabilities, np.array(rng.random())))
 
     def respond(self, query: Query, rng: Any = None) -> Any:
         """Draw an answer to ``query`` (see ``query.query_type.responses`` for the forms)."""
@@ -185,8 +200,7 @@ class NoisyTeacher(SoftmaxUser):
             if isinstance(kind, WeakComparison):
                 return EQUAL
             return kind.answer(int(rng.integers(2)))
-        probabilities = np.exp(kind.log_likelihoods(self.beta * rewards, self.delta))
-        index = self._sample(probabilities, rng)
+        index = self._sample(answer_probabilities(kind, rewards, self.beta, self.delta), rng)
         if self.mistake_rate > 0 and rng.random() < self.mistake_rate:
             others = [r for r in range(kind.num_responses) if r != index]
             index = others[int(rng.integers(len(others)))]

@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import prefgym as pg
-from prefgym.belief_stack import ParticleStack, alignments, expected_bits, mean_directions
+from prefgym.belief_stack import ParticleStack, alignments, mean_directions
 from prefgym.candidates import draw_candidates, slate_keys
 from prefgym.envs import QuerySelectionVectorEnv, env_ids
 from prefgym.envs.candidate_draws import draw_candidate_stack
@@ -267,7 +267,7 @@ def test_particle_stack_is_particle_beliefs_side_by_side(kind):
         responses = rng.integers(kind.num_responses, size=len(rows))
         features = pool.features[slates]
         log_probs = stack.log_likelihoods(features, rows)
-        bits = expected_bits(log_probs, stack.weights[rows])
+        bits = pg.acquisition.mutual_information(log_probs, stack.weights[rows])
         for i, row in enumerate(rows.tolist()):
             query = pg.Query.from_pool(kind, slates[i], pool)
             assert bits[i] == pg.acquisition.mutual_information(
@@ -284,6 +284,18 @@ def test_particle_stack_is_particle_beliefs_side_by_side(kind):
     expected = [pg.alignment(belief, truth) for belief, truth in zip(beliefs, truths, strict=True)]
     np.testing.assert_array_equal(alignments(stack.samples, stack.weights, truths), expected)
     assert resampled >= 3  # the moves were compared too
+
+
+def test_draw_answers_is_generator_choice():
+    from prefgym.users import draw_answers
+
+    rng = np.random.default_rng(0)
+    probabilities = rng.random((300, 6)) ** 3
+    seeds = np.arange(300)
+    expected = [np.random.default_rng(seed).choice(6, p=p / p.sum())
+                for seed, p in zip(seeds, probabilities, strict=True)]
+    uniforms = np.array([np.random.default_rng(seed).random() for seed in seeds])
+    np.testing.assert_array_equal(draw_answers(probabilities, uniforms), expected)
 
 
 def test_maskable_ppo_trains_through_the_sb3_adapter():

@@ -10,7 +10,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from prefgym._validation import as_unit_vector, positive_int
-from prefgym.belief_stack import ParticleStack, alignments, expected_bits, mean_cosines
+from prefgym.acquisition import mutual_information
+from prefgym.belief_stack import ParticleStack, alignments, mean_cosines
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices
@@ -18,6 +19,7 @@ from prefgym.envs.philox import first_uniforms
 from prefgym.envs.query_env import QuerySelectionEnv
 from prefgym.envs.rewards import REWARDS
 from prefgym.streams import Streams
+from prefgym.users import answer_probabilities, draw_answers
 
 # Options the single env has and this one refuses: (name, the value it supports).
 _UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
@@ -237,7 +239,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         """Ask one slate (K,) per row: answer, update, measure; the expected bits (r,)."""
         features = self.trajectories.features[slates]  # (r, K, d)
         log_probs = self.belief.log_likelihoods(features, rows)
-        bits = expected_bits(log_probs, self.belief.weights[rows])
+        bits = mutual_information(log_probs, self.belief.weights[rows])
         responses = self._answers(rows, features)
         self.belief.update(rows, features, responses, log_probs)
         self._asked_keys[rows, self._num_asked[rows]] = slate_keys(slates, len(self.trajectories))
@@ -253,14 +255,10 @@ class QuerySelectionVectorEnv(VectorEnv):
 
     def _answers(self, rows: np.ndarray, features: np.ndarray) -> np.ndarray:
         """Each row's person's answer (response index, (r,)) as ``SoftmaxUser.respond``
-        draws it from the query's answer stream: one uniform against the answers' cdf."""
+        draws it from the query's answer stream (its first uniform)."""
         rewards = np.matmul(features, self.true_weights[rows][..., None])[..., 0]  # (r, K)
-        probabilities = np.exp(self.query_type.log_likelihoods(self.beta * rewards, self.delta))
-        probabilities /= probabilities.sum(axis=1, keepdims=True)
-        cdf = np.cumsum(probabilities, axis=1)
-        cdf /= cdf[:, -1:]
-        uniforms = self._uniforms[rows, self._num_asked[rows]]
-        return np.sum(cdf <= uniforms[:, None], axis=1)
+        probabilities = answer_probabilities(self.query_type, rewards, self.beta, self.delta)
+        return draw_answers(probabilities, self._uniforms[rows, self._num_asked[rows]])
 
     def _measure(self, rows: np.ndarray) -> None:
         samples, weights = self.belief.samples[rows], self.belief.weights[rows]
