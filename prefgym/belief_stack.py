@@ -17,7 +17,16 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from prefgym.beliefs import sample_unit_sphere
+from prefgym.beliefs import (
+    mean_directions,
+    metropolis_step,
+    needs_resampling,
+    normalised_weights,
+    proposal_scales,
+    row_dots,
+    sample_unit_sphere,
+    systematic_resample,
+)
 from prefgym.queries import QueryType
 
 ESS_THRESHOLD = 0.5
@@ -26,30 +35,6 @@ ESS_THRESHOLD = 0.5
 
 MOVE_STEPS = 5
 """Metropolis–Hastings moves per particle after each resampling (ParticleBelief's default)."""
-
-
-def _dots(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Row-by-row dot products (E, d), (E, d) → (E,), rounded as ``left[e] @ right[e]``."""
-    return np.matmul(left[:, None, :], right[:, :, None])[:, 0, 0]
-
-
-def mean_directions(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Each belief's weighted mean direction Σ π_m w_m, renormalised (``Belief.mean``):
-    (E, M, d), (E, M) → (E, d)."""
-    mean = np.matmul(weights[:, None, :], samples)[:, 0]
-    norm = np.sqrt(_dots(mean, mean))[:, None]
-    return np.divide(mean, norm, out=mean.copy(), where=norm > 0)
-
-
-def weighted_covariances(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Each belief's weighted covariance (``Belief.covariance``): → (E, d, d)."""
-    centred = samples - np.matmul(weights[:, None, :], samples)
-    return np.matmul((centred * weights[..., None]).transpose(0, 2, 1), centred)
-
-
-def effective_sample_sizes(weights: np.ndarray) -> np.ndarray:
-    """``1 / Σ π_m²`` of each belief: (E, M) → (E,)."""
-    return 1.0 / np.sum(weights**2, axis=1)
 
 
 def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
@@ -61,13 +46,7 @@ def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> 
 
 def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
     """:func:`prefgym.metrics.mean_cosine` of each belief, shape (E,)."""
-    return _dots(mean_directions(samples, weights), truths)
-
-
-def _normalised(log_weights: np.ndarray) -> np.ndarray:
-    """``exp(l − max l) / Σ``, row by row: (E, M) → (E, M)."""
-    weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
-    return weights / weights.sum(axis=1, keepdims=True)
+    return row_dots(mean_directions(samples, weights), truths)
 
 
 class ParticleStack:
@@ -119,7 +98,7 @@ class ParticleStack:
             self._rngs[row] = rng
         self._log_weights[rows] = 0.0
         self._log_target[rows] = 0.0
-        self.weights[rows] = _normalised(self._log_weights[rows])
+        self.weights[rows] = normalised_weights(self._log_weights[rows])
         self.num_answers[rows] = 0
 
     # ------------------------------------------------------------------ views
@@ -145,43 +124,28 @@ class ParticleStack:
                                  responses[:, None]]
         self._log_weights[rows] += gained
         self._log_target[rows] += gained
-        self.weights[rows] = _normalised(self._log_weights[rows])
-        ess = effective_sample_sizes(self.weights[rows])
-        degenerate = rows[ess < ESS_THRESHOLD * self.num_samples]
+        self.weights[rows] = normalised_weights(self._log_weights[rows])
+        degenerate = rows[needs_resampling(self.weights[rows], ESS_THRESHOLD)]
         if degenerate.size:
             self._resample(degenerate)
 
     def _resample(self, rows: np.ndarray) -> None:
         """Systematic resampling, then MOVE_STEPS Metropolis–Hastings moves of all particles
         of ``rows`` at once (ParticleBelief's ``_resample_if_degenerate``, row by row)."""
-        count, rngs = self.num_samples, [self._rngs[row] for row in rows.tolist()]
-        covariances = weighted_covariances(self.samples[rows], self.weights[rows])
-        spread = np.sqrt(np.maximum(np.trace(covariances, axis1=1, axis2=2), 0.0))
-        scales = np.clip(2.38 * spread / (self.dim - 1), 1e-4, 1.0)[:, None, None]
-        cumulative = np.cumsum(self.weights[rows], axis=1)
-        offsets = np.array([rng.random() for rng in rngs])[:, None]
-        chosen = np.stack([np.searchsorted(row, positions) for row, positions in
-                           zip(cumulative, (offsets + np.arange(count)) / count, strict=True)])
-        chosen = chosen.clip(max=count - 1)
+        rngs = [self._rngs[row] for row in rows.tolist()]
+        scales = proposal_scales(self.samples[rows], self.weights[rows])
+        chosen = systematic_resample(self.weights[rows], np.array([rng.random() for rng in rngs]))
         samples = np.take_along_axis(self.samples[rows], chosen[..., None], axis=1)
         target = np.take_along_axis(self._log_target[rows], chosen, axis=1)
+        log_betas = np.log(self.betas[rows])
         log_likelihood = self._history(rows)
-        noise, uniforms = np.empty(samples.shape), np.empty(target.shape)
         for _ in range(MOVE_STEPS):
-            for rng, out in zip(rngs, noise, strict=True):
-                rng.standard_normal(out=out)
-            proposal = samples + scales * noise
-            # np.linalg.norm's own arithmetic, without its overhead
-            proposal /= np.sqrt(np.add.reduce(proposal * proposal, axis=2, keepdims=True))
-            proposed = log_likelihood(proposal)
-            for rng, out in zip(rngs, uniforms, strict=True):
-                rng.random(out=out)
-            accept = np.log(uniforms) < proposed - target
-            np.copyto(samples, proposal, where=accept[..., None])
-            np.copyto(target, proposed, where=accept)
+            samples, log_betas, target = metropolis_step(
+                samples, log_betas, target, scales, rngs,
+                lambda proposal, _: log_likelihood(proposal))
         self.samples[rows], self._log_target[rows] = samples, target
         self._log_weights[rows] = 0.0
-        self.weights[rows] = _normalised(self._log_weights[rows])
+        self.weights[rows] = normalised_weights(self._log_weights[rows])
 
     def _history(self, rows: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """The log-likelihood of each row's answers as a function of samples, (r, M, d) →

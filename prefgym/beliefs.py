@@ -70,6 +70,127 @@ def linear_utilities(weights: np.ndarray, betas: np.ndarray, features: np.ndarra
     return (rows @ (weights * betas[:, None]).T).reshape(*features.shape[:-1], len(weights))
 
 
+# ------------------------------------------------------------- weighted samples, stacked
+# The arithmetic of weighted samples over a leading stack axis E: a belief calls each
+# function with E = 1 and the vector env's ParticleStack (prefgym.belief_stack) with one
+# row per env, so the two are one computation and round alike to the last bit.
+
+
+def row_dots(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Row-by-row dot products (E, d), (E, d) → (E,), rounded as ``left[e] @ right[e]``."""
+    return np.matmul(left[:, None, :], right[:, :, None])[:, 0, 0]
+
+
+def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
+    """``exp(l − max l) / Σ``, row by row: (..., M) → (..., M)."""
+    weights = np.exp(log_weights - log_weights.max(axis=-1, keepdims=True))
+    return weights / weights.sum(axis=-1, keepdims=True)
+
+
+def mean_directions(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each weighted mean direction Σ π_m w_m, renormalised to unit length (left as it is
+    when zero): samples (E, M, d), weights (E, M) → (E, d)."""
+    mean = np.matmul(weights[:, None, :], samples)[:, 0]
+    norm = np.sqrt(row_dots(mean, mean))[:, None]
+    return np.divide(mean, norm, out=mean.copy(), where=norm > 0)
+
+
+def weighted_covariances(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each weighted covariance of the samples: (E, M, d), (E, M) → (E, d, d)."""
+    centred = samples - np.matmul(weights[:, None, :], samples)
+    return np.matmul((centred * weights[..., None]).transpose(0, 2, 1), centred)
+
+
+def effective_sample_sizes(weights: np.ndarray) -> np.ndarray:
+    """``1 / Σ π_m²`` of each row: (..., M) → (...)."""
+    return 1.0 / np.sum(weights**2, axis=-1)
+
+
+def needs_resampling(weights: np.ndarray, threshold: float) -> np.ndarray:
+    """Whether each row's effective sample size is below ``threshold`` × M: (..., M) → (...)."""
+    return effective_sample_sizes(weights) < threshold * weights.shape[-1]
+
+
+def proposal_scales(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Random-walk steps from each row's spread, ~2.38/√(d−1) × the angular s.d. per axis,
+    in [1e-4, 1]: (E, M, d), (E, M) → (E,)."""
+    covariances = weighted_covariances(samples, weights)
+    spread = np.sqrt(np.maximum(np.trace(covariances, axis1=1, axis2=2), 0.0))
+    return np.clip(2.38 * spread / (samples.shape[2] - 1), 1e-4, 1.0)
+
+
+def systematic_resample(weights: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Systematic resampling of each row: the indices (E, M) of the particles at positions
+    ``(offset + i) / M`` of the cumulative weights (E, M), one offset in [0, 1) per row."""
+    count = weights.shape[1]
+    cumulative = np.cumsum(weights, axis=1)
+    positions = (offsets[:, None] + np.arange(count)) / count
+    chosen = np.stack([np.searchsorted(row, places)
+                       for row, places in zip(cumulative, positions, strict=True)])
+    return chosen.clip(max=count - 1)
+
+
+def _draw(rngs: np.random.Generator | Sequence[np.random.Generator], method: str,
+          shape: tuple[int, ...]) -> np.ndarray:
+    """``rng.<method>`` draws of ``shape``: one Generator draws the whole array, a sequence
+    of E generators one row each (row e from ``rngs[e]``)."""
+    if isinstance(rngs, np.random.Generator):
+        return getattr(rngs, method)(shape)
+    out = np.empty(shape)
+    for rng, row in zip(rngs, out, strict=True):
+        getattr(rng, method)(out=row)
+    return out
+
+
+def metropolis_step(
+    samples: np.ndarray,
+    log_betas: np.ndarray,
+    log_target: np.ndarray,
+    scales: float | np.ndarray,
+    rngs: np.random.Generator | Sequence[np.random.Generator],
+    log_posterior: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    beta_bounds: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One random-walk Metropolis–Hastings move of every chain, of one set or of E rows.
+
+    The proposal is ``w + scale·N(0, I)``, renormalised (symmetric on the sphere); with
+    ``beta_bounds`` log β moves too, by ``0.1·N(0, 1)`` reflected into the bounds. Each
+    generator draws its noise, its β noise, then its uniforms.
+
+    Parameters
+    ----------
+    samples : ndarray, shape (M, d) or (E, M, d)
+    log_betas, log_target : ndarray, shape (M,) or (E, M)
+        log β of each chain and its log posterior density.
+    scales : float, or ndarray of shape (E,)
+    rngs : numpy.random.Generator, or a sequence of E (one per row)
+    log_posterior : callable
+        Samples and log β as above → log posterior densities, shaped as ``log_target``.
+    beta_bounds : (low, high) of log β, optional
+
+    Returns
+    -------
+    samples, log_betas, log_target
+        New arrays, the accepted moves applied.
+    """
+    proposal = samples + np.asarray(scales)[..., None, None] * _draw(rngs, "standard_normal",
+                                                                      samples.shape)
+    # np.linalg.norm's own arithmetic, without its overhead
+    proposal /= np.sqrt(np.add.reduce(proposal * proposal, axis=-1, keepdims=True))
+    proposed_betas = log_betas
+    if beta_bounds is not None:
+        proposed_betas = log_betas + 0.1 * _draw(rngs, "standard_normal", log_betas.shape)
+        low, high = beta_bounds
+        reflect_low = proposed_betas < low
+        proposed_betas[reflect_low] = 2 * low - proposed_betas[reflect_low]
+        reflect_high = proposed_betas > high
+        proposed_betas[reflect_high] = 2 * high - proposed_betas[reflect_high]
+    proposed = log_posterior(proposal, proposed_betas)
+    accept = np.log(_draw(rngs, "random", log_target.shape)) < proposed - log_target
+    return (np.where(accept[..., None], proposal, samples),
+            np.where(accept, proposed_betas, log_betas), np.where(accept, proposed, log_target))
+
+
 @runtime_checkable
 class UtilityBelief(Protocol):
     """What any belief over the person's reward provides (see the module docstring).
@@ -231,20 +352,17 @@ class Belief(ABC):
     @property
     def mean(self) -> np.ndarray:
         """Weighted mean direction Σ π_m w_m, renormalised to unit length, shape (d,)."""
-        mean = self.weights @ self._samples
-        norm = np.linalg.norm(mean)
-        return mean / norm if norm > 0 else mean
+        return mean_directions(self._samples[None], self.weights[None])[0]
 
     @property
     def covariance(self) -> np.ndarray:
         """Weighted covariance of the samples, shape (d, d)."""
-        centred = self._samples - self.weights @ self._samples
-        return (centred * self.weights[:, None]).T @ centred
+        return weighted_covariances(self._samples[None], self.weights[None])[0]
 
     @property
     def effective_sample_size(self) -> float:
         """``1 / Σ π_m²`` (M for equally weighted samples)."""
-        return float(1.0 / np.sum(self.weights**2))
+        return float(effective_sample_sizes(self.weights))
 
     @property
     def num_answers(self) -> int:
@@ -278,29 +396,16 @@ class Belief(ABC):
         return np.full(num, np.log(self.beta))
 
     def _proposal_scale(self) -> float:
-        """Random-walk step from the current spread: ~2.38/√(d−1) × the angular s.d. per axis."""
-        spread = np.sqrt(max(np.trace(self.covariance), 0.0))
-        return float(np.clip(2.38 * spread / (self.dim - 1), 1e-4, 1.0))
+        """Random-walk step from the current spread (:func:`proposal_scales`)."""
+        return float(proposal_scales(self._samples[None], self.weights[None])[0])
 
     def _metropolis_step(
         self, samples: np.ndarray, log_betas: np.ndarray, log_target: np.ndarray, scale: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One random-walk MH move of every chain at once (symmetric proposal on the sphere)."""
-        proposal = samples + scale * self.rng.standard_normal(samples.shape)
-        proposal /= np.linalg.norm(proposal, axis=1, keepdims=True)
-        proposed_betas = log_betas
-        if self.learn_beta:
-            proposed_betas = log_betas + 0.1 * self.rng.standard_normal(log_betas.shape)
-            low, high = self._log_beta_bounds
-            reflect_low = proposed_betas < low
-            proposed_betas[reflect_low] = 2 * low - proposed_betas[reflect_low]
-            reflect_high = proposed_betas > high
-            proposed_betas[reflect_high] = 2 * high - proposed_betas[reflect_high]
-        proposed_target = self._log_posterior(proposal, proposed_betas)
-        accept = np.log(self.rng.random(samples.shape[0])) < proposed_target - log_target
-        samples = np.where(accept[:, None], proposal, samples)
-        log_betas = np.where(accept, proposed_betas, log_betas)
-        return samples, log_betas, np.where(accept, proposed_target, log_target)
+        """One random-walk MH move of every chain at once (:func:`metropolis_step`)."""
+        return metropolis_step(samples, log_betas, log_target, scale, self.rng,
+                               self._log_posterior,
+                               self._log_beta_bounds if self.learn_beta else None)
 
     # ------------------------------------------------------------------ updates
     def _check_query(self, query: Query) -> None:
@@ -398,8 +503,7 @@ class ParticleBelief(Belief):
     @_log_weights.setter
     def _log_weights(self, value: np.ndarray) -> None:
         self._log_weights_value = value
-        weights = np.exp(value - value.max())
-        self._weights = weights / weights.sum()
+        self._weights = normalised_weights(value)
 
     @property
     def weights(self) -> np.ndarray:
@@ -419,12 +523,10 @@ class ParticleBelief(Belief):
         self._resample_if_degenerate()
 
     def _resample_if_degenerate(self) -> None:
-        if self.effective_sample_size >= self.ess_threshold * self.num_samples:
+        if not needs_resampling(self.weights, self.ess_threshold):
             return
         scale = self._proposal_scale()
-        # Systematic resampling.
-        positions = (self.rng.random() + np.arange(self.num_samples)) / self.num_samples
-        chosen = np.searchsorted(np.cumsum(self.weights), positions).clip(max=self.num_samples - 1)
+        chosen = systematic_resample(self.weights[None], np.array([self.rng.random()]))[0]
         samples, log_betas = self._samples[chosen], self._log_betas[chosen]
         log_target = self._log_target[chosen]
         for _ in range(self.move_steps):

@@ -12,7 +12,8 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import prefgym as pg
-from prefgym.belief_stack import ParticleStack, alignments, mean_directions
+from prefgym.belief_stack import ParticleStack, alignments
+from prefgym.beliefs import mean_directions
 from prefgym.candidates import draw_candidates, slate_keys
 from prefgym.envs import QuerySelectionVectorEnv, env_ids
 from prefgym.envs.candidate_draws import draw_candidate_stack

@@ -19,8 +19,13 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from prefgym.belief_stack import effective_sample_sizes, mean_directions, weighted_covariances
-from prefgym.beliefs import Belief, UtilityBelief
+from prefgym.beliefs import (
+    Belief,
+    UtilityBelief,
+    effective_sample_sizes,
+    mean_directions,
+    weighted_covariances,
+)
 from prefgym.trajectories import TrajectorySet
 
 _CHUNK_ELEMENTS = 1 << 17
