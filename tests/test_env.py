@@ -49,6 +49,8 @@ COMBINATIONS = [
     {"action_mode": "slates"},
     {"action_mode": "slates", "batch_size": 3, "query_type": "ranking", "query_size": 3},
     {"action_mode": "slates", "reward": "info_gain", "belief": "mcmc", "num_samples": 50},
+    {"candidate_search": True, "batch_size": 2, "query_size": 3},
+    {"candidate_search": True, "query_type": "weak", "belief": "mcmc", "num_samples": 50},
 ]
 
 
@@ -245,6 +247,11 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"num_candidates": 0}, ValueError, "num_candidates"),
         ({"colour": "red"}, TypeError, "options: unknown \\['colour'\\]"),
         ({"render_mode": "depth_array"}, ValueError, "render_mode"),
+        ({"candidate_search": True, "num_candidates": None, "pool_size": 20}, ValueError,
+         "candidate_search: needs .*num_candidates"),
+        ({"candidate_search": True, "action_mode": "slates"}, ValueError,
+         "candidate_search: needs .*action_mode='slates'"),
+        ({"candidate_search": "yes"}, TypeError, "candidate_search"),
     ],
 )
 def test_bad_options(options, error, name):
@@ -517,3 +524,34 @@ def test_the_picture_relabels_its_axes_when_the_feature_pair_changes():
     below = slice(first.shape[0] - 40, first.shape[0] - 20)  # the belief's x label
     assert not np.array_equal(first[below, :250], other[below, :250])
     np.testing.assert_array_equal(frame([0.8, 0.6, 0.0]), first)
+
+
+def test_candidate_search_offers_better_candidates_on_a_large_pool():
+    options = {"pool_size": 3000, "budget": 4, "num_candidates": 16, "num_samples": 100}
+    searched = gym.make("prefgym/Synthetic-v0", candidate_search=True, **options)
+    drawn = gym.make("prefgym/Synthetic-v0", **options)
+    scorer = pg.QueryOptimizer()
+    (obs, info), _ = searched.reset(seed=3), drawn.reset(seed=3)
+    gains, done, steps = [], False, 0
+    while not done:
+        env = searched.unwrapped
+        assert searched.observation_space.contains(obs)
+        mask = obs["action_mask"].astype(bool)
+        assert mask.sum() >= 8 and np.array_equal(info["action_mask"], obs["action_mask"])
+        slates = env.candidate_slates[mask]
+        asked = {tuple(sorted(slate)) for slate in env.asked_slates}
+        assert asked.isdisjoint(tuple(sorted(slate)) for slate in slates.tolist())
+        assert all(len(set(slate)) == 2 for slate in slates.tolist())
+        np.testing.assert_array_equal(obs["candidates"][mask],
+                                      env.trajectories.features[slates].astype(np.float32))
+        mine = scorer.scores(env.belief, env.trajectories, slates)
+        theirs = scorer.scores(drawn.unwrapped.belief, drawn.unwrapped.trajectories,
+                               drawn.unwrapped.candidate_slates)
+        gains.append(mine.mean() - theirs.mean())
+        action = int(np.argmax(mine))  # the best candidate in both
+        obs, _, done, _, info = searched.step(action)
+        drawn.step(action)
+        assert info["query"] == [tuple(int(i) for i in slates[action])]
+        steps += 1
+    assert steps == 4 and info["num_queries"] == 4 and len(env.asked_slates) == 4
+    assert min(gains) > 0  # every step, the searched list is better on average

@@ -192,6 +192,7 @@ def test_every_registered_id_has_the_native_vector_env(env_id):
     ({"belief": "mcmc"}, "belief"), ({"learn_beta": True}, "learn_beta"),
     ({"num_demonstrations": 2}, "num_demonstrations"),
     ({"teacher": {"mistake_rate": 0.1}}, "teacher"), ({"resample_pool": True}, "resample_pool"),
+    ({"candidate_search": True}, "candidate_search"),
     ({"render_mode": "ansi"}, "render_mode"), ({"autoreset_mode": "Sometimes"}, "autoreset_mode"),
     ({"budget": 0}, "budget"),
 ])

@@ -107,6 +107,14 @@ class CandidateActions:
         slates, mask = self.draw(asked[None], [rng])
         self.slates, self.mask = slates[0], mask[0]
 
+    def offer(self, slates: np.ndarray) -> None:
+        """A candidate list chosen elsewhere (the large-pool search): up to C unasked
+        slates (S, K), padded with masked zeros."""
+        self.slates = np.zeros((self.num_candidates, self.size), dtype=np.intp)
+        self.slates[: len(slates)] = slates
+        self.mask = np.zeros(self.num_candidates, dtype=np.int8)
+        self.mask[: len(slates)] = 1
+
     def places(self, indices: np.ndarray, mask: np.ndarray, asked: np.ndarray) -> np.ndarray:
         """Which places of E actions (E, b) ask their candidate (the rest are wasted: masked,
         or a repeat within the action), given the candidate masks (E, C); shape (E, b)."""

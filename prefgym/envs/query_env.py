@@ -9,6 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from prefgym import fast_scores
 from prefgym._validation import choice, positive_float, positive_int
 from prefgym.beliefs import BETA_RANGE, Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions
@@ -16,6 +17,7 @@ from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.rewards import REWARDS
 from prefgym.loop import Asked, LearningLoop
 from prefgym.queries import Query, make_query_type
+from prefgym.search import search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import NoisyTeacher, SoftmaxUser
@@ -63,6 +65,14 @@ class QuerySelectionEnv(gym.Env):
     w. Every step the agent sees the belief (and, in candidate mode, C candidate queries of
     K trajectories each) and chooses which query to ask (or b of them at once); the person
     answers by the softmax model and the belief is updated by Bayes' rule.
+
+    The C candidates are drawn uniformly from the unasked K-subsets after every step
+    (``num_candidates=None``: every K-subset, in a fixed order). With
+    ``candidate_search=True`` they are instead the C best unasked slates by mutual
+    information that the large-pool search (:func:`prefgym.search.search_slates`, drawing
+    from the candidate stream) finds under the current belief, so a policy can choose well
+    among pools far too large to draw good candidates from at random; it needs an integer
+    ``num_candidates`` (candidate mode), and the list may hold fewer than C (the rest masked).
 
     ## Observation Space
     ``Dict`` (:mod:`prefgym.envs.observation`):
@@ -130,6 +140,7 @@ class QuerySelectionEnv(gym.Env):
             "batch_size": 1,  # b queries per step
             "budget": 30,  # queries per episode
             "num_candidates": 64,  # C; None = every K-subset of the pool (candidate mode)
+            "candidate_search": False,  # C candidates from the large-pool search, not drawn
             "belief": "particles",  # "particles" | "mcmc"
             "num_samples": 200,  # M
             "beta": 1.0,  # person's (and belief's) rationality
@@ -192,6 +203,7 @@ class QuerySelectionEnv(gym.Env):
                 pool_size, size, self.batch_size,
                 None if wanted is None else positive_int(wanted, "num_candidates"))
             self.num_candidates = self._actions.num_candidates
+        self.candidate_search = self._check_candidate_search(config["candidate_search"])
         self.action_space = self._actions.space
         self._encoder = ObservationEncoder(
             self.trajectories, self.budget, size, self.num_candidates,
@@ -201,6 +213,19 @@ class QuerySelectionEnv(gym.Env):
         self.user: Any = None
         self._loop: LearningLoop | None = None
         self._last: tuple[list[Asked], int] = ([], 0)
+
+    def _check_candidate_search(self, wanted: Any) -> bool:
+        if not isinstance(wanted, bool | np.bool_):
+            raise TypeError(f"candidate_search: expected True or False, got {wanted!r}")
+        if wanted and (self.action_mode == "slates" or self.config["num_candidates"] is None):
+            raise ValueError("candidate_search: needs a candidate list of num_candidates "
+                             "slates (action_mode='candidates', num_candidates an int), got "
+                             f"action_mode={self.action_mode!r}, num_candidates="
+                             f"{self.config['num_candidates']!r}")
+        if wanted and not fast_scores.supports(self.query_type):
+            raise ValueError(f"candidate_search: the large-pool search cannot score "
+                             f"{self.query_type!r} queries")
+        return bool(wanted)
 
     def _bounds(self, resampled: bool) -> tuple[float, float]:
         """Bounds on |features| and on |utility advantages| for the observation boxes."""
@@ -255,7 +280,7 @@ class QuerySelectionEnv(gym.Env):
         self.num_queries = 0
         self.invalid_actions = 0
         self._last = ([], 0)
-        self._actions.refresh(self._loop.asked_keys, self._streams.candidates)
+        self._refresh_candidates()
         return self.observation(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
@@ -307,9 +332,22 @@ class QuerySelectionEnv(gym.Env):
         self.num_queries += len(asked) + wasted
         self.invalid_actions += wasted
         self._last = (asked, wasted)
-        self._actions.refresh(loop.asked_keys, self._streams.candidates)
+        self._refresh_candidates()
         return (self.observation(), self._reward(asked, before), self._is_terminated(), False,
                 self._info())
+
+    def _refresh_candidates(self) -> None:
+        """The next candidate list: C uniform unasked slates, or with ``candidate_search``
+        the best unasked slates by mutual information the large-pool search finds."""
+        loop = self._running("step")
+        if not self.candidate_search:
+            self._actions.refresh(loop.asked_keys, self._streams.candidates)
+            return
+        belief = loop.belief
+        slates, _ = search_slates("mutual_information", self.query_type, belief.utilities,
+                                  self.trajectories.features, belief.weights, belief.delta,
+                                  loop.asked_keys, self.num_candidates, self._streams.candidates)
+        self._actions.offer(slates)
 
     # ------------------------------------------------------------------ hooks
     def _reward(self, asked: Sequence[Asked], before: float) -> float:

@@ -23,7 +23,7 @@ from prefgym.users import answer_probabilities, draw_answers
 
 # Options the single env has and this one refuses: (name, the value it supports).
 _UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
-                ("teacher", None), ("resample_pool", False))
+                ("teacher", None), ("resample_pool", False), ("candidate_search", False))
 
 
 class QuerySelectionVectorEnv(VectorEnv):
@@ -48,7 +48,7 @@ class QuerySelectionVectorEnv(VectorEnv):
     ## Options
     The single env's options, except that the belief is always ``"particles"`` and these
     are refused with a ValueError naming them: ``belief="mcmc"``, ``learn_beta``,
-    ``num_demonstrations``, ``teacher``, ``resample_pool`` (use
+    ``num_demonstrations``, ``teacher``, ``resample_pool``, ``candidate_search`` (use
     ``vectorization_mode="sync"`` for them), and ``render_mode``. ``autoreset_mode``:
     ``AutoresetMode.NEXT_STEP`` (default, as ``SyncVectorEnv``), ``SAME_STEP`` (terminal
     observation and info in ``info["final_obs"]`` / ``info["final_info"]``) or
