@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from prefgym._argtypes import add_deprecated, positive_count
+from prefgym._argtypes import add_deprecated, at_least, positive_count
 from prefgym._text import print_records
 from prefgym._threads import limit_threads
 from prefgym._version import __version__
@@ -94,7 +94,8 @@ def _bench_speed(args: argparse.Namespace) -> None:
 
     if args.quick:
         records = speed(pool_sizes=(100,), sample_counts=(50,), answer_counts=(10,), repeats=1,
-                        env_steps=200)
+                        env_steps=200, search_sizes=(), exhaustive=False, under_load=False,
+                        vector_steps=0)
     else:
         records = speed()
     print_records(records, group_by="bench")
@@ -107,6 +108,12 @@ def _bench_efficiency(args: argparse.Namespace) -> None:
                          pool_size=args.pool_size, num_samples=args.num_samples,
                          workers=args.workers)
     print_records(records, group_by="bench")
+
+
+def _bench_search(args: argparse.Namespace) -> None:
+    from prefgym.bench import search_quality
+
+    print_records(search_quality(args.episodes, pool_size=args.pool_size), group_by="bench")
 
 
 def _bench_beliefs(args: argparse.Namespace) -> None:
@@ -129,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="print speed and data-efficiency figures")
     benches = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
     speed = benches.add_parser(
-        "speed", help="time MI selection over all pairs, belief updates and env steps")
+        "speed", help="time MI selection (all slates, large-pool search), belief updates, "
+        "env steps and the vector env (several minutes)")
     speed.add_argument("--quick", action="store_true", help="tiny sizes, for a smoke test")
     speed.set_defaults(run=_bench_speed)
 
@@ -152,6 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
                             help="local processes")
     efficiency.set_defaults(run=_bench_efficiency, error_names={
         "num_queries": "budget", "acquisitions": "policies", "policy": "policies"})
+
+    search = benches.add_parser(
+        "search", help="the large-pool search against exhaustive search (real episodes)")
+    search.add_argument("--episodes", type=positive_count, default=6, metavar="N",
+                        help="episodes, 4 beliefs each (after 0, 5, 15, 30 answers)")
+    search.add_argument("--pool-size", type=at_least(2), default=5000, metavar="N",
+                        help="trajectories per synthetic pool")
+    search.set_defaults(run=_bench_search)
 
     beliefs = benches.add_parser(
         "beliefs", help="belief means against the exact posterior (d = 2), ms per answer")

@@ -159,16 +159,18 @@ class QueryOptimizer:
         rng = as_generator(rng)
         utilities = belief.utilities(pool.features)  # (N, M), once
         slates = np.asarray(slates)
-        if (self.acquisition in fast_scores.SCORE_NAMES and len(slates)
-                and fast_scores.supports(self.query_type)):
+        top = max(self.top_candidates, self.batch_size)
+        fast = self.acquisition in fast_scores.SCORE_NAMES and fast_scores.supports(
+            self.query_type)
+        if fast and (len(slates) > top or self.precision == "float64"):  # else: all exact
             for dtype in dict.fromkeys((self.precision, "float64")):
                 exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(dtype))
                 if exp is not None:
                     out = fast_scores.scores(self.acquisition, self.query_type, exp, slates,
                                              belief.delta)
                     if dtype == "float32":  # the candidates the batch method sees: exact
-                        top = top_indices(out, max(self.top_candidates, self.batch_size))
-                        out[top] = self._log_space_scores(belief, utilities, slates[top], rng)
+                        best = top_indices(out, top)
+                        out[best] = self._log_space_scores(belief, utilities, slates[best], rng)
                     return out
         return self._log_space_scores(belief, utilities, slates, rng)
 
