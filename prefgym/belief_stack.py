@@ -12,12 +12,12 @@ direction, covariance, ESS, alignment) are rounded as the single belief's.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from prefgym.beliefs import (
+    answer_log_likelihoods,
     mean_directions,
     metropolis_step,
     needs_resampling,
@@ -25,6 +25,7 @@ from prefgym.beliefs import (
     proposal_scales,
     row_dots,
     sample_unit_sphere,
+    stacked_linear_utilities,
     systematic_resample,
 )
 from prefgym.queries import QueryType
@@ -103,8 +104,10 @@ class ParticleStack:
 
     # ------------------------------------------------------------------ views
     def utilities(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """``β·φ·w_m`` under row e's samples: features (r, n, d) → (r, M, n)."""
-        return np.matmul(self.samples[rows] * self.beta, features.transpose(0, 2, 1))
+        """``β·φ·w_m`` under row e's samples (:func:`~prefgym.beliefs.linear_utilities`):
+        features (r, n, d) → (r, M, n)."""
+        return stacked_linear_utilities(self.samples[rows], self.betas[rows],
+                                        features).transpose(0, 2, 1)
 
     def log_likelihoods(self, features: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Log-probability of each answer to one slate per row under each sample:
@@ -149,22 +152,17 @@ class ParticleStack:
 
     def _history(self, rows: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """The log-likelihood of each row's answers as a function of samples, (r, M, d) →
-        (r, M), with all that does not depend on the samples done once."""
+        (r, M) (:func:`~prefgym.beliefs.answer_log_likelihoods`, rows padded to the
+        longest history)."""
         answered = self.num_answers[rows]
-        count, depth, size = len(rows), int(answered.max()), self.query_type.size
-        shape = (count, self.num_samples, depth)
-        # (r, d, n·K): its product with (r, M, d) samples comes out (M, n, K)-contiguous,
-        # the layout log_likelihoods reads fastest
-        features = self._features[rows, :depth].reshape(count, depth * size, self.dim)
-        features = features.transpose(0, 2, 1)
-        picks = (np.arange(math.prod(shape)).reshape(shape) * self.num_responses
-                 + self._responses[rows, None, :depth]).ravel()  # each answer's response
+        depth = int(answered.max())
+        features, responses = self._features[rows, :depth], self._responses[rows, :depth]
+        betas = self.betas[rows]
         unanswered = np.arange(depth) >= answered[:, None, None]  # padding of shorter rows
 
         def log_likelihood(samples: np.ndarray) -> np.ndarray:
-            utilities = np.matmul(samples * self.beta, features).reshape(*shape, size)
-            log_p = self.query_type.log_likelihoods(utilities, self.delta)  # (r, M, n, R)
-            chosen = log_p.ravel()[picks].reshape(shape)
+            chosen = answer_log_likelihoods(self.query_type, samples, betas, self.delta,
+                                            features, responses)  # (r, M, n)
             if unanswered.any():
                 chosen = np.where(unanswered, 0.0, chosen)
             return chosen.sum(axis=2)

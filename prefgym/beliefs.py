@@ -35,6 +35,7 @@ With ``learn_beta=True`` the rationality β is sampled jointly with ``w`` (log-u
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -66,8 +67,47 @@ def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarr
 
 def linear_utilities(weights: np.ndarray, betas: np.ndarray, features: np.ndarray) -> np.ndarray:
     """``β_m · φ · w_m`` for every feature row and sample: (M, d), (M,), (..., d) → (..., M)."""
-    rows = features.reshape(-1, features.shape[-1])  # one 2-D product: batched matmul is slower
-    return (rows @ (weights * betas[:, None]).T).reshape(*features.shape[:-1], len(weights))
+    rows = features.reshape(1, -1, features.shape[-1])
+    return stacked_linear_utilities(weights[None], betas[None], rows).reshape(
+        *features.shape[:-1], len(weights))
+
+
+def stacked_linear_utilities(weights: np.ndarray, betas: np.ndarray,
+                             features: np.ndarray) -> np.ndarray:
+    """:func:`linear_utilities` of E beliefs, each at its own feature rows: weights
+    (E, M, d), betas (E, M), features (E, n, d) → (E, n, M) (one product per belief,
+    a 2-D one for E = 1)."""
+    return np.matmul(features, (weights * betas[..., None]).transpose(0, 2, 1))
+
+
+def answer_log_likelihoods(query_type: QueryType, weights: np.ndarray, betas: np.ndarray,
+                           delta: float, features: np.ndarray,
+                           responses: np.ndarray) -> np.ndarray:
+    """``log P(responses[e, i] | slate i, sample m)`` of n answers for E beliefs.
+
+    Parameters
+    ----------
+    query_type : QueryType
+    weights : ndarray, shape (E, M, d)
+    betas : ndarray, shape (E, M)
+    delta : float
+    features : ndarray, shape (E, n, K, d)
+        The answered slates' features.
+    responses : ndarray of int, shape (E, n)
+
+    Returns
+    -------
+    ndarray, shape (E, M, n)
+    """
+    count, num, size, dim = features.shape
+    utilities = stacked_linear_utilities(weights, betas,
+                                         features.reshape(count, num * size, dim))
+    utilities = utilities.reshape(count, num, size, -1).transpose(0, 3, 1, 2)  # (E, M, n, K)
+    log_p = query_type.log_likelihoods(utilities, delta)  # (E, M, n, R)
+    shape = log_p.shape[:3]
+    # each answer's response, picked from the flat array (take_along_axis is 3x slower)
+    picks = np.arange(math.prod(shape)).reshape(shape) * log_p.shape[3] + responses[:, None, :]
+    return log_p.ravel()[picks]
 
 
 # ------------------------------------------------------------- weighted samples, stacked
@@ -267,9 +307,8 @@ class _AnswerLog:
         total = np.zeros(weights.shape[0])
         for kind in self._features:
             features, responses = self._group(kind)
-            utilities = linear_utilities(weights, betas, features).transpose(2, 0, 1)  # (M, n, K)
-            log_p = kind.log_likelihoods(utilities, delta)
-            total += np.take_along_axis(log_p, responses[None, :, None], axis=2)[..., 0].sum(1)
+            total += answer_log_likelihoods(kind, weights[None], betas[None], delta,
+                                            features[None], responses[None])[0].sum(1)
         for feature_sum, count, pool in self._demos:
             normaliser = logsumexp(beta_demo * (weights @ pool.T))
             total += beta_demo * (weights @ feature_sum) - count * normaliser
