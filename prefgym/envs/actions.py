@@ -45,6 +45,13 @@ def action_indices(action: Any, shape: tuple[int, ...], high: int) -> np.ndarray
     return values
 
 
+def within_budget(asking: Any, wasting: Any, room: Any) -> tuple[Any, Any]:
+    """How many of a step's ``asking`` slates and ``wasting`` wasted places are spent with
+    ``room`` queries left (the slates first, in order): ints, or arrays (E,) for E envs."""
+    asked = np.minimum(asking, room)
+    return asked, np.minimum(wasting, room - asked)
+
+
 def _indices(action: Any, count: int, high: int) -> list[int]:
     """``action`` as ``count`` integers in [0, high), or a ValueError."""
     if count == 1 and isinstance(action, int | np.integer) and not isinstance(action, bool):

@@ -12,7 +12,7 @@ import numpy as np
 from prefgym import fast_scores
 from prefgym._validation import choice, positive_float, positive_int
 from prefgym.beliefs import BETA_RANGE, Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
-from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions
+from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, within_budget
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.rewards import REWARDS
 from prefgym.loop import Asked, LearningLoop
@@ -48,6 +48,26 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
     from prefgym.sources.pools import load_pool
 
     return load_pool(str(trajectories))
+
+
+def episode_streams(np_random: np.random.Generator) -> Streams:
+    """An episode's random streams (person, answers, belief, candidates, pool), seeded by
+    four draws from the env's ``np_random``."""
+    return Streams.spawn(np.random.SeedSequence(np_random.integers(2**63, size=4)))
+
+
+def step_lists(asked: Sequence[Asked], wasted: int, alignment: float,
+               mean_cosine: float) -> dict[str, list]:
+    """A step's info lists: each asked query's slate, answer, alignment and mean cosine
+    after it and expected bits; each of the ``wasted`` places adds the alignment and mean
+    cosine it left unchanged and 0 bits."""
+    return {
+        "query": [record.slate for record in asked],
+        "answer": [record.answer for record in asked],
+        "alignments": [record.alignment for record in asked] + [alignment] * wasted,
+        "mean_cosines": [record.mean_cosine for record in asked] + [mean_cosine] * wasted,
+        "expected_bits": [record.expected_bits for record in asked] + [0.0] * wasted,
+    }
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -250,8 +270,7 @@ class QuerySelectionEnv(gym.Env):
         user = options.get("user")
         if user is not None:
             self._check_user(user)
-        self._streams = Streams.spawn(
-            np.random.SeedSequence(self.np_random.integers(2**63, size=4)))
+        self._streams = episode_streams(self.np_random)
         if self.config["resample_pool"]:
             self.trajectories = synthetic_pool(len(self.trajectories), self.trajectories.dim,
                                                self._streams.pool)
@@ -293,9 +312,8 @@ class QuerySelectionEnv(gym.Env):
         places it would waste, without asking anything."""
         loop = self._running("slates_for")
         slates, wasted = self._actions.decode(action, loop.asked_keys)
-        room = self.budget - self.num_queries
-        slates = [tuple(int(i) for i in slate) for slate in slates[:room]]
-        return slates, min(wasted, room - len(slates))
+        count, wasted = within_budget(len(slates), wasted, self.budget - self.num_queries)
+        return [tuple(int(i) for i in slate) for slate in slates[:count]], int(wasted)
 
     def ask(self, slates: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         """Ask the given slates (pool indices; one slate or up to ``batch_size`` of them).
@@ -324,9 +342,8 @@ class QuerySelectionEnv(gym.Env):
     def _advance(self, slates: Sequence[np.ndarray], wasted: int):
         """Ask ``slates`` and waste ``wasted`` places, within the budget; the step tuple."""
         loop = self._running("step")
-        room = self.budget - self.num_queries
-        slates = list(slates)[:room]
-        wasted = min(wasted, room - len(slates))
+        count, wasted = within_budget(len(slates), wasted, self.budget - self.num_queries)
+        slates, wasted = list(slates)[:count], int(wasted)
         before = loop.alignment
         asked = loop.ask(slates)
         self.num_queries += len(asked) + wasted
@@ -365,12 +382,7 @@ class QuerySelectionEnv(gym.Env):
             "alignment": loop.alignment,
             "mean_cosine": loop.mean_cosine,
             "num_queries": self.num_queries,
-            "query": [record.slate for record in asked],
-            "answer": [record.answer for record in asked],
-            "alignments": [record.alignment for record in asked] + [loop.alignment] * wasted,
-            "mean_cosines": [record.mean_cosine for record in asked]
-            + [loop.mean_cosine] * wasted,
-            "expected_bits": [record.expected_bits for record in asked] + [0.0] * wasted,
+            **step_lists(asked, wasted, loop.alignment, loop.mean_cosine),
             "invalid_actions": self.invalid_actions,
         }
         if self.action_mode == "candidates":

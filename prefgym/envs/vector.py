@@ -14,10 +14,11 @@ from prefgym.acquisition import mutual_information
 from prefgym.belief_stack import ParticleStack, alignments, mean_cosines
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.candidates import slate_keys
-from prefgym.envs.actions import action_indices
+from prefgym.envs.actions import action_indices, within_budget
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
 from prefgym.envs.rewards import REWARDS
+from prefgym.loop import Asked
 from prefgym.streams import Streams
 from prefgym.users import answer_probabilities, draw_answers
 
@@ -113,7 +114,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.num_queries = np.zeros(count, dtype=np.int64)
         self.invalid_actions = np.zeros(count, dtype=np.int64)
         self._alignment, self._mean_cosine = np.zeros(count), np.zeros(count)
-        self._records: list[list[tuple]] = [[] for _ in range(count)]
+        self._records: list[list[Asked]] = [[] for _ in range(count)]
         self._wasted = np.zeros(count, dtype=np.int64)
         self._slates = np.zeros((count, self.num_candidates or 0, self.query_type.size),
                                 dtype=np.intp)
@@ -159,8 +160,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         for row, seed in zip(rows.tolist(), seeds, strict=True):
             if seed is not None or self._np_randoms[row] is None:
                 self._np_randoms[row], _ = seeding.np_random(seed)
-            stream = Streams.spawn(np.random.SeedSequence(
-                self._np_randoms[row].integers(2**63, size=4)))
+            stream = episode_streams(self._np_randoms[row])
             person = as_unit_vector(sample_unit_sphere(1, self.trajectories.dim,
                                                        stream.person)[0], "weights")
             self.true_weights[row] = person
@@ -215,9 +215,10 @@ class QuerySelectionVectorEnv(VectorEnv):
         """Ask what ``rows``' actions (r, places) ask, within each budget; their rewards."""
         ok = self._actions.places(indices, self._mask[rows] if self.num_candidates else None,
                                   self._asked_keys[rows])  # (r, b)
-        room = self.budget - self.num_queries[rows]
-        asks = ok & (np.cumsum(ok, axis=1) <= room[:, None])
-        wasted = np.minimum(self.batch_size - ok.sum(axis=1), room - asks.sum(axis=1))
+        asking = ok.sum(axis=1)
+        counts, wasted = within_budget(asking, self.batch_size - asking,
+                                       self.budget - self.num_queries[rows])
+        asks = ok & (np.cumsum(ok, axis=1) <= counts[:, None])
         if self.action_mode == "slates":
             slates = indices.reshape(len(rows), self.batch_size, self.query_type.size)
         else:
@@ -248,9 +249,9 @@ class QuerySelectionVectorEnv(VectorEnv):
         answer = self.query_type.answer
         for row, slate, response, gained in zip(rows.tolist(), slates.tolist(),
                                                 responses.tolist(), bits.tolist(), strict=True):
-            self._records[row].append((tuple(slate), answer(response), gained,
-                                       float(self._alignment[row]),
-                                       float(self._mean_cosine[row])))
+            self._records[row].append(Asked(tuple(slate), answer(response), gained,
+                                            float(self._alignment[row]),
+                                            float(self._mean_cosine[row])))
         return bits
 
     def _answers(self, rows: np.ndarray, features: np.ndarray) -> np.ndarray:
@@ -305,14 +306,10 @@ class QuerySelectionVectorEnv(VectorEnv):
         lists = {name: np.full(count, None, dtype=object) for name in
                  ("query", "answer", "alignments", "mean_cosines", "expected_bits")}
         for row in np.flatnonzero(rows).tolist():
-            records, wasted = self._records[row], int(self._wasted[row])
-            lists["query"][row] = [record[0] for record in records]
-            lists["answer"][row] = [record[1] for record in records]
-            lists["expected_bits"][row] = [record[2] for record in records] + [0.0] * wasted
-            lists["alignments"][row] = ([record[3] for record in records]
-                                        + [float(self._alignment[row])] * wasted)
-            lists["mean_cosines"][row] = ([record[4] for record in records]
-                                          + [float(self._mean_cosine[row])] * wasted)
+            for name, values in step_lists(self._records[row], int(self._wasted[row]),
+                                           float(self._alignment[row]),
+                                           float(self._mean_cosine[row])).items():
+                lists[name][row] = values
         infos: dict[str, Any] = {"alignment": np.where(rows, self._alignment, 0.0),
                                  "mean_cosine": np.where(rows, self._mean_cosine, 0.0),
                                  "num_queries": np.where(rows, self.num_queries, 0), **lists,
