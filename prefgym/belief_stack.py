@@ -2,12 +2,15 @@
 
 :class:`ParticleStack` holds E :class:`~prefgym.beliefs.ParticleBelief` s with a fixed β
 (the env's default belief) stacked: samples (E, M, d), log-weights and log-targets (E, M),
-and every answer so far as an (E, T, K, d) block. An update, the resampling test and the
+and every answer so far as an (E, T, K, d) block (ParticleBelief's defaults: resampling
+below ESS_THRESHOLD, MOVE_STEPS moves). An update, the resampling test and the
 Metropolis–Hastings moves of the rows that resample are each one array computation over
-the rows concerned; each row draws from its own generator in the order a ParticleBelief
-draws from its own, so row e follows exactly the belief one env would have: the tests
-find every sample and weight equal to the last bit. The stacked statistics (mean
-direction, covariance, ESS, alignment) are rounded as the single belief's.
+the rows concerned, made by the same stacked functions of :mod:`prefgym.beliefs` that a
+ParticleBelief calls with E = 1 (utilities, answer likelihoods, weights, resampling, moves);
+each row draws from its own generator in the order a ParticleBelief draws from its own, so
+row e follows exactly the belief one env would have: the tests find every sample and
+weight equal to the last bit. :func:`alignments` and :func:`mean_cosines` are the stacked
+:func:`prefgym.metrics.alignment` and :func:`prefgym.metrics.mean_cosine`.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from prefgym.beliefs import (
+    ESS_THRESHOLD,
+    MOVE_STEPS,
     answer_log_likelihoods,
     mean_directions,
     metropolis_step,
@@ -29,13 +34,6 @@ from prefgym.beliefs import (
     systematic_resample,
 )
 from prefgym.queries import QueryType
-
-ESS_THRESHOLD = 0.5
-"""Resample when the effective sample size drops below this fraction of M
-(:class:`ParticleBelief`'s default)."""
-
-MOVE_STEPS = 5
-"""Metropolis–Hastings moves per particle after each resampling (ParticleBelief's default)."""
 
 
 def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:

@@ -58,6 +58,14 @@ LogPrior = Callable[[np.ndarray], np.ndarray]
 BETA_RANGE = (0.1, 10.0)
 """Default bounds of the log-uniform prior on β when it is learned."""
 
+ESS_THRESHOLD = 0.5
+"""Default of :class:`ParticleBelief`: resample when the effective sample size drops
+below this fraction of M."""
+
+MOVE_STEPS = 5
+"""Default of :class:`ParticleBelief`: Metropolis–Hastings moves per particle after each
+resampling."""
+
 
 def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
@@ -522,8 +530,8 @@ class ParticleBelief(Belief):
         dim: int,
         num_samples: int = 1000,
         *,
-        ess_threshold: float = 0.5,
-        move_steps: int = 5,
+        ess_threshold: float = ESS_THRESHOLD,
+        move_steps: int = MOVE_STEPS,
         **options: Any,
     ) -> None:
         super().__init__(dim, num_samples, **options)
