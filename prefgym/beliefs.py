@@ -31,6 +31,12 @@ P(answer | w)``:
 The prior is uniform on the sphere unless a ``log_prior`` over (M, d) arrays is given.
 With ``learn_beta=True`` the rationality β is sampled jointly with ``w`` (log-uniform prior on
 ``beta_range``); otherwise every sample uses the fixed ``beta``.
+
+The arithmetic of weighted samples — utilities, answer likelihoods, normalised weights,
+mean, covariance, ESS and the resampling test, proposal scale, systematic resampling, one
+Metropolis–Hastings step — is written once, as functions over a leading stack axis E: the
+beliefs here call them with E = 1, the vector env's
+:class:`~prefgym.belief_stack.ParticleStack` with one row per env.
 """
 
 from __future__ import annotations
