@@ -23,29 +23,15 @@ from prefgym.beliefs import (
     ESS_THRESHOLD,
     MOVE_STEPS,
     answer_log_likelihoods,
-    mean_directions,
     metropolis_step,
     needs_resampling,
     normalised_weights,
     proposal_scales,
-    row_dots,
     sample_unit_sphere,
     stacked_linear_utilities,
     systematic_resample,
 )
 from prefgym.queries import QueryType
-
-
-def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
-    """:func:`prefgym.metrics.alignment` of each belief with its unit ``truths`` (E, d):
-    Σ π_m cos(w_m, w*), shape (E,)."""
-    cosines = np.matmul(samples, truths[..., None])  # (E, M, 1)
-    return np.matmul(weights[:, None, :], cosines)[:, 0, 0]
-
-
-def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
-    """:func:`prefgym.metrics.mean_cosine` of each belief, shape (E,)."""
-    return row_dots(mean_directions(samples, weights), truths)
 
 
 class ParticleStack:

@@ -49,6 +49,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from prefgym._numerics import logsumexp
+from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_matrix,
     as_generator,
@@ -468,8 +469,9 @@ class Belief(ABC):
             raise ValueError(f"query: features have d = {query.features.shape[1]}, "
                              f"the belief d = {self.dim}")
 
+    @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
-        """Condition on the person's ``answer`` to ``query``."""
+        """Condition on the person's ``answer`` to ``query`` (with one BLAS thread)."""
         self._check_query(query)
         response = query.query_type.response_index(answer)
         self._log.add(query, response)

@@ -15,7 +15,13 @@ from typing import Any
 import numpy as np
 
 from prefgym._validation import as_unit_vector
-from prefgym.beliefs import Belief, UtilityBelief, predictive_probabilities
+from prefgym.beliefs import (
+    Belief,
+    UtilityBelief,
+    mean_directions,
+    predictive_probabilities,
+    row_dots,
+)
 from prefgym.queries import Query
 from prefgym.trajectories import TrajectorySet
 
@@ -33,18 +39,30 @@ def _check_utility_belief(belief: Any) -> UtilityBelief:
     return belief
 
 
+def alignments(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
+    """:func:`alignment` of each of E beliefs with its unit ``truths`` (E, d):
+    Σ π_m cos(w_m, w*), shape (E,)."""
+    cosines = np.matmul(samples, truths[..., None])  # (E, M, 1)
+    return np.matmul(weights[:, None, :], cosines)[:, 0, 0]
+
+
+def mean_cosines(samples: np.ndarray, weights: np.ndarray, truths: np.ndarray) -> np.ndarray:
+    """:func:`mean_cosine` of each of E beliefs (samples (E, M, d), weights (E, M)), shape (E,)."""
+    return row_dots(mean_directions(samples, weights), truths)
+
+
 def alignment(belief: Belief, true_weights: Any) -> float:
     """Weighted mean cosine similarity of the samples with ``true_weights`` (d,)."""
     belief = _check_belief(belief)
     truth = as_unit_vector(true_weights, "true_weights", belief.dim)
-    return float(belief.weights @ (belief.samples @ truth))
+    return float(alignments(belief.samples[None], belief.weights[None], truth[None])[0])
 
 
 def mean_cosine(belief: Belief, true_weights: Any) -> float:
     """Cosine similarity of the belief's mean direction with ``true_weights`` (d,)."""
     belief = _check_belief(belief)
     truth = as_unit_vector(true_weights, "true_weights", belief.dim)
-    return float(belief.mean @ truth)
+    return float(mean_cosines(belief.samples[None], belief.weights[None], truth[None])[0])
 
 
 def _check_answers(queries: Sequence[Query], answers: Sequence[Any]) -> None:

@@ -16,7 +16,8 @@ from prefgym.search import search_slates
 NONE_ASKED = np.empty(0, dtype=np.int64)
 
 
-def _answered_belief(pool, num_answers, seed, kind=pg.Preference(2)):
+def _answered_belief(pool, num_answers, seed, kind=None):
+    kind = kind or pg.Preference(2)
     rng = np.random.default_rng(seed)
     belief = pg.ParticleBelief(pool.dim, 60, rng=rng)
     user = pg.SoftmaxUser(pg.sample_unit_sphere(1, pool.dim, rng)[0])

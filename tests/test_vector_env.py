@@ -12,12 +12,13 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import prefgym as pg
-from prefgym.belief_stack import ParticleStack, alignments
+from prefgym.belief_stack import ParticleStack
 from prefgym.beliefs import mean_directions
 from prefgym.candidates import draw_candidates, slate_keys
 from prefgym.envs import QuerySelectionVectorEnv, env_ids
 from prefgym.envs.candidate_draws import draw_candidate_stack
 from prefgym.envs.philox import first_uniforms
+from prefgym.metrics import alignments
 
 ID = "prefgym/Synthetic-v0"
 

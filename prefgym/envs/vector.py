@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from prefgym._validation import as_unit_vector, positive_int
 from prefgym.acquisition import mutual_information
-from prefgym.belief_stack import ParticleStack, alignments, mean_cosines
+from prefgym.belief_stack import ParticleStack
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices, within_budget
@@ -19,6 +19,7 @@ from prefgym.envs.philox import first_uniforms
 from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
 from prefgym.envs.rewards import REWARDS
 from prefgym.loop import Asked
+from prefgym.metrics import alignments, mean_cosines
 from prefgym.streams import Streams
 from prefgym.users import answer_probabilities, draw_answers
 
