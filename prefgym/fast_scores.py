@@ -116,7 +116,7 @@ def scores(name: str, query_type: QueryType, pool: ExpUtilities, slates: np.ndar
     """``name``'s score (see :data:`SCORE_NAMES`) of each slate (C, K), in float64, shape (C,)."""
     def gather(array: np.ndarray, rows: slice, out: list[np.ndarray]) -> list[np.ndarray]:
         chunk = slates[rows]
-        return [np.take(array, chunk[:, k], axis=0, out=out[k][:len(chunk)], mode="clip")
+        return [array.take(chunk[:, k], axis=0, out=out[k][:len(chunk)], mode="clip")
                 for k in range(chunk.shape[1])]
 
     return _chunked(name, query_type, pool, len(slates), gather, delta)
