@@ -47,8 +47,9 @@ def float32_error_bound(half_range: float, size: int = 2) -> float:
 
 
 def supports(query_type: QueryType) -> bool:
-    """Whether this path scores ``query_type`` (best-of-K, weak comparisons, rankings)."""
-    return isinstance(query_type, Preference | WeakComparison | FullRanking)
+    """Whether this path scores ``query_type`` (best-of-K, weak comparisons, rankings; not
+    their subclasses, whose likelihoods may differ)."""
+    return type(query_type) in _KERNELS
 
 
 @dataclass(frozen=True)
@@ -76,17 +77,19 @@ class ExpUtilities:
     half_range: float
 
 
-def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.float32
-                  ) -> ExpUtilities | None:
+def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.float32, *,
+                  fallback: bool = False) -> ExpUtilities | None:
     """:class:`ExpUtilities` of a pool's utilities (N, M) in ``dtype``, or None when some
-    sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64)."""
+    sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64);
+    with ``fallback``, in float64 when only float64's range is wide enough."""
     return exp_utilities_of(lambda rows: utilities[rows], len(utilities),
-                            utilities.max(axis=0), utilities.min(axis=0), weights, dtype)
+                            utilities.max(axis=0), utilities.min(axis=0), weights, dtype,
+                            fallback=fallback)
 
 
 def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
                      bottom: np.ndarray, weights: np.ndarray, dtype: type = np.float32,
-                     chunk_rows: int = 1024) -> ExpUtilities | None:
+                     chunk_rows: int = 1024, *, fallback: bool = False) -> ExpUtilities | None:
     """:class:`ExpUtilities` of ``count`` utility rows produced chunk by chunk, as
     :func:`exp_utilities`, with no (N, M) temporary.
 
@@ -99,6 +102,8 @@ def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np
     """
     dtype = np.dtype(dtype)
     half_range = float(np.max(top - bottom)) / 2
+    if fallback and not half_range <= _MAX_HALF_RANGE[dtype]:
+        dtype = np.dtype(np.float64)
     if not half_range <= _MAX_HALF_RANGE[dtype]:
         return None
     middle = (top + bottom) / 2

@@ -162,17 +162,17 @@ class QueryOptimizer:
         top = max(self.top_candidates, self.batch_size)
         fast = self.acquisition in fast_scores.SCORE_NAMES and fast_scores.supports(
             self.query_type)
+        exp = None
         if fast and (len(slates) > top or self.precision == "float64"):  # else: all exact
-            for dtype in dict.fromkeys((self.precision, "float64")):
-                exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(dtype))
-                if exp is not None:
-                    out = fast_scores.scores(self.acquisition, self.query_type, exp, slates,
-                                             belief.delta)
-                    if dtype == "float32":  # the candidates the batch method sees: exact
-                        best = top_indices(out, top)
-                        out[best] = self._log_space_scores(belief, utilities, slates[best], rng)
-                    return out
-        return self._log_space_scores(belief, utilities, slates, rng)
+            exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(self.precision),
+                                            fallback=True)
+        if exp is None:
+            return self._log_space_scores(belief, utilities, slates, rng)
+        out = fast_scores.scores(self.acquisition, self.query_type, exp, slates, belief.delta)
+        if exp.exp.dtype == np.float32:  # the candidates the batch method sees: exact
+            best = top_indices(out, top)
+            out[best] = self._log_space_scores(belief, utilities, slates[best], rng)
+        return out
 
     def _log_space_scores(self, belief: UtilityBelief, utilities: np.ndarray,
                           slates: np.ndarray, rng: np.random.Generator) -> np.ndarray:

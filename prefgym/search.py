@@ -137,11 +137,10 @@ def _exp_utilities(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
                    ) -> fast_scores.ExpUtilities:
     """The fast path's pool arrays, built chunk by chunk: float32, or float64 where the
     utilities' range needs it."""
-    for dtype in (np.float32, np.float64):
-        exp = fast_scores.exp_utilities_of(lambda rows: utilities(features[rows]),
-                                           len(features), top, bottom, weights, dtype)
-        if exp is not None:
-            return exp
+    exp = fast_scores.exp_utilities_of(lambda rows: utilities(features[rows]), len(features),
+                                       top, bottom, weights, np.float32, fallback=True)
+    if exp is not None:
+        return exp
     raise ValueError("belief: utilities span more than 700 within one sample; the pool is too "
                      "wide for the large-pool search (scale the features or cap β)")
 
@@ -218,16 +217,11 @@ def _pass(others: np.ndarray, name: str, query_type: QueryType, pool: fast_score
 def _best_exactly(name: str, query_type: QueryType, utilities: Callable[[np.ndarray], np.ndarray],
                   features: np.ndarray, weights: np.ndarray, delta: float, slates: np.ndarray,
                   num: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """The ``num`` best distinct slates (S, K) of ``slates`` by their exact (float64) score."""
+    """The ``num`` best distinct slates (S, K) of ``slates`` by their exact (log-space) score."""
     _, first = np.unique(slate_keys(slates, len(features)), return_index=True)
     slates = slates[np.sort(first)]
     members, local = np.unique(slates, return_inverse=True)
-    member_utilities = utilities(features[members])  # (S', M) float64
-    local = local.reshape(slates.shape)
-    exact = fast_scores.exp_utilities(member_utilities, weights, np.float64)
-    if exact is not None:
-        scores = fast_scores.scores(name, query_type, exact, local, delta)
-    else:
-        scores = acq.block_scores(name, local, member_utilities, weights, query_type, delta, rng)
+    scores = acq.block_scores(name, local.reshape(slates.shape), utilities(features[members]),
+                              weights, query_type, delta, rng)
     order = np.argsort(-scores, kind="stable")[:num]
     return slates[order], scores[order]
