@@ -38,6 +38,11 @@ EQUAL = "equal"
 _MAX_RANKING_SIZE = 6
 
 
+def _sigmoid(values: np.ndarray) -> np.ndarray:
+    """``1 / (1 + e^{−x})`` without overflow, elementwise."""
+    return np.exp(-np.logaddexp(0.0, -values))
+
+
 def _is_index(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
@@ -86,6 +91,28 @@ class QueryType(ABC):
         """
 
     @abstractmethod
+    def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
+                                   delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of ``log P(response | u)`` with respect to the utilities.
+
+        What beliefs that fit a function to the answers (the Gaussian-process belief's
+        Laplace approximation, the ensemble's training) need; every query type's
+        log-likelihood is concave in ``u``, so the Hessian is negative semi-definite.
+
+        Parameters
+        ----------
+        utilities : ndarray, shape (..., K)
+        responses : ndarray of int, shape (...)
+            Response indices.
+        delta : float
+
+        Returns
+        -------
+        gradient : ndarray, shape (..., K)
+        hessian : ndarray, shape (..., K, K)
+        """
+
+    @abstractmethod
     def response_index(self, answer: Any) -> int:
         """Validate ``answer`` and return its index in :attr:`responses`."""
 
@@ -101,6 +128,25 @@ class QueryType(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(size={self.size})"
+
+
+def _softmax_stage_derivatives(utilities: np.ndarray, chosen: np.ndarray,
+                               members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Derivatives of ``Σ_i [u_{chosen_i} − logsumexp(u over members_i)]`` (a sum of
+    softmax choices, each among a subset of the slate).
+
+    utilities (..., K), chosen (..., S) slate positions, members (..., S, K) 0/1 →
+    gradient (..., K), hessian (..., K, K).
+    """
+    masked = np.where(members > 0, utilities[..., None, :], -np.inf)  # (..., S, K)
+    shares = np.exp(masked - masked.max(axis=-1, keepdims=True))
+    shares /= shares.sum(axis=-1, keepdims=True)  # each stage's softmax, 0 outside it
+    size = utilities.shape[-1]
+    picked = (chosen[..., None] == np.arange(size)).astype(np.float64)  # (..., S, K)
+    gradient = (picked - shares).sum(axis=-2)
+    hessian = np.einsum("...sk,...sl->...kl", shares, shares)
+    hessian -= np.einsum("...sk,kl->...kl", shares, np.eye(size))
+    return gradient, hessian
 
 
 class Preference(QueryType):
@@ -138,6 +184,12 @@ class Preference(QueryType):
         np.subtract(np.minimum(gap, 0.0, out=gap), tail, out=out[..., 1])
         return out
 
+    def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
+                                   delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        u = np.asarray(utilities, dtype=np.float64)
+        chosen = np.asarray(responses)[..., None]
+        return _softmax_stage_derivatives(u, chosen, np.ones(u.shape[:-1] + (1, self.size)))
+
     def response_index(self, answer: Any) -> int:
         if not _is_index(answer) or not 0 <= answer < self.size:
             raise ValueError(
@@ -170,6 +222,23 @@ class WeakComparison(QueryType):
         # log(e^{2δ} − 1), without overflow for large δ.
         log_width = 2 * delta + np.log(-np.expm1(-2 * delta))
         return np.stack([first, second, log_width + first + second], axis=-1)
+
+    def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
+                                   delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        # With g = u_1 − u_0: d/dg log P(first) = −σ(δ + g), d/dg log P(second) = σ(δ − g),
+        # "equal" is their sum; the second derivatives are −σ(x)σ(−x) at those points.
+        delta = positive_float(delta, "delta")
+        u = np.asarray(utilities, dtype=np.float64)
+        responses = np.asarray(responses)
+        gap = u[..., 1] - u[..., 0]
+        up, down = delta + gap, delta - gap
+        slope = np.where(responses == 1, 0.0, -_sigmoid(up)) + np.where(
+            responses == 0, 0.0, _sigmoid(down))
+        curve = (np.where(responses == 1, 0.0, -_sigmoid(up) * _sigmoid(-up))
+                 + np.where(responses == 0, 0.0, -_sigmoid(down) * _sigmoid(-down)))
+        gradient = np.stack([-slope, slope], axis=-1)
+        sign = np.array([[1.0, -1.0], [-1.0, 1.0]])
+        return gradient, curve[..., None, None] * sign
 
     def response_index(self, answer: Any) -> int:
         if isinstance(answer, str) and answer == EQUAL:
@@ -239,6 +308,14 @@ class FullRanking(QueryType):
         ordered = u[..., self._orders]  # (..., R, K)
         suffix = np.logaddexp.accumulate(ordered[..., ::-1], axis=-1)[..., ::-1]
         return (ordered - suffix).sum(axis=-1)
+
+    def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
+                                   delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        # K softmax stages: stage i chooses σ_i among the suffix {σ_i, …, σ_{K−1}}.
+        u = np.asarray(utilities, dtype=np.float64)
+        suffixes = self._suffixes[np.asarray(responses)]  # (..., K) subset rows
+        return _softmax_stage_derivatives(u, self._orders[np.asarray(responses)],
+                                          self._members[suffixes])
 
     def response_index(self, answer: Any) -> int:
         if isinstance(answer, str | bytes) or not isinstance(answer, Sequence | np.ndarray):
