@@ -1,0 +1,364 @@
+"""A Gaussian-process belief: the person's reward as any smooth function of the features.
+
+:class:`GaussianProcessBelief` puts a GP prior on the latent reward, ``f ~ GP(0, k)``, and
+models every answer with the same likelihoods as the linear beliefs, on utilities
+``u = β·f`` (preference, weak comparison with δ, best-of-K, ranking). It keeps the
+:class:`~prefgym.beliefs.UtilityBelief` contract, so the acquisitions, batch methods, the
+optimizer, the loop core and the env use it unchanged.
+
+**Inference (Laplace).** The latent values ``f_n`` at the n distinct trajectories asked so
+far have the posterior ``p(f_n | answers) ∝ Π P(answer | β·f_n) · N(f_n; 0, K_nn)``; every
+likelihood is log-concave in ``f``, so Newton's method finds its mode ``f̂``, and the Laplace
+approximation is ``N(f̂, (K_nn⁻¹ + W)⁻¹)`` with ``W`` the negative Hessian of the
+log-likelihood at ``f̂`` (K×K blocks, one per answer). Newton runs in whitened coordinates
+``f = L a`` (``K_nn = L Lᵀ``), where the Hessian ``Lᵀ W L + I`` is always positive definite.
+This is the model of preference GPs (Chu & Ghahramani, 2005) and of BoTorch's
+``PairwiseGP``, extended to every query type.
+
+**Samples are functions (pathwise conditioning).** Sample m is ``f_m(x) = g_m(x) +
+k(x, X_n) K_nn⁻¹ (f_{n,m} − g_m(X_n))``, with ``f_{n,m}`` drawn from the Laplace posterior
+and ``g_m`` a prior draw from D random Fourier features (:class:`prefgym.kernels.
+FourierFeatures`; exact features for the linear part). It is defined at every feature
+vector, the same function at every call between two updates, equal to ``f_{n,m}`` at the
+asked points, and costs O(D + n) per point and sample — no N×N matrix for a pool of any
+size. Its covariance at new points differs from the exact Laplace posterior
+(:meth:`posterior`) only through the Fourier approximation of the prior (error ~ σ²·√(2/D);
+measured in docs/nonlinear.md).
+
+**Hyperparameters** — the lengthscale ℓ, output scale σ² of the stationary kernel
+(``"rbf"`` or ``"matern52"``) and the variance of an optional linear kernel ``σ_l²·xᵀy``
+(0 by default) — are set, or with ``fit_hyperparameters=True`` ℓ and σ² are refitted after
+every answer by maximising the Laplace approximation of the marginal likelihood
+(``log Z ≈ log p(answers | f̂) − ½ âᵀâ − ½ log det(Lᵀ W L + I)``).
+
+Cost: an update is a few Newton steps on an n×n system (n ≤ K × answers); utilities of N
+points take O(N·(D + n)·M).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from prefgym._threads import one_blas_thread
+from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
+from prefgym.beliefs import predictive_probabilities
+from prefgym.kernels import FourierFeatures, kernel_matrix
+from prefgym.queries import Query, QueryType
+
+_CHUNK_ROWS = 4096
+_NEWTON_STEPS = 100
+_NEWTON_TOLERANCE = 1e-10
+_LOG_SCALE_BOUNDS = (np.log(1e-2), np.log(1e2))  # hyperparameter fits: × the value set
+
+
+class GaussianProcessBelief:
+    """A preference Gaussian process over trajectory features (see the module docstring).
+
+    Parameters
+    ----------
+    dim : int
+        Feature dimension d.
+    num_samples : int
+        M posterior function samples (equally weighted).
+    kernel : {"rbf", "matern52"}
+    lengthscale, outputscale : float
+        ℓ and σ² of the stationary kernel (> 0). :func:`prefgym.kernels.median_lengthscale`
+        of the pool is the usual ℓ.
+    linear_variance : float
+        σ_l² ≥ 0 of an added linear kernel ``σ_l²·xᵀy``.
+    fit_hyperparameters : bool
+        Refit ℓ and σ² by Laplace marginal likelihood after each answer (within 100× of
+        the values set).
+    num_features : int
+        D random Fourier features of the prior part of each sample.
+    beta, delta : float
+        The answer model: utilities ``β·f``, weak-comparison margin δ.
+    jitter : float
+        Added to the diagonal of K_nn, relative to σ² + σ_l².
+    rng : numpy.random.Generator or int, optional
+
+    Attributes
+    ----------
+    history : list of (Query, answer)
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_samples: int = 200,
+        *,
+        kernel: str = "rbf",
+        lengthscale: float = 1.0,
+        outputscale: float = 1.0,
+        linear_variance: float = 0.0,
+        fit_hyperparameters: bool = False,
+        num_features: int = 512,
+        beta: float = 1.0,
+        delta: float = 1.0,
+        jitter: float = 1e-6,
+        rng: Any = None,
+    ) -> None:
+        self.dim = positive_int(dim, "dim")
+        self.num_samples = positive_int(num_samples, "num_samples")
+        self.linear_variance = non_negative_float(linear_variance, "linear_variance")
+        self.fit_hyperparameters = bool(fit_hyperparameters)
+        self.beta = positive_float(beta, "beta")
+        self.delta = positive_float(delta, "delta")
+        self.jitter = positive_float(jitter, "jitter")
+        self.rng = as_generator(rng)
+        self._prior = FourierFeatures(kernel, self.dim, positive_int(num_features, "num_features"),
+                                      self.rng, lengthscale, outputscale)
+        self._set_scales = (self._prior.lengthscale, self._prior.outputscale)
+        self._prior_weights = self.rng.standard_normal((self._prior.num_features,
+                                                        self.num_samples))
+        self._linear_weights = self.rng.standard_normal((self.dim, self.num_samples))
+        self.history: list[tuple[Query, Any]] = []
+        self._points = np.empty((0, self.dim))  # the distinct asked trajectories (n, d)
+        self._point_index: dict[bytes, int] = {}
+        self._answers: dict[QueryType, tuple[list[list[int]], list[int]]] = {}
+        self._whitened = np.empty(0)  # â, the mode in whitened coordinates
+        self._fit_state(self._prior.lengthscale, self._prior.outputscale)
+        self._draw_samples()
+
+    # ----------------------------------------------------------------- read-only views
+    @property
+    def kernel(self) -> str:
+        """The stationary kernel's name."""
+        return self._prior.kernel
+
+    @property
+    def lengthscale(self) -> float:
+        """ℓ now (refitted when ``fit_hyperparameters``)."""
+        return self._prior.lengthscale
+
+    @property
+    def outputscale(self) -> float:
+        """σ² now (refitted when ``fit_hyperparameters``)."""
+        return self._prior.outputscale
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Equal sample weights 1/M, shape (M,)."""
+        return np.full(self.num_samples, 1.0 / self.num_samples)
+
+    @property
+    def effective_sample_size(self) -> float:
+        """M (the samples are independent and equally weighted)."""
+        return float(self.num_samples)
+
+    @property
+    def num_answers(self) -> int:
+        """Answers incorporated so far."""
+        return len(self.history)
+
+    @property
+    def latent_points(self) -> np.ndarray:
+        """The distinct trajectories asked so far, (n, d), in the order first asked."""
+        return self._points.copy()
+
+    @property
+    def latent_mean(self) -> np.ndarray:
+        """The Laplace posterior mode ``f̂`` of the latent reward at :attr:`latent_points`, (n,)."""
+        return self._cholesky @ self._whitened
+
+    @property
+    def latent_covariance(self) -> np.ndarray:
+        """The Laplace posterior covariance ``(K_nn⁻¹ + W)⁻¹`` at :attr:`latent_points`, (n, n)."""
+        spread = scipy.linalg.solve_triangular(self._precision, self._cholesky.T, lower=True)
+        return spread.T @ spread
+
+    # ----------------------------------------------------------------- the kernel
+    def covariance(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """The prior covariance ``k(left_i, right_j)``: (n, d), (m, d) → (n, m)."""
+        matrix = kernel_matrix(self.kernel, left, right, self.lengthscale, self.outputscale)
+        if self.linear_variance:
+            matrix += self.linear_variance * (left @ right.T)
+        return matrix
+
+    def _prior_values(self, features: np.ndarray) -> np.ndarray:
+        """Each prior draw g_m at the rows: (r, d) → (r, M)."""
+        values = self._prior(features) @ self._prior_weights
+        if self.linear_variance:
+            values += np.sqrt(self.linear_variance) * (features @ self._linear_weights)
+        return values
+
+    # ----------------------------------------------------------------- the contract
+    def utilities(self, features: np.ndarray) -> np.ndarray:
+        """``β·f_m(x)`` of each feature row under each sample: (..., d) → (..., M)."""
+        features = np.asarray(features, dtype=np.float64)
+        if features.shape[-1] != self.dim:
+            raise ValueError(f"features: expected rows of d = {self.dim}, got shape "
+                             f"{features.shape}")
+        rows = features.reshape(-1, self.dim)
+        out = np.empty((len(rows), self.num_samples))
+        for start in range(0, len(rows), _CHUNK_ROWS):
+            chunk = rows[start:start + _CHUNK_ROWS]
+            values = self._prior_values(chunk)
+            if len(self._points):
+                values += self.covariance(chunk, self._points) @ self._correction
+            out[start:start + len(chunk)] = values
+        out *= self.beta
+        return out.reshape(*features.shape[:-1], self.num_samples)
+
+    def log_density(self) -> np.ndarray:
+        """Unnormalised log posterior density of each sample's latent values ``f_{n,m}``
+        (log-likelihood of every answer + log prior), shape (M,)."""
+        latent = self._cholesky @ self._sample_whitened  # (n, M)
+        prior = -0.5 * np.sum(self._sample_whitened**2, axis=0)
+        return prior + self._log_likelihood(latent)
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Predictive probability of each answer under the belief, shape (R,)."""
+        self._check_query(query)
+        return predictive_probabilities(self, query)
+
+    def _check_query(self, query: Query) -> None:
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
+        if query.features.shape[1] != self.dim:
+            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
+                             f"the belief d = {self.dim}")
+
+    @one_blas_thread
+    def update(self, query: Query, answer: Any) -> None:
+        """Condition on the person's ``answer`` to ``query``: a new Laplace fit (and, with
+        ``fit_hyperparameters``, new ℓ and σ²), then M new function samples."""
+        self._check_query(query)
+        response = query.query_type.response_index(answer)
+        members = [self._point(row) for row in query.features]
+        slates, responses = self._answers.setdefault(query.query_type, ([], []))
+        slates.append(members)
+        responses.append(response)
+        self.history.append((query, answer))
+        if self.fit_hyperparameters:
+            self._fit_hyperparameters()
+        else:
+            self._fit_state(self.lengthscale, self.outputscale)
+        self._draw_samples()
+
+    def _point(self, row: np.ndarray) -> int:
+        """The index of ``row`` among the latent points, added when new."""
+        key = np.ascontiguousarray(row, dtype=np.float64).tobytes()
+        if key not in self._point_index:
+            self._point_index[key] = len(self._points)
+            self._points = np.vstack([self._points, row[None]])
+        return self._point_index[key]
+
+    # ----------------------------------------------------------------- Laplace
+    def _log_likelihood(self, latent: np.ndarray) -> np.ndarray:
+        """Log-likelihood of every answer at latent values (n, M) → (M,)."""
+        total = np.zeros(latent.shape[1])
+        for kind, (slates, responses) in self._answers.items():
+            utilities = self.beta * latent[np.array(slates)].transpose(2, 0, 1)  # (M, q, K)
+            log_p = kind.log_likelihoods(utilities, self.delta)
+            total += np.take_along_axis(log_p, np.array(responses)[None, :, None],
+                                        axis=2)[..., 0].sum(axis=1)
+        return total
+
+    def _derivatives(self, latent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient (n,) and negative Hessian W (n, n) of the log-likelihood at ``latent`` (n,)."""
+        count = len(latent)
+        gradient, curvature = np.zeros(count), np.zeros((count, count))
+        for kind, (slates, responses) in self._answers.items():
+            members = np.array(slates)  # (q, K)
+            grad, hess = kind.log_likelihood_derivatives(self.beta * latent[members],
+                                                         np.array(responses), self.delta)
+            np.add.at(gradient, members, self.beta * grad)
+            np.add.at(curvature, (members[:, :, None], members[:, None, :]),
+                      -self.beta**2 * hess)
+        return gradient, curvature
+
+    def _fit_state(self, lengthscale: float, outputscale: float) -> float:
+        """Set ℓ, σ², the Cholesky factor of K_nn, the Laplace mode and its precision;
+        return the Laplace log marginal likelihood."""
+        self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
+        count = len(self._points)
+        gram = self.covariance(self._points, self._points)
+        scale = self.jitter * (outputscale + self.linear_variance)
+        for attempt in range(6):  # more jitter for a near-singular K_nn
+            try:
+                cholesky = np.linalg.cholesky(gram + scale * 10**attempt * np.eye(count))
+                break
+            except np.linalg.LinAlgError:
+                continue
+        else:
+            raise ValueError("features: the asked trajectories' kernel matrix is singular "
+                             "even with jitter; increase jitter")
+        whitened = np.zeros(count)
+        known = min(len(self._whitened), count)
+        whitened[:known] = self._whitened[:known]  # warm start; a new point starts at 0
+
+        def objective(a: np.ndarray) -> float:
+            return float(self._log_likelihood((cholesky @ a)[:, None])[0] - 0.5 * a @ a)
+
+        value = objective(whitened)
+        for _ in range(_NEWTON_STEPS):
+            gradient, curvature = self._derivatives(cholesky @ whitened)
+            precision = cholesky.T @ curvature @ cholesky + np.eye(count)
+            step = scipy.linalg.cho_solve(scipy.linalg.cho_factor(precision, lower=True),
+                                          cholesky.T @ gradient - whitened)
+            size = 1.0
+            while True:  # halve until the log posterior does not decrease
+                candidate = whitened + size * step
+                new_value = objective(candidate)
+                if new_value >= value - 1e-12 or size < 1e-6:
+                    break
+                size /= 2
+            converged = abs(new_value - value) < _NEWTON_TOLERANCE
+            whitened, value = candidate, new_value
+            if converged:
+                break
+        _, curvature = self._derivatives(cholesky @ whitened)
+        precision = np.linalg.cholesky(cholesky.T @ curvature @ cholesky + np.eye(count))
+        self._cholesky, self._whitened, self._precision = cholesky, whitened, precision
+        return value - float(np.sum(np.log(np.diag(precision))))
+
+    def _fit_hyperparameters(self) -> None:
+        """ℓ and σ² maximising the Laplace marginal likelihood (within 100× of the set ones)."""
+        base = np.log(self._set_scales)
+        bounds = [(b + _LOG_SCALE_BOUNDS[0], b + _LOG_SCALE_BOUNDS[1]) for b in base]
+
+        def negative_evidence(logs: np.ndarray) -> float:
+            return -self._fit_state(*np.exp(logs))
+
+        start = np.log([self.lengthscale, self.outputscale])
+        result = scipy.optimize.minimize(negative_evidence, start, method="L-BFGS-B",
+                                         bounds=bounds, options={"maxiter": 30})
+        self._fit_state(*np.exp(result.x))
+
+    def _draw_samples(self) -> None:
+        """M latent samples from the Laplace posterior, and each one's pathwise correction
+        ``K_nn⁻¹ (f_{n,m} − g_m(X_n))``."""
+        count = len(self._points)
+        noise = self.rng.standard_normal((count, self.num_samples))
+        self._sample_whitened = self._whitened[:, None] + scipy.linalg.solve_triangular(
+            self._precision.T, noise, lower=False)
+        if count == 0:
+            self._correction = np.empty((0, self.num_samples))
+            return
+        prior = scipy.linalg.solve_triangular(self._cholesky, self._prior_values(self._points),
+                                              lower=True)
+        self._correction = scipy.linalg.solve_triangular(
+            self._cholesky.T, self._sample_whitened - prior, lower=False)
+
+    def posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The exact Laplace predictive distribution of the latent reward ``f`` (not β·f) at
+        ``features`` (r, d): mean (r,) and covariance (r, r) — O(r²) memory, for checks on
+        small sets (the samples of :meth:`utilities` need no r×r matrix)."""
+        features = np.asarray(features, dtype=np.float64).reshape(-1, self.dim)
+        prior = self.covariance(features, features)
+        if not len(self._points):
+            return np.zeros(len(features)), prior
+        cross = scipy.linalg.solve_triangular(self._cholesky,
+                                              self.covariance(self._points, features), lower=True)
+        spread = scipy.linalg.solve_triangular(self._precision, cross, lower=True)
+        return cross.T @ self._whitened, prior - cross.T @ cross + spread.T @ spread
+
+    def __repr__(self) -> str:
+        return (f"GaussianProcessBelief(dim={self.dim}, num_samples={self.num_samples}, "
+                f"kernel={self.kernel!r}, lengthscale={self.lengthscale:.3g}, "
+                f"answers={self.num_answers})")
