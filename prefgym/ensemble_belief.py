@@ -1,0 +1,406 @@
+"""A belief over a non-linear reward: a bootstrap ensemble of small reward networks.
+
+:class:`EnsembleBelief` keeps M reward functions of the trajectory features, each one
+equally weighted "sample" of the belief; where they disagree is what the acquisitions
+(mutual information, volume removal, the planners) see. It keeps the
+:class:`~prefgym.beliefs.UtilityBelief` contract and has no weight vectors (alignment
+metrics are NaN for it).
+
+**Model.** Member m's reward is ``f_m(x) = g_m(x) + s·p_m(x)`` (s = ``prior_scale``), with
+
+- ``g_m(x) = v_m·x + w2_m·tanh(W1_m x + b1_m)``: a one-hidden-layer tanh network with a
+  linear skip connection (``hidden`` units), the part that is trained. Its hidden layer
+  starts at a random draw (``W1 ~ N(0, 1/d)``, ``b1 ~ N(0, 1)``) and its output weights
+  ``v, w2`` at exactly 0, so every ``g_m`` starts at 0;
+- ``p_m``: a network of the same shape drawn at construction (``v, W1 ~ N(0, 1/d)``,
+  ``b1 ~ N(0, 1)``, ``w2 ~ N(0, 1/hidden)``) and never trained — a *randomized prior
+  function* (Osband, Aslanides & Cassirer, 2018). Before any answer the members already
+  disagree, by about ``1.2·s`` utility units per trajectory for standardised features
+  (the belief assumes features of order 1, e.g. standardised columns).
+
+The utility of trajectory x under member m is ``β·f_m(x)``; the answer model is the query
+type's softmax likelihood of those utilities (:mod:`prefgym.queries`), with margin δ.
+
+**Bootstrap.** When an answer arrives every member draws a Poisson(1) count ``c_{m,i}``
+for it from the belief's generator and keeps it (the online bootstrap, as in bootstrapped
+DQN): each member sees its own resample of the answers.
+
+**Training.** Member m minimises
+``L_m(θ_m) = −Σ_i c_{m,i} log P(r_i | β·f_m(slate_i)) + λ/2·‖θ_m‖²`` over its trainable
+parameters ``θ_m = (v, W1, b1, w2)`` (λ = ``weight_decay``). After each answer all members
+are retrained together — one array, no loop over members or answers — for
+``train_steps`` full-batch Adam steps, warm-started from their current parameters (the
+Adam moments start afresh at every update). The gradient of the log-likelihood in the
+utilities comes from :meth:`QueryType.log_likelihood_derivatives
+<prefgym.queries.QueryType.log_likelihood_derivatives>` and is back-propagated through the
+network by hand. Everything is deterministic given the generator: the same seed and the
+same answers give identical utilities.
+
+**Defaults and why.** ``num_samples=16``, ``hidden=32``, ``prior_scale=1``,
+``weight_decay=0.1``, ``train_steps=60``, ``learning_rate=0.03``. The check: 1000
+standard-normal trajectories in d = 4, a softmax person (β = 1) answering 30 random pairs,
+Kendall τ between the mean utility and the true reward over the pool, 10 seeds. For the
+reward ``−(x0 − 0.5)² + x1·x2`` the ensemble reaches τ = 0.35 ± 0.11, a linear
+:class:`~prefgym.beliefs.ParticleBelief` 0.19 on the same answers; for a linear person
+0.69 ± 0.09 against the linear belief's 0.74. τ was flat for λ in 0.01–0.1 and fell for
+larger λ (0.30 at 0.3, 0.21 at 1, which pulls the networks to their linear part); 0.1 is
+the most regularised value on the plateau. 30, 60 and 150 warm-started steps gave the same
+τ within its spread (0.35, 0.35, 0.33) and 60 leaves room for a new query type's first
+answers; a rate of 0.1 was no better (0.32). ``prior_scale`` 0.5–2 and ``hidden`` 16–64
+changed τ by under 0.02; ``prior_scale`` sets how far the members disagree before the
+answers arrive, and so how much mutual information the first queries see.
+
+**Cost.** An update costs ``train_steps`` forward and backward passes over the answered
+slates, ``O(train_steps · M · n·K · hidden · d)``: 20–26 ms of CPU time with 30–40
+pairwise answers and M = 16 (one core). ``utilities`` of N rows costs
+``O(N · M · hidden · d)`` (both networks of every member): 3.7 ms for N = 1000, d = 4,
+M = 16.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+
+from prefgym._threads import one_blas_thread
+from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
+from prefgym.beliefs import predictive_probabilities
+from prefgym.queries import Query, QueryType
+
+WEIGHT_DECAY = 0.1
+"""Default L2 penalty λ on each member's trainable parameters."""
+
+TRAIN_STEPS = 60
+"""Default full-batch Adam steps after each answer."""
+
+LEARNING_RATE = 0.03
+"""Default Adam step size."""
+
+_ADAM_BETAS = (0.9, 0.999)
+_ADAM_EPSILON = 1e-8
+
+
+class _Networks:
+    """The parameters of M one-hidden-layer tanh networks with a linear skip, as one array.
+
+    ``params`` is (M, P) with P = d + H·d + 2H; ``v`` (M, d), ``w1`` (M, H, d), ``b1``
+    (M, H) and ``w2`` (M, H) are views into it, so an optimizer step on ``params`` moves
+    them all.
+    """
+
+    def __init__(self, params: np.ndarray, dim: int, hidden: int) -> None:
+        self.params = params
+        self.dim, self.hidden = dim, hidden
+        count = params.shape[0]
+        start = dim + hidden * dim
+        self.v = params[:, :dim]
+        self.w1 = params[:, dim:start].reshape(count, hidden, dim)
+        self.b1 = params[:, start:start + hidden]
+        self.w2 = params[:, start + hidden:]
+
+    @staticmethod
+    def size(dim: int, hidden: int) -> int:
+        """Parameters per network, P."""
+        return dim + hidden * dim + 2 * hidden
+
+    def hidden_units(self, points: np.ndarray) -> np.ndarray:
+        """``tanh(W1 x + b1)`` of every network at every point: (n, d) → (M, n, H)."""
+        units = np.matmul(points, self.w1.transpose(0, 2, 1))
+        units += self.b1[:, None, :]
+        return np.tanh(units, out=units)
+
+    def outputs(self, points: np.ndarray, units: np.ndarray) -> np.ndarray:
+        """``v·x + w2·h`` of every network: points (n, d), units (M, n, H) → (M, n)."""
+        out = np.matmul(units, self.w2[:, :, None])[..., 0]
+        out += self.v @ points.T
+        return out
+
+    def gradient(self, points: np.ndarray, units: np.ndarray,
+                 output_gradient: np.ndarray) -> np.ndarray:
+        """Back-propagate ``∂L/∂f`` (M, n) at ``points`` (n, d) with hidden ``units``
+        (M, n, H) to the parameters: (M, P), laid out as ``params``."""
+        count = self.params.shape[0]
+        grad = np.empty_like(self.params)
+        dim, hidden = self.dim, self.hidden
+        start = dim + hidden * dim
+        grad[:, :dim] = output_gradient @ points
+        grad[:, start + hidden:] = np.matmul(output_gradient[:, None, :], units)[:, 0]
+        pre = 1.0 - units * units  # tanh' at the pre-activations
+        pre *= output_gradient[:, :, None]
+        pre *= self.w2[:, None, :]  # ∂L/∂(W1 x + b1), (M, n, H)
+        grad[:, start:start + hidden] = pre.sum(axis=1)
+        grad[:, dim:start] = np.matmul(pre.transpose(0, 2, 1), points).reshape(count, -1)
+        return grad
+
+
+class _Answers:
+    """The answers so far, per query type: slate features, responses, bootstrap counts.
+
+    ``points`` stacks every answered slate's rows (all types, in type order) into one
+    (Σ n_t·K_t, d) array; ``groups`` gives each type's (type, offset, n, K, responses
+    (n,), counts (M, n)).
+    """
+
+    def __init__(self) -> None:
+        self._features: dict[QueryType, list[np.ndarray]] = {}
+        self._responses: dict[QueryType, list[int]] = {}
+        self._counts: dict[QueryType, list[np.ndarray]] = {}
+        self.num_answers = 0
+        self.points = np.empty((0, 0))
+        self.groups: list[tuple[QueryType, int, int, int, np.ndarray, np.ndarray]] = []
+
+    def add(self, query: Query, response: int, counts: np.ndarray) -> None:
+        kind = query.query_type
+        self._features.setdefault(kind, []).append(query.features)
+        self._responses.setdefault(kind, []).append(response)
+        self._counts.setdefault(kind, []).append(counts)
+        self.num_answers += 1
+        self._stack()
+
+    def _stack(self) -> None:
+        blocks, groups, offset = [], [], 0
+        for kind, features in self._features.items():
+            slates = np.stack(features)  # (n, K, d)
+            num, size = slates.shape[:2]
+            blocks.append(slates.reshape(num * size, -1))
+            groups.append((kind, offset, num, size,
+                           np.array(self._responses[kind], dtype=np.intp),
+                           np.stack(self._counts[kind], axis=1).astype(np.float64)))
+            offset += num * size
+        self.points = np.concatenate(blocks)
+        self.groups = groups
+
+
+class EnsembleBelief:
+    """Bootstrap ensemble of M reward networks with randomized priors (see the module
+    docstring): a belief over a non-linear reward of the trajectory features.
+
+    Parameters
+    ----------
+    dim : int
+        Feature dimension d ≥ 1.
+    num_samples : int
+        Ensemble members M ≥ 2, each an equally weighted sample of the belief.
+    hidden : int
+        Hidden tanh units per network (trained and prior alike), ≥ 1.
+    prior_scale : float
+        Scale s ≥ 0 of each member's fixed random prior network (0: no prior function,
+        the members then differ only by their bootstrap counts and initial hidden layers).
+    weight_decay : float
+        L2 penalty λ ≥ 0 on each member's trainable parameters.
+    train_steps : int
+        Full-batch Adam steps after each answer, ≥ 1.
+    learning_rate : float
+        Adam step size > 0.
+    beta, delta : float
+        The assumed answer model: rationality β (utilities are ``β·f_m``) and
+        weak-comparison margin δ (both > 0).
+    rng : numpy.random.Generator or int, optional
+        Draws the networks at construction and the bootstrap counts of each answer.
+
+    Attributes
+    ----------
+    history : list of (Query, answer)
+        Every answer incorporated so far, in order.
+    """
+
+    def __init__(
+        self,
+        dim: int,
+        num_samples: int = 16,
+        *,
+        hidden: int = 32,
+        prior_scale: float = 1.0,
+        weight_decay: float = WEIGHT_DECAY,
+        train_steps: int = TRAIN_STEPS,
+        learning_rate: float = LEARNING_RATE,
+        beta: float = 1.0,
+        delta: float = 1.0,
+        rng: Any = None,
+    ) -> None:
+        self.dim = positive_int(dim, "dim")
+        if (isinstance(num_samples, numbers.Integral) and not isinstance(num_samples, bool)
+                and num_samples == 1):
+            raise ValueError("num_samples: an ensemble of 1 member has no disagreement; "
+                             "expected an integer ≥ 2")
+        self.num_samples = positive_int(num_samples, "num_samples", minimum=2)
+        self.hidden = positive_int(hidden, "hidden")
+        self.prior_scale = non_negative_float(prior_scale, "prior_scale")
+        self.weight_decay = non_negative_float(weight_decay, "weight_decay")
+        self.train_steps = positive_int(train_steps, "train_steps")
+        self.learning_rate = positive_float(learning_rate, "learning_rate")
+        self.beta = positive_float(beta, "beta")
+        self.delta = positive_float(delta, "delta")
+        self.rng = as_generator(rng)
+        self.history: list[tuple[Query, Any]] = []
+        self._answers = _Answers()
+
+        count, dim, hidden = self.num_samples, self.dim, self.hidden
+        size = _Networks.size(dim, hidden)
+        trained = np.zeros((count, size))
+        self._net = _Networks(trained, dim, hidden)
+        self._net.w1[...] = self.rng.standard_normal((count, hidden, dim)) / np.sqrt(dim)
+        self._net.b1[...] = self.rng.standard_normal((count, hidden))
+        prior = np.empty((count, size))
+        self._prior = _Networks(prior, dim, hidden)
+        self._prior.v[...] = self.rng.standard_normal((count, dim)) / np.sqrt(dim)
+        self._prior.w1[...] = self.rng.standard_normal((count, hidden, dim)) / np.sqrt(dim)
+        self._prior.b1[...] = self.rng.standard_normal((count, hidden))
+        self._prior.w2[...] = self.rng.standard_normal((count, hidden)) / np.sqrt(hidden)
+        self._prior_at_points = np.empty((count, 0))  # s·p_m at the answered slates' rows
+        self._log_density = np.zeros(count)
+        self._combine()
+
+    # ----------------------------------------------------------------- read-only views
+    @property
+    def weights(self) -> np.ndarray:
+        """Sample weights, all 1/M, shape (M,)."""
+        return np.full(self.num_samples, 1.0 / self.num_samples)
+
+    @property
+    def effective_sample_size(self) -> float:
+        """``1 / Σ π_m²``: M, the members being equally weighted."""
+        return float(self.num_samples)
+
+    @property
+    def num_answers(self) -> int:
+        """Number of answers incorporated so far."""
+        return self._answers.num_answers
+
+    def utilities(self, features: np.ndarray) -> np.ndarray:
+        """Utility ``β·f_m(x)`` of each feature row under each member: (..., d) → (..., M).
+
+        Deterministic between updates; float64.
+        """
+        try:
+            array = np.asarray(features, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise TypeError("features: expected a numeric array of shape (..., d)") from error
+        if array.ndim == 0 or array.shape[-1] != self.dim:
+            raise ValueError(f"features: expected shape (..., {self.dim}), got {array.shape}")
+        rows = array.reshape(-1, self.dim)
+        values = self._combined.outputs(rows, self._combined.hidden_units(rows))  # (M, n)
+        values *= self.beta
+        return values.T.reshape(*array.shape[:-1], self.num_samples)
+
+    def log_density(self) -> np.ndarray:
+        """Each member's fit to the answers, shape (M,).
+
+        ``Σ_i log P(r_i | β·f_m(slate_i)) − λ/2·‖θ_m‖²``: the log-likelihood of *all* the
+        answers so far (every answer once, not weighted by the member's bootstrap counts)
+        minus the member's weight-decay penalty — the unnormalised log posterior density
+        of its trainable parameters under a Gaussian prior of precision λ. Zero-data value:
+        ``−λ/2·‖θ_m‖²`` of the initial hidden layer.
+        """
+        return self._log_density.copy()
+
+    # ------------------------------------------------------------------ updates
+    def _check_query(self, query: Query) -> None:
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
+        if query.features.shape[1] != self.dim:
+            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
+                             f"the belief d = {self.dim}")
+
+    @one_blas_thread
+    def update(self, query: Query, answer: Any) -> None:
+        """Condition on the person's ``answer`` to ``query``: draw each member's bootstrap
+        count for it and retrain every member (with one BLAS thread)."""
+        self._check_query(query)
+        response = query.query_type.response_index(answer)
+        counts = self.rng.poisson(1.0, size=self.num_samples)
+        self._answers.add(query, response, counts)
+        self.history.append((query, answer))
+        points = self._answers.points
+        if self.prior_scale > 0:
+            self._prior_at_points = self.prior_scale * self._prior.outputs(
+                points, self._prior.hidden_units(points))
+        else:
+            self._prior_at_points = np.zeros((self.num_samples, points.shape[0]))
+        self._train()
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Predictive probability of each answer under the belief, shape (R,)."""
+        self._check_query(query)
+        return predictive_probabilities(self, query)
+
+    # ------------------------------------------------------------------ training
+    def _loss_and_gradient(self, params: np.ndarray,
+                           bootstrap: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Each member's loss and its gradient at trainable parameters ``params`` (M, P).
+
+        ``−Σ_i c_{m,i} log P(r_i | β·f_m(slate_i)) + λ/2·‖θ_m‖²``, with the bootstrap
+        counts ``c`` (or every count 1 when ``bootstrap`` is False) → loss (M,), gradient
+        (M, P).
+        """
+        net = _Networks(params, self.dim, self.hidden)
+        points = self._answers.points
+        units = net.hidden_units(points)
+        rewards = net.outputs(points, units)
+        rewards += self._prior_at_points
+        rewards *= self.beta  # utilities β·f, (M, Σ n·K)
+        count = self.num_samples
+        loss = 0.5 * self.weight_decay * np.einsum("mp,mp->m", params, params)
+        output_gradient = np.empty_like(rewards)
+        for kind, offset, num, size, responses, counts in self._answers.groups:
+            block = rewards[:, offset:offset + num * size].reshape(count, num, size)
+            log_p = kind.log_likelihoods(block, self.delta)  # (M, n, R)
+            chosen = np.take_along_axis(log_p, np.broadcast_to(
+                responses[None, :, None], (count, num, 1)), axis=2)[..., 0]
+            grad, _ = kind.log_likelihood_derivatives(
+                block, np.broadcast_to(responses, (count, num)), self.delta)
+            weights = counts if bootstrap else np.ones_like(counts)
+            loss -= np.einsum("mn,mn->m", weights, chosen)
+            grad *= (-self.beta * weights)[:, :, None]
+            output_gradient[:, offset:offset + num * size] = grad.reshape(count, num * size)
+        gradient = net.gradient(points, units, output_gradient)
+        gradient += self.weight_decay * params
+        return loss, gradient
+
+    def _train(self) -> None:
+        """``train_steps`` full-batch Adam steps on every member at once, from the current
+        parameters; then refresh :meth:`log_density` and the utilities."""
+        params = self._net.params
+        first = np.zeros_like(params)
+        second = np.zeros_like(params)
+        (decay1, decay2), rate = _ADAM_BETAS, self.learning_rate
+        for step in range(1, self.train_steps + 1):
+            _, gradient = self._loss_and_gradient(params)
+            first *= decay1
+            first += (1 - decay1) * gradient
+            gradient *= gradient
+            second *= decay2
+            second += (1 - decay2) * gradient
+            scale = rate * np.sqrt(1 - decay2**step) / (1 - decay1**step)
+            step_size = np.sqrt(second)
+            step_size += _ADAM_EPSILON
+            np.divide(first, step_size, out=step_size)
+            step_size *= scale
+            params -= step_size
+        loss, _ = self._loss_and_gradient(params, bootstrap=False)
+        self._log_density = -loss
+        self._combine()
+
+    def _combine(self) -> None:
+        """Concatenate each member's trained and prior networks into one network of 2H
+        hidden units (``f_m = g_m + s·p_m``) for :meth:`utilities`; refreshes the
+        zero-data :meth:`log_density` too when there are no answers."""
+        dim, hidden, count = self.dim, self.hidden, self.num_samples
+        combined = _Networks(np.empty((count, _Networks.size(dim, 2 * hidden))), dim, 2 * hidden)
+        combined.v[...] = self._net.v + self.prior_scale * self._prior.v
+        combined.w1[:, :hidden] = self._net.w1
+        combined.w1[:, hidden:] = self._prior.w1
+        combined.b1[:, :hidden] = self._net.b1
+        combined.b1[:, hidden:] = self._prior.b1
+        combined.w2[:, :hidden] = self._net.w2
+        combined.w2[:, hidden:] = self.prior_scale * self._prior.w2
+        self._combined = combined
+        if self.num_answers == 0:
+            params = self._net.params
+            self._log_density = -0.5 * self.weight_decay * np.einsum("mp,mp->m", params, params)
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(dim={self.dim}, num_samples={self.num_samples}, "
+                f"hidden={self.hidden}, answers={self.num_answers})")
