@@ -5,6 +5,17 @@
 - :func:`answer_log_likelihood`, :func:`answer_accuracy` — how well the belief predicts
   held-out answers.
 - :func:`normalized_regret` — reward lost by the trajectory the estimate would pick.
+
+Metrics for any reward, linear or not (a :class:`~prefgym.users.FunctionUser`'s, whose true
+rewards ``R*`` of the pool are ``user.reward(pool.features)``), and any
+:class:`~prefgym.beliefs.UtilityBelief`:
+
+- :func:`mean_utilities` — the belief's mean utility Σ_m π_m u_m(φ) of each trajectory.
+- :func:`kendall_tau`, :func:`spearman_rho` — how well the belief's mean utility ranks the
+  pool as ``R*`` does (Kendall's τ-b, Spearman's ρ; 1 is the same order); the stacked
+  :func:`kendall_taus`, :func:`spearman_rhos` compute them for E rows at once.
+- :func:`utility_regret` — reward lost by the trajectory the belief's mean utility ranks best,
+  normalised like :func:`normalized_regret`; :func:`regrets` for E rows of estimates at once.
 """
 
 from __future__ import annotations
@@ -13,8 +24,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from scipy.stats import kendalltau, rankdata
 
-from prefgym._validation import as_unit_vector
+from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector
 from prefgym.beliefs import (
     Belief,
     UtilityBelief,
@@ -97,6 +109,25 @@ def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[
     return float(np.mean(hits))
 
 
+def _regrets(estimates: np.ndarray, truths: np.ndarray) -> np.ndarray:
+    """``(max R − R[k]) / (max R − min R)`` per row, k = argmax of the estimate row (the
+    first on a tie), R the truth row: (E, N), (E, N) → (E,); 0 where R is constant."""
+    tops = truths.max(axis=1)
+    spreads = tops - truths.min(axis=1)
+    chosen = np.take_along_axis(truths, np.argmax(estimates, axis=1)[:, None], axis=1)[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(spreads > 0, (tops - chosen) / spreads, 0.0)
+
+
+def regrets(estimates: Any, truths: Any) -> np.ndarray:
+    """Normalised regret of each of E estimates: the true reward lost by the trajectory
+    each row of ``estimates`` (E, N) ranks best, under the same row of ``truths`` (E, N),
+    as a fraction of that row's range, in [0, 1], shape (E,) — the formula of
+    :func:`normalized_regret` and :func:`utility_regret`; 0 for a constant truth row."""
+    estimates, truths = _check_rows(estimates, truths, minimum=1)
+    return _regrets(estimates, truths)
+
+
 def normalized_regret(estimate: Any, true_weights: Any, pool: TrajectorySet) -> float:
     """Reward lost by the pool trajectory that ``estimate`` ranks best, in [0, 1].
 
@@ -107,8 +138,143 @@ def normalized_regret(estimate: Any, true_weights: Any, pool: TrajectorySet) -> 
         raise TypeError("pool: expected a TrajectorySet")
     estimate = as_unit_vector(estimate, "estimate", pool.dim)
     truth = as_unit_vector(true_weights, "true_weights", pool.dim)
-    rewards = pool.features @ truth
-    spread = rewards.max() - rewards.min()
-    if spread == 0:
-        return 0.0
-    return float((rewards.max() - rewards[np.argmax(pool.features @ estimate)]) / spread)
+    return float(_regrets((pool.features @ estimate)[None], (pool.features @ truth)[None])[0])
+
+
+_MAX_ELEMENTS = 2**22
+"""The most array elements the ranking metrics and the generic mean utility make at once."""
+
+KENDALL_PAIRS_MAX_N = 2048
+"""Up to this N, :func:`kendall_taus` sums sign products over all pairs; above, it calls
+``scipy.stats.kendalltau`` per row (O(N log N))."""
+
+
+def mean_utilities(belief: UtilityBelief, features: Any) -> np.ndarray:
+    """The belief's mean utility ``Σ_m π_m u_m(φ)`` of each feature row, (N, d) → (N,).
+
+    For a linear :class:`~prefgym.beliefs.Belief` in closed form,
+    ``features @ ((π·β) @ samples)``; for any other belief
+    ``belief.utilities(rows) @ belief.weights``, in chunks of rows that keep each
+    utilities array under about 2²² elements.
+    """
+    belief = _check_utility_belief(belief)
+    features = as_feature_matrix(features, "features")
+    if features.shape[1] != belief.dim:
+        raise ValueError(f"features: expected d = {belief.dim} columns (the belief's), "
+                         f"got {features.shape[1]}")
+    if isinstance(belief, Belief):
+        return features @ ((belief.weights * belief.betas) @ belief.samples)
+    weights = belief.weights
+    rows = max(1, _MAX_ELEMENTS // max(1, len(weights)))
+    return np.concatenate([belief.utilities(features[start:start + rows]) @ weights
+                           for start in range(0, len(features), rows)])
+
+
+def _check_rows(estimates: Any, truths: Any,
+                minimum: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Two finite float arrays of the same shape (E, N), N ≥ ``minimum``."""
+    estimates = as_feature_matrix(estimates, "estimates")
+    truths = as_feature_matrix(truths, "truths")
+    if truths.shape != estimates.shape:
+        raise ValueError(f"truths: expected the shape of estimates {estimates.shape}, "
+                         f"got {truths.shape}")
+    if estimates.shape[1] < minimum:
+        raise ValueError(f"estimates: expected at least N = {minimum} values per row, "
+                         f"got {estimates.shape[1]}")
+    return estimates, truths
+
+
+def _normalised(products: np.ndarray, left_norms: np.ndarray,
+                right_norms: np.ndarray) -> np.ndarray:
+    """``products / sqrt(left_norms · right_norms)`` per row; NaN where a norm is 0 (a
+    constant row: the correlation is undefined, as in scipy)."""
+    denominator = np.sqrt(left_norms * right_norms)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(denominator > 0, products / denominator, np.nan)
+
+
+def kendall_taus(estimates: Any, truths: Any) -> np.ndarray:
+    """Kendall's τ-b between each row of ``estimates`` and of ``truths`` (E, N) → (E,).
+
+    ``τ_b = Σ_{i<j} s_x s_y / sqrt(Σ_{i<j} s_x² · Σ_{i<j} s_y²)`` with
+    ``s_x = sign(x_i − x_j)``: ties count in neither the numerator nor their own factor of
+    the denominator — exactly ``scipy.stats.kendalltau(x, y).statistic``, NaN for a
+    constant row. Up to N = :data:`KENDALL_PAIRS_MAX_N` the sign products of all pairs are
+    counted exactly, in integers (in chunks of about 2²² pairs); above, scipy is called per
+    row (O(N log N) each).
+    """
+    estimates, truths = _check_rows(estimates, truths)
+    count, num = estimates.shape
+    if num > KENDALL_PAIRS_MAX_N:
+        return np.array([kendalltau(x, y).statistic for x, y in zip(estimates, truths,
+                                                                    strict=True)])
+    # Over the ordered pairs (i, j) with x_i > x_j: s_x s_y = +1 where y_i > y_j, −1 where
+    # y_i < y_j, so Σ_{i<j} s_x s_y = #(x_i > x_j, y_i > y_j) − #(x_i > x_j, y_i < y_j),
+    # and Σ_{i<j} s_x² = #(x_i > x_j) (each untied pair is greater in one order).
+    counts = np.zeros((3, count), dtype=np.int64)  # Σ s_x s_y, Σ s_x², Σ s_y²
+    rows = max(1, _MAX_ELEMENTS // (num * num))
+    block = min(num, max(1, _MAX_ELEMENTS // num))
+    for first in range(0, count, rows):
+        x, y = estimates[first:first + rows], truths[first:first + rows]
+        for start in range(0, num, block):
+            above_x = x[:, start:start + block, None] > x[:, None, :]
+            above_y = y[:, start:start + block, None] > y[:, None, :]
+            below_y = y[:, start:start + block, None] < y[:, None, :]
+            chunk = counts[:, first:first + rows]
+            chunk[0] += np.count_nonzero(above_x & above_y, axis=(1, 2))
+            chunk[0] -= np.count_nonzero(above_x & below_y, axis=(1, 2))
+            chunk[1] += np.count_nonzero(above_x, axis=(1, 2))
+            chunk[2] += np.count_nonzero(above_y, axis=(1, 2))
+    return _normalised(*counts.astype(np.float64))
+
+
+def spearman_rhos(estimates: Any, truths: Any) -> np.ndarray:
+    """Spearman's ρ between each row of ``estimates`` and of ``truths`` (E, N) → (E,):
+    the Pearson correlation of their ranks (tied values get their average rank) —
+    ``scipy.stats.spearmanr(x, y).statistic``, NaN for a constant row."""
+    estimates, truths = _check_rows(estimates, truths)
+    ranks_x = rankdata(estimates, axis=1)
+    ranks_y = rankdata(truths, axis=1)
+    ranks_x -= ranks_x.mean(axis=1, keepdims=True)
+    ranks_y -= ranks_y.mean(axis=1, keepdims=True)
+    return _normalised(row_dots(ranks_x, ranks_y), row_dots(ranks_x, ranks_x),
+                       row_dots(ranks_y, ranks_y))
+
+
+def _belief_and_truth(belief: Any, pool: Any, true_rewards: Any,
+                      minimum: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The belief's mean utility of each pool trajectory and the checked ``true_rewards``
+    (N,), for a pool of at least ``minimum`` trajectories."""
+    belief = _check_utility_belief(belief)
+    if not isinstance(pool, TrajectorySet):
+        raise TypeError("pool: expected a TrajectorySet")
+    if len(pool) < minimum:
+        raise ValueError(f"pool: expected at least {minimum} trajectories to rank, "
+                         f"got {len(pool)}")
+    truth = as_vector(true_rewards, "true_rewards", len(pool))
+    return mean_utilities(belief, pool.features), truth
+
+
+def kendall_tau(belief: UtilityBelief, pool: TrajectorySet, true_rewards: Any) -> float:
+    """Kendall's τ-b between the belief's :func:`mean_utilities` of the pool and the
+    person's ``true_rewards`` (N,) of it (1: same order; NaN if either is constant)."""
+    estimate, truth = _belief_and_truth(belief, pool, true_rewards, minimum=2)
+    return float(kendall_taus(estimate[None], truth[None])[0])
+
+
+def spearman_rho(belief: UtilityBelief, pool: TrajectorySet, true_rewards: Any) -> float:
+    """Spearman's ρ between the belief's :func:`mean_utilities` of the pool and the
+    person's ``true_rewards`` (N,) of it (1: same order; NaN if either is constant)."""
+    estimate, truth = _belief_and_truth(belief, pool, true_rewards, minimum=2)
+    return float(spearman_rhos(estimate[None], truth[None])[0])
+
+
+def utility_regret(belief: UtilityBelief, pool: TrajectorySet, true_rewards: Any) -> float:
+    """Reward lost by the pool trajectory the belief's mean utility ranks best, in [0, 1].
+
+    ``(max_j R*_j − R*_k) / (max_j R*_j − min_j R*_j)`` with ``k`` the argmax of
+    :func:`mean_utilities` (the first on a tie) and ``R*`` = ``true_rewards`` (N,); 0 when
+    every trajectory has the same true reward. The formula is :func:`normalized_regret`'s.
+    """
+    estimate, truth = _belief_and_truth(belief, pool, true_rewards)
+    return float(_regrets(estimate[None], truth[None])[0])

@@ -3,7 +3,12 @@
 Anyone who answers is a :class:`User`: an object with ``respond(query, rng)``, and, when
 they have them, true reward ``weights`` (for alignment) and ``demonstrate(pool, rng, num)``.
 
-- :class:`SoftmaxUser` answers exactly as the likelihood model says (β, δ, β_D).
+- :class:`SoftmaxUser` answers exactly as the likelihood model says (β, δ, β_D), from its
+  true reward :meth:`SoftmaxUser.reward` — linear, ``w*·φ``; a subclass that overrides
+  ``reward`` answers and demonstrates by its own reward.
+- :class:`FunctionUser` is a softmax person with any reward, a function of the features
+  (a GP draw, a hand-written non-linear reward: see :mod:`prefgym.people`); it has no
+  ``weights`` (None), so alignment does not apply to it.
 - :class:`NoisyTeacher` adds the systematic irrationalities benchmarks need (after B-Pref):
   mistakes, skipping ("can't tell"), an "equal" threshold and myopic discounting.
 - :class:`RecordedUser` gives answers someone already gave, in order (replaying a session).
@@ -15,7 +20,7 @@ Every draw takes a ``numpy.random.Generator``.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -38,6 +43,17 @@ def answer_probabilities(query_type: QueryType, rewards: np.ndarray, beta: float
     """The softmax person's probability of every answer: rewards ``w*·φ`` (..., K) →
     (..., R) (β scales the rewards, δ is the weak-comparison margin)."""
     return np.exp(query_type.log_likelihoods(beta * rewards, delta))
+
+
+def _feature_rows(features: Any) -> np.ndarray:
+    """``features`` as a float array of shape (..., d), d ≥ 1, or a TypeError/ValueError."""
+    try:
+        array = np.asarray(features, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError("features: expected a numeric array of shape (..., d)") from error
+    if array.ndim == 0 or array.shape[-1] == 0:
+        raise ValueError(f"features: expected shape (..., d) with d ≥ 1, got {array.shape}")
+    return array
 
 
 def draw_answers(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
@@ -86,18 +102,29 @@ class SoftmaxUser:
         """Feature dimension d."""
         return self.weights.shape[0]
 
+    def _check_dim(self, dim: int, name: str, what: str) -> None:
+        if self.dim is not None and dim != self.dim:
+            raise ValueError(f"{name}: {what} have d = {dim}, the user's reward takes "
+                             f"d = {self.dim}")
+
     def _check(self, query: Query) -> None:
         if not isinstance(query, Query):
             raise TypeError("query: expected a prefgym.Query")
-        if query.features.shape[1] != self.dim:
-            raise ValueError(
-                f"query: its features have d = {query.features.shape[1]}, "
-                f"the user's weights d = {self.dim}"
-            )
+        self._check_dim(query.features.shape[1], "query", "its features")
+
+    def reward(self, features: Any) -> np.ndarray:
+        """The person's true reward of each feature row: (..., d) → (...); here ``w*·φ``.
+
+        Subclasses override this one method to change who the person is:
+        :meth:`rewards`, :meth:`respond` and :meth:`demonstrate` all read it.
+        """
+        features = _feature_rows(features)
+        self._check_dim(features.shape[-1], "features", "the rows")
+        return features @ self.weights
 
     def rewards(self, query: Query) -> np.ndarray:
-        """The person's reward ``w*·φ`` of each slate member, shape (K,)."""
-        return query.features @ self.weights
+        """The person's reward :meth:`reward` of each slate member, shape (K,)."""
+        return self.reward(query.features)
 
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Probability of every answer in ``query.query_type.responses``, shape (R,)."""
@@ -116,21 +143,102 @@ class SoftmaxUser:
     def demonstrate(
         self, pool: TrajectorySet, rng: Any = None, num: int = 1
     ) -> list[Demonstration]:
-        """Draw ``num`` demonstrations from the pool, ``P(ξ) ∝ exp(β_D·w*·φ(ξ))``."""
+        """Draw ``num`` demonstrations from the pool, ``P(ξ) ∝ exp(β_D·R(φ(ξ)))`` with
+        ``R`` = :meth:`reward`."""
         if not isinstance(pool, TrajectorySet):
             raise TypeError("pool: expected a TrajectorySet")
-        if pool.dim != self.dim:
-            raise ValueError(
-                f"pool: features have d = {pool.dim}, the user's weights d = {self.dim}"
-            )
+        self._check_dim(pool.dim, "pool", "its features")
         num = positive_int(num, "num", minimum=0)
         rng = as_generator(rng)
-        probabilities = softmax(self.beta_demo * (pool.features @ self.weights))
+        probabilities = softmax(self.beta_demo * self.reward(pool.features))
         chosen = rng.choice(len(pool), size=num, p=probabilities)
         return [Demonstration(pool.features[i], int(i)) for i in chosen]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(d={self.dim}, beta={self.beta}, delta={self.delta})"
+
+
+RewardFunction = Callable[[np.ndarray], np.ndarray]
+"""A person's reward as a function: feature rows (n, d) → rewards (n,)."""
+
+
+class FunctionUser(SoftmaxUser):
+    """A simulated person with any reward ``R(φ)`` who answers by the softmax model.
+
+    Answers are drawn exactly as :class:`SoftmaxUser` draws them, with ``β·R(φ)`` in place
+    of ``β·w*·φ`` (:func:`answer_probabilities`, :func:`draw_answers`); demonstrations
+    follow ``P(ξ) ∝ exp(β_D·R(φ(ξ)))``.
+
+    Parameters
+    ----------
+    reward_fn : callable
+        The true reward: feature rows, an ndarray of shape (n, d), → a finite float array
+        of shape (n,). It is called once per :meth:`reward` call, with every row at once.
+    beta, delta, beta_demo : float
+        As for :class:`SoftmaxUser`.
+    dim : int, optional
+        The feature dimension d ``reward_fn`` takes; when given, queries, pools and feature
+        rows with another d are refused (ValueError), as :class:`SoftmaxUser` refuses them.
+    name : str, optional
+        What to call the person in its repr (e.g. ``"gp"``).
+
+    Attributes
+    ----------
+    weights : None
+        The person has no weight vector: alignment metrics do not apply (use the ranking
+        metrics of :mod:`prefgym.metrics` with :meth:`reward` of the pool instead).
+    """
+
+    def __init__(
+        self,
+        reward_fn: RewardFunction,
+        beta: float = 1.0,
+        delta: float = 1.0,
+        beta_demo: float = 1.0,
+        *,
+        dim: int | None = None,
+        name: str | None = None,
+    ) -> None:
+        if not callable(reward_fn):
+            raise TypeError("reward_fn: expected a callable from features (n, d) to "
+                            f"rewards (n,), got {type(reward_fn).__name__}")
+        if name is not None and not isinstance(name, str):
+            raise TypeError(f"name: expected a str or None, got {type(name).__name__}")
+        self._dim = None if dim is None else positive_int(dim, "dim")
+        self.beta = positive_float(beta, "beta")
+        self.delta = positive_float(delta, "delta")
+        self.beta_demo = positive_float(beta_demo, "beta_demo")
+        self.reward_fn = reward_fn
+        self.name = name
+        self.weights = None
+
+    @property
+    def dim(self) -> int | None:
+        """Feature dimension d the reward takes, or None when it was not given."""
+        return self._dim
+
+    def reward(self, features: Any) -> np.ndarray:
+        """``reward_fn`` of each feature row: (..., d) → (...), one call with (n, d)."""
+        features = _feature_rows(features)
+        self._check_dim(features.shape[-1], "features", "the rows")
+        rows = features.reshape(-1, features.shape[-1])
+        values = self.reward_fn(rows)
+        try:
+            values = np.asarray(values, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise ValueError("reward_fn: expected it to return a float array of shape "
+                             f"({len(rows)},), got {type(values).__name__}") from error
+        if values.shape != (len(rows),):
+            raise ValueError(f"reward_fn: expected it to return shape ({len(rows)},) for "
+                             f"{len(rows)} feature rows, got {values.shape}")
+        if not np.all(np.isfinite(values)):
+            raise ValueError("reward_fn: returned NaN or infinite rewards")
+        return values.reshape(features.shape[:-1])
+
+    def __repr__(self) -> str:
+        label = f"{self.name!r}, " if self.name is not None else ""
+        return (f"{type(self).__name__}({label}d={self.dim}, beta={self.beta}, "
+                f"delta={self.delta})")
 
 
 class NoisyTeacher(SoftmaxUser):
