@@ -36,25 +36,41 @@ utilities comes from :meth:`QueryType.log_likelihood_derivatives
 network by hand. Everything is deterministic given the generator: the same seed and the
 same answers give identical utilities.
 
-**Defaults and why.** ``num_samples=16``, ``hidden=32``, ``prior_scale=1``,
-``weight_decay=0.1``, ``train_steps=60``, ``learning_rate=0.03``. The check: 1000
-standard-normal trajectories in d = 4, a softmax person (β = 1) answering 30 random pairs,
-Kendall τ between the mean utility and the true reward over the pool, 10 seeds. For the
-reward ``−(x0 − 0.5)² + x1·x2`` the ensemble reaches τ = 0.35 ± 0.11, a linear
+**Defaults and why.** ``num_samples=16``, ``hidden=32``, ``prior_scale=2``,
+``weight_decay=0.1``, ``train_steps=60``, ``learning_rate=0.03``.
+
+*Mutual-information queries* (``scripts/tune_ensemble.py``; MI over 1000 random candidate
+pairs, 30 queries, the ``"gp"`` person on Synthetic-v0 with pool_size 1000, d = 4, tuning
+seeds 100–119, Kendall τ after 30 queries, paired with the linear ``"particles"`` belief,
+whose τ is 0.200): the earlier default ``prior_scale=1`` gave τ 0.235 (+0.035, 95 %
+interval [−0.051, +0.127]); ``prior_scale=2`` gave 0.276 (+0.076 [+0.017, +0.132]), the
+best of the settings tried — ``prior_scale`` 0.5: +0.051; λ 0.01: +0.049, λ 1: +0.027;
+M = 32: +0.064 [−0.009, +0.132]; M = 64 with 30 steps: +0.063 [+0.014, +0.112];
+M = 64, 30 steps, ``prior_scale`` 2: +0.038; M = 32, 30 steps, ``prior_scale`` 2: +0.030.
+Those differences between settings are within the seed-to-seed spread (intervals about
+±0.07 wide), so none is clearly best; more members did not help reliably and cost
+proportionally more per update, so M stays 16. The target of +0.10 over the linear belief
+was not reached.
+
+*Random queries* (the first tuning): 1000 standard-normal trajectories in d = 4, a softmax
+person (β = 1) answering 30 random pairs, Kendall τ between the mean utility and the true
+reward over the pool, 10 seeds. For the reward ``−(x0 − 0.5)² + x1·x2`` the ensemble (then
+with ``prior_scale=1``) reached τ = 0.35 ± 0.11, a linear
 :class:`~prefgym.beliefs.ParticleBelief` 0.19 on the same answers; for a linear person
 0.69 ± 0.09 against the linear belief's 0.74. τ was flat for λ in 0.01–0.1 and fell for
 larger λ (0.30 at 0.3, 0.21 at 1, which pulls the networks to their linear part); 0.1 is
 the most regularised value on the plateau. 30, 60 and 150 warm-started steps gave the same
 τ within its spread (0.35, 0.35, 0.33) and 60 leaves room for a new query type's first
 answers; a rate of 0.1 was no better (0.32). ``prior_scale`` 0.5–2 and ``hidden`` 16–64
-changed τ by under 0.02; ``prior_scale`` sets how far the members disagree before the
+changed τ by under 0.02 there; ``prior_scale`` sets how far the members disagree before the
 answers arrive, and so how much mutual information the first queries see.
 
 **Cost.** An update costs ``train_steps`` forward and backward passes over the answered
-slates, ``O(train_steps · M · n·K · hidden · d)``: 20–26 ms of CPU time with 30–40
-pairwise answers and M = 16 (one core). ``utilities`` of N rows costs
-``O(N · M · hidden · d)`` (both networks of every member): 3.7 ms for N = 1000, d = 4,
-M = 16.
+slates, ``O(train_steps · M · n·K · hidden · d)``: 20–26 ms of CPU time
+(``time.process_time``) at 30 pairwise answers with M = 16 and 60 steps, about 60 ms with
+M = 32 and 45 ms with M = 64 and 30 steps (one core, measured on a shared machine).
+``utilities`` of N rows costs ``O(N · M · hidden · d)`` (both networks of every member):
+3.7 ms for N = 1000, d = 4, M = 16.
 """
 
 from __future__ import annotations
@@ -68,6 +84,9 @@ from prefgym._threads import one_blas_thread
 from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
 from prefgym.beliefs import predictive_probabilities
 from prefgym.queries import Query, QueryType
+
+PRIOR_SCALE = 2.0
+"""Default scale s of each member's fixed random prior network."""
 
 WEIGHT_DECAY = 0.1
 """Default L2 penalty λ on each member's trainable parameters."""
@@ -212,7 +231,7 @@ class EnsembleBelief:
         num_samples: int = 16,
         *,
         hidden: int = 32,
-        prior_scale: float = 1.0,
+        prior_scale: float = PRIOR_SCALE,
         weight_decay: float = WEIGHT_DECAY,
         train_steps: int = TRAIN_STEPS,
         learning_rate: float = LEARNING_RATE,

@@ -179,8 +179,9 @@ def test_training_lowers_the_loss(pool):
 
 
 def test_learns_a_nonlinear_reward():
-    # measured with these seeds: prior τ = 0.11, after 40 answers τ = 0.43, a linear
-    # ParticleBelief 0.14 on the same answers (over 10 seeds: 0.35 ± 0.07 against 0.20)
+    # measured with these seeds: prior τ = 0.11, after 40 answers τ = 0.41 (0.43 with the
+    # earlier prior_scale 1), a linear ParticleBelief 0.14 on the same answers (over 10
+    # seeds, prior_scale 1: 0.35 ± 0.07 against 0.20)
     pool = np.random.default_rng(0).standard_normal((1000, 4))
     truth = nonlinear_reward(pool)
     belief = EnsembleBelief(4, rng=10)
@@ -275,3 +276,13 @@ def test_bad_features_for_utilities():
         belief.utilities([["a", "b", "c"]])
     with pytest.raises(TypeError, match="query"):
         belief.response_probabilities("not a query")
+
+
+def test_defaults_are_the_documented_ones():
+    from prefgym.ensemble_belief import LEARNING_RATE, PRIOR_SCALE, TRAIN_STEPS, WEIGHT_DECAY
+
+    belief = EnsembleBelief(4, rng=0)
+    assert (belief.num_samples, belief.hidden) == (16, 32)
+    assert (PRIOR_SCALE, WEIGHT_DECAY, TRAIN_STEPS, LEARNING_RATE) == (2.0, 0.1, 60, 0.03)
+    assert (belief.prior_scale, belief.weight_decay, belief.train_steps,
+            belief.learning_rate) == (PRIOR_SCALE, WEIGHT_DECAY, TRAIN_STEPS, LEARNING_RATE)
