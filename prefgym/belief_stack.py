@@ -23,6 +23,7 @@ from prefgym.beliefs import (
     ESS_THRESHOLD,
     MOVE_STEPS,
     answer_log_likelihoods,
+    linear_utilities,
     metropolis_step,
     needs_resampling,
     normalised_weights,
@@ -98,6 +99,12 @@ class ParticleStack:
         features (r, K, d) → (r, M, R)."""
         return self.query_type.log_likelihoods(self.utilities(features, rows), self.delta)
 
+    def row(self, row: int) -> _Row:
+        """Row ``row`` as a belief that hands out utilities, weights and δ (a view: it
+        follows the row as it changes) — what :func:`~prefgym.metrics.answer_accuracy`
+        reads."""
+        return _Row(self, row)
+
     # ------------------------------------------------------------------ updates
     def update(self, rows: np.ndarray, features: np.ndarray, responses: np.ndarray,
                log_likelihoods: np.ndarray) -> None:
@@ -152,3 +159,20 @@ class ParticleStack:
             return chosen.sum(axis=2)
 
         return log_likelihood
+
+
+class _Row:
+    """One row of a :class:`ParticleStack`, read as a linear belief's utilities."""
+
+    def __init__(self, stack: ParticleStack, row: int) -> None:
+        self._stack, self._row = stack, row
+        self.delta = stack.delta
+
+    @property
+    def weights(self) -> np.ndarray:
+        return self._stack.weights[self._row]
+
+    def utilities(self, features: np.ndarray) -> np.ndarray:
+        """``β_m·φ·w_m`` of each feature row under each sample: (..., d) → (..., M)."""
+        stack = self._stack
+        return linear_utilities(stack.samples[self._row], stack.betas[self._row], features)

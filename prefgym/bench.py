@@ -396,7 +396,7 @@ def efficiency(
     groups = group_episodes(compare(config, workers=workers, progress=False))
     records = []
     for name in config.policies:
-        curves = np.array([e["alignment"] for e in groups[config.envs[0], name]])
+        curves = np.array([e["alignment"] for e in groups[config.envs[0], name, "particles"]])
         mean, low, high = bootstrap_mean(curves)
         record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": seeds}
         for mark in sorted({m for m in (*MARKS, num_queries) if m <= num_queries}):

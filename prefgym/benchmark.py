@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import itertools
 import json
 import os
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
@@ -34,7 +36,9 @@ from prefgym._backends import check_backend, run_tasks
 from prefgym._files import write_text_atomically
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
+from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
+from prefgym.envs.query_env import MEASURES
 from prefgym.queries import QUERY_TYPES
 
 EPISODES_FILE = "episodes.jsonl"
@@ -64,6 +68,12 @@ class CompareConfig:
         each policy's own (baselines: slates, learned policies: candidates).
     first_seed : int
         Seeds run are ``first_seed … first_seed + seeds − 1``.
+    beliefs : tuple of str
+        Every (env, policy, seed) is run with each of these beliefs
+        (:data:`prefgym.belief_factory.BELIEFS`); seed s meets the same person with the same
+        answer noise under every belief, so beliefs are compared paired by seed too.
+    person : str
+        The simulated people (:data:`prefgym.people.PEOPLE`; ``"linear"``: w* on the sphere).
     env_options : dict
         Any further env options (JSON-serialisable).
     """
@@ -79,6 +89,8 @@ class CompareConfig:
     num_candidates: int | None = 1000
     action_mode: str | None = None
     first_seed: int = 0
+    beliefs: tuple[str, ...] = ("particles",)
+    person: str = "linear"
     env_options: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -90,7 +102,11 @@ class CompareConfig:
             raise ValueError("envs: expected at least one env id")
         if not self.policies:
             raise ValueError("policies: expected at least one policy")
-        for name in ("envs", "policies"):
+        if not self.beliefs:
+            raise ValueError("beliefs: expected at least one belief")
+        for belief in self.beliefs:
+            choice(belief, "belief", BELIEFS)
+        for name in ("envs", "policies", "beliefs"):
             twice = sorted({v for v in getattr(self, name) if getattr(self, name).count(v) > 1})
             if twice:
                 raise ValueError(f"{name}: {', '.join(map(repr, twice))} given twice; each "
@@ -115,27 +131,28 @@ class CompareConfig:
                                  f"{', '.join(known)}")
         policies = {spec: make(spec, self.batch_method, num_candidates=self.num_candidates)
                     for spec in self.policies}
-        for env_id in self.envs:
-            for spec, policy in policies.items():
-                env = gym.make(env_id, **self.env_kwargs(policy.action_mode))
-                try:
-                    observation, _ = env.reset(seed=self.first_seed)
-                    policy.reset(self.first_seed)
-                    env.step(policy(observation, env))
-                except (ValueError, TypeError) as error:
-                    raise ValueError(f"policies: {spec!r} cannot act in {env_id} with these "
-                                     f"options ({error})") from None
-                finally:
-                    env.close()
+        for env_id, belief, (spec, policy) in itertools.product(self.envs, self.beliefs,
+                                                                policies.items()):
+            env = gym.make(env_id, **self.env_kwargs(policy.action_mode, belief))
+            try:
+                observation, _ = env.reset(seed=self.first_seed)
+                policy.reset(self.first_seed)
+                env.step(policy(observation, env))
+            except (ValueError, TypeError) as error:
+                raise ValueError(f"policies: {spec!r} cannot act in {env_id} with belief "
+                                 f"{belief!r} and these options ({error})") from None
+            finally:
+                env.close()
 
-    def env_kwargs(self, action_mode: str) -> dict[str, Any]:
+    def env_kwargs(self, action_mode: str, belief: str | None = None) -> dict[str, Any]:
         """Keyword arguments of ``gym.make`` for a policy meant for ``action_mode`` (this
-        config's ``action_mode`` wins when set)."""
+        config's ``action_mode`` wins when set), with ``belief`` (default: the first)."""
         mode = self.action_mode or action_mode
         candidates = {"num_candidates": self.num_candidates} if mode == "candidates" else {}
         return {"budget": self.budget, "batch_size": self.batch_size,
                 "query_type": self.query_type, "query_size": self.query_size,
-                "action_mode": mode, **candidates, **self.env_options}
+                "action_mode": mode, "belief": belief or self.beliefs[0],
+                "person": self.person, **candidates, **self.env_options}
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
@@ -145,7 +162,7 @@ class CompareConfig:
         """Everything that changes an episode's outcome (all but which envs, policies and
         seeds)."""
         return {k: v for k, v in self.as_dict().items()
-                if k not in ("envs", "policies", "seeds", "first_seed")}
+                if k not in ("envs", "policies", "seeds", "first_seed", "beliefs")}
 
     def key(self) -> str:
         """A short hash of :meth:`settings`."""
@@ -153,10 +170,10 @@ class CompareConfig:
         return hashlib.sha256(encoded).hexdigest()[:16]
 
     def tasks(self) -> list[dict[str, Any]]:
-        """One task per (env, policy, seed), in a fixed order."""
+        """One task per (env, belief, policy, seed), in a fixed order."""
         return [
-            {"env": env_id, "policy": spec, "seed": seed}
-            for env_id in self.envs for spec in self.policies
+            {"env": env_id, "belief": belief, "policy": spec, "seed": seed}
+            for env_id in self.envs for belief in self.beliefs for spec in self.policies
             for seed in range(self.first_seed, self.first_seed + self.seeds)
         ]
 
@@ -165,6 +182,7 @@ class CompareConfig:
         """Inverse of :meth:`as_dict`."""
         data = dict(data)
         data["envs"], data["policies"] = tuple(data["envs"]), tuple(data["policies"])
+        data["beliefs"] = tuple(data["beliefs"])
         return cls(**data)
 
 
@@ -181,26 +199,31 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
 
     settings = CompareConfig.from_dict(config)
     policy = _policy(task["policy"], settings.batch_method, settings.num_candidates)
-    env = gym.make(task["env"], **settings.env_kwargs(policy.action_mode))
+    env = gym.make(task["env"], **settings.env_kwargs(policy.action_mode, task["belief"]))
     result = evaluate(policy, env, seeds=[task["seed"]])
     env.close()
     return {
         **task,
         "config_key": settings.key(),
-        "alignment": result.alignment[0].tolist(),
-        "mean_cosine": result.mean_cosine[0].tolist(),
+        **{name: _json_numbers(getattr(result, name)[0]) for name in MEASURES},
+        "heldout_accuracy": _json_numbers(result.heldout_accuracy[:1])[0],
         "expected_bits": result.expected_bits[0].tolist(),
         "seconds": result.seconds[0].tolist(),
         "invalid_actions": int(result.invalid_actions[0]),
     }
 
 
-def _task_id(record: dict[str, Any]) -> tuple[str, str, int]:
-    return record["env"], record["policy"], int(record["seed"])
+def _json_numbers(values: Any) -> list[float | None]:
+    """A float array as a JSON list, NaN (a measure that does not apply) as null."""
+    return [None if np.isnan(v) else float(v) for v in np.asarray(values, dtype=np.float64)]
 
 
-_RECORD_FIELDS = ("env", "policy", "seed", "config_key", "alignment", "mean_cosine",
-                  "expected_bits", "seconds", "invalid_actions")
+def _task_id(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    return record["env"], record["belief"], record["policy"], int(record["seed"])
+
+
+_RECORD_FIELDS = ("env", "belief", "policy", "seed", "config_key", *MEASURES,
+                  "heldout_accuracy", "expected_bits", "seconds", "invalid_actions")
 
 
 def _is_record(value: Any) -> bool:
@@ -358,9 +381,12 @@ def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str
     records = list(EpisodeStore(out_dir, config).records.values())
     envs = {name: rank for rank, name in enumerate(dict.fromkeys(
         [*config.envs, *(r["env"] for r in records)]))}
+    beliefs = {name: rank for rank, name in enumerate(dict.fromkeys(
+        [*config.beliefs, *(r["belief"] for r in records)]))}
     policies = {name: rank for rank, name in enumerate(dict.fromkeys(
         [*config.policies, *(r["policy"] for r in records)]))}
-    return sorted(records, key=lambda r: (envs[r["env"]], policies[r["policy"]], r["seed"]))
+    return sorted(records, key=lambda r: (envs[r["env"]], beliefs[r["belief"]],
+                                          policies[r["policy"]], r["seed"]))
 
 
 def default_config() -> CompareConfig:

@@ -9,6 +9,8 @@ from prefgym._argtypes import count_or_all, positive_count
 from prefgym._backends import add_backend_arguments
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.batch import BATCH_METHODS
+from prefgym.belief_factory import BELIEFS
+from prefgym.people import PEOPLE
 from prefgym.queries import QUERY_TYPES
 
 
@@ -25,7 +27,7 @@ def _run_compare(args: argparse.Namespace) -> None:
         batch_method=args.batch_method, query_type=args.query_type,
         query_size=args.query_size,
         num_candidates=None if args.num_candidates == "all" else args.num_candidates,
-        action_mode=args.action_mode,
+        action_mode=args.action_mode, beliefs=tuple(args.belief), person=args.person,
     )
     ran = compare(config, args.out, workers=args.workers, backend=args.backend,
                   ray_address=args.ray_address, progress=not args.quiet)
@@ -33,6 +35,7 @@ def _run_compare(args: argparse.Namespace) -> None:
     max_bits = make_query_type(config.query_type, config.query_size).max_bits
     covered = {"envs": list(dict.fromkeys(e["env"] for e in episodes)),
                "policies": list(dict.fromkeys(e["policy"] for e in episodes)),
+               "beliefs": list(dict.fromkeys(e["belief"] for e in episodes)),
                **config.settings()}
     paths = write_report(args.out, episodes, max_bits,
                          {"config": covered, "config_key": config.key()})
@@ -77,6 +80,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help="the env's action mode for every policy (default: each policy's "
                         "own — baselines name slates from the pool, learned policies pick "
                         "among the env's candidates)")
+    parser.add_argument("--belief", nargs="+", default=["particles"], choices=list(BELIEFS),
+                        metavar="NAME", help=f"each once: any of {', '.join(BELIEFS)}; every "
+                        "(env, policy, seed) is run with each (default: particles)")
+    parser.add_argument("--person", default="linear", metavar="NAME",
+                        help=f"the simulated people: {', '.join(PEOPLE)} (a domain's own "
+                        "only on its pool; default: linear)")
     parser.add_argument("--workers", type=positive_count, default=2, metavar="W",
                         help="local processes")
     add_backend_arguments(parser)
@@ -84,5 +93,5 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help="results folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=_run_compare, error_names={
-        "envs": "env", "policy": "policies", "acquisition": "policies", "path": "policies",
-        "size": "query_size"})
+        "envs": "env", "policy": "policies", "beliefs": "belief", "acquisition": "policies",
+        "path": "policies", "size": "query_size"})

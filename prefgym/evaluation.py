@@ -1,4 +1,4 @@
-"""Running a policy for full episodes over seeds: alignment curves and decision times."""
+"""Running a policy for full episodes over seeds: learning curves and decision times."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from prefgym.envs.query_env import MEASURES
 
 
 @dataclass
@@ -21,6 +23,12 @@ class EvaluationResult:
         Alignment before any query and after each of the T = budget queries, per seed.
     mean_cosine : ndarray, shape (S, T + 1)
         Cosine of the belief's mean with w*, likewise.
+    kendall_tau, regret : ndarray, shape (S, T + 1)
+        Kendall's τ of the belief's mean utility with the true reward over the pool, and
+        the normalised regret of the trajectory it ranks best, likewise (NaN when unknown).
+    heldout_accuracy : ndarray, shape (S,)
+        At the end of each episode: the fraction of the env's held-out answers the belief
+        predicts.
     expected_bits : ndarray, shape (S, T)
         Expected information of each asked query (bits; 0 for a wasted or skipped one).
     seconds : ndarray, shape (S, T)
@@ -32,6 +40,9 @@ class EvaluationResult:
 
     alignment: np.ndarray
     mean_cosine: np.ndarray
+    kendall_tau: np.ndarray
+    regret: np.ndarray
+    heldout_accuracy: np.ndarray
     expected_bits: np.ndarray
     seconds: np.ndarray
     invalid_actions: np.ndarray
@@ -68,14 +79,15 @@ def evaluate(
     elif env_options:
         raise TypeError("env_options: only allowed when env is an id to gym.make")
     budget = env.unwrapped.budget
-    shape = (len(seed_list), budget + 1)
-    align, cosine = np.zeros(shape), np.zeros(shape)
+    curves = {name: np.zeros((len(seed_list), budget + 1)) for name in MEASURES}
     bits, seconds = np.zeros((len(seed_list), budget)), np.zeros((len(seed_list), budget))
     invalid = np.zeros(len(seed_list), dtype=np.int64)
+    accuracy = np.zeros(len(seed_list))
     for row, seed in enumerate(seed_list):
         observation, info = env.reset(seed=seed)
         policy.reset(seed)
-        align[row, 0], cosine[row, 0] = info["alignment"], info["mean_cosine"]
+        for name, curve in curves.items():
+            curve[row, 0] = info.get(name, np.nan)
         done, used = False, 0
         while not done:
             start = time.perf_counter()
@@ -83,11 +95,13 @@ def evaluate(
             elapsed = time.perf_counter() - start
             observation, _, terminated, truncated, info = env.step(action)
             span = slice(used, info["num_queries"])
-            align[row, span.start + 1:span.stop + 1] = info["alignments"]
-            cosine[row, span.start + 1:span.stop + 1] = info["mean_cosines"]
+            for name, curve in curves.items():
+                curve[row, span.start + 1:span.stop + 1] = info.get(f"{name}s", np.nan)
             bits[row, span] = info["expected_bits"]
             seconds[row, span] = elapsed / max(span.stop - span.start, 1)
             used = info["num_queries"]
             done = terminated or truncated
         invalid[row] = info["invalid_actions"]
-    return EvaluationResult(align, cosine, bits, seconds, invalid, seed_list)
+        accuracy[row] = info.get("heldout_accuracy", np.nan)
+    return EvaluationResult(**curves, heldout_accuracy=accuracy, expected_bits=bits,
+                            seconds=seconds, invalid_actions=invalid, seeds=seed_list)

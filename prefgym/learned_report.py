@@ -52,7 +52,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            num_candidates=num_candidates, action_mode="candidates",
                            env_options=options)
     groups = group_episodes(compare(config, progress=False))
-    curves = {name: np.array([e["alignment"] for e in groups[env_id, name]])
+    curves = {name: np.array([e["alignment"] for e in groups[env_id, name, "particles"]])
               for name in config.policies}
     reference = area_under_curve(curves["mutual_information"])
     rows = []
@@ -60,7 +60,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         auc = area_under_curve(curve)
         _, low, high = bootstrap_mean(auc)
         difference, below, above = paired_difference(auc, reference)
-        seconds = [np.mean(e["seconds"]) for e in groups[env_id, name]]
+        seconds = [np.mean(e["seconds"]) for e in groups[env_id, name, "particles"]]
         rows.append({
             "policy": "learned" if name == learned else name,
             "candidates": "all" if num_candidates is None else num_candidates,

@@ -18,13 +18,49 @@ import numpy as np
 from prefgym._validation import as_generator, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, UtilityBelief
-from prefgym.candidates import slate_keys
-from prefgym.metrics import alignment, mean_cosine
+from prefgym.candidates import random_subsets, slate_keys
+from prefgym.metrics import (
+    alignment,
+    answer_accuracy,
+    kendall_taus,
+    mean_cosine,
+    mean_utilities,
+    regrets,
+)
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import Query, QueryType
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import User
+
+HELDOUT_QUERIES = 100
+"""Held-out questions per episode (:class:`HeldOut`)."""
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """Questions kept apart from the episode, with the person's answers: what held-out
+    answer accuracy is measured on.
+
+    Attributes
+    ----------
+    queries : list of Query
+    answers : list
+    """
+
+    queries: list[Query]
+    answers: list[Any]
+
+    @classmethod
+    def draw(cls, pool: TrajectorySet, user: User, query_type: QueryType,
+             rng: np.random.Generator, count: int = HELDOUT_QUERIES) -> HeldOut:
+        """``count`` uniform random slates of ``pool`` (distinct members), each answered once
+        by ``user``, everything drawn from ``rng``; skipped ones (None) are left out."""
+        slates = random_subsets(len(pool), query_type.size, count, rng)
+        queries = [Query.from_pool(query_type, slate, pool) for slate in slates]
+        answers = [user.respond(query, rng) for query in queries]
+        kept = [i for i, answer in enumerate(answers) if answer is not None]
+        return cls([queries[i] for i in kept], [answers[i] for i in kept])
 
 
 @dataclass(frozen=True)
@@ -41,7 +77,12 @@ class Asked:
         Mutual information between the answer and the reward under the belief before it
         (0 for a skipped query: a skip teaches the belief nothing).
     alignment, mean_cosine : float
-        After the update (NaN when the person's true weights are unknown).
+        After the update (NaN when the person's true weights are unknown or the belief is
+        not over linear weights).
+    kendall_tau, regret : float
+        After the update: Kendall's τ between the belief's mean utility and the person's
+        true reward over the pool, and the normalised regret of the trajectory the belief
+        ranks best (NaN when the person's reward is unknown).
     """
 
     slate: tuple[int, ...]
@@ -49,6 +90,8 @@ class Asked:
     expected_bits: float
     alignment: float
     mean_cosine: float
+    kendall_tau: float
+    regret: float
 
 
 class LearningLoop:
@@ -59,7 +102,8 @@ class LearningLoop:
     pool : TrajectorySet
     user : User
         Anything with ``respond(query, rng)``; true ``weights``, when it has them, are used
-        to measure alignment.
+        to measure alignment, and its true ``reward(features)``, when it has one, to
+        measure τ and regret.
     belief : UtilityBelief
         Any belief (see :class:`prefgym.beliefs.UtilityBelief`).
     query_type : QueryType
@@ -80,7 +124,11 @@ class LearningLoop:
         self._streams = streams
         self._asked_keys: list[int] = []
         self.asked: list[Asked] = []
-        self.alignment, self.mean_cosine = self._measure()
+        reward = getattr(user, "reward", None)
+        self.true_rewards = None if not callable(reward) else np.asarray(
+            reward(pool.features), dtype=np.float64)
+        """The person's true reward of each pool trajectory, (N,), or None."""
+        self._measure()
 
     @property
     def asked_keys(self) -> np.ndarray:
@@ -112,21 +160,45 @@ class LearningLoop:
             answer = self.user.respond(query, self._streams.answer_generator())
             if answer is not None:
                 self.belief.update(query, answer)
-            self.alignment, self.mean_cosine = self._measure()
+            self._measure()
             record = Asked(query.slate, answer, 0.0 if answer is None else bits,
-                           self.alignment, self.mean_cosine)
+                           self.alignment, self.mean_cosine, self.kendall_tau, self.regret)
             self._asked_keys.append(int(slate_keys(np.asarray(slate)[None], len(self.pool))[0]))
             self.asked.append(record)
             records.append(record)
         return records
 
-    def _measure(self) -> tuple[float, float]:
-        """Alignment and mean cosine with the user's true weights (NaN when the person has no
-        known weights or the belief no weight samples)."""
+    @property
+    def measures(self) -> tuple[str, ...]:
+        """The measures that apply to this person and belief: ``alignment`` and
+        ``mean_cosine`` (known true weights, a linear belief), ``kendall_tau`` and
+        ``regret`` (a known true reward); the others are NaN."""
+        linear = getattr(self.user, "weights", None) is not None and isinstance(
+            self.belief, Belief)
+        return ((("alignment", "mean_cosine") if linear else ())
+                + (("kendall_tau", "regret") if self.true_rewards is not None else ()))
+
+    def _measure(self) -> None:
+        """``alignment`` and ``mean_cosine`` with the user's true weights (NaN when the
+        person has no known weights or the belief no weight samples), ``kendall_tau`` and
+        ``regret`` against the true rewards (NaN when unknown)."""
         truth = getattr(self.user, "weights", None)
         if truth is None or not isinstance(self.belief, Belief):
-            return float("nan"), float("nan")
-        return alignment(self.belief, truth), mean_cosine(self.belief, truth)
+            self.alignment = self.mean_cosine = float("nan")
+        else:
+            self.alignment = alignment(self.belief, truth)
+            self.mean_cosine = mean_cosine(self.belief, truth)
+        if self.true_rewards is None:
+            self.kendall_tau = self.regret = float("nan")
+            return
+        estimates = mean_utilities(self.belief, self.pool.features)[None]
+        self.kendall_tau = float(kendall_taus(estimates, self.true_rewards[None])[0])
+        self.regret = float(regrets(estimates, self.true_rewards[None])[0])
+
+    def heldout_accuracy(self, heldout: HeldOut) -> float:
+        """The fraction of the held-out answers that the belief predicts (its most probable
+        answer), now."""
+        return answer_accuracy(self.belief, heldout.queries, heldout.answers)
 
 
 @dataclass
@@ -139,6 +211,9 @@ class LearningCurve:
         Alignment before any query and after each.
     mean_cosine : ndarray, shape (T + 1,)
         Cosine of the mean estimate with w*, likewise.
+    kendall_tau, regret : ndarray, shape (T + 1,)
+        Kendall's τ of the belief's mean utility with the true reward over the pool, and the
+        normalised regret of its best trajectory, likewise (NaN without a true reward).
     seconds : ndarray, shape (T,)
         Wall time to choose each query (selection only, not the update).
     queries, answers : lists of length T
@@ -147,6 +222,8 @@ class LearningCurve:
 
     alignment: np.ndarray
     mean_cosine: np.ndarray
+    kendall_tau: np.ndarray
+    regret: np.ndarray
     seconds: np.ndarray
     queries: list[Query] = field(default_factory=list)
     answers: list[Any] = field(default_factory=list)
@@ -181,16 +258,17 @@ def simulate(
         as_generator(rng).integers(2**63, size=2)).spawn(2)
     choosing = np.random.default_rng(choosing)
     loop = LearningLoop(pool, user, belief, optimizer.query_type, Streams.spawn(answering))
-    align, cosine, seconds = [loop.alignment], [loop.mean_cosine], []
+    first = Asked((), None, 0.0, loop.alignment, loop.mean_cosine, loop.kendall_tau, loop.regret)
+    records, seconds = [first], []
     queries: list[Query] = []
     while len(queries) < num_queries:
         start = time.perf_counter()
         selection = optimizer.select(belief, pool, choosing, exclude=loop.asked_slates)
         batch = selection.queries[: num_queries - len(queries)]
         seconds.extend([(time.perf_counter() - start) / len(selection.queries)] * len(batch))
-        for record in loop.ask([query.slate for query in batch]):
-            align.append(record.alignment)
-            cosine.append(record.mean_cosine)
+        records.extend(loop.ask([query.slate for query in batch]))
         queries.extend(batch)
-    return LearningCurve(np.array(align), np.array(cosine), np.array(seconds), queries,
-                         [record.answer for record in loop.asked])
+    curves = {name: np.array([getattr(record, name) for record in records])
+              for name in ("alignment", "mean_cosine", "kendall_tau", "regret")}
+    return LearningCurve(**curves, seconds=np.array(seconds), queries=queries,
+                         answers=[record.answer for record in loop.asked])

@@ -99,8 +99,10 @@ def answer_log_likelihood(
 
 
 def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[Any]) -> float:
-    """Fraction of held-out ``answers`` that equal the belief's most probable answer."""
-    belief = _check_utility_belief(belief)
+    """Fraction of held-out ``answers`` that equal the belief's most probable answer (any
+    object with ``utilities``, ``weights`` and ``delta`` will do as the belief)."""
+    if not all(hasattr(belief, name) for name in ("utilities", "weights", "delta")):
+        raise TypeError("belief: expected a prefgym belief (utilities, weights, delta, ...)")
     _check_answers(queries, answers)
     hits = [
         int(np.argmax(predictive_probabilities(belief, q))) == q.query_type.response_index(a)
@@ -144,9 +146,18 @@ def normalized_regret(estimate: Any, true_weights: Any, pool: TrajectorySet) -> 
 _MAX_ELEMENTS = 2**22
 """The most array elements the ranking metrics and the generic mean utility make at once."""
 
-KENDALL_PAIRS_MAX_N = 2048
-"""Up to this N, :func:`kendall_taus` sums sign products over all pairs; above, it calls
-``scipy.stats.kendalltau`` per row (O(N log N))."""
+KENDALL_PAIRS_MAX_N = 256
+"""Up to this N, :func:`kendall_taus` counts concordant pairs over all pairs; above, it calls
+``scipy.stats.kendalltau`` per row (O(N log N)). Measured here: 0.29 against 0.42 ms at
+N = 200, 0.53 against 0.39 ms at N = 300, 8.0 against 0.52 ms at N = 1000."""
+
+
+def linear_mean_utilities(samples: np.ndarray, betas: np.ndarray, weights: np.ndarray,
+                          features: np.ndarray) -> np.ndarray:
+    """:func:`mean_utilities` of E linear beliefs at the same rows, ``φ @ ((π·β) @ W)`` per
+    belief: samples (E, M, d), betas and weights (E, M), features (N, d) → (E, N)."""
+    return np.stack([features @ ((w * b) @ s) for s, b, w in zip(samples, betas, weights,
+                                                                   strict=True)])
 
 
 def mean_utilities(belief: UtilityBelief, features: Any) -> np.ndarray:
@@ -163,7 +174,8 @@ def mean_utilities(belief: UtilityBelief, features: Any) -> np.ndarray:
         raise ValueError(f"features: expected d = {belief.dim} columns (the belief's), "
                          f"got {features.shape[1]}")
     if isinstance(belief, Belief):
-        return features @ ((belief.weights * belief.betas) @ belief.samples)
+        return linear_mean_utilities(belief.samples[None], belief.betas[None],
+                                     belief.weights[None], features)[0]
     weights = belief.weights
     rows = max(1, _MAX_ELEMENTS // max(1, len(weights)))
     return np.concatenate([belief.utilities(features[start:start + rows]) @ weights

@@ -2,8 +2,8 @@
 
 ``write_report(out_dir, episodes, max_bits, header)`` writes ``results.json`` (every curve,
 the header — configuration and library versions —, the summary), ``summary.csv``,
-``alignment.png`` and ``time.png``; :func:`format_table` gives the printed table. Every
-statistic comes from :mod:`prefgym.stats`.
+``alignment.png``, ``ranking.png`` (Kendall τ) and ``time.png``; :func:`format_table` gives
+the printed table. Every statistic comes from :mod:`prefgym.stats`.
 """
 
 from __future__ import annotations
@@ -23,34 +23,53 @@ from prefgym.stats import MARKS, area_under_curve, bootstrap_mean, queries_to_re
 
 
 def group_episodes(episodes: Sequence[dict[str, Any]]
-                   ) -> dict[tuple[str, str], list[dict[str, Any]]]:
-    """Episode records by (env, policy), in the order they first appear."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+                   ) -> dict[tuple[str, str, str], list[dict[str, Any]]]:
+    """Episode records by (env, policy, belief), in the order they first appear."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for record in episodes:
-        groups.setdefault((record["env"], record["policy"]), []).append(record)
+        key = (record["env"], record["policy"], record["belief"])
+        groups.setdefault(key, []).append(record)
     return groups
 
 
+def curves(records: Sequence[dict[str, Any]], name: str) -> np.ndarray:
+    """The ``name`` curves of episode records as one array (S, T + 1), NaN where a measure
+    does not apply (stored as null)."""
+    return np.array([[np.nan if v is None else v for v in r[name]] for r in records],
+                    dtype=np.float64)
+
+
+def _rounded(value: float) -> float | None:
+    return None if np.isnan(value) else round(float(value), 5)
+
+
 def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[str, Any]]:
-    """One row per (env, policy): means with 95% bootstrap CIs over seeds; ``max_bits`` is
-    the most one answer can carry (``QueryType.max_bits``)."""
+    """One row per (env, policy, belief): means with 95% bootstrap CIs over seeds (None for
+    a measure that does not apply, such as alignment for a non-linear person);
+    ``max_bits`` is the most one answer can carry (``QueryType.max_bits``)."""
     rows = []
-    for (env_id, policy), records in group_episodes(episodes).items():
-        align = np.array([r["alignment"] for r in records])
+    for (env_id, policy, belief), records in group_episodes(episodes).items():
+        align, tau = curves(records, "alignment"), curves(records, "kendall_tau")
         budget = align.shape[1] - 1
         per_seed = {
             "auc": area_under_curve(align),
+            "tau_auc": area_under_curve(tau),
+            f"regret@{budget}": curves(records, "regret")[:, budget],
+            "heldout_accuracy": np.array([np.nan if r["heldout_accuracy"] is None
+                                          else r["heldout_accuracy"] for r in records]),
             "bits_per_query": np.array([np.mean(r["expected_bits"]) for r in records]),
             "ms_per_query": np.array([1e3 * np.mean(r["seconds"]) for r in records]),
         }
         for mark in MARKS:
             if mark <= budget:
                 per_seed[f"alignment@{mark}"] = align[:, mark]
-        row: dict[str, Any] = {"env": env_id, "policy": policy, "seeds": len(records)}
+                per_seed[f"tau@{mark}"] = tau[:, mark]
+        row: dict[str, Any] = {"env": env_id, "belief": belief, "policy": policy,
+                               "seeds": len(records)}
         for name, values in per_seed.items():
             mean, low, high = bootstrap_mean(values)
             row[name], row[f"{name}_low"], row[f"{name}_high"] = (
-                round(float(mean), 5), round(float(low), 5), round(float(high), 5))
+                _rounded(mean), _rounded(low), _rounded(high))
         reach = queries_to_reach(align, 0.9)
         row["queries_to_0.9_median"] = (float(np.nanmedian(reach)) if np.isfinite(reach).any()
                                         else None)
@@ -62,83 +81,110 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
 
 
 def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
-    """``mean ± half-width`` of a summary row's 95% interval for ``name`` ("-" if absent)."""
-    if name not in row:
+    """``mean ± half-width`` of a summary row's 95% interval for ``name`` ("-" if absent
+    or not applicable)."""
+    if row.get(name) is None:
         return "-"
     half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
     return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
 
 
 TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ π·cos(w, w*) "
-              "after T queries; AUC: its mean over the budget; bits/query: the expected "
-              "information of an answer / the most one answer can carry (log2 of the number "
-              "of possible answers).")
+              "after T queries (linear people and beliefs; - otherwise); AUC: its mean over "
+              "the budget; τ@T: Kendall's τ between the belief's mean utility and the true "
+              "reward over the pool; regret: normalised regret of the trajectory the belief "
+              "ranks best, at the end; acc: held-out answers predicted, at the end; "
+              "bits/query: the expected information of an answer / the most one answer can "
+              "carry (log2 of the number of possible answers).")
 """Printed once under :func:`format_table`'s table."""
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The printed summary: alignment at 10/20/30, AUC, bits/query, ms/query (mean ± 95% CI),
-    with :data:`TABLE_NOTE` under it."""
-    header = ["env", "policy", "seeds", "align@10", "align@20", "align@30", "AUC",
-              "bits/query", "ms/query"]
-    lines = [[r["env"].removeprefix("prefgym/"), r["policy"], str(r["seeds"]),
-              format_interval(r, "alignment@10", 3), format_interval(r, "alignment@20", 3),
-              format_interval(r, "alignment@30", 3), format_interval(r, "auc", 3),
-              f"{format_interval(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
-              format_interval(r, "ms_per_query", 2)] for r in rows]
+    """The printed summary: alignment at 10/30, AUC, τ at 10/30, final regret and held-out
+    accuracy, bits/query, ms/query (mean ± 95% CI), with :data:`TABLE_NOTE` under it; a
+    belief column when the rows have more than one belief."""
+    several = len({r["belief"] for r in rows}) > 1
+    header = ["env", *(["belief"] if several else []), "policy", "seeds", "align@10",
+              "align@30", "AUC", "τ@10", "τ@30", "regret", "acc", "bits/query", "ms/query"]
+    lines = []
+    for r in rows:
+        regret = next(name for name in r if name.startswith("regret@") and "_" not in name)
+        lines.append([
+            r["env"].removeprefix("prefgym/"), *([r["belief"]] if several else []),
+            r["policy"], str(r["seeds"]), format_interval(r, "alignment@10", 3),
+            format_interval(r, "alignment@30", 3), format_interval(r, "auc", 3),
+            format_interval(r, "tau@10", 3), format_interval(r, "tau@30", 3),
+            format_interval(r, regret, 3), format_interval(r, "heldout_accuracy", 2),
+            f"{format_interval(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
+            format_interval(r, "ms_per_query", 2)])
     return f"{aligned_table(header, lines)}\n{TABLE_NOTE}"
 
 
 ALIGNMENT_LABEL = "alignment = E[cos(w, w*)]\nover the belief"
 """The y axis of alignment.png: the belief's mean cosine to the true weights w*."""
 
+RANKING_LABEL = "Kendall τ of the mean utility\nwith the true reward"
+"""The y axis of ranking.png."""
 
-def alignment_figure(episodes: Sequence[dict]) -> Any:
-    """The figure of alignment.png: one panel per env, a curve per policy (mean, 95 %
-    bootstrap band), one legend for all panels below them."""
+_FIGURES = {"alignment": ("alignment", ALIGNMENT_LABEL, "Alignment"),
+            "ranking": ("kendall_tau", RANKING_LABEL, "Kendall τ")}
+
+
+def curve_label(record: dict[str, Any], several_beliefs: bool) -> str:
+    """How a policy's curve is named in figures: ``policy``, or ``policy · belief`` when the
+    episodes hold more than one belief."""
+    return f"{record['policy']} · {record['belief']}" if several_beliefs else record["policy"]
+
+
+def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") -> Any:
+    """The figure of alignment.png (``"alignment"``) or ranking.png (``"ranking"``: τ): one
+    panel per env, a curve per policy (and belief; mean, 95 % bootstrap band; none where the
+    measure does not apply), one legend for all panels below them."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    measure, ylabel, title = _FIGURES[figure_name]
+    several = len({r["belief"] for r in episodes}) > 1
     envs = list(dict.fromkeys(r["env"] for r in episodes))
-    policies = list(dict.fromkeys(r["policy"] for r in episodes))
-    colors = dict(zip(policies, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10,
+    labels = list(dict.fromkeys(curve_label(r, several) for r in episodes))
+    colors = dict(zip(labels, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10,
                       strict=False))
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
     figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows + 0.8),
                                 squeeze=False, sharey=True, layout="constrained")
-    groups = group_episodes(episodes)
     for axis, env_id in zip(axes.flat, envs, strict=False):
-        for policy in policies:
-            if (env_id, policy) not in groups:
+        for (env, _, _), records in group_episodes(episodes).items():
+            values = curves(records, measure)
+            if env != env_id or np.isnan(values).any():
                 continue
-            align = np.array([r["alignment"] for r in groups[env_id, policy]])
-            mean, low, high = bootstrap_mean(align)
+            label = curve_label(records[0], several)
+            mean, low, high = bootstrap_mean(values)
             steps = np.arange(len(mean))
-            axis.plot(steps, mean, color=colors[policy], label=policy)
-            axis.fill_between(steps, low, high, color=colors[policy], alpha=0.2)
+            axis.plot(steps, mean, color=colors[label], label=label)
+            axis.fill_between(steps, low, high, color=colors[label], alpha=0.2)
         axis.set_title(env_id.removeprefix("prefgym/"))
         axis.set_xlabel("queries")
         axis.grid(alpha=0.3)
     for axis in axes.flat[len(envs):]:
         axis.set_visible(False)
     for axis in axes[:, 0]:
-        axis.set_ylabel(ALIGNMENT_LABEL)
-    figure.suptitle("Alignment vs queries: mean over seeds, 95 % bootstrap band")
-    handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in policies]
-    entry_inches = 0.6 + 0.075 * max(map(len, policies))  # a line and its label at 9 pt
+        axis.set_ylabel(ylabel)
+    figure.suptitle(f"{title} vs queries: mean over seeds, 95 % bootstrap band")
+    handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in labels]
+    entry_inches = 0.6 + 0.075 * max(map(len, labels))  # a line and its label at 9 pt
     fitting = int(figure.get_figwidth() // entry_inches)
-    figure.legend(handles, policies, loc="outside lower center", frameon=False, fontsize=9,
-                  ncol=max(1, min(len(policies), fitting)))
+    figure.legend(handles, labels, loc="outside lower center", frameon=False, fontsize=9,
+                  ncol=max(1, min(len(labels), fitting)))
     return figure
 
 
-def _plot_alignment(path: Path, episodes: Sequence[dict]) -> None:
+def _plot_curves(path: Path, episodes: Sequence[dict], figure_name: str) -> None:
     import matplotlib.pyplot as plt
 
-    figure = alignment_figure(episodes)
+    figure = learning_figure(episodes, figure_name)
     with replaced_atomically(path) as temporary:
         figure.savefig(temporary, dpi=110, format="png", bbox_inches="tight")
     plt.close(figure)
@@ -152,12 +198,13 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     import matplotlib.pyplot as plt
 
     envs = list(dict.fromkeys(r["env"] for r in rows))
-    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    several = len({r["belief"] for r in rows}) > 1
+    policies = list(dict.fromkeys(curve_label(r, several) for r in rows))
     width = 0.8 / len(policies)
     figure, axis = plt.subplots(figsize=(min(14.0, 3.0 + 1.4 * len(envs)), 4.6))
     for k, policy in enumerate(policies):
-        chosen = [next((r for r in rows if r["env"] == e and r["policy"] == policy), None)
-                  for e in envs]
+        chosen = [next((r for r in rows if r["env"] == e and curve_label(r, several) == policy),
+                       None) for e in envs]
         x = [i + k * width for i, r in enumerate(chosen) if r]
         means = [r["ms_per_query"] for r in chosen if r]
         errors = [[r["ms_per_query"] - r["ms_per_query_low"] for r in chosen if r],
@@ -181,7 +228,8 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
 
 def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bits: float,
                  header: Mapping[str, Any]) -> dict[str, Path]:
-    """Write results.json, summary.csv, alignment.png and time.png; return their paths.
+    """Write results.json, summary.csv, alignment.png, ranking.png and time.png; return
+    their paths.
 
     ``header`` (the run's configuration, JSON-ready) heads results.json, with the library
     versions, the summary and every episode.
@@ -189,7 +237,7 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     out = Path(out_dir)
     rows = summarize(episodes, max_bits)
     paths = {name: out / name for name in ("results.json", "summary.csv", "alignment.png",
-                                           "time.png")}
+                                           "ranking.png", "time.png")}
     results = {**header, "versions": versions(), "summary": rows, "episodes": list(episodes)}
     write_text_atomically(paths["results.json"], json.dumps(results, indent=1))
     table = io.StringIO()
@@ -197,7 +245,8 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomically(paths["summary.csv"], table.getvalue())
-    _plot_alignment(paths["alignment.png"], episodes)
+    _plot_curves(paths["alignment.png"], episodes, "alignment")
+    _plot_curves(paths["ranking.png"], episodes, "ranking")
     _plot_time(paths["time.png"], rows)
     return paths
 

@@ -2,11 +2,11 @@
 
 One episode seed is split (``numpy.random.SeedSequence.spawn``) into independent streams:
 the person (w*, demonstrations), their answers, the belief's moves, the env's candidate
-draws and a synthetic pool. Answers come from a fresh child stream per query
-(:meth:`Streams.answer_generator`), so query t's answer noise is the same whichever
-queries came before: two policies whose t-th queries coincide get the same t-th answer
-(common random numbers). A policy draws from :func:`policy_generator`, seeded from the
-episode's seed but independent of all of these.
+draws, a synthetic pool and the held-out questions with their answers. Answers come from a
+fresh child stream per query (:meth:`Streams.answer_generator`), so query t's answer noise
+is the same whichever queries came before: two policies whose t-th queries coincide get the
+same t-th answer (common random numbers). A policy draws from :func:`policy_generator`,
+seeded from the episode's seed but independent of all of these.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class Streams:
 
     Attributes
     ----------
-    person, belief, candidates, pool : numpy.random.Generator
+    person, belief, candidates, pool, heldout : numpy.random.Generator
     answer_key : ndarray of 2 uint64
         Key of the answer streams: query t's stream is Philox(key, counter block t), so the
         streams of different queries never overlap (each has 2^64 blocks of its own).
@@ -35,6 +35,7 @@ class Streams:
     belief: np.random.Generator
     candidates: np.random.Generator
     pool: np.random.Generator
+    heldout: np.random.Generator
     answer_key: np.ndarray
     _asked: int = field(default=0, repr=False)
 
@@ -43,8 +44,11 @@ class Streams:
         """Streams from a ``SeedSequence`` (its next children), an int seed or None."""
         sequence = seed if isinstance(seed, np.random.SeedSequence) else (
             np.random.SeedSequence(seed))
-        person, belief, candidates, pool, answers = sequence.spawn(5)
-        return cls(*(np.random.default_rng(s) for s in (person, belief, candidates, pool)),
+        # A child's stream depends only on its place: a stream added at the end leaves
+        # every earlier one (and so every episode) as it was.
+        person, belief, candidates, pool, answers, heldout = sequence.spawn(6)
+        return cls(*(np.random.default_rng(s)
+                     for s in (person, belief, candidates, pool, heldout)),
                    answers.generate_state(2, np.uint64))
 
     def answer_generator(self) -> np.random.Generator:

@@ -90,7 +90,7 @@ def test_every_option_of_every_command_says_what_it_does_and_its_default():
                 assert listed, (name, action.dest)
     train = " ".join(commands["prefgym train"].format_help().split())
     assert "--query-type {preference,weak,ranking}" in train
-    assert "--reward {alignment,info_gain}" in train
+    assert "--reward {alignment,ranking,info_gain}" in train
     assert "--env ID env id (default: prefgym/Synthetic-v0)" in train
     compare = " ".join(commands["prefgym compare"].format_help().split())
     for shown in ("--seeds N how many seeds", "(default: 20)", "--budget T queries per "

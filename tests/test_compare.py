@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from prefgym.benchmark import EPISODES_FILE, CompareConfig, compare
-from prefgym.report import TABLE_NOTE, alignment_figure, bootstrap_mean, load_results, summarize
+from prefgym.report import TABLE_NOTE, bootstrap_mean, learning_figure, load_results, summarize
 
 TINY = CompareConfig(envs=("prefgym/Synthetic-v0", "prefgym/Driver-v0"),
                      policies=("mutual_information", "random"), seeds=2, budget=5,
@@ -51,7 +51,7 @@ def test_tiny_compare_end_to_end(tmp_path):
         np.testing.assert_allclose(record["alignment"],
                                    stored[record["env"], record["policy"], record["seed"]])
     csv_lines = (out / "summary.csv").read_text().splitlines()
-    assert len(csv_lines) == 1 + 4 and csv_lines[0].startswith("env,policy,seeds")
+    assert len(csv_lines) == 1 + 4 and csv_lines[0].startswith("env,belief,policy,seeds")
 
 
 class _Interrupt(Exception):
@@ -210,7 +210,7 @@ def test_the_table_says_once_what_its_numbers_are(tmp_path):
 def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tmp_path):
     import matplotlib.pyplot as plt
 
-    figure = alignment_figure(compare(TINY, progress=False))
+    figure = learning_figure(compare(TINY, progress=False))
     panels = [axis for axis in figure.axes if axis.get_visible()]
     assert len(panels) == 2 and all(axis.get_legend() is None for axis in panels)
     assert "E[cos(w, w*)]" in panels[0].get_ylabel()

@@ -241,7 +241,7 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"batch_size": 100}, ValueError, "batch_size"),
         ({"budget": 0}, ValueError, "budget"),
         ({"belief": "kalman"}, ValueError, "belief: .*particles, mcmc"),
-        ({"reward": "regret"}, ValueError, "reward: .*alignment, info_gain"),
+        ({"reward": "regret"}, ValueError, "reward: .*alignment, ranking, info_gain"),
         ({"beta": 0}, ValueError, "beta"),
         ({"delta": -1.0}, ValueError, "delta"),
         ({"num_candidates": 0}, ValueError, "num_candidates"),
@@ -278,7 +278,8 @@ def test_a_user_without_weights_can_be_put_in_the_loop():
     env.reset(seed=0, options={"user": _ScriptedPerson()})
     _, reward, _, _, info = env.step(0)
     assert info["answer"] == [0] and reward > 0
-    assert np.isnan(info["alignment"]) and np.isnan(info["mean_cosine"])
+    # Nothing about the person's reward is known: no measure of it is reported.
+    assert not {"alignment", "mean_cosine", "kendall_tau", "regret", "alignments"} & set(info)
     with pytest.raises(ValueError, match="info_gain"):
         QuerySelectionEnv("synthetic").reset(seed=0, options={"user": _ScriptedPerson()})
     with pytest.raises(TypeError, match="respond"):

@@ -10,6 +10,11 @@
   β·w, d² numbers per member instead of M (:func:`linear_member_statistics`).
 Masked or padded candidates are all zeros.
 
+A belief that is not over linear weights (a Gaussian process, an ensemble) is summarised by
+each sample's best linear fit over the pool (:func:`fitted_weights`): the summary of a
+linear belief whose samples are those fits, while the candidates' statistics come from its
+utilities themselves.
+
 The encoder works on stacks of E beliefs (:meth:`ObservationEncoder.encode_stack`): the
 vector env encodes all its envs in one call, the single env is the stack of one.
 """
@@ -68,6 +73,19 @@ def linear_member_statistics(features: np.ndarray, samples: np.ndarray, betas: n
         moments += spread[..., axis] * advantages[..., axis]
     out[..., 1] = np.sqrt(np.maximum(moments - out[..., 0] ** 2, 0.0))
     return out.reshape(count, num, size, 2)
+
+
+def fitted_weights(belief: UtilityBelief, pool: TrajectorySet) -> tuple[np.ndarray, np.ndarray]:
+    """Each sample's best linear fit over the pool: least squares of its utilities on the
+    features (both centred over the pool), as unit directions (M, d) and their lengths (M,)
+    — what a linear belief's samples and β would be (a linear belief gives back its own)."""
+    features = pool.features
+    centred = features - features.mean(axis=0)
+    utilities = belief.utilities(features)  # (N, M)
+    coefficients = np.linalg.lstsq(centred, utilities - utilities.mean(axis=0), rcond=None)[0]
+    lengths = np.linalg.norm(coefficients, axis=0)
+    directions = coefficients.T / np.where(lengths > 0, lengths, 1.0)[:, None]
+    return directions, lengths
 
 
 def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray) -> np.ndarray:
@@ -155,20 +173,28 @@ class ObservationEncoder:
             parts["action_mask"] = spaces.MultiBinary(num_candidates)
         self.space = spaces.Dict(parts)
 
-    def encode(self, belief: Belief, pool: TrajectorySet, used: int,
+    def encode(self, belief: UtilityBelief, pool: TrajectorySet, used: int,
                candidate_slates: np.ndarray | None = None,
                candidate_mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """One env's observation; the candidate parts only with a candidate list."""
+        slates = None if candidate_slates is None else candidate_slates[None]
+        statistics = None
+        if isinstance(belief, Belief):
+            samples, betas = belief.samples, belief.betas
+        else:
+            samples, betas = fitted_weights(belief, pool)
+            if slates is not None:
+                statistics = member_statistics(belief, pool, candidate_slates)[None]
         stacked = self.encode_stack(
-            belief.samples[None], belief.betas[None], belief.weights[None], np.array([used]),
-            pool, None if candidate_slates is None else candidate_slates[None],
-            None if candidate_mask is None else candidate_mask[None])
+            samples[None], betas[None], belief.weights[None], np.array([used]), pool, slates,
+            None if candidate_mask is None else candidate_mask[None], statistics)
         return {name: part[0] for name, part in stacked.items()}
 
     def encode_stack(self, samples: np.ndarray, betas: np.ndarray, weights: np.ndarray,
                      used: np.ndarray, pool: TrajectorySet,
                      candidate_slates: np.ndarray | None = None,
-                     candidate_mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                     candidate_mask: np.ndarray | None = None,
+                     statistics: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The observations of E envs with linear beliefs, each part stacked (E, ...).
 
         Parameters
@@ -180,6 +206,9 @@ class ObservationEncoder:
         pool : TrajectorySet
         candidate_slates : ndarray, shape (E, C, K), optional
         candidate_mask : ndarray of int8, shape (E, C), optional
+        statistics : ndarray, shape (E, C, K, 2), optional
+            The candidates' :func:`member_statistics`, when they are not those of the
+            linear beliefs given (a non-linear belief's own).
         """
         covariances = weighted_covariances(samples, weights)
         summary = np.concatenate([
@@ -193,7 +222,8 @@ class ObservationEncoder:
             return observation
         hidden = candidate_mask == 0
         features = pool.features[candidate_slates]
-        statistics = linear_member_statistics(features, samples, betas, weights)
+        if statistics is None:
+            statistics = linear_member_statistics(features, samples, betas, weights)
         if hidden.any():
             features[hidden] = 0.0
             statistics[hidden] = 0.0

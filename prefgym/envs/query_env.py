@@ -11,18 +11,19 @@ import numpy as np
 
 from prefgym import fast_scores
 from prefgym._validation import choice, positive_float, positive_int
-from prefgym.beliefs import BETA_RANGE, Belief, MCMCBelief, ParticleBelief, sample_unit_sphere
+from prefgym.belief_factory import BELIEFS, DEFAULT_NUM_SAMPLES, LINEAR_BELIEFS, make_belief
+from prefgym.beliefs import BETA_RANGE, Belief, UtilityBelief, mean_directions
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, within_budget
-from prefgym.envs.observation import ObservationEncoder
-from prefgym.envs.rewards import REWARDS
-from prefgym.loop import Asked, LearningLoop
+from prefgym.envs.observation import ObservationEncoder, fitted_weights
+from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
+from prefgym.loop import Asked, HeldOut, LearningLoop
+from prefgym.people import check_person, make_person
 from prefgym.queries import Query, make_query_type
 from prefgym.search import search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import NoisyTeacher, SoftmaxUser
+from prefgym.users import NoisyTeacher
 
-_BELIEFS = {"particles": ParticleBelief, "mcmc": MCMCBelief}
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 _RESET_OPTIONS = ("true_weights", "user")
 
@@ -56,18 +57,23 @@ def episode_streams(np_random: np.random.Generator) -> Streams:
     return Streams.spawn(np.random.SeedSequence(np_random.integers(2**63, size=4)))
 
 
-def step_lists(asked: Sequence[Asked], wasted: int, alignment: float,
-               mean_cosine: float) -> dict[str, list]:
-    """A step's info lists: each asked query's slate, answer, alignment and mean cosine
-    after it and expected bits; each of the ``wasted`` places adds the alignment and mean
-    cosine it left unchanged and 0 bits."""
-    return {
-        "query": [record.slate for record in asked],
-        "answer": [record.answer for record in asked],
-        "alignments": [record.alignment for record in asked] + [alignment] * wasted,
-        "mean_cosines": [record.mean_cosine for record in asked] + [mean_cosine] * wasted,
-        "expected_bits": [record.expected_bits for record in asked] + [0.0] * wasted,
-    }
+MEASURES = ("alignment", "mean_cosine", "kendall_tau", "regret")
+"""What the loop measures after every query. ``info`` has each that applies
+(:attr:`~prefgym.loop.LearningLoop.measures`) now, and a list of it (``alignments``, …)
+with its value after every place of the step; one that does not apply is left out (NaN
+would make two equal infos unequal)."""
+
+
+def step_lists(asked: Sequence[Asked], wasted: int, now: dict[str, float]) -> dict[str, list]:
+    """A step's info lists: each asked query's slate, answer, the measures ``now`` has
+    after it (``alignments``, ``mean_cosines``, ``kendall_taus``, ``regrets``) and expected
+    bits; each of the ``wasted`` places repeats the measures ``now`` with 0 bits."""
+    lists = {"query": [record.slate for record in asked],
+             "answer": [record.answer for record in asked]}
+    for name in now:
+        lists[f"{name}s"] = [getattr(record, name) for record in asked] + [now[name]] * wasted
+    lists["expected_bits"] = [record.expected_bits for record in asked] + [0.0] * wasted
+    return lists
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -81,10 +87,12 @@ class QuerySelectionEnv(gym.Env):
 
     ## Description
     A pool of N trajectories with d features each is fixed. Each episode draws a person
-    with reward weights w* (uniform on the unit sphere unless given) and a fresh belief over
-    w. Every step the agent sees the belief (and, in candidate mode, C candidate queries of
-    K trajectories each) and chooses which query to ask (or b of them at once); the person
-    answers by the softmax model and the belief is updated by Bayes' rule.
+    (``person="linear"``: reward weights w* uniform on the unit sphere unless given; or a
+    non-linear reward, :mod:`prefgym.people`) and a fresh belief (``belief``: linear
+    particles or MCMC, a Gaussian process or a network ensemble,
+    :mod:`prefgym.belief_factory`). Every step the agent sees the belief (and, in candidate
+    mode, C candidate queries of K trajectories each) and chooses which query to ask (or b
+    of them at once); the person answers by the softmax model and the belief is updated.
 
     The C candidates are drawn uniformly from the unasked K-subsets after every step
     (``num_candidates=None``: every K-subset, in a fixed order). With
@@ -97,7 +105,8 @@ class QuerySelectionEnv(gym.Env):
     ## Observation Space
     ``Dict`` (:mod:`prefgym.envs.observation`):
     - ``belief``: ``Box(-1, 1, (d + d(d+1)/2 + 2,), float32)`` — belief mean direction (d),
-      upper triangle of its covariance, effective sample size / M, queries used / budget.
+      upper triangle of its covariance, effective sample size / M, queries used / budget
+      (for a non-linear belief, of each sample's best linear fit over the pool).
     - candidate mode only: ``candidates`` ``Box((C, K, d))`` (each candidate's features),
       ``utilities`` ``Box((C, K, 2))`` (mean and s.d. under the belief of each member's
       utility advantage over its slate), ``action_mask`` ``MultiBinary(C)``; zeros for
@@ -113,10 +122,14 @@ class QuerySelectionEnv(gym.Env):
 
     ## Rewards
     ``"alignment"``: change in alignment Σ π_m cos(w_m, w*) over the step (sums to final −
-    initial). ``"info_gain"``: expected information of the asked queries in bits, under the
-    belief before the answers (needs no w*). The expectation is over the belief's answer
-    model, which never skips; a query the person skipped (answer ``None``, no update) earns
-    0 bits, so its skip probability enters only through the skips that happen.
+    initial; a linear person and belief only). ``"ranking"``: change in Kendall's τ between
+    the belief's mean utility and the person's true reward over the pool (any person with a
+    known reward, any belief). The default (``reward=None``) is ``"alignment"`` when both
+    are linear, else ``"ranking"``. ``"info_gain"``: expected information of the asked
+    queries in bits, under the belief before the answers (needs no w*). The expectation is
+    over the belief's answer model, which never skips; a query the person skipped (answer
+    ``None``, no update) earns 0 bits, so its skip probability enters only through the
+    skips that happen.
 
     ## Starting State
     ``reset(seed=..., options={"true_weights": w})``. The seed is split into separate
@@ -125,8 +138,20 @@ class QuerySelectionEnv(gym.Env):
     meets the same person and the same answer noise; any other reset option is refused.
     ``options={"user": person}`` puts any object with ``respond(query, rng)`` in the loop
     instead (a ``HumanUser``, a custom model); without true ``weights`` alignment is
-    reported as NaN and the reward must be ``"info_gain"``. With ``num_demonstrations``
-    the belief starts from that many demonstrations.
+    reported as NaN, without a true ``reward(features)`` τ and regret are, and the reward
+    must be one that can be measured. With ``num_demonstrations`` the (linear) belief
+    starts from that many demonstrations.
+
+    ## Info
+    ``alignment`` and ``mean_cosine`` (a linear person and belief only), ``kendall_tau``
+    and ``regret`` (a person whose reward is known; :mod:`prefgym.metrics`),
+    ``num_queries``, the step's lists (``query``, ``answer``, ``alignments``,
+    ``mean_cosines``, ``kendall_taus``, ``regrets`` — those that apply —,
+    ``expected_bits``), ``invalid_actions``, ``action_mask`` (candidate mode), and on the
+    last step ``heldout_accuracy``: the fraction of 100 held-out questions, drawn and
+    answered by the simulated person at reset (from their own stream), whose answer the
+    belief predicts (absent for a person given through ``options["user"]``: a real person
+    is never asked held-out questions).
 
     ## Episode End
     ``terminated`` when ``budget`` queries have been spent; never truncated by itself (the
@@ -161,11 +186,12 @@ class QuerySelectionEnv(gym.Env):
             "budget": 30,  # queries per episode
             "num_candidates": 64,  # C; None = every K-subset of the pool (candidate mode)
             "candidate_search": False,  # C candidates from the large-pool search, not drawn
-            "belief": "particles",  # "particles" | "mcmc"
-            "num_samples": 200,  # M
+            "belief": "particles",  # "particles" | "mcmc" | "gp" | "ensemble"
+            "person": "linear",  # "linear" | "gp" | a domain's own (prefgym.people)
+            "num_samples": None,  # M; None: the belief's default (200; 16 networks)
             "beta": 1.0,  # person's (and belief's) rationality
             "delta": 1.0,  # weak-comparison margin
-            "reward": "alignment",  # "alignment" | "info_gain"
+            "reward": None,  # "alignment" | "ranking" | "info_gain"; None: see Rewards
             "num_demonstrations": 0,
             "learn_beta": False,
             "teacher": None,  # dict of NoisyTeacher options (mistake_rate, ...) or None
@@ -201,15 +227,32 @@ class QuerySelectionEnv(gym.Env):
         self.query_type = make_query_type(config["query_type"], config["query_size"])
         self.batch_size = positive_int(config["batch_size"], "batch_size")
         self.budget = positive_int(config["budget"], "budget")
-        self._belief_class = _BELIEFS[choice(config["belief"], "belief", _BELIEFS)]
-        self.num_samples = positive_int(config["num_samples"], "num_samples")
+        self.belief_name = choice(config["belief"], "belief", BELIEFS)
+        self.person = check_person(config["person"], self.trajectories)
+        self.num_samples = (DEFAULT_NUM_SAMPLES[self.belief_name] if config["num_samples"] is None
+                            else positive_int(config["num_samples"], "num_samples"))
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
-        self.reward_mode = choice(config["reward"], "reward", REWARDS)
+        linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
+        self.reward_mode = choice(config["reward"] or ("alignment" if linear else "ranking"),
+                                  "reward", REWARDS)
+        if self.reward_mode == "alignment" and not linear:
+            raise ValueError(f"reward: 'alignment' compares linear weights, but person="
+                             f"{self.person!r} and belief={self.belief_name!r}; use "
+                             "reward='ranking' (change in Kendall's τ) or 'info_gain'")
         self.num_demonstrations = positive_int(config["num_demonstrations"],
                                                "num_demonstrations", minimum=0)
+        for name, value in (("num_demonstrations", self.num_demonstrations),
+                            ("learn_beta", config["learn_beta"])):
+            if value and self.belief_name not in LINEAR_BELIEFS:
+                raise ValueError(f"{name}: only for the linear beliefs "
+                                 f"({', '.join(LINEAR_BELIEFS)}), got belief="
+                                 f"{self.belief_name!r}")
         if config["teacher"] is not None and not isinstance(config["teacher"], dict):
             raise TypeError("teacher: expected a dict of NoisyTeacher options or None")
+        if config["teacher"] and self.person != "linear":
+            raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
+                             f"combined with person={self.person!r}")
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
@@ -229,7 +272,7 @@ class QuerySelectionEnv(gym.Env):
             self.trajectories, self.budget, size, self.num_candidates,
             *self._bounds(config["resample_pool"]))
         self.observation_space = self._encoder.space
-        self.belief: Belief | None = None
+        self.belief: UtilityBelief | None = None
         self.user: Any = None
         self._loop: LearningLoop | None = None
         self._last: tuple[list[Asked], int] = ([], 0)
@@ -274,28 +317,30 @@ class QuerySelectionEnv(gym.Env):
         if self.config["resample_pool"]:
             self.trajectories = synthetic_pool(len(self.trajectories), self.trajectories.dim,
                                                self._streams.pool)
-        dim = self.trajectories.dim
-        if options.get("true_weights") is not None:
-            truth = np.asarray(options["true_weights"], dtype=np.float64)
-        else:
-            truth = sample_unit_sphere(1, dim, self._streams.person)[0]
+        truth = options.get("true_weights")
+        if truth is not None and self.person != "linear":
+            raise ValueError(f"options['true_weights']: only for person='linear', this env's "
+                             f"person is {self.person!r}")
         teacher = self.config["teacher"]
         if user is not None:
             self.user = user
-        elif teacher:
-            self.user = NoisyTeacher(truth, self.beta, self.delta, **teacher)
         else:
-            self.user = SoftmaxUser(truth, self.beta, self.delta)
-        self.belief = self._belief_class(
-            dim, self.num_samples, beta=self.beta, delta=self.delta,
-            learn_beta=self.config["learn_beta"], rng=self._streams.belief,
-        )
+            self.user = make_person(self.person, self.trajectories, self._streams.person,
+                                    self.beta, self.delta, true_weights=truth)
+            if teacher:
+                self.user = NoisyTeacher(self.user.weights, self.beta, self.delta, **teacher)
+        linear_options = ({"learn_beta": True} if self.config["learn_beta"] else {})
+        self.belief = make_belief(self.belief_name, self.trajectories, self.num_samples,
+                                  beta=self.beta, delta=self.delta, rng=self._streams.belief,
+                                  **linear_options)
         if self.num_demonstrations:
             demos = self.user.demonstrate(self.trajectories, self._streams.person,
                                           self.num_demonstrations)
             self.belief.add_demonstrations(demos, self.trajectories)
         self._loop = LearningLoop(self.trajectories, self.user, self.belief, self.query_type,
                                   self._streams)
+        self._heldout = None if user is not None else HeldOut.draw(
+            self.trajectories, self.user, self.query_type, self._streams.heldout)
         self.num_queries = 0
         self.invalid_actions = 0
         self._last = ([], 0)
@@ -344,7 +389,7 @@ class QuerySelectionEnv(gym.Env):
         loop = self._running("step")
         count, wasted = within_budget(len(slates), wasted, self.budget - self.num_queries)
         slates, wasted = list(slates)[:count], int(wasted)
-        before = loop.alignment
+        before = self._reward_measure()
         asked = loop.ask(slates)
         self.num_queries += len(asked) + wasted
         self.invalid_actions += wasted
@@ -367,9 +412,14 @@ class QuerySelectionEnv(gym.Env):
         self._actions.offer(slates)
 
     # ------------------------------------------------------------------ hooks
+    def _reward_measure(self) -> float:
+        """The measure the reward is the change of (0 for ``"info_gain"``)."""
+        measure = REWARD_MEASURES[self.reward_mode]
+        return 0.0 if measure is None else getattr(self._running("step"), measure)
+
     def _reward(self, asked: Sequence[Asked], before: float) -> float:
         bits = np.array([[record.expected_bits for record in asked]])
-        after = np.array([self._running("step").alignment])
+        after = np.array([self._reward_measure()])
         return float(REWARDS[self.reward_mode](bits, np.array([before]), after)[0])
 
     def _is_terminated(self) -> bool:
@@ -378,15 +428,13 @@ class QuerySelectionEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         loop = self._running("reset")
         asked, wasted = self._last
-        info = {
-            "alignment": loop.alignment,
-            "mean_cosine": loop.mean_cosine,
-            "num_queries": self.num_queries,
-            **step_lists(asked, wasted, loop.alignment, loop.mean_cosine),
-            "invalid_actions": self.invalid_actions,
-        }
+        now = {name: getattr(loop, name) for name in loop.measures}
+        info = {**now, "num_queries": self.num_queries, **step_lists(asked, wasted, now),
+                "invalid_actions": self.invalid_actions}
         if self.action_mode == "candidates":
             info["action_mask"] = self.candidate_mask.copy()
+        if self._is_terminated() and self._heldout is not None:
+            info["heldout_accuracy"] = loop.heldout_accuracy(self._heldout)
         return info
 
     def _check_user(self, user: Any) -> None:
@@ -396,6 +444,9 @@ class QuerySelectionEnv(gym.Env):
         if getattr(user, "weights", None) is None and self.reward_mode == "alignment":
             raise ValueError("options['user']: a user without true weights (a real person) "
                              "needs reward='info_gain'; alignment cannot be measured")
+        if not callable(getattr(user, "reward", None)) and self.reward_mode == "ranking":
+            raise ValueError("options['user']: a user without a true reward(features) (a "
+                             "real person) needs reward='info_gain'; τ cannot be measured")
         if self.num_demonstrations and not callable(getattr(user, "demonstrate", None)):
             raise ValueError("options['user']: num_demonstrations needs a user who can "
                              "demonstrate")
@@ -441,16 +492,27 @@ class QuerySelectionEnv(gym.Env):
             return "QuerySelectionEnv (not reset)\n"
         loop = self._loop
         names = self.trajectories.feature_names
-        mean = ", ".join(f"{n}={v:+.2f}" for n, v in zip(names, loop.belief.mean, strict=True))
+        _, _, estimate = self._belief_picture()
+        mean = ", ".join(f"{n}={v:+.2f}" for n, v in zip(names, estimate, strict=True))
         lines = [
             f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.3f}   "
-            f"ESS {loop.belief.effective_sample_size:.0f}/{loop.belief.num_samples}",
+            f"tau {loop.kendall_tau:.3f}   ESS {loop.belief.effective_sample_size:.0f}/"
+            f"{loop.belief.num_samples}",
             f"belief mean: {mean}",
         ]
         lines += [f"asked {record.slate} -> answer {record.answer!r}" for record in self._last[0]]
         if self.action_mode == "candidates":
             lines.append(f"{int(self._actions.mask.sum())} candidates available")
         return "\n".join(lines) + "\n"
+
+    def _belief_picture(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The belief as weight samples (M, d), their weights (M,) and the mean direction
+        (d,): a non-linear belief's samples' best linear fits
+        (:func:`~prefgym.envs.observation.fitted_weights`)."""
+        belief = self._running("render").belief
+        samples = (belief.samples if isinstance(belief, Belief)
+                   else fitted_weights(belief, self.trajectories)[0])
+        return samples, belief.weights, mean_directions(samples[None], belief.weights[None])[0]
 
     def _picture_of_episode(self) -> np.ndarray:
         loop = self._running("render")
@@ -465,6 +527,6 @@ class QuerySelectionEnv(gym.Env):
                                            last.answer)
         heading = (f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.2f}"
                    f"   ESS {belief.effective_sample_size:.0f}/{belief.num_samples}")
-        return self._picture.draw(belief.samples, belief.weights, belief.mean,
+        return self._picture.draw(*self._belief_picture(),
                                   getattr(self.user, "weights", None), query,
                                   [record.alignment for record in loop.asked], heading)

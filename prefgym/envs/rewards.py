@@ -2,7 +2,8 @@
 
 ``reward(bits, before, after) -> rewards`` over E envs at once (the single env is E = 1):
 the expected information of each place of the step, ``bits`` (E, b) (0 for a wasted place
-or a skipped query), and the alignment before and after the step, (E,) each.
+or a skipped query), and the reward's measure (:data:`REWARD_MEASURES`: alignment, or
+Kendall's τ) before and after the step, (E,) each.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import numpy as np
 Reward = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def alignment_gain(bits: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
-    """Change in alignment Σ π_m cos(w_m, w*) over the step (sums to final − initial)."""
+def measure_gain(bits: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """Change in the measure over the step (sums to final − initial)."""
     return after - before
 
 
@@ -25,5 +26,12 @@ def information_gain(bits: np.ndarray, before: np.ndarray, after: np.ndarray) ->
     return bits.sum(axis=1)
 
 
-REWARDS: dict[str, Reward] = {"alignment": alignment_gain, "info_gain": information_gain}
+REWARDS: dict[str, Reward] = {"alignment": measure_gain, "ranking": measure_gain,
+                              "info_gain": information_gain}
 """Env rewards by name (the ``reward`` option)."""
+
+REWARD_MEASURES: dict[str, str | None] = {"alignment": "alignment", "ranking": "kendall_tau",
+                                          "info_gain": None}
+"""What each reward measures the change of: alignment Σ π_m cos(w_m, w*), Kendall's τ of the
+belief's mean utility with the true reward over the pool (:mod:`prefgym.metrics`), or
+nothing (information needs no truth)."""

@@ -12,20 +12,28 @@ from gymnasium.vector.utils import batch_space
 from prefgym._validation import as_unit_vector, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.belief_stack import ParticleStack
-from prefgym.beliefs import sample_unit_sphere
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices, within_budget
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
-from prefgym.envs.rewards import REWARDS
-from prefgym.loop import Asked
-from prefgym.metrics import alignments, mean_cosines
+from prefgym.envs.query_env import MEASURES, QuerySelectionEnv, episode_streams, step_lists
+from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
+from prefgym.loop import Asked, HeldOut
+from prefgym.metrics import (
+    alignments,
+    answer_accuracy,
+    kendall_taus,
+    linear_mean_utilities,
+    mean_cosines,
+    regrets,
+)
+from prefgym.people import make_person
 from prefgym.streams import Streams
 from prefgym.users import answer_probabilities, draw_answers
 
 # Options the single env has and this one refuses: (name, the value it supports).
-_UNSUPPORTED = (("belief", "particles"), ("learn_beta", False), ("num_demonstrations", 0),
-                ("teacher", None), ("resample_pool", False), ("candidate_search", False))
+_UNSUPPORTED = (("belief", "particles"), ("person", "linear"), ("learn_beta", False),
+                ("num_demonstrations", 0), ("teacher", None), ("resample_pool", False),
+                ("candidate_search", False))
 
 
 class QuerySelectionVectorEnv(VectorEnv):
@@ -96,6 +104,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.beta, self.delta = template.beta, template.delta
         self.action_mode, self.num_candidates = template.action_mode, template.num_candidates
         self._reward = REWARDS[template.reward_mode]
+        self._reward_measure = REWARD_MEASURES[template.reward_mode]
         self._actions, self._encoder = template._actions, template._encoder
         self.single_observation_space = template.observation_space
         self.single_action_space = template.action_space
@@ -115,6 +124,9 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.num_queries = np.zeros(count, dtype=np.int64)
         self.invalid_actions = np.zeros(count, dtype=np.int64)
         self._alignment, self._mean_cosine = np.zeros(count), np.zeros(count)
+        self._kendall_tau, self._regret = np.zeros(count), np.zeros(count)
+        self._true_rewards = np.zeros((count, len(self.trajectories)))
+        self._heldout: list[HeldOut | None] = [None] * count
         self._records: list[list[Asked]] = [[] for _ in range(count)]
         self._wasted = np.zeros(count, dtype=np.int64)
         self._slates = np.zeros((count, self.num_candidates or 0, self.query_type.size),
@@ -162,10 +174,13 @@ class QuerySelectionVectorEnv(VectorEnv):
             if seed is not None or self._np_randoms[row] is None:
                 self._np_randoms[row], _ = seeding.np_random(seed)
             stream = episode_streams(self._np_randoms[row])
-            person = as_unit_vector(sample_unit_sphere(1, self.trajectories.dim,
-                                                       stream.person)[0], "weights")
-            self.true_weights[row] = person
-            self._truths[row] = as_unit_vector(person, "true_weights")
+            person = make_person("linear", self.trajectories, stream.person, self.beta,
+                                 self.delta)
+            self.true_weights[row] = person.weights
+            self._truths[row] = as_unit_vector(person.weights, "true_weights")
+            self._true_rewards[row] = person.reward(self.trajectories.features)
+            self._heldout[row] = HeldOut.draw(self.trajectories, person, self.query_type,
+                                              stream.heldout)
             self._streams[row] = stream
             self._records[row] = []
             streams.append(stream)
@@ -224,7 +239,7 @@ class QuerySelectionVectorEnv(VectorEnv):
             slates = indices.reshape(len(rows), self.batch_size, self.query_type.size)
         else:
             slates = self._slates[rows[:, None], indices]  # (r, b, K)
-        before = self._alignment[rows].copy()
+        before = self._reward_measures(rows)
         bits = np.zeros(asks.shape)
         for row in rows.tolist():
             self._records[row] = []
@@ -235,7 +250,13 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.num_queries[rows] += asks.sum(axis=1) + wasted
         self.invalid_actions[rows] += wasted
         self._wasted[rows] = wasted
-        return self._reward(bits, before, self._alignment[rows])
+        return self._reward(bits, before, self._reward_measures(rows))
+
+    def _reward_measures(self, rows: np.ndarray) -> np.ndarray:
+        """The measure the reward is the change of, for ``rows`` (0 for ``info_gain``)."""
+        if self._reward_measure is None:
+            return np.zeros(len(rows))
+        return getattr(self, f"_{self._reward_measure}")[rows].copy()
 
     def _ask(self, rows: np.ndarray, slates: np.ndarray) -> np.ndarray:
         """Ask one slate (K,) per row: answer, update, measure; the expected bits (r,)."""
@@ -250,9 +271,10 @@ class QuerySelectionVectorEnv(VectorEnv):
         answer = self.query_type.answer
         for row, slate, response, gained in zip(rows.tolist(), slates.tolist(),
                                                 responses.tolist(), bits.tolist(), strict=True):
-            self._records[row].append(Asked(tuple(slate), answer(response), gained,
-                                            float(self._alignment[row]),
-                                            float(self._mean_cosine[row])))
+            self._records[row].append(Asked(
+                tuple(slate), answer(response), gained, float(self._alignment[row]),
+                float(self._mean_cosine[row]), float(self._kendall_tau[row]),
+                float(self._regret[row])))
         return bits
 
     def _answers(self, rows: np.ndarray, features: np.ndarray) -> np.ndarray:
@@ -263,9 +285,14 @@ class QuerySelectionVectorEnv(VectorEnv):
         return draw_answers(probabilities, self._uniforms[rows, self._num_asked[rows]])
 
     def _measure(self, rows: np.ndarray) -> None:
+        """What LearningLoop measures, for ``rows``."""
         samples, weights = self.belief.samples[rows], self.belief.weights[rows]
         self._alignment[rows] = alignments(samples, weights, self._truths[rows])
         self._mean_cosine[rows] = mean_cosines(samples, weights, self._truths[rows])
+        estimates = linear_mean_utilities(samples, self.belief.betas[rows], weights,
+                                          self.trajectories.features)
+        self._kendall_tau[rows] = kendall_taus(estimates, self._true_rewards[rows])
+        self._regret[rows] = regrets(estimates, self._true_rewards[rows])
 
     def _draw_candidates(self, rows: np.ndarray) -> None:
         if self.num_candidates is None:
@@ -304,21 +331,33 @@ class QuerySelectionVectorEnv(VectorEnv):
         """The envs' infos as SyncVectorEnv gathers them: one array per key (object arrays
         for lists) and a ``_key`` mask; ``rows`` (E,) says which envs report."""
         count = self.num_envs
+        measures = {"alignment": self._alignment, "mean_cosine": self._mean_cosine,
+                    "kendall_tau": self._kendall_tau, "regret": self._regret}
         lists = {name: np.full(count, None, dtype=object) for name in
-                 ("query", "answer", "alignments", "mean_cosines", "expected_bits")}
+                 ("query", "answer", *(f"{m}s" for m in MEASURES), "expected_bits")}
         for row in np.flatnonzero(rows).tolist():
+            now = {name: float(values[row]) for name, values in measures.items()}
             for name, values in step_lists(self._records[row], int(self._wasted[row]),
-                                           float(self._alignment[row]),
-                                           float(self._mean_cosine[row])).items():
+                                           now).items():
                 lists[name][row] = values
-        infos: dict[str, Any] = {"alignment": np.where(rows, self._alignment, 0.0),
-                                 "mean_cosine": np.where(rows, self._mean_cosine, 0.0),
-                                 "num_queries": np.where(rows, self.num_queries, 0), **lists,
-                                 "invalid_actions": np.where(rows, self.invalid_actions, 0)}
+        infos: dict[str, Any] = {
+            **{name: np.where(rows, values, 0.0) for name, values in measures.items()},
+            "num_queries": np.where(rows, self.num_queries, 0), **lists,
+            "invalid_actions": np.where(rows, self.invalid_actions, 0)}
         if self.num_candidates is not None:
             infos["action_mask"] = np.where(rows[:, None], self._mask, 0).astype(np.int8)
+        ended = rows & (self.num_queries >= self.budget)
+        if ended.any():
+            accuracy = np.zeros(count)
+            for row in np.flatnonzero(ended).tolist():
+                heldout = self._heldout[row]
+                accuracy[row] = answer_accuracy(self.belief.row(row), heldout.queries,
+                                                heldout.answers)
+            infos["heldout_accuracy"] = accuracy
+            infos["_heldout_accuracy"] = ended.copy()
         for name in list(infos):
-            infos[f"_{name}"] = rows.copy()
+            if not name.startswith("_"):
+                infos.setdefault(f"_{name}", rows.copy())
         return infos
 
     def action_masks(self) -> np.ndarray:
