@@ -28,6 +28,7 @@ def _run_compare(args: argparse.Namespace) -> None:
         query_size=args.query_size,
         num_candidates=None if args.num_candidates == "all" else args.num_candidates,
         action_mode=args.action_mode, beliefs=tuple(args.belief), person=args.person,
+        env_options={} if args.pool_size is None else {"pool_size": args.pool_size},
     )
     ran = compare(config, args.out, workers=args.workers, backend=args.backend,
                   ray_address=args.ray_address, progress=not args.quiet)
@@ -86,6 +87,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--person", default="linear", metavar="NAME",
                         help=f"the simulated people: {', '.join(PEOPLE)} (a domain's own "
                         "only on its pool; default: linear)")
+    parser.add_argument("--pool-size", type=positive_count, default=None, metavar="N",
+                        help="trajectories in the synthetic pool (Synthetic-v0 only; "
+                        "default: the env's, 200)")
     parser.add_argument("--workers", type=positive_count, default=2, metavar="W",
                         help="local processes")
     add_backend_arguments(parser)

@@ -116,6 +116,12 @@ def _bench_search(args: argparse.Namespace) -> None:
     print_records(search_quality(args.episodes, pool_size=args.pool_size), group_by="bench")
 
 
+def _bench_nonlinear(args: argparse.Namespace) -> None:
+    from prefgym.bench import nonlinear_speed
+
+    print_records(nonlinear_speed(repeats=args.repeats), group_by="bench")
+
+
 def _bench_beliefs(args: argparse.Namespace) -> None:
     from prefgym.bench import belief_accuracy
 
@@ -174,6 +180,13 @@ def build_parser() -> argparse.ArgumentParser:
     beliefs.add_argument("--problems", type=positive_count, default=10, metavar="N",
                          help="problems per query type")
     beliefs.set_defaults(run=_bench_beliefs)
+
+    nonlinear = benches.add_parser(
+        "nonlinear", help="a Gaussian-process / ensemble update plus an MI choice among "
+        "10,000 candidate pairs (N = 1000), next to particles")
+    nonlinear.add_argument("--repeats", type=positive_count, default=5, metavar="R",
+                           help="timed runs per belief (the best is printed)")
+    nonlinear.set_defaults(run=_bench_nonlinear)
 
     for module in _COMMAND_MODULES:
         importlib.import_module(module).add_commands(commands)

@@ -34,6 +34,18 @@ def test_bench_speed_prints_json_lines_and_a_table():
     assert any(line.startswith("bench") and "us_per_pair" in line for line in lines)
 
 
+def test_bench_nonlinear_times_each_belief():
+    result = run("bench", "nonlinear", "--repeats", "1")
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in result.stdout.splitlines() if line.startswith("{")]
+    assert [r["belief"] for r in records] == ["particles", "gp", "ensemble"]
+    for record in records:
+        assert record["candidates"] == 10_000 and record["pool_size"] == 1000
+        assert record["total_s"] == pytest.approx(
+            (record["update_ms"] + record["select_ms"]) / 1e3, abs=2e-3)
+    assert [r["target_s"] for r in records] == [None, 0.5, None]
+
+
 def test_bench_efficiency_runs_small():
     result = run("bench", "efficiency", "--seeds", "2", "--queries", "3", "--pool-size", "20",
                  "--acquisitions", "random", "thompson")
