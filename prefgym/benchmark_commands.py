@@ -17,7 +17,13 @@ from prefgym.queries import QUERY_TYPES
 def _run_compare(args: argparse.Namespace) -> None:
     from prefgym.benchmark import CompareConfig, compare, default_config, stored_episodes
     from prefgym.queries import make_query_type
-    from prefgym.report import format_table, summarize, write_report
+    from prefgym.report import (
+        format_paired,
+        format_table,
+        paired_differences,
+        summarize,
+        write_report,
+    )
 
     default = default_config()
     config = CompareConfig(
@@ -41,6 +47,9 @@ def _run_compare(args: argparse.Namespace) -> None:
     paths = write_report(args.out, episodes, max_bits,
                          {"config": covered, "config_key": config.key()})
     print(format_table(summarize(episodes, max_bits)))
+    paired = paired_differences(episodes)
+    if paired:
+        print(f"\n{format_paired(paired)}")
     if len(episodes) > len(ran):
         print(f"\nThe report covers all {len(episodes)} episodes in {args.out}, of which this "
               f"run asked for {len(ran)}.")

@@ -19,7 +19,14 @@ import numpy as np
 
 from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
-from prefgym.stats import MARKS, area_under_curve, bootstrap_mean, queries_to_reach, versions
+from prefgym.stats import (
+    MARKS,
+    area_under_curve,
+    bootstrap_mean,
+    paired_difference,
+    queries_to_reach,
+    versions,
+)
 
 
 def group_episodes(episodes: Sequence[dict[str, Any]]
@@ -87,6 +94,48 @@ def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
         return "-"
     half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
     return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
+
+
+def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Kendall's τ after the last query, method against method, paired by seed (the same
+    person and answer noise, :mod:`prefgym.streams`): in each env, each belief against the
+    first belief (same policy), and each policy against the first policy (same belief).
+    One row per comparison: the mean difference and its 95 % bootstrap interval."""
+    groups = group_episodes(episodes)
+    beliefs = list(dict.fromkeys(r["belief"] for r in episodes))
+    policies = list(dict.fromkeys(r["policy"] for r in episodes))
+    pairs = [((env, policy, belief), (env, policy, beliefs[0]))
+             for env, policy, belief in groups if belief != beliefs[0]]
+    pairs += [((env, policy, belief), (env, policies[0], belief))
+              for env, policy, belief in groups if policy != policies[0]]
+    rows = []
+    for key, reference in pairs:
+        if reference not in groups:
+            continue
+        final = {}
+        for name in (key, reference):
+            by_seed = {r["seed"]: r["kendall_tau"][-1] for r in groups[name]}
+            final[name] = by_seed
+        seeds = sorted(set(final[key]) & set(final[reference]))
+        values = np.array([[final[key][s], final[reference][s]] for s in seeds], dtype=float)
+        if not len(seeds) or np.isnan(values).any():
+            continue
+        mean, low, high = paired_difference(values[:, 0], values[:, 1])
+        rows.append({"env": key[0], "policy": key[1], "belief": key[2],
+                     "against": f"{reference[1]} · {reference[2]}", "seeds": len(seeds),
+                     "tau_difference": round(mean, 4), "low": round(low, 4),
+                     "high": round(high, 4)})
+    return rows
+
+
+def format_paired(rows: Sequence[dict[str, Any]]) -> str:
+    """The printed table of :func:`paired_differences`."""
+    header = ["env", "policy · belief", "minus", "seeds", "Δτ@T", "95 % interval"]
+    lines = [[r["env"].removeprefix("prefgym/"), f"{r['policy']} · {r['belief']}", r["against"],
+              str(r["seeds"]), f"{r['tau_difference']:+.3f}",
+              f"[{r['low']:+.3f}, {r['high']:+.3f}]"] for r in rows]
+    return ("Kendall τ after the last query, paired by seed (same person, same answer noise):\n"
+            + aligned_table(header, lines))
 
 
 TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ π·cos(w, w*) "
@@ -238,7 +287,8 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     rows = summarize(episodes, max_bits)
     paths = {name: out / name for name in ("results.json", "summary.csv", "alignment.png",
                                            "ranking.png", "time.png")}
-    results = {**header, "versions": versions(), "summary": rows, "episodes": list(episodes)}
+    results = {**header, "versions": versions(), "summary": rows,
+               "paired": paired_differences(episodes), "episodes": list(episodes)}
     write_text_atomically(paths["results.json"], json.dumps(results, indent=1))
     table = io.StringIO()
     writer = csv.DictWriter(table, fieldnames=list(rows[0]), lineterminator="\n")
