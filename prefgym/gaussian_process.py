@@ -27,9 +27,18 @@ measured in docs/nonlinear.md).
 
 **Hyperparameters** — the lengthscale ℓ, output scale σ² of the stationary kernel
 (``"rbf"`` or ``"matern52"``) and the variance of an optional linear kernel ``σ_l²·xᵀy``
-(0 by default) — are set, or with ``fit_hyperparameters=True`` ℓ and σ² are refitted after
+(0 by default) — are set, or with ``fit_hyperparameters=True`` ℓ, σ² and, when it is set
+above 0, σ_l² (a third amplitude: how much of the reward is linear) are refitted after
 every answer by maximising the Laplace approximation of the marginal likelihood
-(``log Z ≈ log p(answers | f̂) − ½ âᵀâ − ½ log det(Lᵀ W L + I)``).
+(``log Z ≈ log p(answers | f̂) − ½ âᵀâ − ½ log det(Lᵀ W L + I)``), each within 100× of
+its set value. The evidence is flat where ℓ is far too long, so a local optimiser started
+only from the previous fit can drift to the bound and stay there, below the set values
+(a bug of the first version). The fit therefore evaluates several starts — the previous
+fit, the set values, ℓ × {¼, ½, 2, 4} and each amplitude × {¼, 4} at the set values —
+refines the best of them by a short bounded L-BFGS-B (20 evaluations) and keeps the best
+point it evaluated, so it never ends below the evidence of the set values or of the
+previous fit on the same answers. It costs ~30 evidence evaluations: ~35 ms CPU per
+update at 30 answers (d = 4, M = 200), against ~4 ms without fitting.
 
 Cost: an update is a few Newton steps on an n×n system (n ≤ K × answers); utilities of N
 points take O(N·(D + n)·M).
@@ -53,6 +62,9 @@ _CHUNK_ROWS = 4096
 _NEWTON_STEPS = 100
 _NEWTON_TOLERANCE = 1e-10
 _LOG_SCALE_BOUNDS = (np.log(1e-2), np.log(1e2))  # hyperparameter fits: × the value set
+_LENGTHSCALE_STEPS = np.log([0.25, 0.5, 2.0, 4.0])  # the fit's coarse starts, × the value set
+_AMPLITUDE_STEPS = np.log([0.25, 4.0])
+_LOCAL_EVALUATIONS = 20  # evidence evaluations of the fit's local refinement
 
 
 class GaussianProcessBelief:
@@ -69,10 +81,11 @@ class GaussianProcessBelief:
         ℓ and σ² of the stationary kernel (> 0). :func:`prefgym.kernels.median_lengthscale`
         of the pool is the usual ℓ.
     linear_variance : float
-        σ_l² ≥ 0 of an added linear kernel ``σ_l²·xᵀy``.
+        σ_l² ≥ 0 of an added linear kernel ``σ_l²·xᵀy`` (the attribute holds the fitted
+        value when ``fit_hyperparameters`` and σ_l² > 0).
     fit_hyperparameters : bool
-        Refit ℓ and σ² by Laplace marginal likelihood after each answer (within 100× of
-        the values set).
+        Refit ℓ, σ² and (when set > 0) σ_l² by Laplace marginal likelihood after each
+        answer (within 100× of the values set; multi-start, see the module docstring).
     num_features : int
         D random Fourier features of the prior part of each sample.
     beta, delta : float
@@ -112,7 +125,8 @@ class GaussianProcessBelief:
         self.rng = as_generator(rng)
         self._prior = FourierFeatures(kernel, self.dim, positive_int(num_features, "num_features"),
                                       self.rng, lengthscale, outputscale)
-        self._set_scales = (self._prior.lengthscale, self._prior.outputscale)
+        self._set_scales = (self._prior.lengthscale, self._prior.outputscale,
+                            self.linear_variance)
         self._prior_weights = self.rng.standard_normal((self._prior.num_features,
                                                         self.num_samples))
         self._linear_weights = self.rng.standard_normal((self.dim, self.num_samples))
@@ -121,7 +135,7 @@ class GaussianProcessBelief:
         self._point_index: dict[bytes, int] = {}
         self._answers: dict[QueryType, tuple[list[list[int]], list[int]]] = {}
         self._whitened = np.empty(0)  # â, the mode in whitened coordinates
-        self._fit_state(self._prior.lengthscale, self._prior.outputscale)
+        self._fit_state(self._prior.lengthscale, self._prior.outputscale, self.linear_variance)
         self._draw_samples()
 
     # ----------------------------------------------------------------- read-only views
@@ -226,7 +240,7 @@ class GaussianProcessBelief:
     @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
         """Condition on the person's ``answer`` to ``query``: a new Laplace fit (and, with
-        ``fit_hyperparameters``, new ℓ and σ²), then M new function samples."""
+        ``fit_hyperparameters``, new ℓ, σ² and σ_l²), then M new function samples."""
         self._check_query(query)
         response = query.query_type.response_index(answer)
         members = [self._point(row) for row in query.features]
@@ -237,7 +251,7 @@ class GaussianProcessBelief:
         if self.fit_hyperparameters:
             self._fit_hyperparameters()
         else:
-            self._fit_state(self.lengthscale, self.outputscale)
+            self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
         self._draw_samples()
 
     def _point(self, row: np.ndarray) -> int:
@@ -272,10 +286,12 @@ class GaussianProcessBelief:
                       -self.beta**2 * hess)
         return gradient, curvature
 
-    def _fit_state(self, lengthscale: float, outputscale: float) -> float:
-        """Set ℓ, σ², the Cholesky factor of K_nn, the Laplace mode and its precision;
+    def _fit_state(self, lengthscale: float, outputscale: float,
+                   linear_variance: float) -> float:
+        """Set ℓ, σ², σ_l², the Cholesky factor of K_nn, the Laplace mode and its precision;
         return the Laplace log marginal likelihood."""
         self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
+        self.linear_variance = linear_variance
         count = len(self._points)
         gram = self.covariance(self._points, self._points)
         scale = self.jitter * (outputscale + self.linear_variance)
@@ -318,17 +334,40 @@ class GaussianProcessBelief:
         return value - float(np.sum(np.log(np.diag(precision))))
 
     def _fit_hyperparameters(self) -> None:
-        """ℓ and σ² maximising the Laplace marginal likelihood (within 100× of the set ones)."""
-        base = np.log(self._set_scales)
-        bounds = [(b + _LOG_SCALE_BOUNDS[0], b + _LOG_SCALE_BOUNDS[1]) for b in base]
+        """ℓ, σ² (and σ_l² when set > 0) maximising the Laplace marginal likelihood, within
+        100× of the set values: the best of a few starts (previous fit, set values, a coarse
+        log grid), refined by a short bounded L-BFGS-B, keeping the best point evaluated."""
+        fitted = self._set_scales[2] > 0  # fit the linear kernel's variance too
+        base = np.log(self._set_scales if fitted else self._set_scales[:2])
+        low, high = base + _LOG_SCALE_BOUNDS[0], base + _LOG_SCALE_BOUNDS[1]
+        best = [-np.inf, base]
+        seen: dict[bytes, float] = {}
 
-        def negative_evidence(logs: np.ndarray) -> float:
-            return -self._fit_state(*np.exp(logs))
+        def evidence(logs: np.ndarray) -> float:
+            logs = np.clip(np.asarray(logs, dtype=np.float64), low, high)
+            key = logs.tobytes()
+            if key not in seen:
+                scales = np.exp(logs)
+                seen[key] = self._fit_state(scales[0], scales[1],
+                                            scales[2] if fitted else self.linear_variance)
+                if seen[key] > best[0]:
+                    best[:] = [seen[key], logs]
+            return seen[key]
 
-        start = np.log([self.lengthscale, self.outputscale])
-        result = scipy.optimize.minimize(negative_evidence, start, method="L-BFGS-B",
-                                         bounds=bounds, options={"maxiter": 30})
-        self._fit_state(*np.exp(result.x))
+        previous = np.log([self.lengthscale, self.outputscale, self.linear_variance]
+                          if fitted else [self.lengthscale, self.outputscale])
+        axes = np.eye(len(base))
+        starts = [previous, base]  # then ℓ along a log grid, then each amplitude alone
+        starts += [base + axes[0] * step for step in _LENGTHSCALE_STEPS]
+        starts += [base + axis * step for axis in axes[1:] for step in _AMPLITUDE_STEPS]
+        for start in starts:
+            evidence(start)
+        start = best[1].copy()
+        scipy.optimize.minimize(lambda logs: -evidence(logs), start, method="L-BFGS-B",
+                                bounds=list(zip(low, high)),
+                                options={"maxfun": _LOCAL_EVALUATIONS, "eps": 1e-4})
+        scales = np.exp(best[1])
+        self._fit_state(scales[0], scales[1], scales[2] if fitted else self.linear_variance)
 
     def _draw_samples(self) -> None:
         """M latent samples from the Laplace posterior, and each one's pathwise correction

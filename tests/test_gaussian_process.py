@@ -319,15 +319,53 @@ def test_fit_hyperparameters_moves_towards_true_lengthscale():
     assert _laplace_evidence(fitted) >= _laplace_evidence(fixed) + 2.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "bug: _fit_hyperparameters warm-starts L-BFGS-B only from the previous fit; after a few "
-    "answers it runs to the lengthscale bound (ℓ = 200, σ² = 0.14), where the evidence is "
-    "flat, and never returns: final evidence −27.73 < −27.35 at the set values (2, 1), "
-    "while ℓ = 0.375, σ² = 5.1 (inside the bounds) gives −19.89"))
 def test_fit_hyperparameters_does_not_end_below_the_set_values():
+    """Was a bug: L-BFGS-B warm-started only from the previous fit ran to the lengthscale
+    bound (ℓ = 200, σ² = 0.14), where the evidence is flat, and ended at −27.73 < −27.35
+    (the set values (2, 1)). The fit now starts from the previous fit, the set values and a
+    coarse log grid and keeps the best point. Measured: ℓ = 0.384, σ² = 6.28, evidence
+    −19.89."""
     fitted, fixed = _fitted_and_fixed(_gp_person_answers(1))
-    assert _laplace_evidence(fitted) >= _laplace_evidence(fixed)
+    assert _laplace_evidence(fitted) >= _laplace_evidence(fixed) + 5.0
     assert fitted.lengthscale < 1.0
+
+
+@pytest.mark.parametrize("seed", [1, 3, 5])
+def test_fit_never_ends_below_the_set_values_or_the_previous_fit(seed):
+    """After every answer the fitted evidence is ≥ that of the set values and of the
+    previous answer's fit, both on the same answers — also for the fitted linear variance
+    (the third amplitude, fitted when set > 0); and the fit stays inside 100× of the set."""
+    belief = GaussianProcessBelief(2, 10, lengthscale=2.0, outputscale=1.0,
+                                   linear_variance=0.5, fit_hyperparameters=True, beta=3.0,
+                                   rng=1)
+    for query, answer in _gp_person_answers(seed, count=25):
+        before = (belief.lengthscale, belief.outputscale, belief.linear_variance)
+        belief.update(query, answer)
+        after = (belief.lengthscale, belief.outputscale, belief.linear_variance)
+        fitted = belief._fit_state(*after)
+        assert fitted >= belief._fit_state(2.0, 1.0, 0.5) - 1e-8
+        assert fitted >= belief._fit_state(*before) - 1e-8
+        belief._fit_state(*after)
+        for value, set_value in zip(after, (2.0, 1.0, 0.5)):
+            assert set_value / 100 * (1 - 1e-9) <= value <= set_value * 100 * (1 + 1e-9)
+
+
+def test_fit_cost_at_30_answers():
+    """One update with fitting at 30 answers (d = 4, 200 samples, linear variance fitted).
+    Measured: ~37 ms CPU (vs ~3.7 ms without fitting); required ≤ 150 ms (slow machines)."""
+    import time
+
+    rng = np.random.default_rng(0)
+    points = rng.standard_normal((300, 4))
+    belief = GaussianProcessBelief(4, 200, lengthscale=1.4, linear_variance=0.25,
+                                   fit_hyperparameters=True, rng=0)
+    costs = []
+    for _ in range(30):
+        i, j = rng.choice(300, 2, replace=False)
+        start = time.process_time()
+        belief.update(Query(Preference(2), points[[i, j]]), int(rng.integers(2)))
+        costs.append(time.process_time() - start)
+    assert np.mean(costs[-5:]) <= 0.15, costs[-5:]
 
 
 # --------------------------------------------------------------------------- 6. learning
