@@ -288,8 +288,8 @@ def _misfit(name: str, pool: TrajectorySet) -> str | None:
     if domain != person.domain:
         found = (f"domain {domain!r}" if domain is not None
                  else "no single domain in its metadata")
-        return (f"pool: it has {found}, but person {name!r} is written for domain "
-                f"{person.domain!r}")
+        return (f"person: {name!r} is written for domain {person.domain!r}, but the pool "
+                f"has {found}")
     if tuple(pool.feature_names) != person.feature_names:
         return (f"pool: person {name!r} reads the features {list(person.feature_names)}, "
                 f"the pool has {pool.feature_names}")
@@ -312,7 +312,7 @@ def check_person(name: Any, pool: TrajectorySet) -> str:
         ``pool`` is not a TrajectorySet.
     """
     if not isinstance(name, str) or name not in PEOPLE:
-        raise ValueError(f"name: unknown person {name!r}; expected one of "
+        raise ValueError(f"person: unknown person {name!r}; expected one of "
                          f"{', '.join(PEOPLE)}")
     if not isinstance(pool, TrajectorySet):
         raise TypeError("pool: expected a TrajectorySet")

@@ -226,10 +226,6 @@ def test_unknown_names():
     assert "nobody" in str(error.value)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "check_person raises 'name: unknown person ...' — it names its own parameter, not the "
-    "env option person= (every other env option error starts with the option's name, e.g. "
-    "'belief: unknown value'); the CLI maps leading names to flags, so --person is lost too"))
 def test_unknown_person_error_names_the_person_option():
     with pytest.raises(ValueError, match="^person:"):
         gym.make(SYNTH, pool_size=30, person="nobody")
@@ -416,11 +412,6 @@ def test_cli_bad_belief_and_person(tmp_path):
     assert len(text) == 1 and "nobody" in text[0] and "person" in text[0]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "prefgym compare --person nobody prints 'prefgym: error: name: unknown person ...': "
-    "the library error starts with 'name:' (check_person's parameter) and compare's "
-    "error_names has no entry for it, so the line does not name --person as other flags' "
-    "errors do (e.g. --belief, --env)"))
 def test_cli_bad_person_names_the_flag(tmp_path):
     nobody = _cli("--env", SYNTH, "--person", "nobody", "--pool-size", "30", "--seeds", "1",
                   "--budget", "3", "--out", str(tmp_path), "--quiet")

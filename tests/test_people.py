@@ -259,7 +259,7 @@ def test_mountaincar_person_follows_its_formula(pools) -> None:
 @pytest.mark.parametrize("name", sorted(DOMAIN_PEOPLE))
 def test_domain_people_refuse_other_pools(name, pools, synthetic) -> None:
     other = "mountaincar" if DOMAIN_PEOPLE[name] == "driver" else "driver"
-    with pytest.raises(ValueError, match=f"domain '{other}'.*domain '{DOMAIN_PEOPLE[name]}'"):
+    with pytest.raises(ValueError, match=f"person: .*domain '{DOMAIN_PEOPLE[name]}'.*domain '{other}'"):
         make_person(name, pools[other], np.random.default_rng(0))
     assert name not in people_for(pools[other])
     with pytest.raises(ValueError, match="no single domain"):
@@ -273,7 +273,7 @@ def test_domain_people_refuse_other_pools(name, pools, synthetic) -> None:
 
 def test_make_person_argument_errors(synthetic) -> None:
     rng = np.random.default_rng(0)
-    with pytest.raises(ValueError, match="name: unknown person 'nobody'.*linear, gp"):
+    with pytest.raises(ValueError, match="person: unknown person 'nobody'.*linear, gp"):
         make_person("nobody", synthetic, rng)
     with pytest.raises(TypeError, match="pool"):
         make_person("gp", synthetic.features, rng)
