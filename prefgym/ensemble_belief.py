@@ -50,7 +50,12 @@ M = 64, 30 steps, ``prior_scale`` 2: +0.038; M = 32, 30 steps, ``prior_scale`` 2
 Those differences between settings are within the seed-to-seed spread (intervals about
 ±0.07 wide), so none is clearly best; more members did not help reliably and cost
 proportionally more per update, so M stays 16. The target of +0.10 over the linear belief
-was not reached.
+was not reached. Nor does MI beat random queries with this belief there: random pairs gave
+τ 0.293, MI − random −0.017 [−0.070, +0.045]. With ``prior_scale=2`` and MI, against the
+linear belief on the same seeds: ``driver_speed_band`` (Driver-v0) 0.507 vs 0.539 (−0.032
+[−0.099, +0.023]), ``mountaincar_height`` (MountainCar-v0) 0.639 vs 0.843 (−0.205 [−0.272,
+−0.136]), a linear person (Synthetic, 1000) 0.718 vs 0.840 (−0.122 [−0.200, −0.057]);
+``prior_scale=1`` was not run on those people.
 
 *Random queries* (the first tuning): 1000 standard-normal trajectories in d = 4, a softmax
 person (β = 1) answering 30 random pairs, Kendall τ between the mean utility and the true
