@@ -3,9 +3,10 @@
 - ``"particles"`` — :class:`~prefgym.beliefs.ParticleBelief`, linear reward ``w·φ`` (default).
 - ``"mcmc"`` — :class:`~prefgym.beliefs.MCMCBelief`, linear.
 - ``"gp"`` — :class:`~prefgym.gaussian_process.GaussianProcessBelief`: RBF kernel with ℓ
-  half the pool's median feature distance (:data:`GP_LENGTHSCALE_FRACTION`), output scale
-  set to the spread of a linear person's reward over the pool (:func:`linear_spread`),
-  plus a linear kernel ``xᵀy / d`` (a linear person's reward has that prior variance), so a
+  0.8 × the pool's median feature distance (:data:`GP_LENGTHSCALE_FRACTION`), output scale
+  half the squared spread of a linear person's reward over the pool
+  (:func:`prefgym.people.linear_spread`, :data:`GP_OUTPUTSCALE_FRACTION`), plus a linear
+  kernel ``xᵀy / d`` (a linear person's reward has that prior variance), so a
   linear reward is as easy to learn as a curved one.
 - ``"ensemble"`` — :class:`~prefgym.ensemble_belief.EnsembleBelief`: M reward networks.
 
@@ -29,15 +30,25 @@ BELIEFS = ("particles", "mcmc", "gp", "ensemble")
 LINEAR_BELIEFS = ("particles", "mcmc")
 """The names of beliefs over linear reward weights (they have ``samples`` and alignment)."""
 
-GP_LENGTHSCALE_FRACTION = 0.5
+GP_LENGTHSCALE_FRACTION = 0.8
 """The ``"gp"`` belief's lengthscale, as a fraction of the pool's median feature distance."""
+
+GP_OUTPUTSCALE_FRACTION = 0.5
+"""The ``"gp"`` belief's RBF output scale, as a fraction of the linear spread squared.
+
+Both were chosen on tuning seeds 100–119 (``scripts/tune_gp.py``; 30 MI queries, 1000
+candidates, Synthetic N = 1000): of the settings tried, the one best on the ``"gp"`` person
+(+0.056 τ over particles, interval [−0.022, +0.131]) that is also level with particles on
+linear people (+0.005 [−0.032, +0.043]). Fitting the hyperparameters by marginal
+likelihood was worse on both (30 noisy answers leave the evidence flat)."""
 
 
 def _gaussian_process(pool: TrajectorySet, num_samples: int, **options: Any) -> UtilityBelief:
     from prefgym.gaussian_process import GaussianProcessBelief  # scipy.optimize: on first use
 
     defaults = {"lengthscale": GP_LENGTHSCALE_FRACTION * median_lengthscale(pool.features),
-                "outputscale": linear_spread(pool.features) ** 2, "linear_variance": 1.0 / pool.dim}
+                "outputscale": GP_OUTPUTSCALE_FRACTION * linear_spread(pool.features) ** 2,
+                "linear_variance": 1.0 / pool.dim}
     return GaussianProcessBelief(pool.dim, num_samples, **{**defaults, **options})
 
 

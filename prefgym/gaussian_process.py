@@ -67,6 +67,17 @@ _AMPLITUDE_STEPS = np.log([0.25, 4.0])
 _LOCAL_EVALUATIONS = 20  # evidence evaluations of the fit's local refinement
 
 
+def _frozen_key(features: np.ndarray) -> tuple | None:
+    """Where and how ``features`` lies in memory, when neither it nor the memory it views
+    can be written (so equal keys mean equal rows); None otherwise."""
+    owner = features
+    while isinstance(owner.base, np.ndarray):
+        owner = owner.base
+    if features.flags.writeable or owner.flags.writeable:
+        return None
+    return (features.__array_interface__["data"][0], features.shape, features.strides)
+
+
 class GaussianProcessBelief:
     """A preference Gaussian process over trajectory features (see the module docstring).
 
@@ -202,11 +213,24 @@ class GaussianProcessBelief:
 
     # ----------------------------------------------------------------- the contract
     def utilities(self, features: np.ndarray) -> np.ndarray:
-        """``β·f_m(x)`` of each feature row under each sample: (..., d) → (..., M)."""
+        """``β·f_m(x)`` of each feature row under each sample: (..., d) → (..., M).
+
+        The last result for frozen rows (a read-only array over read-only memory, such as
+        a pool's features or a slice of them) is kept until the next update: the
+        optimizer, the loop's measures and the env's observation all ask for the pool's."""
         features = np.asarray(features, dtype=np.float64)
         if features.shape[-1] != self.dim:
             raise ValueError(f"features: expected rows of d = {self.dim}, got shape "
                              f"{features.shape}")
+        key = _frozen_key(features)
+        if key is not None and self._cache is not None and self._cache[0] == key:
+            return self._cache[1].copy()
+        out = self._compute_utilities(features)
+        if key is not None:
+            self._cache = (key, out.copy())
+        return out
+
+    def _compute_utilities(self, features: np.ndarray) -> np.ndarray:
         rows = features.reshape(-1, self.dim)
         out = np.empty((len(rows), self.num_samples))
         for start in range(0, len(rows), _CHUNK_ROWS):
@@ -364,7 +388,7 @@ class GaussianProcessBelief:
             evidence(start)
         start = best[1].copy()
         scipy.optimize.minimize(lambda logs: -evidence(logs), start, method="L-BFGS-B",
-                                bounds=list(zip(low, high)),
+                                bounds=list(zip(low, high, strict=True)),
                                 options={"maxfun": _LOCAL_EVALUATIONS, "eps": 1e-4})
         scales = np.exp(best[1])
         self._fit_state(scales[0], scales[1], scales[2] if fitted else self.linear_variance)
@@ -372,6 +396,7 @@ class GaussianProcessBelief:
     def _draw_samples(self) -> None:
         """M latent samples from the Laplace posterior, and each one's pathwise correction
         ``K_nn⁻¹ (f_{n,m} − g_m(X_n))``."""
+        self._cache: tuple[tuple, np.ndarray] | None = None  # new functions: forget
         count = len(self._points)
         noise = self.rng.standard_normal((count, self.num_samples))
         self._sample_whitened = self._whitened[:, None] + scipy.linalg.solve_triangular(

@@ -453,3 +453,22 @@ def test_failed_updates_leave_state_unchanged():
     # and it still works after the failures
     belief.update(Query(Preference(2), rows[:2] + 5.0), 1)
     assert belief.num_answers == 6 and len(belief.latent_points) == len(before[1]) + 2
+
+
+def test_utilities_of_frozen_rows_are_kept_until_the_next_update():
+    rng = np.random.default_rng(3)
+    pool = TrajectorySet(rng.standard_normal((40, 3)))  # read-only features
+    belief = GaussianProcessBelief(3, 20, lengthscale=1.0, rng=0)
+    first = belief.utilities(pool.features)
+    first[:] = 0.0  # the caller's copy: the kept result is not touched
+    again = belief.utilities(pool.features)
+    assert np.abs(again).max() > 0
+    np.testing.assert_array_equal(again, belief.utilities(pool.features[:]))
+    writable = pool.features.copy()
+    before = belief.utilities(writable)
+    writable += 1.0  # a writable array is never taken from the cache
+    assert not np.allclose(before, belief.utilities(writable))
+    belief.update(Query.from_pool(Preference(2), [0, 1], pool), 0)
+    after = belief.utilities(pool.features)
+    assert not np.allclose(after, again)
+    np.testing.assert_allclose(after, belief._compute_utilities(pool.features))
