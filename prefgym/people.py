@@ -153,15 +153,19 @@ def _linear(pool: TrajectorySet, rng: np.random.Generator, beta: float, delta: f
     return SoftmaxUser(weights, beta, delta)
 
 
-def _gp(pool: TrajectorySet, rng: np.random.Generator, beta: float, delta: float,
-        true_weights: np.ndarray | None) -> SoftmaxUser:
-    """``R(φ) = ψ(φ)·θ``: ψ random Fourier features of an RBF kernel with lengthscale
-    ``GP_LENGTHSCALE_FRACTION`` × the pool's median distance, θ ~ N(0, I); drawn from
-    ``rng`` (Ω, b, then θ), then scaled to the pool's linear spread."""
-    lengthscale = GP_LENGTHSCALE_FRACTION * median_lengthscale(pool.features)
-    fourier = FourierFeatures("rbf", pool.dim, GP_FEATURES, rng, lengthscale=lengthscale)
-    draw = _GPDraw(fourier, rng.standard_normal(GP_FEATURES))
-    return _function_person("gp", draw, pool, beta, delta)
+def _gp_person(name: str, fraction: float) -> Builder:
+    """The builder of a GP-drawn person: ``R(φ) = ψ(φ)·θ``, ψ random Fourier features of an
+    RBF kernel with lengthscale ``fraction`` × the pool's median distance, θ ~ N(0, I);
+    drawn from ``rng`` (Ω, b, then θ), then scaled to the pool's linear spread."""
+
+    def build(pool: TrajectorySet, rng: np.random.Generator, beta: float, delta: float,
+              true_weights: np.ndarray | None) -> SoftmaxUser:
+        lengthscale = fraction * median_lengthscale(pool.features)
+        fourier = FourierFeatures("rbf", pool.dim, GP_FEATURES, rng, lengthscale=lengthscale)
+        draw = _GPDraw(fourier, rng.standard_normal(GP_FEATURES))
+        return _function_person(name, draw, pool, beta, delta)
+
+    return build
 
 
 def _driver_speed_band(pool: TrajectorySet, rng: np.random.Generator, beta: float,
@@ -238,7 +242,9 @@ PEOPLE: dict[str, Person] = {
     "linear": Person("R = w·φ, w uniform on the unit sphere (or true_weights)", None, (),
                      _linear),
     "gp": Person("a smooth random function of φ drawn from an RBF Gaussian process", None, (),
-                 _gp),
+                 _gp_person("gp", GP_LENGTHSCALE_FRACTION)),
+    "gp_smooth": Person("the same at the full median lengthscale: smoother, closer to linear",
+                        None, (), _gp_person("gp_smooth", 1.0)),
     "driver_speed_band": Person(
         "speed within a band is free, quadratic beyond; weaving costs near cars; crashes "
         "and leaving the road cost", "driver",

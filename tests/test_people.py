@@ -285,7 +285,7 @@ def test_make_person_argument_errors(synthetic) -> None:
         make_person("linear", synthetic, rng, true_weights=[1, 0])
     with pytest.raises(ValueError, match="beta"):
         make_person("linear", synthetic, rng, beta=-1.0)
-    assert people_for(synthetic) == ["linear", "gp"]
+    assert people_for(synthetic) == ["linear", "gp", "gp_smooth"]
     assert set(PEOPLE) >= {"linear", "gp", *DOMAIN_PEOPLE}
 
 
