@@ -284,6 +284,41 @@ class UtilityBelief(Protocol):
         """Condition on ``answer`` to ``query``."""
 
 
+def check_query(query: Any, dim: int) -> Query:
+    """``query``, if it is a :class:`~prefgym.queries.Query` over ``dim`` features; else a
+    TypeError / ValueError naming it (what every belief's ``update`` checks first)."""
+    if not isinstance(query, Query):
+        raise TypeError("query: expected a prefgym.Query")
+    if query.features.shape[1] != dim:
+        raise ValueError(f"query: features have d = {query.features.shape[1]}, "
+                         f"the belief d = {dim}")
+    return query
+
+
+class EquallyWeighted:
+    """What beliefs made of M independent, equally weighted samples share — the
+    Gaussian-process belief's functions, the ensemble's networks: π = 1/M, an effective
+    sample size of M, and the predictive answer probabilities. Needs ``num_samples`` and
+    ``dim`` (and ``utilities``, ``delta``)."""
+
+    num_samples: int
+    dim: int
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Equal sample weights 1/M, shape (M,)."""
+        return np.full(self.num_samples, 1.0 / self.num_samples)
+
+    @property
+    def effective_sample_size(self) -> float:
+        """M (the samples are independent and equally weighted)."""
+        return float(self.num_samples)
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Predictive probability of each answer under the belief, shape (R,)."""
+        return predictive_probabilities(self, check_query(query, self.dim))
+
+
 def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
     """``Σ_m π_m P(answer | sample m)`` for every answer of ``query``, shape (R,)."""
     utilities = belief.utilities(query.features).T  # (M, K)
@@ -462,17 +497,10 @@ class Belief(ABC):
                                self._log_beta_bounds if self.learn_beta else None)
 
     # ------------------------------------------------------------------ updates
-    def _check_query(self, query: Query) -> None:
-        if not isinstance(query, Query):
-            raise TypeError("query: expected a prefgym.Query")
-        if query.features.shape[1] != self.dim:
-            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
-                             f"the belief d = {self.dim}")
-
     @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
         """Condition on the person's ``answer`` to ``query`` (with one BLAS thread)."""
-        self._check_query(query)
+        check_query(query, self.dim)
         response = query.query_type.response_index(answer)
         self._log.add(query, response)
         self.history.append((query, answer))
@@ -504,8 +532,7 @@ class Belief(ABC):
 
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Predictive probability of each answer under the belief, shape (R,)."""
-        self._check_query(query)
-        return predictive_probabilities(self, query)
+        return predictive_probabilities(self, check_query(query, self.dim))
 
     @abstractmethod
     def _incorporate(self, query: Query, response: int) -> None:

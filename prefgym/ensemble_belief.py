@@ -87,7 +87,7 @@ import numpy as np
 
 from prefgym._threads import one_blas_thread
 from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
-from prefgym.beliefs import predictive_probabilities
+from prefgym.beliefs import EquallyWeighted, check_query
 from prefgym.queries import Query, QueryType
 
 PRIOR_SCALE = 2.0
@@ -197,7 +197,7 @@ class _Answers:
         self.groups = groups
 
 
-class EnsembleBelief:
+class EnsembleBelief(EquallyWeighted):
     """Bootstrap ensemble of M reward networks with randomized priors (see the module
     docstring): a belief over a non-linear reward of the trajectory features.
 
@@ -279,16 +279,6 @@ class EnsembleBelief:
 
     # ----------------------------------------------------------------- read-only views
     @property
-    def weights(self) -> np.ndarray:
-        """Sample weights, all 1/M, shape (M,)."""
-        return np.full(self.num_samples, 1.0 / self.num_samples)
-
-    @property
-    def effective_sample_size(self) -> float:
-        """``1 / Σ π_m²``: M, the members being equally weighted."""
-        return float(self.num_samples)
-
-    @property
     def num_answers(self) -> int:
         """Number of answers incorporated so far."""
         return self._answers.num_answers
@@ -321,18 +311,11 @@ class EnsembleBelief:
         return self._log_density.copy()
 
     # ------------------------------------------------------------------ updates
-    def _check_query(self, query: Query) -> None:
-        if not isinstance(query, Query):
-            raise TypeError("query: expected a prefgym.Query")
-        if query.features.shape[1] != self.dim:
-            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
-                             f"the belief d = {self.dim}")
-
     @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
         """Condition on the person's ``answer`` to ``query``: draw each member's bootstrap
         count for it and retrain every member (with one BLAS thread)."""
-        self._check_query(query)
+        check_query(query, self.dim)
         response = query.query_type.response_index(answer)
         counts = self.rng.poisson(1.0, size=self.num_samples)
         self._answers.add(query, response, counts)
@@ -344,11 +327,6 @@ class EnsembleBelief:
         else:
             self._prior_at_points = np.zeros((self.num_samples, points.shape[0]))
         self._train()
-
-    def response_probabilities(self, query: Query) -> np.ndarray:
-        """Predictive probability of each answer under the belief, shape (R,)."""
-        self._check_query(query)
-        return predictive_probabilities(self, query)
 
     # ------------------------------------------------------------------ training
     def _loss_and_gradient(self, params: np.ndarray,

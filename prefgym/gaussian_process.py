@@ -54,7 +54,7 @@ import scipy.optimize
 
 from prefgym._threads import one_blas_thread
 from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
-from prefgym.beliefs import predictive_probabilities
+from prefgym.beliefs import EquallyWeighted, check_query
 from prefgym.kernels import FourierFeatures, kernel_matrix
 from prefgym.queries import Query, QueryType
 
@@ -78,7 +78,7 @@ def _frozen_key(features: np.ndarray) -> tuple | None:
     return (features.__array_interface__["data"][0], features.shape, features.strides)
 
 
-class GaussianProcessBelief:
+class GaussianProcessBelief(EquallyWeighted):
     """A preference Gaussian process over trajectory features (see the module docstring).
 
     Parameters
@@ -166,16 +166,6 @@ class GaussianProcessBelief:
         return self._prior.outputscale
 
     @property
-    def weights(self) -> np.ndarray:
-        """Equal sample weights 1/M, shape (M,)."""
-        return np.full(self.num_samples, 1.0 / self.num_samples)
-
-    @property
-    def effective_sample_size(self) -> float:
-        """M (the samples are independent and equally weighted)."""
-        return float(self.num_samples)
-
-    @property
     def num_answers(self) -> int:
         """Answers incorporated so far."""
         return len(self.history)
@@ -249,23 +239,11 @@ class GaussianProcessBelief:
         prior = -0.5 * np.sum(self._sample_whitened**2, axis=0)
         return prior + self._log_likelihood(latent)
 
-    def response_probabilities(self, query: Query) -> np.ndarray:
-        """Predictive probability of each answer under the belief, shape (R,)."""
-        self._check_query(query)
-        return predictive_probabilities(self, query)
-
-    def _check_query(self, query: Query) -> None:
-        if not isinstance(query, Query):
-            raise TypeError("query: expected a prefgym.Query")
-        if query.features.shape[1] != self.dim:
-            raise ValueError(f"query: features have d = {query.features.shape[1]}, "
-                             f"the belief d = {self.dim}")
-
     @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
         """Condition on the person's ``answer`` to ``query``: a new Laplace fit (and, with
         ``fit_hyperparameters``, new ℓ, σ² and σ_l²), then M new function samples."""
-        self._check_query(query)
+        check_query(query, self.dim)
         response = query.query_type.response_index(answer)
         members = [self._point(row) for row in query.features]
         slates, responses = self._answers.setdefault(query.query_type, ([], []))
