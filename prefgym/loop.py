@@ -20,18 +20,18 @@ from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.metrics import (
+    TrueRankings,
     alignment,
-    answer_accuracy,
-    kendall_taus,
     mean_cosine,
-    mean_utilities,
+    pool_mean_utilities,
+    predicted_hits,
     regrets,
 )
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import Query, QueryType
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import User
+from prefgym.users import SoftmaxUser, User, answer_probabilities, draw_answers
 
 HELDOUT_QUERIES = 100
 """Held-out questions per episode (:class:`HeldOut`)."""
@@ -44,23 +44,43 @@ class HeldOut:
 
     Attributes
     ----------
-    queries : list of Query
-    answers : list
+    query_type : QueryType
+    features : ndarray, shape (H, K, d)
+        The slates' features.
+    responses : ndarray of int, shape (H,)
+        The person's answers, as response indices.
     """
 
-    queries: list[Query]
-    answers: list[Any]
+    query_type: QueryType
+    features: np.ndarray
+    responses: np.ndarray
 
     @classmethod
     def draw(cls, pool: TrajectorySet, user: User, query_type: QueryType,
              rng: np.random.Generator, count: int = HELDOUT_QUERIES) -> HeldOut:
         """``count`` uniform random slates of ``pool`` (distinct members), each answered once
-        by ``user``, everything drawn from ``rng``; skipped ones (None) are left out."""
+        by ``user``, everything drawn from ``rng``; skipped ones (None) are left out. A
+        softmax person answers all of them in one array computation, with the uniforms
+        ``respond`` would draw one by one."""
         slates = random_subsets(len(pool), query_type.size, count, rng)
-        queries = [Query.from_pool(query_type, slate, pool) for slate in slates]
-        answers = [user.respond(query, rng) for query in queries]
+        features = pool.features[slates]
+        if type(user).respond is SoftmaxUser.respond:
+            probabilities = answer_probabilities(query_type, user.reward(features), user.beta,
+                                                 user.delta)
+            return cls(query_type, features, draw_answers(probabilities, rng.random(len(slates))))
+        answers = [user.respond(Query.from_pool(query_type, slate, pool), rng)
+                   for slate in slates]
         kept = [i for i, answer in enumerate(answers) if answer is not None]
-        return cls([queries[i] for i in kept], [answers[i] for i in kept])
+        return cls(query_type, features[kept],
+                   np.array([query_type.response_index(answers[i]) for i in kept], dtype=int))
+
+    def accuracy(self, belief: Any) -> float:
+        """The fraction of the answers the belief predicts (its most probable answer); NaN
+        when every question was skipped."""
+        if not len(self.responses):
+            return float("nan")
+        return float(np.mean(predicted_hits(belief, self.query_type, self.features,
+                                            self.responses)))
 
 
 @dataclass(frozen=True)
@@ -128,6 +148,8 @@ class LearningLoop:
         self.true_rewards = None if not callable(reward) else np.asarray(
             reward(pool.features), dtype=np.float64)
         """The person's true reward of each pool trajectory, (N,), or None."""
+        self._ranking = (None if self.true_rewards is None
+                         else TrueRankings(self.true_rewards[None]))
         self._measure()
 
     @property
@@ -191,14 +213,9 @@ class LearningLoop:
         if self.true_rewards is None:
             self.kendall_tau = self.regret = float("nan")
             return
-        estimates = mean_utilities(self.belief, self.pool.features)[None]
-        self.kendall_tau = float(kendall_taus(estimates, self.true_rewards[None])[0])
-        self.regret = float(regrets(estimates, self.true_rewards[None])[0])
-
-    def heldout_accuracy(self, heldout: HeldOut) -> float:
-        """The fraction of the held-out answers that the belief predicts (its most probable
-        answer), now."""
-        return answer_accuracy(self.belief, heldout.queries, heldout.answers)
+        estimate = pool_mean_utilities(self.belief, self.pool)
+        self.kendall_tau = float(self._ranking.kendall_taus(estimate[None])[0])
+        self.regret = float(regrets(estimate[None], self.true_rewards[None])[0])
 
 
 @dataclass

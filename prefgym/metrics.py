@@ -34,7 +34,7 @@ from prefgym.beliefs import (
     predictive_probabilities,
     row_dots,
 )
-from prefgym.queries import Query
+from prefgym.queries import Query, QueryType
 from prefgym.trajectories import TrajectorySet
 
 
@@ -98,17 +98,30 @@ def answer_log_likelihood(
     return total / len(queries)
 
 
+def predicted_hits(belief: Any, query_type: QueryType, features: np.ndarray,
+                   responses: np.ndarray) -> np.ndarray:
+    """Whether the belief's most probable answer is the given one, for n slates of one
+    query type at once: features (n, K, d), responses (n,) → booleans (n,). The belief is
+    anything with ``utilities``, ``weights`` and ``delta``."""
+    utilities = np.moveaxis(belief.utilities(features), -1, 1)  # (n, M, K)
+    probabilities = np.einsum("m,nmr->nr", belief.weights,
+                              np.exp(query_type.log_likelihoods(utilities, belief.delta)))
+    return np.argmax(probabilities, axis=1) == responses
+
+
 def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[Any]) -> float:
     """Fraction of held-out ``answers`` that equal the belief's most probable answer (any
     object with ``utilities``, ``weights`` and ``delta`` will do as the belief)."""
     if not all(hasattr(belief, name) for name in ("utilities", "weights", "delta")):
         raise TypeError("belief: expected a prefgym belief (utilities, weights, delta, ...)")
     _check_answers(queries, answers)
-    hits = [
-        int(np.argmax(predictive_probabilities(belief, q))) == q.query_type.response_index(a)
-        for q, a in zip(queries, answers, strict=True)
-    ]
-    return float(np.mean(hits))
+    hits = 0
+    for kind in dict.fromkeys(q.query_type for q in queries):
+        mine = [i for i, q in enumerate(queries) if q.query_type == kind]
+        responses = np.array([kind.response_index(answers[i]) for i in mine])
+        features = np.stack([queries[i].features for i in mine])
+        hits += int(predicted_hits(belief, kind, features, responses).sum())
+    return hits / len(queries)
 
 
 def _regrets(estimates: np.ndarray, truths: np.ndarray) -> np.ndarray:
@@ -160,6 +173,25 @@ def linear_mean_utilities(samples: np.ndarray, betas: np.ndarray, weights: np.nd
                                                                    strict=True)])
 
 
+def pool_mean_utilities(belief: UtilityBelief, pool: TrajectorySet) -> np.ndarray:
+    """:func:`mean_utilities` of a pool's trajectories, (N,): the pool's features were
+    checked when it was made, so only the dimensions are (what the loop measures with after
+    every answer)."""
+    if pool.dim != belief.dim:
+        raise ValueError(f"pool: features have d = {pool.dim}, the belief d = {belief.dim}")
+    return _mean_utilities(belief, pool.features)
+
+
+def _mean_utilities(belief: UtilityBelief, features: np.ndarray) -> np.ndarray:
+    if isinstance(belief, Belief):
+        return linear_mean_utilities(belief.samples[None], belief.betas[None],
+                                     belief.weights[None], features)[0]
+    weights = belief.weights
+    rows = max(1, _MAX_ELEMENTS // max(1, len(weights)))
+    return np.concatenate([belief.utilities(features[start:start + rows]) @ weights
+                           for start in range(0, len(features), rows)])
+
+
 def mean_utilities(belief: UtilityBelief, features: Any) -> np.ndarray:
     """The belief's mean utility ``Σ_m π_m u_m(φ)`` of each feature row, (N, d) → (N,).
 
@@ -173,13 +205,7 @@ def mean_utilities(belief: UtilityBelief, features: Any) -> np.ndarray:
     if features.shape[1] != belief.dim:
         raise ValueError(f"features: expected d = {belief.dim} columns (the belief's), "
                          f"got {features.shape[1]}")
-    if isinstance(belief, Belief):
-        return linear_mean_utilities(belief.samples[None], belief.betas[None],
-                                     belief.weights[None], features)[0]
-    weights = belief.weights
-    rows = max(1, _MAX_ELEMENTS // max(1, len(weights)))
-    return np.concatenate([belief.utilities(features[start:start + rows]) @ weights
-                           for start in range(0, len(features), rows)])
+    return _mean_utilities(belief, features)
 
 
 def _check_rows(estimates: Any, truths: Any,
@@ -238,6 +264,58 @@ def kendall_taus(estimates: Any, truths: Any) -> np.ndarray:
             chunk[1] += np.count_nonzero(above_x, axis=(1, 2))
             chunk[2] += np.count_nonzero(above_y, axis=(1, 2))
     return _normalised(*counts.astype(np.float64))
+
+
+class TrueRankings:
+    """E rows of true rewards (E, N), prepared once — an episode's person over its pool,
+    one row per env — so that Kendall's τ of estimates against them costs a few passes
+    over N² booleans per row.
+
+    ``kendall_taus(estimates, rows)`` equals :func:`kendall_taus` of the same rows
+    exactly (the same integer counts): up to N = :data:`KENDALL_PAIRS_MAX_N` each truth's
+    pairwise order is kept, above it scipy is called per row.
+    """
+
+    def __init__(self, truths: Any) -> None:
+        truths = as_feature_matrix(truths, "truths")
+        if truths.shape[1] < 2:
+            raise ValueError(f"truths: expected at least N = 2 values per row, got "
+                             f"{truths.shape[1]}")
+        self.truths = truths.copy()
+        count, num = truths.shape
+        self._pairwise = num <= KENDALL_PAIRS_MAX_N
+        if self._pairwise:
+            self._above = np.zeros((count, num, num), dtype=bool)
+            self._below = np.zeros((count, num, num), dtype=bool)
+            self._pairs = np.zeros(count)
+        self.reset(np.arange(count), truths)
+
+    def reset(self, rows: np.ndarray, truths: np.ndarray) -> None:
+        """New true rewards (r, N) for ``rows`` (r,)."""
+        self.truths[rows] = truths
+        if self._pairwise:
+            self._above[rows] = truths[:, :, None] > truths[:, None, :]
+            self._below[rows] = truths[:, :, None] < truths[:, None, :]
+            self._pairs[rows] = np.count_nonzero(self._above[rows], axis=(1, 2))
+
+    def kendall_taus(self, estimates: np.ndarray, rows: np.ndarray | None = None
+                     ) -> np.ndarray:
+        """Kendall's τ-b of each estimate row (r, N) with the true rewards of ``rows``
+        (default: all), shape (r,) — counted over the ordered pairs the estimate puts one
+        above the other, as :func:`kendall_taus` counts."""
+        rows = np.arange(len(self.truths)) if rows is None else rows
+        if not self._pairwise:
+            return np.array([kendalltau(x, y).statistic
+                             for x, y in zip(estimates, self.truths[rows], strict=True)])
+        counts = np.zeros((2, len(rows)))  # Σ s_x s_y, Σ s_x² of each row
+        for place, (row, estimate) in enumerate(zip(rows.tolist(), estimates, strict=True)):
+            # row by row: count_nonzero of a whole boolean array is a popcount, with an
+            # axis it is a sum (6× slower here)
+            mine = estimate[:, None] > estimate[None, :]
+            counts[0, place] = (np.count_nonzero(mine & self._above[row])
+                                - np.count_nonzero(mine & self._below[row]))
+            counts[1, place] = np.count_nonzero(mine)
+        return _normalised(counts[0], counts[1], self._pairs[rows])
 
 
 def spearman_rhos(estimates: Any, truths: Any) -> np.ndarray:

@@ -181,3 +181,26 @@ def test_normalized_regret_unchanged() -> None:
         assert normalized_regret(estimate, truth, pool) == expected
     assert normalized_regret([1, 0], [0, 1], TrajectorySet(np.ones((3, 2)))) == 0.0
     assert normalized_regret([1, 0], [-1, 0], TrajectorySet([[0.0, 0.0], [1.0, 0.0]])) == 1.0
+
+
+@pytest.mark.parametrize("num", [2, 30, 256, 400])
+def test_true_rankings_give_kendall_taus_exactly(num):
+    from prefgym.metrics import TrueRankings
+
+    rng = np.random.default_rng(num)
+    truths = np.round(rng.normal(size=(3, num)), 1)  # ties on both sides
+    rankings = TrueRankings(truths)
+    for _ in range(3):
+        estimates = np.round(truths + rng.normal(size=truths.shape), 1)
+        expected = kendall_taus(estimates, truths)
+        np.testing.assert_array_equal(rankings.kendall_taus(estimates), expected)
+        np.testing.assert_array_equal(rankings.kendall_taus(estimates[[2, 0]], np.array([2, 0])),
+                                      expected[[2, 0]])
+        np.testing.assert_allclose(expected[0], scipy.stats.kendalltau(
+            estimates[0], truths[0]).statistic, atol=1e-12)
+    fresh = np.round(rng.normal(size=(1, num)), 1)
+    rankings.reset(np.array([1]), fresh)
+    estimate = fresh + rng.normal(size=fresh.shape)
+    assert rankings.kendall_taus(estimate, np.array([1]))[0] == kendall_taus(estimate, fresh)[0]
+    with pytest.raises(ValueError, match="truths"):
+        TrueRankings([[1.0]])

@@ -187,8 +187,11 @@ def test_heldout_accuracy_last_step_only(belief):
     accuracy = steps[-1][1]["heldout_accuracy"]
     assert 0.0 <= accuracy <= 1.0
     heldout = env.unwrapped._heldout
-    assert len(heldout.queries) > 50
-    assert accuracy == answer_accuracy(env.unwrapped.belief, heldout.queries, heldout.answers)
+    assert len(heldout.responses) > 50
+    kind = heldout.query_type
+    queries = [prefgym.Query(kind, features) for features in heldout.features]
+    answers = [kind.answer(int(r)) for r in heldout.responses]
+    assert accuracy == answer_accuracy(env.unwrapped.belief, queries, answers)
 
 
 # ---------------------------------------------------------------- 5. tau and regret by hand

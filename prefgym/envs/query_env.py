@@ -434,7 +434,7 @@ class QuerySelectionEnv(gym.Env):
         if self.action_mode == "candidates":
             info["action_mask"] = self.candidate_mask.copy()
         if self._is_terminated() and self._heldout is not None:
-            info["heldout_accuracy"] = loop.heldout_accuracy(self._heldout)
+            info["heldout_accuracy"] = self._heldout.accuracy(loop.belief)
         return info
 
     def _check_user(self, user: Any) -> None:

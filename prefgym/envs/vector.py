@@ -19,9 +19,8 @@ from prefgym.envs.query_env import MEASURES, QuerySelectionEnv, episode_streams,
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut
 from prefgym.metrics import (
+    TrueRankings,
     alignments,
-    answer_accuracy,
-    kendall_taus,
     linear_mean_utilities,
     mean_cosines,
     regrets,
@@ -126,6 +125,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self._alignment, self._mean_cosine = np.zeros(count), np.zeros(count)
         self._kendall_tau, self._regret = np.zeros(count), np.zeros(count)
         self._true_rewards = np.zeros((count, len(self.trajectories)))
+        self._rankings = TrueRankings(np.zeros((count, len(self.trajectories))))
         self._heldout: list[HeldOut | None] = [None] * count
         self._records: list[list[Asked]] = [[] for _ in range(count)]
         self._wasted = np.zeros(count, dtype=np.int64)
@@ -184,6 +184,7 @@ class QuerySelectionVectorEnv(VectorEnv):
             self._streams[row] = stream
             self._records[row] = []
             streams.append(stream)
+        self._rankings.reset(rows, self._true_rewards[rows])
         self.belief.reset(rows, [stream.belief for stream in streams])
         keys = np.stack([stream.answer_key for stream in streams])
         steps = np.arange(self.budget, dtype=np.uint64)
@@ -291,7 +292,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self._mean_cosine[rows] = mean_cosines(samples, weights, self._truths[rows])
         estimates = linear_mean_utilities(samples, self.belief.betas[rows], weights,
                                           self.trajectories.features)
-        self._kendall_tau[rows] = kendall_taus(estimates, self._true_rewards[rows])
+        self._kendall_tau[rows] = self._rankings.kendall_taus(estimates, rows)
         self._regret[rows] = regrets(estimates, self._true_rewards[rows])
 
     def _draw_candidates(self, rows: np.ndarray) -> None:
@@ -350,9 +351,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         if ended.any():
             accuracy = np.zeros(count)
             for row in np.flatnonzero(ended).tolist():
-                heldout = self._heldout[row]
-                accuracy[row] = answer_accuracy(self.belief.row(row), heldout.queries,
-                                                heldout.answers)
+                accuracy[row] = self._heldout[row].accuracy(self.belief.row(row))
             infos["heldout_accuracy"] = accuracy
             infos["_heldout_accuracy"] = ended.copy()
         for name in list(infos):
