@@ -55,8 +55,9 @@ class QuerySelectionVectorEnv(VectorEnv):
     ``observation_space`` / ``action_space`` are them batched over E.
 
     ## Options
-    The single env's options, except that the belief is always ``"particles"`` and these
-    are refused with a ValueError naming them: ``belief="mcmc"``, ``learn_beta``,
+    The single env's options, except that the belief is always ``"particles"`` and the
+    person ``"linear"``, and these are refused with a ValueError naming them: any other
+    ``belief`` or ``person``, ``learn_beta``,
     ``num_demonstrations``, ``teacher``, ``resample_pool``, ``candidate_search`` (use
     ``vectorization_mode="sync"`` for them), and ``render_mode``. ``autoreset_mode``:
     ``AutoresetMode.NEXT_STEP`` (default, as ``SyncVectorEnv``), ``SAME_STEP`` (terminal
