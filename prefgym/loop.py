@@ -129,11 +129,13 @@ class LearningLoop:
     query_type : QueryType
     streams : Streams
         Answer noise: query t draws from its own child stream.
+    ranking : bool
+        Measure τ and regret against the user's true ``reward`` after every answer (False:
+        not measured, as for a user without one — a little faster).
     """
 
     def __init__(self, pool: TrajectorySet, user: User, belief: UtilityBelief,
-                 query_type: QueryType,
-                 streams: Streams) -> None:
+                 query_type: QueryType, streams: Streams, *, ranking: bool = True) -> None:
         if not callable(getattr(user, "respond", None)):
             raise TypeError("user: expected an object with respond(query, rng), e.g. a "
                             "SoftmaxUser or a HumanUser")
@@ -144,7 +146,7 @@ class LearningLoop:
         self._streams = streams
         self._asked_keys: list[int] = []
         self.asked: list[Asked] = []
-        reward = getattr(user, "reward", None)
+        reward = getattr(user, "reward", None) if ranking else None
         self.true_rewards = None if not callable(reward) else np.asarray(
             reward(pool.features), dtype=np.float64)
         """The person's true reward of each pool trajectory, (N,), or None."""

@@ -420,3 +420,26 @@ def test_cli_bad_person_names_the_flag(tmp_path):
                   "--budget", "3", "--out", str(tmp_path), "--quiet")
     assert nobody.returncode == 2
     assert nobody.stderr.strip().startswith("prefgym: error: --person: unknown person")
+
+
+def test_measure_ranking_false_leaves_the_ranking_measures_out():
+    env = gym.make("prefgym/Synthetic-v0", budget=3, measure_ranking=False)
+    _, info = env.reset(seed=0)
+    assert {"alignment", "mean_cosine"} <= set(info)
+    assert not {"kendall_tau", "regret"} & set(info)
+    for _ in range(3):
+        *_, info = env.step(env.action_space.sample())
+    assert not {"kendall_taus", "regrets", "heldout_accuracy"} & set(info)
+    same = gym.make("prefgym/Synthetic-v0", budget=3)  # the episode itself is unchanged
+    same.reset(seed=0)
+    env.reset(seed=0)
+    for _ in range(3):
+        action = env.action_space.sample()
+        *_, measured = same.step(action)
+        *_, unmeasured = env.step(action)
+        assert measured["alignments"] == unmeasured["alignments"]
+    for options in ({"reward": "ranking"}, {"person": "gp"}, {"belief": "gp"}):
+        with pytest.raises(ValueError, match="measure_ranking"):
+            gym.make("prefgym/Synthetic-v0", measure_ranking=False, **options)
+    with pytest.raises(TypeError, match="measure_ranking"):
+        gym.make("prefgym/Synthetic-v0", measure_ranking="no")

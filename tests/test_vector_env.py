@@ -82,6 +82,8 @@ CASES = [
     {"budget": 8, "num_candidates": None, "pool_size": 12},
     {"budget": 5, "action_mode": "slates", "batch_size": 2},
     {"budget": 10, "num_samples": 50, "beta": 2.5, "pool_size": 40, "num_candidates": 20},
+    {"budget": 5, "reward": "ranking"},
+    {"budget": 6, "measure_ranking": False},
 ]
 
 

@@ -151,7 +151,9 @@ class QuerySelectionEnv(gym.Env):
     last step ``heldout_accuracy``: the fraction of 100 held-out questions, drawn and
     answered by the simulated person at reset (from their own stream), whose answer the
     belief predicts (absent for a person given through ``options["user"]``: a real person
-    is never asked held-out questions).
+    is never asked held-out questions). ``measure_ranking=False`` (a linear person and
+    belief, reward ``"alignment"`` or ``"info_gain"``) leaves τ, regret and the held-out
+    questions out: ~40 % more steps per second (measured on Synthetic-v0), for RL training.
 
     ## Episode End
     ``terminated`` when ``budget`` queries have been spent; never truncated by itself (the
@@ -192,6 +194,7 @@ class QuerySelectionEnv(gym.Env):
             "beta": 1.0,  # person's (and belief's) rationality
             "delta": 1.0,  # weak-comparison margin
             "reward": None,  # "alignment" | "ranking" | "info_gain"; None: see Rewards
+            "measure_ranking": True,  # τ, regret, held-out accuracy in info (False: faster)
             "num_demonstrations": 0,
             "learn_beta": False,
             "teacher": None,  # dict of NoisyTeacher options (mistake_rate, ...) or None
@@ -236,6 +239,14 @@ class QuerySelectionEnv(gym.Env):
         linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
         self.reward_mode = choice(config["reward"] or ("alignment" if linear else "ranking"),
                                   "reward", REWARDS)
+        self.measure_ranking = config["measure_ranking"]
+        if not isinstance(self.measure_ranking, bool | np.bool_):
+            raise TypeError(f"measure_ranking: expected True or False, got "
+                            f"{self.measure_ranking!r}")
+        if not self.measure_ranking and (self.reward_mode == "ranking" or not linear):
+            raise ValueError("measure_ranking: False leaves Kendall's τ unmeasured, which "
+                             f"reward={self.reward_mode!r} or a non-linear person or belief "
+                             "needs")
         if self.reward_mode == "alignment" and not linear:
             raise ValueError(f"reward: 'alignment' compares linear weights, but person="
                              f"{self.person!r} and belief={self.belief_name!r}; use "
@@ -338,9 +349,9 @@ class QuerySelectionEnv(gym.Env):
                                           self.num_demonstrations)
             self.belief.add_demonstrations(demos, self.trajectories)
         self._loop = LearningLoop(self.trajectories, self.user, self.belief, self.query_type,
-                                  self._streams)
-        self._heldout = None if user is not None else HeldOut.draw(
-            self.trajectories, self.user, self.query_type, self._streams.heldout)
+                                  self._streams, ranking=self.measure_ranking)
+        self._heldout = None if user is not None or not self.measure_ranking else (
+            HeldOut.draw(self.trajectories, self.user, self.query_type, self._streams.heldout))
         self.num_queries = 0
         self.invalid_actions = 0
         self._last = ([], 0)

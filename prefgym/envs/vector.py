@@ -15,7 +15,7 @@ from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices, within_budget
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.query_env import MEASURES, QuerySelectionEnv, episode_streams, step_lists
+from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut
 from prefgym.metrics import (
@@ -105,6 +105,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.action_mode, self.num_candidates = template.action_mode, template.num_candidates
         self._reward = REWARDS[template.reward_mode]
         self._reward_measure = REWARD_MEASURES[template.reward_mode]
+        self._ranking = template.measure_ranking  # τ, regret and held-out questions
         self._actions, self._encoder = template._actions, template._encoder
         self.single_observation_space = template.observation_space
         self.single_action_space = template.action_space
@@ -180,8 +181,9 @@ class QuerySelectionVectorEnv(VectorEnv):
             self.true_weights[row] = person.weights
             self._truths[row] = as_unit_vector(person.weights, "true_weights")
             self._true_rewards[row] = person.reward(self.trajectories.features)
-            self._heldout[row] = HeldOut.draw(self.trajectories, person, self.query_type,
-                                              stream.heldout)
+            if self._ranking:
+                self._heldout[row] = HeldOut.draw(self.trajectories, person, self.query_type,
+                                                  stream.heldout)
             self._streams[row] = stream
             self._records[row] = []
             streams.append(stream)
@@ -291,6 +293,8 @@ class QuerySelectionVectorEnv(VectorEnv):
         samples, weights = self.belief.samples[rows], self.belief.weights[rows]
         self._alignment[rows] = alignments(samples, weights, self._truths[rows])
         self._mean_cosine[rows] = mean_cosines(samples, weights, self._truths[rows])
+        if not self._ranking:
+            return
         estimates = linear_mean_utilities(samples, self.belief.betas[rows], weights,
                                           self.trajectories.features)
         self._kendall_tau[rows] = self._rankings.kendall_taus(estimates, rows)
@@ -333,10 +337,11 @@ class QuerySelectionVectorEnv(VectorEnv):
         """The envs' infos as SyncVectorEnv gathers them: one array per key (object arrays
         for lists) and a ``_key`` mask; ``rows`` (E,) says which envs report."""
         count = self.num_envs
-        measures = {"alignment": self._alignment, "mean_cosine": self._mean_cosine,
-                    "kendall_tau": self._kendall_tau, "regret": self._regret}
+        measures = {"alignment": self._alignment, "mean_cosine": self._mean_cosine}
+        if self._ranking:
+            measures.update(kendall_tau=self._kendall_tau, regret=self._regret)
         lists = {name: np.full(count, None, dtype=object) for name in
-                 ("query", "answer", *(f"{m}s" for m in MEASURES), "expected_bits")}
+                 ("query", "answer", *(f"{m}s" for m in measures), "expected_bits")}
         for row in np.flatnonzero(rows).tolist():
             now = {name: float(values[row]) for name, values in measures.items()}
             for name, values in step_lists(self._records[row], int(self._wasted[row]),
@@ -349,7 +354,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         if self.num_candidates is not None:
             infos["action_mask"] = np.where(rows[:, None], self._mask, 0).astype(np.int8)
         ended = rows & (self.num_queries >= self.budget)
-        if ended.any():
+        if ended.any() and self._ranking:
             accuracy = np.zeros(count)
             for row in np.flatnonzero(ended).tolist():
                 accuracy[row] = self._heldout[row].accuracy(self.belief.row(row))
