@@ -238,32 +238,13 @@ def kendall_taus(estimates: Any, truths: Any) -> np.ndarray:
     ``s_x = sign(x_i − x_j)``: ties count in neither the numerator nor their own factor of
     the denominator — exactly ``scipy.stats.kendalltau(x, y).statistic``, NaN for a
     constant row. Up to N = :data:`KENDALL_PAIRS_MAX_N` the sign products of all pairs are
-    counted exactly, in integers (in chunks of about 2²² pairs); above, scipy is called per
-    row (O(N log N) each).
+    counted exactly, in integers (:class:`TrueRankings`, rows in chunks of about 2²²
+    pairs); above, scipy is called per row (O(N log N) each).
     """
     estimates, truths = _check_rows(estimates, truths)
-    count, num = estimates.shape
-    if num > KENDALL_PAIRS_MAX_N:
-        return np.array([kendalltau(x, y).statistic for x, y in zip(estimates, truths,
-                                                                    strict=True)])
-    # Over the ordered pairs (i, j) with x_i > x_j: s_x s_y = +1 where y_i > y_j, −1 where
-    # y_i < y_j, so Σ_{i<j} s_x s_y = #(x_i > x_j, y_i > y_j) − #(x_i > x_j, y_i < y_j),
-    # and Σ_{i<j} s_x² = #(x_i > x_j) (each untied pair is greater in one order).
-    counts = np.zeros((3, count), dtype=np.int64)  # Σ s_x s_y, Σ s_x², Σ s_y²
-    rows = max(1, _MAX_ELEMENTS // (num * num))
-    block = min(num, max(1, _MAX_ELEMENTS // num))
-    for first in range(0, count, rows):
-        x, y = estimates[first:first + rows], truths[first:first + rows]
-        for start in range(0, num, block):
-            above_x = x[:, start:start + block, None] > x[:, None, :]
-            above_y = y[:, start:start + block, None] > y[:, None, :]
-            below_y = y[:, start:start + block, None] < y[:, None, :]
-            chunk = counts[:, first:first + rows]
-            chunk[0] += np.count_nonzero(above_x & above_y, axis=(1, 2))
-            chunk[0] -= np.count_nonzero(above_x & below_y, axis=(1, 2))
-            chunk[1] += np.count_nonzero(above_x, axis=(1, 2))
-            chunk[2] += np.count_nonzero(above_y, axis=(1, 2))
-    return _normalised(*counts.astype(np.float64))
+    rows = max(1, _MAX_ELEMENTS // estimates.shape[1] ** 2)  # each chunk's N² booleans
+    return np.concatenate([TrueRankings(truths[start:start + rows]).kendall_taus(
+        estimates[start:start + rows]) for start in range(0, len(truths), rows)])
 
 
 class TrueRankings:
@@ -271,9 +252,10 @@ class TrueRankings:
     one row per env — so that Kendall's τ of estimates against them costs a few passes
     over N² booleans per row.
 
-    ``kendall_taus(estimates, rows)`` equals :func:`kendall_taus` of the same rows
-    exactly (the same integer counts): up to N = :data:`KENDALL_PAIRS_MAX_N` each truth's
-    pairwise order is kept, above it scipy is called per row.
+    The one τ-b count of the library (:func:`kendall_taus` prepares its truths here too):
+    up to N = :data:`KENDALL_PAIRS_MAX_N` each truth's pairwise order is kept and the
+    estimate's ordered pairs are counted against it in integers; above, scipy is called
+    per row.
     """
 
     def __init__(self, truths: Any) -> None:

@@ -192,12 +192,11 @@ def test_true_rankings_give_kendall_taus_exactly(num):
     rankings = TrueRankings(truths)
     for _ in range(3):
         estimates = np.round(truths + rng.normal(size=truths.shape), 1)
-        expected = kendall_taus(estimates, truths)
-        np.testing.assert_array_equal(rankings.kendall_taus(estimates), expected)
+        expected = [scipy.stats.kendalltau(x, y).statistic
+                    for x, y in zip(estimates, truths, strict=True)]
+        np.testing.assert_allclose(rankings.kendall_taus(estimates), expected, atol=1e-12)
         np.testing.assert_array_equal(rankings.kendall_taus(estimates[[2, 0]], np.array([2, 0])),
-                                      expected[[2, 0]])
-        np.testing.assert_allclose(expected[0], scipy.stats.kendalltau(
-            estimates[0], truths[0]).statistic, atol=1e-12)
+                                      rankings.kendall_taus(estimates)[[2, 0]])
     fresh = np.round(rng.normal(size=(1, num)), 1)
     rankings.reset(np.array([1]), fresh)
     estimate = fresh + rng.normal(size=fresh.shape)
