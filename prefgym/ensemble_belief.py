@@ -329,13 +329,13 @@ class EnsembleBelief(EquallyWeighted):
         self._train()
 
     # ------------------------------------------------------------------ training
-    def _loss_and_gradient(self, params: np.ndarray,
-                           bootstrap: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def _loss_and_gradient(self, params: np.ndarray, bootstrap: bool = True,
+                           with_loss: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
         """Each member's loss and its gradient at trainable parameters ``params`` (M, P).
 
         ``−Σ_i c_{m,i} log P(r_i | β·f_m(slate_i)) + λ/2·‖θ_m‖²``, with the bootstrap
-        counts ``c`` (or every count 1 when ``bootstrap`` is False) → loss (M,), gradient
-        (M, P).
+        counts ``c`` (or every count 1 when ``bootstrap`` is False) → loss (M,) (None
+        without ``with_loss``: a training step needs only the gradient), gradient (M, P).
         """
         net = _Networks(params, self.dim, self.hidden)
         points = self._answers.points
@@ -344,17 +344,19 @@ class EnsembleBelief(EquallyWeighted):
         rewards += self._prior_at_points
         rewards *= self.beta  # utilities β·f, (M, Σ n·K)
         count = self.num_samples
-        loss = 0.5 * self.weight_decay * np.einsum("mp,mp->m", params, params)
+        loss = (0.5 * self.weight_decay * np.einsum("mp,mp->m", params, params)
+                if with_loss else None)
         output_gradient = np.empty_like(rewards)
         for kind, offset, num, size, responses, counts in self._answers.groups:
             block = rewards[:, offset:offset + num * size].reshape(count, num, size)
-            log_p = kind.log_likelihoods(block, self.delta)  # (M, n, R)
-            chosen = np.take_along_axis(log_p, np.broadcast_to(
-                responses[None, :, None], (count, num, 1)), axis=2)[..., 0]
             grad, _ = kind.log_likelihood_derivatives(
                 block, np.broadcast_to(responses, (count, num)), self.delta)
             weights = counts if bootstrap else np.ones_like(counts)
-            loss -= np.einsum("mn,mn->m", weights, chosen)
+            if with_loss:
+                log_p = kind.log_likelihoods(block, self.delta)  # (M, n, R)
+                chosen = np.take_along_axis(log_p, np.broadcast_to(
+                    responses[None, :, None], (count, num, 1)), axis=2)[..., 0]
+                loss -= np.einsum("mn,mn->m", weights, chosen)
             grad *= (-self.beta * weights)[:, :, None]
             output_gradient[:, offset:offset + num * size] = grad.reshape(count, num * size)
         gradient = net.gradient(points, units, output_gradient)
@@ -369,7 +371,7 @@ class EnsembleBelief(EquallyWeighted):
         second = np.zeros_like(params)
         (decay1, decay2), rate = _ADAM_BETAS, self.learning_rate
         for step in range(1, self.train_steps + 1):
-            _, gradient = self._loss_and_gradient(params)
+            _, gradient = self._loss_and_gradient(params, with_loss=False)
             first *= decay1
             first += (1 - decay1) * gradient
             gradient *= gradient
