@@ -31,7 +31,7 @@ from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import Query, QueryType
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import SoftmaxUser, User, answer_probabilities, draw_answers
+from prefgym.users import SoftmaxUser, User
 
 HELDOUT_QUERIES = 100
 """Held-out questions per episode (:class:`HeldOut`)."""
@@ -64,10 +64,8 @@ class HeldOut:
         ``respond`` would draw one by one."""
         slates = random_subsets(len(pool), query_type.size, count, rng)
         features = pool.features[slates]
-        if type(user).respond is SoftmaxUser.respond:
-            probabilities = answer_probabilities(query_type, user.reward(features), user.beta,
-                                                 user.delta)
-            return cls(query_type, features, draw_answers(probabilities, rng.random(len(slates))))
+        if type(user).respond is SoftmaxUser.respond:  # the plain softmax model: all at once
+            return cls(query_type, features, user.draw_responses(query_type, features, rng))
         answers = [user.respond(Query.from_pool(query_type, slate, pool), rng)
                    for slate in slates]
         kept = [i for i, answer in enumerate(answers) if answer is not None]

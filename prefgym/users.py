@@ -140,6 +140,15 @@ class SoftmaxUser:
         probabilities = self.response_probabilities(query)
         return query.query_type.answer(self._sample(probabilities, rng))
 
+    def draw_responses(self, query_type: QueryType, features: np.ndarray,
+                       rng: np.random.Generator) -> np.ndarray:
+        """Answers to n slates of one type at once, as response indices (n,): features
+        (n, K, d). The softmax draws :meth:`respond` makes one by one, from the same
+        uniforms (one ``rng.random()`` per slate, in order)."""
+        probabilities = answer_probabilities(query_type, self.reward(features), self.beta,
+                                             self.delta)
+        return draw_answers(probabilities, rng.random(len(features)))
+
     def demonstrate(
         self, pool: TrajectorySet, rng: Any = None, num: int = 1
     ) -> list[Demonstration]:

@@ -346,7 +346,7 @@ def test_fit_never_ends_below_the_set_values_or_the_previous_fit(seed):
         assert fitted >= belief._fit_state(2.0, 1.0, 0.5) - 1e-8
         assert fitted >= belief._fit_state(*before) - 1e-8
         belief._fit_state(*after)
-        for value, set_value in zip(after, (2.0, 1.0, 0.5)):
+        for value, set_value in zip(after, (2.0, 1.0, 0.5), strict=True):
             assert set_value / 100 * (1 - 1e-9) <= value <= set_value * 100 * (1 + 1e-9)
 
 

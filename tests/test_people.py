@@ -259,7 +259,8 @@ def test_mountaincar_person_follows_its_formula(pools) -> None:
 @pytest.mark.parametrize("name", sorted(DOMAIN_PEOPLE))
 def test_domain_people_refuse_other_pools(name, pools, synthetic) -> None:
     other = "mountaincar" if DOMAIN_PEOPLE[name] == "driver" else "driver"
-    with pytest.raises(ValueError, match=f"person: .*domain '{DOMAIN_PEOPLE[name]}'.*domain '{other}'"):
+    expected = f"person: .*domain '{DOMAIN_PEOPLE[name]}'.*domain '{other}'"
+    with pytest.raises(ValueError, match=expected):
         make_person(name, pools[other], np.random.default_rng(0))
     assert name not in people_for(pools[other])
     with pytest.raises(ValueError, match="no single domain"):
@@ -298,3 +299,18 @@ def test_check_person_returns_the_name_or_refuses(pools, synthetic) -> None:
         check_person("GP", synthetic)
     with pytest.raises(ValueError, match="domain 'driver'"):
         check_person("mountaincar_height", pools["driver"])
+
+
+@pytest.mark.parametrize("name", ["linear", "gp"])
+@pytest.mark.parametrize("kind", [Preference(2), FullRanking(3)])
+def test_draw_responses_gives_what_respond_gives_one_by_one(name, kind) -> None:
+    rng = np.random.default_rng(5)
+    pool = TrajectorySet(rng.standard_normal((60, 3)))
+    person = make_person(name, pool, np.random.default_rng(1), beta=2.0)
+    slates = np.stack([rng.choice(60, kind.size, replace=False) for _ in range(200)])
+    drawn = person.draw_responses(kind, pool.features[slates], np.random.default_rng(9))
+    one_by_one = np.random.default_rng(9)
+    answers = [kind.response_index(person.respond(Query.from_pool(kind, slate, pool),
+                                                  one_by_one)) for slate in slates]
+    np.testing.assert_array_equal(drawn, answers)
+    assert len(set(answers)) > 1
