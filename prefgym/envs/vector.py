@@ -15,7 +15,7 @@ from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices, within_budget
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
+from prefgym.envs.query_env import MEASURES, QuerySelectionEnv, episode_streams, step_lists
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut
 from prefgym.metrics import (
@@ -124,8 +124,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self._num_asked = np.zeros(count, dtype=np.intp)
         self.num_queries = np.zeros(count, dtype=np.int64)
         self.invalid_actions = np.zeros(count, dtype=np.int64)
-        self._alignment, self._mean_cosine = np.zeros(count), np.zeros(count)
-        self._kendall_tau, self._regret = np.zeros(count), np.zeros(count)
+        self._measures = {name: np.zeros(count) for name in MEASURES}  # LearningLoop's
         self._true_rewards = np.zeros((count, len(self.trajectories)))
         self._rankings = TrueRankings(np.zeros((count, len(self.trajectories))))
         self._heldout: list[HeldOut | None] = [None] * count
@@ -260,7 +259,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         """The measure the reward is the change of, for ``rows`` (0 for ``info_gain``)."""
         if self._reward_measure is None:
             return np.zeros(len(rows))
-        return getattr(self, f"_{self._reward_measure}")[rows].copy()
+        return self._measures[self._reward_measure][rows].copy()
 
     def _ask(self, rows: np.ndarray, slates: np.ndarray) -> np.ndarray:
         """Ask one slate (K,) per row: answer, update, measure; the expected bits (r,)."""
@@ -276,9 +275,8 @@ class QuerySelectionVectorEnv(VectorEnv):
         for row, slate, response, gained in zip(rows.tolist(), slates.tolist(),
                                                 responses.tolist(), bits.tolist(), strict=True):
             self._records[row].append(Asked(
-                tuple(slate), answer(response), gained, float(self._alignment[row]),
-                float(self._mean_cosine[row]), float(self._kendall_tau[row]),
-                float(self._regret[row])))
+                tuple(slate), answer(response), gained,
+                *(float(self._measures[name][row]) for name in MEASURES)))
         return bits
 
     def _answers(self, rows: np.ndarray, features: np.ndarray) -> np.ndarray:
@@ -291,14 +289,15 @@ class QuerySelectionVectorEnv(VectorEnv):
     def _measure(self, rows: np.ndarray) -> None:
         """What LearningLoop measures, for ``rows``."""
         samples, weights = self.belief.samples[rows], self.belief.weights[rows]
-        self._alignment[rows] = alignments(samples, weights, self._truths[rows])
-        self._mean_cosine[rows] = mean_cosines(samples, weights, self._truths[rows])
+        measures = self._measures
+        measures["alignment"][rows] = alignments(samples, weights, self._truths[rows])
+        measures["mean_cosine"][rows] = mean_cosines(samples, weights, self._truths[rows])
         if not self._ranking:
             return
         estimates = linear_mean_utilities(samples, self.belief.betas[rows], weights,
                                           self.trajectories.features)
-        self._kendall_tau[rows] = self._rankings.kendall_taus(estimates, rows)
-        self._regret[rows] = regrets(estimates, self._true_rewards[rows])
+        measures["kendall_tau"][rows] = self._rankings.kendall_taus(estimates, rows)
+        measures["regret"][rows] = regrets(estimates, self._true_rewards[rows])
 
     def _draw_candidates(self, rows: np.ndarray) -> None:
         if self.num_candidates is None:
@@ -337,9 +336,8 @@ class QuerySelectionVectorEnv(VectorEnv):
         """The envs' infos as SyncVectorEnv gathers them: one array per key (object arrays
         for lists) and a ``_key`` mask; ``rows`` (E,) says which envs report."""
         count = self.num_envs
-        measures = {"alignment": self._alignment, "mean_cosine": self._mean_cosine}
-        if self._ranking:
-            measures.update(kendall_tau=self._kendall_tau, regret=self._regret)
+        reported = MEASURES if self._ranking else ("alignment", "mean_cosine")
+        measures = {name: self._measures[name] for name in reported}
         lists = {name: np.full(count, None, dtype=object) for name in
                  ("query", "answer", *(f"{m}s" for m in measures), "expected_bits")}
         for row in np.flatnonzero(rows).tolist():
