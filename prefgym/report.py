@@ -112,10 +112,8 @@ def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any
     for key, reference in pairs:
         if reference not in groups:
             continue
-        final = {}
-        for name in (key, reference):
-            by_seed = {r["seed"]: r["kendall_tau"][-1] for r in groups[name]}
-            final[name] = by_seed
+        final = {name: {r["seed"]: r["kendall_tau"][-1] for r in groups[name]}
+                 for name in (key, reference)}  # None (not measured) becomes NaN below
         seeds = sorted(set(final[key]) & set(final[reference]))
         values = np.array([[final[key][s], final[reference][s]] for s in seeds], dtype=float)
         if not len(seeds) or np.isnan(values).any():
