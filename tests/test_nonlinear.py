@@ -443,3 +443,24 @@ def test_measure_ranking_false_leaves_the_ranking_measures_out():
             gym.make("prefgym/Synthetic-v0", measure_ranking=False, **options)
     with pytest.raises(TypeError, match="measure_ranking"):
         gym.make("prefgym/Synthetic-v0", measure_ranking="no")
+
+
+def test_paired_differences_by_hand():
+    from prefgym.report import format_paired, paired_differences
+    from prefgym.stats import paired_difference
+
+    finals = {("mi", "particles"): [0.1, 0.2, 0.3], ("mi", "gp"): [0.3, 0.1, 0.6],
+              ("random", "particles"): [0.0, 0.4, 0.2], ("random", "gp"): [None, 0.2, 0.1]}
+    episodes = [{"env": "prefgym/Synthetic-v0", "policy": policy, "belief": belief, "seed": seed,
+                 "kendall_tau": [0.0, value]}
+                for (policy, belief), values in finals.items()
+                for seed, value in enumerate(values)]
+    rows = {(r["policy"], r["belief"], r["against"]): r for r in paired_differences(episodes)}
+    # random · gp has a seed without τ: its two comparisons are left out
+    assert set(rows) == {("mi", "gp", "mi · particles"), ("random", "particles", "mi · particles")}
+    row = rows["mi", "gp", "mi · particles"]
+    mean, low, high = paired_difference(np.array([0.3, 0.1, 0.6]), np.array([0.1, 0.2, 0.3]))
+    assert row["tau_difference"] == pytest.approx(mean, abs=1e-4) == pytest.approx(0.4 / 3)
+    assert (row["low"], row["high"]) == (round(low, 4), round(high, 4))
+    assert row["seeds"] == 3
+    assert "mi · gp" in format_paired(list(rows.values()))
