@@ -144,7 +144,8 @@ class GaussianProcessBelief(EquallyWeighted):
         self.history: list[tuple[Query, Any]] = []
         self._points = np.empty((0, self.dim))  # the distinct asked trajectories (n, d)
         self._point_index: dict[bytes, int] = {}
-        self._answers: dict[QueryType, tuple[list[list[int]], list[int]]] = {}
+        # per query type: the answered slates as latent-point indices (q, K), responses (q,)
+        self._answers: dict[QueryType, tuple[np.ndarray, np.ndarray]] = {}
         self._whitened = np.empty(0)  # â, the mode in whitened coordinates
         self._fit_state(self._prior.lengthscale, self._prior.outputscale, self.linear_variance)
         self._draw_samples()
@@ -245,10 +246,11 @@ class GaussianProcessBelief(EquallyWeighted):
         ``fit_hyperparameters``, new ℓ, σ² and σ_l²), then M new function samples."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        members = [self._point(row) for row in query.features]
-        slates, responses = self._answers.setdefault(query.query_type, ([], []))
-        slates.append(members)
-        responses.append(response)
+        kind = query.query_type
+        members = np.array([[self._point(row) for row in query.features]], dtype=np.intp)
+        slates, responses = self._answers.get(
+            kind, (np.empty((0, kind.size), dtype=np.intp), np.empty(0, dtype=np.intp)))
+        self._answers[kind] = (np.concatenate([slates, members]), np.append(responses, response))
         self.history.append((query, answer))
         if self.fit_hyperparameters:
             self._fit_hyperparameters()
@@ -269,9 +271,9 @@ class GaussianProcessBelief(EquallyWeighted):
         """Log-likelihood of every answer at latent values (n, M) → (M,)."""
         total = np.zeros(latent.shape[1])
         for kind, (slates, responses) in self._answers.items():
-            utilities = self.beta * latent[np.array(slates)].transpose(2, 0, 1)  # (M, q, K)
+            utilities = self.beta * latent[slates].transpose(2, 0, 1)  # (M, q, K)
             log_p = kind.log_likelihoods(utilities, self.delta)
-            total += np.take_along_axis(log_p, np.array(responses)[None, :, None],
+            total += np.take_along_axis(log_p, responses[None, :, None],
                                         axis=2)[..., 0].sum(axis=1)
         return total
 
@@ -279,10 +281,9 @@ class GaussianProcessBelief(EquallyWeighted):
         """Gradient (n,) and negative Hessian W (n, n) of the log-likelihood at ``latent`` (n,)."""
         count = len(latent)
         gradient, curvature = np.zeros(count), np.zeros((count, count))
-        for kind, (slates, responses) in self._answers.items():
-            members = np.array(slates)  # (q, K)
+        for kind, (members, responses) in self._answers.items():
             grad, hess = kind.log_likelihood_derivatives(self.beta * latent[members],
-                                                         np.array(responses), self.delta)
+                                                         responses, self.delta)
             np.add.at(gradient, members, self.beta * grad)
             np.add.at(curvature, (members[:, :, None], members[:, None, :]),
                       -self.beta**2 * hess)
