@@ -464,3 +464,19 @@ def test_paired_differences_by_hand():
     assert (row["low"], row["high"]) == (round(low, 4), round(high, 4))
     assert row["seeds"] == 3
     assert "mi · gp" in format_paired(list(rows.values()))
+
+
+def test_ensemble_observations_stay_in_the_observation_space():
+    # Trained networks' utility advantages are not bounded by the features (they left the
+    # box on these seeds before the encoder clipped them).
+    env = gym.make("prefgym/Synthetic-v0", belief="ensemble", person="gp")
+    bound = env.observation_space["utilities"].high.max()
+    largest = 0.0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            obs, _, done, _, _ = env.step(env.action_space.sample())
+            assert env.observation_space.contains(obs)
+            largest = max(largest, float(np.abs(obs["utilities"]).max()))
+    assert largest == pytest.approx(bound)  # reached, and clipped there

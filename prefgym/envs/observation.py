@@ -8,7 +8,9 @@
   statistics of ``belief.utilities``, so they mean the same for any kind of belief; a
   linear belief (``u = β·w·φ``) gets them in closed form from the first two moments of
   β·w, d² numbers per member instead of M (:func:`linear_member_statistics`).
-Masked or padded candidates are all zeros.
+Masked or padded candidates are all zeros. ``utilities`` are clipped to their box: its
+bound is exact for a linear belief (``2β·max‖φ‖``), but a network ensemble's utilities
+are not bounded by the features.
 
 A belief that is not over linear weights (a Gaussian process, an ensemble) is summarised by
 each sample's best linear fit over the pool (:func:`fitted_weights`): the summary of a
@@ -162,6 +164,7 @@ class ObservationEncoder:
         dim = pool.dim
         self.budget = budget
         self.num_candidates = num_candidates
+        self._utility_bound = utility_bound
         self._triu = np.triu_indices(dim)
         parts: dict[str, spaces.Space] = {
             "belief": spaces.Box(-1.0, 1.0, (dim + dim * (dim + 1) // 2 + 2,), np.float32)}
@@ -228,6 +231,7 @@ class ObservationEncoder:
             features[hidden] = 0.0
             statistics[hidden] = 0.0
         observation.update({"candidates": features.astype(np.float32),
-                            "utilities": statistics.astype(np.float32),
+                            "utilities": np.clip(statistics, -self._utility_bound,
+                                                 self._utility_bound).astype(np.float32),
                             "action_mask": candidate_mask.copy()})
         return observation
