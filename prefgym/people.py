@@ -39,7 +39,7 @@ from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector, po
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.kernels import FourierFeatures, median_lengthscale
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import FunctionUser, RewardFunction, SoftmaxUser
+from prefgym.users import FunctionUser, NoisyTeacher, RewardFunction, SoftmaxUser
 
 GP_FEATURES = 1024
 """Random Fourier features of the ``"gp"`` person."""
@@ -146,10 +146,14 @@ class _MountainCarHeight(_RawUnitsReward):
 
 # ----------------------------------------------------------------------------- people
 def _linear(pool: TrajectorySet, rng: np.random.Generator, beta: float, delta: float,
-            true_weights: np.ndarray | None) -> SoftmaxUser:
-    """w = ``true_weights``, else uniform on the unit sphere; ``R = w·φ``."""
+            true_weights: np.ndarray | None, teacher: dict[str, Any] | None = None
+            ) -> SoftmaxUser:
+    """w = ``true_weights``, else uniform on the unit sphere; ``R = w·φ``; a NoisyTeacher
+    with those options when ``teacher`` is given (made from the same w, normalised once)."""
     weights = true_weights if true_weights is not None else (
         sample_unit_sphere(1, pool.dim, rng)[0])
+    if teacher:
+        return NoisyTeacher(weights, beta, delta, **teacher)
     return SoftmaxUser(weights, beta, delta)
 
 
@@ -337,7 +341,7 @@ def people_for(pool: TrajectorySet) -> list[str]:
 
 def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: float = 1.0,
                 delta: float = 1.0, true_weights: Sequence[float] | np.ndarray | None = None,
-                ) -> SoftmaxUser:
+                teacher: dict[str, Any] | None = None) -> SoftmaxUser:
     """The simulated person called ``name`` for ``pool``, drawn from ``rng``.
 
     Parameters
@@ -354,6 +358,9 @@ def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: 
         Rationality β > 0 and weak-comparison margin δ > 0 of their softmax answers.
     true_weights : array_like, shape (d,), optional
         Only for ``"linear"``: the weights to use instead of a draw (nothing is drawn).
+    teacher : dict, optional
+        Only for ``"linear"``: :class:`~prefgym.users.NoisyTeacher` options (mistakes,
+        skips, ...); the person is then that teacher.
 
     Returns
     -------
@@ -379,6 +386,11 @@ def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: 
             raise ValueError(f"true_weights: only the 'linear' person has weights, not {name!r}")
         weights = as_vector(true_weights, "true_weights", pool.dim)
         as_unit_vector(weights, "true_weights")  # refuses the zero vector
+    if teacher:
+        if name != "linear":
+            raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
+                             f"person {name!r}")
+        return _linear(pool, rng, beta, delta, weights, teacher)
     return PEOPLE[name].build(pool, rng, beta, delta, weights)
 
 

@@ -470,6 +470,7 @@ def test_ensemble_observations_stay_in_the_observation_space():
     # Trained networks' utility advantages are not bounded by the features (they left the
     # box on these seeds before the encoder clipped them).
     env = gym.make("prefgym/Synthetic-v0", belief="ensemble", person="gp")
+    env.action_space.seed(0)
     bound = env.observation_space["utilities"].high.max()
     largest = 0.0
     for seed in range(3):

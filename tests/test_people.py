@@ -314,3 +314,13 @@ def test_draw_responses_gives_what_respond_gives_one_by_one(name, kind) -> None:
                                                   one_by_one)) for slate in slates]
     np.testing.assert_array_equal(drawn, answers)
     assert len(set(answers)) > 1
+
+
+def test_a_linear_teacher_is_made_from_the_same_draw_normalised_once(synthetic) -> None:
+    options = {"mistake_rate": 0.2, "equal_threshold": 0.1}
+    teacher = make_person("linear", synthetic, np.random.default_rng(4), teacher=options)
+    draw = sample_unit_sphere(1, synthetic.dim, np.random.default_rng(4))[0]
+    assert isinstance(teacher, NoisyTeacher) and teacher.mistake_rate == 0.2
+    np.testing.assert_array_equal(teacher.weights, NoisyTeacher(draw, **options).weights)
+    with pytest.raises(ValueError, match="teacher: .*'gp'"):
+        make_person("gp", synthetic, np.random.default_rng(4), teacher=options)

@@ -22,7 +22,6 @@ from prefgym.queries import Query, make_query_type
 from prefgym.search import search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import NoisyTeacher
 
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 _RESET_OPTIONS = ("true_weights", "user")
@@ -337,9 +336,8 @@ class QuerySelectionEnv(gym.Env):
             self.user = user
         else:
             self.user = make_person(self.person, self.trajectories, self._streams.person,
-                                    self.beta, self.delta, true_weights=truth)
-            if teacher:
-                self.user = NoisyTeacher(self.user.weights, self.beta, self.delta, **teacher)
+                                    self.beta, self.delta, true_weights=truth,
+                                    teacher=teacher)
         linear_options = ({"learn_beta": True} if self.config["learn_beta"] else {})
         self.belief = make_belief(self.belief_name, self.trajectories, self.num_samples,
                                   beta=self.beta, delta=self.delta, rng=self._streams.belief,
