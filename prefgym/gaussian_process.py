@@ -215,10 +215,12 @@ class GaussianProcessBelief(EquallyWeighted):
                              f"{features.shape}")
         key = _frozen_key(features)
         if key is not None and self._cache is not None and self._cache[0] == key:
-            return self._cache[1].copy()
+            return self._cache[2].copy()
         out = self._compute_utilities(features)
         if key is not None:
-            self._cache = (key, out.copy())
+            # the rows are kept too: while they are alive their memory (the key) cannot be
+            # handed to other rows
+            self._cache = (key, features, out.copy())
         return out
 
     def _compute_utilities(self, features: np.ndarray) -> np.ndarray:
@@ -375,7 +377,7 @@ class GaussianProcessBelief(EquallyWeighted):
     def _draw_samples(self) -> None:
         """M latent samples from the Laplace posterior, and each one's pathwise correction
         ``K_nn⁻¹ (f_{n,m} − g_m(X_n))``."""
-        self._cache: tuple[tuple, np.ndarray] | None = None  # new functions: forget
+        self._cache: tuple[tuple, np.ndarray, np.ndarray] | None = None  # new functions
         count = len(self._points)
         noise = self.rng.standard_normal((count, self.num_samples))
         self._sample_whitened = self._whitened[:, None] + scipy.linalg.solve_triangular(
