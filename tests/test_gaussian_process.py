@@ -27,11 +27,17 @@ def _answer_log_likelihood(history, points, latent, beta=1.0, delta=1.0):
     return total
 
 
+def _jittered_gram(belief, points):
+    """The prior covariance of the latent points with the belief's jitter, (n, n)."""
+    gram = belief.covariance(points, points)
+    return gram + belief.jitter * (belief.outputscale + belief.linear_variance) * np.eye(
+        len(points))
+
+
 def _log_posterior_gradient(belief):
     """Gradient of log p(answers | f) + log N(f; 0, K + jitter) at the Laplace mode (n,)."""
     points = belief.latent_points
-    gram = belief.covariance(points, points)
-    gram += belief.jitter * (belief.outputscale + belief.linear_variance) * np.eye(len(points))
+    gram = _jittered_gram(belief, points)
     mode = belief.latent_mean
     keys = {p.tobytes(): i for i, p in enumerate(points)}
     gradient = -np.linalg.solve(gram, mode)
@@ -47,8 +53,7 @@ def _log_posterior_gradient(belief):
 def _laplace_evidence(belief):
     """log p(answers | f̂) − ½ f̂ᵀK⁻¹f̂ − ½ log det(K Σ⁻¹), from the public views only."""
     points = belief.latent_points
-    gram = belief.covariance(points, points)
-    gram += belief.jitter * (belief.outputscale + belief.linear_variance) * np.eye(len(points))
+    gram = _jittered_gram(belief, points)
     mode = belief.latent_mean
     fit = _answer_log_likelihood(belief.history, points, mode[:, None], belief.beta,
                                  belief.delta)[0]

@@ -213,12 +213,17 @@ def test_domain_people_on_their_bundled_pools(name, pools) -> None:
         assert _linear_r2(pool.features, rewards) < 0.8
 
 
+def _standardisation(pool):
+    """The bundled pool's feature mean and scale (raw = features·scale + mean)."""
+    record = pool.metadata[0]["pool"]
+    return np.array(record["mean"]), np.array(record["scale"])
+
+
 def test_driver_person_follows_its_formula(pools) -> None:
     pool = pools["driver"]
     person = make_person("driver_speed_band", pool, np.random.default_rng(0))
     band = np.random.default_rng(0).uniform(2.5, 3.5)
-    mean = np.array(pool.metadata[0]["pool"]["mean"])
-    scale = np.array(pool.metadata[0]["pool"]["scale"])
+    mean, scale = _standardisation(pool)
 
     def at(lane, speed_error, heading, proximity, collision, off_road):
         raw = np.array([[lane, speed_error, heading, proximity, collision, off_road]])
@@ -241,8 +246,7 @@ def test_mountaincar_person_follows_its_formula(pools) -> None:
     pool = pools["mountaincar"]
     person = make_person("mountaincar_height", pool, np.random.default_rng(5))
     threshold = np.random.default_rng(5).uniform(0.44, 0.47)
-    mean = np.array(pool.metadata[0]["pool"]["mean"])
-    scale = np.array(pool.metadata[0]["pool"]["scale"])
+    mean, scale = _standardisation(pool)
 
     def at(min_position, max_position, mean_speed):
         raw = np.array([[min_position, max_position, mean_speed]])
