@@ -65,6 +65,33 @@ def mutual_information(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray
     return np.maximum(information, 0.0)
 
 
+def answered_information(log_probs: np.ndarray, utilities: np.ndarray, weights: np.ndarray,
+                         skip_within: float) -> np.ndarray:
+    """Expected information, in bits, from a person who skips near-ties, shape (C,).
+
+    The person skips a slate whose two best members' utilities differ by less than
+    ``skip_within`` (in the utilities' units: β·reward for a linear belief), and a skip
+    updates nothing; an answer updates the belief by the usual
+    likelihood. So the belief expects ``P_c · I_c`` bits: the chance that candidate c is
+    answered, ``P_c = Σ_m π_m [gap_{c,m} ≥ skip_within]``, times its
+    :func:`mutual_information` ``I_c``. (Conditioning ``I_c`` on being answered instead
+    would favour near-ties — their answered samples all answer decisively — while the
+    belief, which does not model skips, learns less from them.) ``skip_within`` = 0 gives
+    :func:`mutual_information`.
+
+    Parameters
+    ----------
+    log_probs : ndarray, shape (C, M, R)
+    utilities : ndarray, shape (C, M, K)
+        The members' utilities under each sample.
+    weights : ndarray, shape (M,)
+    skip_within : float ≥ 0
+    """
+    ordered = np.sort(utilities, axis=2)
+    answered = ordered[:, :, -1] - ordered[:, :, -2] >= skip_within  # (C, M)
+    return (answered @ weights) * mutual_information(log_probs, weights)
+
+
 def volume_removal(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Expected removed volume ``1 − Σ_r p̄_r²``, shape (C,).
 
@@ -95,6 +122,10 @@ class CandidateBlock:
         The belief's weak-comparison margin.
     rng : numpy.random.Generator
         The only randomness an acquisition may use.
+    skip_within : float
+        The person skips slates whose two best members differ by less (0: never skips);
+        mutual information then counts only the answers given
+        (:func:`answered_information`).
     """
 
     slates: np.ndarray
@@ -103,6 +134,7 @@ class CandidateBlock:
     query_type: QueryType
     delta: float
     rng: np.random.Generator
+    skip_within: float = 0.0
 
     def __len__(self) -> int:
         return len(self.slates)
@@ -121,7 +153,9 @@ class CandidateBlock:
 Score = Callable[[CandidateBlock], np.ndarray]
 
 SCORES: dict[str, Score] = {
-    "mutual_information": lambda block: mutual_information(block.log_probs, block.weights),
+    "mutual_information": lambda block: (
+        answered_information(block.log_probs, block.utilities, block.weights, block.skip_within)
+        if block.skip_within else mutual_information(block.log_probs, block.weights)),
     "volume_removal": lambda block: volume_removal(block.log_probs, block.weights),
     # Independent uniform scores: taking the top ones samples candidates uniformly.
     "random": lambda block: block.rng.random(len(block)),
@@ -131,9 +165,9 @@ SCORES: dict[str, Score] = {
 
 def block_scores(name: str, slates: np.ndarray, pool_utilities: np.ndarray, weights: np.ndarray,
                  query_type: QueryType, delta: float, rng: np.random.Generator,
-                 chunk_elements: int = 1 << 17) -> np.ndarray:
+                 chunk_elements: int = 1 << 17, skip_within: float = 0.0) -> np.ndarray:
     """``SCORES[name]`` of every slate (C, K), over chunks of at most ``chunk_elements``
-    (chunk × M × R) likelihoods, shape (C,)."""
+    (chunk × M × R) likelihoods, shape (C,); ``skip_within`` as in :class:`CandidateBlock`."""
     score = SCORES[name]
     per_candidate = pool_utilities.shape[1] * max(query_type.size, query_type.num_responses)
     chunk = max(1, chunk_elements // per_candidate)
@@ -141,7 +175,7 @@ def block_scores(name: str, slates: np.ndarray, pool_utilities: np.ndarray, weig
     held = None
     for start in range(0, len(slates), chunk):
         block = CandidateBlock(slates[start:start + chunk], pool_utilities, weights, query_type,
-                               delta, rng)
+                               delta, rng, skip_within)
         out[start:start + chunk] = score(block)
         # Keep each chunk's arrays until the next chunk's exist: freed first, the allocator
         # hands the memory back to the OS and faults it in again — 2× slower here.

@@ -20,6 +20,7 @@ from prefgym import acquisition as acq
 from prefgym._validation import choice
 from prefgym.batch import BATCH_METHODS
 from prefgym.optimizer import QueryOptimizer
+from prefgym.query_kinds import QUERY_KINDS
 from prefgym.streams import policy_generator
 
 
@@ -36,6 +37,12 @@ class BaselinePolicy:
         In slate mode, random slates scored per decision (None: every K-subset).
     top_candidates : int
         B for the batch methods.
+    skip_ties : float
+        Mutual information only: the person skips slates whose two best members' rewards
+        differ by less than this (a :class:`~prefgym.users.NoisyTeacher`'s ``skip_ties``),
+        and the policy knows it: it scores the information of the answers given
+        (:func:`~prefgym.acquisition.answered_information`, on utilities β·reward, so with a
+        threshold of β · ``skip_ties`` for the env's β). 0: the person never skips.
 
     Attributes
     ----------
@@ -52,12 +59,17 @@ class BaselinePolicy:
         *,
         num_candidates: int | None = None,
         top_candidates: int = 100,
+        skip_ties: float = 0.0,
     ) -> None:
         self.acquisition = choice(acquisition, "acquisition", acq.ACQUISITIONS)
         self.batch_method = choice(batch_method, "batch_method", BATCH_METHODS)
         self.num_candidates = num_candidates
         self.top_candidates = top_candidates
+        self.skip_ties = skip_ties
+        QueryOptimizer(self.acquisition, skip_within=skip_ties)  # a clear error now
         self.name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
+        if skip_ties:
+            self.name += f"(skips<{skip_ties:g})"
         self._optimizers: dict[tuple, QueryOptimizer] = {}
         self._rng = policy_generator(None)
 
@@ -66,12 +78,12 @@ class BaselinePolicy:
         self._rng = policy_generator(seed)
 
     def _optimizer(self, env: Any) -> QueryOptimizer:
-        key = (env.query_type, env.batch_size)
+        key = (env.query_type, env.batch_size, env.beta)
         if key not in self._optimizers:
             self._optimizers[key] = QueryOptimizer(
                 self.acquisition, self.batch_method, env.batch_size,
                 query_type=env.query_type, num_candidates=self.num_candidates,
-                top_candidates=self.top_candidates,
+                top_candidates=self.top_candidates, skip_within=self.skip_ties * env.beta,
             )
         return self._optimizers[key]
 
@@ -107,4 +119,49 @@ class BaselinePolicy:
         return np.concatenate(slates).astype(np.int64)
 
     def __repr__(self) -> str:
-        return f"BaselinePolicy({self.acquisition!r}, {self.batch_method!r})"
+        skips = f", skip_ties={self.skip_ties:g}" if self.skip_ties else ""
+        return f"BaselinePolicy({self.acquisition!r}, {self.batch_method!r}{skips})"
+
+
+class InformationPerSecondPolicy:
+    """Greedy information per second of the person's time, for
+    :class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`: the legal candidate of any kind
+    with the most expected bits (the observation's ``bits``, mutual information under the
+    belief) per second of its kind's cost — INQUIRE's rule. With ``kind``, only that kind's
+    candidates, by bits (mutual information with a fixed kind of question).
+
+    Parameters
+    ----------
+    kind : str or None
+        A :data:`~prefgym.query_kinds.QUERY_KINDS` name, or None for every kind.
+    """
+
+    action_mode = "candidates"
+
+    def __init__(self, kind: str | None = None) -> None:
+        if kind is not None:
+            choice(kind, "kind", QUERY_KINDS)
+        self.kind = kind
+        self.name = "mi_per_second" if kind is None else f"mutual_information[{kind}]"
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reseed: the choice is deterministic."""
+
+    def __call__(self, observation: dict[str, np.ndarray], env: gym.Env) -> int:
+        """The next action: never a masked one, unless its kind has no legal candidate left
+        (none, or it costs more than the time left): then its kind's first, which the env
+        wastes."""
+        legal = np.asarray(observation["action_mask"], dtype=bool).copy()
+        if self.kind is not None:
+            start = env.unwrapped.action_start[self.kind]
+            ours = np.asarray([env.unwrapped.kind_of(a) == self.kind for a in range(len(legal))])
+            legal &= ours
+            if not legal.any():
+                return start
+        value = np.asarray(observation["bits"], dtype=float)
+        if self.kind is None:
+            value = value / np.asarray(observation["costs"], dtype=float)
+        return int(np.argmax(np.where(legal, value, -np.inf)))
+
+    def __repr__(self) -> str:
+        return f"InformationPerSecondPolicy({self.kind!r})"

@@ -202,7 +202,7 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
     env = gym.make(task["env"], **settings.env_kwargs(policy.action_mode, task["belief"]))
     result = evaluate(policy, env, seeds=[task["seed"]])
     env.close()
-    return {
+    record = {
         **task,
         "config_key": settings.key(),
         **{name: _json_numbers(getattr(result, name)[0]) for name in MEASURES},
@@ -211,6 +211,11 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
         "seconds": result.seconds[0].tolist(),
         "invalid_actions": int(result.invalid_actions[0]),
     }
+    time_budget = getattr(env.unwrapped, "time_budget", None)
+    if time_budget is not None:  # an env that counts the person's time
+        record["person_seconds"] = _json_numbers(result.person_seconds[0])
+        record["time_budget"] = time_budget
+    return record
 
 
 def _json_numbers(values: Any) -> list[float | None]:

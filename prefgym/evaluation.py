@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.envs.query_env import MEASURES
+from prefgym.stats import area_under_curve, area_under_time_curve
 
 
 @dataclass
@@ -33,6 +34,11 @@ class EvaluationResult:
         Expected information of each asked query (bits; 0 for a wasted or skipped one).
     seconds : ndarray, shape (S, T)
         Decision time per query (a batch's time is shared among its queries).
+    person_seconds : ndarray, shape (S, T)
+        The person's time used after each query, in envs that count it
+        (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`: ``info["seconds_used"]``);
+        NaN otherwise and after an episode that ended before T queries (whose curves
+        hold their last values to the end).
     invalid_actions : ndarray, shape (S,)
         Masked, padded or repeated actions sent, per seed.
     seeds : list of int
@@ -45,6 +51,7 @@ class EvaluationResult:
     heldout_accuracy: np.ndarray
     expected_bits: np.ndarray
     seconds: np.ndarray
+    person_seconds: np.ndarray
     invalid_actions: np.ndarray
     seeds: list[int]
 
@@ -81,6 +88,7 @@ def evaluate(
     budget = env.unwrapped.budget
     curves = {name: np.zeros((len(seed_list), budget + 1)) for name in MEASURES}
     bits, seconds = np.zeros((len(seed_list), budget)), np.zeros((len(seed_list), budget))
+    person_seconds = np.full((len(seed_list), budget), np.nan)
     invalid = np.zeros(len(seed_list), dtype=np.int64)
     accuracy = np.zeros(len(seed_list))
     for row, seed in enumerate(seed_list):
@@ -99,9 +107,26 @@ def evaluate(
                 curve[row, span.start + 1:span.stop + 1] = info.get(f"{name}s", np.nan)
             bits[row, span] = info["expected_bits"]
             seconds[row, span] = elapsed / max(span.stop - span.start, 1)
+            person_seconds[row, span] = info.get("seconds_used", np.nan)
             used = info["num_queries"]
             done = terminated or truncated
+        for curve in curves.values():  # an episode that ended early holds its last values
+            curve[row, used + 1:] = curve[row, used]
         invalid[row] = info["invalid_actions"]
         accuracy[row] = info.get("heldout_accuracy", np.nan)
     return EvaluationResult(**curves, heldout_accuracy=accuracy, expected_bits=bits,
-                            seconds=seconds, invalid_actions=invalid, seeds=seed_list)
+                            seconds=seconds, person_seconds=person_seconds,
+                            invalid_actions=invalid, seeds=seed_list)
+
+
+def episode_auc(result: EvaluationResult, env: gym.Env, measure: str = "alignment"
+                ) -> np.ndarray:
+    """Area under each episode's ``measure`` curve, shape (S,): over its queries
+    (:func:`~prefgym.stats.area_under_curve`), or over the person's time in an env with a
+    time budget (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`;
+    :func:`~prefgym.stats.area_under_time_curve`)."""
+    curve = getattr(result, measure)
+    horizon = getattr(env.unwrapped, "time_budget", None)
+    if horizon is None:
+        return area_under_curve(curve)
+    return area_under_time_curve(curve, result.person_seconds, horizon)

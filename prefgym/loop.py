@@ -8,6 +8,7 @@ answer and measures what was learned. The Gymnasium env, :func:`simulate`,
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -61,12 +62,14 @@ class HeldOut:
         """``count`` uniform random slates of ``pool`` (distinct members), each answered once
         by ``user``, everything drawn from ``rng``; skipped ones (None) are left out. A
         softmax person answers all of them in one array computation, with the uniforms
-        ``respond`` would draw one by one."""
+        ``respond`` would draw one by one. Any other person answers as a copy of itself, so
+        that these questions leave it as it was (a tiring teacher is not tired by them)."""
         slates = random_subsets(len(pool), query_type.size, count, rng)
         features = pool.features[slates]
         if type(user).respond is SoftmaxUser.respond:  # the plain softmax model: all at once
             return cls(query_type, features, user.draw_responses(query_type, features, rng))
-        answers = [user.respond(Query.from_pool(query_type, slate, pool), rng)
+        answerer = copy.copy(user)
+        answers = [answerer.respond(Query.from_pool(query_type, slate, pool), rng)
                    for slate in slates]
         kept = [i for i, answer in enumerate(answers) if answer is not None]
         return cls(query_type, features[kept],
@@ -173,22 +176,42 @@ class LearningLoop:
         log_probs = query.query_type.log_likelihoods(utilities, self.belief.delta)
         return float(mutual_information(log_probs[None], self.belief.weights)[0])
 
-    def ask(self, slates: Sequence[Sequence[int]]) -> list[Asked]:
-        """Ask each slate in turn: answer, update the belief, measure; returns the records."""
+    def ask(self, slates: Sequence[Sequence[int]],
+            query_type: QueryType | None = None) -> list[Asked]:
+        """Ask each slate in turn: answer, update the belief, measure; returns the records.
+        ``query_type``: the kind of question, if not the loop's own (the slates' size)."""
+        kind = self.query_type if query_type is None else query_type
         records = []
         for slate in slates:
-            query = Query.from_pool(self.query_type, slate, self.pool)
+            query = Query.from_pool(kind, slate, self.pool)
             bits = self.expected_bits(query)
             answer = self.user.respond(query, self._streams.answer_generator())
             if answer is not None:
                 self.belief.update(query, answer)
-            self._measure()
-            record = Asked(query.slate, answer, 0.0 if answer is None else bits,
-                           self.alignment, self.mean_cosine, self.kendall_tau, self.regret)
             self._asked_keys.append(int(slate_keys(np.asarray(slate)[None], len(self.pool))[0]))
-            self.asked.append(record)
-            records.append(record)
+            records.append(self._record(query.slate, answer, 0.0 if answer is None else bits))
         return records
+
+    def demonstrate(self, expected_bits: float) -> Asked:
+        """Ask the person for a demonstration (linear beliefs): they show a trajectory of
+        the pool (drawn from the answer stream), the belief is conditioned on it, and the
+        record has slate ``()`` and the shown trajectory's pool index as its answer.
+        ``expected_bits``: the demonstration's information under the belief before it
+        (:func:`prefgym.query_kinds.demonstration_information`)."""
+        if not isinstance(self.belief, Belief):
+            raise ValueError("demonstration: only a belief over linear weights can be "
+                             "conditioned on demonstrations")
+        demonstration = self.user.demonstrate(self.pool, self._streams.answer_generator(), 1)
+        self.belief.add_demonstrations(demonstration, self.pool)
+        return self._record((), demonstration[0].index, expected_bits)
+
+    def _record(self, slate: tuple[int, ...], answer: Any, bits: float) -> Asked:
+        """Measure after an answer and keep its record."""
+        self._measure()
+        record = Asked(slate, answer, bits, self.alignment, self.mean_cosine,
+                       self.kendall_tau, self.regret)
+        self.asked.append(record)
+        return record
 
     @property
     def measures(self) -> tuple[str, ...]:

@@ -21,7 +21,7 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym._threads import one_blas_thread
-from prefgym._validation import as_generator, choice, positive_int
+from prefgym._validation import as_generator, choice, non_negative_float, positive_int
 from prefgym.batch import BATCH_METHODS, top_indices
 from prefgym.beliefs import UtilityBelief
 from prefgym.candidates import (
@@ -92,6 +92,11 @@ class QueryOptimizer:
     chunk_elements : int
         Upper bound on the elements of one (chunk × M × R) likelihood block of the
         log-space path (other score acquisitions, and utilities beyond float64's range).
+    skip_within : float
+        Mutual information that knows the person skips near-ties: slates whose two best
+        members' utilities differ by less are skipped, and only the answers given count
+        (:func:`~prefgym.acquisition.answered_information`; log space, listed candidates
+        only). 0: the person never skips.
     """
 
     def __init__(
@@ -108,6 +113,7 @@ class QueryOptimizer:
         exclude_asked: bool = True,
         precision: str = "float32",
         chunk_elements: int = 1 << 17,
+        skip_within: float = 0.0,
     ) -> None:
         self.acquisition = choice(acquisition, "acquisition", acq.ACQUISITIONS)
         self.batch_method = choice(batch_method, "batch_method", BATCH_METHODS)
@@ -131,6 +137,13 @@ class QueryOptimizer:
         self.exclude_asked = bool(exclude_asked)
         self.precision = choice(precision, "precision", ("float32", "float64"))
         self.chunk_elements = positive_int(chunk_elements, "chunk_elements")
+        self.skip_within = non_negative_float(skip_within, "skip_within")
+        if self.skip_within and self.acquisition != "mutual_information":
+            raise ValueError(f"skip_within: only mutual information knows the skip model, "
+                             f"not {self.acquisition!r}")
+        if self.skip_within and self.search:
+            raise ValueError("skip_within: the pool search does not know the skip model; "
+                             "score listed candidates (search=False)")
 
     def __repr__(self) -> str:
         return (f"QueryOptimizer({self.acquisition!r}, {self.batch_method!r}, "
@@ -160,8 +173,8 @@ class QueryOptimizer:
         utilities = belief.utilities(pool.features)  # (N, M), once
         slates = np.asarray(slates)
         top = max(self.top_candidates, self.batch_size)
-        fast = self.acquisition in fast_scores.SCORE_NAMES and fast_scores.supports(
-            self.query_type)
+        fast = (self.acquisition in fast_scores.SCORE_NAMES and not self.skip_within
+                and fast_scores.supports(self.query_type))
         exp = None
         if fast and (len(slates) > top or self.precision == "float64"):  # else: all exact
             exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(self.precision),
@@ -177,7 +190,8 @@ class QueryOptimizer:
     def _log_space_scores(self, belief: UtilityBelief, utilities: np.ndarray,
                           slates: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return acq.block_scores(self.acquisition, slates, utilities, belief.weights,
-                                self.query_type, belief.delta, rng, self.chunk_elements)
+                                self.query_type, belief.delta, rng, self.chunk_elements,
+                                self.skip_within)
 
     # ---------------------------------------------------------------- selection
     def _check(self, belief: UtilityBelief, pool: TrajectorySet) -> None:
@@ -246,7 +260,8 @@ class QueryOptimizer:
 
     def _searches(self, pool_size: int) -> bool:
         """Whether :meth:`select` searches the pool rather than listing candidates."""
-        if self.num_candidates is not None or self.acquisition not in fast_scores.SCORE_NAMES:
+        if (self.num_candidates is not None or self.acquisition not in fast_scores.SCORE_NAMES
+                or self.skip_within):
             return False
         return self.search or math.comb(pool_size, self.query_type.size) > MAX_ALL_SUBSETS
 

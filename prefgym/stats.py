@@ -67,6 +67,39 @@ def area_under_curve(alignment: np.ndarray) -> np.ndarray:
     return np.trapezoid(alignment, axis=1) / (alignment.shape[1] - 1)
 
 
+def area_under_time_curve(values: np.ndarray, seconds: np.ndarray, horizon: float
+                          ) -> np.ndarray:
+    """Area under each curve over the person's time (trapezoid), divided by ``horizon``.
+
+    Query t of an episode ends ``seconds[:, t]`` into it; after the last query (NaN
+    seconds onwards) the curve holds its last value up to ``horizon``, the time budget.
+
+    Parameters
+    ----------
+    values : ndarray, shape (S, T + 1)
+        The measure before any query and after each (held after the episode's end).
+    seconds : ndarray, shape (S, T)
+        Seconds used after each query, NaN after the episode's end.
+    horizon : float
+
+    Returns
+    -------
+    ndarray, shape (S,)
+    """
+    values = np.asarray(values, dtype=np.float64)
+    seconds = np.asarray(seconds, dtype=np.float64)
+    asked = np.isfinite(seconds)
+    last = asked.sum(axis=1)  # queries asked per episode
+    held = values.copy()
+    rows = np.arange(len(values))
+    columns = np.arange(values.shape[1])
+    held = np.where(columns[None, :] > last[:, None], values[rows, last][:, None], held)
+    times = np.concatenate([np.zeros((len(values), 1)), np.where(asked, seconds, horizon),
+                            np.full((len(values), 1), horizon)], axis=1)
+    curve = np.concatenate([held, held[rows, last][:, None]], axis=1)
+    return np.trapezoid(curve, times, axis=1) / horizon
+
+
 def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
     """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
     reached = alignment >= level

@@ -255,12 +255,17 @@ class NoisyTeacher(SoftmaxUser):
 
     Applied in this order to each query:
 
-    1. **skip** — if every slate member's reward ``w*·φ`` is below ``skip_below``, the
+    1. **skip** — if every slate member's reward ``w*·φ`` is below ``skip_below``, or the
+       two best rewards of the slate differ by less than ``skip_ties`` (a near-tie), the
        teacher can't tell and answers ``None`` (no update should be made).
     2. **equal** — for a pair whose rewards differ by less than ``equal_threshold``, a weak
        comparison is answered :data:`~prefgym.queries.EQUAL` and a strict one by a coin flip.
-    3. otherwise the softmax answer, which with probability ``mistake_rate`` is replaced by a
-       uniformly drawn *other* answer.
+    3. otherwise the softmax answer, which with probability ``mistake_rate + fatigue · t``
+       (at most 0.5; t: the questions put to this teacher before, skipped ones included —
+       watching the clips is what tires) is replaced by a uniformly drawn *other* answer.
+
+    With ``fatigue`` > 0 the teacher is stateful: make a fresh one for every episode (the
+    env and :func:`prefgym.people.make_person` do).
 
     With ``myopic_discount`` γ < 1 and per-step features on the query, rewards weigh step t
     of a T-step trajectory by ``γ^(T−1−t)`` (recent steps count most).
@@ -272,9 +277,16 @@ class NoisyTeacher(SoftmaxUser):
     mistake_rate : float in [0, 1)
     skip_below : float or None
         Reward level under which a whole slate is skipped; None never skips.
+    skip_ties : float ≥ 0
+        Reward gap between a slate's two best members under which it is skipped (0: never).
+    fatigue : float ≥ 0
+        Growth of the mistake rate per question put to the teacher.
     equal_threshold : float ≥ 0
     myopic_discount : float in (0, 1]
     """
+
+    #: The mistake rate a tiring teacher never exceeds (half its answers wrong).
+    MAX_MISTAKE_RATE = 0.5
 
     def __init__(
         self,
@@ -285,6 +297,8 @@ class NoisyTeacher(SoftmaxUser):
         *,
         mistake_rate: float = 0.0,
         skip_below: float | None = None,
+        skip_ties: float = 0.0,
+        fatigue: float = 0.0,
         equal_threshold: float = 0.0,
         myopic_discount: float = 1.0,
     ) -> None:
@@ -293,6 +307,11 @@ class NoisyTeacher(SoftmaxUser):
         if skip_below is not None and not np.isfinite(skip_below):
             raise ValueError(f"skip_below: expected a finite number or None, got {skip_below}")
         self.skip_below = skip_below
+        self.skip_ties = non_negative_float(skip_ties, "skip_ties")
+        self.fatigue = non_negative_float(fatigue, "fatigue")
+        self.questions = 0
+        """Questions put to this teacher so far (skipped ones too): what ``fatigue`` grows
+        with."""
         self.equal_threshold = non_negative_float(equal_threshold, "equal_threshold")
         self.myopic_discount = probability(myopic_discount, "myopic_discount", allow_one=True)
         if self.myopic_discount == 0:
@@ -306,22 +325,41 @@ class NoisyTeacher(SoftmaxUser):
         discount = self.myopic_discount ** np.arange(horizon - 1, -1, -1)
         return np.einsum("ktd,d,t->k", steps, self.weights, discount)
 
+    @property
+    def current_mistake_rate(self) -> float:
+        """The mistake rate of the next answer: ``mistake_rate + fatigue · questions``,
+        at most :attr:`MAX_MISTAKE_RATE` (never lowered below ``mistake_rate``)."""
+        tired = self.mistake_rate + self.fatigue * self.questions
+        return max(self.mistake_rate, min(tired, self.MAX_MISTAKE_RATE))
+
     def respond(self, query: Query, rng: Any = None) -> Any:
         rng = as_generator(rng)
         self._check(query)
         rewards = self.rewards(query)
         kind = query.query_type
+        mistake_rate = self.current_mistake_rate
+        self.questions += 1
         if self.skip_below is not None and np.all(rewards < self.skip_below):
+            return None
+        best, second = np.sort(rewards)[-1:-3:-1]
+        if best - second < self.skip_ties:
             return None
         if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
             if isinstance(kind, WeakComparison):
                 return EQUAL
             return kind.answer(int(rng.integers(2)))
         index = self._sample(answer_probabilities(kind, rewards, self.beta, self.delta), rng)
-        if self.mistake_rate > 0 and rng.random() < self.mistake_rate:
+        if mistake_rate > 0 and rng.random() < mistake_rate:
             others = [r for r in range(kind.num_responses) if r != index]
             index = others[int(rng.integers(len(others)))]
         return kind.answer(index)
+
+
+TIRING_TEACHER: dict[str, float] = {"skip_ties": 0.5, "fatigue": 0.01}
+"""The :class:`NoisyTeacher` of ``prefgym/TiringTeacher-v0`` (an assumption, not a
+measurement): a linear person who skips pairs whose rewards differ by less than 0.5 (about
+one pair in four of an N(0, I) pool with unit w*) and whose mistake rate grows by 0.01 per
+question, from 0 to 0.29 at the 30th."""
 
 
 class RecordedUser:

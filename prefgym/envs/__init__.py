@@ -1,8 +1,8 @@
 """Gymnasium environments: query selection as a decision problem."""
 
 from prefgym.envs.query_env import QuerySelectionEnv, synthetic_pool
-from prefgym.envs.registration import env_ids, register_envs
+from prefgym.envs.registration import env_ids, register_envs, setting_ids
 from prefgym.envs.vector import QuerySelectionVectorEnv
 
 __all__ = ["QuerySelectionEnv", "QuerySelectionVectorEnv", "env_ids", "register_envs",
-           "synthetic_pool"]
+           "setting_ids", "synthetic_pool"]

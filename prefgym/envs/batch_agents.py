@@ -28,7 +28,7 @@ except ImportError as error:
     raise ImportError(f"prefgym.envs.batch_agents needs PettingZoo ({error}); install it "
                       "with: pip install 'prefgym[pettingzoo]'") from error
 
-from prefgym.envs.query_env import _RESET_OPTIONS, QuerySelectionEnv
+from prefgym.envs.query_env import RESET_OPTIONS, QuerySelectionEnv
 
 
 def _check_batch_size(batch_size: Any, name: str) -> int:
@@ -142,10 +142,10 @@ class BatchSlotsEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
         # The base env refuses unknown reset options; PettingZoo's parallel_api_test sends
         # one ({"options": 1}) to check that reset takes them, so they are dropped here —
         # loudly, as a misspelt "true_weights" would otherwise go unnoticed.
-        ignored = sorted(set(options) - set(_RESET_OPTIONS))
+        ignored = sorted(set(options) - set(RESET_OPTIONS))
         if ignored:
             warnings.warn(f"options: ignoring unknown reset option(s) {ignored}; the base "
-                          f"env takes {', '.join(_RESET_OPTIONS)}", stacklevel=2)
+                          f"env takes {', '.join(RESET_OPTIONS)}", stacklevel=2)
         observation, info = self.env.reset(
             seed=seed, options={name: options[name] for name in options if name not in ignored})
         self.agents = list(self.possible_agents)

@@ -24,7 +24,7 @@ from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
-_RESET_OPTIONS = ("true_weights", "user")
+RESET_OPTIONS = ("true_weights", "user")
 
 
 def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> TrajectorySet:
@@ -316,10 +316,10 @@ class QuerySelectionEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = sorted(set(options) - set(_RESET_OPTIONS))
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:
             raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
-                             f"{', '.join(_RESET_OPTIONS)}")
+                             f"{', '.join(RESET_OPTIONS)}")
         user = options.get("user")
         if user is not None:
             self._check_user(user)

@@ -2,19 +2,23 @@
 
 The ids carry no ``TimeLimit``: every env terminates itself when its query budget is spent,
 so ``gym.spec(id).max_episode_steps`` is None rather than a second, disagreeing limit.
-Every id also has a native vector env: ``gym.make_vec(id, num_envs=E,
+Every pool's id also has a native vector env: ``gym.make_vec(id, num_envs=E,
 vectorization_mode="vector_entry_point")`` is a
 :class:`~prefgym.envs.vector.QuerySelectionVectorEnv`.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 
 from prefgym.sources.pools import BUNDLED_POOLS
+from prefgym.users import TIRING_TEACHER
 
 ENTRY_POINT = "prefgym.envs.query_env:QuerySelectionEnv"
 VECTOR_ENTRY_POINT = "prefgym.envs.vector:QuerySelectionVectorEnv"
+KINDS_ENTRY_POINT = "prefgym.envs.query_kinds_env:QueryKindsEnv"
 
 
 def _pools() -> dict[str, str]:
@@ -22,15 +26,37 @@ def _pools() -> dict[str, str]:
     return {"Synthetic": "synthetic", **BUNDLED_POOLS}
 
 
+def _settings() -> dict[str, tuple[str, dict[str, Any]]]:
+    """Env-id stem → entry point and options of the settings where greedy selection is
+    weak (synthetic pools; no native vector env)."""
+    return {"TiringTeacher": (ENTRY_POINT, {"trajectories": "synthetic",
+                                            "teacher": dict(TIRING_TEACHER)}),
+            "QueryKinds": (KINDS_ENTRY_POINT, {"trajectories": "synthetic"})}
+
+
 def env_ids() -> list[str]:
-    """Every id that :func:`register_envs` registers."""
+    """The pools' ids that :func:`register_envs` registers (``prefgym compare``'s default
+    envs): Synthetic, then every bundled pool."""
     return [f"prefgym/{stem}-v0" for stem in _pools()]
 
 
+def setting_ids() -> list[str]:
+    """The settings' ids that :func:`register_envs` registers: ``prefgym/TiringTeacher-v0``
+    and ``prefgym/QueryKinds-v0`` (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`)."""
+    return [f"prefgym/{stem}-v0" for stem in _settings()]
+
+
 def register_envs() -> None:
-    """Register ``prefgym/Synthetic-v0`` and one id per bundled trajectory pool."""
+    """Register ``prefgym/Synthetic-v0``, one id per bundled trajectory pool, and the
+    settings: ``prefgym/TiringTeacher-v0`` (Synthetic with
+    :data:`~prefgym.users.TIRING_TEACHER`) and ``prefgym/QueryKinds-v0`` (Synthetic, every
+    kind of question under a time budget)."""
     for stem, pool in _pools().items():
         env_id = f"prefgym/{stem}-v0"
         if env_id not in gym.registry:
             gym.register(env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
                          kwargs={"trajectories": pool})
+    for stem, (entry_point, options) in _settings().items():
+        env_id = f"prefgym/{stem}-v0"
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=entry_point, kwargs=options)

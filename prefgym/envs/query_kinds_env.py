@@ -1,0 +1,312 @@
+"""Choosing the kind of question and the question, under a budget of the person's time."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from prefgym import acquisition as acq
+from prefgym._validation import positive_float, positive_int
+from prefgym.beliefs import Belief
+from prefgym.envs.actions import CandidateActions, action_indices
+from prefgym.envs.observation import ObservationEncoder
+from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.query_kinds import (
+    QUERY_KINDS,
+    QueryKind,
+    check_costs,
+    check_kinds,
+    demonstration_information,
+)
+
+_KIND_NAMES = tuple(QUERY_KINDS)
+
+
+class _KindCandidates:
+    """The candidate lists of every slate kind and the demonstration request, as one
+    list of ``total`` actions: kind after kind in :data:`QUERY_KINDS` order (C slates per
+    slate kind, one action for a demonstration)."""
+
+    def __init__(self, kinds: tuple[QueryKind, ...], pool_size: int, count: int) -> None:
+        self.kinds = kinds
+        self.lists = [None if kind.query_type is None
+                      else CandidateActions(pool_size, kind.size, 1, count) for kind in kinds]
+        sizes = [1 if actions is None else actions.num_candidates for actions in self.lists]
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        self.total = int(self.starts[-1])
+        self.kind_of = np.repeat(np.arange(len(kinds)), sizes)
+        """Which kind (an index into ``kinds``) each action asks, (total,)."""
+        self.mask = np.zeros(self.total, dtype=np.int8)
+
+    def refresh(self, asked: np.ndarray, rng: np.random.Generator, affordable: np.ndarray,
+                demonstrations: bool) -> None:
+        """New lists without the ``asked`` slate keys; kinds not ``affordable`` (per kind)
+        masked, and the demonstration request unless ``demonstrations``."""
+        for number, actions in enumerate(self.lists):
+            span = slice(self.starts[number], self.starts[number + 1])
+            if actions is None:
+                self.mask[span] = demonstrations
+            else:
+                actions.refresh(asked, rng)
+                self.mask[span] = actions.mask
+            self.mask[span] &= bool(affordable[number])
+
+    def locate(self, action: int) -> tuple[int, int]:
+        """The kind (index) and the position in its list of ``action``."""
+        number = int(self.kind_of[action])
+        return number, action - int(self.starts[number])
+
+    def masks(self) -> np.ndarray:
+        """Legal actions as sb3-contrib's MaskablePPO expects: (total,) booleans."""
+        return self.mask.astype(bool)
+
+
+class QueryKindsEnv(QuerySelectionEnv):
+    """Choose the kind of question and the question, INQUIRE-style, within a budget of
+    the person's time.
+
+    ## Description
+    As :class:`~prefgym.envs.query_env.QuerySelectionEnv` (a pool, a simulated person, a
+    belief), but every step the policy chooses among the candidates of several kinds of
+    question (:data:`prefgym.query_kinds.QUERY_KINDS`): C random unasked pairs to compare,
+    C pairs with "about equal" allowed, C triples for the best of three, C triples to rank,
+    and a request to demonstrate (the person shows a trajectory of the pool by the
+    softmax model with β_D; linear beliefs only). Each kind costs seconds of the person's
+    time (``query_costs``; defaults and where they come from: :mod:`prefgym.query_kinds`).
+
+    ## Observation Space
+    ``Dict``: ``belief`` as in the base env, its last entry being the time used / the time
+    budget; for each slate kind k: ``{k}_candidates`` ``(C, K_k, d)`` and
+    ``{k}_utilities`` ``(C, K_k, 2)`` as the base env's ``candidates`` and ``utilities``;
+    and over all ``A`` actions (kind after kind, in ``QUERY_KINDS`` order): ``bits`` (A,)
+    the expected information of each candidate under the belief (0 when masked),
+    ``costs`` (A,) its kind's seconds / the time budget, ``kinds`` (A, 5) a one-hot of its
+    kind among the five, and ``action_mask`` (A,).
+
+    ## Action Space
+    ``Discrete(A)``. A masked action (an asked slate, padding, or a kind whose cost is more
+    than the time left) spends its kind's seconds and asks nothing (``invalid_actions``).
+
+    ## Rewards
+    As the base env (``alignment``, ``ranking`` or ``info_gain``) per question; their sum
+    over an episode is what was learned within the time budget.
+
+    ## Episode End
+    ``terminated`` when the time left is less than the cheapest kind's cost (or after
+    ``budget`` questions, by default as many as the cheapest kind fits in the time budget).
+
+    ## Info
+    The base env's, with ``kind`` (the step's kind, a list of one name), ``seconds_used``
+    and ``seconds_left``.
+
+    ## Arguments
+    The base env's options (``action_mode`` "candidates", ``batch_size`` 1 and
+    ``query_type`` / ``query_size`` — the held-out questions' kind — only) and
+    ``query_kinds`` (names, default all five), ``query_costs`` (dict name → seconds;
+    the defaults otherwise), ``time_budget`` (seconds, default 180: 30 pairs at 6 s) and
+    ``num_candidates`` (C per slate kind).
+
+    Public views: those of the base env, with ``kind_candidates`` (kind name → its
+    candidate slates, read-only) in place of ``candidate_slates``; ``candidate_mask`` is
+    over all A actions.
+    """
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """Every option and its default (the base env's, and the kinds')."""
+        return {**super().default_config(), "num_candidates": 16, "budget": None,
+                "query_kinds": _KIND_NAMES, "query_costs": None, "time_budget": 180.0}
+
+    def __init__(self, trajectories: Any = "synthetic", render_mode: str | None = None,
+                 **options: Any) -> None:
+        config = {**self.default_config(), **options}
+        kinds = check_kinds(config["query_kinds"])
+        costs = check_costs(config["query_costs"], kinds)
+        time_budget = positive_float(config["time_budget"], "time_budget")
+        if costs.min() > time_budget:
+            raise ValueError(f"time_budget: {time_budget:g} s is less than the cheapest "
+                             f"question ({costs.min():g} s)")
+        for name, value, wanted in (("action_mode", config["action_mode"], "candidates"),
+                                    ("batch_size", config["batch_size"], 1)):
+            if value != wanted:
+                raise ValueError(f"{name}: this env asks one question per step from its "
+                                 f"candidates; expected {wanted!r}, got {value!r}")
+        if config["num_candidates"] is None or config["candidate_search"]:
+            raise ValueError("num_candidates: expected C random candidates per kind (an int, "
+                             "no candidate_search)")
+        budget = (math.floor(time_budget / costs.min()) if config["budget"] is None
+                  else positive_int(config["budget"], "budget"))
+        super().__init__(trajectories, render_mode, **{**options, "budget": budget})
+        if any(kind.query_type is None for kind in kinds) and not self._linear_belief():
+            raise ValueError(f"query_kinds: a demonstration needs a belief over linear "
+                             f"weights, not belief={self.belief_name!r}")
+        self.kinds, self.costs, self.time_budget = kinds, costs, time_budget
+        self._actions = _KindCandidates(kinds, len(self.trajectories), self.num_candidates)
+        self.action_space = spaces.Discrete(self._actions.total)
+        self._kind_encoders = {
+            kind.name: ObservationEncoder(self.trajectories, time_budget, kind.size,
+                                          self.num_candidates,
+                                          *self._bounds(self.config["resample_pool"]))
+            for kind in kinds if kind.query_type is not None}
+        self.observation_space = self._space()
+        self.seconds_used = 0.0
+
+    def _linear_belief(self) -> bool:
+        from prefgym.belief_factory import LINEAR_BELIEFS
+
+        return self.belief_name in LINEAR_BELIEFS
+
+    def _space(self) -> spaces.Dict:
+        total = self._actions.total
+        parts: dict[str, spaces.Space] = {"belief": self._encoder.space["belief"]}
+        for name, encoder in self._kind_encoders.items():
+            parts[f"{name}_candidates"] = encoder.space["candidates"]
+            parts[f"{name}_utilities"] = encoder.space["utilities"]
+        # The most answers a question has: a demonstration's are the N trajectories.
+        most = max(len(self.trajectories) if kind.query_type is None
+                   else kind.query_type.num_responses for kind in self.kinds)
+        parts["bits"] = spaces.Box(0.0, float(np.log2(most)), (total,), np.float32)
+        parts["costs"] = spaces.Box(0.0, float(self.costs.max() / self.time_budget), (total,),
+                                    np.float32)
+        parts["kinds"] = spaces.Box(0.0, 1.0, (total, len(QUERY_KINDS)), np.float32)
+        parts["action_mask"] = spaces.MultiBinary(total)
+        return spaces.Dict(parts)
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self.seconds_used = 0.0
+        self._last_kind: list[str] = []
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
+        loop = self._running("step")
+        index = int(action_indices(action, (1,), self._actions.total)[0])
+        number, position = self._actions.locate(index)
+        kind = self.kinds[number]
+        before = self._reward_measure()
+        asked = []
+        if self._actions.mask[index]:
+            if kind.query_type is None:
+                asked = [loop.demonstrate(demonstration_information(loop.belief,
+                                                                    self.trajectories))]
+            else:
+                slate = self._actions.lists[number].slates[position]
+                asked = loop.ask([slate], kind.query_type)
+        wasted = 1 - len(asked)
+        self.seconds_used += float(self.costs[number])
+        self.num_queries += 1
+        self.invalid_actions += wasted
+        self._last, self._last_kind = (asked, wasted), [kind.name]
+        self._refresh_candidates()
+        return (self.observation(), self._reward(asked, before), self._is_terminated(), False,
+                self._info())
+
+    def slates_for(self, action: Any) -> tuple[list[tuple[int, ...]], int]:
+        """The slate ``action`` would ask now (``()`` for a demonstration) and whether it
+        would be wasted (masked), without asking anything."""
+        self._running("slates_for")
+        index = int(action_indices(action, (1,), self._actions.total)[0])
+        number, position = self._actions.locate(index)
+        actions = self._actions.lists[number]
+        slate = () if actions is None else tuple(int(i) for i in actions.slates[position])
+        return ([slate], 0) if self._actions.mask[index] else ([], 1)
+
+    def kind_of(self, action: Any) -> str:
+        """The name of the kind of question ``action`` asks."""
+        index = int(action_indices(action, (1,), self._actions.total)[0])
+        return self.kinds[self._actions.locate(index)[0]].name
+
+    def ask(self, slates: Any):
+        raise TypeError("ask: this env's questions are of several kinds, each with its "
+                        "cost; choose one with step(action)")
+
+    def _refresh_candidates(self) -> None:
+        loop = self._running("step")
+        left = self.time_budget - self.seconds_used
+        self._actions.refresh(loop.asked_keys, self._streams.candidates,
+                              self.costs <= left + 1e-9, isinstance(loop.belief, Belief))
+
+    def _is_terminated(self) -> bool:
+        left = self.time_budget - self.seconds_used
+        return bool(left < self.costs.min() - 1e-9 or self.num_queries >= self.budget)
+
+    def _info(self) -> dict[str, Any]:
+        info = super()._info()
+        info["kind"] = list(self._last_kind)
+        info["seconds_used"] = self.seconds_used
+        info["seconds_left"] = self.time_budget - self.seconds_used
+        return info
+
+    # ------------------------------------------------------------------ views
+    @property
+    def candidate_slates(self) -> None:
+        """None: the candidates are of several sizes (see :attr:`kind_candidates`)."""
+        return None
+
+    @property
+    def candidate_mask(self) -> np.ndarray:
+        """1 for an action that may be taken, (A,), read-only."""
+        view = self._actions.mask.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def kind_candidates(self) -> dict[str, np.ndarray]:
+        """Each slate kind's candidate slates (C, K_k), read-only; their actions are
+        ``action_start[kind] + position``."""
+        views = {}
+        for kind, actions in zip(self.kinds, self._actions.lists, strict=True):
+            if actions is not None:
+                view = actions.slates.view()
+                view.flags.writeable = False
+                views[kind.name] = view
+        return views
+
+    @property
+    def action_start(self) -> dict[str, int]:
+        """The first action of each kind's candidates."""
+        return {kind.name: int(start)
+                for kind, start in zip(self.kinds, self._actions.starts, strict=False)}
+
+    def action_masks(self) -> np.ndarray:
+        """Legal actions, as sb3-contrib's MaskablePPO expects: (A,) booleans."""
+        return self._actions.masks()
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """The current observation (what the last ``reset``/``step`` returned)."""
+        loop = self._running("observation")
+        belief, pool = loop.belief, self.trajectories
+        out: dict[str, np.ndarray] = {}
+        bits = np.zeros(self._actions.total)
+        utilities = belief.utilities(pool.features)  # (N, M), once
+        for number, (kind, actions) in enumerate(zip(self.kinds, self._actions.lists,
+                                                      strict=True)):
+            start = int(self._actions.starts[number])
+            if actions is None:
+                if self._actions.mask[start]:
+                    bits[start] = demonstration_information(belief, pool)
+                continue
+            encoded = self._kind_encoders[kind.name].encode(
+                belief, pool, self.seconds_used, actions.slates, actions.mask)
+            out.setdefault("belief", encoded["belief"])
+            out[f"{kind.name}_candidates"] = encoded["candidates"]
+            out[f"{kind.name}_utilities"] = encoded["utilities"]
+            legal = np.flatnonzero(self._actions.mask[start:start + actions.num_candidates])
+            if len(legal):
+                bits[start + legal] = acq.block_scores(
+                    "mutual_information", actions.slates[legal], utilities, belief.weights,
+                    kind.query_type, belief.delta, self._streams.candidates)
+        if "belief" not in out:  # demonstrations only
+            out["belief"] = self._encoder.encode(belief, pool, 0)["belief"]
+            out["belief"][-1] = np.float32(min(self.seconds_used / self.time_budget, 1.0))
+        space = self.observation_space
+        out["bits"] = np.clip(bits, 0.0, space["bits"].high).astype(np.float32)
+        out["costs"] = (self.costs[self._actions.kind_of] / self.time_budget).astype(np.float32)
+        numbers = [_KIND_NAMES.index(kind.name) for kind in self.kinds]
+        out["kinds"] = np.eye(len(QUERY_KINDS), dtype=np.float32)[
+            np.asarray(numbers)[self._actions.kind_of]]
+        out["action_mask"] = self._actions.mask.copy()
+        return {name: out[name] for name in space}

@@ -1,0 +1,214 @@
+"""Choosing the kind of question under a time budget: the env, its baselines and measures."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from scipy.special import softmax
+
+import prefgym  # noqa: F401  (registers the env ids)
+from prefgym import acquisition as acq
+from prefgym.baselines import InformationPerSecondPolicy
+from prefgym.envs.query_kinds_env import QueryKindsEnv
+from prefgym.evaluation import episode_auc, evaluate
+from prefgym.policies import make
+from prefgym.query_kinds import QUERY_KINDS, demonstration_information
+from prefgym.stats import area_under_time_curve
+
+SMALL = {"pool_size": 30, "num_candidates": 4, "num_samples": 100}
+
+
+def small_env(**options) -> QueryKindsEnv:
+    return gym.make("prefgym/QueryKinds-v0", **{**SMALL, **options}).unwrapped
+
+
+def test_the_registered_env_passes_the_checker():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(small_env(time_budget=40.0), skip_render_check=True)
+
+
+def test_actions_are_laid_out_kind_after_kind_with_their_costs():
+    env = small_env()
+    observation, info = env.reset(seed=0)
+    assert env.action_space == gym.spaces.Discrete(4 * 4 + 1)
+    assert env.action_start == {"preference": 0, "weak": 4, "best_of_3": 8, "ranking_3": 12,
+                                "demonstration": 16}
+    assert [env.kind_of(a) for a in (0, 5, 11, 12, 16)] == [
+        "preference", "weak", "best_of_3", "ranking_3", "demonstration"]
+    seconds = np.repeat([6.0, 7.0, 10.0, 13.0, 30.0], [4, 4, 4, 4, 1])
+    np.testing.assert_allclose(observation["costs"], seconds / 180.0, rtol=1e-6)
+    np.testing.assert_array_equal(observation["kinds"].argmax(axis=1),
+                                  np.repeat(np.arange(5), [4, 4, 4, 4, 1]))
+    assert env.budget == 30  # 180 s of the cheapest question, 6 s
+    assert env.kind_candidates["ranking_3"].shape == (4, 3)
+    assert observation["belief"][-1] == 0.0 and info["seconds_used"] == 0.0
+
+
+def test_time_is_spent_unaffordable_kinds_are_masked_and_the_episode_ends():
+    env = small_env(time_budget=20.0)
+    env.reset(seed=1)
+    observation, reward, terminated, _, info = env.step(12)  # rank three: 13 s
+    assert info["kind"] == ["ranking_3"] and info["seconds_used"] == 13.0 and not terminated
+    assert len(info["answer"][0]) == 3  # a ranking of the three
+    mask = observation["action_mask"]  # 7 s left: pairs (6 s) and weak pairs (7 s) only
+    assert mask[:8].all() and not mask[8:].any()
+    assert info["seconds_left"] == 7.0
+    observation, reward, terminated, _, info = env.step(0)
+    assert terminated and info["seconds_used"] == 19.0 and info["num_queries"] == 2
+    assert 0.0 <= info["heldout_accuracy"] <= 1.0
+
+
+def test_a_masked_action_spends_its_kinds_time_and_asks_nothing():
+    env = small_env(time_budget=20.0)
+    env.reset(seed=2)
+    env.step(12)
+    _, reward, _, _, info = env.step(8)  # best of three: 10 s, but only 7 s are left
+    assert info["invalid_actions"] == 1 and info["query"] == [] and reward == 0.0
+    assert info["seconds_used"] == 23.0
+
+
+def test_the_observations_bits_are_the_mutual_information_of_each_candidate():
+    env = small_env()
+    observation, _ = env.reset(seed=3)
+    belief, pool = env.belief, env.trajectories
+    for name, start in env.action_start.items():
+        kind = QUERY_KINDS[name]
+        if kind.query_type is None:
+            expected = [demonstration_information(belief, pool)]
+        else:
+            slates = env.kind_candidates[name]
+            utilities = belief.utilities(pool.features[slates]).transpose(0, 2, 1)
+            expected = acq.mutual_information(kind.query_type.log_likelihoods(
+                utilities, belief.delta), belief.weights)
+        width = len(expected)
+        np.testing.assert_allclose(observation["bits"][start:start + width], expected,
+                                   rtol=1e-6)
+
+
+def test_demonstration_information_hand_computed():
+    env = small_env()
+    env.reset(seed=4)
+    belief, pool = env.belief, env.trajectories
+    probabilities = softmax(belief.beta_demo * belief.samples @ pool.features.T, axis=1)
+    marginal = belief.weights @ probabilities
+    information = (belief.weights @ np.sum(probabilities * np.log2(probabilities / marginal),
+                                           axis=1))
+    assert demonstration_information(belief, pool) == pytest.approx(information, rel=1e-9)
+
+
+def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():
+    env = small_env()
+    observation, _ = env.reset(seed=5)
+    samples, weights = env.belief.samples.copy(), env.belief.weights.copy()
+    _, _, _, _, info = env.step(16)
+    assert info["kind"] == ["demonstration"] and info["query"] == [()]
+    assert isinstance(info["answer"][0], int) and 0 <= info["answer"][0] < 30
+    assert info["expected_bits"] == [pytest.approx(float(observation["bits"][16]), rel=1e-6)]
+    assert info["seconds_used"] == 30.0 and env.asked_slates == [()]
+    # Before any answer the particles are reweighted by the demonstration's likelihood,
+    # P(i | w) = softmax_j(β_D w·φ_j) at the shown i.
+    likelihood = softmax(env.belief.beta_demo * samples @ env.trajectories.features.T,
+                         axis=1)[:, info["answer"][0]]
+    np.testing.assert_array_equal(env.belief.samples, samples)
+    np.testing.assert_allclose(env.belief.weights, weights * likelihood
+                               / (weights * likelihood).sum(), rtol=1e-9)
+
+
+@pytest.mark.parametrize(("options", "name"), [
+    ({"query_kinds": ["pairs"]}, "query_kinds"), ({"query_kinds": []}, "query_kinds"),
+    ({"query_kinds": "weak"}, "query_kinds"),
+    ({"query_kinds": ["weak", "weak"]}, "query_kinds"),
+    ({"query_costs": {"weak": 0.0}}, "query_costs"),
+    ({"query_costs": {"ranking_3": 5.0}, "query_kinds": ["weak"]}, "query_costs"),
+    ({"time_budget": 5.0}, "time_budget"), ({"time_budget": -1.0}, "time_budget"),
+    ({"batch_size": 2}, "batch_size"), ({"action_mode": "slates"}, "action_mode"),
+    ({"num_candidates": None}, "num_candidates"),
+    ({"belief": "gp"}, "query_kinds"),  # a demonstration needs a linear belief
+])
+def test_bad_options_are_named(options, name):
+    with pytest.raises((ValueError, TypeError), match=name):
+        small_env(**options)
+
+
+def test_chosen_kinds_and_costs_and_ask_is_refused():
+    env = small_env(query_kinds=["weak", "preference"], query_costs={"weak": 4.0},
+                    time_budget=12.0)
+    observation, _ = env.reset(seed=6)
+    assert [kind.name for kind in env.kinds] == ["preference", "weak"]  # registry order
+    np.testing.assert_allclose(observation["costs"], np.repeat([6.0, 4.0], 4) / 12.0)
+    assert env.budget == 3
+    with pytest.raises(TypeError, match="ask"):
+        env.ask([0, 1])
+
+
+def test_information_per_second_takes_the_best_bits_per_second():
+    env = small_env()
+    observation, _ = env.reset(seed=7)
+    seconds = observation["costs"].astype(float)
+    assert InformationPerSecondPolicy()(observation, env) == int(np.argmax(
+        observation["bits"] / seconds))
+    weak = InformationPerSecondPolicy("weak")
+    assert weak(observation, env) == 4 + int(np.argmax(observation["bits"][4:8]))
+    env = small_env(time_budget=20.0)
+    observation, _ = env.reset(seed=7)
+    observation, *_ = env.step(12)  # 7 s left: no best-of-three is affordable
+    assert InformationPerSecondPolicy("best_of_3")(observation, env) == 8  # wasted
+
+
+def test_time_curves_hold_their_last_value_to_the_horizon():
+    # One episode: 0.2 before, 0.6 after a question ending at 10 s, 0.8 after one at 25 s;
+    # the budget is 40 s. Trapezoids: (0.2+0.6)/2·10 + (0.6+0.8)/2·15 + 0.8·15 = 26.5.
+    values = np.array([[0.2, 0.6, 0.8, 0.8]])
+    seconds = np.array([[10.0, 25.0, np.nan]])
+    np.testing.assert_allclose(area_under_time_curve(values, seconds, 40.0), [26.5 / 40])
+
+
+def test_evaluate_records_the_persons_time_and_the_area_uses_it():
+    env = gym.make("prefgym/QueryKinds-v0", **SMALL, time_budget=40.0)
+    result = evaluate(InformationPerSecondPolicy("best_of_3"), env, [0, 1])
+    np.testing.assert_array_equal(result.person_seconds[:, :4],
+                                  [[10, 20, 30, 40], [10, 20, 30, 40]])
+    assert np.isnan(result.person_seconds[:, 4:]).all()
+    assert np.all(result.alignment[:, 4:] == result.alignment[:, 4:5])  # held
+    expected = area_under_time_curve(result.alignment, result.person_seconds, 40.0)
+    np.testing.assert_array_equal(episode_auc(result, env), expected)
+
+
+@pytest.mark.parametrize("name", ["mutual_information", "mutual_information+dpp",
+                                  "volume_removal+successive_elimination",
+                                  "mutual_information(skips<0.5)", "mi_per_second",
+                                  "mutual_information[weak]"])
+def test_policy_names_make_the_policy_they_name(name):
+    assert make(name).name == name
+
+
+@pytest.mark.parametrize(("name", "message"), [
+    ("mutual_information+fast", "batch method 'fast'"), ("mutual_information[pairs]", "kind"),
+    ("volume_removal(skips<0.5)", "skip_within"), ("mutual_informaton", "policy"),
+])
+def test_bad_policy_names_are_named(name, message):
+    with pytest.raises(ValueError, match=message):
+        make(name)
+
+
+def test_compare_stores_the_persons_time_and_summarises_over_it(tmp_path):
+    from prefgym.benchmark import CompareConfig, compare
+    from prefgym.report import curve_areas, summarize
+
+    config = CompareConfig(envs=("prefgym/QueryKinds-v0",), seeds=2,
+                           policies=("mi_per_second", "mutual_information[ranking_3]"),
+                           num_candidates=4, action_mode="candidates",
+                           env_options={"pool_size": 30, "num_samples": 100,
+                                        "time_budget": 40.0})
+    episodes = compare(config, out_dir=tmp_path, progress=False)
+    ranking = [e for e in episodes if e["policy"] == "mutual_information[ranking_3]"]
+    assert [e["person_seconds"][:4] for e in ranking] == [[13, 26, 39, None]] * 2
+    assert all(e["time_budget"] == 40.0 for e in episodes)
+    rows = {row["policy"]: row for row in summarize(episodes, 1.0)}
+    areas = curve_areas(ranking, "alignment")
+    assert rows["mutual_information[ranking_3]"]["auc"] == pytest.approx(areas.mean(), abs=1e-5)
