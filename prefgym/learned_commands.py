@@ -32,7 +32,7 @@ _ENV_FLAGS: dict[str, dict[str, Any]] = {
 }
 
 #: Library names in errors → the dest of the flag that sets them.
-_ERROR_NAMES = {"env_id": "env", "size": "query_size"}
+_ERROR_NAMES = {"env_id": "env", "size": "query_size", "name": "trajectories"}
 
 
 def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:
@@ -47,6 +47,9 @@ def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:
     if resample:
         group.add_argument("--resample-pool", action="store_true",
                            help="a fresh synthetic pool every episode (Synthetic-v0 only)")
+    group.add_argument("--pool", dest="trajectories", metavar="NAME",
+                       help="the env's trajectories instead of its own: a bundled pool name "
+                       "(driver, ...) or a .npz path, e.g. prefgym/QueryKinds-v0 on Driver")
 
 
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -56,6 +59,8 @@ def _env_options(args: argparse.Namespace) -> dict[str, Any]:
         options["num_candidates"] = None  # every K-subset of the pool
     if getattr(args, "resample_pool", False):
         options["resample_pool"] = True
+    if getattr(args, "trajectories", None) is not None:
+        options["trajectories"] = args.trajectories
     return options
 
 
@@ -66,7 +71,7 @@ def _run_train(args: argparse.Namespace) -> None:
         env_id=args.env, steps=args.steps, out=str(args.out), seed=args.seed,
         env_options=_env_options(args), n_envs=args.n_envs, hidden=args.hidden,
         learning_rate=args.learning_rate, gamma=args.gamma, eval_every=args.eval_every,
-        eval_seeds=args.eval_seeds,
+        eval_seeds=args.eval_seeds, agents=args.agents,
     )
     path = train(config, progress=not args.quiet)
     print(f"wrote {path} and {path.parent / 'config.json'} ({planned_steps(config):,} steps)")
@@ -108,6 +113,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                        help="validate and checkpoint every N steps (0: only at the end)")
     train.add_argument("--eval-seeds", type=positive_count, default=10, metavar="N",
                        help="validation episodes")
+    train.add_argument("--agents", action="store_true",
+                       help="train the PettingZoo view of a batch (--batch-size B >= 2): one "
+                       "agent per slot, one shared policy with a head per slot")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_env_flags(train, resample=True)
     train.set_defaults(run=_run_train, error_names=_ERROR_NAMES)

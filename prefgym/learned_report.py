@@ -2,7 +2,8 @@
 
 :func:`auc_table` — area under the alignment curve on held-out test seeds (seeds
 ``TEST_SEED …``, never used in training or validation), with 95% intervals and the paired
-difference to mutual information; every policy chooses among the same candidates.
+difference to the best of the setting's baselines (:func:`setting_baselines`); every policy
+chooses among the same candidates.
 :func:`decision_times` — seconds per decision when every pair of a pool is a candidate.
 """
 
@@ -14,62 +15,92 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.baselines import BaselinePolicy
+from prefgym.batch import BATCH_METHODS
 from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
+from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
-from prefgym.report import group_episodes
-from prefgym.stats import area_under_curve, bootstrap_mean, paired_difference
+from prefgym.report import curve_areas, curves, group_episodes
+from prefgym.stats import bootstrap_mean, paired_difference
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
 TEST_SEED = 20_000
-BASELINES = ("mutual_information", "volume_removal", "random")
+
+
+def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:
+    """The built-in baselines a learned policy is measured against in ``env``'s setting,
+    by :func:`prefgym.policies.make` name: greedy information per second and each fixed
+    kind (several kinds of question, :class:`QueryKindsEnv`); mutual information with
+    every batch method (batches); otherwise mutual information — also knowing the skip
+    model when the person skips near-ties —, volume removal and random."""
+    if isinstance(env, QueryKindsEnv):
+        return ("mi_per_second", *(f"mutual_information[{kind.name}]" for kind in env.kinds))
+    if env.batch_size > 1:
+        return (*(f"mutual_information+{method}" if method != "greedy" else "mutual_information"
+                  for method in BATCH_METHODS), "random")
+    skips = (env.config["teacher"] or {}).get("skip_ties", 0.0)
+    aware = (f"mutual_information(skips<{skips:g})",) if skips else ()
+    return ("mutual_information", *aware, "volume_removal", "random")
 
 
 def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> list[dict[str, Any]]:
-    """The learned policy at ``model`` and the baselines on ``seeds`` test episodes.
+    """The learned policy at ``model`` and its setting's baselines
+    (:func:`setting_baselines`) on ``seeds`` test episodes.
 
     Every policy chooses among the same candidates: the env's (``num_candidates`` random
     slates per step, or every slate with ``num_candidates=None``). Runs through
-    :func:`prefgym.benchmark.compare`.
+    :func:`prefgym.benchmark.compare`. AUC is the area under the alignment curve over the
+    queries, or over the person's time in an env with a time budget.
 
     Returns
     -------
     list of dict
         Per policy: ``policy``, ``auc`` and its 95 % bootstrap half-width ``auc_ci95``,
-        ``auc_minus_mi`` and ``minus_mi_ci95`` (paired by seed: the same people, pools and
-        answer noise), ``alignment@T`` (T = budget) and ``ms_per_query``.
+        ``minus_best`` and ``minus_best_ci95`` (against the baseline with the highest mean
+        AUC, named in ``best``; paired by seed: the same people, pools and answer noise),
+        ``alignment_final``, ``queries`` (mean per episode) and ``ms_per_query``.
     """
     if not isinstance(seeds, int) or seeds < 2:
         raise ValueError(f"seeds: expected an integer >= 2, got {seeds!r}")
     load_policy(model)  # a clear error before any episode runs
-    options = {**QuerySelectionEnv.default_config(), **env_options}
-    num_candidates, budget = options.pop("num_candidates"), options.pop("budget")
-    options = {k: v for k, v in options.items() if k in env_options}
+    probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
+    baselines = setting_baselines(probe)
+    fixed = {"num_candidates", "budget", "batch_size", "action_mode"}
     learned = f"ppo:{model}"
-    config = CompareConfig(envs=(env_id,), policies=(learned, *BASELINES), seeds=seeds,
-                           first_seed=TEST_SEED, budget=budget,
-                           num_candidates=num_candidates, action_mode="candidates",
-                           env_options=options)
+    config = CompareConfig(envs=(env_id,), policies=(learned, *baselines), seeds=seeds,
+                           first_seed=TEST_SEED, budget=probe.budget,
+                           batch_size=probe.batch_size,
+                           num_candidates=env_options.get("num_candidates", probe.num_candidates),
+                           action_mode="candidates",
+                           env_options={k: v for k, v in env_options.items() if k not in fixed})
     groups = group_episodes(compare(config, progress=False))
-    curves = {name: np.array([e["alignment"] for e in groups[env_id, name, "particles"]])
-              for name in config.policies}
-    reference = area_under_curve(curves["mutual_information"])
+    records = {name: groups[env_id, name, "particles"] for name in config.policies}
+    areas = {name: curve_areas(group, "alignment") for name, group in records.items()}
+    best = max(baselines, key=lambda name: areas[name].mean())
     rows = []
-    for name, curve in curves.items():
-        auc = area_under_curve(curve)
-        _, low, high = bootstrap_mean(auc)
-        difference, below, above = paired_difference(auc, reference)
-        seconds = [np.mean(e["seconds"]) for e in groups[env_id, name, "particles"]]
+    for name, group in records.items():
+        _, low, high = bootstrap_mean(areas[name])
+        difference, below, above = paired_difference(areas[name], areas[best])
         rows.append({
             "policy": "learned" if name == learned else name,
-            "candidates": "all" if num_candidates is None else num_candidates,
-            "auc": round(float(auc.mean()), 4), "auc_ci95": round((high - low) / 2, 4),
-            "auc_minus_mi": round(difference, 4), "minus_mi_ci95": round((above - below) / 2, 4),
-            f"alignment@{config.budget}": round(float(curve[:, -1].mean()), 4),
-            "ms_per_query": round(1e3 * float(np.mean(seconds)), 3),
+            "candidates": "all" if config.num_candidates is None else config.num_candidates,
+            "auc": round(float(areas[name].mean()), 4), "auc_ci95": round((high - low) / 2, 4),
+            "minus_best": round(difference, 4), "minus_best_ci95": round((above - below) / 2, 4),
+            "best": best,
+            "alignment_final": round(float(curves(group, "alignment")[:, -1].mean()), 4),
+            "queries": round(float(np.mean([_asked(r) for r in group])), 1),
+            "ms_per_query": round(1e3 * float(np.mean([np.mean(r["seconds"][:_asked(r)])
+                                                       for r in group])), 3),
         })
     return rows
+
+
+def _asked(record: dict[str, Any]) -> int:
+    """Queries an episode record asked (fewer than the budget when time ran out first)."""
+    if "person_seconds" in record:
+        return sum(value is not None for value in record["person_seconds"])
+    return len(record["seconds"])
 
 
 def decision_times(

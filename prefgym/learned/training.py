@@ -31,12 +31,14 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from prefgym.baselines import BaselinePolicy
+from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy
+from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import env_ids
-from prefgym.evaluation import evaluate
+from prefgym.evaluation import episode_auc, evaluate
 from prefgym.learned.agent import LearnedPolicy
+from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
-from prefgym.stats import area_under_curve, bootstrap_mean, versions
+from prefgym.stats import bootstrap_mean, versions
 
 #: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
 #: and then continue those streams, so no validation pool or person is ever trained on).
@@ -68,6 +70,13 @@ class TrainConfig:
         Validate (and checkpoint) every this many steps; 0 = only at the end.
     eval_seeds : int
         Validation episodes, seeds ``VALIDATION_SEED …``.
+    agents : bool
+        Train the PettingZoo view of a batch env (``batch_size`` b ≥ 2 in ``env_options``):
+        every slot of the batch is one agent of
+        :class:`~prefgym.envs.batch_agents.BatchSlotsEnv`, all acting with one shared
+        :class:`~prefgym.learned.slot_policy.SlotPolicy` (one logit head per slot), over
+        :class:`~prefgym.learned.agents_vec_env.AgentsVecEnv` (``n_envs`` copies × b agents).
+        Validation runs the policy in the batch env itself.
     """
 
     env_id: str = "prefgym/Synthetic-v0"
@@ -87,6 +96,7 @@ class TrainConfig:
     ent_coef: float = 0.0
     eval_every: int = 20_000
     eval_seeds: int = 10
+    agents: bool = False
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
@@ -110,25 +120,34 @@ class TrainConfig:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
         if self.ent_coef < 0:
             raise ValueError(f"ent_coef: expected a number >= 0, got {self.ent_coef!r}")
+        if not isinstance(self.agents, bool):
+            raise TypeError(f"agents: expected True or False, got {self.agents!r}")
+        if self.agents and self.env_options.get("batch_size", 1) < 2:
+            raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
+                             "needs a batch_size of 2 or more")
 
 
 class _Validation:
     """Validation episodes of the learned policy and the mutual-information baselines: MI
-    choosing among the same candidates, and MI scoring every pair of the pool."""
+    choosing among the same candidates, and MI scoring every pair of the pool (in an env
+    of several kinds of question: greedy MI per second, and MI asking pairs only)."""
 
     def __init__(self, config: TrainConfig) -> None:
         self.env = gym.make(config.env_id, **config.env_options)
         self.seeds = list(range(VALIDATION_SEED, VALIDATION_SEED + config.eval_seeds))
-        mi = BaselinePolicy("mutual_information")
-        pool_env = gym.make(config.env_id, **{**config.env_options, "action_mode": "slates"})
-        self.baselines = {
-            f"mi_{name}": float(area_under_curve(evaluate(mi, env, self.seeds).alignment).mean())
-            for name, env in (("candidates", self.env), ("pool", pool_env))
-        }
+        if isinstance(self.env.unwrapped, QueryKindsEnv):
+            runs = {"mi_candidates": (InformationPerSecondPolicy(), self.env),
+                    "mi_pairs": (InformationPerSecondPolicy("preference"), self.env)}
+        else:
+            mi = BaselinePolicy("mutual_information")
+            pool_env = gym.make(config.env_id, **{**config.env_options, "action_mode": "slates"})
+            runs = {"mi_candidates": (mi, self.env), "mi_pool": (mi, pool_env)}
+        self.baselines = {name: float(episode_auc(evaluate(policy, env, self.seeds), env).mean())
+                          for name, (policy, env) in runs.items()}
 
     def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
         result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
-        auc = area_under_curve(result.alignment)
+        auc = episode_auc(result, self.env)
         _, low, high = bootstrap_mean(auc)
         return {"steps": steps, "auc": float(auc.mean()), "auc_ci95": float(high - low) / 2,
                 "alignment_final": float(result.alignment[:, -1].mean()),
@@ -136,11 +155,34 @@ class _Validation:
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
 
 
+def _indices(config: TrainConfig) -> int:
+    """How many envs MaskablePPO steps together: ``n_envs``, or with ``agents`` every
+    agent of the ``n_envs`` copies (b each)."""
+    return config.n_envs * (config.env_options["batch_size"] if config.agents else 1)
+
+
 def planned_steps(config: TrainConfig) -> int:
     """The steps a run trains for: ``config.steps`` rounded up to whole rollouts
-    (``n_envs × n_steps`` each), as MaskablePPO collects them."""
-    rollout = config.n_envs * config.n_steps
+    (``n_steps`` of every env stepped together), as MaskablePPO collects them. With
+    ``agents`` a step is one agent's pick: one query."""
+    rollout = _indices(config) * config.n_steps
     return -(-config.steps // rollout) * rollout
+
+
+def _training_envs(config: TrainConfig) -> tuple[Any, type[CandidatePolicy]]:
+    """The vector env MaskablePPO trains on, and the policy class for it."""
+    if config.agents:
+        from prefgym.learned.agents_vec_env import AgentsVecEnv
+        from prefgym.learned.slot_policy import SlotPolicy
+
+        options = {k: v for k, v in config.env_options.items() if k != "batch_size"}
+        return (AgentsVecEnv.make(config.env_id, config.n_envs,
+                                  config.env_options["batch_size"], **options), SlotPolicy)
+    # env i is seeded seed + i by MaskablePPO(seed=...) on its first reset
+    envs = DummyVecEnv([lambda: Monitor(gym.make(config.env_id, **config.env_options))]
+                       * config.n_envs)
+    kinds = isinstance(envs.envs[0].unwrapped, QueryKindsEnv)
+    return envs, (KindPolicy if kinds else CandidatePolicy)
 
 
 def _new_folder(out: Path) -> Path:
@@ -161,11 +203,9 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
     torch.set_num_threads(1)
-    # env i is seeded seed + i by MaskablePPO(seed=...) on its first reset
-    vec_env = DummyVecEnv([lambda: Monitor(gym.make(config.env_id, **config.env_options))]
-                          * config.n_envs)
+    vec_env, policy_class = _training_envs(config)
     model = MaskablePPO(
-        CandidatePolicy, vec_env, learning_rate=config.learning_rate, n_steps=config.n_steps,
+        policy_class, vec_env, learning_rate=config.learning_rate, n_steps=config.n_steps,
         batch_size=config.batch_size, n_epochs=config.n_epochs, gamma=config.gamma,
         gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
@@ -193,7 +233,7 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
     class Progress(BaseCallback):
         def _on_step(self) -> bool:
             bar.update(self.training_env.num_envs)
-            if config.eval_every and self.num_timesteps % config.eval_every < config.n_envs:
+            if config.eval_every and self.num_timesteps % config.eval_every < _indices(config):
                 validate(self.num_timesteps)
             return True
 

@@ -1,0 +1,119 @@
+"""Learned policies in the settings where greedy is weak: kinds of question under a time
+budget, batches trained as PettingZoo agents, and the report against each setting's
+baselines."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("sb3_contrib")
+pytest.importorskip("pettingzoo")
+torch = pytest.importorskip("torch")
+
+import prefgym  # noqa: E402, F401
+from prefgym.learned import TrainConfig, load_policy, train  # noqa: E402
+from prefgym.learned.kind_policy import KindPolicy  # noqa: E402
+from prefgym.learned.slot_policy import SlotPolicy  # noqa: E402
+from prefgym.learned_report import auc_table, setting_baselines  # noqa: E402
+
+torch.set_num_threads(1)
+KINDS = {"pool_size": 30, "num_candidates": 4, "num_samples": 100, "time_budget": 40.0,
+         "resample_pool": True}
+
+
+@pytest.fixture(scope="module")
+def kinds_model(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kinds")
+    config = TrainConfig(env_id="prefgym/QueryKinds-v0", steps=256, out=str(out),
+                         env_options=KINDS, n_envs=2, n_steps=64, batch_size=64, n_epochs=1,
+                         eval_every=0, eval_seeds=2)
+    return train(config, progress=False)
+
+
+def test_kind_logits_permute_with_a_kinds_candidates():
+    env = gym.make("prefgym/QueryKinds-v0", **KINDS)
+    torch.manual_seed(0)
+    policy = KindPolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    with torch.no_grad():  # a scorer that is not near-uniform, so the check can fail
+        policy.mlp_extractor.logit_layer.weight.normal_()
+    observation, _ = env.reset(seed=0)
+    logits = policy.candidate_logits(observation)[0]
+    order = np.array([2, 0, 3, 1])  # the weak pairs' candidates, permuted
+    permuted = dict(observation)
+    for name in ("weak_candidates", "weak_utilities"):
+        permuted[name] = observation[name][order]
+    for name in ("bits", "costs", "kinds", "action_mask"):
+        permuted[name] = observation[name].copy()
+        permuted[name][4:8] = observation[name][4:8][order]
+    again = policy.candidate_logits(permuted)[0]
+    np.testing.assert_allclose(again[4:8], logits[4:8][order], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.delete(again, range(4, 8)), np.delete(logits, range(4, 8)),
+                               rtol=1e-5, atol=1e-6)
+    assert np.ptp(logits) > 1e-3
+
+
+def test_a_kinds_policy_trains_saves_loads_and_acts_legally(kinds_model):
+    summary = json.loads((kinds_model.parent / "config.json").read_text())
+    assert summary["trained_steps"] == 256
+    record = json.loads((kinds_model.parent / "evaluations.jsonl").read_text().splitlines()[-1])
+    assert {"auc", "auc_mi_candidates", "auc_mi_pairs"} <= set(record)
+    policy = load_policy(kinds_model)
+    assert isinstance(policy.policy, KindPolicy)
+    env = gym.make("prefgym/QueryKinds-v0", **KINDS)
+    for seed in range(2):
+        observation, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            action = policy(observation, env)
+            assert observation["action_mask"][action] == 1
+            observation, _, done, _, info = env.step(action)
+        assert info["invalid_actions"] == 0 and info["seconds_left"] < 6.0
+
+
+def test_agents_training_of_a_batch_validates_in_the_batch_env(tmp_path):
+    options = {"batch_size": 3, "budget": 6, "num_candidates": 8, "pool_size": 30,
+               "num_samples": 100}
+    config = TrainConfig(steps=96, out=str(tmp_path), env_options=options, n_envs=2,
+                         n_steps=16, batch_size=48, n_epochs=1, eval_every=0, eval_seeds=2,
+                         agents=True)
+    path = train(config, progress=False)
+    summary = json.loads((path.parent / "config.json").read_text())
+    assert summary["trained_steps"] == 96  # agent picks: 2 copies × 3 slots × 16 steps
+    policy = load_policy(path)
+    assert isinstance(policy.policy, SlotPolicy)
+    env = gym.make("prefgym/Synthetic-v0", **options)
+    observation, _ = env.reset(seed=0)
+    picks = policy(observation, env)
+    assert len(set(picks.tolist())) == 3 and all(observation["action_mask"][picks] == 1)
+    with pytest.raises(ValueError, match="agents"):
+        TrainConfig(agents=True, env_options={"budget": 6}).validate()
+
+
+def test_each_setting_has_its_baselines():
+    assert setting_baselines(gym.make("prefgym/QueryKinds-v0").unwrapped) == (
+        "mi_per_second", "mutual_information[preference]", "mutual_information[weak]",
+        "mutual_information[best_of_3]", "mutual_information[ranking_3]",
+        "mutual_information[demonstration]")
+    assert setting_baselines(gym.make("prefgym/Synthetic-v0", batch_size=5).unwrapped) == (
+        "mutual_information", "mutual_information+medoids",
+        "mutual_information+boundary_medoids", "mutual_information+successive_elimination",
+        "mutual_information+dpp", "random")
+    assert setting_baselines(gym.make("prefgym/TiringTeacher-v0").unwrapped) == (
+        "mutual_information", "mutual_information(skips<0.5)", "volume_removal", "random")
+
+
+def test_the_report_pairs_every_policy_with_the_best_baseline(kinds_model):
+    rows = {row["policy"]: row for row in auc_table(str(kinds_model), "prefgym/QueryKinds-v0",
+                                                    2, **KINDS)}
+    assert set(rows) == {"learned", *setting_baselines(
+        gym.make("prefgym/QueryKinds-v0", **KINDS).unwrapped)}
+    best = rows["learned"]["best"]
+    assert rows[best]["minus_best"] == 0.0
+    assert all(rows[name]["auc"] <= rows[best]["auc"] for name in rows if name != "learned")
+    assert rows["mutual_information[best_of_3]"]["queries"] == 4.0  # 40 s at 10 s each
+    np.testing.assert_allclose(rows["learned"]["minus_best"],
+                               rows["learned"]["auc"] - rows[best]["auc"], atol=2e-4)
