@@ -11,6 +11,7 @@ from the episode's seed. Any Gymnasium wrapper may sit between it and the env.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import gymnasium as gym
@@ -153,11 +154,13 @@ class InformationPerSecondPolicy:
         wastes."""
         legal = np.asarray(observation["action_mask"], dtype=bool).copy()
         if self.kind is not None:
-            start = env.unwrapped.action_start[self.kind]
-            ours = np.asarray([env.unwrapped.kind_of(a) == self.kind for a in range(len(legal))])
-            legal &= ours
+            base = env.unwrapped
+            if self.kind not in base.action_start:
+                raise ValueError(f"kind: {self.kind!r} is not among the env's query_kinds "
+                                 f"({', '.join(base.action_start)})")
+            legal &= base.action_kinds == self.kind
             if not legal.any():
-                return start
+                return base.action_start[self.kind]
         value = np.asarray(observation["bits"], dtype=float)
         if self.kind is None:
             value = value / np.asarray(observation["costs"], dtype=float)
@@ -165,3 +168,42 @@ class InformationPerSecondPolicy:
 
     def __repr__(self) -> str:
         return f"InformationPerSecondPolicy({self.kind!r})"
+
+
+def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
+    """A built-in baseline by name — what its ``name`` attribute prints:
+
+    - an acquisition (``mutual_information``, ``random``, ...), with ``+METHOD`` for a
+      batch method other than ``batch_method`` (``mutual_information+dpp``);
+    - ``mutual_information(skips<T)``: mutual information that knows the person skips
+      slates whose two best rewards differ by less than T (``skip_ties``);
+    - ``mi_per_second`` and ``mutual_information[KIND]``: greedy information per second
+      over every kind of question, or one kind only, for
+      :class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`
+      (:class:`InformationPerSecondPolicy`).
+
+    ``options`` go to :class:`BaselinePolicy` (``num_candidates``, ``top_candidates``).
+    """
+    if name == "mi_per_second":
+        return InformationPerSecondPolicy()
+    kind = re.fullmatch(r"mutual_information\[(\w+)\]", name) if isinstance(name, str) else None
+    if kind:
+        return InformationPerSecondPolicy(kind.group(1))
+    parts = _BASELINE_NAME.fullmatch(name) if isinstance(name, str) else None
+    acquisition = parts.group("acquisition") if parts else name
+    if acquisition not in acq.ACQUISITIONS:
+        choice(name, "policy", [*acq.ACQUISITIONS, "ACQUISITION+BATCH_METHOD",
+                                "mutual_information(skips<T)", "mi_per_second",
+                                "mutual_information[KIND]", "ppo:PATH"])
+    if parts and parts.group("method"):
+        batch_method = parts.group("method")
+        if batch_method not in BATCH_METHODS:
+            raise ValueError(f"policy: unknown batch method {batch_method!r} in {name!r}; "
+                             f"expected one of {', '.join(BATCH_METHODS)}")
+    skips = float(parts.group("skips")) if parts and parts.group("skips") else 0.0
+    return BaselinePolicy(acquisition, batch_method, skip_ties=skips, **options)
+
+
+_BASELINE_NAME = re.compile(
+    r"(?P<acquisition>\w+)(?:\+(?P<method>\w+))?(?:\(skips<(?P<skips>[0-9.eE+-]+)\))?")
+"""``acquisition[+method][(skips<T)]``: a :class:`BaselinePolicy`'s ``name``."""

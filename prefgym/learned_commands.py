@@ -71,7 +71,8 @@ def _run_train(args: argparse.Namespace) -> None:
         env_id=args.env, steps=args.steps, out=str(args.out), seed=args.seed,
         env_options=_env_options(args), n_envs=args.n_envs, hidden=args.hidden,
         learning_rate=args.learning_rate, gamma=args.gamma, eval_every=args.eval_every,
-        eval_seeds=args.eval_seeds, agents=args.agents,
+        eval_seeds=args.eval_seeds, agents=args.agents, imitate=args.imitate,
+        imitate_decisions=args.imitate_decisions,
     )
     path = train(config, progress=not args.quiet)
     print(f"wrote {path} and {path.parent / 'config.json'} ({planned_steps(config):,} steps)")
@@ -116,6 +117,11 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--agents", action="store_true",
                        help="train the PettingZoo view of a batch (--batch-size B >= 2): one "
                        "agent per slot, one shared policy with a head per slot")
+    train.add_argument("--imitate", metavar="POLICY",
+                       help="first clone a baseline's decisions (e.g. mutual_information, "
+                       "mi_per_second), then train with PPO from there")
+    train.add_argument("--imitate-decisions", type=positive_count, default=20_000, metavar="N",
+                       help="the baseline's decisions to clone from")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_env_flags(train, resample=True)
     train.set_defaults(run=_run_train, error_names=_ERROR_NAMES)

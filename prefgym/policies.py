@@ -15,16 +15,12 @@ both. :func:`prefgym.evaluate` runs any of them.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any
 
-from prefgym import acquisition as acq
-from prefgym._validation import choice
-from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy
-from prefgym.batch import BATCH_METHODS
+from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 
-__all__ = ["BaselinePolicy", "InformationPerSecondPolicy", "load", "make"]
+__all__ = ["BaselinePolicy", "InformationPerSecondPolicy", "baseline", "load", "make"]
 
 
 def load(path: str | Path) -> Any:
@@ -36,44 +32,14 @@ def load(path: str | Path) -> Any:
 
 
 def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
-    """A policy by name — what its ``name`` attribute prints:
-
-    - an acquisition (``mutual_information``, ``random``, ...), with ``+METHOD`` for a
-      batch method other than ``batch_method`` (``mutual_information+dpp``);
-    - ``mutual_information(skips<T)``: mutual information that knows the person skips
-      slates whose two best rewards differ by less than T
-      (:class:`~prefgym.baselines.BaselinePolicy`'s ``skip_ties``);
-    - ``mi_per_second`` and ``mutual_information[KIND]``: greedy information per second
-      over every kind of question, or one kind only, for
-      :class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`
-      (:class:`~prefgym.baselines.InformationPerSecondPolicy`);
-    - ``ppo:PATH`` for a learned policy saved by ``prefgym train``.
+    """A policy by name — what its ``name`` attribute prints: ``ppo:PATH`` for a learned
+    policy saved by ``prefgym train``, else a baseline (:func:`~prefgym.baselines.baseline`:
+    ``mutual_information``, ``mutual_information+dpp``, ``mutual_information(skips<0.5)``,
+    ``mi_per_second``, ``mutual_information[weak]``, ...).
 
     ``options`` go to :class:`~prefgym.baselines.BaselinePolicy` (``num_candidates``,
     ``top_candidates``).
     """
     if isinstance(name, str) and name.startswith("ppo:"):
         return load(name[len("ppo:"):])
-    if name == "mi_per_second":
-        return InformationPerSecondPolicy()
-    kind = re.fullmatch(r"mutual_information\[(\w+)\]", name) if isinstance(name, str) else None
-    if kind:
-        return InformationPerSecondPolicy(kind.group(1))
-    parts = _BASELINE_NAME.fullmatch(name) if isinstance(name, str) else None
-    acquisition = parts.group("acquisition") if parts else name
-    if acquisition not in acq.ACQUISITIONS:
-        choice(name, "policy", [*acq.ACQUISITIONS, "ACQUISITION+BATCH_METHOD",
-                                "mutual_information(skips<T)", "mi_per_second",
-                                "mutual_information[KIND]", "ppo:PATH"])
-    if parts and parts.group("method"):
-        batch_method = parts.group("method")
-        if batch_method not in BATCH_METHODS:
-            raise ValueError(f"policy: unknown batch method {batch_method!r} in {name!r}; "
-                             f"expected one of {', '.join(BATCH_METHODS)}")
-    skips = float(parts.group("skips")) if parts and parts.group("skips") else 0.0
-    return BaselinePolicy(acquisition, batch_method, skip_ties=skips, **options)
-
-
-_BASELINE_NAME = re.compile(
-    r"(?P<acquisition>\w+)(?:\+(?P<method>\w+))?(?:\(skips<(?P<skips>[0-9.eE+-]+)\))?")
-"""``acquisition[+method][(skips<T)]``: a :class:`BaselinePolicy`'s ``name``."""
+    return baseline(name, batch_method, **options)

@@ -117,3 +117,42 @@ def test_the_report_pairs_every_policy_with_the_best_baseline(kinds_model):
     assert rows["mutual_information[best_of_3]"]["queries"] == 4.0  # 40 s at 10 s each
     np.testing.assert_allclose(rows["learned"]["minus_best"],
                                rows["learned"]["auc"] - rows[best]["auc"], atol=2e-4)
+
+
+def test_expert_decisions_give_each_slot_the_picks_left_to_it():
+    from prefgym.learned.imitation import expert_decisions
+
+    options = {"batch_size": 3, "budget": 6, "num_candidates": 8, "pool_size": 30,
+               "num_samples": 100}
+    observations, actions, masks = expert_decisions(
+        "mutual_information", "prefgym/Synthetic-v0", options, 6, seed=0, agents=True)
+    assert len(actions) == 6 and masks.shape == (6, 8)
+    np.testing.assert_array_equal(observations["slot"].argmax(axis=1), [0, 1, 2, 0, 1, 2])
+    env = gym.make("prefgym/Synthetic-v0", **options)
+    observation, _ = env.reset(seed=0)
+    first = make_expert()(observation, env)
+    np.testing.assert_array_equal(actions[:3], first)
+    assert masks[0].sum() == 8 and masks[1].sum() == 7 and masks[2].sum() == 6
+    assert not masks[2][first[:2]].any() and masks[2][first[2]]
+
+
+def make_expert():
+    from prefgym.policies import make
+
+    return make("mutual_information")
+
+
+def test_cloning_makes_the_policy_agree_with_the_expert():
+    from prefgym.learned.imitation import clone, expert_decisions
+    from prefgym.learned.sb3_policy import CandidatePolicy
+
+    options = {"budget": 10, "num_candidates": 16, "pool_size": 40, "num_samples": 100,
+               "resample_pool": True}
+    env = gym.make("prefgym/Synthetic-v0", **options)
+    data = expert_decisions("mutual_information", "prefgym/Synthetic-v0", options, 600, seed=0)
+    torch.manual_seed(0)
+    policy = CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    before = clone(policy, *data, epochs=1, learning_rate=1e-12)["agreement"]
+    after = clone(policy, *data, epochs=15, learning_rate=3e-3)
+    assert before < 0.3 < after["agreement"]  # 1/16 by chance; MI's own choice after
+    assert after["loss"] < np.log(16)

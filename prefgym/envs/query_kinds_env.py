@@ -111,7 +111,8 @@ class QueryKindsEnv(QuerySelectionEnv):
 
     Public views: those of the base env, with ``kind_candidates`` (kind name → its
     candidate slates, read-only) in place of ``candidate_slates``; ``candidate_mask`` is
-    over all A actions.
+    over all A actions; ``action_kinds`` names each action's kind, ``action_start`` the
+    first action of each kind, :meth:`kind_of` the kind of one action.
     """
 
     @classmethod
@@ -146,6 +147,7 @@ class QueryKindsEnv(QuerySelectionEnv):
         self.kinds, self.costs, self.time_budget = kinds, costs, time_budget
         self._actions = _KindCandidates(kinds, len(self.trajectories), self.num_candidates)
         self.action_space = spaces.Discrete(self._actions.total)
+        self._kind_names = np.array([kind.name for kind in kinds])[self._actions.kind_of]
         self._kind_encoders = {
             kind.name: ObservationEncoder(self.trajectories, time_budget, kind.size,
                                           self.num_candidates,
@@ -216,8 +218,7 @@ class QueryKindsEnv(QuerySelectionEnv):
 
     def kind_of(self, action: Any) -> str:
         """The name of the kind of question ``action`` asks."""
-        index = int(action_indices(action, (1,), self._actions.total)[0])
-        return self.kinds[self._actions.locate(index)[0]].name
+        return str(self._kind_names[int(action_indices(action, (1,), self._actions.total)[0])])
 
     def ask(self, slates: Any):
         raise TypeError("ask: this env's questions are of several kinds, each with its "
@@ -264,6 +265,13 @@ class QueryKindsEnv(QuerySelectionEnv):
                 view.flags.writeable = False
                 views[kind.name] = view
         return views
+
+    @property
+    def action_kinds(self) -> np.ndarray:
+        """The name of the kind each action asks, (A,), read-only."""
+        view = self._kind_names.view()
+        view.flags.writeable = False
+        return view
 
     @property
     def action_start(self) -> dict[str, int]:

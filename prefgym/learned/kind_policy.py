@@ -173,12 +173,8 @@ class KindPolicy(CandidatePolicy):
     def make_features_extractor(self) -> KindInvariants:
         return KindInvariants(self.observation_space)
 
-    def _build(self, lr_schedule: Schedule) -> None:
-        self.mlp_extractor = KindScorer(self.hidden)
-        self.action_net = nn.Identity()
-        self.value_net = nn.Linear(self.mlp_extractor.latent_dim_vf, 1)
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),
-                                              **self.optimizer_kwargs)
+    def make_scorer(self) -> KindScorer:
+        return KindScorer(self.hidden)
 
     def candidate_logits(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         """Unmasked logits for one observation (any d and C per kind), shape (1, A)."""

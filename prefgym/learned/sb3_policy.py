@@ -66,8 +66,13 @@ class CandidatePolicy(MaskableActorCriticPolicy):
                          activation_fn=nn.ReLU, ortho_init=False,
                          features_extractor_class=CandidateInvariants, **kwargs)
 
+    def make_scorer(self) -> nn.Module:
+        """The network that plays sb3's ``mlp_extractor``: ``forward(features)`` gives
+        ``(action logits, value embedding)`` (subclasses score other observations)."""
+        return EquivariantScorer(self.hidden, self.heads)
+
     def _build(self, lr_schedule: Schedule) -> None:
-        self.mlp_extractor = EquivariantScorer(self.hidden, self.heads)
+        self.mlp_extractor = self.make_scorer()
         self.action_net = nn.Identity()  # the scorer's logits are the action logits
         self.value_net = nn.Linear(self.mlp_extractor.latent_dim_vf, 1)
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1),

@@ -142,8 +142,6 @@ class SlotPolicy(CandidatePolicy):
     def make_features_extractor(self) -> SlotInvariants:
         return SlotInvariants(self.observation_space)
 
-    def _build(self, lr_schedule: Schedule) -> None:
+    def make_scorer(self) -> SlotHeads:
         self.heads = slot_count(self.observation_space)  # CandidatePolicy's 1, for Discrete(C)
-        super()._build(lr_schedule)
-        # The wrapper adds no parameters, so the optimizer just built holds them all.
-        self.mlp_extractor = SlotHeads(self.mlp_extractor)
+        return SlotHeads(EquivariantScorer(self.hidden, self.heads))

@@ -31,7 +31,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy
+from prefgym._validation import positive_int
+from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import env_ids
 from prefgym.evaluation import episode_auc, evaluate
@@ -43,6 +44,9 @@ from prefgym.stats import bootstrap_mean, versions
 #: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
 #: and then continue those streams, so no validation pool or person is ever trained on).
 VALIDATION_SEED = 10_000
+#: Seeds of the episodes a baseline plays for behaviour cloning (``imitate``) start here
+#: (test episodes of ``prefgym learned report``: 20_000 …).
+IMITATION_SEED = 30_000
 
 
 @dataclass
@@ -77,6 +81,12 @@ class TrainConfig:
         :class:`~prefgym.learned.slot_policy.SlotPolicy` (one logit head per slot), over
         :class:`~prefgym.learned.agents_vec_env.AgentsVecEnv` (``n_envs`` copies × b agents).
         Validation runs the policy in the batch env itself.
+    imitate : str or None
+        A baseline (:func:`prefgym.baselines.baseline` name) whose decisions the policy is
+        first cloned from (:mod:`prefgym.learned.imitation`), before PPO; validated once
+        after cloning (step 0).
+    imitate_decisions : int
+        How many of the baseline's decisions to clone from.
     """
 
     env_id: str = "prefgym/Synthetic-v0"
@@ -97,6 +107,8 @@ class TrainConfig:
     eval_every: int = 20_000
     eval_seeds: int = 10
     agents: bool = False
+    imitate: str | None = None
+    imitate_decisions: int = 20_000
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
@@ -120,6 +132,9 @@ class TrainConfig:
                 raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
         if self.ent_coef < 0:
             raise ValueError(f"ent_coef: expected a number >= 0, got {self.ent_coef!r}")
+        if self.imitate is not None:
+            baseline(self.imitate)  # a clear error for an unknown name, before any work
+            positive_int(self.imitate_decisions, "imitate_decisions")
         if not isinstance(self.agents, bool):
             raise TypeError(f"agents: expected True or False, got {self.agents!r}")
         if self.agents and self.env_options.get("batch_size", 1) < 2:
@@ -199,6 +214,17 @@ def _new_folder(out: Path) -> Path:
     return out
 
 
+def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
+    """Clone ``policy`` from ``config.imitate``'s decisions; how well and how long."""
+    from prefgym.learned.imitation import clone, expert_decisions
+
+    start = time.perf_counter()
+    data = expert_decisions(config.imitate, config.env_id, config.env_options,
+                            config.imitate_decisions, IMITATION_SEED, agents=config.agents)
+    fit = clone(policy, *data, seed=config.seed)
+    return {**fit, "decisions": len(data[1]), "seconds": round(time.perf_counter() - start, 1)}
+
+
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
@@ -239,6 +265,9 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
 
     start = time.perf_counter()
     with (out / "evaluations.jsonl").open("w") as log, bar:
+        if config.imitate is not None:
+            timing["imitation"] = _imitate(model.policy, config)
+            validate(0)
         model.learn(total_timesteps=config.steps, callback=Progress())
         if record.get("steps") != model.num_timesteps:
             validate(model.num_timesteps)
@@ -248,6 +277,7 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
     summary = {"config": dataclasses.asdict(config), "trained_steps": model.num_timesteps,
                "wall_seconds": round(seconds, 1),
                "validation_seconds": round(timing["validation_seconds"], 1),
+               "imitation": timing.get("imitation"),
                "final_validation": record, "versions": versions()}
     (out / "config.json").write_text(json.dumps(summary, indent=2) + "\n")
     return path
