@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.envs.query_env import MEASURES
-from prefgym.stats import area_under_curve, area_under_time_curve
+from prefgym.stats import curve_areas
 
 
 @dataclass
@@ -125,8 +125,5 @@ def episode_auc(result: EvaluationResult, env: gym.Env, measure: str = "alignmen
     (:func:`~prefgym.stats.area_under_curve`), or over the person's time in an env with a
     time budget (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`;
     :func:`~prefgym.stats.area_under_time_curve`)."""
-    curve = getattr(result, measure)
-    horizon = getattr(env.unwrapped, "time_budget", None)
-    if horizon is None:
-        return area_under_curve(curve)
-    return area_under_time_curve(curve, result.person_seconds, horizon)
+    return curve_areas(getattr(result, measure), result.person_seconds,
+                       getattr(env.unwrapped, "time_budget", None))

@@ -21,7 +21,7 @@ from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
-from prefgym.report import curve_areas, curves, group_episodes
+from prefgym.report import curves, group_episodes, record_areas
 from prefgym.stats import bootstrap_mean, paired_difference
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
@@ -76,7 +76,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            env_options={k: v for k, v in env_options.items() if k not in fixed})
     groups = group_episodes(compare(config, progress=False))
     records = {name: groups[env_id, name, "particles"] for name in config.policies}
-    areas = {name: curve_areas(group, "alignment") for name, group in records.items()}
+    areas = {name: record_areas(group, "alignment") for name, group in records.items()}
     best = max(baselines, key=lambda name: areas[name].mean())
     rows = []
     for name, group in records.items():

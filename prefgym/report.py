@@ -21,9 +21,8 @@ from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
 from prefgym.stats import (
     MARKS,
-    area_under_curve,
-    area_under_time_curve,
     bootstrap_mean,
+    curve_areas,
     paired_difference,
     queries_to_reach,
     versions,
@@ -47,15 +46,14 @@ def curves(records: Sequence[dict[str, Any]], name: str) -> np.ndarray:
                     dtype=np.float64)
 
 
-def curve_areas(records: Sequence[dict[str, Any]], name: str) -> np.ndarray:
+def record_areas(records: Sequence[dict[str, Any]], name: str) -> np.ndarray:
     """Area under each record's ``name`` curve, (S,): over its queries, or over the
     person's time for records of an env with a time budget (``person_seconds``,
     ``time_budget``: :class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`)."""
-    values = curves(records, name)
-    if records and all("person_seconds" in r for r in records):
-        return area_under_time_curve(values, curves(records, "person_seconds"),
-                                     records[0]["time_budget"])
-    return area_under_curve(values)
+    timed = bool(records) and all("person_seconds" in r for r in records)
+    return curve_areas(curves(records, name),
+                       curves(records, "person_seconds") if timed else None,
+                       records[0]["time_budget"] if timed else None)
 
 
 def _rounded(value: float) -> float | None:
@@ -71,8 +69,8 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
         align, tau = curves(records, "alignment"), curves(records, "kendall_tau")
         budget = align.shape[1] - 1
         per_seed = {
-            "auc": curve_areas(records, "alignment"),
-            "tau_auc": curve_areas(records, "kendall_tau"),
+            "auc": record_areas(records, "alignment"),
+            "tau_auc": record_areas(records, "kendall_tau"),
             f"regret@{budget}": curves(records, "regret")[:, budget],
             "heldout_accuracy": np.array([np.nan if r["heldout_accuracy"] is None
                                           else r["heldout_accuracy"] for r in records]),

@@ -100,6 +100,16 @@ def area_under_time_curve(values: np.ndarray, seconds: np.ndarray, horizon: floa
     return np.trapezoid(curve, times, axis=1) / horizon
 
 
+def curve_areas(values: np.ndarray, seconds: np.ndarray | None = None,
+                horizon: float | None = None) -> np.ndarray:
+    """Area under each curve (S, T + 1): over its queries (:func:`area_under_curve`), or,
+    with a time budget ``horizon``, over the person's time (``seconds`` (S, T),
+    :func:`area_under_time_curve`)."""
+    if horizon is None:
+        return area_under_curve(values)
+    return area_under_time_curve(values, seconds, horizon)
+
+
 def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
     """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
     reached = alignment >= level

@@ -198,7 +198,7 @@ def test_bad_policy_names_are_named(name, message):
 
 def test_compare_stores_the_persons_time_and_summarises_over_it(tmp_path):
     from prefgym.benchmark import CompareConfig, compare
-    from prefgym.report import curve_areas, summarize
+    from prefgym.report import record_areas, summarize
 
     config = CompareConfig(envs=("prefgym/QueryKinds-v0",), seeds=2,
                            policies=("mi_per_second", "mutual_information[ranking_3]"),
@@ -210,5 +210,5 @@ def test_compare_stores_the_persons_time_and_summarises_over_it(tmp_path):
     assert [e["person_seconds"][:4] for e in ranking] == [[13, 26, 39, None]] * 2
     assert all(e["time_budget"] == 40.0 for e in episodes)
     rows = {row["policy"]: row for row in summarize(episodes, 1.0)}
-    areas = curve_areas(ranking, "alignment")
+    areas = record_areas(ranking, "alignment")
     assert rows["mutual_information[ranking_3]"]["auc"] == pytest.approx(areas.mean(), abs=1e-5)
