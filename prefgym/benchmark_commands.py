@@ -69,8 +69,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--env", nargs="+", metavar="ID",
                         help="env ids, each once (default: every prefgym env)")
     parser.add_argument("--policies", nargs="+", metavar="NAME",
-                        help=f"each once: any of {', '.join(ACQUISITIONS)}, or ppo:PATH "
-                        "(default: every acquisition)")
+                        help=f"each once: any of {', '.join(ACQUISITIONS)}, with +METHOD for "
+                        "a batch method (mutual_information+dpp), mutual_information(skips<T), "
+                        "mi_per_second or mutual_information[KIND] (prefgym/QueryKinds-v0), or "
+                        "ppo:PATH (default: every acquisition)")
     parser.add_argument("--batch-method", default="greedy", choices=list(BATCH_METHODS),
                         help="how a baseline picks B queries at once")
     parser.add_argument("--batch-size", type=positive_count, default=1, metavar="B",
