@@ -16,7 +16,6 @@ import argparse
 import time
 
 import gymnasium as gym
-import numpy as np
 
 import prefgym
 from prefgym.learned import load_policy
