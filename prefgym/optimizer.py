@@ -170,8 +170,13 @@ class QueryOptimizer:
             raise ValueError(f"acquisition: {self.acquisition!r} is a planner; it proposes "
                              "slates from the pool and scores no given candidates")
         rng = as_generator(rng)
-        utilities = belief.utilities(pool.features)  # (N, M), once
         slates = np.asarray(slates)
+        rows, local = np.unique(slates, return_inverse=True)
+        if 2 * len(rows) < len(pool):  # a few candidates of a large pool: their rows only
+            utilities = belief.utilities(pool.features[rows])  # (R, M)
+            slates = local.reshape(slates.shape)
+        else:
+            utilities = belief.utilities(pool.features)  # (N, M), once
         top = max(self.top_candidates, self.batch_size)
         fast = (self.acquisition in fast_scores.SCORE_NAMES and not self.skip_within
                 and fast_scores.supports(self.query_type))

@@ -152,3 +152,18 @@ def test_bad_select_arguments(pool, rng):
     with pytest.raises(ValueError, match="num_candidates"):  # MI would search instead
         pg.QueryOptimizer("random", query_size=4).select(
             pg.ParticleBelief(3, 8), pg.TrajectorySet(np.ones((200, 3))), rng)
+
+
+@pytest.mark.parametrize("count", [20, 400])
+def test_few_candidates_of_a_large_pool_score_as_over_the_whole_pool(count):
+    # Only the candidates' rows are evaluated when they touch under half of the pool; the
+    # scores equal those computed from the whole pool's utilities (log space, exact).
+    rng = np.random.default_rng(0)
+    pool = pg.TrajectorySet(rng.standard_normal((5000, 4)))
+    belief = pg.ParticleBelief(4, 150, rng=np.random.default_rng(1))
+    slates = random_subsets(len(pool), 2, count, rng)
+    optimizer = pg.QueryOptimizer(precision="float64")
+    expected = acq.block_scores("mutual_information", slates, belief.utilities(pool.features),
+                                belief.weights, optimizer.query_type, belief.delta, rng)
+    np.testing.assert_allclose(optimizer.scores(belief, pool, slates), expected,
+                               rtol=1e-9, atol=1e-12)
