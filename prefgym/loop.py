@@ -30,6 +30,7 @@ from prefgym.metrics import (
 )
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import Query, QueryType
+from prefgym.query_kinds import demonstration_information
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser, User
@@ -192,15 +193,16 @@ class LearningLoop:
             records.append(self._record(query.slate, answer, 0.0 if answer is None else bits))
         return records
 
-    def demonstrate(self, expected_bits: float) -> Asked:
+    def demonstrate(self) -> Asked:
         """Ask the person for a demonstration (linear beliefs): they show a trajectory of
         the pool (drawn from the answer stream), the belief is conditioned on it, and the
-        record has slate ``()`` and the shown trajectory's pool index as its answer.
-        ``expected_bits``: the demonstration's information under the belief before it
+        record has slate ``()``, the shown trajectory's pool index as its answer, and the
+        demonstration's information under the belief before it
         (:func:`prefgym.query_kinds.demonstration_information`)."""
         if not isinstance(self.belief, Belief):
             raise ValueError("demonstration: only a belief over linear weights can be "
                              "conditioned on demonstrations")
+        expected_bits = demonstration_information(self.belief, self.pool)
         demonstration = self.user.demonstrate(self.pool, self._streams.answer_generator(), 1)
         self.belief.add_demonstrations(demonstration, self.pool)
         return self._record((), demonstration[0].index, expected_bits)

@@ -90,10 +90,9 @@ def area_under_time_curve(values: np.ndarray, seconds: np.ndarray, horizon: floa
     seconds = np.asarray(seconds, dtype=np.float64)
     asked = np.isfinite(seconds)
     last = asked.sum(axis=1)  # queries asked per episode
-    held = values.copy()
     rows = np.arange(len(values))
     columns = np.arange(values.shape[1])
-    held = np.where(columns[None, :] > last[:, None], values[rows, last][:, None], held)
+    held = np.where(columns[None, :] > last[:, None], values[rows, last][:, None], values)
     times = np.concatenate([np.zeros((len(values), 1)), np.where(asked, seconds, horizon),
                             np.full((len(values), 1), horizon)], axis=1)
     curve = np.concatenate([held, held[rows, last][:, None]], axis=1)

@@ -8,12 +8,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from prefgym import acquisition as acq
 from prefgym._validation import positive_float, positive_int
-from prefgym.beliefs import Belief
+from prefgym.belief_factory import LINEAR_BELIEFS
 from prefgym.envs.actions import CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import (
     QUERY_KINDS,
     QueryKind,
@@ -31,7 +31,6 @@ class _KindCandidates:
     slate kind, one action for a demonstration)."""
 
     def __init__(self, kinds: tuple[QueryKind, ...], pool_size: int, count: int) -> None:
-        self.kinds = kinds
         self.lists = [None if kind.query_type is None
                       else CandidateActions(pool_size, kind.size, 1, count) for kind in kinds]
         sizes = [1 if actions is None else actions.num_candidates for actions in self.lists]
@@ -41,14 +40,14 @@ class _KindCandidates:
         """Which kind (an index into ``kinds``) each action asks, (total,)."""
         self.mask = np.zeros(self.total, dtype=np.int8)
 
-    def refresh(self, asked: np.ndarray, rng: np.random.Generator, affordable: np.ndarray,
-                demonstrations: bool) -> None:
+    def refresh(self, asked: np.ndarray, rng: np.random.Generator, affordable: np.ndarray
+                ) -> None:
         """New lists without the ``asked`` slate keys; kinds not ``affordable`` (per kind)
-        masked, and the demonstration request unless ``demonstrations``."""
+        masked."""
         for number, actions in enumerate(self.lists):
             span = slice(self.starts[number], self.starts[number + 1])
-            if actions is None:
-                self.mask[span] = demonstrations
+            if actions is None:  # a demonstration can always be asked for again
+                self.mask[span] = 1
             else:
                 actions.refresh(asked, rng)
                 self.mask[span] = actions.mask
@@ -141,25 +140,30 @@ class QueryKindsEnv(QuerySelectionEnv):
         budget = (math.floor(time_budget / costs.min()) if config["budget"] is None
                   else positive_int(config["budget"], "budget"))
         super().__init__(trajectories, render_mode, **{**options, "budget": budget})
-        if any(kind.query_type is None for kind in kinds) and not self._linear_belief():
+        if (any(kind.query_type is None for kind in kinds)
+                and self.belief_name not in LINEAR_BELIEFS):
             raise ValueError(f"query_kinds: a demonstration needs a belief over linear "
                              f"weights, not belief={self.belief_name!r}")
         self.kinds, self.costs, self.time_budget = kinds, costs, time_budget
         self._actions = _KindCandidates(kinds, len(self.trajectories), self.num_candidates)
         self.action_space = spaces.Discrete(self._actions.total)
         self._kind_names = np.array([kind.name for kind in kinds])[self._actions.kind_of]
+        bounds = self._bounds(self.config["resample_pool"])
+        # The belief summary's last entry is the time used / the time budget.
+        self._encoder = ObservationEncoder(self.trajectories, time_budget, 2, None, *bounds)
         self._kind_encoders = {
             kind.name: ObservationEncoder(self.trajectories, time_budget, kind.size,
-                                          self.num_candidates,
-                                          *self._bounds(self.config["resample_pool"]))
+                                          self.num_candidates, *bounds)
             for kind in kinds if kind.query_type is not None}
+        self._scorers = {kind.name: QueryOptimizer(query_type=kind.query_type,
+                                                   precision="float64")
+                         for kind in kinds if kind.query_type is not None}
+        # What does not change from step to step: each action's cost and kind.
+        numbers = np.array([_KIND_NAMES.index(kind.name) for kind in kinds])
+        self._costs = (costs[self._actions.kind_of] / time_budget).astype(np.float32)
+        self._kinds = np.eye(len(QUERY_KINDS), dtype=np.float32)[numbers[self._actions.kind_of]]
         self.observation_space = self._space()
         self.seconds_used = 0.0
-
-    def _linear_belief(self) -> bool:
-        from prefgym.belief_factory import LINEAR_BELIEFS
-
-        return self.belief_name in LINEAR_BELIEFS
 
     def _space(self) -> spaces.Dict:
         total = self._actions.total
@@ -192,8 +196,7 @@ class QueryKindsEnv(QuerySelectionEnv):
         asked = []
         if self._actions.mask[index]:
             if kind.query_type is None:
-                asked = [loop.demonstrate(demonstration_information(loop.belief,
-                                                                    self.trajectories))]
+                asked = [loop.demonstrate()]
             else:
                 slate = self._actions.lists[number].slates[position]
                 asked = loop.ask([slate], kind.query_type)
@@ -228,7 +231,7 @@ class QueryKindsEnv(QuerySelectionEnv):
         loop = self._running("step")
         left = self.time_budget - self.seconds_used
         self._actions.refresh(loop.asked_keys, self._streams.candidates,
-                              self.costs <= left + 1e-9, isinstance(loop.belief, Belief))
+                              self.costs <= left + 1e-9)
 
     def _is_terminated(self) -> bool:
         left = self.time_budget - self.seconds_used
@@ -287,9 +290,8 @@ class QueryKindsEnv(QuerySelectionEnv):
         """The current observation (what the last ``reset``/``step`` returned)."""
         loop = self._running("observation")
         belief, pool = loop.belief, self.trajectories
-        out: dict[str, np.ndarray] = {}
+        out = {"belief": self._encoder.encode(belief, pool, self.seconds_used)["belief"]}
         bits = np.zeros(self._actions.total)
-        utilities = belief.utilities(pool.features)  # (N, M), once
         for number, (kind, actions) in enumerate(zip(self.kinds, self._actions.lists,
                                                       strict=True)):
             start = int(self._actions.starts[number])
@@ -299,22 +301,14 @@ class QueryKindsEnv(QuerySelectionEnv):
                 continue
             encoded = self._kind_encoders[kind.name].encode(
                 belief, pool, self.seconds_used, actions.slates, actions.mask)
-            out.setdefault("belief", encoded["belief"])
             out[f"{kind.name}_candidates"] = encoded["candidates"]
             out[f"{kind.name}_utilities"] = encoded["utilities"]
             legal = np.flatnonzero(self._actions.mask[start:start + actions.num_candidates])
             if len(legal):
-                bits[start + legal] = acq.block_scores(
-                    "mutual_information", actions.slates[legal], utilities, belief.weights,
-                    kind.query_type, belief.delta, self._streams.candidates)
-        if "belief" not in out:  # demonstrations only
-            out["belief"] = self._encoder.encode(belief, pool, 0)["belief"]
-            out["belief"][-1] = np.float32(min(self.seconds_used / self.time_budget, 1.0))
+                bits[start + legal] = self._scorers[kind.name].scores(
+                    belief, pool, actions.slates[legal])
         space = self.observation_space
         out["bits"] = np.clip(bits, 0.0, space["bits"].high).astype(np.float32)
-        out["costs"] = (self.costs[self._actions.kind_of] / self.time_budget).astype(np.float32)
-        numbers = [_KIND_NAMES.index(kind.name) for kind in self.kinds]
-        out["kinds"] = np.eye(len(QUERY_KINDS), dtype=np.float32)[
-            np.asarray(numbers)[self._actions.kind_of]]
+        out["costs"], out["kinds"] = self._costs.copy(), self._kinds.copy()
         out["action_mask"] = self._actions.mask.copy()
         return {name: out[name] for name in space}
