@@ -156,3 +156,14 @@ def test_cloning_makes_the_policy_agree_with_the_expert():
     after = clone(policy, *data, epochs=15, learning_rate=3e-3)
     assert before < 0.3 < after["agreement"]  # 1/16 by chance; MI's own choice after
     assert after["loss"] < np.log(16)
+
+
+def test_one_pick_policies_refuse_a_batch_action_space():
+    env = gym.make("prefgym/QueryKinds-v0", **KINDS)
+    batch = gym.spaces.MultiDiscrete([env.action_space.n] * 2)
+    with pytest.raises(TypeError, match="action_space: a KindPolicy picks one action"):
+        KindPolicy(env.observation_space, batch, lambda _: 3e-4)
+    agents = gym.make("prefgym/Synthetic-v0", batch_size=2, num_candidates=8).observation_space
+    slots = gym.spaces.Dict({**agents.spaces, "slot": gym.spaces.Box(0.0, 1.0, (2,))})
+    with pytest.raises(TypeError, match="action_space: a SlotPolicy picks one action"):
+        SlotPolicy(slots, gym.spaces.MultiDiscrete([8, 8]), lambda _: 3e-4)

@@ -15,14 +15,13 @@ the candidates of a kind permutes their logits; any d and any C per kind.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from prefgym.learned.invariants import GLOBAL_FEATURES, MEMBER_FEATURES, candidate_invariants
@@ -164,11 +163,7 @@ class KindPolicy(CandidatePolicy):
         As for :class:`CandidatePolicy`.
     """
 
-    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space,
-                 lr_schedule: Schedule, hidden: int = 16, **kwargs: Any) -> None:
-        if not isinstance(action_space, spaces.Discrete):
-            raise TypeError(f"action_space: expected Discrete(A), got {action_space}")
-        super().__init__(observation_space, action_space, lr_schedule, hidden=hidden, **kwargs)
+    one_pick = True
 
     def make_features_extractor(self) -> KindInvariants:
         return KindInvariants(self.observation_space)

@@ -52,6 +52,10 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         are fixed here.
     """
 
+    one_pick = False
+    """Whether the policy takes only ``Discrete`` action spaces (its subclasses for one
+    agent's pick and for several kinds of question do)."""
+
     def __init__(
         self,
         observation_space: spaces.Dict,
@@ -60,6 +64,9 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         hidden: int = 16,
         **kwargs: Any,
     ) -> None:
+        if self.one_pick and not isinstance(action_space, spaces.Discrete):
+            raise TypeError(f"action_space: a {type(self).__name__} picks one action per "
+                            f"step; expected Discrete, got {action_space}")
         self.hidden = hidden
         self.heads = heads_for(action_space)
         super().__init__(observation_space, action_space, lr_schedule, net_arch=[],

@@ -13,12 +13,11 @@ does not depend on the slot).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import gymnasium as gym
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.type_aliases import Schedule
 from torch import nn
 
 from prefgym.learned.invariants import CandidateInvariants, Invariants
@@ -126,18 +125,7 @@ class SlotPolicy(CandidatePolicy):
         slot's logits, shape (b, C).
     """
 
-    def __init__(
-        self,
-        observation_space: spaces.Dict,
-        action_space: spaces.Space,
-        lr_schedule: Schedule,
-        hidden: int = 16,
-        **kwargs: Any,
-    ) -> None:
-        if not isinstance(action_space, spaces.Discrete):
-            raise TypeError(f"action_space: expected Discrete(C) (one agent's pick), got "
-                            f"{action_space}")
-        super().__init__(observation_space, action_space, lr_schedule, hidden=hidden, **kwargs)
+    one_pick = True
 
     def make_features_extractor(self) -> SlotInvariants:
         return SlotInvariants(self.observation_space)
