@@ -89,7 +89,8 @@ def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.f
 
 def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
                      bottom: np.ndarray, weights: np.ndarray, dtype: type = np.float32,
-                     chunk_rows: int = 1024, *, fallback: bool = False) -> ExpUtilities | None:
+                     chunk_rows: int = 1024, *, fallback: bool = False,
+                     shifted: np.ndarray | None = None) -> ExpUtilities | None:
     """:class:`ExpUtilities` of ``count`` utility rows produced chunk by chunk, as
     :func:`exp_utilities`, with no (N, M) temporary.
 
@@ -99,6 +100,9 @@ def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np
         ``rows_of(slice) -> (n, M)``: the utilities of those pool rows.
     top, bottom : ndarray, shape (M,)
         Each sample's largest and smallest utility over the pool.
+    shifted : ndarray, shape (count, M), optional
+        Where to write ``u − c_m`` when its dtype is the one chosen; it may be the array
+        ``rows_of`` reads (each chunk is read before it is overwritten).
     """
     dtype = np.dtype(dtype)
     half_range = float(np.max(top - bottom)) / 2
@@ -107,7 +111,9 @@ def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np
     if not half_range <= _MAX_HALF_RANGE[dtype]:
         return None
     middle = (top + bottom) / 2
-    shifted, exp, weighted = (np.empty((count, len(middle)), dtype) for _ in range(3))
+    if shifted is None or shifted.dtype != dtype:
+        shifted = np.empty((count, len(middle)), dtype)
+    exp, weighted = (np.empty((count, len(middle)), dtype) for _ in range(2))
     for start in range(0, count, chunk_rows):
         rows = slice(start, min(count, start + chunk_rows))
         np.subtract(rows_of(rows), middle, out=shifted[rows], casting="same_kind")
@@ -134,10 +140,16 @@ def anchored_scores(name: str, query_type: QueryType, pool: ExpUtilities, anchor
     One pass over the pool's rows with no gathers: the climb step of
     :mod:`prefgym.search`. Entries where j is an anchor are meaningless; mask them.
     """
+    tiles: dict[int, list[np.ndarray]] = {}  # each anchor's row repeated down a chunk
+
     def anchored(array: np.ndarray, rows: slice, out: list[np.ndarray]) -> list[np.ndarray]:
-        last = out[-1][:rows.stop - rows.start]
+        count = rows.stop - rows.start
+        if id(array) not in tiles:  # same-shape operands: broadcasting a row is ~3× slower
+            tiles[id(array)] = [np.repeat(array[a][None], len(out[-1]), axis=0)
+                                for a in anchors]
+        last = out[-1][:count]
         np.copyto(last, array[rows])
-        return [array[a][None] for a in anchors] + [last]
+        return [tile[:count] for tile in tiles[id(array)]] + [last]
 
     return _chunked(name, query_type, pool, pool.exp.shape[0], anchored, delta)
 
@@ -164,7 +176,7 @@ def _chunked(name: str, query_type: QueryType, pool: ExpUtilities, count: int,
     information = name == "mutual_information"
     step = max(1, _CHUNK_ELEMENTS // pool.exp.shape[1])
     scratch = _Scratch(min(step, count), pool.exp.shape[1], query_type.size, pool.exp.dtype)
-    marginal = np.empty((count, query_type.num_responses))
+    marginal = np.empty((query_type.num_responses, count))  # rows contiguous
     conditional = np.empty(count) if information else None
     for start in range(0, count, step):
         rows = slice(start, min(count, start + step))
@@ -173,11 +185,11 @@ def _chunked(name: str, query_type: QueryType, pool: ExpUtilities, count: int,
         def take(array: np.ndarray, slot: int = 0, rows: slice = rows) -> list[np.ndarray]:
             return members(array, rows, scratch.members[slot])
 
-        kernel(pool, take, [w[:c] for w in scratch.work], query_type, delta, marginal[rows],
+        kernel(pool, take, [w[:c] for w in scratch.work], query_type, delta, marginal[:, rows],
                None if conditional is None else conditional[rows])
     if not information:
-        return 1.0 - np.square(marginal).sum(axis=1)
-    entropy = -np.sum(marginal * np.log(np.maximum(marginal, 1e-300)), axis=1)
+        return 1.0 - np.square(marginal).sum(axis=0)
+    entropy = -np.sum(marginal * np.log(np.maximum(marginal, 1e-300)), axis=0)
     return np.maximum((entropy - conditional) / _LN2, 0.0)
 
 
@@ -185,7 +197,7 @@ def _chunked(name: str, query_type: QueryType, pool: ExpUtilities, count: int,
 # (c, M) or (1, M), read only but for the last, a (c, M) copy the kernel may overwrite; a
 # second ``take`` into the same slot overwrites the first),
 # five (c, M) ``work`` buffers, and writes the belief-averaged answer probabilities p̄ of the
-# c slates into ``marginal`` (c, R) and, unless it is None, the belief-averaged answer
+# c slates into ``marginal`` (R, c) and, unless it is None, the belief-averaged answer
 # entropy Σ_m π_m H_m (in nats) into ``conditional`` (c,).
 _Take = Callable[..., list[np.ndarray]]
 
@@ -201,8 +213,8 @@ def _preference(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_t
         np.log(inverse, out=log_sum)
     np.reciprocal(inverse, out=inverse)
     for k, member in enumerate(exp):  # P(r) = E_r / S; the last answer takes the rest
-        marginal[:, k] = np.multiply(member, inverse, out=product) @ pool.weights
-    marginal[:, -1] = 1.0 - marginal[:, :-1].sum(axis=1)
+        marginal[k] = np.multiply(member, inverse, out=product) @ pool.weights
+    marginal[-1] = 1.0 - marginal[:-1].sum(axis=0)
     if conditional is not None:
         *weighted, weighted_sum = take(pool.weighted, 1)
         for member in weighted:
@@ -225,8 +237,8 @@ def _weak(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: Q
     sum_second += second
     np.divide(first, sum_first, out=p_first)
     np.divide(second, sum_second, out=p_second)
-    marginal[:, 0], marginal[:, 1] = p_first @ pool.weights, p_second @ pool.weights
-    marginal[:, 2] = 1.0 - marginal[:, 0] - marginal[:, 1]
+    marginal[0], marginal[1] = p_first @ pool.weights, p_second @ pool.weights
+    marginal[2] = 1.0 - marginal[0] - marginal[1]
     if conditional is None:
         return
     np.add(p_first, p_second, out=p_equal)
@@ -272,7 +284,7 @@ def _ranking(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type
         # Rankings rarer than e^−80 (float32) count as e^−80: no subnormal exponentials.
         np.maximum(log_p, _MIN_LOG[log_p.dtype], out=log_p)
         probs = np.exp(log_p, out=work[2])
-        marginal[:, r] = probs @ pool.weights
+        marginal[r] = probs @ pool.weights
         if conditional is not None:
             log_p *= probs
             negative += log_p

@@ -171,10 +171,13 @@ class QueryOptimizer:
                              "slates from the pool and scores no given candidates")
         rng = as_generator(rng)
         slates = np.asarray(slates)
-        rows, local = np.unique(slates, return_inverse=True)
+        touched = np.zeros(len(pool), dtype=bool)  # a mask, not np.unique: no sort of C·K
+        touched[slates.ravel()] = True
+        rows = np.flatnonzero(touched)
         if 2 * len(rows) < len(pool):  # a few candidates of a large pool: their rows only
             utilities = belief.utilities(pool.features[rows])  # (R, M)
-            slates = local.reshape(slates.shape)
+            local = np.cumsum(touched) - 1  # pool index → row of ``utilities``
+            slates = local[slates]
         else:
             utilities = belief.utilities(pool.features)  # (N, M), once
         top = max(self.top_candidates, self.batch_size)

@@ -7,24 +7,29 @@ the best slates are made of trajectories that some belief samples rate far above
 1. **Stream the pool** in chunks of rows: note each sample's highest- and lowest-utility
    trajectory, and the same for the utilities centred on the belief mean
    (``u − Σ_m π_m u_m``: the trajectories the belief's uncertain directions favour), and keep
-   the utilities in float32 for :mod:`prefgym.fast_scores` (never an (N, M) float64 array).
+   the utilities of ``m`` = 32 samples drawn by weight (systematic resampling; all of them
+   when M ≤ 32) in float32 for :mod:`prefgym.fast_scores` — never an (N, M) array.
 2. **Screen** every K-subset of those extremes plus random trajectories (``screen`` in all
-   for pairs, about ``screen^(2/K)`` for larger slates).
+   for pairs, about ``screen^(2/K)`` for larger slates), scored with every sample.
 3. **Climb** from the ``starts`` best screened slates: replace one member at a time by the
-   best trajectory of the whole pool given the others (one pass over the N rows,
-   :func:`~prefgym.fast_scores.anchored_scores`), until no member changes or ``rounds``
-   passes are done. A pass is remembered by its fixed members, so climbs that meet share it.
+   best trajectory of the whole pool given the others, until no member changes or
+   ``rounds`` passes are done. A pass scores every trajectory j with the ``m`` samples (one
+   pass over the N × m rows, :func:`~prefgym.fast_scores.anchored_scores`), then re-scores
+   its best ``shortlist`` exactly with every sample and moves to the exact best. A pass is
+   remembered by its fixed members, so climbs that meet share it.
 4. **Re-score exactly** (float64) every slate met on the way — the screen's best, each pass's
    best few — and return the best ``num``.
 
-Cost: O(N·M·d) to stream, O(C(s, K)·M) to screen and O(P·N·M) to climb, with P the passes
-made (at most ``starts·rounds·K``, usually 2–6); memory O(N·M) in float32 and never O(N²).
-Quality and speed against exhaustive search: ``prefgym bench search`` (docs/search.md).
+Cost: O(N·M·d) to stream, O(C(s, K)·M) to screen and O(P·(N·m + shortlist·M)) to climb,
+with P the passes made (at most ``starts·rounds·K``, usually 6–10); memory O(N·m) and never
+O(N²). Quality and speed against exhaustive search: ``prefgym bench search``
+(docs/search.md).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,40 +39,91 @@ from prefgym.candidates import all_subsets, in_keys, slate_keys
 from prefgym.queries import QueryType
 
 _STREAM_ROWS = 1024  # a chunk's utilities, plain and centred, stay in L2 for the argmax
-_KEEP_PER_PASS = 64  # slates kept from each climb pass for exact re-scoring
+_PASS_SAMPLES = 32  # samples a climb pass scores the whole pool with
+_SHORTLIST = 1024  # trajectories of a pass re-scored exactly with every sample
+_KEEP_PER_PASS = 64  # slates kept from each climb pass for the final re-scoring
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """One search: what to score, on which pool, under which belief."""
+
+    name: str
+    query_type: QueryType
+    utilities: Callable[[np.ndarray], np.ndarray]
+    features: np.ndarray
+    weights: np.ndarray
+    delta: float
+    asked: np.ndarray
+    rng: np.random.Generator
+
+    def unasked(self, slates: np.ndarray) -> np.ndarray | slice:
+        """A mask of the slates (S, K) not asked yet."""
+        if not self.asked.size:
+            return slice(None)
+        return ~in_keys(slate_keys(slates, len(self.features)), self.asked)
+
+    def best_exactly(self, slates: np.ndarray, num: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ``num`` best distinct slates (S, K) of ``slates`` by their exact (log-space)
+        score, and those scores, the best first."""
+        _, first = np.unique(slate_keys(slates, len(self.features)), return_index=True)
+        slates = slates[np.sort(first)]
+        members, local = np.unique(slates, return_inverse=True)
+        scores = acq.block_scores(self.name, local.reshape(slates.shape),
+                                  self.utilities(self.features[members]), self.weights,
+                                  self.query_type, self.delta, self.rng)
+        order = np.argsort(-scores, kind="stable")[:num]
+        return slates[order], scores[order]
+
+
+def _pass_samples(weights: np.ndarray, rng: np.random.Generator
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The samples a climb pass uses: every sample when M ≤ 32, else 32 drawn by weight
+    (systematic resampling), equally weighted. Returns columns (m,) and weights (m,)."""
+    if len(weights) <= _PASS_SAMPLES:
+        return np.arange(len(weights)), weights
+    positions = (rng.random() + np.arange(_PASS_SAMPLES)) / _PASS_SAMPLES
+    columns = np.searchsorted(np.cumsum(weights), positions * weights.sum())
+    return np.minimum(columns, len(weights) - 1), np.full(_PASS_SAMPLES, 1.0 / _PASS_SAMPLES)
 
 
 def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
-            weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            weights: np.ndarray, columns: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One pass over the pool's utilities, chunk by chunk.
 
     Returns
     -------
     extremes : ndarray, shape (E,)
         Distinct indices of every sample's best and worst trajectory, plain and centred.
-    top, bottom : ndarray, shape (M,)
-        Each sample's largest and smallest utility.
+    kept : ndarray, shape (N, m), float32
+        The utilities of the samples ``columns`` (m,).
+    top, bottom : ndarray, shape (m,)
+        Their largest and smallest utility over the pool.
     """
-    best = worst = None  # (index, value) of each column's extreme so far, plain then centred
+    num_samples = len(weights)
+    kept = np.empty((len(features), len(columns)), np.float32)
+    # Rows 0..M−1: each sample's utilities of a chunk; rows M..2M−1: the same centred on the
+    # belief mean. Sample-major, so that each argmax runs along contiguous memory (~3× faster).
+    both = np.empty((2 * num_samples, _STREAM_ROWS))
+    samples = np.arange(2 * num_samples)
+    best = worst = None  # (index, value) of each row's extreme so far
     for start in range(0, len(features), _STREAM_ROWS):
         chunk = utilities(features[start:start + _STREAM_ROWS])  # (n, M)
-        centred = chunk - (chunk @ weights)[:, None]
-        columns = np.arange(chunk.shape[1])
-        high = [(a.argmax(axis=0), a) for a in (chunk, centred)]
-        low = [(a.argmin(axis=0), a) for a in (chunk, centred)]
-        high = (np.concatenate([i for i, _ in high]) + start,
-                np.concatenate([a[i, columns] for i, a in high]))
-        low = (np.concatenate([i for i, _ in low]) + start,
-               np.concatenate([a[i, columns] for i, a in low]))
+        kept[start:start + len(chunk)] = chunk[:, columns]
+        rows = both[:, :len(chunk)]
+        np.copyto(rows[:num_samples], chunk.T)
+        np.subtract(rows[:num_samples], chunk @ weights, out=rows[num_samples:])
+        high, low = rows.argmax(axis=1), rows.argmin(axis=1)
+        high, low = (high + start, rows[samples, high]), (low + start, rows[samples, low])
         if best is None:
             best, worst = high, low
             continue
         better, lower = high[1] > best[1], low[1] < worst[1]
         best = (np.where(better, high[0], best[0]), np.where(better, high[1], best[1]))
         worst = (np.where(lower, low[0], worst[0]), np.where(lower, low[1], worst[1]))
-    num_samples = len(weights)
-    return (np.unique(np.concatenate([best[0], worst[0]])), best[1][:num_samples],
-            worst[1][:num_samples])
+    return (np.unique(np.concatenate([best[0], worst[0]])), kept,
+            best[1][:num_samples][columns], worst[1][:num_samples][columns])
 
 
 def search_slates(
@@ -84,6 +140,7 @@ def search_slates(
     screen: int = 600,
     starts: int = 4,
     rounds: int = 3,
+    shortlist: int = _SHORTLIST,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Up to ``num`` good unasked slates of a large pool and their exact scores.
 
@@ -102,8 +159,8 @@ def search_slates(
     num : int
         Slates wanted (the best first).
     rng : numpy.random.Generator
-        Draws the screen's random trajectories.
-    screen, starts, rounds : int
+        Draws the passes' samples and the screen's random trajectories.
+    screen, starts, rounds, shortlist : int
         See the module docstring.
 
     Returns
@@ -111,34 +168,35 @@ def search_slates(
     slates : ndarray, shape (S, K), S ≤ num
     scores : ndarray, shape (S,), exact, in decreasing order
     """
-    pool_size, size = len(features), query_type.size
-    extremes, top, bottom = _stream(utilities, features, weights)
-    pool = _exp_utilities(utilities, features, top, bottom, weights)
-    members = _screen_members(extremes, pool_size, size, screen, rng)
-
-    def unasked(slates: np.ndarray) -> np.ndarray:
-        return ~in_keys(slate_keys(slates, pool_size), asked) if asked.size else slice(None)
-
-    screened = members[all_subsets(len(members), size)]
-    screened = screened[unasked(screened)]
-    screened_scores = fast_scores.scores(name, query_type, pool, screened, delta)
+    problem = _Problem(name, query_type, utilities, features, weights, delta, asked, rng)
+    columns, pass_weights = _pass_samples(weights, rng)
+    extremes, kept, top, bottom = _stream(utilities, features, weights, columns)
+    pool = _exp_utilities(kept.__getitem__, len(features), top, bottom, pass_weights,
+                          shifted=kept)
+    members = _screen_members(extremes, len(features), query_type.size, screen, rng)
+    screened = members[all_subsets(len(members), query_type.size)]
+    screened = screened[problem.unasked(screened)]
+    member_utilities = utilities(features[members])
+    local = _exp_utilities(member_utilities.__getitem__, len(members),
+                           member_utilities.max(axis=0), member_utilities.min(axis=0), weights)
+    screened_scores = fast_scores.scores(name, query_type, local,
+                                         np.searchsorted(members, screened), delta)
     order = np.argsort(-screened_scores, kind="stable")
     met = [screened[order[:num]]]
     passes: dict[tuple[int, ...], np.ndarray] = {}
     for slate in _diverse(screened[order[:10 * starts]], starts):
-        met.extend(_climb(slate, name, query_type, pool, delta, asked, rounds, passes))
+        met.extend(_climb(slate, problem, pool, rounds, shortlist, passes))
     met = np.concatenate(met)
-    return _best_exactly(name, query_type, utilities, features, weights, delta,
-                         met[unasked(met)], num, rng)
+    return problem.best_exactly(met[problem.unasked(met)], num)
 
 
-def _exp_utilities(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
-                   top: np.ndarray, bottom: np.ndarray, weights: np.ndarray
-                   ) -> fast_scores.ExpUtilities:
-    """The fast path's pool arrays, built chunk by chunk: float32, or float64 where the
-    utilities' range needs it."""
-    exp = fast_scores.exp_utilities_of(lambda rows: utilities(features[rows]), len(features),
-                                       top, bottom, weights, np.float32, fallback=True)
+def _exp_utilities(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
+                   bottom: np.ndarray, weights: np.ndarray,
+                   shifted: np.ndarray | None = None) -> fast_scores.ExpUtilities:
+    """The fast path's arrays of ``count`` utility rows: float32, or float64 where the
+    utilities' range needs it (``shifted`` as in :func:`~prefgym.fast_scores.exp_utilities_of`)."""
+    exp = fast_scores.exp_utilities_of(rows_of, count, top, bottom, weights, np.float32,
+                                       fallback=True, shifted=shifted)
     if exp is not None:
         return exp
     raise ValueError("belief: utilities span more than 700 within one sample; the pool is too "
@@ -148,7 +206,7 @@ def _exp_utilities(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
 def _screen_members(extremes: np.ndarray, pool_size: int, size: int, screen: int,
                     rng: np.random.Generator) -> np.ndarray:
     """The screen's trajectories: the extremes (at most ``screen``), then random ones up to
-    ``screen`` in all (fewer for K ≥ 3, whose subsets grow as s^K), shape (s,)."""
+    ``screen`` in all (fewer for K ≥ 3, whose subsets grow as s^K), sorted, shape (s,)."""
     target = min(pool_size, screen if size == 2 else max(size + 1, int(screen ** (2 / size))))
     chosen = extremes if len(extremes) <= target else rng.choice(extremes, target, replace=False)
     missing = target - len(chosen)
@@ -175,9 +233,8 @@ def _diverse(slates: np.ndarray, num: int) -> list[np.ndarray]:
     return chosen + extra[: num - len(chosen)]
 
 
-def _climb(slate: np.ndarray, name: str, query_type: QueryType, pool: fast_scores.ExpUtilities,
-           delta: float, asked: np.ndarray, rounds: int,
-           passes: dict[tuple[int, ...], np.ndarray]) -> list[np.ndarray]:
+def _climb(slate: np.ndarray, problem: _Problem, pool: fast_scores.ExpUtilities, rounds: int,
+           shortlist: int, passes: dict[tuple[int, ...], np.ndarray]) -> list[np.ndarray]:
     """Coordinate ascent from ``slate`` (K,): each member in turn, from the first, becomes the
     pool's best trajectory given the others. Returns the best few slates of every pass, each
     (S, K); ``passes`` maps fixed members to a pass's best slates (the best first)."""
@@ -188,7 +245,7 @@ def _climb(slate: np.ndarray, name: str, query_type: QueryType, pool: fast_score
         for position in range(len(current)):
             others = tuple(sorted(np.delete(current, position).tolist()))
             if others not in passes:
-                passes[others] = _pass(np.array(others), name, query_type, pool, delta, asked)
+                passes[others] = _pass(np.array(others), problem, pool, shortlist)
             best = passes[others]
             met.append(best)
             if len(best) and best[0, -1] != current[position]:
@@ -198,30 +255,18 @@ def _climb(slate: np.ndarray, name: str, query_type: QueryType, pool: fast_score
     return met
 
 
-def _pass(others: np.ndarray, name: str, query_type: QueryType, pool: fast_scores.ExpUtilities,
-          delta: float, asked: np.ndarray) -> np.ndarray:
+def _pass(others: np.ndarray, problem: _Problem, pool: fast_scores.ExpUtilities,
+          shortlist: int) -> np.ndarray:
     """The best unasked slates ``(*others, j)`` over every trajectory j, (≤ 64, K), the best
-    first."""
+    first: every j scored with the pass's samples, the best ``shortlist`` exactly."""
     pool_size = pool.exp.shape[0]
-    scores = fast_scores.anchored_scores(name, query_type, pool, others, delta)
+    scores = fast_scores.anchored_scores(problem.name, problem.query_type, pool, others,
+                                         problem.delta)
     scores[others] = -np.inf
-    keep = min(_KEEP_PER_PASS, pool_size - len(others))
+    keep = min(shortlist, pool_size - len(others))
     top = np.argpartition(-scores, keep - 1)[:keep]
-    top = top[np.argsort(-scores[top], kind="stable")]
     slates = np.column_stack([np.broadcast_to(others, (len(top), len(others))), top])
-    if asked.size:
-        slates = slates[~in_keys(slate_keys(slates, pool_size), asked)]
-    return slates
-
-
-def _best_exactly(name: str, query_type: QueryType, utilities: Callable[[np.ndarray], np.ndarray],
-                  features: np.ndarray, weights: np.ndarray, delta: float, slates: np.ndarray,
-                  num: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """The ``num`` best distinct slates (S, K) of ``slates`` by their exact (log-space) score."""
-    _, first = np.unique(slate_keys(slates, len(features)), return_index=True)
-    slates = slates[np.sort(first)]
-    members, local = np.unique(slates, return_inverse=True)
-    scores = acq.block_scores(name, local.reshape(slates.shape), utilities(features[members]),
-                              weights, query_type, delta, rng)
-    order = np.argsort(-scores, kind="stable")[:num]
-    return slates[order], scores[order]
+    slates = slates[problem.unasked(slates)]
+    if not len(slates):
+        return slates
+    return problem.best_exactly(slates, _KEEP_PER_PASS)[0]

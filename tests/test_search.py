@@ -16,10 +16,10 @@ from prefgym.search import search_slates
 NONE_ASKED = np.empty(0, dtype=np.int64)
 
 
-def _answered_belief(pool, num_answers, seed, kind=None):
+def _answered_belief(pool, num_answers, seed, kind=None, num_samples=60):
     kind = kind or pg.Preference(2)
     rng = np.random.default_rng(seed)
-    belief = pg.ParticleBelief(pool.dim, 60, rng=rng)
+    belief = pg.ParticleBelief(pool.dim, num_samples, rng=rng)
     user = pg.SoftmaxUser(pg.sample_unit_sphere(1, pool.dim, rng)[0])
     for _ in range(num_answers):
         query = pg.Query.from_pool(kind, rng.choice(len(pool), kind.size, replace=False), pool)
@@ -92,3 +92,41 @@ def test_search_is_refused_where_it_does_not_apply():
         pg.QueryOptimizer("random", search=True)
     with pytest.raises(ValueError, match="search"):
         pg.QueryOptimizer(search=True, num_candidates=100)
+
+
+def test_a_climb_pass_finds_the_best_partner_that_every_sample_would():
+    """A pass scores the pool with 32 of the M = 100 samples and re-scores its shortlist with
+    all of them: its best partner of each anchor is the exhaustive (all-sample) best one."""
+    from prefgym import search
+
+    pool = pg.TrajectorySet(np.random.default_rng(11).standard_normal((4000, 5)))
+    kind = pg.Preference(2)
+    for num_answers, seed in ((0, 1), (10, 2), (25, 3)):
+        belief = _answered_belief(pool, num_answers, seed, num_samples=100)
+        rng = np.random.default_rng(seed)
+        problem = search._Problem("mutual_information", kind, belief.utilities, pool.features,
+                                  belief.weights, belief.delta, NONE_ASKED, rng)
+        columns, pass_weights = search._pass_samples(belief.weights, rng)
+        assert len(columns) == 32 and np.allclose(pass_weights, 1 / 32)
+        utilities = belief.utilities(pool.features)
+        coarse = fast_scores.exp_utilities(utilities[:, columns], pass_weights)
+        exact = fast_scores.exp_utilities(utilities, belief.weights, np.float64)
+        for anchor in rng.choice(len(pool), 5, replace=False):
+            best = search._pass(np.array([anchor]), problem, coarse, shortlist=128)
+            every = fast_scores.anchored_scores("mutual_information", kind, exact,
+                                                np.array([anchor]), belief.delta)
+            every[anchor] = -np.inf
+            assert best[0, 1] == every.argmax()
+
+
+def test_pass_samples_are_drawn_by_weight():
+    from prefgym.search import _pass_samples
+
+    weights = np.zeros(100)
+    weights[[3, 70]] = [0.25, 0.75]
+    columns, pass_weights = _pass_samples(weights, np.random.default_rng(0))
+    assert np.bincount(columns, minlength=100)[[3, 70]].tolist() == [8, 24]
+    few = np.full(20, 0.05)  # M ≤ 32: every sample, with its own weight
+    columns, pass_weights = _pass_samples(few, np.random.default_rng(0))
+    np.testing.assert_array_equal(columns, np.arange(20))
+    assert pass_weights is few
