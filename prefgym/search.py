@@ -89,13 +89,15 @@ def _pass_samples(weights: np.ndarray, rng: np.random.Generator
 
 def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
             weights: np.ndarray, columns: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One pass over the pool's utilities, chunk by chunk.
 
     Returns
     -------
     extremes : ndarray, shape (E,)
         Distinct indices of every sample's best and worst trajectory, plain and centred.
+    spread : ndarray, shape (N,)
+        Each trajectory's utility variance over the belief, ``Σ_m π_m (u_m − ū)²``.
     kept : ndarray, shape (N, m), float32
         The utilities of the samples ``columns`` (m,).
     top, bottom : ndarray, shape (m,)
@@ -103,6 +105,7 @@ def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
     """
     num_samples = len(weights)
     kept = np.empty((len(features), len(columns)), np.float32)
+    spread = np.empty(len(features))
     # Rows 0..M−1: each sample's utilities of a chunk; rows M..2M−1: the same centred on the
     # belief mean. Sample-major, so that each argmax runs along contiguous memory (~3× faster).
     both = np.empty((2 * num_samples, _STREAM_ROWS))
@@ -114,6 +117,7 @@ def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
         rows = both[:, :len(chunk)]
         np.copyto(rows[:num_samples], chunk.T)
         np.subtract(rows[:num_samples], chunk @ weights, out=rows[num_samples:])
+        spread[start:start + len(chunk)] = weights @ np.square(rows[num_samples:])
         high, low = rows.argmax(axis=1), rows.argmin(axis=1)
         high, low = (high + start, rows[samples, high]), (low + start, rows[samples, low])
         if best is None:
@@ -122,7 +126,7 @@ def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
         better, lower = high[1] > best[1], low[1] < worst[1]
         best = (np.where(better, high[0], best[0]), np.where(better, high[1], best[1]))
         worst = (np.where(lower, low[0], worst[0]), np.where(lower, low[1], worst[1]))
-    return (np.unique(np.concatenate([best[0], worst[0]])), kept,
+    return (np.unique(np.concatenate([best[0], worst[0]])), spread, kept,
             best[1][:num_samples][columns], worst[1][:num_samples][columns])
 
 
@@ -170,10 +174,10 @@ def search_slates(
     """
     problem = _Problem(name, query_type, utilities, features, weights, delta, asked, rng)
     columns, pass_weights = _pass_samples(weights, rng)
-    extremes, kept, top, bottom = _stream(utilities, features, weights, columns)
+    extremes, spread, kept, top, bottom = _stream(utilities, features, weights, columns)
     pool = _exp_utilities(kept.__getitem__, len(features), top, bottom, pass_weights,
                           shifted=kept)
-    members = _screen_members(extremes, len(features), query_type.size, screen, rng)
+    members = _screen_members(extremes, spread, query_type.size, screen, rng)
     screened = members[all_subsets(len(members), query_type.size)]
     screened = screened[problem.unasked(screened)]
     member_utilities = utilities(features[members])
@@ -203,12 +207,19 @@ def _exp_utilities(rows_of: Callable[[slice], np.ndarray], count: int, top: np.n
                      "wide for the large-pool search (scale the features or cap β)")
 
 
-def _screen_members(extremes: np.ndarray, pool_size: int, size: int, screen: int,
+def _screen_members(extremes: np.ndarray, spread: np.ndarray, size: int, screen: int,
                     rng: np.random.Generator) -> np.ndarray:
-    """The screen's trajectories: the extremes (at most ``screen``), then random ones up to
-    ``screen`` in all (fewer for K ≥ 3, whose subsets grow as s^K), sorted, shape (s,)."""
+    """The screen's trajectories, sorted, shape (s,): the extremes and the ``s/3`` trajectories
+    the belief is least sure of (largest ``spread``; at most ``s`` of them, drawn at random
+    beyond), then random ones up to ``s`` = ``screen`` (fewer for K ≥ 3, whose subsets grow
+    as s^K)."""
+    pool_size = len(spread)
     target = min(pool_size, screen if size == 2 else max(size + 1, int(screen ** (2 / size))))
-    chosen = extremes if len(extremes) <= target else rng.choice(extremes, target, replace=False)
+    uncertain = (np.argpartition(-spread, target // 3)[:target // 3] if target < pool_size
+                 else np.arange(pool_size))
+    chosen = np.union1d(extremes, uncertain)
+    if len(chosen) > target:
+        chosen = rng.choice(chosen, target, replace=False)
     missing = target - len(chosen)
     if missing > 0:
         others = np.setdiff1d(rng.choice(pool_size, min(pool_size, 2 * target), replace=False),
