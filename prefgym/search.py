@@ -24,10 +24,15 @@ Cost: O(N·M·d) to stream, O(C(s, K)·M) to screen and O(P·(N·m + shortlist·
 with P the passes made (at most ``starts·rounds·K``, usually 6–10); memory O(N·m) and never
 O(N²). Quality and speed against exhaustive search: ``prefgym bench search``
 (docs/search.md).
+
+:func:`focused_slates` is the cheap alternative for a candidate list: slates drawn
+uniformly among the trajectories the belief is least sure of, judged on a random
+:data:`FOCUS_ROWS` of the pool — O(min(N, 10⁴)·M·d), whatever N is.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -35,13 +40,53 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym import fast_scores
-from prefgym.candidates import all_subsets, in_keys, slate_keys
+from prefgym.candidates import all_subsets, in_keys, random_subsets, slate_keys
 from prefgym.queries import QueryType
 
 _STREAM_ROWS = 1024  # a chunk's utilities, plain and centred, stay in L2 for the argmax
 _PASS_SAMPLES = 32  # samples a climb pass scores the whole pool with
 _SHORTLIST = 1024  # trajectories of a pass re-scored exactly with every sample
 _KEEP_PER_PASS = 64  # slates kept from each climb pass for the final re-scoring
+
+FOCUS_ROWS = 10_000
+"""Pool rows on which :func:`focused_slates` judges the belief's uncertainty."""
+
+
+def utility_variances(utilities: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each row's utility variance over the belief, ``Σ_m π_m (u_m − ū)²`` with
+    ``ū = Σ_m π_m u_m``: utilities (n, M), weights (M,) → (n,)."""
+    return _centred_variances(utilities.T - utilities @ weights, weights)
+
+
+def _centred_variances(centred: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``Σ_m π_m c_m²`` of utilities centred on the belief mean, sample-major (M, n) → (n,)."""
+    return weights @ np.square(centred)
+
+
+def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
+                   weights: np.ndarray, size: int, num: int, focus: int, asked: np.ndarray,
+                   rng: np.random.Generator) -> np.ndarray:
+    """Up to ``num`` distinct unasked K-subsets, drawn uniformly among the ``focus``
+    trajectories the belief is least sure of, shape (S, K), S ≤ num.
+
+    Uncertainty is :func:`utility_variances`, on :data:`FOCUS_ROWS` pool rows drawn from
+    ``rng`` (every row of a smaller pool): the pairs mutual information likes best are made
+    of such trajectories, and finding them costs O(min(N, 10⁴)·M·d) for any pool size.
+    ``utilities`` is the belief's (features (n, d) → (n, M)); ``asked`` holds the
+    :func:`~prefgym.candidates.slate_keys` of slates to leave out.
+    """
+    pool_size = len(features)
+    rows = (np.sort(rng.choice(pool_size, FOCUS_ROWS, replace=False))
+            if FOCUS_ROWS < pool_size else np.arange(pool_size))
+    focus = max(size, min(focus, len(rows)))
+    variances = utility_variances(utilities(features[rows]), weights)
+    chosen = np.sort(rows[np.argpartition(-variances, focus - 1)[:focus]])
+    total = math.comb(focus, size)
+    local = random_subsets(focus, size, min(total, num + asked.size), rng)
+    slates = chosen[local]
+    if asked.size:
+        slates = slates[~in_keys(slate_keys(slates, pool_size), asked)]
+    return slates[:num]
 
 
 @dataclass(frozen=True)
@@ -117,7 +162,7 @@ def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
         rows = both[:, :len(chunk)]
         np.copyto(rows[:num_samples], chunk.T)
         np.subtract(rows[:num_samples], chunk @ weights, out=rows[num_samples:])
-        spread[start:start + len(chunk)] = weights @ np.square(rows[num_samples:])
+        spread[start:start + len(chunk)] = _centred_variances(rows[num_samples:], weights)
         high, low = rows.argmax(axis=1), rows.argmin(axis=1)
         high, low = (high + start, rows[samples, high]), (low + start, rows[samples, low])
         if best is None:

@@ -1,11 +1,15 @@
 """A learned policy against mutual information on a 100,000-trajectory pool.
 
 Mutual information chooses each pair by the large-pool search over all ~5·10⁹ pairs (slate
-mode, ``num_candidates=None``: :mod:`prefgym.search`); the learned policy scores the C
-random unasked pairs the env draws each step. The same test seeds give both the same
-people and answer noise. Prints each one's AUC (alignment over 30 queries), the paired
-difference and ratio, the seconds per decision (the policy's call) and per query (the
-whole episode, env steps included)::
+mode, ``num_candidates=None``: :mod:`prefgym.search`). The learned policy scores the C
+unasked pairs the env offers each step: drawn uniformly from the pool, or with ``--focus
+U`` (the default, 256) drawn among the U trajectories the belief is least sure of (the
+env's ``focus_candidates``: :func:`prefgym.search.focused_slates`); mutual information over
+the same focused candidates is run too, to show what the candidates alone are worth. The
+same test seeds give every run the same people and answer noise. Prints each one's AUC
+(alignment over 30 queries), its paired difference to and ratio with search MI, and the
+milliseconds per decision (the policy's call) and per query (the whole episode, env steps
+and candidate draws included)::
 
     python scripts/amortisation.py --model runs/synthetic-bc/model.zip --seeds 10
 """
@@ -30,19 +34,27 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--pool-size", type=int, default=100_000)
     parser.add_argument("--num-candidates", type=int, default=4096,
-                        help="random pairs the learned policy scores per step")
+                        help="pairs the learned policy scores per step")
+    parser.add_argument("--focus", type=int, default=256,
+                        help="trajectories the focused candidates are drawn among")
     args = parser.parse_args()
     prefgym.limit_threads()
     seeds = list(range(TEST_SEED, TEST_SEED + args.seeds))
     common = {"pool_size": args.pool_size, "budget": 30, "measure_ranking": False}
+    offered = {"num_candidates": args.num_candidates, **common}
+    focused = {"focus_candidates": args.focus, **offered}
+    learned = load_policy(args.model)
     runs = {
-        "mutual_information (search)": (make("mutual_information"), gym.make(
-            "prefgym/Synthetic-v0", action_mode="slates", **common)),
-        f"learned ({args.num_candidates} random pairs)": (load_policy(args.model), gym.make(
-            "prefgym/Synthetic-v0", num_candidates=args.num_candidates, **common)),
+        "mutual_information (search)": (make("mutual_information"), {
+            "action_mode": "slates", **common}),
+        f"mutual_information ({args.num_candidates} focused)": (
+            make("mutual_information"), focused),
+        f"learned ({args.num_candidates} focused)": (learned, focused),
+        f"learned ({args.num_candidates} uniform)": (learned, offered),
     }
     areas, rows = {}, []
-    for label, (policy, env) in runs.items():
+    for label, (policy, options) in runs.items():
+        env = gym.make("prefgym/Synthetic-v0", **options)
         start = time.perf_counter()
         result = prefgym.evaluate(policy, env, seeds)
         wall = time.perf_counter() - start
@@ -50,14 +62,13 @@ def main() -> None:
         _, low, high = bootstrap_mean(areas[label])
         rows.append((label, areas[label].mean(), (high - low) / 2,
                      1e3 * result.seconds.mean(), 1e3 * wall / result.seconds.size))
-    mi, learned = areas.values()
-    difference, below, above = paired_difference(learned, mi)
     print(f"pool of {args.pool_size:,} × 4, {args.seeds} seeds from {TEST_SEED}, 30 queries")
+    search = next(iter(areas.values()))
     for label, auc, half, decision, query in rows:
-        print(f"{label:34s} AUC {auc:.3f} ± {half:.3f}   {decision:8.1f} ms/decision   "
-              f"{query:8.1f} ms/query")
-    print(f"learned − MI: {difference:+.3f} [{below:+.3f}, {above:+.3f}]; learned / MI: "
-          f"{learned.mean() / mi.mean():.3f}; decision speed-up {rows[0][3] / rows[1][3]:.0f}×")
+        difference, below, above = paired_difference(areas[label], search)
+        print(f"{label:36s} AUC {auc:.3f} ± {half:.3f}  − search MI {difference:+.3f} "
+              f"[{below:+.3f}, {above:+.3f}] ({auc / search.mean():.3f}×)  "
+              f"{decision:7.1f} ms/decision  {query:7.1f} ms/query")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import prefgym as pg
 from prefgym.envs import QuerySelectionEnv, env_ids
+from prefgym.search import utility_variances
 
 
 def checked(env: gym.Env) -> None:
@@ -51,6 +52,8 @@ COMBINATIONS = [
     {"action_mode": "slates", "reward": "info_gain", "belief": "mcmc", "num_samples": 50},
     {"candidate_search": True, "batch_size": 2, "query_size": 3},
     {"candidate_search": True, "query_type": "weak", "belief": "mcmc", "num_samples": 50},
+    {"focus_candidates": 12, "batch_size": 2, "query_size": 3},
+    {"focus_candidates": 30, "query_type": "weak", "belief": "mcmc", "num_samples": 50},
 ]
 
 
@@ -252,6 +255,13 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"candidate_search": True, "action_mode": "slates"}, ValueError,
          "candidate_search: needs .*action_mode='slates'"),
         ({"candidate_search": "yes"}, TypeError, "candidate_search"),
+        ({"focus_candidates": 2}, ValueError, "focus_candidates: expected more than K = 2"),
+        ({"focus_candidates": 0}, ValueError, "focus_candidates"),
+        ({"focus_candidates": 1.5}, TypeError, "focus_candidates"),
+        ({"focus_candidates": 50, "action_mode": "slates"}, ValueError,
+         "focus_candidates: needs .*action_mode='slates'"),
+        ({"focus_candidates": 50, "candidate_search": True}, ValueError,
+         "focus_candidates: .*choose one"),
     ],
 )
 def test_bad_options(options, error, name):
@@ -556,3 +566,30 @@ def test_candidate_search_offers_better_candidates_on_a_large_pool():
         steps += 1
     assert steps == 4 and info["num_queries"] == 4 and len(env.asked_slates) == 4
     assert min(gains) > 0  # every step, the searched list is better on average
+
+
+def test_focused_candidates_come_from_the_least_certain_trajectories():
+    options = {"pool_size": 3000, "budget": 4, "num_candidates": 16, "num_samples": 100}
+    focused = gym.make("prefgym/Synthetic-v0", focus_candidates=40, **options)
+    drawn = gym.make("prefgym/Synthetic-v0", **options)
+    scorer = pg.QueryOptimizer()
+    (obs, info), _ = focused.reset(seed=5), drawn.reset(seed=5)
+    env, done, gains = focused.unwrapped, False, []
+    while not done:
+        assert focused.observation_space.contains(obs) and obs["action_mask"].all()
+        slates = env.candidate_slates
+        utilities = env.belief.utilities(env.trajectories.features)
+        variances = utility_variances(utilities, env.belief.weights)
+        least_certain = set(np.argsort(-variances)[:40].tolist())  # a pool under 10,000 rows
+        assert set(slates.ravel().tolist()) <= least_certain
+        asked = {tuple(sorted(slate)) for slate in env.asked_slates}
+        assert len({tuple(sorted(slate)) for slate in slates.tolist()}) == 16
+        assert asked.isdisjoint(tuple(sorted(slate)) for slate in slates.tolist())
+        mine = scorer.scores(env.belief, env.trajectories, slates)
+        theirs = scorer.scores(drawn.unwrapped.belief, drawn.unwrapped.trajectories,
+                               drawn.unwrapped.candidate_slates)
+        gains.append(mine.mean() - theirs.mean())
+        action = int(np.argmax(mine))
+        obs, _, done, _, info = focused.step(action)
+        drawn.step(action)
+    assert info["num_queries"] == 4 and min(gains) > 0

@@ -11,7 +11,7 @@ import prefgym as pg
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym.candidates import MAX_ALL_SUBSETS, all_subsets, slate_keys
-from prefgym.search import search_slates
+from prefgym.search import FOCUS_ROWS, focused_slates, search_slates, utility_variances
 
 NONE_ASKED = np.empty(0, dtype=np.int64)
 
@@ -130,3 +130,30 @@ def test_pass_samples_are_drawn_by_weight():
     columns, pass_weights = _pass_samples(few, np.random.default_rng(0))
     np.testing.assert_array_equal(columns, np.arange(20))
     assert pass_weights is few
+
+
+def test_utility_variances_by_hand():
+    utilities = np.array([[1.0, 3.0], [2.0, 2.0]])  # (n = 2, M = 2)
+    weights = np.array([0.25, 0.75])  # means 2.5 and 2: variances 0.25·2.25 + 0.75·0.25
+    np.testing.assert_allclose(utility_variances(utilities, weights), [0.75, 0.0])
+
+
+def test_focused_slates_come_from_the_least_certain_rows_of_a_sample():
+    pool = pg.TrajectorySet(np.random.default_rng(2).standard_normal((25_000, 4)))
+    belief = _answered_belief(pool, 6, 3, num_samples=100)
+    asked = slate_keys(np.array([[0, 1]]), len(pool))
+    slates = focused_slates(belief.utilities, pool.features, belief.weights, 2, 500, 64,
+                            asked, np.random.default_rng(9))
+    rng = np.random.default_rng(9)  # the same draws: the sampled rows come first
+    rows = np.sort(rng.choice(len(pool), FOCUS_ROWS, replace=False))
+    variances = utility_variances(belief.utilities(pool.features[rows]), belief.weights)
+    assert set(slates.ravel().tolist()) <= set(rows[np.argsort(-variances)[:64]].tolist())
+    keys = slate_keys(slates, len(pool))
+    assert slates.shape == (500, 2) and len(np.unique(keys)) == 500
+    assert not np.isin(keys, asked).any() and np.all(slates[:, 0] != slates[:, 1])
+    few = focused_slates(belief.utilities, pool.features, belief.weights, 2, 500, 10,
+                         NONE_ASKED, np.random.default_rng(9))
+    assert len(few) == 45  # every pair of the 10 least certain, no more
+    again = focused_slates(belief.utilities, pool.features, belief.weights, 2, 500, 64,
+                           asked, np.random.default_rng(9))
+    np.testing.assert_array_equal(again, slates)

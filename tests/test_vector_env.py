@@ -196,6 +196,7 @@ def test_every_registered_id_has_the_native_vector_env(env_id):
     ({"num_demonstrations": 2}, "num_demonstrations"),
     ({"teacher": {"mistake_rate": 0.1}}, "teacher"), ({"resample_pool": True}, "resample_pool"),
     ({"candidate_search": True}, "candidate_search"),
+    ({"focus_candidates": 50}, "focus_candidates"),
     ({"render_mode": "ansi"}, "render_mode"), ({"autoreset_mode": "Sometimes"}, "autoreset_mode"),
     ({"budget": 0}, "budget"),
 ])

@@ -19,7 +19,7 @@ from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut, LearningLoop
 from prefgym.people import check_person, make_person
 from prefgym.queries import Query, make_query_type
-from prefgym.search import search_slates
+from prefgym.search import focused_slates, search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 
@@ -100,6 +100,10 @@ class QuerySelectionEnv(gym.Env):
     from the candidate stream) finds under the current belief, so a policy can choose well
     among pools far too large to draw good candidates from at random; it needs an integer
     ``num_candidates`` (candidate mode), and the list may hold fewer than C (the rest masked).
+    ``focus_candidates=U`` is the cheap alternative: the C candidates are drawn uniformly
+    among the U trajectories the belief is least sure of (utility variance over its samples,
+    judged on 10,000 random pool rows: :func:`prefgym.search.focused_slates`), in a few
+    milliseconds whatever the pool size.
 
     ## Observation Space
     ``Dict`` (:mod:`prefgym.envs.observation`):
@@ -187,6 +191,7 @@ class QuerySelectionEnv(gym.Env):
             "budget": 30,  # queries per episode
             "num_candidates": 64,  # C; None = every K-subset of the pool (candidate mode)
             "candidate_search": False,  # C candidates from the large-pool search, not drawn
+            "focus_candidates": None,  # U: C candidates among the U least certain trajectories
             "belief": "particles",  # "particles" | "mcmc" | "gp" | "ensemble"
             "person": "linear",  # "linear" | "gp" | a domain's own (prefgym.people)
             "num_samples": None,  # M; None: the belief's default (200; 16 networks)
@@ -277,6 +282,7 @@ class QuerySelectionEnv(gym.Env):
                 None if wanted is None else positive_int(wanted, "num_candidates"))
             self.num_candidates = self._actions.num_candidates
         self.candidate_search = self._check_candidate_search(config["candidate_search"])
+        self.focus_candidates = self._check_focus(config["focus_candidates"])
         self.action_space = self._actions.space
         self._encoder = ObservationEncoder(
             self.trajectories, self.budget, size, self.num_candidates,
@@ -299,6 +305,23 @@ class QuerySelectionEnv(gym.Env):
             raise ValueError(f"candidate_search: the large-pool search cannot score "
                              f"{self.query_type!r} queries")
         return bool(wanted)
+
+    def _check_focus(self, wanted: Any) -> int | None:
+        if wanted is None:
+            return None
+        focus = positive_int(wanted, "focus_candidates")
+        if self.action_mode == "slates" or self.config["num_candidates"] is None:
+            raise ValueError("focus_candidates: needs a candidate list of num_candidates "
+                             "slates (action_mode='candidates', num_candidates an int), got "
+                             f"action_mode={self.action_mode!r}, num_candidates="
+                             f"{self.config['num_candidates']!r}")
+        if self.candidate_search:
+            raise ValueError("focus_candidates: the candidates come from the large-pool "
+                             "search already (candidate_search=True); choose one of the two")
+        if focus <= self.query_type.size:
+            raise ValueError(f"focus_candidates: expected more than K = "
+                             f"{self.query_type.size} trajectories, got {focus}")
+        return focus
 
     def _bounds(self, resampled: bool) -> tuple[float, float]:
         """Bounds on |features| and on |utility advantages| for the observation boxes."""
@@ -408,13 +431,20 @@ class QuerySelectionEnv(gym.Env):
                 self._info())
 
     def _refresh_candidates(self) -> None:
-        """The next candidate list: C uniform unasked slates, or with ``candidate_search``
-        the best unasked slates by mutual information the large-pool search finds."""
+        """The next candidate list: C uniform unasked slates; with ``candidate_search`` the
+        best unasked slates by mutual information the large-pool search finds; with
+        ``focus_candidates`` uniform ones among the trajectories the belief is least sure of."""
         loop = self._running("step")
+        belief = loop.belief
+        if self.focus_candidates:
+            self._actions.offer(focused_slates(
+                belief.utilities, self.trajectories.features, belief.weights,
+                self.query_type.size, self.num_candidates, self.focus_candidates,
+                loop.asked_keys, self._streams.candidates))
+            return
         if not self.candidate_search:
             self._actions.refresh(loop.asked_keys, self._streams.candidates)
             return
-        belief = loop.belief
         slates, _ = search_slates("mutual_information", self.query_type, belief.utilities,
                                   self.trajectories.features, belief.weights, belief.delta,
                                   loop.asked_keys, self.num_candidates, self._streams.candidates)

@@ -32,7 +32,7 @@ from prefgym.users import answer_probabilities, draw_answers
 # Options the single env has and this one refuses: (name, the value it supports).
 _UNSUPPORTED = (("belief", "particles"), ("person", "linear"), ("learn_beta", False),
                 ("num_demonstrations", 0), ("teacher", None), ("resample_pool", False),
-                ("candidate_search", False))
+                ("candidate_search", False), ("focus_candidates", None))
 
 
 class QuerySelectionVectorEnv(VectorEnv):
@@ -58,7 +58,8 @@ class QuerySelectionVectorEnv(VectorEnv):
     The single env's options, except that the belief is always ``"particles"`` and the
     person ``"linear"``, and these are refused with a ValueError naming them: any other
     ``belief`` or ``person``, ``learn_beta``,
-    ``num_demonstrations``, ``teacher``, ``resample_pool``, ``candidate_search`` (use
+    ``num_demonstrations``, ``teacher``, ``resample_pool``, ``candidate_search``,
+    ``focus_candidates`` (use
     ``vectorization_mode="sync"`` for them), and ``render_mode``. ``autoreset_mode``:
     ``AutoresetMode.NEXT_STEP`` (default, as ``SyncVectorEnv``), ``SAME_STEP`` (terminal
     observation and info in ``info["final_obs"]`` / ``info["final_info"]``) or
