@@ -32,7 +32,6 @@ uniformly among the trajectories the belief is least sure of, judged on a random
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,7 +39,7 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym import fast_scores
-from prefgym.candidates import all_subsets, in_keys, random_subsets, slate_keys
+from prefgym.candidates import all_subsets, draw_candidates, in_keys, slate_keys
 from prefgym.queries import QueryType
 
 _STREAM_ROWS = 1024  # a chunk's utilities, plain and centred, stay in L2 for the argmax
@@ -50,17 +49,19 @@ _KEEP_PER_PASS = 64  # slates kept from each climb pass for the final re-scoring
 
 FOCUS_ROWS = 10_000
 """Pool rows on which :func:`focused_slates` judges the belief's uncertainty."""
+_NOTHING_ASKED = np.empty(0, dtype=np.int64)
 
 
 def utility_variances(utilities: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Each row's utility variance over the belief, ``Σ_m π_m (u_m − ū)²`` with
     ``ū = Σ_m π_m u_m``: utilities (n, M), weights (M,) → (n,)."""
-    return _centred_variances(utilities.T - utilities @ weights, weights)
+    return _centred_variances(utilities - (utilities @ weights)[:, None], weights)
 
 
 def _centred_variances(centred: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``Σ_m π_m c_m²`` of utilities centred on the belief mean, sample-major (M, n) → (n,)."""
-    return weights @ np.square(centred)
+    """``Σ_m π_m c_m²`` of utilities centred on the belief mean, (n, M) → (n,) (any memory
+    layout: the square keeps it, and the product reads either)."""
+    return np.square(centred) @ weights
 
 
 def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
@@ -79,11 +80,11 @@ def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
     rows = (np.sort(rng.choice(pool_size, FOCUS_ROWS, replace=False))
             if FOCUS_ROWS < pool_size else np.arange(pool_size))
     focus = max(size, min(focus, len(rows)))
-    variances = utility_variances(utilities(features[rows]), weights)
+    variances = np.concatenate([  # chunk by chunk: small temporaries stay in cache
+        utility_variances(utilities(features[rows[start:start + _STREAM_ROWS]]), weights)
+        for start in range(0, len(rows), _STREAM_ROWS)])
     chosen = np.sort(rows[np.argpartition(-variances, focus - 1)[:focus]])
-    total = math.comb(focus, size)
-    local = random_subsets(focus, size, min(total, num + asked.size), rng)
-    slates = chosen[local]
+    slates = chosen[draw_candidates(focus, size, num + asked.size, rng, _NOTHING_ASKED)]
     if asked.size:
         slates = slates[~in_keys(slate_keys(slates, pool_size), asked)]
     return slates[:num]
@@ -162,7 +163,7 @@ def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,
         rows = both[:, :len(chunk)]
         np.copyto(rows[:num_samples], chunk.T)
         np.subtract(rows[:num_samples], chunk @ weights, out=rows[num_samples:])
-        spread[start:start + len(chunk)] = _centred_variances(rows[num_samples:], weights)
+        spread[start:start + len(chunk)] = _centred_variances(rows[num_samples:].T, weights)
         high, low = rows.argmax(axis=1), rows.argmin(axis=1)
         high, low = (high + start, rows[samples, high]), (low + start, rows[samples, low])
         if best is None:

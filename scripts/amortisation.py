@@ -2,16 +2,17 @@
 
 Mutual information chooses each pair by the large-pool search over all ~5·10⁹ pairs (slate
 mode, ``num_candidates=None``: :mod:`prefgym.search`). The learned policy scores the C
-unasked pairs the env offers each step: drawn uniformly from the pool, or with ``--focus
-U`` (the default, 256) drawn among the U trajectories the belief is least sure of (the
-env's ``focus_candidates``: :func:`prefgym.search.focused_slates`); mutual information over
+unasked pairs the env offers each step: drawn uniformly from the pool, or drawn among the
+``--focus`` U trajectories the belief is least sure of (the env's ``focus_candidates``:
+:func:`prefgym.search.focused_slates`; U = 64 by default, chosen on validation seeds
+10000–10029 among 32–512, never on the test seeds); mutual information over
 the same focused candidates is run too, to show what the candidates alone are worth. The
 same test seeds give every run the same people and answer noise. Prints each one's AUC
 (alignment over 30 queries), its paired difference to and ratio with search MI, and the
 milliseconds per decision (the policy's call) and per query (the whole episode, env steps
 and candidate draws included)::
 
-    python scripts/amortisation.py --model runs/synthetic-bc/model.zip --seeds 10
+    python scripts/amortisation.py --model runs/synthetic-bc/model.zip --seeds 30
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ def main() -> None:
     parser.add_argument("--pool-size", type=int, default=100_000)
     parser.add_argument("--num-candidates", type=int, default=4096,
                         help="pairs the learned policy scores per step")
-    parser.add_argument("--focus", type=int, default=256,
+    parser.add_argument("--focus", type=int, default=64,
                         help="trajectories the focused candidates are drawn among")
     args = parser.parse_args()
     prefgym.limit_threads()
