@@ -48,9 +48,9 @@ def main() -> None:
     runs = {
         "mutual_information (search)": (make("mutual_information"), {
             "action_mode": "slates", **common}),
-        f"mutual_information ({args.num_candidates} focused)": (
+        f"mutual_information (focused, U = {args.focus})": (
             make("mutual_information"), focused),
-        f"learned ({args.num_candidates} focused)": (learned, focused),
+        f"learned (focused, U = {args.focus})": (learned, focused),
         f"learned ({args.num_candidates} uniform)": (learned, offered),
     }
     areas, rows = {}, []

@@ -102,8 +102,8 @@ class QuerySelectionEnv(gym.Env):
     ``num_candidates`` (candidate mode), and the list may hold fewer than C (the rest masked).
     ``focus_candidates=U`` is the cheap alternative: the C candidates are drawn uniformly
     among the U trajectories the belief is least sure of (utility variance over its samples,
-    judged on 10,000 random pool rows: :func:`prefgym.search.focused_slates`), in a few
-    milliseconds whatever the pool size.
+    judged on 10,000 random pool rows: :func:`prefgym.search.focused_slates`), in about
+    10 ms whatever the pool size; C(U, K) below C leaves the rest of the list masked.
 
     ## Observation Space
     ``Dict`` (:mod:`prefgym.envs.observation`):
