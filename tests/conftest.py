@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,12 @@ import prefgym as pg
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+def default_sigint() -> None:
+    """A child process's ``preexec_fn``: it handles SIGINT as at a terminal (a shell that runs
+    the tests in the background would have it ignored, and the child would inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def grid_posterior_mean_angle(

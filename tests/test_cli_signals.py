@@ -10,13 +10,9 @@ import sys
 import time
 
 import pytest
+from conftest import default_sigint
 
 from prefgym.benchmark import EPISODES_FILE
-
-
-def _default_sigint() -> None:
-    """The child handles SIGINT as at a terminal (a background shell would ignore it)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.mark.parametrize("signum, group, status, line", [
@@ -31,7 +27,7 @@ def test_a_signal_stops_compare_in_one_line_keeping_the_episodes(tmp_path, signu
          "--policies", "random", "mutual_information", "--seeds", "500", "--budget", "30",
          "--num-candidates", "200", "--workers", "2", "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        preexec_fn=_default_sigint)
+        preexec_fn=default_sigint)
     journal = out / EPISODES_FILE
     deadline = time.monotonic() + 60
     while not (journal.exists() and journal.read_text().count("\n") >= 2):

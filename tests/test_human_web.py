@@ -19,6 +19,7 @@ import urllib.parse
 import urllib.request
 
 import pytest
+from conftest import default_sigint
 
 from prefgym.human.session import Session, SessionConfig
 from prefgym.human.web import SessionApp, make_server, session_url
@@ -262,7 +263,8 @@ def free_port():
 def start_server(*args, stderr=subprocess.DEVNULL):
     """`prefgym serve ...` in a subprocess; returns (process, participant URL)."""
     process = subprocess.Popen([sys.executable, "-m", "prefgym", "serve", *args],
-                               stdout=subprocess.PIPE, stderr=stderr, text=True)
+                               stdout=subprocess.PIPE, stderr=stderr, text=True,
+                               preexec_fn=default_sigint)  # the tests stop it with SIGINT
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         line = process.stdout.readline()
