@@ -37,6 +37,7 @@ from prefgym.beliefs import MCMCBelief, ParticleBelief, sample_unit_sphere
 from prefgym.candidates import all_subsets, random_subsets
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import FullRanking, Preference, Query, WeakComparison
+from prefgym.search import focused_slates
 from prefgym.stats import MARKS, bootstrap_mean
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser
@@ -178,8 +179,10 @@ def exhaustive_speed(cases: Sequence[tuple] = _EXHAUSTIVE_CASES, num_samples: in
 def search_speed(pool_sizes: Sequence[int] = (100_000, 500_000), dim: int = 8,
                  num_samples: int = 100, peak_memory: bool = True) -> list[dict[str, Any]]:
     """Seconds to choose one MI pair of a random pool of N × ``dim`` by the large-pool search
-    (the first call, then a repeat), next to the same run's best of 1,000 random pairs and
-    the exhaustive time extrapolated from the same run's µs per pair; target ≤ 1 s."""
+    (the first call, then a repeat), next to the same run's best of 1,000 random pairs, the
+    env's focused candidate list (``focus_candidates=64``: every pair of the 64 least
+    certain trajectories, :func:`~prefgym.search.focused_slates`; its draw in ms and its best
+    MI) and the exhaustive time extrapolated from the same run's µs per pair; target ≤ 1 s."""
     rng = np.random.default_rng(0)
     per_pair = exhaustive_speed(cases=((Preference(2), 1000, None),), repeats=1)[0]
     us_per_pair = per_pair["float32_s"] / per_pair["slates"] * 1e6
@@ -191,12 +194,18 @@ def search_speed(pool_sizes: Sequence[int] = (100_000, 500_000), dim: int = 8,
         first = _best_of(searched.select, 1, belief, pool, rng)
         repeat = _best_of(searched.select, 1, belief, pool, rng)
         random_seconds = _best_of(randomly.select, 1, belief, pool, rng)
+        focus = (belief.utilities, pool.features, belief.weights, 2, 4096, 64,
+                 np.empty(0, dtype=np.int64), np.random.default_rng(1))
+        focused_seconds = _best_of(focused_slates, 3, *focus)
+        focused_mi = searched.scores(belief, pool, focused_slates(*focus)).max()
         record = {"bench": "search", "pool_size": pool_size, "dim": dim,
                   "num_samples": num_samples, "first_s": round(first, 3),
                   "repeat_s": round(repeat, 3), "target_s": 1.0,
                   "mi": round(float(searched.select(belief, pool, rng).scores[0]), 4),
                   "random_1000_s": round(random_seconds, 3),
                   "random_1000_mi": round(float(randomly.select(belief, pool, rng).scores[0]), 4),
+                  "focused_64_ms": round(1e3 * focused_seconds, 1),
+                  "focused_64_mi": round(float(focused_mi), 4),
                   "exhaustive_s_extrapolated": round(
                       math.comb(pool_size, 2) * us_per_pair / 1e6)}
         if peak_memory:
