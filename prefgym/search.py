@@ -221,14 +221,14 @@ def search_slates(
     problem = _Problem(name, query_type, utilities, features, weights, delta, asked, rng)
     columns, pass_weights = _pass_samples(weights, rng)
     extremes, spread, kept, top, bottom = _stream(utilities, features, weights, columns)
-    pool = _exp_utilities(kept.__getitem__, len(features), top, bottom, pass_weights,
-                          shifted=kept)
+    pool = _in_range(fast_scores.exp_utilities_of(kept.__getitem__, len(features), top,
+                                                  bottom, pass_weights, fallback=True,
+                                                  shifted=kept))
     members = _screen_members(extremes, spread, query_type.size, screen, rng)
     screened = members[all_subsets(len(members), query_type.size)]
     screened = screened[problem.unasked(screened)]
-    member_utilities = utilities(features[members])
-    local = _exp_utilities(member_utilities.__getitem__, len(members),
-                           member_utilities.max(axis=0), member_utilities.min(axis=0), weights)
+    local = _in_range(fast_scores.exp_utilities(utilities(features[members]), weights,
+                                                fallback=True))
     screened_scores = fast_scores.scores(name, query_type, local,
                                          np.searchsorted(members, screened), delta)
     order = np.argsort(-screened_scores, kind="stable")
@@ -240,13 +240,8 @@ def search_slates(
     return problem.best_exactly(met[problem.unasked(met)], num)
 
 
-def _exp_utilities(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
-                   bottom: np.ndarray, weights: np.ndarray,
-                   shifted: np.ndarray | None = None) -> fast_scores.ExpUtilities:
-    """The fast path's arrays of ``count`` utility rows: float32, or float64 where the
-    utilities' range needs it (``shifted`` as in :func:`~prefgym.fast_scores.exp_utilities_of`)."""
-    exp = fast_scores.exp_utilities_of(rows_of, count, top, bottom, weights, np.float32,
-                                       fallback=True, shifted=shifted)
+def _in_range(exp: fast_scores.ExpUtilities | None) -> fast_scores.ExpUtilities:
+    """The fast path's arrays, or a ValueError where the utilities are too wide for them."""
     if exp is not None:
         return exp
     raise ValueError("belief: utilities span more than 700 within one sample; the pool is too "

@@ -15,6 +15,7 @@ pytest.importorskip("pettingzoo")
 torch = pytest.importorskip("torch")
 
 import prefgym  # noqa: E402, F401
+from prefgym.baselines import baseline  # noqa: E402
 from prefgym.learned import TrainConfig, load_policy, train  # noqa: E402
 from prefgym.learned.kind_policy import KindPolicy  # noqa: E402
 from prefgym.learned.slot_policy import SlotPolicy  # noqa: E402
@@ -130,16 +131,10 @@ def test_expert_decisions_give_each_slot_the_picks_left_to_it():
     np.testing.assert_array_equal(observations["slot"].argmax(axis=1), [0, 1, 2, 0, 1, 2])
     env = gym.make("prefgym/Synthetic-v0", **options)
     observation, _ = env.reset(seed=0)
-    first = make_expert()(observation, env)
+    first = baseline("mutual_information")(observation, env)
     np.testing.assert_array_equal(actions[:3], first)
     assert masks[0].sum() == 8 and masks[1].sum() == 7 and masks[2].sum() == 6
     assert not masks[2][first[:2]].any() and masks[2][first[2]]
-
-
-def make_expert():
-    from prefgym.policies import make
-
-    return make("mutual_information")
 
 
 def test_cloning_makes_the_policy_agree_with_the_expert():

@@ -128,6 +128,8 @@ def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():
     ({"time_budget": 5.0}, "time_budget"), ({"time_budget": -1.0}, "time_budget"),
     ({"batch_size": 2}, "batch_size"), ({"action_mode": "slates"}, "action_mode"),
     ({"num_candidates": None}, "num_candidates"),
+    ({"candidate_search": True}, "candidate_search: this env draws"),
+    ({"focus_candidates": 20}, "focus_candidates: this env draws"),
     ({"belief": "gp"}, "query_kinds"),  # a demonstration needs a linear belief
 ])
 def test_bad_options_are_named(options, name):

@@ -141,7 +141,9 @@ def test_utility_variances_by_hand():
 def test_focused_slates_come_from_the_least_certain_rows_of_a_sample():
     pool = pg.TrajectorySet(np.random.default_rng(2).standard_normal((25_000, 4)))
     belief = _answered_belief(pool, 6, 3, num_samples=100)
-    asked = slate_keys(np.array([[0, 1]]), len(pool))
+    unasked = focused_slates(belief.utilities, pool.features, belief.weights, 2, 500, 64,
+                             NONE_ASKED, np.random.default_rng(9))
+    asked = slate_keys(unasked[:50], len(pool))  # slates it would offer: left out now
     slates = focused_slates(belief.utilities, pool.features, belief.weights, 2, 500, 64,
                             asked, np.random.default_rng(9))
     rng = np.random.default_rng(9)  # the same draws: the sampled rows come first

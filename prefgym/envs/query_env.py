@@ -296,11 +296,8 @@ class QuerySelectionEnv(gym.Env):
     def _check_candidate_search(self, wanted: Any) -> bool:
         if not isinstance(wanted, bool | np.bool_):
             raise TypeError(f"candidate_search: expected True or False, got {wanted!r}")
-        if wanted and (self.action_mode == "slates" or self.config["num_candidates"] is None):
-            raise ValueError("candidate_search: needs a candidate list of num_candidates "
-                             "slates (action_mode='candidates', num_candidates an int), got "
-                             f"action_mode={self.action_mode!r}, num_candidates="
-                             f"{self.config['num_candidates']!r}")
+        if wanted:
+            self._check_candidate_list("candidate_search")
         if wanted and not fast_scores.supports(self.query_type):
             raise ValueError(f"candidate_search: the large-pool search cannot score "
                              f"{self.query_type!r} queries")
@@ -310,11 +307,7 @@ class QuerySelectionEnv(gym.Env):
         if wanted is None:
             return None
         focus = positive_int(wanted, "focus_candidates")
-        if self.action_mode == "slates" or self.config["num_candidates"] is None:
-            raise ValueError("focus_candidates: needs a candidate list of num_candidates "
-                             "slates (action_mode='candidates', num_candidates an int), got "
-                             f"action_mode={self.action_mode!r}, num_candidates="
-                             f"{self.config['num_candidates']!r}")
+        self._check_candidate_list("focus_candidates")
         if self.candidate_search:
             raise ValueError("focus_candidates: the candidates come from the large-pool "
                              "search already (candidate_search=True); choose one of the two")
@@ -322,6 +315,14 @@ class QuerySelectionEnv(gym.Env):
             raise ValueError(f"focus_candidates: expected more than K = "
                              f"{self.query_type.size} trajectories, got {focus}")
         return focus
+
+    def _check_candidate_list(self, name: str) -> None:
+        """``name`` (an option that chooses how candidates are drawn) needs a list of C."""
+        if self.action_mode == "slates" or self.config["num_candidates"] is None:
+            raise ValueError(f"{name}: needs a candidate list of num_candidates slates "
+                             "(action_mode='candidates', num_candidates an int), got "
+                             f"action_mode={self.action_mode!r}, num_candidates="
+                             f"{self.config['num_candidates']!r}")
 
     def _bounds(self, resampled: bool) -> tuple[float, float]:
         """Bounds on |features| and on |utility advantages| for the observation boxes."""

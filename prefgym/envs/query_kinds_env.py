@@ -134,10 +134,12 @@ class QueryKindsEnv(QuerySelectionEnv):
             if value != wanted:
                 raise ValueError(f"{name}: this env asks one question per step from its "
                                  f"candidates; expected {wanted!r}, got {value!r}")
-        if (config["num_candidates"] is None or config["candidate_search"]
-                or config["focus_candidates"] is not None):
-            raise ValueError("num_candidates: expected C random candidates per kind (an int, "
-                             "no candidate_search or focus_candidates)")
+        if config["num_candidates"] is None:
+            raise ValueError("num_candidates: expected C random candidates per kind (an int)")
+        for name in ("candidate_search", "focus_candidates"):
+            if config[name]:
+                raise ValueError(f"{name}: this env draws its C candidates per kind "
+                                 f"uniformly; got {name}={config[name]!r}")
         budget = (math.floor(time_budget / costs.min()) if config["budget"] is None
                   else positive_int(config["budget"], "budget"))
         super().__init__(trajectories, render_mode, **{**options, "budget": budget})
