@@ -54,20 +54,49 @@ def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
     return np.isin(keys, table)
 
 
+def first_distinct(draws: np.ndarray, pool_size: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The slates of E rows of draws that count: each row's first occurrence, in draw order,
+    of every slate of K distinct members.
+
+    draws (E, L, K) pool indices → the slates with sorted members (E, L, K), their
+    :func:`slate_keys` (E, L), and ``kept`` (E, L): True where the slate has K distinct
+    members and its key does not occur earlier in its row.
+    """
+    count, length, size = draws.shape
+    if size == 2:  # sorting pairs is a min and a max (a sort or reduce over 2 is slow)
+        ordered = np.empty_like(draws)
+        np.minimum(draws[..., 0], draws[..., 1], out=ordered[..., 0])
+        np.maximum(draws[..., 0], draws[..., 1], out=ordered[..., 1])
+        valid = ordered[..., 1] > ordered[..., 0]
+        keys = ordered[..., 0] * pool_size + ordered[..., 1]
+    else:
+        ordered = np.sort(draws, axis=2)
+        valid = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
+        keys = ordered @ (pool_size ** np.arange(size - 1, -1, -1, dtype=np.int64))
+    # a stable sort lines equal keys up in draw order: the first of each run is kept
+    order = np.argsort(np.where(valid, keys, -1), axis=1, kind="stable")
+    lined_up = np.take_along_axis(keys, order, axis=1)
+    leaders = np.ones((count, length), dtype=bool)
+    np.not_equal(lined_up[:, 1:], lined_up[:, :-1], out=leaders[:, 1:])
+    kept = np.zeros((count, length), dtype=bool)
+    np.put_along_axis(kept, order, leaders, axis=1)
+    return ordered, keys, kept & valid
+
+
 def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` distinct K-subsets drawn uniformly, as sorted rows, shape (num, K).
 
-    When ``num`` is at least C(N, K), every subset, in order.
+    When ``num`` is at least C(N, K), every subset, in order. Drawn in rounds of
+    ``2·(num − found) + 8`` slates (:func:`first_distinct` keeps the new distinct ones).
     """
     if num >= math.comb(pool_size, size):
         return all_subsets(pool_size, size)
-    found = np.empty((0, size), dtype=np.intp)
+    found = np.empty((0, size), dtype=np.int64)
     while len(found) < num:
-        draws = np.sort(rng.integers(pool_size, size=(2 * (num - len(found)) + 8, size)), axis=1)
-        draws = draws[np.all(np.diff(draws, axis=1) > 0, axis=1)]
-        merged = np.concatenate([found, draws])
-        _, first = np.unique(slate_keys(merged, pool_size), return_index=True)
-        found = merged[np.sort(first)]
+        draws = rng.integers(pool_size, size=(2 * (num - len(found)) + 8, size))
+        ordered, _, kept = first_distinct(np.concatenate([found, draws])[None], pool_size)
+        found = ordered[0][kept[0]]
     return found[:num]
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import prefgym as pg
 from prefgym import acquisition as acq
-from prefgym.candidates import all_subsets, random_subsets, slate_keys
+from prefgym.candidates import all_subsets, first_distinct, random_subsets, slate_keys
 
 
 @pytest.fixture
@@ -31,6 +31,26 @@ def test_random_subsets_are_distinct_and_valid(rng):
     assert np.all(np.diff(subsets, axis=1) > 0) and subsets.max() < 30
     assert len(np.unique(slate_keys(subsets, 30))) == 200
     assert len(random_subsets(5, 2, 100, rng)) == 10  # asks for more than exist: all of them
+
+
+def test_first_distinct_keeps_each_rows_first_valid_occurrence_in_draw_order():
+    draws = np.array([[[3, 1], [1, 3], [2, 2], [0, 4], [4, 0], [1, 2]],
+                      [[2, 2], [4, 0], [1, 3], [3, 1], [0, 4], [4, 3]]])
+    ordered, keys, kept = first_distinct(draws, 5)
+    np.testing.assert_array_equal(ordered[0], [[1, 3], [1, 3], [2, 2], [0, 4], [0, 4], [1, 2]])
+    np.testing.assert_array_equal(keys[0], [8, 8, 12, 4, 4, 7])
+    np.testing.assert_array_equal(kept, [[1, 0, 0, 1, 0, 1], [0, 1, 1, 0, 0, 1]])
+    triples = np.array([[[2, 0, 1], [1, 2, 0], [0, 0, 1], [4, 3, 0]]])
+    ordered, keys, kept = first_distinct(triples, 5)
+    np.testing.assert_array_equal(keys[0], [7, 7, 1, 19])
+    np.testing.assert_array_equal(kept[0], [1, 0, 0, 1])
+
+
+def test_random_subsets_of_a_large_pool_of_triples_are_distinct():
+    # keys reach N³ = 1.25·10¹⁷: de-duplicating must not multiply them further (int64)
+    subsets = random_subsets(500_000, 3, 1000, np.random.default_rng(3))
+    assert subsets.shape == (1000, 3) and np.all(np.diff(subsets, axis=1) > 0)
+    assert len(np.unique(slate_keys(subsets, 500_000))) == 1000
 
 
 def test_slate_keys_ignore_order():

@@ -1,7 +1,8 @@
 """Candidate lists of E envs drawn at once, each exactly what :func:`draw_candidates` gives.
 
 Every env draws from its own generator (one ``integers`` call per env, the first round of
-:func:`prefgym.candidates.random_subsets`); sorting, de-duplicating, leaving out asked
+:func:`prefgym.candidates.random_subsets`); de-duplicating
+(:func:`~prefgym.candidates.first_distinct`, as that round does), leaving out asked
 slates and cutting to C are then done for all E draws as one array computation. A row
 whose first round does not hold enough distinct slates (a small pool, or most of it
 asked) has its generator put back and takes the scalar :func:`draw_candidates` path.
@@ -14,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from prefgym.candidates import draw_candidates
+from prefgym.candidates import draw_candidates, first_distinct
 
 
 def draw_candidate_stack(
@@ -58,25 +59,7 @@ def draw_candidate_stack(
     stacked = np.zeros((count, length, size), dtype=np.int64)  # zero rows repeat: never valid
     for row, draw in enumerate(draws):
         stacked[row, : len(draw)] = draw
-    if size == 2:  # sorting pairs is a min and a max (a sort or reduce over 2 is slow)
-        ordered = np.empty_like(stacked)
-        np.minimum(stacked[..., 0], stacked[..., 1], out=ordered[..., 0])
-        np.maximum(stacked[..., 0], stacked[..., 1], out=ordered[..., 1])
-        valid = ordered[..., 1] > ordered[..., 0]
-        keys = ordered[..., 0] * pool_size + ordered[..., 1]
-    else:
-        ordered = np.sort(stacked, axis=2)
-        valid = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
-        keys = ordered @ (pool_size ** np.arange(size - 1, -1, -1, dtype=np.int64))
-    # First occurrence of each valid key in draw order (np.unique's return_index, per
-    # row): sorting key·L + place lines equal keys up in draw order.
-    tagged = np.sort(np.where(valid, keys, -1) * length + np.arange(length), axis=1)
-    groups = tagged // length
-    leaders = np.ones(tagged.shape, dtype=bool)
-    np.not_equal(groups[:, 1:], groups[:, :-1], out=leaders[:, 1:])
-    kept = np.zeros(count * length, dtype=bool)
-    kept[(tagged - groups * length + np.arange(count)[:, None] * length).ravel()] = leaders.ravel()
-    kept = kept.reshape(count, length) & valid
+    ordered, keys, kept = first_distinct(stacked, pool_size)
     rank = np.cumsum(kept, axis=1)
     found = kept & (rank <= wanted[:, None])
     if asked.size:
