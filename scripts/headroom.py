@@ -1,0 +1,135 @@
+"""How much room the learned-policy settings leave above their best baseline.
+
+Two probes, each a policy that knows more than a real one can, run on the same test seeds,
+pools, people and candidate lists as the baselines (paired by seed, as in
+``prefgym learned report``):
+
+- **batches** (Synthetic, b = 5 or ``--batch-size``, C = 64): no batch policy can use the answers inside its
+  own batch, so asking the same 30 questions one at a time (mutual information, b = 1) is
+  what a batch policy could at most reach if greedy MI is close to the best adaptive
+  policy (as it is for linear Bradley–Terry answers). Also measured: the greedy batch of
+  the largest *joint* information ``I(w; y_1 … y_b)`` (each slot chosen given the ones
+  before, over the per-sample joint answer distributions).
+- **tiring** (TiringTeacher, C = 64): mutual information among the candidates the
+  teacher will answer, computed from the person's true weights — the most that predicting
+  skips can add to MI.
+
+    python scripts/headroom.py --seeds 100
+
+prints each policy's AUC (area under the alignment curve over the 30 queries) and its
+paired difference to the setting's best baseline, mean and 95 % bootstrap interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+from scipy.special import xlogy
+
+import prefgym as pg
+from prefgym.acquisition import mutual_information
+from prefgym.evaluation import episode_auc
+from prefgym.learned_report import TEST_SEED
+from prefgym.policies import make
+from prefgym.stats import paired_difference
+
+OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
+           "action_mode": "candidates"}
+
+
+def _candidate_log_probs(env) -> tuple[np.ndarray, np.ndarray]:
+    """log P(answer | candidate, sample) of the env's candidates (C, M, R) and their mask."""
+    belief = env.belief
+    utilities = belief.utilities(env.trajectories.features)[env.candidate_slates]  # (C, K, M)
+    log_probs = env.query_type.log_likelihoods(utilities.transpose(0, 2, 1), belief.delta)
+    return log_probs, env.candidate_mask.astype(bool)
+
+
+class JointInformation:
+    """Greedy batch of the largest joint information ``I(w; y_1 … y_b)`` of its answers."""
+
+    action_mode, name = "candidates", "joint_information"
+
+    def reset(self, seed=None) -> None:
+        """Nothing is random."""
+
+    def __call__(self, observation, env) -> np.ndarray:
+        env = env.unwrapped
+        log_probs, legal = _candidate_log_probs(env)
+        probs, weights = np.exp(log_probs), env.belief.weights
+        count, samples, _ = probs.shape
+        # Each answer's entropy under a sample adds up over slots (answers are independent
+        # given w), so only the joint marginal's entropy couples them.
+        answer_entropy = -xlogy(probs, probs).sum(axis=2) @ weights  # (C,)
+        chosen_entropy, joint, chosen = 0.0, np.ones((samples, 1)), []
+        for _ in range(env.batch_size):
+            extended = (joint[None, :, :, None] * probs[:, :, None, :]).reshape(count, samples, -1)
+            marginal = np.einsum("cmo,m->co", extended, weights)
+            score = -xlogy(marginal, marginal).sum(axis=1) - chosen_entropy - answer_entropy
+            score[~legal] = -np.inf
+            score[chosen] = -np.inf
+            pick = int(np.argmax(score))
+            chosen.append(pick)
+            chosen_entropy += answer_entropy[pick]
+            joint = extended[pick]
+        return np.array(chosen, dtype=np.int64)
+
+
+class SkipOracle:
+    """Mutual information among the candidates the teacher will answer (true weights)."""
+
+    action_mode, name = "candidates", "mutual_information(knows w*)"
+
+    def reset(self, seed=None) -> None:
+        """Nothing is random."""
+
+    def __call__(self, observation, env) -> int:
+        env = env.unwrapped
+        log_probs, legal = _candidate_log_probs(env)
+        rewards = np.sort(env.user.reward(env.trajectories.features)[env.candidate_slates], 1)
+        answered = legal & (rewards[:, -1] - rewards[:, -2] >= env.user.skip_ties)
+        scores = mutual_information(log_probs, env.belief.weights)
+        scores[~(answered if answered.any() else legal)] = -np.inf
+        return int(np.argmax(scores))
+
+
+def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> None:
+    best = max(baselines, key=lambda name: areas[name].mean())
+    print(f"\n{title} (best baseline: {best})")
+    for name, values in areas.items():
+        mean, low, high = paired_difference(values, areas[best])
+        print(f"  {name:<44} AUC {values.mean():.3f}   − best {mean:+.3f} [{low:+.3f}, {high:+.3f}]")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=100, help="test seeds from 20000")
+    parser.add_argument("--batch-size", type=int, default=5, help="b of the batch setting")
+    args = parser.parse_args()
+    seeds = range(TEST_SEED, TEST_SEED + args.seeds)
+
+    def areas(policy, env_id: str, **options) -> np.ndarray:
+        env = gym.make(env_id, **{**OPTIONS, **options})
+        return episode_auc(pg.evaluate(policy, env, seeds), env)
+
+    baselines = ["mutual_information", "mutual_information+successive_elimination",
+                 "mutual_information+dpp"]
+    size = args.batch_size
+    batch = {name: areas(make(name), "prefgym/Synthetic-v0", batch_size=size)
+             for name in baselines}
+    batch["joint_information"] = areas(JointInformation(), "prefgym/Synthetic-v0",
+                                       batch_size=size)
+    batch["mutual_information, one at a time (b = 1)"] = areas(
+        make("mutual_information"), "prefgym/Synthetic-v0", batch_size=1)
+    _table(f"batches of {size}, Synthetic", batch, baselines)
+
+    tiring = {"mutual_information": areas(make("mutual_information"),
+                                          "prefgym/TiringTeacher-v0")}
+    tiring["mutual_information(knows w*)"] = areas(SkipOracle(), "prefgym/TiringTeacher-v0")
+    _table("tiring teacher, Synthetic", tiring, ["mutual_information"])
+
+
+if __name__ == "__main__":
+    main()
