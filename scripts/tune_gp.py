@@ -1,12 +1,14 @@
 """Tune the defaults of the ``"gp"`` belief against the linear (particles) belief.
 
-Every run is ``prefgym.evaluate`` with MI (greedy, 1000 random candidates), 30 queries, one
+Every run is ``prefgym.evaluate`` with MI (greedy, 1000 random candidates; ``--policy`` for
+another), 30 queries, one
 episode per seed, so the GP and the particles belief meet the same person and the same
 answer noise per seed (paired). A setting overrides what
 :func:`prefgym.belief_factory.make_belief` passes to ``GaussianProcessBelief`` for
 ``belief="gp"`` (the env takes no belief options, so the script wraps the env's
 ``make_belief``): ``frac`` × the pool's median distance as ℓ, ``out`` × linear_spread² as
 σ², ``lin`` × 1/d as the linear kernel's variance, ``fit`` for fit_hyperparameters.
+``f0.5_o1_l0`` is the ``"gp"`` person's own prior (the GP it is drawn from, scaled as it is).
 
 Seeds ≥ 100 are tuning seeds (0–19 are held out). Example::
 
@@ -55,7 +57,8 @@ def gp_options(setting: dict, pool) -> dict:
             "fit_hyperparameters": setting["fit"]}
 
 
-def run(person: str, belief: str, seeds, setting: dict | None) -> np.ndarray:
+def run(person: str, belief: str, seeds, setting: dict | None,
+        policy_name: str = "mutual_information") -> np.ndarray:
     env_id, options = CASES[person]
 
     def patched(name, pool, *args, **kwargs):
@@ -65,7 +68,7 @@ def run(person: str, belief: str, seeds, setting: dict | None) -> np.ndarray:
 
     query_env.make_belief = patched
     try:
-        policy = make("mutual_information", "greedy", num_candidates=1000)
+        policy = make(policy_name, "greedy", num_candidates=1000)
         result = pg.evaluate(policy, env_id, seeds=seeds, person=person, belief=belief,
                              budget=30, **options)
     finally:
@@ -79,6 +82,8 @@ def main() -> None:
     parser.add_argument("--people", nargs="+", default=["gp", "linear"], choices=list(CASES))
     parser.add_argument("--seeds", type=int, nargs=2, default=(100, 120),
                         metavar=("FIRST", "STOP"), help="seeds range(FIRST, STOP); ≥ 100")
+    parser.add_argument("--policy", default="mutual_information",
+                        help="the query policy of every run (a prefgym.policies.make name)")
     parser.add_argument("--json", help="append each row as a JSON line to this file")
     args = parser.parse_args()
     seeds = range(*args.seeds)
@@ -87,10 +92,10 @@ def main() -> None:
     print(f"{'setting':<22} {'person':<20} {'tau linear':>10} {'tau gp':>8} "
           f"{'gp − linear [95% CI]':>28} {'s':>6}", flush=True)
     for person in args.people:
-        linear = run(person, "particles", seeds, None)
+        linear = run(person, "particles", seeds, None, args.policy)
         for name in args.settings:
             start = time.time()
-            gp = run(person, "gp", seeds, parse_setting(name))
+            gp = run(person, "gp", seeds, parse_setting(name), args.policy)
             mean, low, high = paired_difference(gp, linear)
             print(f"{name:<22} {person:<20} {linear.mean():>10.3f} {gp.mean():>8.3f} "
                   f"{mean:>+10.3f} [{low:+.3f}, {high:+.3f}] {time.time() - start:>6.0f}",
@@ -98,6 +103,7 @@ def main() -> None:
             if args.json:
                 with open(args.json, "a") as out:
                     out.write(json.dumps({"setting": name, "person": person,
+                                          "policy": args.policy,
                                           "seeds": list(seeds), "linear": linear.tolist(),
                                           "gp": gp.tolist()}) + "\n")
 
