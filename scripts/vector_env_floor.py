@@ -1,0 +1,62 @@
+"""What the native vector env's speed is made of: env steps per second of
+``gym.make_vec("prefgym/Synthetic-v0", num_envs=E, vectorization_mode="vector_entry_point",
+num_candidates=64)`` with the particle moves and the ranking measures switched off in turn.
+
+The moves are switched off by setting ``prefgym.belief_stack.MOVE_STEPS`` to 0 in this
+process (resampling still happens, the particles are not moved after it: a different,
+worse belief — a measurement, not an option); the ranking measures with the env's own
+``measure_ranking=False``. Random legal actions after a one-episode warm-up, as
+``prefgym bench speed``'s vector record.
+
+    python scripts/vector_env_floor.py --envs 16 --steps 6400
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import prefgym  # noqa: F401  (registers the ids)
+import prefgym.belief_stack as belief_stack
+from prefgym import limit_threads
+
+
+def steps_per_second(num_envs: int, num_steps: int, moves: int, ranking: bool) -> float:
+    """Steps per CPU second of this process (less disturbed by a shared machine)."""
+    belief_stack.MOVE_STEPS = moves
+    envs = gym.make_vec("prefgym/Synthetic-v0", num_envs=num_envs,
+                        vectorization_mode="vector_entry_point", num_candidates=64,
+                        measure_ranking=ranking)
+    rng = np.random.default_rng(0)
+    observation, _ = envs.reset(seed=0)
+    batches = max(1, num_steps // num_envs)
+    for batch in range(31 + batches):  # 31: one episode of the default budget, a reset
+        if batch == 31:
+            start = time.process_time()
+        mask = observation["action_mask"]
+        observation = envs.step((rng.random(mask.shape) * mask).argmax(axis=1))[0]
+    envs.close()
+    return batches * num_envs / (time.process_time() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", type=int, default=16)
+    parser.add_argument("--steps", type=int, default=6400)
+    args = parser.parse_args()
+    limit_threads()
+    default_moves = belief_stack.MOVE_STEPS
+    for label, moves, ranking in (("as registered", default_moves, True),
+                                  ("without the moves", 0, True),
+                                  ("without τ, regret, held-out", default_moves, False),
+                                  ("without both", 0, False)):
+        rate = steps_per_second(args.envs, args.steps, moves, ranking)
+        print(f"E = {args.envs:<3} {label:<30} {rate:>8,.0f} steps/s "
+              f"({1e6 / rate:.0f} µs per env step)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
