@@ -1,15 +1,14 @@
 """How much room the learned-policy settings leave above their best baseline.
 
-Two probes, each a policy that knows more than a real one can, run on the same test seeds,
-pools, people and candidate lists as the baselines (paired by seed, as in
-``prefgym learned report``):
+Probes that know more than a real policy can, run on the same test seeds, pools, people
+and candidate lists as the baselines (paired by seed, as in ``prefgym learned report``):
 
-- **batches** (Synthetic, b = 5 or ``--batch-size``, C = 64): no batch policy can use the answers inside its
-  own batch, so asking the same 30 questions one at a time (mutual information, b = 1) is
-  what a batch policy could at most reach if greedy MI is close to the best adaptive
-  policy (as it is for linear Bradley–Terry answers). Also measured: the greedy batch of
-  the largest *joint* information ``I(w; y_1 … y_b)`` (each slot chosen given the ones
-  before, over the per-sample joint answer distributions).
+- **batches** (Synthetic, b = 5 or ``--batch-size``, C = 64): a batch policy cannot use
+  the answers inside its own batch, so 30 questions asked one at a time (mutual
+  information, b = 1) are about the most it could reach, as far as greedy MI is close to
+  the best adaptive policy (as it is for linear Bradley–Terry answers and entropy). Also
+  measured: the greedy batch of the largest *joint* information ``I(w; y_1 … y_b)`` (each
+  slot chosen given the ones before, from the per-sample joint answer distributions).
 - **tiring** (TiringTeacher, C = 64): mutual information among the candidates the
   teacher will answer, computed from the person's true weights — the most that predicting
   skips can add to MI.
@@ -28,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 from scipy.special import xlogy
 
-import prefgym as pg
+import prefgym as pg  # registers the ids
 from prefgym.acquisition import mutual_information
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
@@ -100,7 +99,8 @@ def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> No
     print(f"\n{title} (best baseline: {best})")
     for name, values in areas.items():
         mean, low, high = paired_difference(values, areas[best])
-        print(f"  {name:<44} AUC {values.mean():.3f}   − best {mean:+.3f} [{low:+.3f}, {high:+.3f}]")
+        print(f"  {name:<44} AUC {values.mean():.3f}   − best {mean:+.3f} "
+              f"[{low:+.3f}, {high:+.3f}]")
 
 
 def main() -> None:
