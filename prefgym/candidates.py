@@ -75,8 +75,9 @@ def first_distinct(draws: np.ndarray, pool_size: int
         valid = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
         keys = ordered @ (pool_size ** np.arange(size - 1, -1, -1, dtype=np.int64))
     # a stable sort lines equal keys up in draw order: the first of each run is kept
-    order = np.argsort(np.where(valid, keys, -1), axis=1, kind="stable")
-    lined_up = np.take_along_axis(keys, order, axis=1)
+    marked = np.where(valid, keys, -1)
+    order = np.argsort(marked, axis=1, kind="stable")
+    lined_up = np.take_along_axis(marked, order, axis=1)
     leaders = np.ones((count, length), dtype=bool)
     np.not_equal(lined_up[:, 1:], lined_up[:, :-1], out=leaders[:, 1:])
     kept = np.zeros((count, length), dtype=bool)
