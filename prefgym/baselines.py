@@ -103,7 +103,7 @@ class BaselinePolicy:
         picks = legal[:0]
         if len(legal):
             scores = optimizer.scores(base.belief, base.trajectories, slates, self._rng)
-            picks = legal[optimizer.choose(scores, slates, base.trajectories)]
+            picks = legal[optimizer.choose(scores, slates, base.trajectories, base.belief)]
         if len(picks) < base.batch_size:  # fewer legal candidates than b: masked ones, wasted
             picks = np.concatenate([picks, np.zeros(base.batch_size - len(picks), dtype=int)])
         return int(picks[0]) if base.batch_size == 1 else picks.astype(np.int64)

@@ -1,27 +1,70 @@
-"""Batch methods: choose b diverse queries at once from scored candidates.
+"""Batch methods: choose b queries at once from the best-scored candidates.
 
-Every method has the signature ``method(scores, slate_features, size) -> indices``:
+Every method takes a :class:`BatchCandidates` — the top-B candidates (100 by default, at
+least b; :func:`top_indices`): their acquisition scores (B,), their slates' features
+(B, K, d), and the belief and query type they were scored under — and the batch size
+b ≤ B, and returns b distinct indices into the B candidates:
 
-- ``scores`` : (B,) acquisition scores of the candidates (larger is better);
-- ``slate_features`` : (B, K, d) features of each candidate's K trajectories;
-- ``size`` : b ≤ B; returns b distinct indices into the B candidates.
-
-The query optimizer passes every method the top-B candidates (100 by default, at least b;
-:func:`top_indices`). Distances between queries come from :func:`query_distances`.
+- diversity heuristics over the queries' features: :func:`greedy` (no diversity),
+  :func:`medoids`, :func:`boundary_medoids`, :func:`successive_elimination`, :func:`dpp`
+  (distances between queries from :func:`query_distances`);
+- :func:`joint_information`: the batch whose answers together tell most about the reward,
+  from each sample's answer probabilities.
 """
 
 from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
+from scipy.special import xlogy
+
+from prefgym.beliefs import UtilityBelief, systematic_resample
+from prefgym.queries import QueryType
 
 # Above 6 dimensions nearly every point is a hull vertex and Qhull's cost explodes (100
 # random points in 8-D: 91 vertices, 46,000 facets, 0.5 s; 600 points in 6-D: 0.07 s).
 _MAX_HULL_DIM = 6
 _MAX_MEDOID_ITERATIONS = 100
+
+JOINT_CONFIGURATIONS = 1024
+"""The most joint answers to a batch's first slots that :func:`joint_information` keeps:
+all of them while there are no more (pairs: every b ≤ 10), else this many drawn from them
+by systematic resampling."""
+
+
+@dataclass(frozen=True)
+class BatchCandidates:
+    """The candidates a batch method chooses among (the optimizer's top B).
+
+    Attributes
+    ----------
+    scores : ndarray, shape (B,)
+        Acquisition scores, larger is better.
+    slate_features : ndarray, shape (B, K, d)
+        Features of each candidate's K trajectories.
+    belief : UtilityBelief
+        The belief the candidates were scored under.
+    query_type : QueryType
+        The kind of question every candidate is.
+    """
+
+    scores: np.ndarray
+    slate_features: np.ndarray
+    belief: UtilityBelief
+    query_type: QueryType
+
+    @cached_property
+    def log_probs(self) -> np.ndarray:
+        """log P(answer r | candidate c, sample m), shape (B, M, R) (made on first use)."""
+        count, size, dim = self.slate_features.shape
+        utilities = self.belief.utilities(self.slate_features.reshape(-1, dim))  # (B·K, M)
+        utilities = utilities.reshape(count, size, -1).transpose(0, 2, 1)
+        return self.query_type.log_likelihoods(utilities, self.belief.delta)
 
 
 def query_distances(slate_features: np.ndarray) -> np.ndarray:
@@ -182,12 +225,89 @@ def dpp(
     return np.array(chosen)
 
 
-BatchMethod = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
+def joint_information(log_probs: np.ndarray, weights: np.ndarray, size: int) -> np.ndarray:
+    """The greedy batch of the largest joint information ``I(w; y_1 … y_b)`` of its answers.
+
+    Slot j takes the candidate that adds most to the information of the answers to slots
+    1 … j together. Answers are independent given w, so ``I = H(y_1 … y_j) − Σ_i E_w
+    H(y_i | w)``, and only the joint entropy couples the slots. It is computed over the
+    joint answers ŷ to the slots chosen so far, each kept with its probability under every
+    sample and a share q (Σ q = 1): ``H(ŷ, y_c) = −Σ_ŷ q_ŷ Σ_r p(ŷ, r)/p(ŷ) · log p(ŷ, r)``
+    — exact while all R^j joint answers are kept (q = p(ŷ)), an estimate once they are
+    more than :data:`JOINT_CONFIGURATIONS` and that many are drawn by systematic resampling
+    (q equal; BatchBALD's estimate, made deterministic). Cost per slot: one
+    (S × M) @ (M × B·R) product, S ≤ :data:`JOINT_CONFIGURATIONS`.
+
+    Parameters
+    ----------
+    log_probs : ndarray, shape (B, M, R)
+        Each candidate's answer log-probabilities under each sample.
+    weights : ndarray, shape (M,)
+        Sample weights π.
+    size : int
+        b (all B candidates when b > B).
+
+    Returns
+    -------
+    ndarray of int, shape (min(b, B),)
+        The candidates in the order chosen.
+    """
+    probs = np.exp(log_probs)
+    expected_entropy = -(xlogy(probs, probs).sum(axis=2) @ weights)  # E_w H(y_c | w), (B,)
+    by_sample = np.ascontiguousarray(probs.transpose(1, 0, 2))  # (M, B, R)
+    likelihoods, shares = np.ones((1, probs.shape[1])), np.ones(1)  # no slot yet: one ŷ
+    chosen: list[int] = []
+    for _ in range(min(size, len(probs))):
+        entropies, conditionals = _joint_entropies(likelihoods, shares, weights, by_sample)
+        gains = entropies - expected_entropy  # the information, less the chosen slots' part
+        gains[chosen] = -np.inf
+        pick = int(np.argmax(gains))
+        chosen.append(pick)
+        likelihoods, shares = _extended(likelihoods, shares, probs[pick], conditionals[:, pick])
+    return np.array(chosen)
+
+
+def _joint_entropies(likelihoods: np.ndarray, shares: np.ndarray, weights: np.ndarray,
+                     by_sample: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``H(ŷ, y_c)`` of every candidate c, (B,), over the kept joint answers ŷ (their
+    likelihoods P(ŷ | w_m), (S, M), and shares, (S,)), and each answer's probability given
+    each ŷ, ``p(y_c = r | ŷ)``, (S, B, R); ``by_sample`` holds P(y_c = r | w_m), (M, B, R)."""
+    samples, count, responses = by_sample.shape
+    marginals = likelihoods @ weights  # p(ŷ), (S,)
+    joint = ((likelihoods * weights) @ by_sample.reshape(samples, -1)).reshape(
+        len(shares), count, responses)  # p(ŷ, y_c = r)
+    entropies = -np.einsum("s,scr->c", shares / marginals, xlogy(joint, joint))
+    return entropies, joint / marginals[:, None, None]
+
+
+def _extended(likelihoods: np.ndarray, shares: np.ndarray, answers: np.ndarray,
+              conditionals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kept joint answers with one more slot, whose answers have probabilities
+    ``answers`` (M, R) under each sample and ``conditionals`` (S, R) given each kept ŷ:
+    every possible (ŷ, r), likelihoods (S·R, M) and shares q·p(r | ŷ); resampled down to
+    :data:`JOINT_CONFIGURATIONS` equal shares when there are more."""
+    children = (likelihoods[:, None, :] * answers.T[None]).reshape(-1, likelihoods.shape[1])
+    child_shares = (shares[:, None] * conditionals).ravel()
+    possible = child_shares > 0
+    children, child_shares = children[possible], child_shares[possible]
+    if len(child_shares) <= JOINT_CONFIGURATIONS:
+        return children, child_shares
+    kept = systematic_resample((child_shares / child_shares.sum())[None], np.array([0.5]),
+                               JOINT_CONFIGURATIONS)[0]
+    return children[kept], np.full(JOINT_CONFIGURATIONS, 1.0 / JOINT_CONFIGURATIONS)
+
+
+BatchMethod = Callable[[BatchCandidates, int], np.ndarray]
 
 BATCH_METHODS: dict[str, BatchMethod] = {
-    "greedy": greedy,
-    "medoids": medoids,
-    "boundary_medoids": boundary_medoids,
-    "successive_elimination": successive_elimination,
-    "dpp": dpp,
+    "greedy": lambda batch, size: greedy(batch.scores, batch.slate_features, size),
+    "medoids": lambda batch, size: medoids(batch.scores, batch.slate_features, size),
+    "boundary_medoids": lambda batch, size: boundary_medoids(batch.scores,
+                                                             batch.slate_features, size),
+    "successive_elimination": lambda batch, size: successive_elimination(
+        batch.scores, batch.slate_features, size),
+    "dpp": lambda batch, size: dpp(batch.scores, batch.slate_features, size),
+    "joint_information": lambda batch, size: joint_information(
+        batch.log_probs, batch.belief.weights, size),
 }
+"""Batch methods by name: ``method(candidates, size) -> (b,) indices``."""

@@ -174,15 +174,18 @@ def proposal_scales(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.clip(2.38 * spread / (samples.shape[2] - 1), 1e-4, 1.0)
 
 
-def systematic_resample(weights: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Systematic resampling of each row: the indices (E, M) of the particles at positions
-    ``(offset + i) / M`` of the cumulative weights (E, M), one offset in [0, 1) per row."""
-    count = weights.shape[1]
+def systematic_resample(weights: np.ndarray, offsets: np.ndarray,
+                        count: int | None = None) -> np.ndarray:
+    """Systematic resampling of each row: the indices (E, n) of the particles at positions
+    ``(offset + i) / n``, i < n, of the cumulative weights (E, M) (rows summing to 1), one
+    offset in [0, 1) per row; n = ``count``, default M."""
+    size = weights.shape[1]
+    count = size if count is None else count
     cumulative = np.cumsum(weights, axis=1)
     positions = (offsets[:, None] + np.arange(count)) / count
     chosen = np.stack([np.searchsorted(row, places)
                        for row, places in zip(cumulative, positions, strict=True)])
-    return chosen.clip(max=count - 1)
+    return chosen.clip(max=size - 1)
 
 
 def _draw(rngs: np.random.Generator | Sequence[np.random.Generator], method: str,

@@ -22,7 +22,7 @@ from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym._threads import one_blas_thread
 from prefgym._validation import as_generator, choice, non_negative_float, positive_int
-from prefgym.batch import BATCH_METHODS, top_indices
+from prefgym.batch import BATCH_METHODS, BatchCandidates, top_indices
 from prefgym.beliefs import UtilityBelief
 from prefgym.candidates import (
     MAX_ALL_SUBSETS,
@@ -261,7 +261,7 @@ class QueryOptimizer:
             )
         considered = len(slates)
         if considered:
-            chosen = self.choose(scores, slates, pool)
+            chosen = self.choose(scores, slates, pool, belief)
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]
         return QuerySelection(queries, slates, scores, considered)
@@ -309,9 +309,11 @@ class QueryOptimizer:
             scores = np.concatenate([scores, np.full(len(extra), -np.inf)])
         return slates, scores
 
-    def choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet) -> np.ndarray:
-        """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,): the
-        batch method's pick among the top B = ``top_candidates`` (at least b)."""
+    def choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet,
+               belief: UtilityBelief) -> np.ndarray:
+        """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,) under
+        ``belief``: the batch method's pick among the top B = ``top_candidates`` (at least b)."""
         top = top_indices(scores, max(self.top_candidates, self.batch_size))
-        method = BATCH_METHODS[self.batch_method]
-        return top[method(scores[top], pool.features[slates[top]], self.batch_size)]
+        candidates = BatchCandidates(scores[top], pool.features[slates[top]], belief,
+                                     self.query_type)
+        return top[BATCH_METHODS[self.batch_method](candidates, self.batch_size)]

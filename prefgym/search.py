@@ -39,6 +39,7 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym import fast_scores
+from prefgym.beliefs import systematic_resample
 from prefgym.candidates import all_subsets, draw_candidates, in_keys, slate_keys
 from prefgym.queries import QueryType
 
@@ -128,9 +129,9 @@ def _pass_samples(weights: np.ndarray, rng: np.random.Generator
     (systematic resampling), equally weighted. Returns columns (m,) and weights (m,)."""
     if len(weights) <= _PASS_SAMPLES:
         return np.arange(len(weights)), weights
-    positions = (rng.random() + np.arange(_PASS_SAMPLES)) / _PASS_SAMPLES
-    columns = np.searchsorted(np.cumsum(weights), positions * weights.sum())
-    return np.minimum(columns, len(weights) - 1), np.full(_PASS_SAMPLES, 1.0 / _PASS_SAMPLES)
+    columns = systematic_resample((weights / weights.sum())[None], np.array([rng.random()]),
+                                  _PASS_SAMPLES)[0]
+    return columns, np.full(_PASS_SAMPLES, 1.0 / _PASS_SAMPLES)
 
 
 def _stream(utilities: Callable[[np.ndarray], np.ndarray], features: np.ndarray,

@@ -8,16 +8,29 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
+from scipy.special import xlogy
 
+import prefgym.batch as batch
+from prefgym.acquisition import mutual_information
 from prefgym.batch import (
     BATCH_METHODS,
+    BatchCandidates,
     boundary_medoids,
     dpp,
     greedy,
+    joint_information,
     medoids,
     query_distances,
     successive_elimination,
 )
+from prefgym.beliefs import ParticleBelief
+from prefgym.queries import Preference
+
+
+def _candidates(scores: np.ndarray, slates: np.ndarray, seed: int = 0) -> BatchCandidates:
+    """The candidates as a batch method sees them, under a particle belief over their d."""
+    belief = ParticleBelief(slates.shape[2], 50, rng=seed)
+    return BatchCandidates(scores, slates, belief, Preference(slates.shape[1]))
 
 
 def _pairs_from_psi(psi: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -111,19 +124,20 @@ def test_methods_return_distinct_valid_indices(name: str, slate_size: int, size:
     rng = np.random.default_rng(10 + slate_size)
     scores = rng.random(40)
     slates = rng.normal(size=(40, slate_size, 3))
-    chosen = np.asarray(BATCH_METHODS[name](scores, slates, size))
+    candidates = _candidates(scores, slates)
+    chosen = np.asarray(BATCH_METHODS[name](candidates, size))
     assert chosen.shape == (size,)
     assert np.issubdtype(chosen.dtype, np.integer)
     assert len(set(chosen.tolist())) == size
     assert np.all((chosen >= 0) & (chosen < 40))
     # Deterministic: the same input gives the same batch.
-    np.testing.assert_array_equal(BATCH_METHODS[name](scores, slates, size), chosen)
+    np.testing.assert_array_equal(BATCH_METHODS[name](candidates, size), chosen)
 
 
 def test_batch_methods_registry() -> None:
     assert set(BATCH_METHODS) == {
-        "greedy", "medoids", "boundary_medoids", "successive_elimination", "dpp"
-    }
+        "greedy", "medoids", "boundary_medoids", "successive_elimination", "dpp",
+        "joint_information"}
 
 
 @pytest.mark.parametrize("name", ["medoids", "boundary_medoids"])
@@ -131,7 +145,7 @@ def test_medoids_with_duplicate_queries(name: str) -> None:
     # Six candidates but only two distinct queries (ψ = (1, 0, 0) and ψ = (0, 1, 0)).
     psi = np.array([[1.0, 0.0, 0.0]] * 3 + [[0.0, 1.0, 0.0]] * 3)
     slates = _pairs_from_psi(psi)
-    chosen = BATCH_METHODS[name](np.arange(6.0), slates, 3)
+    chosen = BATCH_METHODS[name](_candidates(np.arange(6.0), slates), 3)
     assert len(set(np.asarray(chosen).tolist())) == 3
     # Both distinct queries are represented.
     assert {int(i) // 3 for i in chosen} == {0, 1}
@@ -250,6 +264,82 @@ def test_dpp_fills_up_when_the_kernel_is_exhausted() -> None:
     np.testing.assert_array_equal(chosen, [1, 2, 0])
 
 
+# --------------------------------------------------------------------------- joint information
+
+
+def _joint_answers(log_probs: np.ndarray, batch: list[int]) -> np.ndarray:
+    """P(joint answer | sample) of every joint answer of the batch, by listing them: (M, R^b)."""
+    probs = np.exp(log_probs[batch])  # (b, M, R)
+    joint = np.ones((probs.shape[1], 1))
+    for slot in probs:
+        joint = (joint[:, :, None] * slot[:, None, :]).reshape(len(joint), -1)
+    return joint
+
+
+def _joint_entropy(log_probs: np.ndarray, weights: np.ndarray, batch: list[int]) -> float:
+    """H(y_batch) in nats."""
+    marginal = weights @ _joint_answers(log_probs, batch)
+    return float(-xlogy(marginal, marginal).sum())
+
+
+def _joint_information(log_probs: np.ndarray, weights: np.ndarray, batch: list[int]) -> float:
+    """I(w; y_batch) in nats."""
+    joint = _joint_answers(log_probs, batch)
+    return _joint_entropy(log_probs, weights, batch) + float(weights @ xlogy(joint, joint).sum(1))
+
+
+def _random_answers(seed: int, count: int = 30, samples: int = 40, responses: int = 2):
+    rng = np.random.default_rng(seed)
+    log_probs = np.log(rng.dirichlet(np.full(responses, 0.7), size=(count, samples)))
+    return log_probs, rng.dirichlet(np.ones(samples))
+
+
+def test_joint_information_takes_each_slot_by_the_exact_joint_information() -> None:
+    log_probs, weights = _random_answers(1)
+    chosen = joint_information(log_probs, weights, 4).tolist()
+    assert chosen[0] == int(np.argmax(mutual_information(log_probs, weights)))
+    for slot in range(1, 4):
+        gains = [_joint_information(log_probs, weights, chosen[:slot] + [c])
+                 if c not in chosen[:slot] else -np.inf for c in range(len(log_probs))]
+        assert chosen[slot] == int(np.argmax(gains))
+    # it avoids a copy of its first pick, which adds nothing the first answer did not tell
+    doubled = np.concatenate([log_probs, log_probs[chosen[:1]]])
+    assert len(log_probs) not in joint_information(doubled, weights, 4).tolist()
+
+
+def _prefix_entropies(log_probs, weights, prefix):
+    """H(y_prefix, y_c) of every candidate c, through joint_information's own steps."""
+    probs = np.exp(log_probs)
+    by_sample = np.ascontiguousarray(probs.transpose(1, 0, 2))
+    likelihoods, shares = np.ones((1, probs.shape[1])), np.ones(1)
+    for pick in prefix:
+        _, conditionals = batch._joint_entropies(likelihoods, shares, weights, by_sample)
+        likelihoods, shares = batch._extended(likelihoods, shares, probs[pick],
+                                              conditionals[:, pick])
+    return batch._joint_entropies(likelihoods, shares, weights, by_sample)[0], len(shares)
+
+
+@pytest.mark.parametrize("seed", [2, 3, 4])
+def test_joint_information_estimates_beyond_the_kept_answers(monkeypatch, seed) -> None:
+    # Three answers, six slots: 729 joint answers, exact; kept to 256 by systematic
+    # resampling, each candidate's joint entropy is off by a common amount (the slots'
+    # own entropy, which no choice changes) and, around it, by at most 15 % of the
+    # candidates' spread (3–10 % on 20 seeds; keeping the first 256 instead: 19–80 %).
+    log_probs, weights = _random_answers(seed, responses=3)
+    prefix = list(range(6))
+    exact, kept = _prefix_entropies(log_probs, weights, prefix)
+    assert kept == 729
+    for c in (6, 17):  # every ŷ kept: the listed joint distribution's entropies
+        assert exact[c] == pytest.approx(_joint_entropy(log_probs, weights, prefix + [c]),
+                                         rel=1e-12)
+    monkeypatch.setattr(batch, "JOINT_CONFIGURATIONS", 256)
+    estimated, kept = _prefix_entropies(log_probs, weights, prefix)
+    assert kept == 256
+    error = (estimated - estimated.mean()) - (exact - exact.mean())
+    spread = np.ptp(exact[6:])
+    assert np.abs(error[6:]).max() <= 0.15 * spread
+
+
 # --------------------------------------------------------------------------- boundary medoids
 
 
@@ -335,5 +425,5 @@ def test_every_method_ignores_the_order_within_slates(name: str, slate_size: int
     reordered = np.stack([slate[rng.permutation(slate_size)] for slate in slates])
     assert not np.array_equal(reordered, slates)
     method = BATCH_METHODS[name]
-    np.testing.assert_array_equal(np.sort(method(scores, reordered, 5)),
-                                  np.sort(method(scores, slates, 5)))
+    np.testing.assert_array_equal(np.sort(method(_candidates(scores, reordered), 5)),
+                                  np.sort(method(_candidates(scores, slates), 5)))

@@ -102,7 +102,7 @@ def test_each_setting_has_its_baselines():
     assert setting_baselines(gym.make("prefgym/Synthetic-v0", batch_size=5).unwrapped) == (
         "mutual_information", "mutual_information+medoids",
         "mutual_information+boundary_medoids", "mutual_information+successive_elimination",
-        "mutual_information+dpp", "random")
+        "mutual_information+dpp", "mutual_information+joint_information", "random")
     assert setting_baselines(gym.make("prefgym/TiringTeacher-v0").unwrapped) == (
         "mutual_information", "mutual_information(skips<0.5)", "volume_removal", "random")
 
