@@ -6,9 +6,7 @@ and candidate lists as the baselines (paired by seed, as in ``prefgym learned re
 - **batches** (Synthetic, b = 5 or ``--batch-size``, C = 64): a batch policy cannot use
   the answers inside its own batch, so 30 questions asked one at a time (mutual
   information, b = 1) are about the most it could reach, as far as greedy MI is close to
-  the best adaptive policy (as it is for linear Bradley–Terry answers and entropy). Also
-  measured: the greedy batch of the largest *joint* information ``I(w; y_1 … y_b)`` (each
-  slot chosen given the ones before, from the per-sample joint answer distributions).
+  the best adaptive policy (as it is for linear Bradley–Terry answers and entropy).
 - **tiring** (TiringTeacher, C = 64): mutual information among the candidates the
   teacher will answer, computed from the person's true weights — the most that predicting
   skips can add to MI.
@@ -25,7 +23,6 @@ import argparse
 
 import gymnasium as gym
 import numpy as np
-from scipy.special import xlogy
 
 import prefgym as pg  # registers the ids
 from prefgym.acquisition import mutual_information
@@ -44,36 +41,6 @@ def _candidate_log_probs(env) -> tuple[np.ndarray, np.ndarray]:
     utilities = belief.utilities(env.trajectories.features)[env.candidate_slates]  # (C, K, M)
     log_probs = env.query_type.log_likelihoods(utilities.transpose(0, 2, 1), belief.delta)
     return log_probs, env.candidate_mask.astype(bool)
-
-
-class JointInformation:
-    """Greedy batch of the largest joint information ``I(w; y_1 … y_b)`` of its answers."""
-
-    action_mode, name = "candidates", "joint_information"
-
-    def reset(self, seed=None) -> None:
-        """Nothing is random."""
-
-    def __call__(self, observation, env) -> np.ndarray:
-        env = env.unwrapped
-        log_probs, legal = _candidate_log_probs(env)
-        probs, weights = np.exp(log_probs), env.belief.weights
-        count, samples, _ = probs.shape
-        # Each answer's entropy under a sample adds up over slots (answers are independent
-        # given w), so only the joint marginal's entropy couples them.
-        answer_entropy = -xlogy(probs, probs).sum(axis=2) @ weights  # (C,)
-        chosen_entropy, joint, chosen = 0.0, np.ones((samples, 1)), []
-        for _ in range(env.batch_size):
-            extended = (joint[None, :, :, None] * probs[:, :, None, :]).reshape(count, samples, -1)
-            marginal = np.einsum("cmo,m->co", extended, weights)
-            score = -xlogy(marginal, marginal).sum(axis=1) - chosen_entropy - answer_entropy
-            score[~legal] = -np.inf
-            score[chosen] = -np.inf
-            pick = int(np.argmax(score))
-            chosen.append(pick)
-            chosen_entropy += answer_entropy[pick]
-            joint = extended[pick]
-        return np.array(chosen, dtype=np.int64)
 
 
 class SkipOracle:
@@ -115,12 +82,10 @@ def main() -> None:
         return episode_auc(pg.evaluate(policy, env, seeds), env)
 
     baselines = ["mutual_information", "mutual_information+successive_elimination",
-                 "mutual_information+dpp"]
+                 "mutual_information+dpp", "mutual_information+joint_information"]
     size = args.batch_size
     batch = {name: areas(make(name), "prefgym/Synthetic-v0", batch_size=size)
              for name in baselines}
-    batch["joint_information"] = areas(JointInformation(), "prefgym/Synthetic-v0",
-                                       batch_size=size)
     batch["mutual_information, one at a time (b = 1)"] = areas(
         make("mutual_information"), "prefgym/Synthetic-v0", batch_size=1)
     _table(f"batches of {size}, Synthetic", batch, baselines)

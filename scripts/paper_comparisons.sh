@@ -21,7 +21,7 @@ prefgym compare "${common[@]}" --policies mutual_information random --query-type
   --query-size 3 --out "$out/ranking-3"
 # Batch methods at b = 5 and 10 against one query at a time.
 for b in 5 10; do
-  for method in greedy medoids boundary_medoids successive_elimination dpp; do
+  for method in greedy medoids boundary_medoids successive_elimination dpp joint_information; do
     prefgym compare "${common[@]}" --policies mutual_information --batch-size "$b" \
       --batch-method "$method" --out "$out/batch-$b-$method"
   done
