@@ -9,7 +9,8 @@ and candidate lists as the baselines (paired by seed, as in ``prefgym learned re
   the best adaptive policy (as it is for linear Bradley–Terry answers and entropy).
 - **tiring** (TiringTeacher, C = 64): mutual information among the candidates the
   teacher will answer, computed from the person's true weights — the most that predicting
-  skips can add to MI.
+  skips can add to MI — and the same from the belief's mean direction, which any policy
+  could compute.
 
     python scripts/headroom.py --seeds 100
 
@@ -26,6 +27,7 @@ import numpy as np
 
 import prefgym as pg  # registers the ids
 from prefgym.acquisition import mutual_information
+from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
@@ -43,10 +45,17 @@ def _candidate_log_probs(env) -> tuple[np.ndarray, np.ndarray]:
     return log_probs, env.candidate_mask.astype(bool)
 
 
-class SkipOracle:
-    """Mutual information among the candidates the teacher will answer (true weights)."""
+class SkipFilter:
+    """Mutual information among the candidates whose two best members' rewards differ by
+    at least the teacher's ``skip_ties``: rewards under the person's true weights (an
+    oracle), or under the belief's mean direction (a rule any policy could follow)."""
 
-    action_mode, name = "candidates", "mutual_information(knows w*)"
+    action_mode = "candidates"
+
+    def __init__(self, oracle: bool) -> None:
+        self.oracle = oracle
+        self.name = ("mutual_information(knows w*)" if oracle
+                     else "mutual_information(belief's mean skips)")
 
     def reset(self, seed=None) -> None:
         """Nothing is random."""
@@ -54,9 +63,12 @@ class SkipOracle:
     def __call__(self, observation, env) -> int:
         env = env.unwrapped
         log_probs, legal = _candidate_log_probs(env)
-        rewards = np.sort(env.user.reward(env.trajectories.features)[env.candidate_slates], 1)
-        answered = legal & (rewards[:, -1] - rewards[:, -2] >= env.user.skip_ties)
-        scores = mutual_information(log_probs, env.belief.weights)
+        belief, features = env.belief, env.trajectories.features
+        rewards = (env.user.reward(features) if self.oracle
+                   else features @ mean_directions(belief.samples[None], belief.weights[None])[0])
+        ordered = np.sort(rewards[env.candidate_slates], axis=1)
+        answered = legal & (ordered[:, -1] - ordered[:, -2] >= env.user.skip_ties)
+        scores = mutual_information(log_probs, belief.weights)
         scores[~(answered if answered.any() else legal)] = -np.inf
         return int(np.argmax(scores))
 
@@ -92,7 +104,9 @@ def main() -> None:
 
     tiring = {"mutual_information": areas(make("mutual_information"),
                                           "prefgym/TiringTeacher-v0")}
-    tiring["mutual_information(knows w*)"] = areas(SkipOracle(), "prefgym/TiringTeacher-v0")
+    for oracle in (True, False):
+        policy = SkipFilter(oracle)
+        tiring[policy.name] = areas(policy, "prefgym/TiringTeacher-v0")
     _table("tiring teacher, Synthetic", tiring, ["mutual_information"])
 
 
