@@ -285,15 +285,19 @@ def _extended(likelihoods: np.ndarray, shares: np.ndarray, answers: np.ndarray,
     """The kept joint answers with one more slot, whose answers have probabilities
     ``answers`` (M, R) under each sample and ``conditionals`` (S, R) given each kept ŷ:
     every possible (ŷ, r), likelihoods (S·R, M) and shares q·p(r | ŷ); resampled down to
-    :data:`JOINT_CONFIGURATIONS` equal shares when there are more."""
+    :data:`JOINT_CONFIGURATIONS` equal shares when there are more (systematic resampling
+    over the shares sorted largest first)."""
     children = (likelihoods[:, None, :] * answers.T[None]).reshape(-1, likelihoods.shape[1])
     child_shares = (shares[:, None] * conditionals).ravel()
     possible = child_shares > 0
     children, child_shares = children[possible], child_shares[possible]
     if len(child_shares) <= JOINT_CONFIGURATIONS:
         return children, child_shares
-    kept = systematic_resample((child_shares / child_shares.sum())[None], np.array([0.5]),
-                               JOINT_CONFIGURATIONS)[0]
+    # largest shares first: which answers are kept then does not depend on the order of
+    # the trajectories within a slate (that order only renames the answers)
+    order = np.argsort(-child_shares, kind="stable")
+    kept = order[systematic_resample((child_shares[order] / child_shares.sum())[None],
+                                     np.array([0.5]), JOINT_CONFIGURATIONS)[0]]
     return children[kept], np.full(JOINT_CONFIGURATIONS, 1.0 / JOINT_CONFIGURATIONS)
 
 

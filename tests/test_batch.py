@@ -24,7 +24,7 @@ from prefgym.batch import (
     successive_elimination,
 )
 from prefgym.beliefs import ParticleBelief
-from prefgym.queries import Preference
+from prefgym.queries import Preference, WeakComparison
 
 
 def _candidates(scores: np.ndarray, slates: np.ndarray, seed: int = 0) -> BatchCandidates:
@@ -323,8 +323,9 @@ def _prefix_entropies(log_probs, weights, prefix):
 def test_joint_information_estimates_beyond_the_kept_answers(monkeypatch, seed) -> None:
     # Three answers, six slots: 729 joint answers, exact; kept to 256 by systematic
     # resampling, each candidate's joint entropy is off by a common amount (the slots'
-    # own entropy, which no choice changes) and, around it, by at most 15 % of the
-    # candidates' spread (3–10 % on 20 seeds; keeping the first 256 instead: 19–80 %).
+    # own entropy, which no choice changes) and, around it, by at most 10 % of the
+    # candidates' spread (6–7 % on these seeds, 3–16 % on 20; keeping the 256 largest
+    # shares instead: 8–27 % here, 12 % and 27 % on the first two).
     log_probs, weights = _random_answers(seed, responses=3)
     prefix = list(range(6))
     exact, kept = _prefix_entropies(log_probs, weights, prefix)
@@ -337,7 +338,23 @@ def test_joint_information_estimates_beyond_the_kept_answers(monkeypatch, seed) 
     assert kept == 256
     error = (estimated - estimated.mean()) - (exact - exact.mean())
     spread = np.ptp(exact[6:])
-    assert np.abs(error[6:]).max() <= 0.15 * spread
+    assert np.abs(error[6:]).max() <= 0.10 * spread
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_joint_information_beyond_the_kept_answers_ignores_the_order_within_slates(
+        monkeypatch, seed) -> None:
+    # Weak comparisons, b = 8: 3^8 joint answers, 64 kept. Swapping A and B renames the
+    # answers 0 and 1 of a slate; the kept answers must not depend on their names (16 of
+    # 20 seeds gave another batch before the shares were sorted).
+    monkeypatch.setattr(batch, "JOINT_CONFIGURATIONS", 64)
+    rng = np.random.default_rng(seed)
+    slates, scores = rng.normal(size=(60, 2, 3)), rng.random(60)
+    belief = ParticleBelief(3, 50, rng=seed)
+    method = BATCH_METHODS["joint_information"]
+    chosen = method(BatchCandidates(scores, slates, belief, WeakComparison()), 8)
+    flipped = method(BatchCandidates(scores, slates[:, ::-1], belief, WeakComparison()), 8)
+    np.testing.assert_array_equal(np.sort(flipped), np.sort(chosen))
 
 
 # --------------------------------------------------------------------------- boundary medoids
