@@ -40,7 +40,13 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym.beliefs import systematic_resample
-from prefgym.candidates import all_subsets, draw_candidates, in_keys, slate_keys
+from prefgym.candidates import (
+    all_subsets,
+    draw_candidates,
+    first_distinct,
+    in_keys,
+    slate_keys,
+)
 from prefgym.queries import QueryType
 
 _STREAM_ROWS = 1024  # a chunk's utilities, plain and centred, stay in L2 for the argmax
@@ -113,8 +119,7 @@ class _Problem:
     def best_exactly(self, slates: np.ndarray, num: int) -> tuple[np.ndarray, np.ndarray]:
         """The ``num`` best distinct slates (S, K) of ``slates`` by their exact (log-space)
         score, and those scores, the best first."""
-        _, first = np.unique(slate_keys(slates, len(self.features)), return_index=True)
-        slates = slates[np.sort(first)]
+        slates = slates[first_distinct(slates[None], len(self.features))[2][0]]
         members, local = np.unique(slates, return_inverse=True)
         scores = acq.block_scores(self.name, local.reshape(slates.shape),
                                   self.utilities(self.features[members]), self.weights,
