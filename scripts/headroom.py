@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import prefgym as pg  # registers the ids
-from prefgym.acquisition import mutual_information
+from prefgym.acquisition import CandidateBlock, mutual_information
 from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
@@ -40,9 +40,9 @@ OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
 def _candidate_log_probs(env) -> tuple[np.ndarray, np.ndarray]:
     """log P(answer | candidate, sample) of the env's candidates (C, M, R) and their mask."""
     belief = env.belief
-    utilities = belief.utilities(env.trajectories.features)[env.candidate_slates]  # (C, K, M)
-    log_probs = env.query_type.log_likelihoods(utilities.transpose(0, 2, 1), belief.delta)
-    return log_probs, env.candidate_mask.astype(bool)
+    block = CandidateBlock(env.candidate_slates, belief.utilities(env.trajectories.features),
+                           belief.weights, env.query_type, belief.delta, rng=None)
+    return block.log_probs, env.candidate_mask.astype(bool)
 
 
 class SkipFilter:

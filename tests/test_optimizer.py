@@ -46,9 +46,18 @@ def test_first_distinct_keeps_each_rows_first_valid_occurrence_in_draw_order():
     np.testing.assert_array_equal(kept[0], [1, 0, 0, 1])
 
 
-def test_random_subsets_of_a_large_pool_of_triples_are_distinct():
-    # keys reach N³ = 1.25·10¹⁷: de-duplicating must not multiply them further (int64)
-    subsets = random_subsets(500_000, 3, 1000, np.random.default_rng(3))
+def test_first_distinct_of_a_large_pool_of_triples_does_not_overflow():
+    # keys reach N³ = 1.25·10¹⁷: de-duplicating must not multiply them further (int64);
+    # the kept ones are np.unique's first occurrences
+    rng = np.random.default_rng(3)
+    draws = rng.integers(500_000, size=(1500, 3))
+    draws = np.concatenate([draws, draws[rng.integers(1500, size=500)]])[None]
+    _, keys, kept = first_distinct(draws, 500_000)
+    _, first = np.unique(keys[0], return_index=True)
+    expected = np.zeros(2000, dtype=bool)
+    expected[first] = True
+    np.testing.assert_array_equal(kept[0], expected)
+    subsets = random_subsets(500_000, 3, 1000, rng)
     assert subsets.shape == (1000, 3) and np.all(np.diff(subsets, axis=1) > 0)
     assert len(np.unique(slate_keys(subsets, 500_000))) == 1000
 
