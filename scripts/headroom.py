@@ -11,8 +11,12 @@ and candidate lists as the baselines (paired by seed, as in ``prefgym learned re
   teacher will answer, computed from the person's true weights — the most that predicting
   skips can add to MI — and the same from the belief's mean direction, which any policy
   could compute.
+- **kinds of question** (QueryKinds, 180 s): no bound here, only the greedy rule's
+  neighbours — expected bits per second^α for α ≠ 1 (α = 1 is greedy MI per second, 0 is
+  MI whatever the cost), and a first question of a set kind before greedy per second. A
+  non-myopic schedule a learned policy could find would show as one of them winning.
 
-    python scripts/headroom.py --seeds 100
+    python scripts/headroom.py --seeds 100    # --settings kinds: only that one
 
 prints each policy's AUC (area under the alignment curve over the 30 queries) and its
 paired difference to the setting's best baseline, mean and 95 % bootstrap interval.
@@ -35,6 +39,8 @@ from prefgym.stats import paired_difference
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
            "action_mode": "candidates"}
+SETTINGS = ("batches", "tiring", "kinds")
+KINDS_OPTIONS = {"resample_pool": True, "reward": "alignment"}  # C = 16 per kind
 
 
 def _candidate_log_probs(env) -> tuple[np.ndarray, np.ndarray]:
@@ -73,12 +79,47 @@ class SkipFilter:
         return int(np.argmax(scores))
 
 
+class CostExponent:
+    """The legal candidate with the most expected bits per (cost in seconds)^α, over every
+    kind; α = 1 is greedy MI per second (``mi_per_second``)."""
+
+    action_mode = "candidates"
+
+    def __init__(self, alpha: float) -> None:
+        self.alpha = alpha
+        self.name = f"bits / seconds^{alpha:g}"
+
+    def reset(self, seed=None) -> None:
+        """Nothing is random."""
+
+    def __call__(self, observation, env) -> int:
+        value = observation["bits"] / np.asarray(observation["costs"], dtype=float) ** self.alpha
+        return int(np.argmax(np.where(observation["action_mask"].astype(bool), value, -np.inf)))
+
+
+class FirstKind(CostExponent):
+    """A first question of ``kind`` (its most informative candidate), then greedy MI per
+    second."""
+
+    def __init__(self, kind: str) -> None:
+        super().__init__(1.0)
+        self.kind = kind
+        self.name = f"first a {kind}, then greedy per second"
+
+    def __call__(self, observation, env) -> int:
+        base = env.unwrapped
+        if base.num_queries == 0:
+            legal = observation["action_mask"].astype(bool) & (base.action_kinds == self.kind)
+            return int(np.argmax(np.where(legal, observation["bits"], -np.inf)))
+        return super().__call__(observation, env)
+
+
 def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> None:
     best = max(baselines, key=lambda name: areas[name].mean())
     print(f"\n{title} (best baseline: {best})")
     for name, values in areas.items():
         mean, low, high = paired_difference(values, areas[best])
-        print(f"  {name:<44} AUC {values.mean():.3f}   − best {mean:+.3f} "
+        print(f"  {name:<48} AUC {values.mean():.3f}   − best {mean:+.3f} "
               f"[{low:+.3f}, {high:+.3f}]")
 
 
@@ -86,28 +127,41 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=100, help="test seeds from 20000")
     parser.add_argument("--batch-size", type=int, default=5, help="b of the batch setting")
+    parser.add_argument("--settings", nargs="+", choices=SETTINGS, default=SETTINGS,
+                        help="which settings to probe (default: all)")
     args = parser.parse_args()
     seeds = range(TEST_SEED, TEST_SEED + args.seeds)
 
     def areas(policy, env_id: str, **options) -> np.ndarray:
-        env = gym.make(env_id, **{**OPTIONS, **options})
+        base = KINDS_OPTIONS if env_id == "prefgym/QueryKinds-v0" else OPTIONS
+        env = gym.make(env_id, **{**base, **options})
         return episode_auc(pg.evaluate(policy, env, seeds), env)
 
-    baselines = ["mutual_information", "mutual_information+successive_elimination",
-                 "mutual_information+dpp", "mutual_information+joint_information"]
-    size = args.batch_size
-    batch = {name: areas(make(name), "prefgym/Synthetic-v0", batch_size=size)
-             for name in baselines}
-    batch["mutual_information, one at a time (b = 1)"] = areas(
-        make("mutual_information"), "prefgym/Synthetic-v0", batch_size=1)
-    _table(f"batches of {size}, Synthetic", batch, baselines)
+    if "batches" in args.settings:
+        baselines = ["mutual_information", "mutual_information+successive_elimination",
+                     "mutual_information+dpp", "mutual_information+joint_information"]
+        size = args.batch_size
+        batch = {name: areas(make(name), "prefgym/Synthetic-v0", batch_size=size)
+                 for name in baselines}
+        batch["mutual_information, one at a time (b = 1)"] = areas(
+            make("mutual_information"), "prefgym/Synthetic-v0", batch_size=1)
+        _table(f"batches of {size}, Synthetic", batch, baselines)
 
-    tiring = {"mutual_information": areas(make("mutual_information"),
-                                          "prefgym/TiringTeacher-v0")}
-    for oracle in (True, False):
-        policy = SkipFilter(oracle)
-        tiring[policy.name] = areas(policy, "prefgym/TiringTeacher-v0")
-    _table("tiring teacher, Synthetic", tiring, ["mutual_information"])
+    if "tiring" in args.settings:
+        tiring = {"mutual_information": areas(make("mutual_information"),
+                                              "prefgym/TiringTeacher-v0")}
+        for oracle in (True, False):
+            policy = SkipFilter(oracle)
+            tiring[policy.name] = areas(policy, "prefgym/TiringTeacher-v0")
+        _table("tiring teacher, Synthetic", tiring, ["mutual_information"])
+
+    if "kinds" in args.settings:
+        kinds = {"mi_per_second": areas(make("mi_per_second"), "prefgym/QueryKinds-v0")}
+        for policy in (*(CostExponent(alpha) for alpha in (0.0, 0.5, 0.75, 1.25, 1.5, 2.0)),
+                       *(FirstKind(kind) for kind in ("best_of_3", "ranking_3",
+                                                      "demonstration"))):
+            kinds[policy.name] = areas(policy, "prefgym/QueryKinds-v0")
+        _table("kinds of question under 180 s, Synthetic", kinds, ["mi_per_second"])
 
 
 if __name__ == "__main__":
