@@ -6,9 +6,10 @@ signature; adding one is one function and one registry line:
 
 - :data:`SCORES` — score acquisitions over a :class:`CandidateBlock` (a chunk of candidate
   slates, their (c, M, K) utilities and (c, M, R) answer log-likelihoods), returning one
-  score per candidate to maximise: mutual information, volume removal, random. The math
-  lives in small pure functions over log-likelihoods (:func:`mutual_information`,
-  :func:`volume_removal`).
+  score per candidate to maximise: mutual information, volume removal, random, and ranking
+  error reduction (aimed at the order of the pool rather than at w). The math lives in
+  small pure functions over log-likelihoods (:func:`mutual_information`,
+  :func:`volume_removal`, :func:`ranking_error_reduction`).
 - :data:`PLANNERS` — planners over belief samples, each sample's best trajectory being its
   plan, given a :class:`PlanInput`; they propose slates with scores: disagreement, regret
   (pairs only) and Thompson sampling. No slate ever shows a trajectory twice.
@@ -17,7 +18,7 @@ signature; adding one is one function and one registry line:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -28,6 +29,8 @@ from prefgym.queries import QueryType
 
 _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 0
 _DISAGREEMENT_LAMBDA = 0.01
+RANKING_PAIRS = 1024
+"""Random pairs of trajectories whose order :func:`ranking_error_reduction` is aimed at."""
 
 
 def _weighted(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -102,6 +105,52 @@ def volume_removal(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return 1.0 - np.square(marginal).sum(axis=1)
 
 
+def ranking_error_reduction(log_probs: np.ndarray, weights: np.ndarray,
+                            orders: np.ndarray) -> np.ndarray:
+    """Expected gain in the fraction of target pairs the belief orders right, shape (C,).
+
+    Expected error reduction (Roy & McCallum, 2001) for the order of the pool: the belief
+    predicts that pair t's first trajectory is the better one when most of its weight says
+    so, ``s̄_t = Σ_m π_m S_{m,t} ≥ ½``, and is right with probability ``max(s̄_t, 1 − s̄_t)``.
+    After answer r to candidate c it predicts from the joint ``q_{c,r,t} = Σ_m π_m P_{c,m,r}
+    S_{m,t}``, so the score is ``(1/T) Σ_t [Σ_r max(q_{c,r,t}, p̄_{c,r} − q_{c,r,t}) −
+    max(s̄_t, 1 − s̄_t)]`` ≥ 0, with ``p̄_{c,r} = Σ_m π_m P_{c,m,r}``. It needs no weight
+    vector, so it means the same for linear and non-linear beliefs.
+
+    Parameters
+    ----------
+    log_probs : ndarray, shape (C, M, R)
+    weights : ndarray, shape (M,)
+    orders : ndarray, shape (M, T)
+        ``S``: 1 where sample m ranks target pair t's first trajectory above its second
+        (:func:`pair_orders`), else 0.
+    """
+    probs = np.exp(log_probs) * weights[:, None]  # π_m P_{c,m,r}
+    marginal = probs.sum(axis=1)  # (C, R)
+    above = weights @ orders  # s̄ (T,)
+    count, _, responses = probs.shape
+    # q of all answers but the last as one matrix product; the last is s̄ − the others
+    # (Σ_r P_{c,m,r} = 1), which halves the work for pairs.
+    joint = np.empty((count, responses, len(above)))
+    joint[:, :-1] = (probs[:, :, :-1].transpose(0, 2, 1).reshape(-1, probs.shape[1]) @ orders
+                     ).reshape(count, responses - 1, -1)
+    joint[:, -1] = above - joint[:, :-1].sum(axis=1)
+    after = np.maximum(joint, marginal[:, :, None] - joint).sum(axis=1).mean(axis=1)
+    return np.maximum(after - np.maximum(above, 1.0 - above).mean(), 0.0)
+
+
+def pair_orders(utilities: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Whether each sample ranks each pair's first trajectory above its second:
+    utilities (N, M) and pairs (T, 2) of rows → (M, T) of 0.0 / 1.0."""
+    return (utilities[pairs[:, 0]] > utilities[pairs[:, 1]]).T.astype(float)
+
+
+def random_pairs(size: int, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` ordered pairs of distinct indices below ``size`` (≥ 2), uniform, (count, 2)."""
+    first = rng.integers(size, size=count)
+    return np.stack([first, (first + rng.integers(1, size, size=count)) % size], axis=1)
+
+
 # --------------------------------------------------------------------------- score acquisitions
 
 
@@ -126,6 +175,9 @@ class CandidateBlock:
         The person skips slates whose two best members differ by less (0: never skips);
         mutual information then counts only the answers given
         (:func:`answered_information`).
+    shared : dict
+        What every chunk of one scoring call shares (:func:`block_scores` hands each the
+        same dict): the ranking targets of ``ranking_error_reduction``.
     """
 
     slates: np.ndarray
@@ -135,6 +187,7 @@ class CandidateBlock:
     delta: float
     rng: np.random.Generator
     skip_within: float = 0.0
+    shared: dict = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
         return len(self.slates)
@@ -150,6 +203,17 @@ class CandidateBlock:
         return self.query_type.log_likelihoods(self.utilities, self.delta)
 
 
+    @property
+    def ranking_orders(self) -> np.ndarray:
+        """:func:`pair_orders` of :data:`RANKING_PAIRS` random pairs of the rows of
+        ``pool_utilities`` — the pool, or the trajectories of the candidates when a large
+        pool's optimizer scores only those — drawn once per scoring call, (M, T)."""
+        if "ranking_orders" not in self.shared:
+            pairs = random_pairs(len(self.pool_utilities), RANKING_PAIRS, self.rng)
+            self.shared["ranking_orders"] = pair_orders(self.pool_utilities, pairs)
+        return self.shared["ranking_orders"]
+
+
 Score = Callable[[CandidateBlock], np.ndarray]
 
 SCORES: dict[str, Score] = {
@@ -159,6 +223,8 @@ SCORES: dict[str, Score] = {
     "volume_removal": lambda block: volume_removal(block.log_probs, block.weights),
     # Independent uniform scores: taking the top ones samples candidates uniformly.
     "random": lambda block: block.rng.random(len(block)),
+    "ranking_error_reduction": lambda block: ranking_error_reduction(
+        block.log_probs, block.weights, block.ranking_orders),
 }
 """Score acquisitions by name: ``score(block) -> (c,)``, larger is better."""
 
@@ -172,10 +238,10 @@ def block_scores(name: str, slates: np.ndarray, pool_utilities: np.ndarray, weig
     per_candidate = pool_utilities.shape[1] * max(query_type.size, query_type.num_responses)
     chunk = max(1, chunk_elements // per_candidate)
     out = np.empty(len(slates))
-    held = None
+    held, shared = None, {}
     for start in range(0, len(slates), chunk):
         block = CandidateBlock(slates[start:start + chunk], pool_utilities, weights, query_type,
-                               delta, rng, skip_within)
+                               delta, rng, skip_within, shared)
         out[start:start + chunk] = score(block)
         # Keep each chunk's arrays until the next chunk's exist: freed first, the allocator
         # hands the memory back to the OS and faults it in again — 2× slower here.

@@ -394,8 +394,14 @@ def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str
                                           policies[r["policy"]], r["seed"]))
 
 
+DEFAULT_POLICIES = tuple(name for name in acq.ACQUISITIONS if name != "ranking_error_reduction")
+"""The default run's policies: every acquisition but ``ranking_error_reduction``, which costs
+about 10× mutual information per decision and does no better (docs/nonlinear.md); it
+would double the default run. ``--policies`` names it."""
+
+
 def default_config() -> CompareConfig:
-    """The embedded default: every registered env, every single-query baseline, 20 seeds."""
+    """The embedded default: every registered env, :data:`DEFAULT_POLICIES`, 20 seeds."""
     from prefgym.envs import env_ids
 
-    return CompareConfig(envs=tuple(env_ids()), policies=acq.ACQUISITIONS)
+    return CompareConfig(envs=tuple(env_ids()), policies=DEFAULT_POLICIES)

@@ -104,6 +104,74 @@ def plan_input(samples, log_density, pool, weights=None, size=2, batch_size=1, r
                          np.empty(0, dtype=np.int64), np.random.default_rng(rng))
 
 
+def brute_force_ranking_gain(probs: np.ndarray, weights: np.ndarray,
+                             orders: np.ndarray) -> list[float]:
+    """Expected gain in ordered-right target pairs with plain loops: for each answer, the
+    posterior chance that each pair's first is better, and the majority's accuracy."""
+    gains = []
+    num_samples, num_pairs = orders.shape
+    for c in range(len(probs)):
+        before = after = 0.0
+        for t in range(num_pairs):
+            first = sum(weights[m] * orders[m, t] for m in range(num_samples))
+            before += max(first, 1.0 - first)
+            for r in range(probs.shape[2]):
+                answer = sum(weights[m] * probs[c, m, r] for m in range(num_samples))
+                both = sum(weights[m] * probs[c, m, r] * orders[m, t]
+                           for m in range(num_samples))
+                after += answer * max(both / answer, 1.0 - both / answer) if answer else 0.0
+        gains.append((after - before) / num_pairs)
+    return gains
+
+
+def test_ranking_error_reduction_hand_cases():
+    # Two equally likely samples that order the one target pair oppositely.
+    probs = np.array([[[1.0, 0.0], [0.0, 1.0]],   # the answer tells the samples apart
+                      [[0.5, 0.5], [0.5, 0.5]],   # it tells nothing
+                      [[0.8, 0.2], [0.2, 0.8]]])  # it leans: right with 0.8, not 0.5
+    with np.errstate(divide="ignore"):
+        log_probs = np.log(probs)
+    scores = acq.ranking_error_reduction(log_probs, np.array([0.5, 0.5]),
+                                         np.array([[1.0], [0.0]]))
+    np.testing.assert_allclose(scores, [0.5, 0.0, 0.3], atol=1e-15)
+    # Samples that agree on every target pair leave nothing to gain, whatever the answer.
+    agreed = acq.ranking_error_reduction(log_probs, np.array([0.5, 0.5]),
+                                         np.array([[1.0, 0.0], [1.0, 0.0]]))
+    np.testing.assert_allclose(agreed, 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", [pg.Preference(2), pg.WeakComparison(), pg.FullRanking(3)],
+                         ids=repr)
+def test_ranking_error_reduction_matches_brute_force(kind, rng):
+    utilities = 1.5 * rng.standard_normal((5, 7, kind.size))
+    log_probs = kind.log_likelihoods(utilities, delta=0.5)
+    weights = rng.random(7)
+    weights /= weights.sum()
+    orders = (rng.random((7, 9)) < 0.5).astype(float)
+    np.testing.assert_allclose(acq.ranking_error_reduction(log_probs, weights, orders),
+                               brute_force_ranking_gain(np.exp(log_probs), weights, orders),
+                               atol=1e-14)
+
+
+def test_ranking_targets_are_shared_by_every_chunk(rng):
+    pool_utilities = rng.standard_normal((40, 12))
+    slates = pg.candidates.all_subsets(40, 2)  # 780 candidates
+    weights = np.full(12, 1.0 / 12)
+    whole = acq.block_scores("ranking_error_reduction", slates, pool_utilities, weights,
+                             pg.Preference(2), 0.0, np.random.default_rng(3))
+    chunked = acq.block_scores("ranking_error_reduction", slates, pool_utilities, weights,
+                               pg.Preference(2), 0.0, np.random.default_rng(3),
+                               chunk_elements=240)  # 10 candidates a chunk
+    pairs = acq.random_pairs(40, acq.RANKING_PAIRS, np.random.default_rng(3))
+    block = acq.CandidateBlock(slates, pool_utilities, weights, pg.Preference(2), 0.0, rng)
+    expected = acq.ranking_error_reduction(block.log_probs, weights,
+                                           acq.pair_orders(pool_utilities, pairs))
+    np.testing.assert_allclose(chunked, expected, atol=1e-15)
+    np.testing.assert_allclose(whole, expected, atol=1e-15)
+    assert np.all(pairs[:, 0] != pairs[:, 1]) and pairs.min() >= 0 and pairs.max() < 40
+    assert len(np.unique(pairs[:, 0] * 40 + pairs[:, 1])) > 600  # of 1560 ordered pairs
+
+
 def test_disagreement_hand_case():
     pool = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
     samples = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
@@ -167,5 +235,6 @@ def test_thompson_fills_when_the_belief_is_certain(rng):
 
 def test_registries_hold_every_acquisition_once():
     assert acq.ACQUISITIONS == ("mutual_information", "volume_removal", "random",
-                                "disagreement", "regret", "thompson")
+                                "ranking_error_reduction", "disagreement", "regret",
+                                "thompson")
     assert set(acq.SCORES).isdisjoint(acq.PLANNERS)

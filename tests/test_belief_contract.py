@@ -85,6 +85,11 @@ def test_score_acquisitions_use_the_belief_utilities(kind, name, pool):
     log_probs = kind.log_likelihoods(utilities, belief.delta)
     if name == "random":
         np.testing.assert_allclose(scores, np.random.default_rng(0).random(len(slates)))
+    elif name == "ranking_error_reduction":  # pairs of the pool, drawn once for all chunks
+        pairs = acq.random_pairs(len(pool), acq.RANKING_PAIRS, np.random.default_rng(0))
+        orders = acq.pair_orders(belief.utilities(pool.features), pairs)
+        np.testing.assert_allclose(
+            scores, acq.ranking_error_reduction(log_probs, belief.weights, orders), atol=1e-12)
     else:
         function = getattr(acq, name)
         np.testing.assert_allclose(scores, function(log_probs, belief.weights), atol=1e-12)
