@@ -24,13 +24,13 @@ from functools import cached_property
 import numpy as np
 from scipy.special import xlogy
 
-from prefgym.candidates import slate_keys
+from prefgym.candidates import random_subsets, slate_keys
 from prefgym.queries import QueryType
 
 _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 0
 _DISAGREEMENT_LAMBDA = 0.01
 RANKING_PAIRS = 1024
-"""Random pairs of trajectories whose order :func:`ranking_error_reduction` is aimed at."""
+"""Distinct random pairs of trajectories whose order ``ranking_error_reduction`` is aimed at."""
 
 
 def _weighted(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -145,12 +145,6 @@ def pair_orders(utilities: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return (utilities[pairs[:, 0]] > utilities[pairs[:, 1]]).T.astype(float)
 
 
-def random_pairs(size: int, count: int, rng: np.random.Generator) -> np.ndarray:
-    """``count`` ordered pairs of distinct indices below ``size`` (≥ 2), uniform, (count, 2)."""
-    first = rng.integers(size, size=count)
-    return np.stack([first, (first + rng.integers(1, size, size=count)) % size], axis=1)
-
-
 # --------------------------------------------------------------------------- score acquisitions
 
 
@@ -205,11 +199,12 @@ class CandidateBlock:
 
     @property
     def ranking_orders(self) -> np.ndarray:
-        """:func:`pair_orders` of :data:`RANKING_PAIRS` random pairs of the rows of
-        ``pool_utilities`` — the pool, or the trajectories of the candidates when a large
-        pool's optimizer scores only those — drawn once per scoring call, (M, T)."""
+        """:func:`pair_orders` of :data:`RANKING_PAIRS` distinct random pairs (every pair of
+        fewer) of the rows of ``pool_utilities`` — the pool, or the trajectories of the
+        candidates when a large pool's optimizer scores only those — drawn once per scoring
+        call, (M, T)."""
         if "ranking_orders" not in self.shared:
-            pairs = random_pairs(len(self.pool_utilities), RANKING_PAIRS, self.rng)
+            pairs = random_subsets(len(self.pool_utilities), 2, RANKING_PAIRS, self.rng)
             self.shared["ranking_orders"] = pair_orders(self.pool_utilities, pairs)
         return self.shared["ranking_orders"]
 

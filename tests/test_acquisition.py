@@ -154,22 +154,23 @@ def test_ranking_error_reduction_matches_brute_force(kind, rng):
 
 
 def test_ranking_targets_are_shared_by_every_chunk(rng):
-    pool_utilities = rng.standard_normal((40, 12))
-    slates = pg.candidates.all_subsets(40, 2)  # 780 candidates
+    pool_utilities = rng.standard_normal((100, 12))  # 4950 pairs: 1024 are drawn
+    slates = pg.candidates.all_subsets(30, 2)  # 435 candidates
     weights = np.full(12, 1.0 / 12)
     whole = acq.block_scores("ranking_error_reduction", slates, pool_utilities, weights,
                              pg.Preference(2), 0.0, np.random.default_rng(3))
     chunked = acq.block_scores("ranking_error_reduction", slates, pool_utilities, weights,
                                pg.Preference(2), 0.0, np.random.default_rng(3),
                                chunk_elements=240)  # 10 candidates a chunk
-    pairs = acq.random_pairs(40, acq.RANKING_PAIRS, np.random.default_rng(3))
+    pairs = pg.candidates.random_subsets(100, 2, acq.RANKING_PAIRS, np.random.default_rng(3))
     block = acq.CandidateBlock(slates, pool_utilities, weights, pg.Preference(2), 0.0, rng)
     expected = acq.ranking_error_reduction(block.log_probs, weights,
                                            acq.pair_orders(pool_utilities, pairs))
     np.testing.assert_allclose(chunked, expected, atol=1e-15)
     np.testing.assert_allclose(whole, expected, atol=1e-15)
-    assert np.all(pairs[:, 0] != pairs[:, 1]) and pairs.min() >= 0 and pairs.max() < 40
-    assert len(np.unique(pairs[:, 0] * 40 + pairs[:, 1])) > 600  # of 1560 ordered pairs
+    other = pg.candidates.random_subsets(100, 2, acq.RANKING_PAIRS, np.random.default_rng(4))
+    assert not np.allclose(acq.ranking_error_reduction(
+        block.log_probs, weights, acq.pair_orders(pool_utilities, other)), expected)
 
 
 def test_disagreement_hand_case():

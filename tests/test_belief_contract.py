@@ -86,7 +86,8 @@ def test_score_acquisitions_use_the_belief_utilities(kind, name, pool):
     if name == "random":
         np.testing.assert_allclose(scores, np.random.default_rng(0).random(len(slates)))
     elif name == "ranking_error_reduction":  # pairs of the pool, drawn once for all chunks
-        pairs = acq.random_pairs(len(pool), acq.RANKING_PAIRS, np.random.default_rng(0))
+        pairs = pg.candidates.random_subsets(len(pool), 2, acq.RANKING_PAIRS,
+                                             np.random.default_rng(0))
         orders = acq.pair_orders(belief.utilities(pool.features), pairs)
         np.testing.assert_allclose(
             scores, acq.ranking_error_reduction(log_probs, belief.weights, orders), atol=1e-12)
