@@ -12,7 +12,8 @@
 - :func:`belief_accuracy` — how far each belief's mean is from the exact posterior mean
   (a grid over the circle, d = 2), and its time per answer.
 - :func:`nonlinear_speed` — one answer and one mutual-information choice among 10,000
-  candidate pairs with the Gaussian-process and ensemble beliefs, next to particles.
+  candidate pairs with the Gaussian-process and ensemble beliefs, next to particles (and
+  the same choice by ranking error reduction).
 
 Each returns plain records (dicts) so the CLI can print them as JSON lines and a table.
 """
@@ -484,15 +485,17 @@ def nonlinear_speed(pool_size: int = 1000, num_candidates: int = 10_000, num_ans
     """Seconds for one more answer (the belief's update) and one MI query chosen among
     ``num_candidates`` random pairs, on a synthetic pool (N × 4), each belief (env
     defaults, :func:`prefgym.belief_factory.make_belief`) after ``num_answers`` answers of
-    the ``"gp"`` person; best of ``repeats``, each from a copy of the answered belief."""
+    the ``"gp"`` person; best of ``repeats``, each from a copy of the answered belief.
+    ``ranking_ms``: the same choice by ``ranking_error_reduction`` (same candidates)."""
     from prefgym.belief_factory import make_belief
     from prefgym.people import make_person
 
     rng = np.random.default_rng(seed)
     pool = TrajectorySet(rng.standard_normal((pool_size, 4)))
     person = make_person("gp", pool, rng)
-    optimizer = QueryOptimizer("mutual_information", query_type="preference",
-                               num_candidates=num_candidates)
+    optimizer, ranking = (QueryOptimizer(name, query_type="preference",
+                                         num_candidates=num_candidates)
+                          for name in ("mutual_information", "ranking_error_reduction"))
     queries = [Query.from_pool(Preference(2), rng.choice(pool_size, 2, replace=False), pool)
                for _ in range(num_answers + 1)]
     answers = [person.respond(query, rng) for query in queries]
@@ -501,20 +504,24 @@ def nonlinear_speed(pool_size: int = 1000, num_candidates: int = 10_000, num_ans
         belief = make_belief(name, pool, rng=seed)
         for query, answer in zip(queries[:-1], answers[:-1], strict=True):
             belief.update(query, answer)
-        updates, selections = [], []
+        updates, selections, rankings = [], [], []
         for repeat in range(repeats):
             fresh = copy.deepcopy(belief)
             start = time.perf_counter()
             fresh.update(queries[-1], answers[-1])
             middle = time.perf_counter()
             optimizer.select(fresh, pool, np.random.default_rng(repeat))
+            end = time.perf_counter()
+            ranking.select(fresh, pool, np.random.default_rng(repeat))
             updates.append(middle - start)
-            selections.append(time.perf_counter() - middle)
+            selections.append(end - middle)
+            rankings.append(time.perf_counter() - end)
         best = int(np.argmin(np.add(updates, selections)))
         records.append({"bench": "nonlinear", "belief": name, "num_samples": belief.num_samples,
                         "pool_size": pool_size, "candidates": num_candidates,
                         "answers": num_answers, "update_ms": round(1e3 * updates[best], 1),
                         "select_ms": round(1e3 * selections[best], 1),
+                        "ranking_ms": round(1e3 * min(rankings), 1),
                         "total_s": round(updates[best] + selections[best], 3),
                         "target_s": 0.5 if name == "gp" else None})
     return records

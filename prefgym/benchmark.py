@@ -396,8 +396,8 @@ def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str
 
 DEFAULT_POLICIES = tuple(name for name in acq.ACQUISITIONS if name != "ranking_error_reduction")
 """The default run's policies: every acquisition but ``ranking_error_reduction``, which costs
-about 10× mutual information per decision and does no better (docs/nonlinear.md); it
-would double the default run. ``--policies`` names it."""
+about 10× mutual information per decision, would double the default run and is level with
+MI but on one rough person (docs/nonlinear.md). ``--policies`` names it."""
 
 
 def default_config() -> CompareConfig:

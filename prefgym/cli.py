@@ -183,7 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     nonlinear = benches.add_parser(
         "nonlinear", help="a Gaussian-process / ensemble update plus an MI choice among "
-        "10,000 candidate pairs (N = 1000), next to particles")
+        "10,000 candidate pairs (N = 1000), next to particles, and the same choice by "
+        "ranking error reduction")
     nonlinear.add_argument("--repeats", type=positive_count, default=5, metavar="R",
                            help="timed runs per belief (the best is printed)")
     nonlinear.set_defaults(run=_bench_nonlinear)
