@@ -133,14 +133,14 @@ def ranking_error_reduction(log_probs: np.ndarray, weights: np.ndarray,
     after = np.empty(count)
     step = max(1, _RANKING_BLOCK // (responses * len(above)))  # q in cache: 3× faster
     for start in range(0, count, step):
-        block = slice(start, start + step)
+        chunk, rows = probs[start:start + step], slice(start, start + step)
         # q of all answers but the last as one matrix product; the last is s̄ − the others
         # (Σ_r P_{c,m,r} = 1), which halves the work for pairs.
-        joint = np.empty((len(probs[block]), responses, len(above)))
-        joint[:, :-1] = (probs[block, :, :-1].transpose(0, 2, 1).reshape(-1, num_samples)
-                         @ orders).reshape(len(joint), responses - 1, -1)
+        joint = np.empty((len(chunk), responses, len(above)))
+        joint[:, :-1] = (chunk[:, :, :-1].transpose(0, 2, 1).reshape(-1, num_samples)
+                         @ orders).reshape(len(chunk), responses - 1, -1)
         joint[:, -1] = above - joint[:, :-1].sum(axis=1)
-        after[block] = np.maximum(joint, marginal[block, :, None] - joint).sum(axis=(1, 2))
+        after[rows] = np.maximum(joint, marginal[rows, :, None] - joint).sum(axis=(1, 2))
     return np.maximum(after / len(above) - np.maximum(above, 1.0 - above).mean(), 0.0)
 
 
@@ -200,7 +200,6 @@ class CandidateBlock:
     def log_probs(self) -> np.ndarray:
         """log P(answer r | candidate c, sample m), shape (c, M, R)."""
         return self.query_type.log_likelihoods(self.utilities, self.delta)
-
 
     @property
     def ranking_orders(self) -> np.ndarray:
