@@ -125,12 +125,14 @@ def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> No
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=100, help="test seeds from 20000")
+    parser.add_argument("--seeds", type=int, default=100, help="how many seeds")
+    parser.add_argument("--first-seed", type=int, default=TEST_SEED,
+                        help=f"the first seed (default {TEST_SEED}, the test seeds)")
     parser.add_argument("--batch-size", type=int, default=5, help="b of the batch setting")
     parser.add_argument("--settings", nargs="+", choices=SETTINGS, default=SETTINGS,
                         help="which settings to probe (default: all)")
     args = parser.parse_args()
-    seeds = range(TEST_SEED, TEST_SEED + args.seeds)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
 
     def areas(policy, env_id: str, **options) -> np.ndarray:
         base = KINDS_OPTIONS if env_id == "prefgym/QueryKinds-v0" else OPTIONS
