@@ -62,7 +62,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         "compare", help="compare query-selection policies over envs and seeds",
         description="Run every (env, policy, seed) episode, then write results.json, "
         "summary.csv, alignment.png and time.png to --out and print a summary table. "
-        "With no arguments: every registered env, every single-query baseline, 20 seeds. "
+        "With no arguments: every registered env, every single-query baseline but "
+        "ranking_error_reduction, 20 seeds. "
         "Seed s is the same simulated person, with the same answer noise, for every policy "
         "(common random numbers). Re-running with the same --out resumes from the finished "
         "episodes, and the report always covers every episode in --out.")
