@@ -13,8 +13,9 @@ and candidate lists as the baselines (paired by seed, as in ``prefgym learned re
   could compute.
 - **kinds of question** (QueryKinds, 180 s): no bound here, only the greedy rule's
   neighbours — expected bits per second^α for α ≠ 1 (α = 1 is greedy MI per second, 0 is
-  MI whatever the cost), and a first question of a set kind before greedy per second. A
-  non-myopic schedule a learned policy could find would show as one of them winning.
+  MI whatever the cost), a first question of a set kind before greedy per second, and a
+  two-step lookahead of greedy per second. A non-myopic schedule a learned policy could
+  find would show as one of them winning.
 
     python scripts/headroom.py --seeds 100    # --settings kinds: only that one
 
@@ -25,16 +26,20 @@ paired difference to the setting's best baseline, mean and 95 % bootstrap interv
 from __future__ import annotations
 
 import argparse
+import copy
 
 import gymnasium as gym
 import numpy as np
 
 import prefgym as pg  # registers the ids
-from prefgym.acquisition import CandidateBlock, mutual_information
+from prefgym.acquisition import CandidateBlock, mutual_information, predictive
 from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
+from prefgym.optimizer import QueryOptimizer
 from prefgym.policies import make
+from prefgym.queries import Query
+from prefgym.query_kinds import demonstration_information
 from prefgym.stats import paired_difference
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
@@ -114,6 +119,69 @@ class FirstKind(CostExponent):
         return super().__call__(observation, env)
 
 
+class TwoStepPerSecond:
+    """A two-step lookahead of greedy MI per second: each of the ``top`` slate actions with
+    the most bits per second is valued by the expectation, over its answers under the
+    belief, of the best ``(bits(a) + bits(b | answer)) / (seconds(a) + seconds(b))`` over the
+    candidates b now on offer (a stand-in for the next step's; b's bits under the belief
+    updated on that answer) — or ``bits(a) / seconds(a)`` if no b fits the time left."""
+
+    action_mode = "candidates"
+
+    def __init__(self, top: int = 4) -> None:
+        self.top = top
+        self.name = f"two-step lookahead per second (top {top})"
+        self._scorers: dict[str, QueryOptimizer] = {}
+
+    def reset(self, seed=None) -> None:
+        """Nothing is random."""
+
+    def _follow_ups(self, env, belief) -> dict[str, float]:
+        """The most bits of each kind's candidates under ``belief``."""
+        best = {}
+        for kind in env.kinds:
+            if kind.query_type is None:
+                best[kind.name] = demonstration_information(belief, env.trajectories)
+            else:
+                scorer = self._scorers.setdefault(
+                    kind.name, QueryOptimizer(query_type=kind.query_type, precision="float64"))
+                best[kind.name] = float(scorer.scores(belief, env.trajectories,
+                                                      env.kind_candidates[kind.name]).max())
+        return best
+
+    def __call__(self, observation, env) -> int:
+        env = env.unwrapped
+        legal = observation["action_mask"].astype(bool)
+        bits = observation["bits"].astype(float)
+        ratio = np.where(legal, bits / observation["costs"], -np.inf)
+        seconds = dict(zip((kind.name for kind in env.kinds), env.costs.tolist(), strict=True))
+        left = env.time_budget - env.seconds_used
+        belief, pool = env.belief, env.trajectories
+        utilities = belief.utilities(pool.features)
+        choices = [int(a) for a in np.argsort(-ratio)
+                   if legal[a] and env.kind_of(a) != "demonstration"][:self.top]
+        best, best_value = int(np.argmax(ratio)), -np.inf
+        for action in choices:
+            kind = next(kind for kind in env.kinds if kind.name == env.kind_of(action))
+            slate = env.kind_candidates[kind.name][action - env.action_start[kind.name]]
+            block = CandidateBlock(slate[None], utilities, belief.weights, kind.query_type,
+                                   belief.delta, rng=None)
+            value = 0.0
+            for response, chance in enumerate(predictive(block.log_probs, belief.weights)[0]):
+                if chance < 1e-6:
+                    continue
+                updated = copy.deepcopy(belief)
+                updated.update(Query.from_pool(kind.query_type, slate, pool),
+                               kind.query_type.answer(response))
+                rates = [(bits[action] + more) / (seconds[kind.name] + seconds[name])
+                         for name, more in self._follow_ups(env, updated).items()
+                         if seconds[kind.name] + seconds[name] <= left + 1e-9]
+                value += chance * max([bits[action] / seconds[kind.name], *rates])
+            if value > best_value:
+                best, best_value = action, value
+        return best
+
+
 def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> None:
     best = max(baselines, key=lambda name: areas[name].mean())
     print(f"\n{title} (best baseline: {best})")
@@ -161,7 +229,8 @@ def main() -> None:
         kinds = {"mi_per_second": areas(make("mi_per_second"), "prefgym/QueryKinds-v0")}
         for policy in (*(CostExponent(alpha) for alpha in (0.0, 0.5, 0.75, 1.25, 1.5, 2.0)),
                        *(FirstKind(kind) for kind in ("best_of_3", "ranking_3",
-                                                      "demonstration"))):
+                                                      "demonstration")),
+                       TwoStepPerSecond()):
             kinds[policy.name] = areas(policy, "prefgym/QueryKinds-v0")
         _table("kinds of question under 180 s, Synthetic", kinds, ["mi_per_second"])
 
