@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.special import xlogy
 
+from prefgym.acquisition import CandidateBlock
 from prefgym.beliefs import UtilityBelief, systematic_resample
 from prefgym.queries import QueryType
 
@@ -60,11 +61,13 @@ class BatchCandidates:
 
     @cached_property
     def log_probs(self) -> np.ndarray:
-        """log P(answer r | candidate c, sample m), shape (B, M, R) (made on first use)."""
+        """log P(answer r | candidate c, sample m), shape (B, M, R) (made on first use, as
+        :class:`~prefgym.acquisition.CandidateBlock` makes them, over the B·K members)."""
         count, size, dim = self.slate_features.shape
-        utilities = self.belief.utilities(self.slate_features.reshape(-1, dim))  # (B·K, M)
-        utilities = utilities.reshape(count, size, -1).transpose(0, 2, 1)
-        return self.query_type.log_likelihoods(utilities, self.belief.delta)
+        members = self.belief.utilities(self.slate_features.reshape(-1, dim))  # (B·K, M)
+        return CandidateBlock(np.arange(count * size).reshape(count, size), members,
+                              self.belief.weights, self.query_type, self.belief.delta,
+                              rng=None).log_probs
 
 
 def query_distances(slate_features: np.ndarray) -> np.ndarray:
