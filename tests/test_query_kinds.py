@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import warnings
 
 import gymnasium as gym
@@ -16,6 +17,7 @@ from prefgym.baselines import InformationPerSecondPolicy
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.evaluation import episode_auc, evaluate
 from prefgym.policies import make
+from prefgym.queries import Query
 from prefgym.query_kinds import QUERY_KINDS, demonstration_information
 from prefgym.stats import area_under_time_curve
 
@@ -88,6 +90,26 @@ def test_the_observations_bits_are_the_mutual_information_of_each_candidate():
         width = len(expected)
         np.testing.assert_allclose(observation["bits"][start:start + width], expected,
                                    rtol=1e-6)
+
+
+def test_action_bits_score_the_candidates_under_any_belief():
+    env = small_env()
+    with pytest.raises(RuntimeError, match="action_bits: call reset"):
+        env.action_bits()
+    observation, _ = env.reset(seed=3)
+    np.testing.assert_allclose(env.action_bits(), observation["bits"], rtol=1e-6)
+    updated = copy.deepcopy(env.belief)
+    slate = env.kind_candidates["preference"][0]
+    updated.update(Query.from_pool(QUERY_KINDS["preference"].query_type, slate,
+                                   env.trajectories), 0)
+    bits = env.action_bits(updated)
+    start = env.action_start["weak"]
+    slates = env.kind_candidates["weak"]
+    utilities = updated.utilities(env.trajectories.features[slates]).transpose(0, 2, 1)
+    expected = acq.mutual_information(QUERY_KINDS["weak"].query_type.log_likelihoods(
+        utilities, updated.delta), updated.weights)
+    np.testing.assert_allclose(bits[start:start + len(slates)], expected, rtol=1e-12)
+    assert not np.allclose(bits, env.action_bits())  # the env's own belief is untouched
 
 
 def test_demonstration_information_hand_computed():

@@ -111,7 +111,8 @@ class QueryKindsEnv(QuerySelectionEnv):
     Public views: those of the base env, with ``kind_candidates`` (kind name → its
     candidate slates, read-only) in place of ``candidate_slates``; ``candidate_mask`` is
     over all A actions; ``action_kinds`` names each action's kind, ``action_start`` the
-    first action of each kind, :meth:`kind_of` the kind of one action.
+    first action of each kind, :meth:`kind_of` the kind of one action, :meth:`action_bits`
+    every action's expected bits under a belief.
     """
 
     @classmethod
@@ -289,29 +290,40 @@ class QueryKindsEnv(QuerySelectionEnv):
         """Legal actions, as sb3-contrib's MaskablePPO expects: (A,) booleans."""
         return self._actions.masks()
 
-    def observation(self) -> dict[str, np.ndarray]:
-        """The current observation (what the last ``reset``/``step`` returned)."""
-        loop = self._running("observation")
-        belief, pool = loop.belief, self.trajectories
-        out = {"belief": self._encoder.encode(belief, pool, self.seconds_used)["belief"]}
+    def action_bits(self, belief: Any = None) -> np.ndarray:
+        """The expected information (bits) of every legal action's answer, (A,), 0 for a
+        masked one: under ``belief``, by default the env's own (the observation's
+        ``bits``, unclipped and in float64) — any other belief over the same pool, such as
+        a copy updated on a hypothetical answer, is scored on the same candidates."""
+        loop = self._running("action_bits")
+        belief = loop.belief if belief is None else belief
         bits = np.zeros(self._actions.total)
         for number, (kind, actions) in enumerate(zip(self.kinds, self._actions.lists,
                                                       strict=True)):
             start = int(self._actions.starts[number])
             if actions is None:
                 if self._actions.mask[start]:
-                    bits[start] = demonstration_information(belief, pool)
+                    bits[start] = demonstration_information(belief, self.trajectories)
                 continue
-            encoded = self._kind_encoders[kind.name].encode(
-                belief, pool, self.seconds_used, actions.slates, actions.mask)
-            out[f"{kind.name}_candidates"] = encoded["candidates"]
-            out[f"{kind.name}_utilities"] = encoded["utilities"]
             legal = np.flatnonzero(self._actions.mask[start:start + actions.num_candidates])
             if len(legal):
                 bits[start + legal] = self._scorers[kind.name].scores(
-                    belief, pool, actions.slates[legal])
+                    belief, self.trajectories, actions.slates[legal])
+        return bits
+
+    def observation(self) -> dict[str, np.ndarray]:
+        """The current observation (what the last ``reset``/``step`` returned)."""
+        loop = self._running("observation")
+        belief, pool = loop.belief, self.trajectories
+        out = {"belief": self._encoder.encode(belief, pool, self.seconds_used)["belief"]}
+        for kind, actions in zip(self.kinds, self._actions.lists, strict=True):
+            if actions is not None:
+                encoded = self._kind_encoders[kind.name].encode(
+                    belief, pool, self.seconds_used, actions.slates, actions.mask)
+                out[f"{kind.name}_candidates"] = encoded["candidates"]
+                out[f"{kind.name}_utilities"] = encoded["utilities"]
         space = self.observation_space
-        out["bits"] = np.clip(bits, 0.0, space["bits"].high).astype(np.float32)
+        out["bits"] = np.clip(self.action_bits(), 0.0, space["bits"].high).astype(np.float32)
         out["costs"], out["kinds"] = self._costs.copy(), self._kinds.copy()
         out["action_mask"] = self._actions.mask.copy()
         return {name: out[name] for name in space}
