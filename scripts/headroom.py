@@ -36,10 +36,8 @@ from prefgym.acquisition import CandidateBlock, mutual_information, predictive
 from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
-from prefgym.optimizer import QueryOptimizer
 from prefgym.policies import make
 from prefgym.queries import Query
-from prefgym.query_kinds import demonstration_information
 from prefgym.stats import paired_difference
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
@@ -123,31 +121,18 @@ class TwoStepPerSecond:
     """A two-step lookahead of greedy MI per second: each of the ``top`` slate actions with
     the most bits per second is valued by the expectation, over its answers under the
     belief, of the best ``(bits(a) + bits(b | answer)) / (seconds(a) + seconds(b))`` over the
-    candidates b now on offer (a stand-in for the next step's; b's bits under the belief
-    updated on that answer) — or ``bits(a) / seconds(a)`` if no b fits the time left."""
+    legal actions b now on offer (a stand-in for the next step's; b's bits under the belief
+    updated on that answer, :meth:`QueryKindsEnv.action_bits`) — or ``bits(a) / seconds(a)``
+    if no b fits the time left."""
 
     action_mode = "candidates"
 
     def __init__(self, top: int = 4) -> None:
         self.top = top
         self.name = f"two-step lookahead per second (top {top})"
-        self._scorers: dict[str, QueryOptimizer] = {}
 
     def reset(self, seed=None) -> None:
         """Nothing is random."""
-
-    def _follow_ups(self, env, belief) -> dict[str, float]:
-        """The most bits of each kind's candidates under ``belief``."""
-        best = {}
-        for kind in env.kinds:
-            if kind.query_type is None:
-                best[kind.name] = demonstration_information(belief, env.trajectories)
-            else:
-                scorer = self._scorers.setdefault(
-                    kind.name, QueryOptimizer(query_type=kind.query_type, precision="float64"))
-                best[kind.name] = float(scorer.scores(belief, env.trajectories,
-                                                      env.kind_candidates[kind.name]).max())
-        return best
 
     def __call__(self, observation, env) -> int:
         env = env.unwrapped
@@ -155,6 +140,7 @@ class TwoStepPerSecond:
         bits = observation["bits"].astype(float)
         ratio = np.where(legal, bits / observation["costs"], -np.inf)
         seconds = dict(zip((kind.name for kind in env.kinds), env.costs.tolist(), strict=True))
+        action_seconds = np.array([seconds[name] for name in env.action_kinds])
         left = env.time_budget - env.seconds_used
         belief, pool = env.belief, env.trajectories
         utilities = belief.utilities(pool.features)
@@ -166,6 +152,8 @@ class TwoStepPerSecond:
             slate = env.kind_candidates[kind.name][action - env.action_start[kind.name]]
             block = CandidateBlock(slate[None], utilities, belief.weights, kind.query_type,
                                    belief.delta, rng=None)
+            spent = action_seconds[action] + action_seconds
+            fits = legal & (spent <= left + 1e-9)
             value = 0.0
             for response, chance in enumerate(predictive(block.log_probs, belief.weights)[0]):
                 if chance < 1e-6:
@@ -173,10 +161,9 @@ class TwoStepPerSecond:
                 updated = copy.deepcopy(belief)
                 updated.update(Query.from_pool(kind.query_type, slate, pool),
                                kind.query_type.answer(response))
-                rates = [(bits[action] + more) / (seconds[kind.name] + seconds[name])
-                         for name, more in self._follow_ups(env, updated).items()
-                         if seconds[kind.name] + seconds[name] <= left + 1e-9]
-                value += chance * max([bits[action] / seconds[kind.name], *rates])
+                rates = (bits[action] + env.action_bits(updated)[fits]) / spent[fits]
+                value += chance * max(bits[action] / action_seconds[action],
+                                      rates.max(initial=-np.inf))
             if value > best_value:
                 best, best_value = action, value
         return best
