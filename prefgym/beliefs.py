@@ -41,7 +41,6 @@ beliefs here call them with E = 1, the vector env's
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -118,11 +117,7 @@ def answer_log_likelihoods(query_type: QueryType, weights: np.ndarray, betas: np
     utilities = stacked_linear_utilities(weights, betas,
                                          features.reshape(count, num * size, dim))
     utilities = utilities.reshape(count, num, size, -1).transpose(0, 3, 1, 2)  # (E, M, n, K)
-    log_p = query_type.log_likelihoods(utilities, delta)  # (E, M, n, R)
-    shape = log_p.shape[:3]
-    # each answer's response, picked from the flat array (take_along_axis is 3x slower)
-    picks = np.arange(math.prod(shape)).reshape(shape) * log_p.shape[3] + responses[:, None, :]
-    return log_p.ravel()[picks]
+    return query_type.chosen_log_likelihoods(utilities, responses[:, None, :], delta)
 
 
 # ------------------------------------------------------------- weighted samples, stacked

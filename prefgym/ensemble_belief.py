@@ -353,9 +353,7 @@ class EnsembleBelief(EquallyWeighted):
                 block, np.broadcast_to(responses, (count, num)), self.delta)
             weights = counts if bootstrap else np.ones_like(counts)
             if with_loss:
-                log_p = kind.log_likelihoods(block, self.delta)  # (M, n, R)
-                chosen = np.take_along_axis(log_p, np.broadcast_to(
-                    responses[None, :, None], (count, num, 1)), axis=2)[..., 0]
+                chosen = kind.chosen_log_likelihoods(block, responses, self.delta)  # (M, n)
                 loss -= np.einsum("mn,mn->m", weights, chosen)
             grad *= (-self.beta * weights)[:, :, None]
             output_gradient[:, offset:offset + num * size] = grad.reshape(count, num * size)

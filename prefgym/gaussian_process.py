@@ -274,9 +274,7 @@ class GaussianProcessBelief(EquallyWeighted):
         total = np.zeros(latent.shape[1])
         for kind, (slates, responses) in self._answers.items():
             utilities = self.beta * latent[slates].transpose(2, 0, 1)  # (M, q, K)
-            log_p = kind.log_likelihoods(utilities, self.delta)
-            total += np.take_along_axis(log_p, responses[None, :, None],
-                                        axis=2)[..., 0].sum(axis=1)
+            total += kind.chosen_log_likelihoods(utilities, responses, self.delta).sum(axis=1)
         return total
 
     def _derivatives(self, latent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -90,6 +90,16 @@ class QueryType(ABC):
             Log-probabilities; ``exp`` sums to 1 over the last axis.
         """
 
+    def chosen_log_likelihoods(self, utilities: np.ndarray, responses: np.ndarray,
+                               delta: float = 1.0) -> np.ndarray:
+        """Log-probability of the given response of each slate: utilities (..., K) and
+        response indices broadcastable to (...) → (...) (:meth:`log_likelihoods`, picked)."""
+        log_p = self.log_likelihoods(utilities, delta)
+        chosen = np.broadcast_to(responses, log_p.shape[:-1])
+        # picked from the flat array: take_along_axis is 3x slower on these small blocks
+        picks = np.arange(chosen.size).reshape(chosen.shape) * log_p.shape[-1] + chosen
+        return log_p.reshape(-1)[picks]
+
     @abstractmethod
     def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
                                    delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

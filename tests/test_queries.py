@@ -162,6 +162,19 @@ def test_probabilities_sum_to_one_in_batches(kind) -> None:
     np.testing.assert_allclose(np.exp(log_p).sum(axis=-1), 1.0, rtol=1e-12)
 
 
+@pytest.mark.parametrize("kind", [Preference(2), Preference(3), WeakComparison(), FullRanking(3)],
+                         ids=repr)
+def test_chosen_log_likelihoods_pick_each_slates_response(kind) -> None:
+    rng = np.random.default_rng(12)
+    u = rng.normal(size=(4, 6, kind.size))  # (M, n, K)
+    responses = rng.integers(kind.num_responses, size=6)  # one per slate, shared by samples
+    chosen = kind.chosen_log_likelihoods(u, responses, 0.7)
+    log_p = kind.log_likelihoods(u, 0.7)
+    assert chosen.shape == (4, 6)
+    for m, n in itertools.product(range(4), range(6)):
+        assert chosen[m, n] == log_p[m, n, responses[n]]
+
+
 # --------------------------------------------------------------------------- stability
 
 
