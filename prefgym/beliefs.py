@@ -56,6 +56,7 @@ from prefgym._validation import (
     positive_int,
     probability,
 )
+from prefgym.acquisition import predictive
 from prefgym.queries import Demonstration, Query, QueryType
 from prefgym.trajectories import TrajectorySet
 
@@ -320,7 +321,8 @@ class EquallyWeighted:
 def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
     """``Σ_m π_m P(answer | sample m)`` for every answer of ``query``, shape (R,)."""
     utilities = belief.utilities(query.features).T  # (M, K)
-    return belief.weights @ np.exp(query.query_type.log_likelihoods(utilities, belief.delta))
+    log_probs = query.query_type.log_likelihoods(utilities, belief.delta)
+    return predictive(log_probs[None], belief.weights)[0]
 
 
 class _AnswerLog:

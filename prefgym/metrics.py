@@ -27,6 +27,7 @@ import numpy as np
 from scipy.stats import kendalltau, rankdata
 
 from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector
+from prefgym.acquisition import predictive
 from prefgym.beliefs import (
     Belief,
     UtilityBelief,
@@ -104,9 +105,8 @@ def predicted_hits(belief: Any, query_type: QueryType, features: np.ndarray,
     query type at once: features (n, K, d), responses (n,) → booleans (n,). The belief is
     anything with ``utilities``, ``weights`` and ``delta``."""
     utilities = np.moveaxis(belief.utilities(features), -1, 1)  # (n, M, K)
-    probabilities = np.einsum("m,nmr->nr", belief.weights,
-                              np.exp(query_type.log_likelihoods(utilities, belief.delta)))
-    return np.argmax(probabilities, axis=1) == responses
+    log_probs = query_type.log_likelihoods(utilities, belief.delta)
+    return np.argmax(predictive(log_probs, belief.weights), axis=1) == responses
 
 
 def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[Any]) -> float:
