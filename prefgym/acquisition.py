@@ -25,7 +25,7 @@ import numpy as np
 from scipy.special import xlogy
 
 from prefgym.candidates import random_subsets, slate_keys
-from prefgym.queries import QueryType
+from prefgym.queries import QueryType, top_two_gaps
 
 _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 0
 _DISAGREEMENT_LAMBDA = 0.01
@@ -91,8 +91,7 @@ def answered_information(log_probs: np.ndarray, utilities: np.ndarray, weights: 
     weights : ndarray, shape (M,)
     skip_within : float ≥ 0
     """
-    ordered = np.sort(utilities, axis=2)
-    answered = ordered[:, :, -1] - ordered[:, :, -2] >= skip_within  # (C, M)
+    answered = top_two_gaps(utilities) >= skip_within  # (C, M)
     return (answered @ weights) * mutual_information(log_probs, weights)
 
 

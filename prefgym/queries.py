@@ -38,6 +38,13 @@ EQUAL = "equal"
 _MAX_RANKING_SIZE = 6
 
 
+def top_two_gaps(values: np.ndarray) -> np.ndarray:
+    """How far each slate's best member is above its second best: (..., K) → (...), ≥ 0 —
+    what a teacher who skips near-ties compares with its threshold."""
+    ordered = np.sort(values, axis=-1)
+    return ordered[..., -1] - ordered[..., -2]
+
+
 def _sigmoid(values: np.ndarray) -> np.ndarray:
     """``1 / (1 + e^{−x})`` without overflow, elementwise."""
     return np.exp(-np.logaddexp(0.0, -values))

@@ -34,7 +34,14 @@ from prefgym._validation import (
     positive_int,
     probability,
 )
-from prefgym.queries import EQUAL, Demonstration, Query, QueryType, WeakComparison
+from prefgym.queries import (
+    EQUAL,
+    Demonstration,
+    Query,
+    QueryType,
+    WeakComparison,
+    top_two_gaps,
+)
 from prefgym.trajectories import TrajectorySet
 
 
@@ -341,8 +348,7 @@ class NoisyTeacher(SoftmaxUser):
         self.questions += 1
         if self.skip_below is not None and np.all(rewards < self.skip_below):
             return None
-        best, second = np.sort(rewards)[-1:-3:-1]
-        if best - second < self.skip_ties:
+        if top_two_gaps(rewards) < self.skip_ties:
             return None
         if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
             if isinstance(kind, WeakComparison):

@@ -37,7 +37,7 @@ from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
-from prefgym.queries import Query
+from prefgym.queries import Query, top_two_gaps
 from prefgym.stats import paired_difference
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
@@ -75,8 +75,7 @@ class SkipFilter:
         belief, features = env.belief, env.trajectories.features
         rewards = (env.user.reward(features) if self.oracle
                    else features @ mean_directions(belief.samples[None], belief.weights[None])[0])
-        ordered = np.sort(rewards[env.candidate_slates], axis=1)
-        answered = legal & (ordered[:, -1] - ordered[:, -2] >= env.user.skip_ties)
+        answered = legal & (top_two_gaps(rewards[env.candidate_slates]) >= env.user.skip_ties)
         scores = mutual_information(log_probs, belief.weights)
         scores[~(answered if answered.any() else legal)] = -np.inf
         return int(np.argmax(scores))
