@@ -26,6 +26,7 @@ from torch import nn
 
 from prefgym.learned.invariants import GLOBAL_FEATURES, MEMBER_FEATURES, candidate_invariants
 from prefgym.learned.sb3_policy import CandidatePolicy
+from prefgym.learned.scorer import masked_pool
 from prefgym.query_kinds import QUERY_KINDS
 
 #: Numbers per action beside its members: kind one-hot, bits, cost, relative bits per second.
@@ -131,12 +132,9 @@ class KindScorer(nn.Module):
         return self.candidate_net(torch.cat([slates, context, features.actions], dim=2))
 
     def value_latent(self, embedding: torch.Tensor, features: KindFeatures) -> torch.Tensor:
-        """Pooled critic embedding (masked mean and max), shape (B, hidden)."""
-        mask = features.mask[:, :, None]
-        mean = (embedding * mask).sum(dim=1) / mask.sum(dim=1).clamp(min=1.0)
-        top = embedding.masked_fill(mask == 0, float("-inf")).amax(dim=1)
-        top = torch.where(torch.isfinite(top), top, torch.zeros_like(top))
-        return self.value_net(torch.cat([mean, top, features.globals], dim=1))
+        """Pooled critic embedding (:func:`masked_pool`), shape (B, hidden)."""
+        return self.value_net(torch.cat([masked_pool(embedding, features.mask),
+                                         features.globals], dim=1))
 
     def forward(self, features: KindFeatures) -> tuple[torch.Tensor, torch.Tensor]:
         embedding = self.embed(features)

@@ -16,6 +16,17 @@ from torch import nn
 from prefgym.learned.invariants import GLOBAL_FEATURES, MEMBER_FEATURES, Invariants
 
 
+def masked_pool(embedding: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The critic's pooling of candidate embeddings (B, C, h) over the legal ones (mask
+    (B, C), 1 = legal): their mean and their max side by side, (B, 2h); zeros for a batch
+    row with none legal."""
+    mask = mask[:, :, None]
+    mean = (embedding * mask).sum(dim=1) / mask.sum(dim=1).clamp(min=1.0)
+    top = embedding.masked_fill(mask == 0, float("-inf")).amax(dim=1)
+    top = torch.where(torch.isfinite(top), top, torch.zeros_like(top))
+    return torch.cat([mean, top], dim=1)
+
+
 class EquivariantScorer(nn.Module):
     """Candidate logits and a value embedding from :class:`Invariants`.
 
@@ -61,12 +72,8 @@ class EquivariantScorer(nn.Module):
 
     def value_latent(self, embedding: torch.Tensor, features: Invariants) -> torch.Tensor:
         """Pooled critic embedding, shape (B, hidden)."""
-        mask = features.mask[:, :, None]
-        count = mask.sum(dim=1).clamp(min=1.0)
-        mean = (embedding * mask).sum(dim=1) / count
-        top = embedding.masked_fill(mask == 0, float("-inf")).amax(dim=1)
-        top = torch.where(torch.isfinite(top), top, torch.zeros_like(top))
-        return self.value_net(torch.cat([mean, top, features.globals], dim=1))
+        return self.value_net(torch.cat([masked_pool(embedding, features.mask),
+                                         features.globals], dim=1))
 
     def forward(self, features: Invariants) -> tuple[torch.Tensor, torch.Tensor]:
         embedding = self.embed(features)
