@@ -1,12 +1,16 @@
-"""Writing files so that a crash leaves either the old file or the new one, never half."""
+"""Writing files so that a crash leaves either the old file or the new one, never half, and
+appending records that are on disk when the call returns."""
 
 from __future__ import annotations
 
 import contextlib
+import io
+import json
 import os
 import secrets
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
 
 @contextlib.contextmanager
@@ -25,12 +29,28 @@ def replaced_atomically(path: str | Path) -> Iterator[Path]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
-    if os.name == "posix":  # make the rename itself durable
-        directory = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(directory)
-        finally:
-            os.close(directory)
+    sync_directory(path.parent)  # make the rename itself durable
+
+
+def sync_directory(path: str | Path) -> None:
+    """Make new entries of directory ``path`` (a created or renamed file) durable (POSIX;
+    nothing elsewhere)."""
+    if os.name != "posix":
+        return
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def append_json_line(handle: IO[Any], record: Any) -> None:
+    """Append ``record`` as one JSON line to an open file (text or binary) and make it
+    durable before returning."""
+    line = json.dumps(record) + "\n"
+    handle.write(line if isinstance(handle, io.TextIOBase) else line.encode())
+    handle.flush()
+    os.fsync(handle.fileno())
 
 
 def write_text_atomically(path: str | Path, text: str) -> None:

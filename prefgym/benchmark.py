@@ -20,7 +20,6 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -33,7 +32,7 @@ from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
 from prefgym._backends import check_backend, run_tasks
-from prefgym._files import write_text_atomically
+from prefgym._files import append_json_line, write_text_atomically
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
@@ -301,9 +300,7 @@ class EpisodeStore:
     def add(self, record: dict[str, Any]) -> None:
         """Append one finished episode durably."""
         with self.path.open("a") as handle:
-            handle.write(json.dumps(record) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+            append_json_line(handle, record)
         self.records[_task_id(record)] = record
 
 

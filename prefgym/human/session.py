@@ -45,6 +45,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import policies
+from prefgym._files import append_json_line, sync_directory
 from prefgym._validation import choice, positive_int
 from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
@@ -168,13 +169,6 @@ def _json_answer(answer: Any) -> Any:
     return list(answer) if isinstance(answer, tuple) else answer
 
 
-def _write_line(handle: BinaryIO, record: dict[str, Any]) -> None:
-    """Append ``record`` as one line and make it durable."""
-    handle.write((json.dumps(record) + "\n").encode())
-    handle.flush()
-    os.fsync(handle.fileno())
-
-
 def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
@@ -248,15 +242,6 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
         raise ValueError(f"session: {str(path)!r} is open in another prefgym process "
                          "(one participant per session)") from None
     return handle
-
-
-def _sync_directory(path: Path) -> None:
-    """Make a new entry in directory ``path`` durable."""
-    descriptor = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(descriptor)
-    finally:
-        os.close(descriptor)
 
 
 class Session:
@@ -370,8 +355,8 @@ class Session:
                 raise ValueError(f"path: {str(self.path)!r} already exists and is not empty; "
                                  "resume it if it is a session, or choose a new file")
             os.fchmod(handle.fileno(), 0o600)  # for an empty file that was already there
-            _write_line(handle, self.header)
-            _sync_directory(self.path.parent)
+            append_json_line(handle, self.header)
+            sync_directory(self.path.parent)
         except BaseException:
             handle.close()
             raise
@@ -539,7 +524,7 @@ class Session:
 
     def _append(self, record: dict[str, Any]) -> None:
         record["check"] = self._chain = _check(self._chain, record)
-        _write_line(self._handle, record)
+        append_json_line(self._handle, record)
 
     def _refusal(self, problem: str, line: int, otherwise: str) -> str:
         """Why the file cannot be resumed: ``problem`` (found replaying record ``line``) and
