@@ -43,8 +43,21 @@ def check_listable(pool_size: int, size: int) -> int:
 
 def slate_keys(slates: np.ndarray, pool_size: int) -> np.ndarray:
     """An integer key per slate that ignores order: (C, K) → (C,) int64."""
-    ordered = np.sort(np.asarray(slates, dtype=np.int64), axis=1)
-    return ordered @ (pool_size ** np.arange(ordered.shape[1] - 1, -1, -1, dtype=np.int64))
+    return sorted_slate_keys(np.sort(np.asarray(slates, dtype=np.int64), axis=1), pool_size)
+
+
+def sorted_slate_keys(ordered: np.ndarray, pool_size: int) -> np.ndarray:
+    """:func:`slate_keys` of slates whose members are sorted already: (..., K) → (...)
+    int64, the members' digits in base N."""
+    ordered = np.asarray(ordered, dtype=np.int64)
+    if ordered.shape[-1] == 2:  # a multiply-add: a product over 2 columns is slower
+        return ordered[..., 0] * pool_size + ordered[..., 1]
+    return ordered @ (pool_size ** np.arange(ordered.shape[-1] - 1, -1, -1, dtype=np.int64))
+
+
+def distinct_members(ordered: np.ndarray) -> np.ndarray:
+    """Whether each slate of sorted members (..., K) has K different ones, shape (...)."""
+    return np.all(ordered[..., 1:] > ordered[..., :-1], axis=-1)
 
 
 def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
@@ -69,11 +82,10 @@ def first_distinct(draws: np.ndarray, pool_size: int
         np.minimum(draws[..., 0], draws[..., 1], out=ordered[..., 0])
         np.maximum(draws[..., 0], draws[..., 1], out=ordered[..., 1])
         valid = ordered[..., 1] > ordered[..., 0]
-        keys = ordered[..., 0] * pool_size + ordered[..., 1]
     else:
         ordered = np.sort(draws, axis=2)
-        valid = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
-        keys = ordered @ (pool_size ** np.arange(size - 1, -1, -1, dtype=np.int64))
+        valid = distinct_members(ordered)
+    keys = sorted_slate_keys(ordered, pool_size)
     # a stable sort lines equal keys up in draw order: the first of each run is kept
     marked = np.where(valid, keys, -1)
     order = np.argsort(marked, axis=1, kind="stable")

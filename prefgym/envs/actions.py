@@ -24,7 +24,14 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from prefgym.candidates import all_subsets, check_listable, in_keys, slate_keys
+from prefgym.candidates import (
+    all_subsets,
+    check_listable,
+    distinct_members,
+    in_keys,
+    slate_keys,
+    sorted_slate_keys,
+)
 from prefgym.envs.candidate_draws import draw_candidate_stack
 
 
@@ -174,8 +181,8 @@ class SlateActions:
         action); (E, b)."""
         rows = indices.reshape(len(indices), self.batch_size, self.size)
         ordered = np.sort(rows, axis=2)
-        distinct = np.all(ordered[:, :, 1:] > ordered[:, :, :-1], axis=2)
-        keys = slate_keys(ordered.reshape(-1, self.size), self.pool_size).reshape(distinct.shape)
+        distinct = distinct_members(ordered)
+        keys = sorted_slate_keys(ordered, self.pool_size)
         fresh = distinct & ~np.stack([in_keys(row, table[table >= 0])
                                       for row, table in zip(keys, asked, strict=True)])
         return fresh & ~_repeats(keys, fresh)
