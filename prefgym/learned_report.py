@@ -22,7 +22,7 @@ from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
 from prefgym.report import curves, group_episodes, record_areas
-from prefgym.stats import bootstrap_mean, paired_difference
+from prefgym.stats import against_best, bootstrap_mean
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
 TEST_SEED = 20_000
@@ -77,11 +77,11 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     groups = group_episodes(compare(config, progress=False))
     records = {name: groups[env_id, name, "particles"] for name in config.policies}
     areas = {name: record_areas(group, "alignment") for name, group in records.items()}
-    best = max(baselines, key=lambda name: areas[name].mean())
+    best, differences = against_best(areas, baselines)
     rows = []
     for name, group in records.items():
         _, low, high = bootstrap_mean(areas[name])
-        difference, below, above = paired_difference(areas[name], areas[best])
+        difference, below, above = differences[name]
         rows.append({
             "policy": "learned" if name == learned else name,
             "candidates": "all" if config.num_candidates is None else config.num_candidates,

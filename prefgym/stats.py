@@ -9,7 +9,7 @@ noise for both, see :mod:`prefgym.streams`).
 from __future__ import annotations
 
 import platform
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib import metadata
 
 import numpy as np
@@ -50,6 +50,14 @@ def paired_difference(values: np.ndarray, reference: np.ndarray
     interval: (mean, low, high)."""
     mean, low, high = bootstrap_mean(np.asarray(values) - np.asarray(reference))
     return float(mean), float(low), float(high)
+
+
+def against_best(values: Mapping[str, np.ndarray], baselines: Sequence[str]
+                 ) -> tuple[str, dict[str, tuple[float, float, float]]]:
+    """The baseline with the highest mean (of ``values[name]``, (S,) paired by seed) and
+    every entry's :func:`paired_difference` to it: (best, {name: (mean, low, high)})."""
+    best = max(baselines, key=lambda name: float(np.mean(values[name])))
+    return best, {name: paired_difference(value, values[best]) for name, value in values.items()}
 
 
 def area_under_curve(alignment: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ from prefgym.evaluation import episode_auc
 from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
 from prefgym.queries import Query, top_two_gaps
-from prefgym.stats import paired_difference
+from prefgym.stats import against_best
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
            "action_mode": "candidates"}
@@ -169,10 +169,10 @@ class TwoStepPerSecond:
 
 
 def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> None:
-    best = max(baselines, key=lambda name: areas[name].mean())
+    best, differences = against_best(areas, baselines)
     print(f"\n{title} (best baseline: {best})")
     for name, values in areas.items():
-        mean, low, high = paired_difference(values, areas[best])
+        mean, low, high = differences[name]
         print(f"  {name:<48} AUC {values.mean():.3f}   − best {mean:+.3f} "
               f"[{low:+.3f}, {high:+.3f}]")
 

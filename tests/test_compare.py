@@ -236,6 +236,17 @@ def test_bootstrap_interval():
     np.testing.assert_allclose([same, lo, hi], 0.7)
 
 
+def test_against_best_pairs_every_entry_with_the_best_baseline():
+    from prefgym.stats import against_best
+
+    areas = {"a": np.array([0.5, 0.6, 0.7]), "b": np.array([0.6, 0.6, 0.9]),
+             "learned": np.array([0.7, 0.8, 0.9])}
+    best, differences = against_best(areas, ["a", "b"])  # "learned" is no baseline
+    assert best == "b" and differences["b"] == (0.0, 0.0, 0.0)
+    mean, low, high = differences["learned"]  # differences 0.1, 0.2, 0.0
+    assert mean == pytest.approx(0.1) and 0.0 <= low <= mean <= high <= 0.2 + 1e-12
+
+
 def test_results_json_is_plain_json(tmp_path):
     from prefgym.report import write_report
 
