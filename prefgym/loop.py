@@ -147,6 +147,7 @@ class LearningLoop:
         self.query_type = query_type
         self._streams = streams
         self._asked_keys: list[int] = []
+        self._asked_sizes: list[int] = []  # K of each asked slate, beside its key
         self.asked: list[Asked] = []
         reward = getattr(user, "reward", None) if ranking else None
         self.true_rewards = None if not callable(reward) else np.asarray(
@@ -158,17 +159,20 @@ class LearningLoop:
 
     @property
     def asked_keys(self) -> np.ndarray:
-        """:func:`~prefgym.candidates.slate_keys` of every slate asked so far, shape (A,)."""
+        """:func:`~prefgym.candidates.slate_keys` of every slate asked so far, shape (A,)
+        (keys of slates of different sizes can coincide: see :meth:`asked_keys_of_size`)."""
         return np.array(self._asked_keys, dtype=np.int64)
+
+    def asked_keys_of_size(self, size: int) -> np.ndarray:
+        """:func:`~prefgym.candidates.slate_keys` of the slates of ``size`` members asked so
+        far, shape (A_K,): pair (a, b) and triple (0, a, b) share a key, so lists of
+        several slate sizes leave out the asked ones size by size."""
+        return self.asked_keys[np.array(self._asked_sizes, dtype=np.intp) == size]
 
     @property
     def asked_slates(self) -> list[tuple[int, ...]]:
         """Every slate asked so far, in order (skipped ones included)."""
         return [record.slate for record in self.asked]
-
-    def is_asked(self, slates: np.ndarray) -> np.ndarray:
-        """Whether each slate (C, K) was asked already (in any order), shape (C,)."""
-        return np.isin(slate_keys(slates, len(self.pool)), self._asked_keys)
 
     def expected_bits(self, query: Query) -> float:
         """Mutual information (bits) between the answer to ``query`` and the reward, under
@@ -190,6 +194,7 @@ class LearningLoop:
             if answer is not None:
                 self.belief.update(query, answer)
             self._asked_keys.append(int(slate_keys(np.asarray(slate)[None], len(self.pool))[0]))
+            self._asked_sizes.append(len(slate))
             records.append(self._record(query.slate, answer, 0.0 if answer is None else bits))
         return records
 

@@ -74,6 +74,23 @@ def test_a_masked_action_spends_its_kinds_time_and_asks_nothing():
     assert info["seconds_used"] == 23.0
 
 
+def test_asking_a_pair_leaves_out_that_pair_only_not_the_triple_with_its_key():
+    # slate_keys gives pair (1, 2) and triple (0, 1, 2) the same key (1·N + 2)
+    env = QueryKindsEnv("synthetic", pool_size=4, num_candidates=10, num_samples=20,
+                        query_kinds=["preference", "best_of_3"])
+    env.reset(seed=0)
+    pairs, triples = env.unwrapped._actions.lists
+    every_triple = [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]
+    assert sorted(map(sorted, triples.slates.tolist())) == every_triple
+    (place,) = [i for i, slate in enumerate(pairs.slates.tolist()) if sorted(slate) == [1, 2]]
+    env.step(place)  # the pairs come first
+    assert env.unwrapped.asked_slates[0] in ((1, 2), (2, 1))
+    legal_pairs = pairs.slates[pairs.mask.astype(bool)].tolist()
+    assert len(legal_pairs) == 5 and [1, 2] not in map(sorted, legal_pairs)
+    legal_triples = triples.slates[triples.mask.astype(bool)].tolist()
+    assert sorted(map(sorted, legal_triples)) == every_triple
+
+
 def test_the_observations_bits_are_the_mutual_information_of_each_candidate():
     env = small_env()
     observation, _ = env.reset(seed=3)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -40,16 +41,16 @@ class _KindCandidates:
         """Which kind (an index into ``kinds``) each action asks, (total,)."""
         self.mask = np.zeros(self.total, dtype=np.int8)
 
-    def refresh(self, asked: np.ndarray, rng: np.random.Generator, affordable: np.ndarray
-                ) -> None:
-        """New lists without the ``asked`` slate keys; kinds not ``affordable`` (per kind)
-        masked."""
+    def refresh(self, asked: Callable[[int], np.ndarray], rng: np.random.Generator,
+                affordable: np.ndarray) -> None:
+        """New lists without the asked slates (``asked(K)``: the slate keys of the asked
+        slates of K members); kinds not ``affordable`` (per kind) masked."""
         for number, actions in enumerate(self.lists):
             span = slice(self.starts[number], self.starts[number + 1])
             if actions is None:  # a demonstration can always be asked for again
                 self.mask[span] = 1
             else:
-                actions.refresh(asked, rng)
+                actions.refresh(asked(actions.size), rng)
                 self.mask[span] = actions.mask
             self.mask[span] &= bool(affordable[number])
 
@@ -234,7 +235,7 @@ class QueryKindsEnv(QuerySelectionEnv):
     def _refresh_candidates(self) -> None:
         loop = self._running("step")
         left = self.time_budget - self.seconds_used
-        self._actions.refresh(loop.asked_keys, self._streams.candidates,
+        self._actions.refresh(loop.asked_keys_of_size, self._streams.candidates,
                               self.costs <= left + 1e-9)
 
     def _is_terminated(self) -> bool:
