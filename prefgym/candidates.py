@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,26 @@ def check_listable(pool_size: int, size: int) -> int:
             f"many to list (more than {MAX_ALL_SUBSETS:,}); pass a number such as 10000"
         )
     return total
+
+
+def checked_slates(slates: Any, size: int, pool_size: int, name: str) -> np.ndarray:
+    """``slates`` as a (C, K) integer array of slates of K different pool indices in
+    [0, N), or a ValueError/TypeError naming ``name``."""
+    try:
+        array = np.asarray(slates)
+    except ValueError:  # rows of different lengths
+        array = np.asarray(slates, dtype=object)
+    if array.size and not np.issubdtype(array.dtype, np.integer) and array.dtype != object:
+        raise TypeError(f"{name}: expected integer pool indices, got {array.dtype} values")
+    if array.ndim != 2 or array.shape[1] != size or array.dtype == object:
+        raise ValueError(f"{name}: expected slates of {size} pool indices, shape (C, {size}), "
+                         f"got shape {array.shape}")
+    if array.size and (array.min() < 0 or array.max() >= pool_size):
+        raise ValueError(f"{name}: pool indices must be in 0..{pool_size - 1}, got "
+                         f"{array.min()}..{array.max()}")
+    if not distinct_members(np.sort(array, axis=1)).all():
+        raise ValueError(f"{name}: a slate names one trajectory twice")
+    return array.astype(np.int64, copy=False)
 
 
 def slate_keys(slates: np.ndarray, pool_size: int) -> np.ndarray:

@@ -26,6 +26,7 @@ from prefgym.batch import BATCH_METHODS, BatchCandidates, top_indices
 from prefgym.beliefs import UtilityBelief
 from prefgym.candidates import (
     MAX_ALL_SUBSETS,
+    checked_slates,
     draw_candidates,
     drop_asked,
     random_subsets,
@@ -169,8 +170,14 @@ class QueryOptimizer:
         if self.plans:
             raise ValueError(f"acquisition: {self.acquisition!r} is a planner; it proposes "
                              "slates from the pool and scores no given candidates")
-        rng = as_generator(rng)
-        slates = np.asarray(slates)
+        self._check(belief, pool)
+        return self._scores(belief, pool,
+                            checked_slates(slates, self.query_type.size, len(pool), "slates"),
+                            as_generator(rng))
+
+    def _scores(self, belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray,
+                rng: np.random.Generator) -> np.ndarray:
+        """:meth:`scores` of checked slates."""
         touched = np.zeros(len(pool), dtype=bool)  # a mask, not np.unique: no sort of C·K
         touched[slates.ravel()] = True
         rows = np.flatnonzero(touched)
@@ -253,7 +260,7 @@ class QueryOptimizer:
         else:
             slates = draw_candidates(len(pool), self.query_type.size, self.num_candidates, rng,
                                      asked)
-            scores = self.scores(belief, pool, slates, rng)
+            scores = self._scores(belief, pool, slates, rng)
         if len(slates) < self.batch_size and not allow_fewer:
             raise ValueError(
                 f"batch_size: {self.batch_size} queries were asked for but only {len(slates)} "
@@ -281,13 +288,11 @@ class QueryOptimizer:
                 return np.empty(0, dtype=np.int64)
             exclude = [q.slate for q, _ in belief.history
                        if q.slate is not None and len(q.slate) == self.query_type.size]
-        slates = [tuple(s) for s in exclude]
+        slates = list(exclude)
         if not slates:
             return np.empty(0, dtype=np.int64)
-        array = np.asarray(slates)
-        if array.ndim != 2 or array.shape[1] != self.query_type.size:
-            raise ValueError(f"exclude: expected slates of {self.query_type.size} indices")
-        return slate_keys(array, len(pool))
+        return slate_keys(checked_slates(slates, self.query_type.size, len(pool), "exclude"),
+                          len(pool))
 
     def _planned(
         self, belief: UtilityBelief, pool: TrajectorySet, rng: np.random.Generator,

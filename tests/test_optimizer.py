@@ -183,6 +183,29 @@ def test_bad_select_arguments(pool, rng):
             pg.ParticleBelief(3, 8), pg.TrajectorySet(np.ones((200, 3))), rng)
 
 
+@pytest.mark.parametrize(
+    ("slates", "error", "message"),
+    [([[0, 12]], ValueError, r"in 0\.\.11"),  # its key, 0·12 + 12, is the key of (1, 0)
+     ([[0, -1]], ValueError, r"in 0\.\.11"),
+     ([[0, 1], [0, 1, 2]], ValueError, r"shape \(C, 2\)"),
+     ([[0.5, 1]], TypeError, "integer"),
+     ([[0, 1, 2]], ValueError, r"shape \(C, 2\)"),
+     ([0, 1], ValueError, r"shape \(C, 2\)"),
+     ([[3, 3]], ValueError, "twice")],
+)
+def test_bad_slates_are_refused_by_scores_and_exclude(pool, rng, slates, error, message):
+    belief = pg.ParticleBelief(3, 32, rng=rng)
+    optimizer = pg.QueryOptimizer(batch_size=3)
+    with pytest.raises(error, match="slates: .*" + message):
+        optimizer.scores(belief, pool, slates)
+    with pytest.raises(error, match="exclude: .*" + message):
+        optimizer.select(belief, pool, rng, exclude=slates)
+    with pytest.raises(TypeError, match="belief"):
+        optimizer.scores("belief", pool, [[0, 1]])
+    with pytest.raises(ValueError, match="pool"):
+        optimizer.scores(pg.ParticleBelief(2, 8), pool, [[0, 1]])
+
+
 @pytest.mark.parametrize("count", [20, 400])
 def test_few_candidates_of_a_large_pool_score_as_over_the_whole_pool(count):
     # Only the candidates' rows are evaluated when they touch under half of the pool; the
