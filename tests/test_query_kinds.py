@@ -127,6 +127,17 @@ def test_action_bits_score_the_candidates_under_any_belief():
         utilities, updated.delta), updated.weights)
     np.testing.assert_allclose(bits[start:start + len(slates)], expected, rtol=1e-12)
     assert not np.allclose(bits, env.action_bits())  # the env's own belief is untouched
+    with pytest.raises(TypeError, match="belief: expected a prefgym belief"):
+        env.action_bits("belief")
+    with pytest.raises(ValueError, match="belief: d = 3"):
+        env.action_bits(prefgym.ParticleBelief(3, 8))
+    gp = prefgym.make_belief("gp", env.trajectories, 8)
+    with pytest.raises(ValueError, match="demonstration's information needs a belief over "
+                                         "linear weights"):
+        env.action_bits(gp)
+    no_demos = small_env(query_kinds=["preference", "best_of_3"])
+    no_demos.reset(seed=3)
+    assert no_demos.action_bits(gp).shape == (no_demos.action_space.n,)
 
 
 def test_demonstration_information_hand_computed():

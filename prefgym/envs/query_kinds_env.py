@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from prefgym._validation import positive_float, positive_int
 from prefgym.belief_factory import LINEAR_BELIEFS
+from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.envs.actions import CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.query_env import QuerySelectionEnv
@@ -297,7 +298,7 @@ class QueryKindsEnv(QuerySelectionEnv):
         ``bits``, unclipped and in float64) — any other belief over the same pool, such as
         a copy updated on a hypothetical answer, is scored on the same candidates."""
         loop = self._running("action_bits")
-        belief = loop.belief if belief is None else belief
+        belief = loop.belief if belief is None else self._checked_belief(belief)
         bits = np.zeros(self._actions.total)
         for number, (kind, actions) in enumerate(zip(self.kinds, self._actions.lists,
                                                       strict=True)):
@@ -311,6 +312,20 @@ class QueryKindsEnv(QuerySelectionEnv):
                 bits[start + legal] = self._scorers[kind.name].scores(
                     belief, self.trajectories, actions.slates[legal])
         return bits
+
+    def _checked_belief(self, belief: Any) -> UtilityBelief:
+        """``belief`` if :meth:`action_bits` can score every kind on offer under it."""
+        if not isinstance(belief, UtilityBelief):
+            raise TypeError(f"belief: expected a prefgym belief (see "
+                            f"prefgym.beliefs.UtilityBelief), got {type(belief).__name__}")
+        if belief.dim != self.trajectories.dim:
+            raise ValueError(f"belief: d = {belief.dim}, the pool's features d = "
+                             f"{self.trajectories.dim}")
+        if None in self._actions.lists and not isinstance(belief, Belief):
+            raise ValueError(f"belief: a demonstration's information needs a belief over "
+                             f"linear weights, and this env offers demonstrations; got a "
+                             f"{type(belief).__name__}")
+        return belief
 
     def observation(self) -> dict[str, np.ndarray]:
         """The current observation (what the last ``reset``/``step`` returned)."""
