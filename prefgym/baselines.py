@@ -152,9 +152,13 @@ class InformationPerSecondPolicy:
         """The next action: never a masked one, unless its kind has no legal candidate left
         (none, or it costs more than the time left): then its kind's first, which the env
         wastes."""
+        base = env.unwrapped
+        if not hasattr(base, "action_start"):
+            raise ValueError(f"policies: {self.name} chooses among kinds of question; it "
+                             f"needs prefgym/QueryKinds-v0 (a QueryKindsEnv), got "
+                             f"{type(base).__name__}")
         legal = np.asarray(observation["action_mask"], dtype=bool).copy()
         if self.kind is not None:
-            base = env.unwrapped
             if self.kind not in base.action_start:
                 raise ValueError(f"kind: {self.kind!r} is not among the env's query_kinds "
                                  f"({', '.join(base.action_start)})")

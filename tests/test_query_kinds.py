@@ -212,6 +212,13 @@ def test_information_per_second_takes_the_best_bits_per_second():
     assert InformationPerSecondPolicy("best_of_3")(observation, env) == 8  # wasted
 
 
+@pytest.mark.parametrize("name", ["mi_per_second", "mutual_information[weak]"])
+def test_kind_policies_refuse_an_env_without_kinds_by_name(name):
+    env = gym.make("prefgym/Synthetic-v0", num_candidates=8)
+    with pytest.raises(ValueError, match=r"needs prefgym/QueryKinds-v0"):
+        evaluate(make(name), env, [0])
+
+
 def test_time_curves_hold_their_last_value_to_the_horizon():
     # One episode: 0.2 before, 0.6 after a question ending at 10 s, 0.8 after one at 25 s;
     # the budget is 40 s. Trapezoids: (0.2+0.6)/2·10 + (0.6+0.8)/2·15 + 0.8·15 = 26.5.
