@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -39,6 +40,7 @@ from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
 from prefgym.envs.query_env import MEASURES
 from prefgym.queries import QUERY_TYPES
+from prefgym.report import REPORT_FILES
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.json"
@@ -253,6 +255,15 @@ class EpisodeStore:
         except OSError as error:
             raise ValueError(f"out: cannot create {str(self.out_dir)!r} ({error.strerror})"
                              ) from None
+        try:  # a file that could be written is the only sure test (permissions, read-only)
+            tempfile.TemporaryFile(dir=self.out_dir).close()
+        except OSError as error:
+            raise ValueError(f"out: cannot write into {str(self.out_dir)!r} "
+                             f"({error.strerror})") from None
+        for name in (EPISODES_FILE, CONFIG_FILE, *REPORT_FILES):
+            if (self.out_dir / name).is_dir():
+                raise ValueError(f"out: {str(self.out_dir / name)!r} is a folder; the report "
+                                 "writes a file there")
         self.path = self.out_dir / EPISODES_FILE
         config_path = self.out_dir / CONFIG_FILE
         if config_path.exists():

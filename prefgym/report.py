@@ -283,6 +283,10 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     plt.close(figure)
 
 
+REPORT_FILES = ("results.json", "summary.csv", "alignment.png", "ranking.png", "time.png")
+"""What :func:`write_report` writes into its folder."""
+
+
 def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bits: float,
                  header: Mapping[str, Any]) -> dict[str, Path]:
     """Write results.json, summary.csv, alignment.png, ranking.png and time.png; return
@@ -293,8 +297,7 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     """
     out = Path(out_dir)
     rows = summarize(episodes, max_bits)
-    paths = {name: out / name for name in ("results.json", "summary.csv", "alignment.png",
-                                           "ranking.png", "time.png")}
+    paths = {name: out / name for name in REPORT_FILES}
     results = {**header, "versions": versions(), "summary": rows,
                "paired": paired_differences(episodes), "episodes": list(episodes)}
     write_text_atomically(paths["results.json"], json.dumps(results, indent=1))

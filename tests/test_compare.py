@@ -157,6 +157,15 @@ def test_out_that_is_a_file_or_cannot_be_made_is_one_line(tmp_path):
     assert file.read_text() == "root:x:0:0\n"
 
 
+def test_a_folder_where_the_report_writes_a_file_is_one_line_before_any_episode(tmp_path):
+    (tmp_path / "out" / "results.json").mkdir(parents=True)
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds",
+                     "1", "--budget", "2", "--out", str(tmp_path / "out"), "--quiet")
+    assert (f"--out: '{tmp_path / 'out' / 'results.json'}' is a folder"
+            in _one_error_line(result))
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["results.json"]
+
+
 def test_a_zip_that_is_not_a_model_is_one_line(tmp_path):
     pytest.importorskip("sb3_contrib")
     from prefgym import TrajectorySet
