@@ -344,6 +344,9 @@ def search_quality(episodes: int = 6, pool_size: int = 5000, num_samples: int = 
     and the best of 1,000 random pairs, as fractions of the exhaustive best (asked pairs
     included everywhere).
     """
+    if math.comb(pool_size, 2) <= max(marks):
+        raise ValueError(f"pool_size: an episode asks {max(marks) + 1} different pairs; a "
+                         f"pool of {pool_size} has {math.comb(pool_size, 2)}")
     kind = Preference(2)
     records = []
     for seed in range(episodes):

@@ -171,8 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
         "search", help="the large-pool search against exhaustive search (real episodes)")
     search.add_argument("--episodes", type=positive_count, default=6, metavar="N",
                         help="episodes, 4 beliefs each (after 0, 5, 15, 30 answers)")
-    search.add_argument("--pool-size", type=at_least(2), default=5000, metavar="N",
-                        help="trajectories per synthetic pool")
+    search.add_argument("--pool-size", type=at_least(9), default=5000, metavar="N",
+                        help="trajectories per synthetic pool (at least 9: an episode asks "
+                             "31 different pairs)")
     search.set_defaults(run=_bench_search)
 
     beliefs = benches.add_parser(
