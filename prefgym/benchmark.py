@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import numbers
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -93,6 +94,14 @@ class CompareConfig:
     beliefs: tuple[str, ...] = ("particles",)
     person: str = "linear"
     env_options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # numpy integers count as the plain ints they are (the config is written as JSON)
+        for name in ("seeds", "budget", "batch_size", "query_size", "num_candidates",
+                     "first_seed"):
+            value = getattr(self, name)
+            if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+                object.__setattr__(self, name, int(value))
 
     def validate(self) -> None:
         """Check every name and option, and that each policy can act in each env (one

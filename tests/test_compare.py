@@ -314,6 +314,16 @@ def test_a_torn_last_line_is_repaired_atomically(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json", EPISODES_FILE]
 
 
+def test_numpy_integers_are_taken_as_the_ints_they_are(tmp_path):
+    config = CompareConfig(envs=SMALL.envs, policies=SMALL.policies, seeds=np.int64(2),
+                           budget=np.int32(2), num_candidates=np.int64(50),
+                           first_seed=np.int64(0))
+    assert config.key() == SMALL.key() and type(config.seeds) is int
+    episodes = compare(config, tmp_path, progress=False)
+    assert [e["seed"] for e in episodes] == [0, 1]
+    assert json.loads((tmp_path / "config.json").read_text())["key"] == SMALL.key()
+
+
 def test_out_must_be_a_folder_that_can_be_made(tmp_path):
     file = tmp_path / "file"
     file.write_text("keep me")
