@@ -15,6 +15,7 @@ at 30 s. Users with timings from their own study set ``query_costs``.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,7 +100,10 @@ def check_costs(costs: object, kinds: tuple[QueryKind, ...]) -> np.ndarray:
     if extra:
         raise ValueError(f"query_costs: {extra} are not among the env's query_kinds "
                          f"{sorted(names)}")
-    seconds = np.array([costs.get(kind.name, kind.seconds) for kind in kinds], dtype=float)
+    given = [costs.get(kind.name, kind.seconds) for kind in kinds]
+    if any(isinstance(value, bool) or not isinstance(value, numbers.Real) for value in given):
+        raise TypeError(f"query_costs: expected numbers of seconds, got {costs!r}")
+    seconds = np.array(given, dtype=float)
     if not np.all(np.isfinite(seconds)) or np.any(seconds <= 0):
         raise ValueError(f"query_costs: expected finite seconds > 0, got {costs!r}")
     return seconds

@@ -181,6 +181,10 @@ def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():
     ({"candidate_search": True}, "candidate_search: this env draws"),
     ({"focus_candidates": 20}, "focus_candidates: this env draws"),
     ({"belief": "gp"}, "query_kinds"),  # a demonstration needs a linear belief
+    ({"pool_size": 2, "query_kinds": ["preference", "best_of_3"]},
+     r"query_kinds: best_of_3 show more trajectories than the pool holds \(2\)"),
+    ({"query_costs": {"weak": "a"}}, "query_costs: expected numbers"),
+    ({"query_costs": {"weak": True}}, "query_costs: expected numbers"),
 ])
 def test_bad_options_are_named(options, name):
     with pytest.raises((ValueError, TypeError), match=name):

@@ -150,6 +150,10 @@ class QueryKindsEnv(QuerySelectionEnv):
                 and self.belief_name not in LINEAR_BELIEFS):
             raise ValueError(f"query_kinds: a demonstration needs a belief over linear "
                              f"weights, not belief={self.belief_name!r}")
+        too_large = [kind.name for kind in kinds if kind.size > len(self.trajectories)]
+        if too_large:
+            raise ValueError(f"query_kinds: {', '.join(too_large)} show more trajectories "
+                             f"than the pool holds ({len(self.trajectories)})")
         self.kinds, self.costs, self.time_budget = kinds, costs, time_budget
         self._actions = _KindCandidates(kinds, len(self.trajectories), self.num_candidates)
         self.action_space = spaces.Discrete(self._actions.total)
