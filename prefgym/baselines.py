@@ -204,7 +204,11 @@ def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
         if batch_method not in BATCH_METHODS:
             raise ValueError(f"policy: unknown batch method {batch_method!r} in {name!r}; "
                              f"expected one of {', '.join(BATCH_METHODS)}")
-    skips = float(parts.group("skips")) if parts and parts.group("skips") else 0.0
+    try:
+        skips = float(parts.group("skips")) if parts and parts.group("skips") else 0.0
+    except ValueError:
+        raise ValueError(f"policy: the threshold of {name!r} is not a number; expected "
+                         "e.g. mutual_information(skips<0.5)") from None
     return BaselinePolicy(acquisition, batch_method, skip_ties=skips, **options)
 
 

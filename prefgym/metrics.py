@@ -78,12 +78,21 @@ def mean_cosine(belief: Belief, true_weights: Any) -> float:
     return float(mean_cosines(belief.samples[None], belief.weights[None], truth[None])[0])
 
 
-def _check_answers(queries: Sequence[Query], answers: Sequence[Any]) -> None:
+def _check_answers(belief: UtilityBelief, queries: Sequence[Query],
+                   answers: Sequence[Any]) -> None:
     if len(queries) != len(answers):
         raise ValueError(f"answers: expected one answer per query ({len(queries)}), "
                          f"got {len(answers)}")
     if len(queries) == 0:
         raise ValueError("queries: expected at least one held-out query")
+    for query in queries:
+        if not isinstance(query, Query):
+            raise TypeError(f"queries: expected prefgym Query objects, got "
+                            f"{type(query).__name__}")
+        dim = getattr(belief, "dim", query.features.shape[1])  # a duck-typed belief: unchecked
+        if query.features.shape[1] != dim:
+            raise ValueError(f"queries: features have d = {query.features.shape[1]}, the "
+                             f"belief d = {dim}")
 
 
 def answer_log_likelihood(
@@ -91,7 +100,7 @@ def answer_log_likelihood(
 ) -> float:
     """Mean log predictive probability (nats) of held-out ``answers`` to ``queries``."""
     belief = _check_utility_belief(belief)
-    _check_answers(queries, answers)
+    _check_answers(belief, queries, answers)
     total = 0.0
     for query, answer in zip(queries, answers, strict=True):
         response = query.query_type.response_index(answer)
@@ -114,7 +123,7 @@ def answer_accuracy(belief: Belief, queries: Sequence[Query], answers: Sequence[
     object with ``utilities``, ``weights`` and ``delta`` will do as the belief)."""
     if not all(hasattr(belief, name) for name in ("utilities", "weights", "delta")):
         raise TypeError("belief: expected a prefgym belief (utilities, weights, delta, ...)")
-    _check_answers(queries, answers)
+    _check_answers(belief, queries, answers)
     hits = 0
     for kind in dict.fromkeys(q.query_type for q in queries):
         mine = [i for i, q in enumerate(queries) if q.query_type == kind]

@@ -113,6 +113,16 @@ def test_ranking_argument_errors() -> None:
         kendall_taus([[1.0, np.nan]], [[1.0, 2.0]])
 
 
+@pytest.mark.parametrize("measure", [metrics.answer_accuracy, metrics.answer_log_likelihood])
+def test_held_out_answer_measures_check_their_queries(measure) -> None:
+    pool = TrajectorySet(np.random.default_rng(0).standard_normal((6, 3)))
+    query = Query.from_pool(Preference(2), (0, 1), pool)
+    with pytest.raises(ValueError, match="queries: features have d = 3, the belief d = 4"):
+        measure(ParticleBelief(4, 10, rng=0), [query], [0])
+    with pytest.raises(TypeError, match="queries: expected prefgym Query objects"):
+        measure(ParticleBelief(3, 10, rng=0), [(0, 1)], [0])
+
+
 # ------------------------------------------------------------------------- mean utilities
 
 
