@@ -46,8 +46,12 @@ likelihood was worse on both (30 noisy answers leave the evidence flat)."""
 def _gaussian_process(pool: TrajectorySet, num_samples: int, **options: Any) -> UtilityBelief:
     from prefgym.gaussian_process import GaussianProcessBelief  # scipy.optimize: on first use
 
+    spread = linear_spread(pool.features)
+    if spread == 0 and "outputscale" not in options:
+        raise ValueError("pool: every trajectory has the same features, and the GP belief's "
+                         "default output scale is their spread; pass outputscale=")
     defaults = {"lengthscale": GP_LENGTHSCALE_FRACTION * median_lengthscale(pool.features),
-                "outputscale": GP_OUTPUTSCALE_FRACTION * linear_spread(pool.features) ** 2,
+                "outputscale": GP_OUTPUTSCALE_FRACTION * spread ** 2,
                 "linear_variance": 1.0 / pool.dim}
     return GaussianProcessBelief(pool.dim, num_samples, **{**defaults, **options})
 

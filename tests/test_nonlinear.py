@@ -229,6 +229,13 @@ def test_unknown_names():
     assert "nobody" in str(error.value)
 
 
+def test_gp_defaults_on_a_pool_without_spread_name_the_pool():
+    constant = prefgym.TrajectorySet(np.ones((5, 3)))
+    with pytest.raises(ValueError, match="pool: every trajectory has the same features"):
+        prefgym.make_belief("gp", constant, 8)
+    assert prefgym.make_belief("gp", constant, 8, outputscale=1.0).num_samples == 8
+
+
 def test_unknown_person_error_names_the_person_option():
     with pytest.raises(ValueError, match="^person:"):
         gym.make(SYNTH, pool_size=30, person="nobody")
