@@ -8,6 +8,7 @@ import io
 import json
 import os
 import secrets
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -51,6 +52,16 @@ def append_json_line(handle: IO[Any], record: Any) -> None:
     handle.write(line if isinstance(handle, io.TextIOBase) else line.encode())
     handle.flush()
     os.fsync(handle.fileno())
+
+
+def check_writable(folder: str | Path, name: str) -> None:
+    """A ValueError naming ``name`` unless a file can be created in ``folder`` — the only
+    sure test (permissions, a read-only or immutable folder), made before any work."""
+    try:
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as error:
+        raise ValueError(f"{name}: cannot write into {str(folder)!r} ({error.strerror})"
+                         ) from None
 
 
 def write_text_atomically(path: str | Path, text: str) -> None:

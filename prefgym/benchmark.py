@@ -21,7 +21,6 @@ import hashlib
 import itertools
 import json
 import numbers
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -34,7 +33,7 @@ from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
 from prefgym._backends import check_backend, run_tasks
-from prefgym._files import append_json_line, write_text_atomically
+from prefgym._files import append_json_line, check_writable, write_text_atomically
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
@@ -264,11 +263,7 @@ class EpisodeStore:
         except OSError as error:
             raise ValueError(f"out: cannot create {str(self.out_dir)!r} ({error.strerror})"
                              ) from None
-        try:  # a file that could be written is the only sure test (permissions, read-only)
-            tempfile.TemporaryFile(dir=self.out_dir).close()
-        except OSError as error:
-            raise ValueError(f"out: cannot write into {str(self.out_dir)!r} "
-                             f"({error.strerror})") from None
+        check_writable(self.out_dir, "out")
         for name in (EPISODES_FILE, CONFIG_FILE, *REPORT_FILES):
             if (self.out_dir / name).is_dir():
                 raise ValueError(f"out: {str(self.out_dir / name)!r} is a folder; the report "

@@ -248,3 +248,7 @@ def test_build_pool_refuses_an_output_it_cannot_write_before_any_rollout(tmp_pat
     assert result.returncode == 2 and result.stderr.splitlines() == [
         "prefgym: error: --output: cannot write 'nowhere/x.npz': no folder 'nowhere'"]
     assert not list(tmp_path.iterdir())
+    (tmp_path / "pool.npz").mkdir()
+    result = _build_pool_command("--pool-size", "3", "-o", "pool.npz", cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        "prefgym: error: --output: 'pool.npz' is a folder; expected a file name"]

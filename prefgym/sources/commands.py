@@ -8,6 +8,7 @@ from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, positive_count
 from prefgym._backends import add_backend_arguments
+from prefgym._files import check_writable
 from prefgym.sources.domains import DOMAIN_NAMES
 
 
@@ -18,6 +19,9 @@ def _build(args: argparse.Namespace) -> None:
     if not output.parent.is_dir():  # before the rollouts, not after
         raise ValueError(f"output: cannot write {str(output)!r}: no folder "
                          f"{str(output.parent)!r}")
+    if output.is_dir():
+        raise ValueError(f"output: {str(output)!r} is a folder; expected a file name")
+    check_writable(output.parent, "output")
     start = time.perf_counter()
     pool = build_pool(args.domain, n=args.pool_size, horizon=args.horizon, seed=args.seed,
                       workers=args.workers, progress=not args.quiet, cache=not args.no_cache,
