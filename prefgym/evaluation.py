@@ -61,10 +61,13 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
         if seeds < 1:
             raise ValueError(f"seeds: expected a positive count or a list of seeds, got {seeds}")
         return list(range(int(seeds)))
-    values = [int(s) for s in seeds]
+    values = list(seeds)
     if not values:
         raise ValueError("seeds: expected at least one seed")
-    return values
+    if not all(isinstance(s, int | np.integer) and not isinstance(s, bool) and s >= 0
+               for s in values):
+        raise ValueError(f"seeds: expected integers ≥ 0, got {values!r}")
+    return [int(s) for s in values]
 
 
 def evaluate(

@@ -129,6 +129,9 @@ def test_evaluate_shapes_and_determinism():
     assert result.alignment[0, 0] == pytest.approx(info["alignment"])
     with pytest.raises(ValueError, match="seeds"):
         evaluate(policy, "prefgym/Synthetic-v0", seeds=0)
+    for seeds in ([-1], [1.5], [True]):
+        with pytest.raises(ValueError, match="seeds: expected integers ≥ 0"):
+            evaluate(policy, env, seeds=seeds)
     with pytest.raises(TypeError, match="env_options"):
         evaluate(policy, env, seeds=1, budget=3)
     with pytest.raises(TypeError, match="policy"):
