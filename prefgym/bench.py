@@ -233,6 +233,22 @@ def update_under_load(num_answers: int = 100, repeats: int = 7) -> dict[str, Any
             "answers": num_answers, **json.loads(output.strip().splitlines()[-1])}
 
 
+def vector_steps_per_second(envs: Any, num_steps: int, seed: int = 0) -> tuple[float, float]:
+    """Env steps per wall-clock second and per CPU second of this process of a vector env
+    ``envs`` taking random legal actions (about ``num_steps`` steps, autoresets included),
+    after a one-episode warm-up."""
+    batches = max(1, num_steps // envs.num_envs)
+    rng = np.random.default_rng(seed)
+    observation, _ = envs.reset(seed=seed)
+    for batch in range(31 + batches):  # 31: one episode of the default budget, a reset
+        if batch == 31:
+            start, cpu = time.perf_counter(), time.process_time()
+        mask = observation["action_mask"]
+        observation = envs.step((rng.random(mask.shape) * mask).argmax(axis=1))[0]
+    steps = batches * envs.num_envs
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - cpu)
+
+
 def vector_env_speed(num_envs: int = 16, num_steps: int = 4800, num_candidates: int = 64,
                      env_id: str = "prefgym/Synthetic-v0", seed: int = 0) -> dict[str, Any]:
     """Env steps per second of ``gym.make_vec(env_id, num_envs, "vector_entry_point")`` and,
@@ -242,20 +258,11 @@ def vector_env_speed(num_envs: int = 16, num_steps: int = 4800, num_candidates: 
     machine); target ≥ 20,000 steps/s at E = 16."""
     import gymnasium as gym
 
-    batches = max(1, num_steps // num_envs)
     rates = {}
     for mode in ("vector_entry_point", "sync"):
         envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode=mode,
                             num_candidates=num_candidates)
-        rng = np.random.default_rng(seed)
-        observation, _ = envs.reset(seed=seed)
-        for batch in range(31 + batches):  # 31: one episode of the default budget, a reset
-            if batch == 31:
-                start, cpu = time.perf_counter(), time.process_time()
-            mask = observation["action_mask"]
-            observation = envs.step((rng.random(mask.shape) * mask).argmax(axis=1))[0]
-        steps = batches * num_envs
-        rates[mode] = (steps / (time.perf_counter() - start), steps / (time.process_time() - cpu))
+        rates[mode] = vector_steps_per_second(envs, num_steps, seed)
         envs.close()
     (vector, vector_cpu), (sync, sync_cpu) = rates["vector_entry_point"], rates["sync"]
     return {"bench": "vector_env", "env_id": env_id, "num_envs": num_envs,

@@ -14,14 +14,13 @@ worse belief — a measurement, not an option); the ranking measures with the en
 from __future__ import annotations
 
 import argparse
-import time
 
 import gymnasium as gym
-import numpy as np
 
 import prefgym  # noqa: F401  (registers the ids)
 import prefgym.belief_stack as belief_stack
 from prefgym import limit_threads
+from prefgym.bench import vector_steps_per_second
 
 
 def steps_per_second(num_envs: int, num_steps: int, moves: int, ranking: bool) -> float:
@@ -30,16 +29,9 @@ def steps_per_second(num_envs: int, num_steps: int, moves: int, ranking: bool) -
     envs = gym.make_vec("prefgym/Synthetic-v0", num_envs=num_envs,
                         vectorization_mode="vector_entry_point", num_candidates=64,
                         measure_ranking=ranking)
-    rng = np.random.default_rng(0)
-    observation, _ = envs.reset(seed=0)
-    batches = max(1, num_steps // num_envs)
-    for batch in range(31 + batches):  # 31: one episode of the default budget, a reset
-        if batch == 31:
-            start = time.process_time()
-        mask = observation["action_mask"]
-        observation = envs.step((rng.random(mask.shape) * mask).argmax(axis=1))[0]
+    _, per_cpu_second = vector_steps_per_second(envs, num_steps)
     envs.close()
-    return batches * num_envs / (time.process_time() - start)
+    return per_cpu_second
 
 
 def main() -> None:
