@@ -26,6 +26,19 @@ def as_feature_matrix(value: Any, name: str) -> np.ndarray:
     return array
 
 
+def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
+    """A float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else any
+    d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name}: expected a numeric array of shape (..., d)") from error
+    if array.ndim == 0 or array.shape[-1] == 0 or (dim is not None and array.shape[-1] != dim):
+        wanted = "d ≥ 1" if dim is None else f"d = {dim}"
+        raise ValueError(f"{name}: expected shape (..., d) with {wanted}, got {array.shape}")
+    return array
+
+
 def as_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     """A finite float64 vector, optionally of length ``dim``."""
     try:

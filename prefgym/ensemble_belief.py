@@ -86,7 +86,13 @@ from typing import Any
 import numpy as np
 
 from prefgym._threads import one_blas_thread
-from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
+from prefgym._validation import (
+    as_feature_rows,
+    as_generator,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from prefgym.beliefs import EquallyWeighted, check_query
 from prefgym.queries import Query, QueryType
 
@@ -288,12 +294,7 @@ class EnsembleBelief(EquallyWeighted):
 
         Deterministic between updates; float64.
         """
-        try:
-            array = np.asarray(features, dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise TypeError("features: expected a numeric array of shape (..., d)") from error
-        if array.ndim == 0 or array.shape[-1] != self.dim:
-            raise ValueError(f"features: expected shape (..., {self.dim}), got {array.shape}")
+        array = as_feature_rows(features, self.dim)
         rows = array.reshape(-1, self.dim)
         values = self._combined.outputs(rows, self._combined.hidden_units(rows))  # (M, n)
         values *= self.beta

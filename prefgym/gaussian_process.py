@@ -53,7 +53,13 @@ import scipy.linalg
 import scipy.optimize
 
 from prefgym._threads import one_blas_thread
-from prefgym._validation import as_generator, non_negative_float, positive_float, positive_int
+from prefgym._validation import (
+    as_feature_rows,
+    as_generator,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 from prefgym.beliefs import EquallyWeighted, check_query
 from prefgym.kernels import FourierFeatures, kernel_matrix
 from prefgym.queries import Query, QueryType
@@ -209,10 +215,7 @@ class GaussianProcessBelief(EquallyWeighted):
         The last result for frozen rows (a read-only array over read-only memory, such as
         a pool's features or a slice of them) is kept until the next update: the
         optimizer, the loop's measures and the env's observation all ask for the pool's."""
-        features = np.asarray(features, dtype=np.float64)
-        if features.shape[-1] != self.dim:
-            raise ValueError(f"features: expected rows of d = {self.dim}, got shape "
-                             f"{features.shape}")
+        features = as_feature_rows(features, self.dim)
         key = _frozen_key(features)
         if key is not None and self._cache is not None and self._cache[0] == key:
             return self._cache[2].copy()

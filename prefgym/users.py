@@ -27,6 +27,7 @@ import numpy as np
 from scipy.special import softmax
 
 from prefgym._validation import (
+    as_feature_rows,
     as_generator,
     as_unit_vector,
     non_negative_float,
@@ -50,17 +51,6 @@ def answer_probabilities(query_type: QueryType, rewards: np.ndarray, beta: float
     """The softmax person's probability of every answer: rewards ``w*·φ`` (..., K) →
     (..., R) (β scales the rewards, δ is the weak-comparison margin)."""
     return np.exp(query_type.log_likelihoods(beta * rewards, delta))
-
-
-def _feature_rows(features: Any) -> np.ndarray:
-    """``features`` as a float array of shape (..., d), d ≥ 1, or a TypeError/ValueError."""
-    try:
-        array = np.asarray(features, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise TypeError("features: expected a numeric array of shape (..., d)") from error
-    if array.ndim == 0 or array.shape[-1] == 0:
-        raise ValueError(f"features: expected shape (..., d) with d ≥ 1, got {array.shape}")
-    return array
 
 
 def draw_answers(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
@@ -125,7 +115,7 @@ class SoftmaxUser:
         Subclasses override this one method to change who the person is:
         :meth:`rewards`, :meth:`respond` and :meth:`demonstrate` all read it.
         """
-        features = _feature_rows(features)
+        features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
         return features @ self.weights
 
@@ -235,7 +225,7 @@ class FunctionUser(SoftmaxUser):
 
     def reward(self, features: Any) -> np.ndarray:
         """``reward_fn`` of each feature row: (..., d) → (...), one call with (n, d)."""
-        features = _feature_rows(features)
+        features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
         rows = features.reshape(-1, features.shape[-1])
         values = self.reward_fn(rows)
