@@ -30,14 +30,20 @@ def _check_kernel(kernel: str, lengthscale: float, outputscale: float) -> tuple[
             positive_float(outputscale, "outputscale"))
 
 
+def squared_distances(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """``‖left_i − right_j‖²`` from the Gram matrix, clipped at 0 (rounding can make the
+    expansion slightly negative): (n, d), (m, d) → (n, m)."""
+    squared = (np.square(left).sum(1)[:, None] + np.square(right).sum(1)[None]
+               - 2.0 * left @ right.T)
+    return np.maximum(squared, 0.0)
+
+
 def kernel_matrix(kernel: str, left: np.ndarray, right: np.ndarray, lengthscale: float,
                   outputscale: float = 1.0) -> np.ndarray:
     """``k(left_i, right_j)`` of a stationary kernel: (n, d), (m, d) → (n, m)."""
     kernel, lengthscale, outputscale = _check_kernel(kernel, lengthscale, outputscale)
     left, right = np.asarray(left, dtype=np.float64), np.asarray(right, dtype=np.float64)
-    squared = (np.square(left).sum(1)[:, None] + np.square(right).sum(1)[None]
-               - 2.0 * left @ right.T)
-    scaled = np.maximum(squared, 0.0) / lengthscale**2  # r²
+    scaled = squared_distances(left, right) / lengthscale**2  # r²
     if kernel == "rbf":
         return outputscale * np.exp(-0.5 * scaled)
     root = np.sqrt(5.0 * scaled)
@@ -87,8 +93,6 @@ def median_lengthscale(features: np.ndarray, max_points: int = 1000) -> float:
     """The median Euclidean distance between distinct rows of ``features`` (N, d) — of the
     first ``max_points`` rows for a large pool; 1 when every row is the same."""
     points = as_feature_matrix(features, "features")[:positive_int(max_points, "max_points")]
-    squared = np.square(points).sum(1)
-    distances = squared[:, None] + squared[None] - 2.0 * points @ points.T
-    upper = distances[np.triu_indices(len(points), k=1)]
-    upper = np.sqrt(np.maximum(upper[upper > 1e-24], 0.0))
+    upper = squared_distances(points, points)[np.triu_indices(len(points), k=1)]
+    upper = np.sqrt(upper[upper > 1e-24])  # distinct rows only
     return float(np.median(upper)) if upper.size else 1.0
