@@ -19,8 +19,8 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
+from prefgym._numerics import logsumexp
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief
 from prefgym.queries import FullRanking, Preference, QueryType, WeakComparison
@@ -70,7 +70,7 @@ def demonstration_information(belief: Belief, pool: TrajectorySet) -> float:
     the (1, M, N) log-likelihoods.
     """
     scaled = belief.beta_demo * (belief.samples @ pool.features.T)  # (M, N)
-    log_probs = scaled - logsumexp(scaled, axis=1, keepdims=True)
+    log_probs = scaled - logsumexp(scaled)[:, None]
     return float(mutual_information(log_probs[None], belief.weights)[0])
 
 
