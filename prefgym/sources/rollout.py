@@ -156,6 +156,11 @@ def decode_action(value: Any, space: gym.Space) -> Any:
     return np.asarray(value, dtype=getattr(space, "dtype", None))
 
 
+def random_policy() -> Policy:
+    """The ``"random"`` policy of every domain: :func:`uniform_random` actions."""
+    return uniform_random
+
+
 def uniform_random(observation: Any, env: gym.Env, rng: np.random.Generator) -> Any:
     """Uniform random actions over a Box or Discrete action space (drawn from ``rng``)."""
     space = env.action_space

@@ -13,12 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.sources.domains import Domain, mixture
-from prefgym.sources.rollout import Policy, Rollout, uniform_random
-
-
-def random_policy() -> Policy:
-    """Uniform random actions."""
-    return uniform_random
+from prefgym.sources.rollout import Policy, Rollout, random_policy
 
 
 def mountaincar_features(rollout: Rollout) -> np.ndarray:

@@ -14,7 +14,7 @@ import highway_env  # noqa: F401  (registers the highway-env ids)
 import numpy as np
 
 from prefgym.sources.domains import Domain, mixture
-from prefgym.sources.rollout import Policy, Rollout, uniform_random
+from prefgym.sources.rollout import Policy, Rollout, random_policy
 
 LANE_WIDTH = 4.0  # m
 TARGET_SPEED = 25.0  # m/s, the speed the "speed" feature is measured against
@@ -89,11 +89,6 @@ def lane_follower(lane: float, offset: float, speed: float, gain: float, noise: 
     return act
 
 
-def random_driver() -> Policy:
-    """Uniform random acceleration and steering."""
-    return uniform_random
-
-
 DOMAINS = {
     "driver": Domain(
         name="driver",
@@ -104,7 +99,7 @@ DOMAINS = {
         feature_names=("lane_offset", "speed_error", "heading", "proximity", "collision",
                        "off_road"),
         features=features,
-        policies={"lane_follower": lane_follower, "random": random_driver},
+        policies={"lane_follower": lane_follower, "random": random_policy},
         sample_policy=lambda rng: mixture(rng, [
             (0.6, "lane_follower", lambda r: {
                 "lane": r.integers(3), "offset": r.choice([0.0, r.uniform(-2.5, 2.5)]),

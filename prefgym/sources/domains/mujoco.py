@@ -14,15 +14,10 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.sources.domains import Domain, mixture
-from prefgym.sources.rollout import Policy, Rollout, uniform_random
+from prefgym.sources.rollout import Policy, Rollout, random_policy
 
 TIMESTEP = {"swimmer": 0.04, "halfcheetah": 0.05, "reacher": 0.02}  # s per env step
 ARM = (0.1, 0.11)  # m, Reacher link lengths (shoulder→elbow, elbow→fingertip)
-
-
-def random_policy() -> Policy:
-    """Uniform random torques."""
-    return uniform_random
 
 
 def body_probe(env: gym.Env) -> dict[str, Any]:

@@ -15,14 +15,9 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym.sources.domains import Domain, mixture
-from prefgym.sources.rollout import Policy, Rollout, uniform_random
+from prefgym.sources.rollout import Policy, Rollout, random_policy
 
 JOINT_PHASE = np.array([0.0, np.pi / 2, np.pi, 3 * np.pi / 2])  # hip1, knee1, hip2, knee2
-
-
-def random_policy() -> Policy:
-    """Uniform random torques for every walker."""
-    return uniform_random
 
 
 def probe(env: gym.Env) -> dict[str, Any]:
