@@ -75,7 +75,8 @@ def step_lists(asked: Sequence[Asked], wasted: int, now: dict[str, float]) -> di
     return lists
 
 
-def _read_only(array: np.ndarray) -> np.ndarray:
+def read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that cannot be written through (what the envs hand out)."""
     view = array.view()
     view.flags.writeable = False
     return view
@@ -495,12 +496,12 @@ class QuerySelectionEnv(gym.Env):
     @property
     def candidate_slates(self) -> np.ndarray | None:
         """The candidate list's pool indices, (C, K), read-only (None in slate mode)."""
-        return _read_only(self._actions.slates) if self.action_mode == "candidates" else None
+        return read_only(self._actions.slates) if self.action_mode == "candidates" else None
 
     @property
     def candidate_mask(self) -> np.ndarray | None:
         """1 for a candidate that may be asked, (C,), read-only (None in slate mode)."""
-        return _read_only(self._actions.mask) if self.action_mode == "candidates" else None
+        return read_only(self._actions.mask) if self.action_mode == "candidates" else None
 
     @property
     def asked_slates(self) -> list[tuple[int, ...]]:

@@ -14,7 +14,7 @@ from prefgym.belief_factory import LINEAR_BELIEFS
 from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.envs.actions import CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
-from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.envs.query_env import QuerySelectionEnv, read_only
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import (
     QUERY_KINDS,
@@ -263,28 +263,20 @@ class QueryKindsEnv(QuerySelectionEnv):
     @property
     def candidate_mask(self) -> np.ndarray:
         """1 for an action that may be taken, (A,), read-only."""
-        view = self._actions.mask.view()
-        view.flags.writeable = False
-        return view
+        return read_only(self._actions.mask)
 
     @property
     def kind_candidates(self) -> dict[str, np.ndarray]:
         """Each slate kind's candidate slates (C, K_k), read-only; their actions are
         ``action_start[kind] + position``."""
-        views = {}
-        for kind, actions in zip(self.kinds, self._actions.lists, strict=True):
-            if actions is not None:
-                view = actions.slates.view()
-                view.flags.writeable = False
-                views[kind.name] = view
-        return views
+        return {kind.name: read_only(actions.slates)
+                for kind, actions in zip(self.kinds, self._actions.lists, strict=True)
+                if actions is not None}
 
     @property
     def action_kinds(self) -> np.ndarray:
         """The name of the kind each action asks, (A,), read-only."""
-        view = self._kind_names.view()
-        view.flags.writeable = False
-        return view
+        return read_only(self._kind_names)
 
     @property
     def action_start(self) -> dict[str, int]:
