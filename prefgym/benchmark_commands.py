@@ -61,7 +61,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "compare", help="compare query-selection policies over envs and seeds",
         description="Run every (env, policy, seed) episode, then write results.json, "
-        "summary.csv, alignment.png and time.png to --out and print a summary table. "
+        "summary.csv, alignment.png, ranking.png and time.png to --out and print a summary "
+        "table. "
         "With no arguments: every registered env, every single-query baseline but "
         "ranking_error_reduction, 20 seeds. "
         "Seed s is the same simulated person, with the same answer noise, for every policy "
@@ -73,7 +74,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help=f"each once: any of {', '.join(ACQUISITIONS)}, with +METHOD for "
                         "a batch method (mutual_information+dpp), mutual_information(skips<T), "
                         "mi_per_second or mutual_information[KIND] (prefgym/QueryKinds-v0), or "
-                        "ppo:PATH (default: every acquisition)")
+                        "ppo:PATH (default: every acquisition but ranking_error_reduction)")
     parser.add_argument("--batch-method", default="greedy", choices=list(BATCH_METHODS),
                         help="how a baseline picks B queries at once")
     parser.add_argument("--batch-size", type=positive_count, default=1, metavar="B",

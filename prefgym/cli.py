@@ -46,6 +46,7 @@ class _HelpFormatter(argparse.HelpFormatter):
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)
+        kwargs.setdefault("allow_abbrev", False)  # --n is not silently --num-candidates
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:

@@ -69,7 +69,9 @@ def test_bench_beliefs_measures_every_belief_against_the_exact_posterior():
 def test_bad_arguments_give_one_line_and_status_2():
     for args in (("bench", "fast"), ("bench", "efficiency", "--seeds", "0"),
                  ("bench", "efficiency", "--acquisitions", "bogus"),
-                 ("bench", "search", "--pool-size", "8"), ()):  # 8 has 28 < 31 pairs
+                 ("bench", "search", "--pool-size", "8"),  # 8 has 28 < 31 pairs
+                 ("compare", "--n", "2"),  # no abbreviations: --n is not --num-candidates
+                 ()):
         result = run(*args)
         assert result.returncode == 2
         assert len(result.stderr.strip().splitlines()) == 1
