@@ -201,6 +201,21 @@ class Preference(QueryType):
         np.subtract(np.minimum(gap, 0.0, out=gap), tail, out=out[..., 1])
         return out
 
+    def chosen_log_likelihoods(self, utilities: np.ndarray, responses: np.ndarray,
+                               delta: float = 1.0) -> np.ndarray:
+        u = np.asarray(utilities, dtype=np.float64)
+        if u.shape[-1] != 2:
+            return super().chosen_log_likelihoods(u, responses, delta)
+        # Only the chosen column of log_likelihoods' closed form, the same operations:
+        # log σ(±g) = min(±g, 0) − log1p(e^{−|g|}), the sign given by the response.
+        gap = np.subtract(u[..., 0], u[..., 1], out=np.empty(u.shape[:-1]))
+        tail = np.abs(gap)
+        np.negative(tail, out=tail)
+        np.exp(tail, out=tail)
+        np.log1p(tail, out=tail)
+        signed = np.where(np.broadcast_to(responses, gap.shape) == 0, gap, -gap)
+        return np.subtract(np.minimum(signed, 0.0, out=signed), tail, out=signed)
+
     def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
                                    delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         u = np.asarray(utilities, dtype=np.float64)
