@@ -10,7 +10,8 @@ and candidate lists as the baselines (paired by seed, as in ``prefgym learned re
 - **tiring** (TiringTeacher, C = 64): mutual information among the candidates the
   teacher will answer, computed from the person's true weights — the most that predicting
   skips can add to MI — and the same from the belief's mean direction, which any policy
-  could compute.
+  could compute; ``--skip-ties`` sets the teacher's skip threshold (the env's 0.5 by
+  default).
 - **kinds of question** (QueryKinds, 180 s): no bound here, only the greedy rule's
   neighbours — expected bits per second^α for α ≠ 1 (α = 1 is greedy MI per second, 0 is
   MI whatever the cost), a first question of a set kind before greedy per second, and a
@@ -39,6 +40,7 @@ from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
 from prefgym.queries import Query, top_two_gaps
 from prefgym.stats import against_best
+from prefgym.users import TIRING_TEACHER
 
 OPTIONS = {"resample_pool": True, "reward": "alignment", "num_candidates": 64,
            "action_mode": "candidates"}
@@ -183,6 +185,9 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=TEST_SEED,
                         help=f"the first seed (default {TEST_SEED}, the test seeds)")
     parser.add_argument("--batch-size", type=int, default=5, help="b of the batch setting")
+    parser.add_argument("--skip-ties", type=float, default=TIRING_TEACHER["skip_ties"],
+                        help="the tiring teacher's skip threshold (default: the env's, "
+                             f"{TIRING_TEACHER['skip_ties']:g})")
     parser.add_argument("--settings", nargs="+", choices=SETTINGS, default=SETTINGS,
                         help="which settings to probe (default: all)")
     args = parser.parse_args()
@@ -204,12 +209,15 @@ def main() -> None:
         _table(f"batches of {size}, Synthetic", batch, baselines)
 
     if "tiring" in args.settings:
-        tiring = {"mutual_information": areas(make("mutual_information"),
-                                              "prefgym/TiringTeacher-v0")}
+        teacher = {**TIRING_TEACHER, "skip_ties": args.skip_ties}
+        baselines = ["mutual_information", f"mutual_information(skips<{args.skip_ties:g})"]
+        tiring = {name: areas(make(name), "prefgym/TiringTeacher-v0", teacher=teacher)
+                  for name in baselines}
         for oracle in (True, False):
             policy = SkipFilter(oracle)
-            tiring[policy.name] = areas(policy, "prefgym/TiringTeacher-v0")
-        _table("tiring teacher, Synthetic", tiring, ["mutual_information"])
+            tiring[policy.name] = areas(policy, "prefgym/TiringTeacher-v0", teacher=teacher)
+        _table(f"tiring teacher skipping gaps below {args.skip_ties:g}, Synthetic", tiring,
+               baselines)
 
     if "kinds" in args.settings:
         kinds = {"mi_per_second": areas(make("mi_per_second"), "prefgym/QueryKinds-v0")}
