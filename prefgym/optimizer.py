@@ -242,7 +242,8 @@ class QueryOptimizer:
             The only randomness used (candidate draws, random scores, Thompson draws).
         exclude : iterable of slates, optional
             Slates not to ask (any order within a slate). By default, with
-            ``exclude_asked``, the slates already in ``belief.history``.
+            ``exclude_asked``, the slates already in ``belief.history`` (pool indices: a
+            belief asked on another pool needs ``exclude=[]`` here).
         allow_fewer : bool
             When fewer than ``batch_size`` unasked slates remain (a small pool late in an
             episode), return those (possibly none) instead of raising ValueError.
@@ -283,15 +284,17 @@ class QueryOptimizer:
     def _excluded_keys(
         self, belief: UtilityBelief, pool: TrajectorySet, exclude: Iterable[Sequence[int]] | None
     ) -> np.ndarray:
+        name = "exclude"
         if exclude is None:
             if not self.exclude_asked:
                 return np.empty(0, dtype=np.int64)
+            name = "belief: the slates it was asked (of another pool? pass exclude=[])"
             exclude = [q.slate for q, _ in belief.history
                        if q.slate is not None and len(q.slate) == self.query_type.size]
         slates = list(exclude)
         if not slates:
             return np.empty(0, dtype=np.int64)
-        return slate_keys(checked_slates(slates, self.query_type.size, len(pool), "exclude"),
+        return slate_keys(checked_slates(slates, self.query_type.size, len(pool), name),
                           len(pool))
 
     def _planned(

@@ -206,6 +206,16 @@ def test_bad_slates_are_refused_by_scores_and_exclude(pool, rng, slates, error, 
         optimizer.scores(pg.ParticleBelief(2, 8), pool, [[0, 1]])
 
 
+def test_a_belief_asked_on_another_pool_is_named_unless_exclude_is_given(rng):
+    big = pg.TrajectorySet(rng.standard_normal((50, 3)))
+    small = pg.TrajectorySet(rng.standard_normal((10, 3)))
+    belief = pg.ParticleBelief(3, 32, rng=rng)
+    belief.update(pg.Query.from_pool(pg.Preference(2), (40, 45), big), 0)
+    with pytest.raises(ValueError, match=r"belief: the slates it was asked .*exclude=\[\]"):
+        pg.QueryOptimizer().select(belief, small, rng)
+    assert pg.QueryOptimizer().select(belief, small, rng, exclude=[]).slates.shape == (1, 2)
+
+
 @pytest.mark.parametrize("count", [20, 400])
 def test_few_candidates_of_a_large_pool_score_as_over_the_whole_pool(count):
     # Only the candidates' rows are evaluated when they touch under half of the pool; the
