@@ -178,6 +178,14 @@ def test_a_session_or_export_that_cannot_be_written_is_one_line(tmp_path):
         assert result.returncode == 2 and result.stderr.splitlines() == [
             f"prefgym: error: --output: cannot write '{target}' ({why})"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.jsonl"]
+    kept = session.read_text()
+    (tmp_path / "link.jsonl").symlink_to(session)
+    for target in (session, tmp_path / "link.jsonl"):
+        result = run_prefgym("export", str(session), "-o", str(target))
+        assert result.returncode == 2 and result.stderr.splitlines() == [
+            f"prefgym: error: --output: '{target}' is the session file itself; export never "
+            "writes over a session"]
+    assert session.read_text() == kept
 
 
 def test_old_option_spellings_still_work_with_a_warning(tmp_path):

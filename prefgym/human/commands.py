@@ -116,9 +116,14 @@ def _serve(args: argparse.Namespace) -> None:
 def _export(args: argparse.Namespace) -> None:
     from prefgym.human.report import session_report
 
+    output = None if args.output is None else Path(args.output)
+    if (output is not None and output.exists() and Path(args.file).exists()
+            and output.samefile(args.file)):  # the path itself, a link or a hard link
+        raise ValueError(f"output: {args.output!r} is the session file itself; export never "
+                         "writes over a session")
     report = session_report(args.file)
     text = json.dumps(report, indent=2)
-    if args.output is None:
+    if output is None:
         print(text)
         return
     try:
