@@ -89,6 +89,20 @@ def test_resume_after_a_kill_between_writes(tmp_path):
     assert path.read_text().endswith("\n") and len(records(path)) == 4
 
 
+def test_resume_keeps_a_whole_last_answer_whose_newline_was_not_written(tmp_path):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=4, seed=2)) as session:
+        session.submit(1, 1)
+        session.submit(2, 0)
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:-1]).rstrip("\n"))  # the answer to query 2, no "\n"
+    with Session.resume(path) as session:
+        assert [entry["answer"] for entry in session.history] == [1, 0]
+        assert session.pending.number == 3
+    assert [r["kind"] for r in records(path)] == ["header", "query", "answer", "query",
+                                                  "answer", "query"]
+
+
 def test_bad_answers_change_nothing(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=3, query_type="weak", seed=5)) as session:

@@ -199,8 +199,12 @@ def _json_line(line: bytes) -> Any:
 
 def parse_records(data: bytes, path: Path) -> tuple[list[dict[str, Any]], int]:
     """The records in a session file's bytes ``data``, and where its complete lines end (a
-    partly written last line is not a record). Reads only; ``path`` names the file in errors."""
+    partly written last line is not a record; a whole record whose newline is missing is,
+    and ends at the end of ``data``). Reads only; ``path`` names the file in errors."""
     end = data.rfind(b"\n") + 1
+    tail = _json_line(data[end:]) if end < len(data) else None
+    if isinstance(tail, dict) and "kind" in tail:  # only its "\n" was not written
+        end = len(data)
     lines = data[:end].splitlines()
     header = _json_line(lines[0]) if lines else None
     if not isinstance(header, dict) or header.get("format") != FORMAT or (
@@ -379,6 +383,10 @@ class Session:
             records, end = parse_records(data, path)
             if end < len(data):
                 handle.truncate(end)  # a line cut off by a kill (the file is a locked session)
+            elif data and not data.endswith(b"\n"):
+                handle.write(b"\n")  # a whole last record without its newline: complete it
+                handle.flush()
+                os.fsync(handle.fileno())
             return cls(path, records, handle)
         except BaseException:
             handle.close()
