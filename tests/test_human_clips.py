@@ -39,7 +39,8 @@ def test_prefetched_clips_render_in_the_background_and_are_shared(pool, tmp_path
     store = ClipStore(pool, tmp_path / "a")
     store.prefetch([0, 1])
     wait_until(lambda: store.ready(0) and store.ready(1))  # nobody asked for a path
-    clip = tmp_path / "a" / "1.gif"
+    clip = store.path(1)
+    assert clip.parent == tmp_path / "a" and clip.name.startswith("1-")
     with Image.open(clip) as gif:  # 11 frames, every 2nd; 600×400 averaged to 300×200
         assert (gif.n_frames, gif.size, gif.info["duration"]) == (6, (300, 200), 140)
     assert len(list(clip_cache_dir().glob("*.gif"))) == 2
@@ -48,10 +49,22 @@ def test_prefetched_clips_render_in_the_background_and_are_shared(pool, tmp_path
         raise AssertionError("rendered again")
     monkeypatch.setattr(replay_module, "render_frames", no_rendering)
     other = ClipStore(pool, tmp_path / "b")  # another session on the same pool
-    assert other.path(1) == tmp_path / "b" / "1.gif"
+    assert other.path(1) == tmp_path / "b" / clip.name
     assert other.path(1).read_bytes() == clip.read_bytes()
     assert ClipStore(pool, tmp_path / "c", stride=5).path(1) is None  # another look: rendered
     assert len(list(clip_cache_dir().glob("*.gif"))) == 2
+
+
+def test_a_folder_left_by_another_pool_does_not_show_its_clips(pool, tmp_path):
+    from prefgym.trajectories import TrajectorySet
+
+    first = ClipStore(pool, tmp_path / "s.clips", cache=False)
+    clips = [first.path(0), first.path(1)]
+    # another pool in the same folder (a session file deleted, a new one started there):
+    # its trajectory 0 is the first pool's trajectory 1
+    other = TrajectorySet(pool.features[[1, 0, 2]], [pool.metadata[i] for i in (1, 0, 2)])
+    shown = ClipStore(other, tmp_path / "s.clips", cache=False).path(0)
+    assert shown != clips[0] and shown.read_bytes() == clips[1].read_bytes()
 
 
 def test_without_a_writable_cache_clips_go_to_the_folder_alone(pool, tmp_path, monkeypatch):
@@ -59,7 +72,8 @@ def test_without_a_writable_cache_clips_go_to_the_folder_alone(pool, tmp_path, m
     blocked.write_text("")
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(blocked))
     clip = ClipStore(pool, tmp_path / "clips").path(0)
-    assert clip == tmp_path / "clips" / "0.gif" and clip.read_bytes()[:6] == b"GIF89a"
+    assert clip.parent == tmp_path / "clips" and clip.name.startswith("0-")
+    assert clip.read_bytes()[:6] == b"GIF89a"
 
 
 def test_a_clip_asked_for_jumps_the_queue(pool, tmp_path, monkeypatch):
@@ -82,7 +96,8 @@ def test_a_clip_asked_for_jumps_the_queue(pool, tmp_path, monkeypatch):
     time.sleep(0.5)  # path(2) has moved its clip to the front and waits
     go.set()
     asking.join(60)
-    assert paths == [tmp_path / "clips" / "2.gif"] and order[:2] == [0, 2]
+    assert [path.parent for path in paths] == [tmp_path / "clips"] and order[:2] == [0, 2]
+    assert paths[0].name.startswith("2-")
     wait_until(lambda: store.ready(1))
     assert order == [0, 2, 1]
 
@@ -110,8 +125,8 @@ def test_the_terminal_shows_the_table_at_once_then_each_clip_as_it_is_ready(pool
     assert first.startswith("Which is better?\n") and pool.feature_names[0] in first
     assert "clip" not in first  # written before any clip was waited for
     assert progress == "Rendering 2 clips…\n"
-    assert clips == [f"clip 1: {tmp_path / 'clips' / '2.gif'}\n",
-                     f"clip 2: {tmp_path / 'clips' / '0.gif'}\n"]
+    assert clips == [f"clip 1: {store.path(2)}\n", f"clip 2: {store.path(0)}\n"]
+    assert store.path(2).parent == tmp_path / "clips" and store.path(2).name.startswith("2-")
     out.chunks.clear()
     person.show(shown)  # rendered already: nothing to wait for, no progress line
     assert len(out.chunks) == 3 and out.chunks[1].startswith("clip 1: ")

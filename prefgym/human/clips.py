@@ -160,12 +160,15 @@ class ClipStore:
         with self._lock:
             future = self._clips.get(index)
             if future is None:
-                target = self.directory / f"{index}.gif"
+                key = self._key(index)
+                # named by its record too: a folder left by another pool's session holds
+                # other clips under the same index
+                target = self.directory / f"{index}-{key[:16]}.gif"
                 if target.exists() or not self.available:
                     future = Future()
                     future.set_result(target)
                 else:
-                    source = self._cached(index) if self.cache else target
+                    source = clip_cache_dir() / f"{key}.gif" if self.cache else target
                     future = _RENDERER.submit(partial(self._render, index, source, target),
                                               urgent)
                 self._clips[index] = future
@@ -173,10 +176,11 @@ class ClipStore:
                 _RENDERER.hurry(future)
             return future
 
-    def _cached(self, index: int) -> Path:
+    def _key(self, index: int) -> str:
+        """Trajectory ``index``'s clip key: a hash of its replay record and the look."""
         record = json.dumps(self.pool.metadata[index], sort_keys=True, default=_record_key)
         look = f"{_LOOK}|fps={self.fps}|stride={self.stride}|size={self.size}|{record}"
-        return clip_cache_dir() / f"{hashlib.sha256(look.encode()).hexdigest()[:32]}.gif"
+        return hashlib.sha256(look.encode()).hexdigest()[:32]
 
     def _render(self, index: int, source: Path, target: Path) -> Path:
         """Trajectory ``index``'s clip at ``target``: rendered to ``source`` (the shared cache,
