@@ -19,6 +19,7 @@ Every draw takes a ``numpy.random.Generator``.
 
 from __future__ import annotations
 
+import inspect
 from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol, runtime_checkable
@@ -349,6 +350,21 @@ class NoisyTeacher(SoftmaxUser):
             others = [r for r in range(kind.num_responses) if r != index]
             index = others[int(rng.integers(len(others)))]
         return kind.answer(index)
+
+
+def check_teacher(options: dict[str, Any]) -> None:
+    """A ValueError/TypeError naming ``teacher`` unless ``options`` are valid keyword
+    arguments of :class:`NoisyTeacher` (its options after ``beta_demo``)."""
+    names = [name for name, parameter in inspect.signature(NoisyTeacher).parameters.items()
+             if parameter.kind is inspect.Parameter.KEYWORD_ONLY]
+    unknown = sorted(set(options) - set(names))
+    if unknown:
+        raise ValueError(f"teacher: unknown NoisyTeacher option(s) {unknown}; expected some "
+                         f"of {', '.join(names)}")
+    try:
+        NoisyTeacher(np.ones(1), **options)
+    except (TypeError, ValueError) as error:
+        raise type(error)(f"teacher: {error}") from None
 
 
 TIRING_TEACHER: dict[str, float] = {"skip_ties": 0.5, "fatigue": 0.01}

@@ -63,6 +63,13 @@ def test_a_tired_teacher_answers_wrongly_half_of_the_time() -> None:
 def test_bad_teacher_options_are_named(options, name) -> None:
     with pytest.raises((ValueError, TypeError), match=name):
         NoisyTeacher([1.0, 0.0], **options)
+    with pytest.raises((ValueError, TypeError), match=f"teacher: {name}"):  # at make, not reset
+        gym.make("prefgym/Synthetic-v0", teacher=options)
+
+
+def test_an_unknown_teacher_option_is_named_at_make() -> None:
+    with pytest.raises(ValueError, match=r"teacher: unknown NoisyTeacher option\(s\) \['nope'\]"):
+        gym.make("prefgym/Synthetic-v0", teacher={"nope": 1})
 
 
 def test_answered_information_hand_computed() -> None:

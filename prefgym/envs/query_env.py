@@ -22,6 +22,7 @@ from prefgym.queries import Query, make_query_type
 from prefgym.search import focused_slates, search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
+from prefgym.users import check_teacher
 
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 RESET_OPTIONS = ("true_weights", "user")
@@ -269,6 +270,8 @@ class QuerySelectionEnv(gym.Env):
         if config["teacher"] and self.person != "linear":
             raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
                              f"combined with person={self.person!r}")
+        if config["teacher"]:
+            check_teacher(config["teacher"])
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
