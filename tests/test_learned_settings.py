@@ -73,6 +73,11 @@ def test_a_kinds_policy_trains_saves_loads_and_acts_legally(kinds_model):
             assert observation["action_mask"][action] == 1
             observation, _, done, _, info = env.step(action)
         assert info["invalid_actions"] == 0 and info["seconds_left"] < 6.0
+    other = gym.make("prefgym/Synthetic-v0", num_candidates=8)  # no kinds of question
+    observation, _ = other.reset(seed=0)
+    with pytest.raises(ValueError, match=r"env: .* was trained on observations with .*"
+                                         r"preference_candidates.*another kind of env"):
+        policy(observation, other)
 
 
 def test_agents_training_of_a_batch_validates_in_the_batch_env(tmp_path):

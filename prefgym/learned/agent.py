@@ -59,6 +59,11 @@ class LearnedPolicy:
         if base.action_mode != "candidates":
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
                              "the env with action_mode='candidates'")
+        trained_on = set(self.policy.observation_space.spaces)
+        if trained_on != set(observation):
+            raise ValueError(f"env: {self.name} was trained on observations with "
+                             f"{sorted(trained_on)}; this env's have {sorted(observation)} "
+                             "(a policy of another kind of env)")
         logits = self.policy.candidate_logits(observation)
         mask = np.asarray(observation["action_mask"], dtype=bool)
         picks: list[int] = []
@@ -99,8 +104,9 @@ def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolic
     # sb3 reports a file it cannot use with whichever of these its reader meets first
     except (AssertionError, KeyError, ValueError, TypeError, EOFError, RuntimeError, OSError,
             zipfile.BadZipFile, pickle.UnpicklingError) as error:
+        why = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ValueError(f"path: {str(file)!r} is not a model saved by prefgym train "
-                         f"({error or type(error).__name__})") from None
+                         f"({why})") from None
     if not isinstance(model.policy, CandidatePolicy):
         raise ValueError(f"path: {str(file)!r} holds a {type(model.policy).__name__}, not a "
                          "prefgym CandidatePolicy")
