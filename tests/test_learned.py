@@ -167,6 +167,12 @@ def test_bad_arguments_name_the_argument(tmp_path):
         train(TrainConfig(steps=10, out=str(tmp_path), gamma=1.5))
     with pytest.raises(ValueError, match="env_id"):
         train(TrainConfig(steps=10, out=str(tmp_path), env_id="prefgym/Nope-v0"))
+    with pytest.raises(ValueError, match="imitate: policy: unknown value 'nosuch'"):
+        train(TrainConfig(steps=10, out=str(tmp_path), imitate="nosuch"))
+    with pytest.raises(ValueError, match="imitate: cloning a batch policy .* agents=True"):
+        train(TrainConfig(steps=10, out=str(tmp_path), imitate="mutual_information",
+                          env_options={"batch_size": 2}))
+    assert not list(tmp_path.iterdir())  # refused before anything was written
     with pytest.raises(ValueError, match="path"):
         load_policy(tmp_path / "missing.zip")
     with pytest.raises(TypeError, match="policy"):

@@ -133,8 +133,14 @@ class TrainConfig:
         if self.ent_coef < 0:
             raise ValueError(f"ent_coef: expected a number >= 0, got {self.ent_coef!r}")
         if self.imitate is not None:
-            baseline(self.imitate)  # a clear error for an unknown name, before any work
+            try:  # a clear error for an unknown name, before any work
+                baseline(self.imitate)
+            except ValueError as error:
+                raise ValueError(f"imitate: {error}") from None
             positive_int(self.imitate_decisions, "imitate_decisions")
+            if self.env_options.get("batch_size", 1) > 1 and not self.agents:
+                raise ValueError("imitate: cloning a batch policy is done slot by slot, in "
+                                 "the PettingZoo view of the batch; add agents=True (--agents)")
         if not isinstance(self.agents, bool):
             raise TypeError(f"agents: expected True or False, got {self.agents!r}")
         if self.agents and self.env_options.get("batch_size", 1) < 2:
