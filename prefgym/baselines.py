@@ -154,7 +154,7 @@ class InformationPerSecondPolicy:
         wastes."""
         base = env.unwrapped
         if not hasattr(base, "action_start"):
-            raise ValueError(f"policies: {self.name} chooses among kinds of question; it "
+            raise ValueError(f"policy: {self.name} chooses among kinds of question; it "
                              f"needs prefgym/QueryKinds-v0 (a QueryKindsEnv), got "
                              f"{type(base).__name__}")
         legal = np.asarray(observation["action_mask"], dtype=bool).copy()

@@ -41,5 +41,8 @@ def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
     ``top_candidates``).
     """
     if isinstance(name, str) and name.startswith("ppo:"):
-        return load(name[len("ppo:"):])
+        try:
+            return load(name[len("ppo:"):])
+        except ValueError as error:  # the model file is this argument's: name it
+            raise ValueError(f"policy: {str(error).removeprefix('path: ')}") from None
     return baseline(name, batch_method, **options)

@@ -151,6 +151,8 @@ def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
     (("serve", "--port", "99999"), "argument --port: expected an integer from 0 to 65535"),
     (("serve", "--host", "999.1.1.1", "--port", "0"), "--host: cannot resolve '999.1.1.1'"),
     (("export", "missing.jsonl"), "path: no session file at 'missing.jsonl'"),
+    (("ask", "--policy", "ppo:bad.zip"), "--policy: no saved model at 'bad.zip'"),
+    (("ask", "--policy", "mi_per_second"), "--policy: mi_per_second chooses among kinds"),
 ])
 def test_prefgym_commands_reject_bad_options_before_writing(tmp_path, args, message):
     session = ("--session", "s.jsonl") if args[0] != "export" else ()
