@@ -89,6 +89,18 @@ def test_resume_after_a_kill_between_writes(tmp_path):
     assert path.read_text().endswith("\n") and len(records(path)) == 4
 
 
+def test_numpy_integers_are_taken_as_the_ints_they_are(tmp_path):
+    import numpy as np
+
+    path = tmp_path / "s.jsonl"
+    config = SessionConfig(budget=np.int64(2), seed=np.int32(3), candidates=np.int64(50))
+    assert type(config.budget) is int and type(config.seed) is int
+    with Session.create(path, config) as session:
+        session.submit(np.int64(1), 0)
+        assert session.pending.number == 2
+    assert records(path)[0]["config"]["budget"] == 2
+
+
 def test_resume_keeps_a_whole_last_answer_whose_newline_was_not_written(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=4, seed=2)) as session:

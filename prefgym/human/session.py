@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import numbers
 import os
 import secrets
 import time
@@ -105,15 +106,14 @@ class SessionConfig:
         choice(self.env, "env", env_ids())
         if not isinstance(self.policy, str):
             raise TypeError("policy: expected a policy name such as 'mutual_information'")
-        positive_int(self.budget, "budget")
         choice(self.query_type, "query_type", QUERY_TYPES)
-        positive_int(self.query_size, "query_size", minimum=2)
-        positive_int(self.holdout, "holdout", minimum=0)
-        positive_int(self.num_samples, "num_samples")
-        if self.candidates is not None:
-            positive_int(self.candidates, "candidates")
-        if self.seed is not None:
-            positive_int(self.seed, "seed", minimum=0)
+        # checked and made plain ints (numpy integers are written to the file as JSON)
+        counts = {"budget": 1, "query_size": 2, "holdout": 0, "num_samples": 1,
+                  "candidates": 1, "seed": 0}
+        for name, minimum in counts.items():
+            value = getattr(self, name)
+            if value is not None or name not in ("candidates", "seed"):
+                object.__setattr__(self, name, positive_int(value, name, minimum=minimum))
         if not isinstance(self.participant, str):
             raise TypeError("participant: expected a string")
 
@@ -461,7 +461,7 @@ class Session:
             raise ValueError("session: opened read-only; nothing can be answered")
         if self.pending is None:
             raise StaleAnswer("number: the session is complete; no query is waiting")
-        if isinstance(number, bool) or not isinstance(number, int) or (
+        if isinstance(number, bool) or not isinstance(number, numbers.Integral) or (
                 number != self.pending.number):
             raise StaleAnswer(f"number: query {number!r} is not the one waiting "
                               f"(query {self.pending.number}); was it answered already?")
