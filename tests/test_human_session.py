@@ -89,6 +89,22 @@ def test_resume_after_a_kill_between_writes(tmp_path):
     assert path.read_text().endswith("\n") and len(records(path)) == 4
 
 
+@pytest.mark.parametrize("drop", ["number", "slate"])
+def test_a_record_without_the_fields_a_session_reads_is_named(tmp_path, drop):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=3, seed=2)) as session:
+        session.submit(1, 0)
+    lines = path.read_text().splitlines(keepends=True)
+    query = json.loads(lines[1])
+    del query[drop]
+    path.write_text("".join([lines[0], json.dumps(query) + "\n", *lines[2:]]))
+    before = path.read_bytes()
+    for read_only in (False, True):
+        with pytest.raises(ValueError, match="line 2 is not a session record"):
+            Session.resume(path, read_only=read_only)
+    assert path.read_bytes() == before
+
+
 def test_numpy_integers_are_taken_as_the_ints_they_are(tmp_path):
     import numpy as np
 

@@ -216,10 +216,25 @@ def parse_records(data: bytes, path: Path) -> tuple[list[dict[str, Any]], int]:
     records = [header]
     for number, line in enumerate(lines[1:], start=2):
         record = _json_line(line)
-        if not isinstance(record, dict) or "kind" not in record:
+        if not _is_record(record):
             raise ValueError(f"session: {str(path)!r} line {number} is not a session record")
         records.append(record)
     return records, end
+
+
+def _is_record(record: Any) -> bool:
+    """Whether ``record`` (a parsed line after the header) is a query or an answer with the
+    fields a session reads from it."""
+    if not isinstance(record, dict) or record.get("kind") not in ("query", "answer"):
+        return False
+    number = record.get("number")
+    if isinstance(number, bool) or not isinstance(number, int) or number < 1:
+        return False
+    if record["kind"] == "answer":
+        return "answer" in record
+    slate = record.get("slate")
+    return isinstance(slate, list) and all(
+        isinstance(i, int) and not isinstance(i, bool) for i in slate)
 
 
 def _open_locked(path: Path, create: bool) -> BinaryIO:
