@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 import warnings
 
 import gymnasium as gym
@@ -32,6 +33,16 @@ def test_the_registered_env_passes_the_checker():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(small_env(time_budget=40.0), skip_render_check=True)
+
+
+@pytest.mark.parametrize("pool_size", [3, 4])
+def test_a_pool_with_fewer_slates_than_candidates_passes_the_checker(pool_size):
+    # C(4, 3) = 4 triples and C(3, 3) = 1 are fewer than the 16 candidates per kind
+    env = gym.make("prefgym/QueryKinds-v0", pool_size=pool_size, num_samples=20).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+    assert env.observation_space["best_of_3_candidates"].shape[0] == math.comb(pool_size, 3)
 
 
 def test_actions_are_laid_out_kind_after_kind_with_their_costs():

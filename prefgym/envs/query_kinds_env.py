@@ -161,10 +161,11 @@ class QueryKindsEnv(QuerySelectionEnv):
         bounds = self._bounds(self.config["resample_pool"])
         # The belief summary's last entry is the time used / the time budget.
         self._encoder = ObservationEncoder(self.trajectories, time_budget, 2, None, *bounds)
-        self._kind_encoders = {
+        self._kind_encoders = {  # C of each kind: fewer when its pool has fewer slates
             kind.name: ObservationEncoder(self.trajectories, time_budget, kind.size,
-                                          self.num_candidates, *bounds)
-            for kind in kinds if kind.query_type is not None}
+                                          actions.num_candidates, *bounds)
+            for kind, actions in zip(kinds, self._actions.lists, strict=True)
+            if actions is not None}
         self._scorers = {kind.name: QueryOptimizer(query_type=kind.query_type,
                                                    precision="float64")
                          for kind in kinds if kind.query_type is not None}
