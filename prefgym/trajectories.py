@@ -159,15 +159,24 @@ class TrajectorySet:
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz")
         extra = {} if self._step_features is None else {"step_features": self._step_features}
+        for number, record in enumerate(self._metadata):
+            if not all(isinstance(key, str) for key in record):
+                raise ValueError(f"metadata: record {number}'s keys must be strings (a saved "
+                                 f"pool holds its metadata as JSON), got {list(record)!r}")
         shared, own = _split_shared(self._metadata)
+        try:
+            texts = json.dumps(own), json.dumps(shared)
+        except (TypeError, ValueError) as error:
+            raise TypeError(f"metadata: a saved pool holds its metadata as JSON ({error})"
+                            ) from None
         with replaced_atomically(path) as temporary, temporary.open("wb") as handle:
             np.savez_compressed(
                 handle,
                 **extra,
                 features=self._features,
                 feature_names=np.array(self._feature_names),
-                metadata=_utf8(json.dumps(own)),
-                shared_metadata=_utf8(json.dumps(shared)),
+                metadata=_utf8(texts[0]),
+                shared_metadata=_utf8(texts[1]),
                 format_version=np.array(_FORMAT_VERSION),
             )
         return path
@@ -214,10 +223,25 @@ def _split_shared(records: list[dict[str, Any]]) -> tuple[dict[str, Any], list[d
     """``({"values", "order"}, own)``: ``values`` holds the keys whose value is equal in
     every record, ``order`` the first record's keys, ``own[i]`` the rest of record i."""
     first = records[0] if records else {}
+    written = {key: _json_or_none(value) for key, value in first.items()}
     values = {key: value for key, value in first.items()
-              if all(key in r and r[key] == value for r in records)}
+              if all(key in r and _same(r[key], value, written[key]) for r in records)}
     own = [{k: v for k, v in r.items() if k not in values} for r in records]
     return {"values": values, "order": list(first)}, own
+
+
+def _json_or_none(value: Any) -> str | None:
+    try:
+        return json.dumps(value, sort_keys=True)
+    except (TypeError, ValueError):  # not JSON: save refuses the pool
+        return None
+
+
+def _same(value: Any, reference: Any, written: str | None) -> bool:
+    """Whether ``value`` is ``reference`` (JSON ``written``) as a saved pool holds it: equal
+    and written alike (1, 1.0 and True are ``==`` but three values)."""
+    return value is reference or (written is not None and value == reference
+                                  and _json_or_none(value) == written)
 
 
 def _join_shared(shared: dict[str, Any], own: list[dict[str, Any]]) -> list[dict[str, Any]]:

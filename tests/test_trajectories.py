@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -256,6 +258,22 @@ def test_non_numeric_features() -> None:
 def test_wrong_metadata_length(metadata) -> None:
     with pytest.raises(ValueError, match="metadata"):
         TrajectorySet(FEATURES, metadata)
+
+
+@pytest.mark.parametrize("values", [(1, True), (1, 1.0), ([1], [True]), (0, False)])
+def test_equal_values_of_other_json_types_keep_their_types(tmp_path, values) -> None:
+    pool = TrajectorySet(np.zeros((2, 2)), [{"v": value} for value in values])
+    loaded = TrajectorySet.load(pool.save(tmp_path / "p.npz"))
+    assert [json.dumps(m["v"]) for m in loaded.metadata] == [json.dumps(v) for v in values]
+
+
+def test_metadata_that_json_cannot_hold_is_refused_before_writing(tmp_path) -> None:
+    path = tmp_path / "p.npz"
+    with pytest.raises(ValueError, match="metadata: record 0's keys must be strings"):
+        TrajectorySet(np.zeros((2, 2)), [{1: "a"}, {1: "a"}]).save(path)
+    with pytest.raises(TypeError, match="metadata: a saved pool holds its metadata as JSON"):
+        TrajectorySet(np.zeros((2, 2)), [{"x": np.int64(1)}] * 2).save(path)
+    assert not list(tmp_path.iterdir())
 
 
 def test_metadata_entries_must_be_dicts() -> None:
