@@ -102,6 +102,23 @@ def test_state_page_and_answers_over_http(served):
     assert status == 200 and after["number"] == 2 and after["answered"] == 1
 
 
+def test_the_standard_librarys_own_errors_carry_the_security_headers(served):
+    url, path = served
+    before = path.read_bytes()
+    address = urllib.parse.urlsplit(url).path
+    for data, expected in ((f"PUT {address} HTTP/1.1\r\nHost: x\r\n\r\n".encode(), 501),
+                           (b"GARBAGE\r\n\r\n", 400),
+                           (f"GET {address} HTTP/2.0\r\nHost: x\r\n\r\n".encode(), 505)):
+        status, reply = exchange(url, data)
+        head, _, body = reply.partition(b"\r\n\r\n")
+        assert status == expected, reply[:200]
+        for header in (b"Cache-Control: no-store", b"X-Content-Type-Options: nosniff",
+                       b"Referrer-Policy: no-referrer", b"Content-Security-Policy: "):
+            assert header in head, (data, head)
+        assert json.loads(body)["error"]
+    assert path.read_bytes() == before
+
+
 def test_bad_requests_get_4xx_and_change_nothing(served):
     url, path = served
     assert request(url + "answer", {"number": 1, "answer": 0})[0] == 200

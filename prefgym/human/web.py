@@ -215,6 +215,13 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
         def _error(self, status: int, message: str) -> None:
             self._json(status, {"error": message})
 
+        def send_error(self, code: int, message: str | None = None,
+                       explain: str | None = None) -> None:
+            """The standard library's own errors (a method not served, a malformed request
+            line, another HTTP version) in this server's form: JSON, security headers."""
+            self.close_connection = True
+            self._error(code, message or HTTPStatus(code).phrase)
+
         def do_GET(self) -> None:
             match = route.match(self.path.split("?", 1)[0])
             if match is None or match.group(1) == "answer":
