@@ -274,6 +274,8 @@ def test_bad_trajectories():
         QuerySelectionEnv(42)
     with pytest.raises(ValueError, match="path"):
         QuerySelectionEnv("missing.npz")
+    with pytest.raises(ValueError, match="trajectories: every trajectory .* the same features"):
+        QuerySelectionEnv(pg.TrajectorySet(np.ones((5, 3))))  # τ would be NaN: nothing to ask
 
 
 class _ScriptedPerson:

@@ -275,6 +275,9 @@ class QuerySelectionEnv(gym.Env):
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
+        if not np.ptp(self.trajectories.features, axis=0).any():
+            raise ValueError("trajectories: every trajectory of the pool has the same features; "
+                             "no question can tell two apart (and their ranking is undefined)")
         if self.action_mode == "slates":
             self._actions: CandidateActions | SlateActions = SlateActions(
                 pool_size, size, self.batch_size)
