@@ -164,6 +164,9 @@ def test_bad_input_names_the_argument():
         build_pool("mountaincar", n=2, seed=-1, cache=False)
     with pytest.raises(TypeError, match="features"):
         rollout_pool("CartPole-v1", "not a function", n=2, horizon=2)
+    for seed, error in ((-1, ValueError), (1.5, TypeError)):
+        with pytest.raises(error, match="^seed:"):
+            rollout_pool("CartPole-v1", lambda r: np.zeros(1), n=2, horizon=2, seed=seed)
     with pytest.raises(TypeError, match="env"):
         rollout_pool(42, lambda r: np.zeros(1), n=2, horizon=2)
     with pytest.raises(ValueError, match="env_id"):

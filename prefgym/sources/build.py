@@ -224,6 +224,7 @@ def rollout_pool(
     """
     n, horizon, workers = (positive_int(n, "n"), positive_int(horizon, "horizon"),
                            positive_int(workers, "workers"))
+    seed = positive_int(seed, "seed", minimum=0)
     if not callable(features):
         raise TypeError("features: expected a callable features(rollout) -> array")
     if isinstance(env, gym.Env):
