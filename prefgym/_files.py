@@ -54,6 +54,19 @@ def append_json_line(handle: IO[Any], record: Any) -> None:
     os.fsync(handle.fileno())
 
 
+def make_folder(folder: str | Path, name: str) -> Path:
+    """``folder``, created with its parents if missing, or a ValueError naming ``name``: a
+    file stands there, or it cannot be made."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{name}: {str(folder)!r} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ValueError(f"{name}: cannot create {str(folder)!r} ({error.strerror})") from None
+    return folder
+
+
 def check_writable(folder: str | Path, name: str) -> None:
     """A ValueError naming ``name`` unless a file can be created in ``folder`` — the only
     sure test (permissions, a read-only or immutable folder), made before any work."""

@@ -33,7 +33,12 @@ from tqdm.auto import tqdm
 
 from prefgym import acquisition as acq
 from prefgym._backends import check_backend, run_tasks
-from prefgym._files import append_json_line, check_writable, write_text_atomically
+from prefgym._files import (
+    append_json_line,
+    check_writable,
+    make_folder,
+    write_text_atomically,
+)
 from prefgym._validation import choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
@@ -255,14 +260,7 @@ class EpisodeStore:
     """
 
     def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
-        self.out_dir = Path(out_dir)
-        if self.out_dir.exists() and not self.out_dir.is_dir():
-            raise ValueError(f"out: {str(self.out_dir)!r} is a file, not a folder")
-        try:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ValueError(f"out: cannot create {str(self.out_dir)!r} ({error.strerror})"
-                             ) from None
+        self.out_dir = make_folder(out_dir, "out")
         check_writable(self.out_dir, "out")
         for name in (EPISODES_FILE, CONFIG_FILE, *REPORT_FILES):
             if (self.out_dir / name).is_dir():

@@ -59,8 +59,8 @@ class LearnedPolicy:
         if base.action_mode != "candidates":
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
                              "the env with action_mode='candidates'")
-        trained_on = set(self.policy.observation_space.spaces)
-        if trained_on != set(observation):
+        trained_on = set(self.policy.observation_space.spaces) - self.policy.own_keys
+        if not trained_on <= set(observation):
             raise ValueError(f"env: {self.name} was trained on observations with "
                              f"{sorted(trained_on)}; this env's have {sorted(observation)} "
                              "(a policy of another kind of env)")

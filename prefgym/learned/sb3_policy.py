@@ -55,6 +55,9 @@ class CandidatePolicy(MaskableActorCriticPolicy):
     one_pick = False
     """Whether the policy takes only ``Discrete`` action spaces (its subclasses for one
     agent's pick and for several kinds of question do)."""
+    own_keys: frozenset[str] = frozenset()
+    """Observation keys the policy fills in itself when it acts in a plain env (none here;
+    the slot policy's ``"slot"``)."""
 
     def __init__(
         self,

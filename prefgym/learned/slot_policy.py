@@ -126,6 +126,7 @@ class SlotPolicy(CandidatePolicy):
     """
 
     one_pick = True
+    own_keys = frozenset({"slot"})  # candidate_logits gives every slot's logits
 
     def make_features_extractor(self) -> SlotInvariants:
         return SlotInvariants(self.observation_space)

@@ -31,6 +31,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
+from prefgym._files import make_folder
 from prefgym._validation import positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
@@ -208,16 +209,10 @@ def _training_envs(config: TrainConfig) -> tuple[Any, type[CandidatePolicy]]:
 
 def _new_folder(out: Path) -> Path:
     """``out``, created if missing; a ValueError if it holds anything (a previous run)."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"out: {str(out)!r} is a file, not a folder")
     if out.is_dir() and any(out.iterdir()):
         raise ValueError(f"out: {str(out)!r} is not empty (a previous run?); prefgym train "
                          "never overwrites one: use another folder, or delete it")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ValueError(f"out: cannot create {str(out)!r} ({error.strerror})") from None
-    return out
+    return make_folder(out, "out")
 
 
 def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
