@@ -330,7 +330,8 @@ class FullRanking(QueryType):
         u = np.asarray(utilities, dtype=np.float64)
         top = u.max(axis=-1, keepdims=True)
         sums = np.exp(u - top) @ self._members.T  # (..., 2^K − 1)
-        if np.any(sums == 0):  # some subset lies > 745 below the maximum: shift per subset
+        # some subset lies > 708 below the maximum: its sum is subnormal (a few bits) or 0
+        if np.any(sums < np.finfo(np.float64).tiny):
             return self._exact_log_likelihoods(u)
         subset_lse = np.log(sums) + top
         return u.sum(axis=-1, keepdims=True) - subset_lse[..., self._suffixes].sum(axis=-1)

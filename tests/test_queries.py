@@ -218,6 +218,16 @@ def test_large_utilities_keep_their_differences() -> None:
     np.testing.assert_allclose(weak, _probabilities(WeakComparison(), [1.0, 0.0], 0.5), rtol=1e-9)
 
 
+@pytest.mark.parametrize("gap", [700.0, 712.0, 740.0, 800.0])
+def test_rankings_with_members_far_below_the_best_are_exact(gap) -> None:
+    # A subset 708–745 below the slate's best has a subnormal sum of exponentials (a few
+    # bits): the shift per subset must take over before the sum reaches 0.
+    kind = FullRanking(3)
+    u = np.array([0.0, -gap, -gap - 1.3])
+    np.testing.assert_allclose(kind.log_likelihoods(u), kind._exact_log_likelihoods(u),
+                               rtol=1e-14, atol=1e-12)
+
+
 def test_vanishing_probabilities_have_finite_logs() -> None:
     # P(second) = σ(−2e4): far below the smallest double, but its log is exactly −2e4.
     log_p = Preference(2).log_likelihoods(np.array([1e4, -1e4]))
