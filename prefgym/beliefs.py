@@ -240,7 +240,8 @@ def metropolis_step(
         reflect_high = proposed_betas > high
         proposed_betas[reflect_high] = 2 * high - proposed_betas[reflect_high]
     proposed = log_posterior(proposal, proposed_betas)
-    accept = np.log(_draw(rngs, "random", log_target.shape)) < proposed - log_target
+    with np.errstate(invalid="ignore"):  # −inf − −inf (both outside the prior) rejects
+        accept = np.log(_draw(rngs, "random", log_target.shape)) < proposed - log_target
     return (np.where(accept[..., None], proposal, samples),
             np.where(accept, proposed_betas, log_betas), np.where(accept, proposed, log_target))
 
@@ -408,6 +409,8 @@ class Belief(ABC):
         self.delta = positive_float(delta, "delta")
         self.beta_demo = positive_float(beta_demo, "beta_demo")
         self.learn_beta = bool(learn_beta)
+        if isinstance(beta_range, str) or len(beta_range) != 2:
+            raise ValueError(f"beta_range: expected (low, high), got {beta_range!r}")
         low, high = (positive_float(b, "beta_range") for b in beta_range)
         if low >= high:
             raise ValueError(f"beta_range: expected (low, high) with low < high, got {beta_range}")
@@ -467,12 +470,23 @@ class Belief(ABC):
         return self._log_target.copy()
 
     # ------------------------------------------------------------------ model pieces
+    def _initial_log_prior(self, samples: np.ndarray) -> np.ndarray:
+        """:meth:`_log_prior` of the first samples, which must not all lie outside it."""
+        values = self._log_prior(samples)
+        if np.isneginf(values).all():
+            raise ValueError("log_prior: it is −inf at every one of the first samples (drawn "
+                             "uniformly on the sphere); expected a prior with support there")
+        return values
+
     def _log_prior(self, samples: np.ndarray) -> np.ndarray:
         if self._log_prior_fn is None:
             return np.zeros(samples.shape[0])
         values = np.asarray(self._log_prior_fn(samples), dtype=np.float64)
         if values.shape != (samples.shape[0],):
             raise ValueError(f"log_prior: expected shape ({samples.shape[0]},), got {values.shape}")
+        if np.isnan(values).any() or np.isposinf(values).any():
+            raise ValueError("log_prior: expected log-densities that are finite, or −inf "
+                             "where the prior is 0; got NaN or +inf")
         return values
 
     def _log_posterior(self, samples: np.ndarray, log_betas: np.ndarray) -> np.ndarray:
@@ -571,10 +585,13 @@ class ParticleBelief(Belief):
     ) -> None:
         super().__init__(dim, num_samples, **options)
         self.ess_threshold = probability(ess_threshold, "ess_threshold", allow_one=True)
+        if self.ess_threshold == 0:
+            raise ValueError("ess_threshold: expected a number in (0, 1], got 0 (it would "
+                             "never resample)")
         self.move_steps = positive_int(move_steps, "move_steps", minimum=0)
         self._samples = sample_unit_sphere(self.num_samples, self.dim, self.rng)
         self._log_betas = self._initial_log_betas(self.num_samples)
-        self._log_target = self._log_prior(self._samples)
+        self._log_target = self._initial_log_prior(self._samples)
         self._log_weights = self._log_target.copy()
         self._resample_if_degenerate()
 
@@ -663,7 +680,7 @@ class MCMCBelief(Belief):
         self.num_chains = min(positive_int(num_chains, "num_chains"), self.num_samples)
         self._samples = sample_unit_sphere(self.num_samples, self.dim, self.rng)
         self._log_betas = self._initial_log_betas(self.num_samples)
-        self._log_target = self._log_prior(self._samples)
+        self._log_target = self._initial_log_prior(self._samples)
         if options.get("log_prior") is not None:
             self._refit()
 

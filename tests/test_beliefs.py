@@ -187,6 +187,9 @@ def test_log_prior_is_used(rng):
         ({"delta": 0.0}, "delta"),
         ({"beta_demo": -2.0}, "beta_demo"),
         ({"beta_range": (5.0, 1.0)}, "beta_range"),
+        ({"beta_range": (1.0, 2.0, 3.0)}, "beta_range"),
+        ({"log_prior": lambda w: np.full(len(w), np.nan)}, "log_prior: .* got NaN"),
+        ({"log_prior": lambda w: np.full(len(w), -np.inf)}, "log_prior: it is −inf at every"),
     ],
 )
 def test_bad_options_are_rejected(options, name):
@@ -194,6 +197,11 @@ def test_bad_options_are_rejected(options, name):
     for cls in (pg.ParticleBelief, pg.MCMCBelief):
         with pytest.raises(ValueError, match=name):
             cls(**arguments)
+
+
+def test_an_ess_threshold_of_zero_is_refused():
+    with pytest.raises(ValueError, match=r"ess_threshold: expected a number in \(0, 1\]"):
+        pg.ParticleBelief(2, 10, ess_threshold=0)
 
 
 def test_bad_update_changes_nothing(rng):
