@@ -20,6 +20,7 @@ Every draw takes a ``numpy.random.Generator``.
 from __future__ import annotations
 
 import inspect
+import numbers
 from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol, runtime_checkable
@@ -302,9 +303,11 @@ class NoisyTeacher(SoftmaxUser):
     ) -> None:
         super().__init__(weights, beta, delta, beta_demo)
         self.mistake_rate = probability(mistake_rate, "mistake_rate")
-        if skip_below is not None and not np.isfinite(skip_below):
-            raise ValueError(f"skip_below: expected a finite number or None, got {skip_below}")
-        self.skip_below = skip_below
+        if skip_below is not None and (isinstance(skip_below, bool) or not isinstance(
+                skip_below, numbers.Real) or not np.isfinite(skip_below)):
+            raise ValueError(f"skip_below: expected a finite number or None, got "
+                             f"{skip_below!r}")
+        self.skip_below = None if skip_below is None else float(skip_below)
         self.skip_ties = non_negative_float(skip_ties, "skip_ties")
         self.fatigue = non_negative_float(fatigue, "fatigue")
         self.questions = 0

@@ -59,6 +59,8 @@ def test_a_tired_teacher_answers_wrongly_half_of_the_time() -> None:
 @pytest.mark.parametrize(("options", "name"), [
     ({"skip_ties": -0.1}, "skip_ties"), ({"fatigue": -1.0}, "fatigue"),
     ({"fatigue": float("nan")}, "fatigue"), ({"skip_ties": "0.5"}, "skip_ties"),
+    ({"skip_below": "a"}, "skip_below"), ({"skip_below": True}, "skip_below"),
+    ({"skip_below": float("inf")}, "skip_below"),
 ])
 def test_bad_teacher_options_are_named(options, name) -> None:
     with pytest.raises((ValueError, TypeError), match=name):
