@@ -27,6 +27,14 @@ from prefgym.query_kinds import (
 _KIND_NAMES = tuple(QUERY_KINDS)
 
 
+def _padded_keys(keys: np.ndarray, count: int, span: int) -> np.ndarray:
+    """A kind's asked slate keys (A_K,) and ``count − A_K`` keys no slate of its size has
+    (from ``span`` = N^K up): a list draws C + ``count`` slates whatever the sizes of the
+    slates asked, so its random stream depends on how many questions were asked, not on
+    their kinds (policies that asked other kinds meet the same candidates more often)."""
+    return np.concatenate([keys, span + np.arange(count - len(keys), dtype=np.int64)])
+
+
 class _KindCandidates:
     """The candidate lists of every slate kind and the demonstration request, as one
     list of ``total`` actions: kind after kind in :data:`QUERY_KINDS` order (C slates per
@@ -42,16 +50,18 @@ class _KindCandidates:
         """Which kind (an index into ``kinds``) each action asks, (total,)."""
         self.mask = np.zeros(self.total, dtype=np.int8)
 
-    def refresh(self, asked: Callable[[int], np.ndarray], rng: np.random.Generator,
-                affordable: np.ndarray) -> None:
+    def refresh(self, asked: Callable[[int], np.ndarray], count: int,
+                rng: np.random.Generator, affordable: np.ndarray) -> None:
         """New lists without the asked slates (``asked(K)``: the slate keys of the asked
-        slates of K members); kinds not ``affordable`` (per kind) masked."""
+        slates of K members; ``count``: the slates asked, of any size); kinds not
+        ``affordable`` (per kind) masked."""
         for number, actions in enumerate(self.lists):
             span = slice(self.starts[number], self.starts[number + 1])
             if actions is None:  # a demonstration can always be asked for again
                 self.mask[span] = 1
             else:
-                actions.refresh(asked(actions.size), rng)
+                actions.refresh(_padded_keys(asked(actions.size), count,
+                                             actions.pool_size ** actions.size), rng)
                 self.mask[span] = actions.mask
             self.mask[span] &= bool(affordable[number])
 
@@ -241,8 +251,8 @@ class QueryKindsEnv(QuerySelectionEnv):
     def _refresh_candidates(self) -> None:
         loop = self._running("step")
         left = self.time_budget - self.seconds_used
-        self._actions.refresh(loop.asked_keys_of_size, self._streams.candidates,
-                              self.costs <= left + 1e-9)
+        self._actions.refresh(loop.asked_keys_of_size, len(loop.asked_keys),
+                              self._streams.candidates, self.costs <= left + 1e-9)
 
     def _is_terminated(self) -> bool:
         left = self.time_budget - self.seconds_used
