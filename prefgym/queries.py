@@ -45,6 +45,19 @@ def top_two_gaps(values: np.ndarray) -> np.ndarray:
     return ordered[..., -1] - ordered[..., -2]
 
 
+def _pair_gap_and_tail(utilities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closed form of a pair's softmax (the hottest loop of the library), in place:
+    ``log P(first) = log σ(g) = min(g, 0) − tail``, ``log P(second) = min(−g, 0) − tail``
+    with the gap ``g = u_0 − u_1`` and ``tail = log1p(e^{−|g|})``: (..., 2) → two (...)."""
+    gap = np.subtract(utilities[..., 0], utilities[..., 1],
+                      out=np.empty(utilities.shape[:-1]))
+    tail = np.abs(gap, out=np.empty_like(gap))
+    np.negative(tail, out=tail)
+    np.exp(tail, out=tail)
+    np.log1p(tail, out=tail)
+    return gap, tail
+
+
 def _sigmoid(values: np.ndarray) -> np.ndarray:
     """``1 / (1 + e^{−x})`` without overflow, elementwise."""
     return np.exp(-np.logaddexp(0.0, -values))
@@ -188,13 +201,7 @@ class Preference(QueryType):
         u = np.asarray(utilities, dtype=np.float64)
         if u.shape[-1] != 2:
             return u - logsumexp(u)[..., None]
-        # Closed form of the 2-way softmax, in place (this is the hottest loop of the library):
-        # log P(first) = log σ(g) = min(g, 0) − log1p(e^{−|g|}), log P(second) = log σ(−g).
-        gap = np.subtract(u[..., 0], u[..., 1], out=np.empty(u.shape[:-1]))
-        tail = np.abs(gap, out=np.empty_like(gap))
-        np.negative(tail, out=tail)
-        np.exp(tail, out=tail)
-        np.log1p(tail, out=tail)
+        gap, tail = _pair_gap_and_tail(u)
         out = np.empty(gap.shape + (2,))
         np.subtract(np.minimum(gap, 0.0), tail, out=out[..., 0])
         np.negative(gap, out=gap)  # exact −inf for an infinitely worse member, never NaN
@@ -206,13 +213,7 @@ class Preference(QueryType):
         u = np.asarray(utilities, dtype=np.float64)
         if u.shape[-1] != 2:
             return super().chosen_log_likelihoods(u, responses, delta)
-        # Only the chosen column of log_likelihoods' closed form, the same operations:
-        # log σ(±g) = min(±g, 0) − log1p(e^{−|g|}), the sign given by the response.
-        gap = np.subtract(u[..., 0], u[..., 1], out=np.empty(u.shape[:-1]))
-        tail = np.abs(gap)
-        np.negative(tail, out=tail)
-        np.exp(tail, out=tail)
-        np.log1p(tail, out=tail)
+        gap, tail = _pair_gap_and_tail(u)  # only the chosen column, the same operations
         signed = np.where(np.broadcast_to(responses, gap.shape) == 0, gap, -gap)
         return np.subtract(np.minimum(signed, 0.0, out=signed), tail, out=signed)
 
