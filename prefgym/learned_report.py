@@ -22,7 +22,7 @@ from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
 from prefgym.report import curves, group_episodes, record_areas
-from prefgym.stats import against_best, bootstrap_mean
+from prefgym.stats import against_best, bootstrap_half_width
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
 TEST_SEED = 20_000
@@ -80,12 +80,12 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     best, differences = against_best(areas, baselines)
     rows = []
     for name, group in records.items():
-        _, low, high = bootstrap_mean(areas[name])
         difference, below, above = differences[name]
         rows.append({
             "policy": "learned" if name == learned else name,
             "candidates": "all" if config.num_candidates is None else config.num_candidates,
-            "auc": round(float(areas[name].mean()), 4), "auc_ci95": round((high - low) / 2, 4),
+            "auc": round(float(areas[name].mean()), 4),
+            "auc_ci95": round(float(bootstrap_half_width(areas[name])), 4),
             "minus_best": round(difference, 4), "minus_best_ci95": round((above - below) / 2, 4),
             "best": best,
             "alignment_final": round(float(curves(group, "alignment")[:, -1].mean()), 4),

@@ -44,6 +44,13 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
     return mean, low, high
 
 
+def bootstrap_half_width(values: np.ndarray) -> np.ndarray | float:
+    """Half the width of :func:`bootstrap_mean`'s 95% interval — the ``±`` the tables
+    print — of ``values`` (S, ...) over seeds: a float, or (...)."""
+    _, low, high = bootstrap_mean(values)
+    return (high - low) / 2
+
+
 def paired_difference(values: np.ndarray, reference: np.ndarray
                       ) -> tuple[float, float, float]:
     """Mean of ``values − reference`` (both (S,), paired by seed) and its 95% bootstrap

@@ -26,7 +26,7 @@ import prefgym
 from prefgym.learned import load_policy
 from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
-from prefgym.stats import area_under_curve, bootstrap_mean, paired_difference
+from prefgym.stats import area_under_curve, bootstrap_half_width, paired_difference
 
 
 def main() -> None:
@@ -60,8 +60,7 @@ def main() -> None:
         result = prefgym.evaluate(policy, env, seeds)
         wall = time.perf_counter() - start
         areas[label] = area_under_curve(result.alignment)
-        _, low, high = bootstrap_mean(areas[label])
-        rows.append((label, areas[label].mean(), (high - low) / 2,
+        rows.append((label, areas[label].mean(), bootstrap_half_width(areas[label]),
                      1e3 * result.seconds.mean(), 1e3 * wall / result.seconds.size))
     print(f"pool of {args.pool_size:,} × 4, {args.seeds} seeds from {TEST_SEED}, 30 queries")
     search = next(iter(areas.values()))

@@ -40,7 +40,7 @@ from prefgym.evaluation import episode_auc, evaluate
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
-from prefgym.stats import bootstrap_mean, versions
+from prefgym.stats import bootstrap_half_width, versions
 
 #: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
 #: and then continue those streams, so no validation pool or person is ever trained on).
@@ -170,8 +170,8 @@ class _Validation:
     def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
         result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
         auc = episode_auc(result, self.env)
-        _, low, high = bootstrap_mean(auc)
-        return {"steps": steps, "auc": float(auc.mean()), "auc_ci95": float(high - low) / 2,
+        return {"steps": steps, "auc": float(auc.mean()),
+                "auc_ci95": float(bootstrap_half_width(auc)),
                 "alignment_final": float(result.alignment[:, -1].mean()),
                 "invalid_actions": int(result.invalid_actions.sum()),
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
