@@ -61,6 +61,9 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
         if seeds < 1:
             raise ValueError(f"seeds: expected a positive count or a list of seeds, got {seeds}")
         return list(range(int(seeds)))
+    if not isinstance(seeds, Iterable) or isinstance(seeds, str | bytes):
+        raise TypeError(f"seeds: expected a positive count or a list of seeds, got "
+                        f"{type(seeds).__name__}")
     values = list(seeds)
     if not values:
         raise ValueError("seeds: expected at least one seed")

@@ -39,7 +39,13 @@ from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector, po
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.kernels import FourierFeatures, median_lengthscale
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import FunctionUser, NoisyTeacher, RewardFunction, SoftmaxUser
+from prefgym.users import (
+    FunctionUser,
+    NoisyTeacher,
+    RewardFunction,
+    SoftmaxUser,
+    check_teacher,
+)
 
 GP_FEATURES = 1024
 """Random Fourier features of the ``"gp"`` person."""
@@ -386,10 +392,14 @@ def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: 
             raise ValueError(f"true_weights: only the 'linear' person has weights, not {name!r}")
         weights = as_vector(true_weights, "true_weights", pool.dim)
         as_unit_vector(weights, "true_weights")  # refuses the zero vector
+    if teacher is not None and not isinstance(teacher, dict):
+        raise TypeError(f"teacher: expected a dict of NoisyTeacher options or None, got "
+                        f"{type(teacher).__name__}")
     if teacher:
         if name != "linear":
             raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
                              f"person {name!r}")
+        check_teacher(teacher)
         return _linear(pool, rng, beta, delta, weights, teacher)
     return PEOPLE[name].build(pool, rng, beta, delta, weights)
 

@@ -302,7 +302,8 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
                "paired": paired_differences(episodes), "episodes": list(episodes)}
     write_text_atomically(paths["results.json"], json.dumps(results, indent=1))
     table = io.StringIO()
-    writer = csv.DictWriter(table, fieldnames=list(rows[0]), lineterminator="\n")
+    columns = list(dict.fromkeys(name for row in rows for name in row))  # envs of other budgets
+    writer = csv.DictWriter(table, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     write_text_atomically(paths["summary.csv"], table.getvalue())

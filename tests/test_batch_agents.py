@@ -124,6 +124,8 @@ def test_bad_arguments_name_the_argument():
     with pytest.raises(ValueError, match=r"actions\['slot_1'\]: expected a candidate index in "
                                          "0..15"):
         env.step({"slot_0": 0, "slot_1": 16, "slot_2": 2})
+    with pytest.raises(ValueError, match=r"actions\['slot_0'\]: expected a candidate index"):
+        env.step({"slot_0": True, "slot_1": 1, "slot_2": 2})  # not index 1
     with pytest.raises(ValueError, match="agent: expected one of slot_0, slot_1, slot_2"):
         env.observation_space("slot_3")
     with pytest.raises(TypeError, match="observation_space: expected a Dict with a 'slot'"):

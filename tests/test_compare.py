@@ -256,6 +256,25 @@ def test_against_best_pairs_every_entry_with_the_best_baseline():
     assert mean == pytest.approx(0.1) and 0.0 <= low <= mean <= high <= 0.2 + 1e-12
 
 
+def test_the_summary_table_has_the_columns_of_every_budget(tmp_path):
+    import csv
+
+    from prefgym.report import write_report
+
+    def episode(env, budget):
+        return {"env": env, "policy": "p", "belief": "particles", "seed": 0,
+                "alignment": [0.5] * (budget + 1), "mean_cosine": [0.5] * (budget + 1),
+                "kendall_tau": [0.5] * (budget + 1), "regret": [0.5] * (budget + 1),
+                "heldout_accuracy": 0.5, "expected_bits": [0.2] * budget,
+                "seconds": [1e-3] * budget, "invalid_actions": 0}
+
+    paths = write_report(tmp_path, [episode("E", 2), episode("F", 11)], 1.0, {})
+    rows = list(csv.DictReader(paths["summary.csv"].open()))
+    assert [row["env"] for row in rows] == ["E", "F"]
+    assert rows[0]["regret@2"] and not rows[0]["regret@11"] and rows[1]["regret@11"]
+    assert all(path.exists() for path in paths.values())
+
+
 def test_results_json_is_plain_json(tmp_path):
     from prefgym.report import write_report
 

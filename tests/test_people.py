@@ -294,6 +294,14 @@ def test_make_person_argument_errors(synthetic) -> None:
     assert set(PEOPLE) >= {"linear", "gp", *DOMAIN_PEOPLE}
 
 
+def test_make_person_names_bad_teacher_options(synthetic) -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(TypeError, match="teacher: expected a dict of NoisyTeacher options"):
+        make_person("linear", synthetic, rng, teacher="abc")
+    with pytest.raises(ValueError, match=r"teacher: unknown NoisyTeacher option\(s\)"):
+        make_person("linear", synthetic, rng, teacher={"bogus": 1})
+
+
 def test_check_person_returns_the_name_or_refuses(pools, synthetic) -> None:
     from prefgym.people import check_person
 

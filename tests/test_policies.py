@@ -132,6 +132,9 @@ def test_evaluate_shapes_and_determinism():
     for seeds in ([-1], [1.5], [True]):
         with pytest.raises(ValueError, match="seeds: expected integers ≥ 0"):
             evaluate(policy, env, seeds=seeds)
+    for seeds in (2.0, True, None, "01"):
+        with pytest.raises(TypeError, match="seeds: expected a positive count or a list"):
+            evaluate(policy, env, seeds=seeds)
     with pytest.raises(TypeError, match="env_options"):
         evaluate(policy, env, seeds=1, budget=3)
     with pytest.raises(TypeError, match="policy"):

@@ -186,7 +186,8 @@ class BatchSlotsEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
             raise ValueError(f"actions: expected a dict with an action for each of "
                              f"{', '.join(self.agents)}, got {given}")
         for agent in self.agents:
-            if not self._action_spaces[agent].contains(actions[agent]):
+            if (isinstance(actions[agent], bool | np.bool_)  # Discrete.contains lets True in
+                    or not self._action_spaces[agent].contains(actions[agent])):
                 raise ValueError(f"actions[{agent!r}]: expected a candidate index in "
                                  f"0..{self.env.num_candidates - 1}, got {actions[agent]!r}")
         return np.array([actions[agent] for agent in self.agents], dtype=np.int64)
