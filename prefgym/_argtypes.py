@@ -7,11 +7,14 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+#: The largest count any option takes: larger ones overflow the C integers of numpy and torch.
+MAX_COUNT = 2**31 - 1
 
-def at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
-    """An argparse type: an integer ≥ ``minimum`` (and ≤ ``maximum`` when given); anything
-    else is an error naming the value."""
-    if maximum is not None:
+
+def at_least(minimum: int, maximum: int = MAX_COUNT) -> Callable[[str], int]:
+    """An argparse type: an integer from ``minimum`` to ``maximum``; anything else is an
+    error naming the value."""
+    if maximum != MAX_COUNT:
         wanted = f"an integer from {minimum} to {maximum}"
     else:
         wanted = "a positive integer" if minimum == 1 else f"an integer ≥ {minimum}"
@@ -21,11 +24,22 @@ def at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected {wanted}, got {text!r}") from None
-        if value < minimum or (maximum is not None and value > maximum):
+        if value < minimum:
             raise argparse.ArgumentTypeError(f"expected {wanted}, got {text!r}")
+        if value > maximum:
+            bound = "" if maximum != MAX_COUNT else f" up to {maximum:,}"
+            raise argparse.ArgumentTypeError(f"expected {wanted}{bound}, got {text!r}")
         return value
 
     return parse
+
+
+def path_text(text: str) -> str:
+    """An argparse type: a file or folder name, not empty (an empty one would mean the
+    current folder or a default name)."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a file or folder name, got ''")
+    return text
 
 
 positive_count = at_least(1)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from prefgym._argtypes import count_or_all, positive_count
+from prefgym._argtypes import count_or_all, path_text, positive_count
 from prefgym._backends import add_backend_arguments
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.batch import BATCH_METHODS
@@ -106,7 +106,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--workers", type=positive_count, default=2, metavar="W",
                         help="local processes")
     add_backend_arguments(parser)
-    parser.add_argument("--out", type=Path, default=Path("compare-results"), metavar="DIR",
+    parser.add_argument("--out", type=lambda text: Path(path_text(text)),
+                        default=Path("compare-results"), metavar="DIR",
                         help="results folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=_run_compare, error_names={

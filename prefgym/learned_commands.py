@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from prefgym._argtypes import add_deprecated, count_or_all, positive_count
+from prefgym._argtypes import add_deprecated, at_least, count_or_all, path_text, positive_count
 from prefgym._text import print_records
 from prefgym.envs.rewards import REWARDS
 from prefgym.queries import QUERY_TYPES
@@ -100,17 +100,18 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     train.add_argument("--steps", type=positive_count, required=True, metavar="N",
                        help="env steps to train for, rounded up to whole rollouts "
                        "(n-envs × 128 steps)")
-    train.add_argument("--out", required=True, metavar="DIR",
+    train.add_argument("--out", required=True, type=path_text, metavar="DIR",
                        help="a new or empty folder for the model and its logs")
-    train.add_argument("--seed", type=int, default=0, metavar="S", help="training seed")
-    train.add_argument("--n-envs", type=positive_count, default=8, metavar="E",
+    train.add_argument("--seed", type=at_least(0, 2**32 - 1), default=0, metavar="S",
+                       help="training seed")
+    train.add_argument("--n-envs", type=at_least(1, 1024), default=8, metavar="E",
                        help="envs stepped together")
-    train.add_argument("--hidden", type=positive_count, default=16, metavar="H",
+    train.add_argument("--hidden", type=at_least(1, 4096), default=16, metavar="H",
                        help="scorer width")
     train.add_argument("--learning-rate", type=float, default=3e-4, metavar="LR",
                        help="Adam step size")
     train.add_argument("--gamma", type=float, default=0.95, help="discount")
-    train.add_argument("--eval-every", type=int, default=20_000, metavar="N",
+    train.add_argument("--eval-every", type=at_least(0), default=20_000, metavar="N",
                        help="validate and checkpoint every N steps (0: only at the end)")
     train.add_argument("--eval-seeds", type=positive_count, default=10, metavar="N",
                        help="validation episodes")
@@ -146,4 +147,5 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     add_deprecated(timing, "--queries", "--budget")
     timing.add_argument("--seeds", type=positive_count, default=2, metavar="N",
                         help="how many episodes")
-    timing.set_defaults(run=_run_timing, error_names={"path": "model", "queries": "budget"})
+    timing.set_defaults(run=_run_timing, error_names={"path": "model", "queries": "budget",
+                                                      "env_id": "env"})

@@ -224,6 +224,13 @@ def test_train_command_writes_the_model_and_its_config_and_never_overwrites(tmp_
      "--query-size: expected an integer ≥ 2"),
     (("learned", "report", "--model", "missing.zip"), "--model: no saved model at"),
     (("learned", "timing", "--model", "missing.zip"), "--model: no saved model at"),
+    (("train", "--steps", "10", "--out", "x", "--budget", str(10**30)),
+     "argument --budget: expected a positive integer up to 2,147,483,647"),
+    (("train", "--steps", "10", "--out", "x", "--hidden", "100000"),
+     "argument --hidden: expected an integer from 1 to 4096"),
+    (("train", "--steps", "10", "--out", "x", "--seed", "-1"),
+     "argument --seed: expected an integer from 0 to 4294967295"),
+    (("train", "--steps", "10", "--out", ""), "argument --out: expected a file or folder name"),
 ])
 def test_bad_command_lines_print_one_line_and_exit_2(args, message, tmp_path):
     result = subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,

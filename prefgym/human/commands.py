@@ -9,7 +9,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from prefgym._argtypes import add_deprecated, at_least
+from prefgym._argtypes import add_deprecated, at_least, path_text
 from prefgym._files import write_text_atomically
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
@@ -160,7 +160,7 @@ def _session_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=at_least(0), metavar="S",
                         help="seed of the session (default: drawn and recorded)")
     parser.add_argument("--participant", help="participant id, recorded in the file")
-    parser.add_argument("--session", metavar="FILE",
+    parser.add_argument("--session", type=path_text, metavar="FILE",
                         help="session file (.jsonl); resumed if it exists "
                              "(default prefgym-session-<time>.jsonl)")
     parser.add_argument("--no-clips", action="store_true", help="show feature tables only")
@@ -198,6 +198,6 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Print (or write with -o) a JSON report of a session: the estimated reward "
                     "weights, every query and answer, and accuracy on held-out answers.")
     export.add_argument("file", help="session file (.jsonl)")
-    export.add_argument("-o", "--output", metavar="FILE",
+    export.add_argument("-o", "--output", type=path_text, metavar="FILE",
                         help="write the JSON here and print a summary")
     export.set_defaults(run=_export)

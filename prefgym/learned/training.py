@@ -31,7 +31,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from prefgym._files import make_folder
+from prefgym._files import check_writable, make_folder
 from prefgym._validation import positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
@@ -207,12 +207,16 @@ def _training_envs(config: TrainConfig) -> tuple[Any, type[CandidatePolicy]]:
     return envs, (KindPolicy if kinds else CandidatePolicy)
 
 
-def _new_folder(out: Path) -> Path:
-    """``out``, created if missing; a ValueError if it holds anything (a previous run)."""
-    if out.is_dir() and any(out.iterdir()):
-        raise ValueError(f"out: {str(out)!r} is not empty (a previous run?); prefgym train "
-                         "never overwrites one: use another folder, or delete it")
-    return make_folder(out, "out")
+def _check_new_folder(out: Path) -> None:
+    """A ValueError unless ``out`` is missing, or an empty folder that can be written (a run
+    never overwrites another)."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out: {str(out)!r} is a file, not a folder")
+    if out.is_dir():
+        if any(out.iterdir()):
+            raise ValueError(f"out: {str(out)!r} is not empty (a previous run?); prefgym "
+                             "train never overwrites one: use another folder, or delete it")
+        check_writable(out, "out")
 
 
 def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
@@ -229,6 +233,7 @@ def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
+    _check_new_folder(Path(config.out))  # before any work; made once everything could be
     torch.set_num_threads(1)
     vec_env, policy_class = _training_envs(config)
     model = MaskablePPO(
@@ -237,10 +242,11 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         gae_lambda=config.gae_lambda, clip_range=config.clip_range, ent_coef=config.ent_coef,
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
     )
-    out = _new_folder(Path(config.out))  # once the envs and the model could be made
+    validation = _Validation(config)
+    out = make_folder(Path(config.out), "out")
+    check_writable(out, "out")
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
     model.set_logger(configure(str(out), formats))
-    validation = _Validation(config)
     bar = tqdm(total=planned_steps(config), disable=not progress, unit="step", desc="train")
     record: dict[str, Any] = {}
     (out / "checkpoints").mkdir(exist_ok=True)

@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from prefgym._argtypes import add_deprecated, at_least, positive_count
+from prefgym._argtypes import add_deprecated, at_least, path_text, positive_count
 from prefgym._backends import add_backend_arguments
 from prefgym._files import check_writable
 from prefgym.sources.domains import DOMAIN_NAMES
@@ -63,12 +63,12 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     add_deprecated(build, "--n", "--pool-size")
     build.add_argument("--horizon", type=positive_count, default=None, metavar="T",
                        help="steps per trajectory (default: the domain's)")
-    build.add_argument("--seed", type=int, default=0, metavar="S", help="pool seed")
+    build.add_argument("--seed", type=at_least(0), default=0, metavar="S", help="pool seed")
     build.add_argument("--workers", type=positive_count, default=1, metavar="W",
                        help="local processes (with --backend ray: the CPUs of a Ray instance "
                        "started here)")
     add_backend_arguments(build)
-    build.add_argument("-o", "--output", default=None, metavar="FILE",
+    build.add_argument("-o", "--output", type=path_text, default=None, metavar="FILE",
                        help="output file (default <domain>.npz)")
     build.add_argument("--store-actions", action="store_true",
                        help="also store every action in the records (large files)")
@@ -82,8 +82,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Replay trajectory INDEX of a pool (a bundled pool name, an env id such as "
                     "prefgym/Driver-v0, or a .npz file) and write its frames with imageio.")
     render.add_argument("pool", help="bundled pool name, prefgym/<Name>-v0 id or .npz path")
-    render.add_argument("index", type=int, help="trajectory index in the pool")
-    render.add_argument("-o", "--output", required=True, help="clip file (.gif or .mp4)")
+    render.add_argument("index", type=at_least(0), help="trajectory index in the pool")
+    render.add_argument("-o", "--output", type=path_text, required=True,
+                        help="clip file (.gif or .mp4)")
     render.add_argument("--fps", type=positive_count, default=15,
                         help="frames per second (default 15)")
     render.add_argument("--stride", type=positive_count, default=1,
