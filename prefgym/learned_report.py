@@ -20,7 +20,7 @@ from prefgym.batch import BATCH_METHODS
 from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
-from prefgym.envs.registration import env_ids
+from prefgym.envs.registration import env_ids, setting_ids
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
 from prefgym.report import curves, group_episodes, record_areas
@@ -65,7 +65,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     """
     if not isinstance(seeds, int) or seeds < 2:
         raise ValueError(f"seeds: expected an integer >= 2, got {seeds!r}")
-    choice(env_id, "env_id", env_ids())
+    choice(env_id, "env_id", [*env_ids(), *setting_ids()])
     load_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)
@@ -121,7 +121,7 @@ def decision_times(
     """
     if not isinstance(queries, int) or queries < 1:
         raise ValueError(f"queries: expected a positive integer, got {queries!r}")
-    choice(env_id, "env_id", env_ids())
+    choice(env_id, "env_id", [*env_ids(), *setting_ids()])
     env = gym.make(env_id, num_candidates=None, budget=queries, **env_options)
     policies = {"learned": load_policy(model),
                 "mutual_information": BaselinePolicy("mutual_information")}

@@ -146,7 +146,7 @@ def test_bad_arguments_are_refused_before_any_work(cache, kwargs, message):
     (["--ray-address", "127.0.0.1:6379"],
      "prefgym: error: --ray-address: a Ray cluster is only used with the ray backend "
      "(backend is 'local')"),
-    (["--seed", "-1"], "prefgym: error: --seed: expected a non-negative integer, got -1"),
+    (["--seed", "-1"], "prefgym: error: argument --seed: expected an integer ≥ 0, got '-1'"),
     (["--backend", "spark"], None),
     (["--backend", "ray", "--ray-address", "127.0.0.1:1"],  # at once, not after Ray's retries
      "prefgym: error: --ray-address: nothing answers at '127.0.0.1:1' (Connection refused); "
