@@ -57,7 +57,9 @@ def checked_slates(slates: Any, size: int, pool_size: int, name: str) -> np.ndar
     if array.size and (array.min() < 0 or array.max() >= pool_size):
         raise ValueError(f"{name}: pool indices must be in 0..{pool_size - 1}, got "
                          f"{array.min()}..{array.max()}")
-    if not distinct_members(np.sort(array, axis=1)).all():
+    twice = (array[:, 0] == array[:, 1]).any() if size == 2 else not distinct_members(
+        np.sort(array, axis=1)).all()  # pairs: no sort of a large candidate list
+    if twice:
         raise ValueError(f"{name}: a slate names one trajectory twice")
     return array.astype(np.int64, copy=False)
 
