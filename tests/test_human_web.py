@@ -267,6 +267,11 @@ def test_bad_server_arguments(tmp_path):
                                     ({"host": "no-such-host.invalid"}, ValueError, "host")):
             with pytest.raises(kind, match=name):
                 make_server(app, **{"port": 0, **options})
+        with socket.socket() as taken:  # a port in use is the port's fault, not the host's
+            taken.bind(("127.0.0.1", 0))
+            taken.listen()
+            with pytest.raises(ValueError, match=r"^port: .*already in use"):
+                make_server(app, "127.0.0.1", taken.getsockname()[1])
     finally:
         session.close()
 

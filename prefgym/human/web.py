@@ -26,6 +26,7 @@ open. Whole requests are answered by a few worker threads
 
 from __future__ import annotations
 
+import errno
 import http.client
 import io
 import ipaddress
@@ -313,8 +314,9 @@ class SessionServer:
             raise ValueError(f"host: cannot resolve {host!r} ({error.strerror})") from None
         try:
             self.socket = socket.create_server(address, family=family, backlog=_BACKLOG)
-        except OSError as error:
-            raise ValueError(f"host: cannot listen on {host!r} port {port} "
+        except OSError as error:  # a port in use or reserved is the port's fault
+            culprit = "port" if error.errno in (errno.EADDRINUSE, errno.EACCES) else "host"
+            raise ValueError(f"{culprit}: cannot listen on {host!r} port {port} "
                              f"({error.strerror})") from None
         self.socket.setblocking(False)
         self.server_address = self.socket.getsockname()
