@@ -17,7 +17,8 @@ the largest |u − c_m| (r, at most half of a sample's utility range over the po
 score is off by at most :func:`float32_error_bound` bits; the query optimizer re-scores its
 top candidates in float64, so the scores it reports are exact. Products of two exponentials
 (``E_r/S ≥ e^{−2r}/K``) must stay above the smallest normal number — subnormal arithmetic
-is about 100× slower on x86 — so the path takes r ≤ 40 in float32 and r ≤ 350 in float64;
+is about 100× slower on x86 — so the path takes r ≤ 40 in float32 and r ≤ 350 in float64
+(r + δ for weak comparisons, whose sums scale one member by ``e^δ``: :func:`reach`);
 :func:`exp_utilities` returns None beyond, and the caller falls back to the log-space path.
 """
 
@@ -39,11 +40,20 @@ _CHUNK_ELEMENTS = 1 << 15  # one (chunk × M) array: 128 KB in float32; a chunk 
 _LN2 = float(np.log(2.0))
 
 
-def float32_error_bound(half_range: float, size: int = 2) -> float:
+def float32_error_bound(half_range: float, size: int = 2, num_responses: int = 2) -> float:
     """Bound on |float32 score − exact score| in bits, for shifted utilities in ±``half_range``
-    and slates of ``size``: ``4·K·(r + 1)·2⁻²⁴ / ln 2`` (the worst error seen over 150 random
-    problems of every query type was a quarter of it)."""
-    return 4.0 * size * (half_range + 1.0) * 2.0**-24 / _LN2
+    (plus :func:`reach`: δ for weak comparisons) and slates of ``size`` with
+    ``num_responses`` answers R: ``2·K·(r + 1)·(2 + ln R)·2⁻²⁴ / ln 2`` — each
+    log-probability is off by a few K·(r + 1) units of 2⁻²⁴ and an entropy weighs them by up
+    to ln R + 1. Over 150 random problems of each query type the worst error was 0.16–0.27
+    of it (30 rankings of 6: 0.63)."""
+    return 2.0 * size * (half_range + 1.0) * (2.0 + np.log(num_responses)) * 2.0**-24 / _LN2
+
+
+def reach(query_type: QueryType, delta: float) -> float:
+    """How far beyond a sample's shifted utilities the kernels exponentiate: δ for weak
+    comparisons (``e^δ E``), else 0 — what :func:`exp_utilities`'s ``reach`` takes."""
+    return float(delta) if isinstance(query_type, WeakComparison) else 0.0
 
 
 def supports(query_type: QueryType) -> bool:
@@ -78,19 +88,21 @@ class ExpUtilities:
 
 
 def exp_utilities(utilities: np.ndarray, weights: np.ndarray, dtype: type = np.float32, *,
-                  fallback: bool = False) -> ExpUtilities | None:
+                  fallback: bool = False, reach: float = 0.0) -> ExpUtilities | None:
     """:class:`ExpUtilities` of a pool's utilities (N, M) in ``dtype``, or None when some
-    sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64);
-    with ``fallback``, in float64 when only float64's range is wide enough."""
+    sample's utilities span more than its exponent range (2·40 in float32, 2·350 in float64,
+    less twice ``reach``: see :func:`reach`); with ``fallback``, in float64 when only
+    float64's range is wide enough."""
     return exp_utilities_of(lambda rows: utilities[rows], len(utilities),
                             utilities.max(axis=0), utilities.min(axis=0), weights, dtype,
-                            fallback=fallback)
+                            fallback=fallback, reach=reach)
 
 
 def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np.ndarray,
                      bottom: np.ndarray, weights: np.ndarray, dtype: type = np.float32,
                      chunk_rows: int = 1024, *, fallback: bool = False,
-                     shifted: np.ndarray | None = None) -> ExpUtilities | None:
+                     shifted: np.ndarray | None = None, reach: float = 0.0
+                     ) -> ExpUtilities | None:
     """:class:`ExpUtilities` of ``count`` utility rows produced chunk by chunk, as
     :func:`exp_utilities`, with no (N, M) temporary.
 
@@ -106,9 +118,9 @@ def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np
     """
     dtype = np.dtype(dtype)
     half_range = float(np.max(top - bottom)) / 2
-    if fallback and not half_range <= _MAX_HALF_RANGE[dtype]:
+    if fallback and not half_range + reach <= _MAX_HALF_RANGE[dtype]:
         dtype = np.dtype(np.float64)
-    if not half_range <= _MAX_HALF_RANGE[dtype]:
+    if not half_range + reach <= _MAX_HALF_RANGE[dtype]:
         return None
     middle = (top + bottom) / 2
     if shifted is None or shifted.dtype != dtype:
@@ -226,8 +238,9 @@ def _preference(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_t
 
 def _weak(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: QueryType,
           delta: float, marginal: np.ndarray, conditional: np.ndarray | None) -> None:
-    # P0 = E0 / S0, S0 = E0 + e^δ E1; P1 = E1 / S1, S1 = E1 + e^δ E0; P(equal) = 1 − P0 − P1,
-    # and log P(equal) = log(e^{2δ} − 1) + log P0 + log P1 (see queries.WeakComparison).
+    # P0 = E0 / S0, S0 = E0 + e^δ E1; P1 = E1 / S1, S1 = E1 + e^δ E0; P(equal) =
+    # 1 − P0 − P1 = (e^{2δ} − 1)·P0·P1 (that form: no cancellation when it is small), and
+    # log P(equal) = log(e^{2δ} − 1) + log P0 + log P1 (see queries.WeakComparison).
     scale = pool.exp.dtype.type(np.exp(delta))
     first, second = take(pool.exp)
     sum_first, sum_second, p_first, p_second, p_equal = work
@@ -237,13 +250,12 @@ def _weak(pool: ExpUtilities, take: _Take, work: list[np.ndarray], query_type: Q
     sum_second += second
     np.divide(first, sum_first, out=p_first)
     np.divide(second, sum_second, out=p_second)
+    np.multiply(p_first, p_second, out=p_equal)
+    p_equal *= pool.exp.dtype.type(np.expm1(2 * delta))
     marginal[0], marginal[1] = p_first @ pool.weights, p_second @ pool.weights
-    marginal[2] = 1.0 - marginal[0] - marginal[1]
+    marginal[2] = p_equal @ pool.weights
     if conditional is None:
         return
-    np.add(p_first, p_second, out=p_equal)
-    np.subtract(1, p_equal, out=p_equal)
-    np.maximum(p_equal, 0, out=p_equal)
     # log P0 = (u0 − c) − log S0, finite even where P0 underflows
     shifted_first, shifted_second = take(pool.shifted)
     log_first = np.subtract(shifted_first, np.log(sum_first, out=sum_first), out=sum_first)

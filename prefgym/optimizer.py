@@ -193,7 +193,8 @@ class QueryOptimizer:
         exp = None
         if fast and (len(slates) > top or self.precision == "float64"):  # else: all exact
             exp = fast_scores.exp_utilities(utilities, belief.weights, np.dtype(self.precision),
-                                            fallback=True)
+                                            fallback=True,
+                                            reach=fast_scores.reach(self.query_type, belief.delta))
         if exp is None:
             return self._log_space_scores(belief, utilities, slates, rng)
         out = fast_scores.scores(self.acquisition, self.query_type, exp, slates, belief.delta)

@@ -227,14 +227,15 @@ def search_slates(
     problem = _Problem(name, query_type, utilities, features, weights, delta, asked, rng)
     columns, pass_weights = _pass_samples(weights, rng)
     extremes, spread, kept, top, bottom = _stream(utilities, features, weights, columns)
+    reach = fast_scores.reach(query_type, delta)
     pool = _in_range(fast_scores.exp_utilities_of(kept.__getitem__, len(features), top,
                                                   bottom, pass_weights, fallback=True,
-                                                  shifted=kept))
+                                                  shifted=kept, reach=reach))
     members = _screen_members(extremes, spread, query_type.size, screen, rng)
     screened = members[all_subsets(len(members), query_type.size)]
     screened = screened[problem.unasked(screened)]
     local = _in_range(fast_scores.exp_utilities(utilities(features[members]), weights,
-                                                fallback=True))
+                                                fallback=True, reach=reach))
     screened_scores = fast_scores.scores(name, query_type, local,
                                          np.searchsorted(members, screened), delta)
     order = np.argsort(-screened_scores, kind="stable")
@@ -250,8 +251,9 @@ def _in_range(exp: fast_scores.ExpUtilities | None) -> fast_scores.ExpUtilities:
     """The fast path's arrays, or a ValueError where the utilities are too wide for them."""
     if exp is not None:
         return exp
-    raise ValueError("belief: utilities span more than 700 within one sample; the pool is too "
-                     "wide for the large-pool search (scale the features or cap β)")
+    raise ValueError("belief: utilities span more than 700 within one sample (less 2δ for weak "
+                     "comparisons); the pool is too wide for the large-pool search (scale the "
+                     "features, cap β or δ)")
 
 
 def _screen_members(extremes: np.ndarray, spread: np.ndarray, size: int, screen: int,

@@ -46,10 +46,59 @@ def test_fast_scores_match_the_log_space_scores(kind, name, spread, rng):
     if spread > 80:  # beyond float32's range: refused (see the next test)
         assert single is None
         return
-    bound = fast_scores.float32_error_bound(single.half_range, kind.size)
+    bound = fast_scores.float32_error_bound(single.half_range + fast_scores.reach(kind, delta),
+                                            kind.size, kind.num_responses)
     error = np.abs(fast_scores.scores(name, kind, single, slates, delta) - expected).max()
     assert error <= bound
     assert bound < 1e-3  # a bound that says something even at the widest range
+
+
+@pytest.mark.parametrize("delta", [1e-9, 1e-7, 0.7, 20.0])
+@pytest.mark.parametrize("spread", [2.0, 30.0])
+def test_weak_comparisons_keep_the_bound_for_any_margin(delta, spread, rng):
+    # P(equal) = (e^{2δ} − 1)·P0·P1, not 1 − P0 − P1: that difference lost 45× the bound
+    # to cancellation at δ = 1e-9 (P(equal) ≈ 2δ, weighed by log(e^{2δ} − 1) ≈ −20).
+    kind = pg.WeakComparison()
+    utilities = _utilities(rng, 12, 20, spread)
+    weights = rng.dirichlet(np.ones(20))
+    slates = all_subsets(12, 2)
+    single = fast_scores.exp_utilities(utilities, weights, np.float32,
+                                       reach=fast_scores.reach(kind, delta))
+    bound = fast_scores.float32_error_bound(single.half_range + delta, 2, kind.num_responses)
+    for name in LOG_SPACE:
+        expected = _reference(name, kind, utilities, weights, slates, delta)
+        error = np.abs(fast_scores.scores(name, kind, single, slates, delta) - expected).max()
+        assert error <= bound, (name, error, bound)
+
+
+def test_rankings_of_six_keep_the_bound(rng):
+    kind = pg.FullRanking(6)  # 720 answers: the entropy weighs each log-probability's error
+    utilities = _utilities(rng, 8, 64, 0.02)
+    weights = rng.dirichlet(np.ones(64))
+    slates = all_subsets(8, 6)
+    single = fast_scores.exp_utilities(utilities, weights, np.float32)
+    bound = fast_scores.float32_error_bound(single.half_range, 6, kind.num_responses)
+    expected = _reference("mutual_information", kind, utilities, weights, slates, 0.7)
+    error = np.abs(fast_scores.scores("mutual_information", kind, single, slates, 0.7)
+                   - expected).max()
+    assert error <= bound
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_weak_comparisons_with_a_wide_margin_fall_back_instead_of_overflowing(precision):
+    # e^δ·E overflows once u + δ passes the exponent range: such pools go to log space.
+    pool = pg.TrajectorySet(np.random.default_rng(0).uniform(-1, 1, size=(40, 3)))
+    slates = all_subsets(40, 2)
+    for delta in (55.0, 80.0, 500.0):
+        belief = pg.ParticleBelief(3, 50, beta=30.0, delta=delta, rng=1)
+        optimizer = pg.QueryOptimizer(query_type="weak", precision=precision, top_candidates=10)
+        utilities = belief.utilities(pool.features)
+        expected = _reference("mutual_information", pg.WeakComparison(), utilities,
+                              belief.weights, slates, delta)
+        scores = optimizer.scores(belief, pool, slates)
+        assert np.isfinite(scores).all()
+        np.testing.assert_allclose(scores, expected, rtol=0, atol=1e-9)
+        assert optimizer.select(belief, pool, rng=0).scores[0] == pytest.approx(expected.max())
 
 
 def test_utilities_beyond_the_exponent_range_are_refused_by_the_fast_path(rng):
