@@ -91,6 +91,13 @@ def probability(value: Any, name: str, *, allow_one: bool = False) -> float:
     return float(value)
 
 
+def boolean(value: Any, name: str) -> bool:
+    """True or False (numpy's bool too) — not any truthy object: ``"False"`` is refused."""
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
 def positive_int(value: Any, name: str, minimum: int = 1) -> int:
     """An int ≥ ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -67,7 +67,14 @@ class BaselinePolicy:
         self.num_candidates = num_candidates
         self.top_candidates = top_candidates
         self.skip_ties = skip_ties
-        QueryOptimizer(self.acquisition, skip_within=skip_ties)  # a clear error now
+        try:  # a clear error now, in this class's names
+            QueryOptimizer(self.acquisition, num_candidates=num_candidates,
+                           top_candidates=top_candidates, skip_within=skip_ties)
+        except (TypeError, ValueError) as error:
+            name, colon, rest = str(error).partition(": ")
+            if name != "skip_within":
+                raise
+            raise type(error)(f"skip_ties: {rest}") from None
         self.name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
         if skip_ties:
             self.name += f"(skips<{skip_ties:g})"

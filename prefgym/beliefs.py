@@ -52,6 +52,7 @@ from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_matrix,
     as_generator,
+    boolean,
     positive_float,
     positive_int,
     probability,
@@ -408,7 +409,7 @@ class Belief(ABC):
         self.beta = positive_float(beta, "beta")
         self.delta = positive_float(delta, "delta")
         self.beta_demo = positive_float(beta_demo, "beta_demo")
-        self.learn_beta = bool(learn_beta)
+        self.learn_beta = boolean(learn_beta, "learn_beta")
         if isinstance(beta_range, str) or len(beta_range) != 2:
             raise ValueError(f"beta_range: expected (low, high), got {beta_range!r}")
         low, high = (positive_float(b, "beta_range") for b in beta_range)

@@ -56,6 +56,7 @@ from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_rows,
     as_generator,
+    boolean,
     non_negative_float,
     positive_float,
     positive_int,
@@ -135,7 +136,7 @@ class GaussianProcessBelief(EquallyWeighted):
         self.dim = positive_int(dim, "dim")
         self.num_samples = positive_int(num_samples, "num_samples")
         self.linear_variance = non_negative_float(linear_variance, "linear_variance")
-        self.fit_hyperparameters = bool(fit_hyperparameters)
+        self.fit_hyperparameters = boolean(fit_hyperparameters, "fit_hyperparameters")
         self.beta = positive_float(beta, "beta")
         self.delta = positive_float(delta, "delta")
         self.jitter = positive_float(jitter, "jitter")

@@ -21,7 +21,7 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym._threads import one_blas_thread
-from prefgym._validation import as_generator, choice, non_negative_float, positive_int
+from prefgym._validation import as_generator, boolean, choice, non_negative_float, positive_int
 from prefgym.batch import BATCH_METHODS, BatchCandidates, top_indices
 from prefgym.beliefs import UtilityBelief
 from prefgym.candidates import (
@@ -130,12 +130,16 @@ class QueryOptimizer:
             None if num_candidates is None else positive_int(num_candidates, "num_candidates")
         )
         self.top_candidates = positive_int(top_candidates, "top_candidates")
-        self.search = bool(search)
+        self.search = boolean(search, "search")
         if self.search and (num_candidates is not None
                             or self.acquisition not in fast_scores.SCORE_NAMES):
             raise ValueError("search: the pool search chooses mutual_information or "
                              "volume_removal queries with num_candidates=None")
-        self.exclude_asked = bool(exclude_asked)
+        if self.search and not fast_scores.supports(self.query_type):
+            raise ValueError(f"search: the pool search scores prefgym's own query types, not "
+                             f"{type(self.query_type).__name__}; score listed candidates "
+                             f"(search=False, num_candidates=C)")
+        self.exclude_asked = boolean(exclude_asked, "exclude_asked")
         self.precision = choice(precision, "precision", ("float32", "float64"))
         self.chunk_elements = positive_int(chunk_elements, "chunk_elements")
         self.skip_within = non_negative_float(skip_within, "skip_within")
@@ -270,7 +274,7 @@ class QueryOptimizer:
             )
         considered = len(slates)
         if considered:
-            chosen = self.choose(scores, slates, pool, belief)
+            chosen = self._choose(scores, slates, pool, belief)
             slates, scores = slates[chosen], scores[chosen]
         queries = [Query.from_pool(self.query_type, slate, pool) for slate in slates]
         return QuerySelection(queries, slates, scores, considered)
@@ -278,7 +282,7 @@ class QueryOptimizer:
     def _searches(self, pool_size: int) -> bool:
         """Whether :meth:`select` searches the pool rather than listing candidates."""
         if (self.num_candidates is not None or self.acquisition not in fast_scores.SCORE_NAMES
-                or self.skip_within):
+                or self.skip_within or not fast_scores.supports(self.query_type)):
             return False
         return self.search or math.comb(pool_size, self.query_type.size) > MAX_ALL_SUBSETS
 
@@ -292,7 +296,12 @@ class QueryOptimizer:
             name = "belief: the slates it was asked (of another pool? pass exclude=[])"
             exclude = [q.slate for q, _ in belief.history
                        if q.slate is not None and len(q.slate) == self.query_type.size]
-        slates = list(exclude)
+        try:
+            slates = list(exclude)
+        except TypeError:
+            raise TypeError(f"{name}: expected slates of pool indices (a list of "
+                            f"{self.query_type.size}-member slates), got "
+                            f"{type(exclude).__name__}") from None
         if not slates:
             return np.empty(0, dtype=np.int64)
         return slate_keys(checked_slates(slates, self.query_type.size, len(pool), name),
@@ -322,6 +331,22 @@ class QueryOptimizer:
                belief: UtilityBelief) -> np.ndarray:
         """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,) under
         ``belief``: the batch method's pick among the top B = ``top_candidates`` (at least b)."""
+        self._check(belief, pool)
+        slates = checked_slates(slates, self.query_type.size, len(pool), "slates")
+        try:
+            scores = np.asarray(scores, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise TypeError("scores: expected a numeric vector") from error
+        if scores.shape != (len(slates),):
+            raise ValueError(f"scores: expected one per slate, shape ({len(slates)},), got "
+                             f"shape {scores.shape}")
+        if np.isnan(scores).any():
+            raise ValueError("scores: contains NaN")
+        return self._choose(scores, slates, pool, belief)
+
+    def _choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet,
+                belief: UtilityBelief) -> np.ndarray:
+        """:meth:`choose` of checked arguments."""
         top = top_indices(scores, max(self.top_candidates, self.batch_size))
         candidates = BatchCandidates(scores[top], pool.features[slates[top]], belief,
                                      self.query_type)

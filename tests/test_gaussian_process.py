@@ -434,6 +434,11 @@ def test_bad_constructor_arguments(kwargs, name):
         GaussianProcessBelief(2, **kwargs)
 
 
+def test_flags_are_true_or_false():
+    with pytest.raises(TypeError, match="fit_hyperparameters: expected True or False"):
+        GaussianProcessBelief(2, num_samples=10, fit_hyperparameters="no")
+
+
 def test_failed_updates_leave_state_unchanged():
     belief = _belief_with_answers(num_samples=32, answers=5)
     rows = np.random.default_rng(9).standard_normal((6, 2))

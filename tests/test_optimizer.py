@@ -206,6 +206,47 @@ def test_bad_slates_are_refused_by_scores_and_exclude(pool, rng, slates, error, 
         optimizer.scores(pg.ParticleBelief(2, 8), pool, [[0, 1]])
 
 
+def test_choose_checks_its_scores_and_slates(pool, rng):
+    belief = pg.ParticleBelief(3, 16, rng=rng)
+    optimizer = pg.QueryOptimizer()
+    slates = [[0, 1], [2, 3], [4, 5]]
+    assert optimizer.choose([1.0, 3.0, 2.0], slates, pool, belief).tolist() == [1]
+    for scores, bad, error, message in (
+            ([1.0, 0.0], slates, ValueError, r"scores: .*shape \(3,\), got shape \(2,\)"),
+            ([1.0, np.nan, 0.0], slates, ValueError, "scores: contains NaN"),
+            (["a", "b", "c"], slates, TypeError, "scores"),
+            ([1.0, 0.0, 2.0], [[0, 1, 2], [2, 3, 4], [4, 5, 6]], ValueError, "slates"),
+            ([1.0, 0.0, 2.0], [[0, 50], [2, 3], [4, 5]], ValueError, r"slates: .*0\.\.11"),
+            ([1.0, 0.0, 2.0], [[0, 0], [2, 3], [4, 5]], ValueError, "slates: .*twice")):
+        with pytest.raises(error, match=message):
+            optimizer.choose(scores, bad, pool, belief)
+    with pytest.raises(TypeError, match="exclude: expected slates"):
+        optimizer.select(belief, pool, rng, exclude=3)
+    with pytest.raises(TypeError, match="search: expected True or False"):
+        pg.QueryOptimizer(search="False")
+    with pytest.raises(TypeError, match="exclude_asked"):
+        pg.QueryOptimizer(exclude_asked="no")
+
+
+class _Tempered(pg.Preference):
+    """A user's own query type: the fast path and the pool search do not know it."""
+
+    def log_likelihoods(self, utilities, delta=1.0):
+        return super().log_likelihoods(0.5 * np.asarray(utilities), delta)
+
+
+def test_a_query_type_of_ones_own_is_scored_in_log_space_and_never_searched(rng):
+    belief = pg.ParticleBelief(3, 16, rng=rng)
+    with pytest.raises(ValueError, match="search: .*Tempered"):
+        pg.QueryOptimizer(query_type=_Tempered(2), search=True)
+    big = pg.TrajectorySet(rng.standard_normal((3200, 3)))  # too many pairs to list
+    with pytest.raises(ValueError, match="num_candidates: .*too many to list"):
+        pg.QueryOptimizer(query_type=_Tempered(2)).select(belief, big, rng)
+    selection = pg.QueryOptimizer(query_type=_Tempered(2), num_candidates=50).select(
+        belief, big, rng)
+    assert isinstance(selection.queries[0].query_type, _Tempered)
+
+
 def test_a_belief_asked_on_another_pool_is_named_unless_exclude_is_given(rng):
     big = pg.TrajectorySet(rng.standard_normal((50, 3)))
     small = pg.TrajectorySet(rng.standard_normal((10, 3)))

@@ -148,5 +148,10 @@ def test_tiring_teacher_env_and_the_skip_aware_baseline() -> None:
         assert info["expected_bits"][0] == 0.0 or info["answer"][0] is not None
     assert teacher.questions == 12 and teacher.current_mistake_rate == pytest.approx(0.12)
     assert 0 <= info["heldout_accuracy"] <= 1
-    with pytest.raises(ValueError, match="skip_within"):
+    with pytest.raises(ValueError, match="^skip_ties: only mutual information"):
         BaselinePolicy("volume_removal", skip_ties=0.5)
+    for options, error, name in (({"num_candidates": -5}, ValueError, "num_candidates"),
+                                 ({"top_candidates": "x"}, TypeError, "top_candidates"),
+                                 ({"skip_ties": -1.0}, ValueError, "skip_ties")):
+        with pytest.raises(error, match=f"^{name}: "):  # at construction, not at the first step
+            BaselinePolicy("mutual_information", **options)

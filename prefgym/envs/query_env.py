@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import fast_scores
-from prefgym._validation import choice, positive_float, positive_int
+from prefgym._validation import boolean, choice, positive_float, positive_int
 from prefgym.belief_factory import BELIEFS, DEFAULT_NUM_SAMPLES, LINEAR_BELIEFS, make_belief
 from prefgym.beliefs import BETA_RANGE, Belief, UtilityBelief, mean_directions
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, within_budget
@@ -245,10 +245,7 @@ class QuerySelectionEnv(gym.Env):
         linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
         self.reward_mode = choice(config["reward"] or ("alignment" if linear else "ranking"),
                                   "reward", REWARDS)
-        self.measure_ranking = config["measure_ranking"]
-        if not isinstance(self.measure_ranking, bool | np.bool_):
-            raise TypeError(f"measure_ranking: expected True or False, got "
-                            f"{self.measure_ranking!r}")
+        self.measure_ranking = boolean(config["measure_ranking"], "measure_ranking")
         if not self.measure_ranking and (self.reward_mode == "ranking" or not linear):
             raise ValueError("measure_ranking: False leaves Kendall's τ unmeasured, which "
                              f"reward={self.reward_mode!r} or a non-linear person or belief "
@@ -301,9 +298,7 @@ class QuerySelectionEnv(gym.Env):
         self._last: tuple[list[Asked], int] = ([], 0)
 
     def _check_candidate_search(self, wanted: Any) -> bool:
-        if not isinstance(wanted, bool | np.bool_):
-            raise TypeError(f"candidate_search: expected True or False, got {wanted!r}")
-        if wanted:
+        if boolean(wanted, "candidate_search"):
             self._check_candidate_list("candidate_search")
         if wanted and not fast_scores.supports(self.query_type):
             raise ValueError(f"candidate_search: the large-pool search cannot score "

@@ -27,7 +27,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from prefgym._validation import positive_int
+from prefgym._validation import boolean, positive_int
 from prefgym.trajectories import TrajectorySet
 
 _log = logging.getLogger(__name__)
@@ -125,7 +125,7 @@ class ClipStore:
         self.fps = positive_int(fps, "fps")
         self.stride = positive_int(stride, "stride")
         self.size = None if size is None else positive_int(size, "size", minimum=16)
-        self.cache = bool(cache)
+        self.cache = boolean(cache, "cache")
         self.available = has_replay_records(pool)
         self._clips: dict[int, Future] = {}
         self._lock = threading.Lock()

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, TextIO
 
+from prefgym._validation import boolean
 from prefgym.queries import EQUAL, FullRanking, Preference, Query, QueryType, WeakComparison
 
 SKIP = ("s", "skip")
@@ -126,7 +127,7 @@ class HumanUser:
         self.clips = clips
         self._input = input
         self._output = output
-        self.allow_skip = bool(allow_skip)
+        self.allow_skip = boolean(allow_skip, "allow_skip")
 
     def _write(self, text: str) -> None:
         stream = self._output or sys.stdout

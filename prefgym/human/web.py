@@ -44,7 +44,7 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler
 from typing import Any
 
-from prefgym._validation import positive_float, positive_int
+from prefgym._validation import boolean, positive_float, positive_int
 from prefgym.human.clips import ClipStore
 from prefgym.human.page import PAGE
 from prefgym.human.session import Session, StaleAnswer
@@ -82,7 +82,7 @@ class SessionApp:
             raise TypeError("session: expected a prefgym.human.Session")
         self.session = session
         self.clips = clips
-        self.allow_skip = bool(allow_skip)
+        self.allow_skip = boolean(allow_skip, "allow_skip")
         self._lock = threading.Lock()
         self._prefetch()
 

@@ -13,6 +13,7 @@ import torch
 from sb3_contrib import MaskablePPO
 from scipy.special import softmax
 
+from prefgym._validation import boolean
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.streams import policy_generator
 
@@ -46,7 +47,7 @@ class LearnedPolicy:
             raise TypeError(f"policy: expected a CandidatePolicy, got {type(policy).__name__}")
         self.policy = policy
         self.name = name
-        self.deterministic = bool(deterministic)
+        self.deterministic = boolean(deterministic, "deterministic")
         self._rng = policy_generator(seed)
 
     def reset(self, seed: int | None = None) -> None:

@@ -32,7 +32,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 from prefgym._files import check_writable, make_folder
-from prefgym._validation import positive_int
+from prefgym._validation import boolean, positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import env_ids
@@ -142,8 +142,7 @@ class TrainConfig:
             if self.env_options.get("batch_size", 1) > 1 and not self.agents:
                 raise ValueError("imitate: cloning a batch policy is done slot by slot, in "
                                  "the PettingZoo view of the batch; add agents=True (--agents)")
-        if not isinstance(self.agents, bool):
-            raise TypeError(f"agents: expected True or False, got {self.agents!r}")
+        boolean(self.agents, "agents")
         if self.agents and self.env_options.get("batch_size", 1) < 2:
             raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
                              "needs a batch_size of 2 or more")
