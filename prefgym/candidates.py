@@ -120,17 +120,36 @@ def first_distinct(draws: np.ndarray, pool_size: int
     return ordered, keys, kept & valid
 
 
+def draws_independently(pool_size: int, size: int, num: int) -> bool:
+    """Whether :func:`random_subsets` of ``num`` starts with a round of ``2·num + 8`` slates of
+    K independent members (``rng.integers(N, size=(2·num + 8, K))``) — what
+    :mod:`prefgym.envs.candidate_draws` repeats for many envs at once."""
+    total = math.comb(pool_size, size)
+    return (num < total and not (2 * num > total and total <= MAX_ALL_SUBSETS)
+            and size * (size - 1) <= 2 * pool_size * math.log(2))
+
+
 def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` distinct K-subsets drawn uniformly, as sorted rows, shape (num, K).
 
-    When ``num`` is at least C(N, K), every subset, in order. Drawn in rounds of
-    ``2·(num − found) + 8`` slates (:func:`first_distinct` keeps the new distinct ones).
+    When ``num`` is at least C(N, K), every subset, in order; when it is more than half of
+    them (and they can be listed), ``num`` of the list without replacement, in random order.
+    Else drawn in rounds of ``2·(num − found) + 8`` slates (:func:`first_distinct` keeps the
+    new distinct ones), each of K independent members — or K distinct ones where independent
+    members repeat one more often than not (K(K − 1) > 2N ln 2). (Near the total, or with K
+    near N, independent draws were mostly repeats: 19,899 of 19,900 pairs took 13 s.)
     """
-    if num >= math.comb(pool_size, size):
+    total = math.comb(pool_size, size)
+    if num >= total:
         return all_subsets(pool_size, size)
+    if 2 * num > total and total <= MAX_ALL_SUBSETS:
+        return all_subsets(pool_size, size)[rng.choice(total, num, replace=False)]
+    distinct = size * (size - 1) > 2 * pool_size * math.log(2)
     found = np.empty((0, size), dtype=np.int64)
     while len(found) < num:
-        draws = rng.integers(pool_size, size=(2 * (num - len(found)) + 8, size))
+        rounds = 2 * (num - len(found)) + 8
+        draws = (np.argsort(rng.random((rounds, pool_size)), axis=1)[:, :size] if distinct
+                 else rng.integers(pool_size, size=(rounds, size)))
         ordered, _, kept = first_distinct(np.concatenate([found, draws])[None], pool_size)
         found = ordered[0][kept[0]]
     return found[:num]

@@ -33,6 +33,20 @@ def test_random_subsets_are_distinct_and_valid(rng):
     assert len(random_subsets(5, 2, 100, rng)) == 10  # asks for more than exist: all of them
 
 
+@pytest.mark.parametrize("pool_size, size, num", [(200, 2, 19_899), (100, 2, 3000),
+                                                   (18, 16, 100), (20, 10, 1000)])
+def test_random_subsets_near_the_total_or_with_k_near_n(pool_size, size, num, rng):
+    # Independent draws here are mostly repeats (19,899 of 19,900 pairs took 13 s): most of
+    # the list is chosen from the list, and K near N draws K distinct members.
+    subsets = random_subsets(pool_size, size, num, rng)
+    assert subsets.shape == (num, size)
+    assert np.all(np.diff(subsets, axis=1) > 0) and subsets.max() < pool_size
+    assert len(np.unique(slate_keys(subsets, pool_size))) == num
+    assert not np.array_equal(subsets, np.sort(subsets, axis=0))  # in random order
+    counts = np.bincount(subsets.ravel(), minlength=pool_size)  # every member about as often
+    assert counts.min() > 0.6 * counts.mean() and counts.max() < 1.4 * counts.mean()
+
+
 def test_first_distinct_keeps_each_rows_first_valid_occurrence_in_draw_order():
     draws = np.array([[[3, 1], [1, 3], [2, 2], [0, 4], [4, 0], [1, 2]],
                       [[2, 2], [4, 0], [1, 3], [3, 1], [0, 4], [4, 3]]])

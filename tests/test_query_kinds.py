@@ -263,7 +263,7 @@ def test_policy_names_make_the_policy_they_name(name):
 
 @pytest.mark.parametrize(("name", "message"), [
     ("mutual_information+fast", "batch method 'fast'"), ("mutual_information[pairs]", "kind"),
-    ("volume_removal(skips<0.5)", "skip_within"), ("mutual_informaton", "policy"),
+    ("volume_removal(skips<0.5)", "skip_ties"), ("mutual_informaton", "policy"),
     ("mutual_information(skips<1.2.3)", "policy: the threshold .* is not a number"),
 ])
 def test_bad_policy_names_are_named(name, message):

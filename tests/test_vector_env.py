@@ -222,7 +222,9 @@ def test_bad_reset_and_step_arguments_are_refused():
 
 
 def test_stacked_candidate_draws_are_draw_candidates_row_by_row():
-    for pool_size, size, num in [(200, 2, 64), (20, 2, 64), (12, 2, 64), (9, 3, 30), (30, 3, 5)]:
+    # (20, 2, 120): most of the 190 pairs, listed; (14, 8, 30): K distinct members per draw
+    for pool_size, size, num in [(200, 2, 64), (20, 2, 64), (12, 2, 64), (9, 3, 30), (30, 3, 5),
+                                 (20, 2, 120), (14, 8, 30)]:
         total = math.comb(pool_size, size)
         keys_rng = np.random.default_rng(pool_size)
         asked = np.full((6, 12), -1, dtype=np.int64)

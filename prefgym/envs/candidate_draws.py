@@ -5,7 +5,8 @@ Every env draws from its own generator (one ``integers`` call per env, the first
 (:func:`~prefgym.candidates.first_distinct`, as that round does), leaving out asked
 slates and cutting to C are then done for all E draws as one array computation. A row
 whose first round does not hold enough distinct slates (a small pool, or most of it
-asked) has its generator put back and takes the scalar :func:`draw_candidates` path.
+asked) has its generator put back and takes the scalar :func:`draw_candidates` path, and
+so does a row whose draw starts otherwise (:func:`~prefgym.candidates.draws_independently`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from prefgym.candidates import draw_candidates, first_distinct
+from prefgym.candidates import draw_candidates, draws_independently, first_distinct
 
 
 def draw_candidate_stack(
@@ -53,7 +54,8 @@ def draw_candidate_stack(
     states, draws = [], []
     for rng, want in zip(rngs, wanted.tolist(), strict=True):
         states.append(rng.bit_generator.state)
-        draws.append(rng.integers(pool_size, size=(2 * want + 8, size)) if want < total
+        draws.append(rng.integers(pool_size, size=(2 * want + 8, size))
+                     if draws_independently(pool_size, size, want)
                      else np.zeros((0, size), dtype=np.int64))
     length = max(len(draw) for draw in draws)
     stacked = np.zeros((count, length, size), dtype=np.int64)  # zero rows repeat: never valid
@@ -65,7 +67,8 @@ def draw_candidate_stack(
     if asked.size:
         found &= ~_in_rows(keys, asked, pool_size**size)
     chosen = found & (np.cumsum(found, axis=1) <= num)
-    enough = (rank[:, -1] >= wanted) & (wanted < total) if length else wanted < 0
+    independent = np.array([len(draw) > 0 for draw in draws])
+    enough = (rank[:, -1] >= wanted) & independent if length else wanted < 0
     slates = np.zeros((count, num, size), dtype=np.intp)
     mask = np.zeros((count, num), dtype=np.int8)
     # an enough row keeps exactly C: its first `wanted` distinct slates less ≤ A asked ones
