@@ -94,6 +94,57 @@ def test_a_build_killed_mid_run_resumes_to_the_uninterrupted_pool(cache, tmp_pat
     _same(resumed, TrajectorySet.load(next(cache.glob("mountaincar-*.npz"))))
 
 
+def test_two_builds_of_one_pool_at_once_wait_for_each_other(cache, tmp_path):
+    # They shared one work folder: whoever finished first deleted the other's shards.
+    environment = {**os.environ, "PREFGYM_CACHE_DIR": str(cache)}
+    command = [sys.executable, "-m", "prefgym", "build-pool", "mountaincar", "--size", "3000",
+               "--horizon", "60", "--seed", "7", "-o"]  # ~4 s: the second starts meanwhile
+    first = subprocess.Popen([*command, str(tmp_path / "a.npz")], env=environment,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not list(cache.glob("*.work/shard-*.npz")):
+        assert first.poll() is None and time.monotonic() < deadline
+        time.sleep(0.01)
+    second = subprocess.run([*command, str(tmp_path / "b.npz")], env=environment,
+                            capture_output=True, text=True, timeout=120)
+    assert first.wait(timeout=120) == 0, first.stderr.read()
+    assert second.returncode == 0, second.stderr
+    assert "waiting for another build of this pool" in second.stderr
+    _same(TrajectorySet.load(tmp_path / "a.npz"), TrajectorySet.load(tmp_path / "b.npz"))
+    assert [p.suffix for p in cache.iterdir()] == [".npz"]  # no work folder, no lock left
+
+
+def test_a_domain_of_ones_own_is_never_cached_and_keeps_the_domain_unchanged(cache):
+    import dataclasses
+
+    from prefgym.sources import get_domain
+
+    spec = get_domain("mountaincar")
+    built = build_pool("mountaincar", n=10, horizon=20, progress=False)
+    mine = dataclasses.replace(spec, features=lambda rollout: spec.features(rollout) + 1.0)
+    other = build_pool(mine, n=10, horizon=20, progress=False)  # was the cached pool
+    np.testing.assert_allclose(np.array([r["raw_features"] for r in other.metadata]),
+                               np.array([r["raw_features"] for r in built.metadata]) + 1.0)
+    assert len(list(cache.iterdir())) == 1
+    built.metadata[0]["env_kwargs"]["sneaky"] = True  # a record's kwargs are its own
+    assert "sneaky" not in spec.env_kwargs
+
+
+def test_the_rebuild_command_of_a_pool_with_actions_stores_them(cache):
+    pool = build_pool("mountaincar", n=3, horizon=5, progress=False, store_actions=True,
+                      cache=False)
+    assert pool.metadata[0]["pool"]["command"].endswith("--seed 0 --store-actions")
+
+
+def test_a_build_without_the_cache_writes_nothing(cache, tmp_path, monkeypatch):
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    import tempfile
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+    build_pool("mountaincar", n=12, horizon=5, progress=False, cache=False)
+    assert not list((tmp_path / "tmp").iterdir()) and not cache.exists()
+
+
 def test_a_large_pool_stores_what_its_records_share_once(tmp_path):
     shared = {"mean": [0.5, 1.5], "scale": [2.0, 3.0], "command": "prefgym build-pool x"}
     records = [{"seed": s, "env": "E-v0", "pool": shared, "raw_features": [s, 2.0 * s]}

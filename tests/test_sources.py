@@ -17,6 +17,7 @@ from prefgym.sources import (
     build_pool,
     get_domain,
     load_pool,
+    replay,
     rollout_pool,
     standardise,
     trajectory_seeds,
@@ -131,6 +132,21 @@ def test_rollout_pool_from_an_env_instance_and_an_id():
     assert record["env"] == "CartPole-v1" and record["horizon"] == 8
     assert all(isinstance(a, int) for a in record["actions"])
     assert len(record["actions"]) == by_id.features[0, 1]
+
+
+def test_an_env_instance_made_with_kwargs_records_them_and_replays():
+    import gymnasium as gym
+
+    def mean_state(rollout: Rollout) -> np.ndarray:
+        return rollout.observations.mean(axis=0)
+
+    pool = rollout_pool(gym.make("Pendulum-v1", g=2.0), mean_state, n=4, horizon=30, seed=0)
+    assert pool.metadata[0]["env_kwargs"] == {"g": 2.0}  # was {}: replay made g = 10
+    for record, features in zip(pool.metadata, pool.features, strict=True):
+        np.testing.assert_array_equal(replay(record, mean_state)[1], features)
+    with pytest.raises(ValueError, match="env_kwargs: an env instance is already made"):
+        rollout_pool(gym.make("Pendulum-v1"), mean_state, n=2, horizon=5,
+                     env_kwargs={"g": 3.0})
 
 
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):

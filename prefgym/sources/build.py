@@ -12,11 +12,12 @@ Two entry points share one engine (trajectories in fixed shards, each shard one 
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import json
 import os
 import shutil
-import tempfile
+import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +30,7 @@ from tqdm.auto import tqdm
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import replaced_atomically
 from prefgym._validation import positive_int
-from prefgym.sources.domains import Domain, get_domain
+from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
     Policy,
@@ -139,20 +140,27 @@ def _read_shard(path: Path, size: int) -> list[_Result]:
     return [_Result(r, a, int(t)) for r, a, t in zip(raw, actions, steps, strict=True)]
 
 
-def _build_shards(recipe: _Recipe, items: Sequence[_Item], work: Path, workers: int,
-                  backend: str, ray_address: str | None, progress: bool, label: str
-                  ) -> list[_Result]:
-    """Roll out every shard that ``work`` lacks, writing each as it finishes; then every
-    trajectory's result, in order, read back from ``work``."""
+def _build_shards(recipe: _Recipe, items: Sequence[_Item], work: Path | None, workers: int,
+                  backend: str, ray_address: str | None, progress: bool, label: str,
+                  env: gym.Env | None = None) -> list[_Result]:
+    """Every trajectory's result, in order. With a ``work`` folder: roll out every shard it
+    lacks, writing each as it finishes, then read them all back from it; without, keep the
+    shards in memory (nothing on disk, nothing to resume)."""
     shards = _shards(len(items))
-    todo = [k for k in range(len(shards)) if not _shard_path(work, k).is_file()]
+    todo = [k for k in range(len(shards)) if work is None or not _shard_path(work, k).is_file()]
     done = len(items) - sum(len(shards[k]) for k in todo)
-    runner = _roll_out(recipe, items, todo, workers, backend, ray_address)
+    kept: dict[int, list[_Result]] = {}
+    runner = _roll_out(recipe, items, todo, workers, backend, ray_address, env)
     with tqdm(total=len(items), initial=done, desc=label, unit="traj",
               disable=not progress) as bar, contextlib.closing(runner):
         for index, results in runner:
-            _write_shard(_shard_path(work, index), results)
+            if work is None:
+                kept[index] = results
+            else:
+                _write_shard(_shard_path(work, index), results)
             bar.update(len(results))
+    if work is None:
+        return [r for k in range(len(shards)) for r in kept[k]]
     return [r for k, shard in enumerate(shards)
             for r in _read_shard(_shard_path(work, k), len(shard))]
 
@@ -205,7 +213,8 @@ def rollout_pool(
     Parameters
     ----------
     env : str or gymnasium.Env
-        An env id (made with ``env_kwargs``) or an env instance (then ``workers`` must be 1).
+        An env id (made with ``env_kwargs``) or an env instance (then ``workers`` must be 1
+        and its spec, if it has one, gives the id and kwargs the records keep).
     features : callable
         ``features(rollout) -> array of shape (d,)`` over a :class:`~prefgym.sources.Rollout`.
     n, horizon : int
@@ -231,25 +240,24 @@ def rollout_pool(
         if workers != 1:
             raise ValueError("workers: an env instance can only be rolled out in one process; "
                              "pass its id to use several")
+        if env_kwargs:
+            raise ValueError("env_kwargs: an env instance is already made; pass its id to "
+                             "make it with these kwargs")
+        # the spec's kwargs are what it was made with: replay makes it again from them
         env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+        kwargs = copy.deepcopy(dict(env.spec.kwargs)) if env.spec is not None else {}
         instance: gym.Env | None = env
     elif isinstance(env, str):
         env_id, instance = env, None
+        kwargs = copy.deepcopy(dict(env_kwargs or {}))
     else:
         raise TypeError(f"env: expected an env id or a gymnasium.Env, got {type(env).__name__}")
-    kwargs = dict(env_kwargs or {})
     recipe = _Recipe(env_id, kwargs, horizon, features, {"policy": _Fixed(policy)}, probe,
                      actions=True)
     seeds = trajectory_seeds(seed, n)
     items = [(s, "policy", {}) for s in seeds]
-    runner = _roll_out(recipe, items, range(len(_shards(n))), workers, env=instance)
-    done: dict[int, list[_Result]] = {}
-    with tqdm(total=n, desc="rollouts", unit="traj", disable=not progress) as bar, \
-            contextlib.closing(runner):
-        for index, shard in runner:
-            done[index] = shard
-            bar.update(len(shard))
-    results = [r for k in sorted(done) for r in done[k]]
+    results = _build_shards(recipe, items, None, workers, "local", None, progress, "rollouts",
+                            instance)
     raw = _check_raw(results, feature_names or [f"f{j}" for j in range(len(results[0].raw))])
     records = [{"env": env_id, "env_kwargs": kwargs, "seed": s, "horizon": horizon,
                 "actions": r.actions} for s, r in zip(seeds, results, strict=True)]
@@ -275,9 +283,11 @@ def cache_dir() -> Path:
     return Path(base) / "prefgym" / "pools"
 
 
-def rebuild_command(domain: str, n: int, horizon: int, seed: int) -> str:
+def rebuild_command(domain: str, n: int, horizon: int, seed: int,
+                    store_actions: bool = False) -> str:
     """The ``prefgym build-pool`` command line that rebuilds a pool exactly."""
-    return f"prefgym build-pool {domain} --pool-size {n} --horizon {horizon} --seed {seed}"
+    return (f"prefgym build-pool {domain} --pool-size {n} --horizon {horizon} --seed {seed}"
+            + (" --store-actions" if store_actions else ""))
 
 
 def build_pool(
@@ -318,8 +328,10 @@ def build_pool(
         Show a tqdm progress bar (a resumed build starts at the trajectories already done).
     cache : bool
         Read/write the pool under :func:`cache_dir`, keyed by a hash of the full recipe and
-        the installed versions of the domain's packages. Without it nothing is kept on disk
-        (the shards go to a temporary folder) and a killed build starts again from zero.
+        the installed versions of the domain's packages; a second build of the same pool
+        waits for the first and reads its result. Without it nothing is kept on disk and a
+        killed build starts again from zero. A :class:`Domain` of your own is never cached:
+        its functions are not part of the key (nor can its records be replayed by name).
     store_actions : bool
         Also store every action in the records (large; replay does not need them).
     backend : str
@@ -346,32 +358,32 @@ def build_pool(
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
     spec = domain if isinstance(domain, Domain) else get_domain(domain)
+    cache = cache and spec.name in DOMAIN_NAMES and spec == get_domain(spec.name)
     horizon = spec.horizon if horizon is None else horizon
     env_id, versions = resolve_env_id(spec.env_id), installed_versions(spec.packages)
-    recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
+    env_kwargs = copy.deepcopy(spec.env_kwargs)  # the records' own: editing one spares the domain
+    recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": env_kwargs,
                   "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,
                   "recipe_version": RECIPE_VERSION, "versions": versions}
     digest = hashlib.sha256(json.dumps(recipe_key, sort_keys=True).encode()).hexdigest()[:16]
     path = cache_dir() / f"{spec.name}-{digest}.npz"
-    work = path.with_suffix(".work")
-    if cache and path.is_file():
-        shutil.rmtree(work, ignore_errors=True)  # left behind by a kill after the save
-        return TrajectorySet.load(path)
-    seeds = trajectory_seeds(int(seed), n)
-    items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
-    recipe = _Recipe(env_id, spec.env_kwargs, horizon, spec.features, spec.policies, spec.probe,
-                     actions=store_actions)
-    with _work_folder(work if cache else None, spec.name) as folder:
-        results = _build_shards(recipe, items, folder, workers, backend, ray_address, progress,
+    with _building(path if cache else None, progress) as work:
+        if cache and path.is_file():  # built before, or by the build this one waited for
+            return TrajectorySet.load(path)
+        seeds = trajectory_seeds(int(seed), n)
+        items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
+        recipe = _Recipe(env_id, env_kwargs, horizon, spec.features, spec.policies, spec.probe,
+                         actions=store_actions)
+        results = _build_shards(recipe, items, work, workers, backend, ray_address, progress,
                                 spec.name)
         raw = _check_raw(results, spec.feature_names)
         features, mean, scale = standardise(raw)
         pool_info = {"mean": mean.tolist(), "scale": scale.tolist(),
-                     "command": rebuild_command(spec.name, n, horizon, int(seed)),
+                     "command": rebuild_command(spec.name, n, horizon, int(seed), store_actions),
                      "recipe_version": RECIPE_VERSION, "versions": versions}
         records = []
         for (s, name, params), result in zip(items, results, strict=True):
-            record = {"domain": spec.name, "env": env_id, "env_kwargs": spec.env_kwargs,
+            record = {"domain": spec.name, "env": env_id, "env_kwargs": env_kwargs,
                       "seed": s, "horizon": horizon, "policy": {"name": name, "params": params},
                       "steps": result.steps, "raw_features": result.raw.tolist(),
                       "pool": pool_info}
@@ -385,18 +397,36 @@ def build_pool(
 
 
 @contextlib.contextmanager
-def _work_folder(work: Path | None, name: str) -> Iterator[Path]:
-    """``work`` (created if absent), removed when the block succeeds; None: a temporary
-    folder, removed in any case."""
-    if work is None:
-        with tempfile.TemporaryDirectory(prefix=f"prefgym-{name}-") as folder:
-            yield Path(folder)
+def _building(path: Path | None, progress: bool) -> Iterator[Path | None]:
+    """The build of the cache entry ``path``, held alone: an exclusive lock on
+    ``<entry>.lock`` (a second build of the same pool waits for it), and its work folder
+    ``<entry>.work`` (created if absent); both are removed once the entry exists. None: no
+    cache, no folder."""
+    if path is None:
+        yield None
         return
+    import fcntl  # POSIX-only: here, so that importing prefgym works anywhere
+
+    work, lock = path.with_suffix(".work"), path.with_suffix(".lock")
     try:
         work.mkdir(parents=True, exist_ok=True)
+        handle = lock.open("a")
     except OSError as error:
         raise ValueError(f"cache: cannot create the work folder {str(work)!r} "
                          f"({error.strerror}); set PREFGYM_CACHE_DIR or build without the "
                          "cache") from None
-    yield work
-    shutil.rmtree(work)
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if progress:
+                print(f"prefgym: waiting for another build of this pool ({path.name})",
+                      file=sys.stderr, flush=True)
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield work
+        finally:
+            if path.is_file():  # done (or done before: a kill after the save left it)
+                shutil.rmtree(work, ignore_errors=True)
+                # the lock has done its work: whoever opens it next finds the entry
+                lock.unlink(missing_ok=True)
