@@ -136,13 +136,16 @@ def test_the_rebuild_command_of_a_pool_with_actions_stores_them(cache):
     assert pool.metadata[0]["pool"]["command"].endswith("--seed 0 --store-actions")
 
 
-def test_a_build_without_the_cache_writes_nothing(cache, tmp_path, monkeypatch):
-    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
-    (tmp_path / "tmp").mkdir()
-    import tempfile
-    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
-    build_pool("mountaincar", n=12, horizon=5, progress=False, cache=False)
-    assert not list((tmp_path / "tmp").iterdir()) and not cache.exists()
+def test_a_build_without_the_cache_writes_no_shard(cache, monkeypatch):
+    # Its shards went to a temporary folder, which a SIGKILL left behind for good.
+    from prefgym.sources import build
+
+    def refuse(path, results):
+        raise AssertionError(f"a shard was written to {path}")
+
+    monkeypatch.setattr(build, "_write_shard", refuse)
+    pool = build_pool("mountaincar", n=12, horizon=5, progress=False, cache=False)
+    assert len(pool) == 12 and not cache.exists()
 
 
 def test_a_large_pool_stores_what_its_records_share_once(tmp_path):
