@@ -90,6 +90,8 @@ def test_build_pool_and_render_commands(tmp_path, capsys):
     ["render", "nope", "0", "-o", "clip.gif"],
     ["render", "mountaincar", "1000", "-o", "clip.gif"],
     ["render", "mountaincar", "0", "-o", "clip.png"],
+    ["render", "prefgym/MountainCar-v1", "0", "-o", "clip.gif"],  # rendered v0's pool
+    ["render", "prefgym/MountainCar", "0", "-o", "clip.gif"],
 ])
 def test_bad_command_input_is_one_line_and_exit_2(argv, capsys):
     try:

@@ -327,8 +327,8 @@ def resolve_pool(name: str) -> TrajectorySet:
 
     if name.endswith(".npz"):
         return TrajectorySet.load(name)
-    stem = name.removeprefix("prefgym/").rsplit("-v", 1)[0]
-    if name.startswith("prefgym/") and stem in BUNDLED_POOLS:
+    stem = name.removeprefix("prefgym/").removesuffix("-v0")
+    if name == f"prefgym/{stem}-v0" and stem in BUNDLED_POOLS:  # not -v1, -vX or no version
         return load_pool(BUNDLED_POOLS[stem])
     if name in BUNDLED_POOLS.values():
         return load_pool(name)

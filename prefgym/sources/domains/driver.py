@@ -72,7 +72,10 @@ def lane_follower(lane: float, offset: float, speed: float, gain: float, noise: 
     Steers towards lateral position ``4·lane + offset`` (m; lanes are 4 m wide, lane 0 is
     the leftmost) and accelerates towards ``speed`` (m/s); ``gain`` scales the steering,
     ``noise`` is the std of Gaussian noise on both normalised actions. With ``period`` > 0
-    the target lane moves one lane to the right every ``period`` steps (a weaver).
+    the target lane moves one lane to the right every ``period`` of highway-env's
+    simulation frames (``env.unwrapped.steps``: 2 per env step of ``highway-fast-v0`` at
+    ``policy_frequency`` 2, so every ⌈period / 2⌉ env steps; a weaver). The bundled pools
+    were built so; counting env steps would change them.
     """
 
     def act(observation: Any, env: gym.Env, rng: np.random.Generator) -> np.ndarray:
