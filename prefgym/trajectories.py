@@ -159,10 +159,13 @@ class TrajectorySet:
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz")
         extra = {} if self._step_features is None else {"step_features": self._step_features}
+        seen: set[int] = set()  # containers shared by records (a built pool's info) once
         for number, record in enumerate(self._metadata):
-            if not all(isinstance(key, str) for key in record):
-                raise ValueError(f"metadata: record {number}'s keys must be strings (a saved "
-                                 f"pool holds its metadata as JSON), got {list(record)!r}")
+            key = _non_string_key(record, seen)
+            if key is not None:
+                raise ValueError(f"metadata: record {number}'s keys must be strings, nested "
+                                 f"ones too (a saved pool holds its metadata as JSON, which "
+                                 f"would turn them into strings), got {key!r}")
         shared, own = _split_shared(self._metadata)
         try:
             texts = json.dumps(own), json.dumps(shared)
@@ -240,8 +243,35 @@ def _json_or_none(value: Any) -> str | None:
 def _same(value: Any, reference: Any, written: str | None) -> bool:
     """Whether ``value`` is ``reference`` (JSON ``written``) as a saved pool holds it: equal
     and written alike (1, 1.0 and True are ``==`` but three values)."""
-    return value is reference or (written is not None and value == reference
-                                  and _json_or_none(value) == written)
+    if value is reference:
+        return True
+    if written is None:
+        return False
+    try:
+        equal = bool(value == reference)
+    except (TypeError, ValueError):  # an array has no one truth value (and is not JSON)
+        return False
+    return equal and _json_or_none(value) == written
+
+
+def _non_string_key(value: Any, seen: set[int]) -> Any:
+    """The first dict key anywhere in ``value`` (dicts, lists, tuples) that is not a string,
+    or None; containers whose id is in ``seen`` are skipped, the others added to it."""
+    stack = [value]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict | list | tuple):
+            if id(item) in seen:
+                continue
+            seen.add(id(item))
+        if isinstance(item, dict):
+            for key, inner in item.items():
+                if not isinstance(key, str):
+                    return key
+                stack.append(inner)
+        elif isinstance(item, list | tuple):
+            stack.extend(item)
+    return None
 
 
 def _join_shared(shared: dict[str, Any], own: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -273,6 +273,11 @@ def test_metadata_that_json_cannot_hold_is_refused_before_writing(tmp_path) -> N
         TrajectorySet(np.zeros((2, 2)), [{1: "a"}, {1: "a"}]).save(path)
     with pytest.raises(TypeError, match="metadata: a saved pool holds its metadata as JSON"):
         TrajectorySet(np.zeros((2, 2)), [{"x": np.int64(1)}] * 2).save(path)
+    with pytest.raises(ValueError, match="keys must be strings, nested ones too.*got 1"):
+        TrajectorySet(np.zeros((2, 2)), [{"a": [{"b": {1: "x"}}]}] * 2).save(path)  # loaded "1"
+    with pytest.raises(TypeError, match="metadata: a saved pool holds its metadata as JSON"):
+        # an array beside an equal list: `==` has no one truth value (was numpy's ValueError)
+        TrajectorySet(np.zeros((2, 2)), [{"a": [1, 2]}, {"a": np.array([1, 2])}]).save(path)
     assert not list(tmp_path.iterdir())
 
 
