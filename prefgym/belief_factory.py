@@ -73,6 +73,9 @@ DEFAULT_NUM_SAMPLES = {"particles": 200, "mcmc": 200, "gp": 200, "ensemble": 16}
 """M when the env or ``compare`` does not set it: particles, chains' samples, GP function
 samples, networks."""
 
+MIN_NUM_SAMPLES = {"ensemble": 2}
+"""The least M of a belief, where it is not 1 (one network has no disagreement)."""
+
 
 def make_belief(name: str, pool: TrajectorySet, num_samples: int | None = None, *,
                 beta: float = 1.0, delta: float = 1.0, rng: Any = None,

@@ -54,6 +54,7 @@ import scipy.optimize
 
 from prefgym._threads import one_blas_thread
 from prefgym._validation import (
+    as_feature_matrix,
     as_feature_rows,
     as_generator,
     boolean,
@@ -80,7 +81,9 @@ def _frozen_key(features: np.ndarray) -> tuple | None:
     owner = features
     while isinstance(owner.base, np.ndarray):
         owner = owner.base
-    if features.flags.writeable or owner.flags.writeable:
+    # memory numpy does not own (a bytearray, a memory map, shared memory) may be written
+    # behind a read-only array's back
+    if features.flags.writeable or owner.flags.writeable or not owner.flags.owndata:
         return None
     return (features.__array_interface__["data"][0], features.shape, features.strides)
 
@@ -197,6 +200,10 @@ class GaussianProcessBelief(EquallyWeighted):
     # ----------------------------------------------------------------- the kernel
     def covariance(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """The prior covariance ``k(left_i, right_j)``: (n, d), (m, d) → (n, m)."""
+        return self._covariance(self._checked(left, "left"), self._checked(right, "right"))
+
+    def _covariance(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """:meth:`covariance` of checked rows."""
         matrix = kernel_matrix(self.kernel, left, right, self.lengthscale, self.outputscale)
         if self.linear_variance:
             matrix += self.linear_variance * (left @ right.T)
@@ -234,7 +241,7 @@ class GaussianProcessBelief(EquallyWeighted):
             chunk = rows[start:start + _CHUNK_ROWS]
             values = self._prior_values(chunk)
             if len(self._points):
-                values += self.covariance(chunk, self._points) @ self._correction
+                values += self._covariance(chunk, self._points) @ self._correction
             out[start:start + len(chunk)] = values
         out *= self.beta
         return out.reshape(*features.shape[:-1], self.num_samples)
@@ -264,9 +271,18 @@ class GaussianProcessBelief(EquallyWeighted):
             self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
         self._draw_samples()
 
+    def _checked(self, features: Any, name: str) -> np.ndarray:
+        """``features`` as finite rows (r, d) of this belief's d, or an error naming ``name``."""
+        features = as_feature_matrix(features, name)
+        if features.shape[1] != self.dim:
+            raise ValueError(f"{name}: expected rows of d = {self.dim} features, got shape "
+                             f"{features.shape}")
+        return features
+
     def _point(self, row: np.ndarray) -> int:
         """The index of ``row`` among the latent points, added when new."""
-        key = np.ascontiguousarray(row, dtype=np.float64).tobytes()
+        # + 0.0 makes −0.0 +0.0: equal rows, one latent point (K_nn singular else)
+        key = (np.ascontiguousarray(row, dtype=np.float64) + 0.0).tobytes()
         if key not in self._point_index:
             self._point_index[key] = len(self._points)
             self._points = np.vstack([self._points, row[None]])
@@ -300,7 +316,7 @@ class GaussianProcessBelief(EquallyWeighted):
         self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
         self.linear_variance = linear_variance
         count = len(self._points)
-        gram = self.covariance(self._points, self._points)
+        gram = self._covariance(self._points, self._points)
         scale = self.jitter * (outputscale + self.linear_variance)
         for attempt in range(6):  # more jitter for a near-singular K_nn
             try:
@@ -396,12 +412,12 @@ class GaussianProcessBelief(EquallyWeighted):
         """The exact Laplace predictive distribution of the latent reward ``f`` (not β·f) at
         ``features`` (r, d): mean (r,) and covariance (r, r) — O(r²) memory, for checks on
         small sets (the samples of :meth:`utilities` need no r×r matrix)."""
-        features = np.asarray(features, dtype=np.float64).reshape(-1, self.dim)
-        prior = self.covariance(features, features)
+        features = self._checked(features, "features")
+        prior = self._covariance(features, features)
         if not len(self._points):
             return np.zeros(len(features)), prior
         cross = scipy.linalg.solve_triangular(self._cholesky,
-                                              self.covariance(self._points, features), lower=True)
+                                              self._covariance(self._points, features), lower=True)
         spread = scipy.linalg.solve_triangular(self._precision, cross, lower=True)
         return cross.T @ self._whitened, prior - cross.T @ cross + spread.T @ spread
 

@@ -230,6 +230,8 @@ class FunctionUser(SoftmaxUser):
         features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
         rows = features.reshape(-1, features.shape[-1])
+        if not np.all(np.isfinite(rows)):  # the caller's fault, not reward_fn's
+            raise ValueError("features: contains NaN or infinite values")
         values = self.reward_fn(rows)
         try:
             values = np.asarray(values, dtype=np.float64)

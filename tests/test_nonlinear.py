@@ -229,6 +229,45 @@ def test_unknown_names():
     assert "nobody" in str(error.value)
 
 
+def test_function_user_names_non_finite_features_not_its_reward():
+    user = FunctionUser(lambda x: x[:, 0] ** 2, dim=2)
+    with pytest.raises(ValueError, match="^features: contains NaN"):
+        user.reward([[np.nan, 1.0]])
+
+
+def test_an_ensemble_of_one_is_refused_when_the_env_is_made():
+    with pytest.raises(ValueError, match=r"num_samples: expected an integer ≥ 2, got 1"):
+        gym.make(SYNTH, pool_size=30, belief="ensemble", num_samples=1)  # was: at reset
+
+
+def test_gp_belief_checks_the_rows_it_is_given():
+    from prefgym.gaussian_process import GaussianProcessBelief
+
+    belief = GaussianProcessBelief(2, 5, rng=0)
+    belief.update(prefgym.Query(prefgym.Preference(2), np.array([[0.0, 0.0], [1.0, 1.0]])), 0)
+    with pytest.raises(ValueError, match=r"features: expected rows of d = 2"):
+        belief.posterior(np.ones((3, 4)))  # was read as 6 rows of 2
+    with pytest.raises(ValueError, match="features: contains NaN"):
+        belief.posterior([[np.nan, 0.0]])
+    with pytest.raises(ValueError, match="right: expected rows of d = 2"):
+        belief.covariance(np.ones((2, 2)), np.ones((2, 3)))
+    belief.update(prefgym.Query(prefgym.Preference(2), np.array([[-0.0, -0.0], [2.0, 1.0]])), 0)
+    assert len(belief.latent_points) == 3  # −0.0 is 0.0: one latent point
+
+
+def test_gp_utilities_of_memory_numpy_does_not_own_are_not_cached():
+    from prefgym.gaussian_process import GaussianProcessBelief
+
+    buffer = bytearray(np.zeros(8).tobytes())
+    flat = np.frombuffer(buffer, dtype=np.float64)
+    flat.flags.writeable = False
+    rows = flat.reshape(4, 2)
+    belief = GaussianProcessBelief(2, 3, rng=0)
+    belief.utilities(rows)
+    buffer[:] = np.full(8, 5.0).tobytes()  # written behind the read-only array's back
+    np.testing.assert_array_equal(belief.utilities(rows), belief.utilities(rows.copy()))
+
+
 def test_gp_defaults_on_a_pool_without_spread_name_the_pool():
     constant = prefgym.TrajectorySet(np.ones((5, 3)))
     with pytest.raises(ValueError, match="pool: every trajectory has the same features"):

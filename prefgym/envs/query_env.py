@@ -11,7 +11,13 @@ import numpy as np
 
 from prefgym import fast_scores
 from prefgym._validation import boolean, choice, positive_float, positive_int
-from prefgym.belief_factory import BELIEFS, DEFAULT_NUM_SAMPLES, LINEAR_BELIEFS, make_belief
+from prefgym.belief_factory import (
+    BELIEFS,
+    DEFAULT_NUM_SAMPLES,
+    LINEAR_BELIEFS,
+    MIN_NUM_SAMPLES,
+    make_belief,
+)
 from prefgym.beliefs import BETA_RANGE, Belief, UtilityBelief, mean_directions
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, within_budget
 from prefgym.envs.observation import ObservationEncoder, fitted_weights
@@ -239,7 +245,8 @@ class QuerySelectionEnv(gym.Env):
         self.belief_name = choice(config["belief"], "belief", BELIEFS)
         self.person = check_person(config["person"], self.trajectories)
         self.num_samples = (DEFAULT_NUM_SAMPLES[self.belief_name] if config["num_samples"] is None
-                            else positive_int(config["num_samples"], "num_samples"))
+                            else positive_int(config["num_samples"], "num_samples",
+                                              MIN_NUM_SAMPLES.get(self.belief_name, 1)))
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
         linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
