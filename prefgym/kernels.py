@@ -17,9 +17,18 @@ people (:mod:`prefgym.people`) both work with these:
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from prefgym._validation import as_feature_matrix, choice, positive_float, positive_int
+from prefgym._validation import (
+    as_feature_matrix,
+    as_feature_rows,
+    as_generator,
+    choice,
+    positive_float,
+    positive_int,
+)
 
 KERNELS = ("rbf", "matern52")
 """Names of the stationary kernels."""
@@ -42,12 +51,22 @@ def kernel_matrix(kernel: str, left: np.ndarray, right: np.ndarray, lengthscale:
                   outputscale: float = 1.0) -> np.ndarray:
     """``k(left_i, right_j)`` of a stationary kernel: (n, d), (m, d) → (n, m)."""
     kernel, lengthscale, outputscale = _check_kernel(kernel, lengthscale, outputscale)
-    left, right = np.asarray(left, dtype=np.float64), np.asarray(right, dtype=np.float64)
+    left, right = _rows(left, "left"), _rows(right, "right", left.shape[1])
     scaled = squared_distances(left, right) / lengthscale**2  # r²
     if kernel == "rbf":
         return outputscale * np.exp(-0.5 * scaled)
     root = np.sqrt(5.0 * scaled)
     return outputscale * (1.0 + root + 5.0 * scaled / 3.0) * np.exp(-root)
+
+
+def _rows(value: Any, name: str, dim: int | None = None) -> np.ndarray:
+    """Finite rows (n ≥ 0, d) — of d = ``dim`` when given — or an error naming ``name``."""
+    rows = as_feature_rows(value, dim, name)
+    if rows.ndim != 2:
+        raise ValueError(f"{name}: expected shape (n, d), got {rows.shape}")
+    if not np.all(np.isfinite(rows)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return rows
 
 
 class FourierFeatures:
@@ -74,6 +93,7 @@ class FourierFeatures:
             kernel, lengthscale, outputscale)
         self.dim = positive_int(dim, "dim")
         self.num_features = positive_int(num_features, "num_features")
+        rng = as_generator(rng)
         frequencies = rng.standard_normal((self.num_features, self.dim))
         if self.kernel == "matern52":  # Student-t with 2ν = 5 degrees of freedom
             frequencies *= np.sqrt(5.0 / rng.chisquare(5.0, size=(self.num_features, 1)))
@@ -82,6 +102,7 @@ class FourierFeatures:
 
     def __call__(self, features: np.ndarray) -> np.ndarray:
         """ψ of each row: (..., d) → (..., D)."""
+        features = as_feature_rows(features, self.dim)
         projected = features @ (self._frequencies.T / self.lengthscale)
         projected += self._phases
         np.cos(projected, out=projected)

@@ -121,3 +121,18 @@ def test_bad_kernel_and_sizes():
         FourierFeatures("rbf", 2, 0, np.random.default_rng(0))
     with pytest.raises(ValueError, match="outputscale"):
         kernel_matrix("rbf", LINE, LINE, 1.0, outputscale=0.0)
+
+
+def test_bad_rows_are_named():
+    rng = np.random.default_rng(0)
+    for left, right, message in ((np.ones(3), np.ones((2, 3)), r"left: expected shape \(n, d\)"),
+                                 (np.ones((2, 3)), np.ones((2, 4)), "right: .*d = 3"),
+                                 ([[np.nan]], [[0.0]], "left: contains NaN")):
+        with pytest.raises(ValueError, match=message):
+            kernel_matrix("rbf", left, right, 1.0)
+    assert kernel_matrix("rbf", np.ones((0, 2)), np.ones((3, 2)), 1.0).shape == (0, 3)
+    with pytest.raises(TypeError, match="rng"):
+        FourierFeatures("rbf", 2, 8, "seed")
+    assert FourierFeatures("rbf", 2, 8, 0)(np.ones((1, 2))).shape == (1, 8)  # an int seeds it
+    with pytest.raises(ValueError, match="features: .*d = 2"):
+        FourierFeatures("rbf", 2, 8, rng)(np.ones((1, 3)))
