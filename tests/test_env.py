@@ -595,3 +595,32 @@ def test_focused_candidates_come_from_the_least_certain_trajectories():
         obs, _, done, _, info = focused.step(action)
         drawn.step(action)
     assert info["num_queries"] == 4 and min(gains) > 0
+
+
+def test_a_refused_reset_leaves_the_running_episode_as_it_was():
+    env, twin = QuerySelectionEnv(budget=3, resample_pool=True), QuerySelectionEnv(
+        budget=3, resample_pool=True)
+    env.reset(seed=0)
+    twin.reset(seed=0)
+    pool = env.trajectories
+    for options, message in (({"true_weights": [0.0, 0.0, 0.0, 0.0]}, "non-zero"),
+                             ({"true_weights": [1.0, 2.0]}, r"shape \(4,\)"),
+                             ({"user": pg.SoftmaxUser(np.ones(3))},
+                              r"options\['user'\]: .*d = 3 .*d = 4")):
+        with pytest.raises(ValueError, match=message):
+            env.reset(options=options)  # drew new streams and a new pool before refusing
+    assert env.trajectories is pool and env._loop.belief is env.belief
+    np.testing.assert_array_equal(env.step(0)[0]["candidates"], twin.step(0)[0]["candidates"])
+    np.testing.assert_array_equal(env.reset()[0]["candidates"], twin.reset()[0]["candidates"])
+
+
+def test_flags_and_pickling_after_rgb_array_render():
+    for name in ("learn_beta", "resample_pool"):
+        with pytest.raises(TypeError, match=f"{name}: expected True or False"):
+            QuerySelectionEnv(**{name: "no"})  # was read as True
+    env = QuerySelectionEnv(budget=5, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    copy = pickle.loads(pickle.dumps(env))  # matplotlib's buffers do not pickle
+    np.testing.assert_array_equal(copy.render(), frame)

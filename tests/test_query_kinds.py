@@ -287,3 +287,21 @@ def test_compare_stores_the_persons_time_and_summarises_over_it(tmp_path):
     rows = {row["policy"]: row for row in summarize(episodes, 1.0)}
     areas = record_areas(ranking, "alignment")
     assert rows["mutual_information[ranking_3]"]["auc"] == pytest.approx(areas.mean(), abs=1e-5)
+
+
+def test_a_refused_reset_keeps_the_time_spent_and_a_user_who_cannot_demonstrate_is_refused():
+    env = QueryKindsEnv()
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(int(np.flatnonzero(env.action_masks())[0]))
+    spent = env.seconds_used
+    with pytest.raises(ValueError, match="true_weights"):
+        env.reset(options={"true_weights": [1.0]})
+    assert env.seconds_used == spent > 0  # was zeroed before the refusal
+
+    class Answerer:  # answers, but cannot demonstrate
+        def respond(self, query, rng):
+            return 0
+
+    with pytest.raises(ValueError, match=r"options\['user'\]: this env offers demonstrations"):
+        QueryKindsEnv(reward="info_gain").reset(seed=0, options={"user": Answerer()})

@@ -335,3 +335,16 @@ def test_maskable_ppo_trains_through_the_sb3_adapter():
             ended += int(done)
     assert ended == 8  # episodes of 5 queries end together, twice in 10 steps
     envs.close()
+
+
+def test_bad_seeds_reset_no_env():
+    env = QuerySelectionVectorEnv(2, budget=5)
+    env.reset(seed=0)
+    env.step(np.array([0, 0]))
+    weights = env.true_weights.copy()
+    for seed, error in (([1, -1], ValueError), (2.5, TypeError), (True, TypeError),
+                        ([1, "a"], ValueError), ([1, 2, 3], ValueError)):
+        with pytest.raises(error, match="seed"):
+            env.reset(seed=seed)  # [1, -1] gave env 0 a new person and kept its belief
+    np.testing.assert_array_equal(env.true_weights, weights)
+    assert env.num_queries.tolist() == [1, 1]

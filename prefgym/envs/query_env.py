@@ -187,6 +187,10 @@ class QuerySelectionEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    _episode_state: tuple[str, ...] = (
+        "_np_random", "_np_random_seed", "trajectories", "_streams", "user", "belief", "_loop",
+        "_heldout", "num_queries", "invalid_actions", "_last")
+    """What :meth:`reset` replaces; put back when a reset is refused."""
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -228,6 +232,8 @@ class QuerySelectionEnv(gym.Env):
             raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
                              f"{trajectories!r}, which has its own size and features")
         config = {**self.default_config(), **options}
+        for name in ("learn_beta", "resample_pool"):  # "no" learned β, resampled pools
+            config[name] = boolean(config[name], name)
         self.config = config
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected None, 'ansi' or 'rgb_array', got "
@@ -347,15 +353,31 @@ class QuerySelectionEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        super().reset(seed=seed)
         options = dict(options or {})
         unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:
             raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
                              f"{', '.join(RESET_OPTIONS)}")
+        if options.get("user") is not None:
+            self._check_user(options["user"])
+        # a refused reset (a bad true_weights, a user of another d) leaves the running
+        # episode as it was: what the new one replaces is put back
+        kept = {name: getattr(self, name, None) for name in self._episode_state}
+        generator = kept["_np_random"]  # drawn from in place: its state is kept too
+        drawn_from = None if generator is None else generator.bit_generator.state
+        try:
+            return self._reset(seed, options)
+        except BaseException:
+            for name, value in kept.items():
+                setattr(self, name, value)
+            if generator is not None:
+                generator.bit_generator.state = drawn_from
+            raise
+
+    def _reset(self, seed: int | None, options: dict[str, Any]
+               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
         user = options.get("user")
-        if user is not None:
-            self._check_user(user)
         self._streams = episode_streams(self.np_random)
         if self.config["resample_pool"]:
             self.trajectories = synthetic_pool(len(self.trajectories), self.trajectories.dim,
@@ -393,6 +415,11 @@ class QuerySelectionEnv(gym.Env):
         loop = self._running("step")
         slates, wasted = self._actions.decode(action, loop.asked_keys)
         return self._advance(slates, wasted)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the rgb_array renderer's figure (matplotlib's buffers do not
+        pickle); the next render draws a new one."""
+        return {**self.__dict__, "_picture": None}
 
     def slates_for(self, action: Any) -> tuple[list[tuple[int, ...]], int]:
         """The slates ``action`` would ask now (in order, as shown) and how many of its
@@ -499,6 +526,11 @@ class QuerySelectionEnv(gym.Env):
         if self.num_demonstrations and not callable(getattr(user, "demonstrate", None)):
             raise ValueError("options['user']: num_demonstrations needs a user who can "
                              "demonstrate")
+        weights = getattr(user, "weights", None)
+        dim = getattr(user, "dim", None) or (None if weights is None else np.size(weights))
+        if dim is not None and dim != self.trajectories.dim:
+            raise ValueError(f"options['user']: the user's reward takes d = {dim} features, "
+                             f"the pool's trajectories have d = {self.trajectories.dim}")
 
     # ------------------------------------------------------------------ views
     @property

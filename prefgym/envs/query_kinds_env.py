@@ -203,10 +203,20 @@ class QueryKindsEnv(QuerySelectionEnv):
         return spaces.Dict(parts)
 
     # ------------------------------------------------------------------ episode
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    _episode_state = (*QuerySelectionEnv._episode_state, "seconds_used", "_last_kind")
+
+    def _check_user(self, user: Any) -> None:
+        super()._check_user(user)
+        if (any(kind.query_type is None for kind in self.kinds)
+                and not callable(getattr(user, "demonstrate", None))):
+            raise ValueError("options['user']: this env offers demonstrations, and the user "
+                             "cannot demonstrate (no demonstrate(pool, rng, num)); leave "
+                             "the demonstration out of query_kinds")
+
+    def _reset(self, seed: int | None, options: dict[str, Any]):
         self.seconds_used = 0.0
         self._last_kind: list[str] = []
-        return super().reset(seed=seed, options=options)
+        return super()._reset(seed, options)
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         loop = self._running("step")

@@ -142,15 +142,20 @@ class QuerySelectionVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """Reset every env (or those in ``options["reset_mask"]``); see the class docstring."""
         count = self.num_envs
-        if seed is None or isinstance(seed, int | np.integer):
+        if seed is None or isinstance(seed, int | np.integer) and not isinstance(seed, bool):
             seeds = [None if seed is None else int(seed) + i for i in range(count)]
-            if seed is not None:
-                super().reset(seed=int(seed))
-        else:
+        elif isinstance(seed, list | tuple):
             seeds = list(seed)
             if len(seeds) != count:
                 raise ValueError(f"seed: a list of seeds needs one per env ({count}), got "
                                  f"{len(seeds)}")
+        else:
+            raise TypeError(f"seed: expected an int, None or a list of {count} of them, got "
+                            f"{type(seed).__name__}")
+        # every seed is checked before any env is touched: a bad one resets none
+        if not all(s is None or isinstance(s, int | np.integer) and not isinstance(s, bool)
+                   and s >= 0 for s in seeds):
+            raise ValueError(f"seed: expected integers ≥ 0 (or None), got {seeds!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if options:
@@ -165,6 +170,8 @@ class QuerySelectionVectorEnv(VectorEnv):
         elif not self._started and not mask.all():
             raise ValueError("options['reset_mask']: the first reset must reset every env")
         rows = np.flatnonzero(mask)
+        if isinstance(seed, int | np.integer):
+            super().reset(seed=int(seed))
         self._reset_rows(rows, [seeds[row] for row in rows.tolist()])
         self._draw_candidates(rows)
         return self._observe(), self._infos(mask)
