@@ -42,6 +42,15 @@ def check_listable(pool_size: int, size: int) -> int:
     return total
 
 
+def check_keyable(pool_size: int, size: int) -> None:
+    """A ValueError naming ``query_size`` where :func:`slate_keys` would overflow int64
+    (N^K > 2⁶³: asked slates would be asked again, new ones refused as asked)."""
+    if pool_size**size > 2**63:
+        raise ValueError(f"query_size: slates of K = {size} of a pool of N = {pool_size} are "
+                         f"more than int64 keys can tell apart (N^K > 2^63); use a smaller K "
+                         f"or pool")
+
+
 def checked_slates(slates: Any, size: int, pool_size: int, name: str) -> np.ndarray:
     """``slates`` as a (C, K) integer array of slates of K different pool indices in
     [0, N), or a ValueError/TypeError naming ``name``."""

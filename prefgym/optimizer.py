@@ -26,6 +26,7 @@ from prefgym.batch import BATCH_METHODS, BatchCandidates, top_indices
 from prefgym.beliefs import UtilityBelief
 from prefgym.candidates import (
     MAX_ALL_SUBSETS,
+    check_keyable,
     checked_slates,
     draw_candidates,
     drop_asked,
@@ -226,6 +227,7 @@ class QueryOptimizer:
             raise ValueError(
                 f"query_size: K = {self.query_type.size} is larger than the pool (N = {len(pool)})"
             )
+        check_keyable(len(pool), self.query_type.size)
 
     @one_blas_thread
     def select(

@@ -624,3 +624,14 @@ def test_flags_and_pickling_after_rgb_array_render():
     frame = env.render()
     copy = pickle.loads(pickle.dumps(env))  # matplotlib's buffers do not pickle
     np.testing.assert_array_equal(copy.render(), frame)
+
+
+@pytest.mark.parametrize("pool_size, size", [(100_000, 4), (256, 9)])
+def test_slates_whose_keys_would_overflow_are_refused(pool_size, size):
+    # N^K > 2^63: a repeat was asked again, a new slate refused as asked
+    with pytest.raises(ValueError, match=r"query_size: .*N\^K > 2\^63"):
+        QuerySelectionEnv(pool_size=pool_size, query_size=size, action_mode="slates")
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((pool_size, 2)))
+    with pytest.raises(ValueError, match=r"query_size: .*N\^K > 2\^63"):
+        pg.QueryOptimizer(query_size=size, num_candidates=10).select(
+            pg.ParticleBelief(2, 8), pool, 0)

@@ -19,6 +19,7 @@ from prefgym.belief_factory import (
     make_belief,
 )
 from prefgym.beliefs import BETA_RANGE, Belief, UtilityBelief, mean_directions
+from prefgym.candidates import check_keyable
 from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, within_budget
 from prefgym.envs.observation import ObservationEncoder, fitted_weights
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
@@ -285,6 +286,7 @@ class QuerySelectionEnv(gym.Env):
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
+        check_keyable(pool_size, size)
         if not np.ptp(self.trajectories.features, axis=0).any():
             raise ValueError("trajectories: every trajectory of the pool has the same features; "
                              "no question can tell two apart (and their ranking is undefined)")

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from prefgym._validation import positive_float, positive_int
 from prefgym.belief_factory import LINEAR_BELIEFS
 from prefgym.beliefs import Belief, UtilityBelief
+from prefgym.candidates import check_keyable
 from prefgym.envs.actions import CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.query_env import QuerySelectionEnv, read_only
@@ -160,6 +161,8 @@ class QueryKindsEnv(QuerySelectionEnv):
                 and self.belief_name not in LINEAR_BELIEFS):
             raise ValueError(f"query_kinds: a demonstration needs a belief over linear "
                              f"weights, not belief={self.belief_name!r}")
+        for kind in kinds:
+            check_keyable(len(self.trajectories), kind.size)
         too_large = [kind.name for kind in kinds if kind.size > len(self.trajectories)]
         if too_large:
             raise ValueError(f"query_kinds: {', '.join(too_large)} show more trajectories "
