@@ -141,6 +141,14 @@ class LearningLoop:
         if not callable(getattr(user, "respond", None)):
             raise TypeError("user: expected an object with respond(query, rng), e.g. a "
                             "SoftmaxUser or a HumanUser")
+        for value, name, kind in ((pool, "pool", TrajectorySet), (belief, "belief", UtilityBelief),
+                                  (query_type, "query_type", QueryType),
+                                  (streams, "streams", Streams)):
+            if not isinstance(value, kind):
+                raise TypeError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
+        if belief.dim != pool.dim:
+            raise ValueError(f"belief: it has d = {belief.dim}, the pool's features d = "
+                             f"{pool.dim}")
         self.pool = pool
         self.user = user
         self.belief = belief
@@ -186,9 +194,10 @@ class LearningLoop:
         """Ask each slate in turn: answer, update the belief, measure; returns the records.
         ``query_type``: the kind of question, if not the loop's own (the slates' size)."""
         kind = self.query_type if query_type is None else query_type
+        # every slate is checked before the first is asked: a bad one asks none
+        queries = [Query.from_pool(kind, slate, self.pool) for slate in slates]
         records = []
-        for slate in slates:
-            query = Query.from_pool(kind, slate, self.pool)
+        for slate, query in zip(slates, queries, strict=True):
             bits = self.expected_bits(query)
             answer = self.user.respond(query, self._streams.answer_generator())
             if answer is not None:

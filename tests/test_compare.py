@@ -130,8 +130,10 @@ def _one_error_line(result: subprocess.CompletedProcess) -> str:
         (["--query-type", "weak", "--query-size", "3"], "--query-size: a weak comparison"),
         (["--query-size", "201"], "--query-size: K = 201 is larger than the pool (N = 200)"),
         # K = N is a legal query, but no planner can propose one: refused before any episode
-        (["--policies", "random", "disagreement", "--query-size", "200"],
+        (["--policies", "random", "disagreement", "--pool-size", "6", "--query-size", "6"],
          "--policies: 'disagreement' cannot act in prefgym/Synthetic-v0"),
+        # K = N of N = 200: more slates than int64 keys tell apart
+        (["--query-size", "200"], "--query-size: slates of K = 200 of a pool of N = 200"),
         (["--policies", "random", "random"], "--policies: 'random' given twice"),
         (["--env", "prefgym/Synthetic-v0", "prefgym/Synthetic-v0"],
          "--env: 'prefgym/Synthetic-v0' given twice"),

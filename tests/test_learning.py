@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 import prefgym as pg
@@ -51,3 +52,21 @@ def test_simulate_rejects_mismatched_pieces(rng):
     with pytest.raises(TypeError, match="optimizer"):
         pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0, 0.0]), "mi", belief, 5, rng)
     assert belief.num_answers == 0
+
+
+def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
+    person = pg.SoftmaxUser(np.ones(3))
+    parts = (pool, person, pg.ParticleBelief(3, 16, rng=0), pg.Preference(2), pg.Streams.spawn(0))
+    loop = pg.LearningLoop(*parts)
+    with pytest.raises(ValueError, match="twice"):
+        loop.ask([[0, 1], [2, 2]])  # (0, 1) was asked and answered before the refusal
+    assert loop.asked_slates == [] and not loop.belief.history
+    for place, bad, error, name in ((0, pool.features, TypeError, "pool"),
+                                    (2, None, TypeError, "belief"),
+                                    (4, 0, TypeError, "streams"),
+                                    (2, pg.ParticleBelief(4, 8), ValueError, "belief: .*d = 4")):
+        wrong = list(parts)
+        wrong[place] = bad
+        with pytest.raises(error, match=f"^{name}"):
+            pg.LearningLoop(*wrong)
