@@ -201,10 +201,22 @@ class CompareConfig:
 
 
 @lru_cache(maxsize=32)
-def _policy(spec: str, batch_method: str, num_candidates: int | None) -> Any:
+def _policy(spec: str, batch_method: str, num_candidates: int | None,
+            model: str | None = None) -> Any:
+    """The policy of ``spec`` (``model``: its file's digest, so a replaced file loads anew)."""
     from prefgym.policies import make
 
     return make(spec, batch_method, num_candidates=num_candidates)
+
+
+def model_digest(spec: str) -> str | None:
+    """The SHA-256 of a ``ppo:PATH`` policy's model file, or None (a baseline, or no file)."""
+    if not spec.startswith("ppo:"):
+        return None
+    try:
+        return hashlib.sha256(Path(spec[len("ppo:"):]).read_bytes()).hexdigest()
+    except OSError:
+        return None
 
 
 def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
@@ -212,7 +224,8 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
     from prefgym.evaluation import evaluate
 
     settings = CompareConfig.from_dict(config)
-    policy = _policy(task["policy"], settings.batch_method, settings.num_candidates)
+    digest = model_digest(task["policy"])
+    policy = _policy(task["policy"], settings.batch_method, settings.num_candidates, digest)
     env = gym.make(task["env"], **settings.env_kwargs(policy.action_mode, task["belief"]))
     result = evaluate(policy, env, seeds=[task["seed"]])
     env.close()
@@ -225,6 +238,8 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
         "seconds": result.seconds[0].tolist(),
         "invalid_actions": int(result.invalid_actions[0]),
     }
+    if digest is not None:  # which model played it: a replaced file is not these episodes'
+        record["model_sha256"] = digest
     time_budget = getattr(env.unwrapped, "time_budget", None)
     if time_budget is not None:  # an env that counts the person's time
         record["person_seconds"] = _json_numbers(result.person_seconds[0])
@@ -371,6 +386,14 @@ def compare(
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
     records = {} if store is None else store.records
+    models = {spec: model_digest(spec) for spec in config.policies}
+    for record in records.values():
+        stored = record.get("model_sha256")
+        if stored is not None and record["policy"] in models and stored != models[
+                record["policy"]]:
+            raise ValueError(f"policies: the model file of {record['policy']!r} is not the one "
+                             f"{str(store.path)!r} was run with (its SHA-256 changed); use "
+                             "another --out, or the model it was run with")
     wanted = config.tasks()
     todo = [t for t in wanted if _task_id(t) not in records]
     payload = config.as_dict()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -248,3 +249,22 @@ def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path
         "prefgym: warning: --queries is deprecated; use --budget",
         f"prefgym: error: --model: no saved model at '{tmp_path / 'missing.zip'}'"]
     assert "--budget T" in run_cli("learned", "timing", "--help").stdout
+
+
+def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path):
+    import shutil
+
+    from prefgym.benchmark import CompareConfig, compare
+
+    path, _ = trained
+    model = tmp_path / "model.zip"
+    shutil.copy(path, model)
+    config = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=(f"ppo:{model}",),
+                           seeds=1, budget=3, num_candidates=12,
+                           env_options={"pool_size": 30, "num_samples": 100})
+    first = compare(config, tmp_path / "out", progress=False)
+    assert first[0]["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert compare(config, tmp_path / "out", progress=False) == first  # the same file: kept
+    shutil.copy(path.parent / "checkpoints" / "model_1024.zip", model)  # retrained
+    with pytest.raises(ValueError, match="policies: the model file of .* is not the one"):
+        compare(config, tmp_path / "out", progress=False)  # reported the old model's results
