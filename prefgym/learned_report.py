@@ -23,7 +23,7 @@ from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import env_ids, setting_ids
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
-from prefgym.report import curves, group_episodes, record_areas
+from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
 from prefgym.stats import against_best, bootstrap_half_width
 
 #: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
@@ -92,18 +92,11 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
             "minus_best": round(difference, 4), "minus_best_ci95": round((above - below) / 2, 4),
             "best": best,
             "alignment_final": round(float(curves(group, "alignment")[:, -1].mean()), 4),
-            "queries": round(float(np.mean([_asked(r) for r in group])), 1),
-            "ms_per_query": round(1e3 * float(np.mean([np.mean(r["seconds"][:_asked(r)])
+            "queries": round(float(np.mean([queries_asked(r) for r in group])), 1),
+            "ms_per_query": round(1e3 * float(np.mean([mean_asked(r, "seconds")
                                                        for r in group])), 3),
         })
     return rows
-
-
-def _asked(record: dict[str, Any]) -> int:
-    """Queries an episode record asked (fewer than the budget when time ran out first)."""
-    if "person_seconds" in record:
-        return sum(value is not None for value in record["person_seconds"])
-    return len(record["seconds"])
 
 
 def decision_times(

@@ -60,6 +60,20 @@ def _rounded(value: float) -> float | None:
     return None if np.isnan(value) else round(float(value), 5)
 
 
+def queries_asked(record: dict[str, Any]) -> int:
+    """Queries an episode record asked: fewer than the budget where an env with a time
+    budget ran out of time first (its ``person_seconds`` are null after)."""
+    if "person_seconds" in record:
+        return sum(value is not None for value in record["person_seconds"])
+    return len(record["seconds"])
+
+
+def mean_asked(record: dict[str, Any], name: str) -> float:
+    """The mean of a per-query list over the queries asked (the others hold 0)."""
+    values = record[name][:queries_asked(record)]
+    return float(np.mean(values)) if len(values) else np.nan
+
+
 def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[str, Any]]:
     """One row per (env, policy, belief): means with 95% bootstrap CIs over seeds (None for
     a measure that does not apply, such as alignment for a non-linear person);
@@ -74,8 +88,8 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
             f"regret@{budget}": curves(records, "regret")[:, budget],
             "heldout_accuracy": np.array([np.nan if r["heldout_accuracy"] is None
                                           else r["heldout_accuracy"] for r in records]),
-            "bits_per_query": np.array([np.mean(r["expected_bits"]) for r in records]),
-            "ms_per_query": np.array([1e3 * np.mean(r["seconds"]) for r in records]),
+            "bits_per_query": np.array([mean_asked(r, "expected_bits") for r in records]),
+            "ms_per_query": np.array([1e3 * mean_asked(r, "seconds") for r in records]),
         }
         for mark in MARKS:
             if mark <= budget:
@@ -206,8 +220,8 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     several = len({r["belief"] for r in episodes}) > 1
     envs = list(dict.fromkeys(r["env"] for r in episodes))
     labels = list(dict.fromkeys(curve_label(r, several) for r in episodes))
-    colors = dict(zip(labels, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 10,
-                      strict=False))
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
     figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows + 0.8),
@@ -295,6 +309,8 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     ``header`` (the run's configuration, JSON-ready) heads results.json, with the library
     versions, the summary and every episode.
     """
+    if not episodes:
+        raise ValueError("episodes: no episode to report")
     out = Path(out_dir)
     rows = summarize(episodes, max_bits)
     paths = {name: out / name for name in REPORT_FILES}

@@ -277,6 +277,38 @@ def test_the_summary_table_has_the_columns_of_every_budget(tmp_path):
     assert all(path.exists() for path in paths.values())
 
 
+def _episode(env, budget, policy="p", asked=None):
+    """A record as compare writes it; ``asked``: the queries a timed env got through."""
+    record = {"env": env, "policy": policy, "belief": "particles", "seed": 0,
+              "alignment": [0.5] * (budget + 1), "mean_cosine": [0.5] * (budget + 1),
+              "kendall_tau": [0.5] * (budget + 1), "regret": [0.5] * (budget + 1),
+              "heldout_accuracy": 0.5, "expected_bits": [0.2] * budget,
+              "seconds": [1e-3] * budget, "invalid_actions": 0}
+    if asked is not None:
+        record["expected_bits"] = [0.3] * asked + [0.0] * (budget - asked)
+        record["seconds"] = [2e-3] * asked + [0.0] * (budget - asked)
+        record["person_seconds"] = [6.0 * (i + 1) for i in range(asked)] + [None] * (
+            budget - asked)
+        record["time_budget"] = 6.0 * asked
+    return record
+
+
+def test_bits_and_time_per_query_count_only_the_queries_asked():
+    # a time budget ended the episode after 25 of 60: the other 35 places hold 0
+    row = summarize([_episode("E", 60, asked=25)], 1.0)[0]
+    assert row["bits_per_query"] == pytest.approx(0.3) and row["ms_per_query"] == pytest.approx(2)
+
+
+def test_a_report_of_many_curves_and_of_none(tmp_path):
+    from prefgym.report import write_report
+
+    many = [_episode("E", 2, policy=f"p{i}") for i in range(105)]  # colours ran out at 100
+    paths = write_report(tmp_path, many, 1.0, {})
+    assert all(path.exists() for path in paths.values())
+    with pytest.raises(ValueError, match="episodes: no episode"):
+        write_report(tmp_path / "empty", [], 1.0, {})
+
+
 def test_results_json_is_plain_json(tmp_path):
     from prefgym.report import write_report
 
