@@ -116,6 +116,8 @@ def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
     or not applicable)."""
     if row.get(name) is None:
         return "-"
+    if row.get(f"{name}_low") is None:  # one seed: no interval
+        return f"{row[name]:.{digits}f} ± n/a"
     half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
     return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
 
@@ -145,8 +147,8 @@ def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any
         mean, low, high = paired_difference(values[:, 0], values[:, 1])
         rows.append({"env": key[0], "policy": key[1], "belief": key[2],
                      "against": f"{reference[1]} · {reference[2]}", "seeds": len(seeds),
-                     "tau_difference": round(mean, 4), "low": round(low, 4),
-                     "high": round(high, 4)})
+                     "tau_difference": round(mean, 4), "low": _rounded(low),
+                     "high": _rounded(high)})
     return rows
 
 
@@ -155,7 +157,8 @@ def format_paired(rows: Sequence[dict[str, Any]]) -> str:
     header = ["env", "policy · belief", "minus", "seeds", "Δτ@T", "95 % interval"]
     lines = [[r["env"].removeprefix("prefgym/"), f"{r['policy']} · {r['belief']}", r["against"],
               str(r["seeds"]), f"{r['tau_difference']:+.3f}",
-              f"[{r['low']:+.3f}, {r['high']:+.3f}]"] for r in rows]
+              "n/a (one seed)" if r["low"] is None else f"[{r['low']:+.3f}, {r['high']:+.3f}]"]
+             for r in rows]
     return ("Kendall τ after the last query, paired by seed (same person, same answer noise):\n"
             + aligned_table(header, lines))
 
@@ -278,8 +281,9 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
                        None) for e in envs]
         x = [i + k * width for i, r in enumerate(chosen) if r]
         means = [r["ms_per_query"] for r in chosen if r]
-        errors = [[r["ms_per_query"] - r["ms_per_query_low"] for r in chosen if r],
-                  [r["ms_per_query_high"] - r["ms_per_query"] for r in chosen if r]]
+        bounds = [[r["ms_per_query"] if r[f"ms_per_query_{end}"] is None  # one seed: no bar
+                   else r[f"ms_per_query_{end}"] for r in chosen if r] for end in ("low", "high")]
+        errors = [np.subtract(means, bounds[0]), np.subtract(bounds[1], means)]
         axis.bar(x, means, width, yerr=errors, label=policy, capsize=2)
     axis.set_xticks([i + 0.4 - width / 2 for i in range(len(envs))],
                     [e.removeprefix("prefgym/") for e in envs], rotation=20)

@@ -32,11 +32,13 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
     Returns
     -------
     mean, low, high : ndarrays, shape (...)
+        With one value there is no interval: NaN bounds (not a zero-width interval, which
+        reads as certain).
     """
     values = np.asarray(values, dtype=np.float64)
     mean = values.mean(axis=0)
     if len(values) < 2:
-        return mean, mean.copy(), mean.copy()
+        return mean, np.full_like(mean, np.nan), np.full_like(mean, np.nan)
     rng = np.random.default_rng(seed)
     picks = rng.integers(len(values), size=(_BOOTSTRAP_RESAMPLES, len(values)))
     means = values[picks].mean(axis=1)

@@ -299,6 +299,22 @@ def test_bits_and_time_per_query_count_only_the_queries_asked():
     assert row["bits_per_query"] == pytest.approx(0.3) and row["ms_per_query"] == pytest.approx(2)
 
 
+def test_one_seed_has_no_interval(tmp_path):
+    # a zero-width "95 % interval" around one person's difference read as significant
+    from prefgym.report import format_interval, format_paired, paired_differences, write_report
+
+    one, other = _episode("E", 3, policy="a"), _episode("E", 3, policy="b")
+    other["kendall_tau"] = [0.1] * 4
+    mean, low, high = bootstrap_mean(np.array([0.4]))
+    assert mean == 0.4 and np.isnan(low) and np.isnan(high)
+    row = summarize([one], 1.0)[0]
+    assert row["auc_low"] is None and format_interval(row, "auc") == "0.500 ± n/a"
+    paired = paired_differences([one, other])
+    assert paired[0]["low"] is None and "n/a (one seed)" in format_paired(paired)
+    paths = write_report(tmp_path, [one, other], 1.0, {})
+    assert all(path.exists() for path in paths.values())
+
+
 def test_a_report_of_many_curves_and_of_none(tmp_path):
     from prefgym.report import write_report
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -169,8 +170,9 @@ class _Validation:
     def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
         result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
         auc = episode_auc(result, self.env)
+        half = float(bootstrap_half_width(auc))
         return {"steps": steps, "auc": float(auc.mean()),
-                "auc_ci95": float(bootstrap_half_width(auc)),
+                "auc_ci95": half if math.isfinite(half) else None,  # one seed: no interval
                 "alignment_final": float(result.alignment[:, -1].mean()),
                 "invalid_actions": int(result.invalid_actions.sum()),
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
