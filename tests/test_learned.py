@@ -268,3 +268,31 @@ def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path):
     shutil.copy(path.parent / "checkpoints" / "model_1024.zip", model)  # retrained
     with pytest.raises(ValueError, match="policies: the model file of .* is not the one"):
         compare(config, tmp_path / "out", progress=False)  # reported the old model's results
+
+
+def test_each_checkpoint_is_the_policy_after_its_steps(tmp_path):
+    # validations ran mid-rollout, before that rollout's update: model_512.zip (and the
+    # final validation) held the policy one update before model.zip
+    config = TrainConfig(steps=512, out=str(tmp_path / "run"), env_options=SMALL, n_envs=2,
+                         n_steps=128, batch_size=128, n_epochs=1, eval_every=256,
+                         eval_seeds=2)
+    path = train(config, progress=False)
+    final = load_policy(path).policy.state_dict()
+    checkpoint = load_policy(path.parent / "checkpoints" / "model_512.zip").policy.state_dict()
+    assert all(torch.equal(final[name], checkpoint[name]) for name in final)
+    first = load_policy(path.parent / "checkpoints" / "model_256.zip").policy.state_dict()
+    assert not all(torch.equal(final[name], first[name]) for name in final)  # trained on
+    assert "eval/auc" in (path.parent / "progress.csv").read_text().splitlines()[0]
+
+
+def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(tmp_path):
+    from prefgym.learned.training import _claimed
+
+    out = tmp_path / "run"
+    with _claimed(out):  # a run in progress: a second one started now mixed their files
+        with pytest.raises(ValueError, match="out: .*(in use by another|not empty)"):
+            train(TrainConfig(steps=256, out=str(out), env_options=SMALL))
+    assert not out.exists()  # made, left empty, removed
+    with pytest.raises(ValueError), _claimed(out):
+        raise ValueError("a run that fails before writing anything")
+    assert not out.exists()

@@ -14,11 +14,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib.util
 import json
 import math
+import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -208,6 +211,9 @@ def _training_envs(config: TrainConfig) -> tuple[Any, type[CandidatePolicy]]:
     return envs, (KindPolicy if kinds else CandidatePolicy)
 
 
+_MARKER = ".prefgym-train-running"
+
+
 def _check_new_folder(out: Path) -> None:
     """A ValueError unless ``out`` is missing, or an empty folder that can be written (a run
     never overwrites another)."""
@@ -231,10 +237,37 @@ def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
     return {**fit, "decisions": len(data[1]), "seconds": round(time.perf_counter() - start, 1)}
 
 
+@contextlib.contextmanager
+def _claimed(out: Path) -> Iterator[Path]:
+    """``out`` held by this run alone: checked (:func:`_check_new_folder`), made, and marked
+    with a file a second run cannot make too (two runs at once mixed their files). The
+    marker goes at the end; on a failure, so does a folder this run made and left empty."""
+    _check_new_folder(out)
+    made = not out.exists()
+    out = make_folder(out, "out")
+    check_writable(out, "out")
+    marker = out / _MARKER
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        raise ValueError(f"out: {str(out)!r} is in use by another prefgym train run") from None
+    try:
+        yield out
+    finally:
+        marker.unlink(missing_ok=True)
+        if made and not any(out.iterdir()):
+            out.rmdir()
+
+
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
-    _check_new_folder(Path(config.out))  # before any work; made once everything could be
+    with _claimed(Path(config.out)) as out:
+        return _train(config, out, progress)
+
+
+def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
+    """:func:`train` into the claimed folder ``out``."""
     torch.set_num_threads(1)
     vec_env, policy_class = _training_envs(config)
     model = MaskablePPO(
@@ -244,8 +277,6 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
     )
     validation = _Validation(config)
-    out = make_folder(Path(config.out), "out")
-    check_writable(out, "out")
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
     model.set_logger(configure(str(out), formats))
     bar = tqdm(total=planned_steps(config), disable=not progress, unit="step", desc="train")
@@ -265,11 +296,18 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         bar.set_postfix(auc=f"{record['auc']:.3f}", mi=f"{record['auc_mi_candidates']:.3f}")
 
     class Progress(BaseCallback):
+        """The bar, and a validation once ``eval_every`` more steps have been trained on: at
+        the start of a rollout, after the update of the last (during a rollout the policy
+        is the one before it, so a checkpoint named N held an older policy)."""
+
         def _on_step(self) -> bool:
             bar.update(self.training_env.num_envs)
-            if config.eval_every and self.num_timesteps % config.eval_every < _indices(config):
-                validate(self.num_timesteps)
             return True
+
+        def _on_rollout_start(self) -> None:
+            done = record.get("steps", 0) // config.eval_every if config.eval_every else 0
+            if config.eval_every and self.num_timesteps // config.eval_every > done:
+                validate(self.num_timesteps)
 
     start = time.perf_counter()
     with (out / "evaluations.jsonl").open("w") as log, bar:
@@ -277,8 +315,9 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
             timing["imitation"] = _imitate(model.policy, config)
             validate(0)
         model.learn(total_timesteps=config.steps, callback=Progress())
-        if record.get("steps") != model.num_timesteps:
+        if record.get("steps") != model.num_timesteps:  # the final policy, always
             validate(model.num_timesteps)
+            model.logger.dump(model.num_timesteps)  # into progress.csv and TensorBoard too
     seconds = time.perf_counter() - start
     path = out / "model.zip"
     model.save(path)
