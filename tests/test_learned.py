@@ -6,6 +6,7 @@ import hashlib
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -296,3 +297,17 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
     with pytest.raises(ValueError), _claimed(out):
         raise ValueError("a run that fails before writing anything")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("options, error, name", [
+    ({"ent_coef": float("nan")}, ValueError, "ent_coef"),  # died mid-training
+    ({"learning_rate": "0.001"}, TypeError, "learning_rate"),
+    ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, ValueError, "seed"),
+    ({"seed": 10_000}, ValueError, "seed"),  # trained on the validation episodes
+    ({"env_options": {**SMALL, "trajectories": Path("pool.npz")}}, TypeError, "env_options"),
+])
+def test_bad_training_options_are_named_before_any_work(tmp_path, options, error, name):
+    with pytest.raises(error, match=f"^{name}: "):
+        train(TrainConfig(**{"steps": 256, "out": str(tmp_path / "run"), "env_options": SMALL,
+                             **options}))
+    assert not (tmp_path / "run").exists()

@@ -19,6 +19,7 @@ import dataclasses
 import importlib.util
 import json
 import math
+import numbers
 import os
 import time
 from collections.abc import Iterator
@@ -131,12 +132,25 @@ class TrainConfig:
             raise ValueError(f"eval_every: expected an integer >= 0, got {self.eval_every!r}")
         if not isinstance(self.env_options, dict):
             raise TypeError("env_options: expected a dict of env options")
-        for name in ("learning_rate", "gamma", "gae_lambda", "clip_range"):
+        for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef"):
             value = getattr(self, name)
-            if not 0 < value <= 1:
-                raise ValueError(f"{name}: expected a number in (0, 1], got {value!r}")
-        if self.ent_coef < 0:
-            raise ValueError(f"ent_coef: expected a number >= 0, got {self.ent_coef!r}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise TypeError(f"{name}: expected a number, got {value!r}")
+            if not (0 <= value if name == "ent_coef" else 0 < value <= 1):  # NaN fails too
+                bound = ">= 0" if name == "ent_coef" else "in (0, 1]"
+                raise ValueError(f"{name}: expected a number {bound}, got {value!r}")
+        last = VALIDATION_SEED - self.n_envs  # training envs are seeded seed … seed + n_envs − 1
+        if (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                or not 0 <= self.seed <= last):
+            raise ValueError(f"seed: expected an integer in 0..{last}, so that training never "
+                             f"plays the validation episodes (seeds {VALIDATION_SEED} …) or a "
+                             f"report's test seeds, got {self.seed!r}")
+        for entry in dataclasses.fields(self):  # config.json, written last, records them all
+            try:
+                json.dumps(getattr(self, entry.name))
+            except (TypeError, ValueError) as error:
+                raise TypeError(f"{entry.name}: expected JSON values (a path as a str): "
+                                f"{error}") from None
         if self.imitate is not None:
             try:  # a clear error for an unknown name, before any work
                 baseline(self.imitate)
