@@ -78,6 +78,11 @@ def test_a_kinds_policy_trains_saves_loads_and_acts_legally(kinds_model):
     with pytest.raises(ValueError, match=r"env: .* was trained on observations with .*"
                                          r"preference_candidates.*another kind of env"):
         policy(observation, other)
+    # other kinds of question: its lists were read as demonstration requests, no error
+    fewer = gym.make("prefgym/QueryKinds-v0", **{**KINDS, "query_kinds": ["preference", "weak"]})
+    observation, _ = fewer.reset(seed=0)
+    with pytest.raises(ValueError, match="another kind of env"):
+        policy(observation, fewer)
 
 
 def test_agents_training_of_a_batch_validates_in_the_batch_env(tmp_path):

@@ -61,7 +61,9 @@ class LearnedPolicy:
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
                              "the env with action_mode='candidates'")
         trained_on = set(self.policy.observation_space.spaces) - self.policy.own_keys
-        if not trained_on <= set(observation):
+        lists = {key for key in trained_on if key.endswith("_candidates")}  # kinds of question
+        if not trained_on <= set(observation) or lists != {
+                key for key in observation if key.endswith("_candidates")}:
             raise ValueError(f"env: {self.name} was trained on observations with "
                              f"{sorted(trained_on)}; this env's have {sorted(observation)} "
                              "(a policy of another kind of env)")
