@@ -105,6 +105,10 @@ class BaselinePolicy:
         if optimizer.plans:
             raise ValueError(f"env: {self.acquisition!r} plans slates from the whole pool; make "
                              "the env with action_mode='slates' for it")
+        if base.candidate_slates is None:  # an env of several lists (kinds of question)
+            raise ValueError(f"env: {self.name} scores one candidate list, and this env has "
+                             f"one per kind of question; use mi_per_second or "
+                             f"{self.acquisition}[KIND] there")
         legal = np.flatnonzero(base.candidate_mask)
         slates = base.candidate_slates[legal]
         picks = legal[:0]

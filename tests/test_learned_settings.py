@@ -172,3 +172,13 @@ def test_one_pick_policies_refuse_a_batch_action_space():
     slots = gym.spaces.Dict({**agents.spaces, "slot": gym.spaces.Box(0.0, 1.0, (2,))})
     with pytest.raises(TypeError, match="action_space: a SlotPolicy picks one action"):
         SlotPolicy(slots, gym.spaces.MultiDiscrete([8, 8]), lambda _: 3e-4)
+
+
+def test_an_expert_that_cannot_act_in_the_env_fails_before_any_file(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match="env: mutual_information scores one candidate list"):
+        train(TrainConfig(env_id="prefgym/QueryKinds-v0", imitate="mutual_information",
+                          imitate_decisions=10, steps=256, out=str(out), env_options=KINDS))
+    assert not out.exists()  # it left checkpoints and logs, and a rerun was refused
+    with pytest.raises(ValueError, match="imitate: .*not a learned policy"):
+        train(TrainConfig(imitate="ppo:model.zip", steps=256, out=str(out)))

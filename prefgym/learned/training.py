@@ -151,6 +151,9 @@ class TrainConfig:
             except (TypeError, ValueError) as error:
                 raise TypeError(f"{entry.name}: expected JSON values (a path as a str): "
                                 f"{error}") from None
+        if isinstance(self.imitate, str) and self.imitate.startswith("ppo:"):
+            raise ValueError(f"imitate: behaviour cloning copies a built-in baseline, not a "
+                             f"learned policy ({self.imitate!r})")
         if self.imitate is not None:
             try:  # a clear error for an unknown name, before any work
                 baseline(self.imitate)
@@ -291,6 +294,8 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
     )
     validation = _Validation(config)
+    if config.imitate is not None:  # before any file: a baseline that cannot act here fails now
+        imitation = _imitate(model.policy, config)
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
     model.set_logger(configure(str(out), formats))
     bar = tqdm(total=planned_steps(config), disable=not progress, unit="step", desc="train")
@@ -326,7 +331,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
     start = time.perf_counter()
     with (out / "evaluations.jsonl").open("w") as log, bar:
         if config.imitate is not None:
-            timing["imitation"] = _imitate(model.policy, config)
+            timing["imitation"] = imitation
             validate(0)
         model.learn(total_timesteps=config.steps, callback=Progress())
         if record.get("steps") != model.num_timesteps:  # the final policy, always
