@@ -131,7 +131,11 @@ def _run_ray(function: Callable[..., Any], tasks: Sequence[tuple], workers: int,
         options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                                    "configure_logging": False}
         if address:
-            ray.init(address=address, **options)
+            try:
+                ray.init(address=address, **options)
+            except (ConnectionError, ValueError) as error:  # "auto" with no cluster, a typo
+                raise ValueError(f"ray_address: cannot join a Ray cluster at {address!r} "
+                                 f"({str(error).splitlines()[0]})") from None
         else:
             ray.init(num_cpus=workers, **options)
     try:

@@ -145,6 +145,12 @@ class CompareConfig:
                                  f"{', '.join(known)}")
         policies = {spec: make(spec, self.batch_method, num_candidates=self.num_candidates)
                     for spec in self.policies}
+        names: dict[str, str] = {}
+        for spec, policy in policies.items():  # one policy under two names runs twice
+            if policy.name in names:
+                raise ValueError(f"policies: {names[policy.name]!r} and {spec!r} are the same "
+                                 f"policy ({policy.name}); give it once")
+            names[policy.name] = spec
         for env_id, belief, (spec, policy) in itertools.product(self.envs, self.beliefs,
                                                                 policies.items()):
             env = gym.make(env_id, **self.env_kwargs(policy.action_mode, belief))

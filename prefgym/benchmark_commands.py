@@ -112,4 +112,4 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=_run_compare, error_names={
         "envs": "env", "policy": "policies", "beliefs": "belief", "acquisition": "policies",
-        "path": "policies", "size": "query_size"})
+        "path": "policies", "size": "query_size", "skip_ties": "policies", "kind": "policies"})

@@ -166,7 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
     efficiency.add_argument("--workers", type=positive_count, default=2, metavar="W",
                             help="local processes")
     efficiency.set_defaults(run=_bench_efficiency, error_names={
-        "num_queries": "budget", "acquisitions": "policies", "policy": "policies"})
+        "num_queries": "budget", "acquisitions": "policies", "policy": "policies",
+        "skip_ties": "policies", "kind": "policies", "query_size": "pool_size",
+        "size": "pool_size"})
 
     search = benches.add_parser(
         "search", help="the large-pool search against exhaustive search (real episodes)")

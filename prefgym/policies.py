@@ -41,6 +41,8 @@ def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
     ``top_candidates``).
     """
     if isinstance(name, str) and name.startswith("ppo:"):
+        if name == "ppo:":  # the current folder's model.zip, silently
+            raise ValueError("policy: ppo: needs the path of a saved model, ppo:PATH")
         try:
             return load(name[len("ppo:"):])
         except ValueError as error:  # the model file is this argument's: name it

@@ -135,6 +135,12 @@ def _one_error_line(result: subprocess.CompletedProcess) -> str:
         # K = N of N = 200: more slates than int64 keys tell apart
         (["--query-size", "200"], "--query-size: slates of K = 200 of a pool of N = 200"),
         (["--policies", "random", "random"], "--policies: 'random' given twice"),
+        (["--policies", "mutual_information+greedy", "mutual_information"],
+         "--policies: 'mutual_information+greedy' and 'mutual_information' are the same"),
+        (["--policies", "ppo:"], "--policies: ppo: needs the path"),  # loaded ./model.zip
+        (["--policies", "thompson(skips<0.5)"], "--policies: only mutual information knows"),
+        (["--policies", "mutual_information[foo]"], "--policies: unknown value 'foo'"),
+
         (["--env", "prefgym/Synthetic-v0", "prefgym/Synthetic-v0"],
          "--env: 'prefgym/Synthetic-v0' given twice"),
         (["--ray-address", "127.0.0.1:6379"], "--ray-address: a Ray cluster is only used "
@@ -415,3 +421,11 @@ def test_atomic_replacement_keeps_the_old_file_on_failure(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
     write_text_atomically(target, "new")
     assert target.read_text() == "new"
+
+
+def test_a_ray_address_with_no_cluster_is_one_line(tmp_path):
+    pytest.importorskip("ray")
+    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
+                     "--budget", "2", "--pool-size", "20", "--backend", "ray",
+                     "--ray-address", "auto", "--quiet", "--out", str(tmp_path / "x"))  # traceback
+    assert "--ray-address: cannot join a Ray cluster at 'auto'" in _one_error_line(result)
