@@ -305,3 +305,17 @@ def test_a_refused_reset_keeps_the_time_spent_and_a_user_who_cannot_demonstrate_
 
     with pytest.raises(ValueError, match=r"options\['user'\]: this env offers demonstrations"):
         QueryKindsEnv(reward="info_gain").reset(seed=0, options={"user": Answerer()})
+
+
+def test_rgb_array_frames_after_every_kind_of_question():
+    # a demonstration (no slate) raised IndexError; triples drew 2 of their 3 members
+    env = QueryKindsEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    frames = []
+    for name in ("demonstration", "best_of_3", "preference", "ranking_3", "weak"):
+        env.step(env.action_start[name])
+        frames.append(env.render())
+    assert all(frame.shape == (360, 640, 3) for frame in frames)
+    assert len({frame.tobytes() for frame in frames}) == len(frames)
+    bars = env._picture.bars
+    assert len(bars) == 3  # the largest kind's members

@@ -597,17 +597,25 @@ class QuerySelectionEnv(gym.Env):
                    else fitted_weights(belief, self.trajectories)[0])
         return samples, belief.weights, mean_directions(samples[None], belief.weights[None])[0]
 
+    def _largest_slate(self) -> int:
+        """The most trajectories one question of this env shows (the picture's bars)."""
+        return self.query_type.size
+
     def _picture_of_episode(self) -> np.ndarray:
+        from prefgym.envs.render import SHOWN, EpisodePicture  # matplotlib: only to draw
+
         loop = self._running("render")
         if self._picture is None:
-            from prefgym.envs.render import EpisodePicture
-
             self._picture = EpisodePicture(
-                self.trajectories.feature_names, self.query_type.size, self.budget,
+                self.trajectories.feature_names, self._largest_slate(), self.budget,
                 float(np.abs(self.trajectories.features).max()) * 1.1)
         belief, last = loop.belief, loop.asked[-1] if loop.asked else None
-        query = None if last is None else (self.trajectories.features[list(last.slate)],
-                                           last.answer)
+        if last is None:
+            query = None
+        elif not last.slate:  # a demonstration: the trajectory the person showed
+            query = (self.trajectories.features[[last.answer]], SHOWN)
+        else:
+            query = (self.trajectories.features[list(last.slate)], last.answer)
         heading = (f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.2f}"
                    f"   ESS {belief.effective_sample_size:.0f}/{belief.num_samples}")
         return self._picture.draw(*self._belief_picture(),

@@ -208,6 +208,9 @@ class QueryKindsEnv(QuerySelectionEnv):
     # ------------------------------------------------------------------ episode
     _episode_state = (*QuerySelectionEnv._episode_state, "seconds_used", "_last_kind")
 
+    def _largest_slate(self) -> int:
+        return max(kind.size for kind in self.kinds)
+
     def _check_user(self, user: Any) -> None:
         super()._check_user(user)
         if (any(kind.query_type is None for kind in self.kinds)

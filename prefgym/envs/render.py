@@ -35,6 +35,11 @@ def feature_pair(mean: np.ndarray, truth: np.ndarray | None) -> tuple[int, int]:
     return first, second
 
 
+SHOWN = "shown"
+"""The answer :meth:`EpisodePicture.draw` takes for a demonstration (its features: the one
+trajectory the person showed)."""
+
+
 def preferred(answer: Any) -> int | None:
     """The slate position an answer prefers (a ranking's first), None for a skip or a tie."""
     if answer is None or answer == EQUAL:
@@ -196,15 +201,18 @@ class EpisodePicture:
             self.query_title.set_text("no query asked yet")
             return
         features, answer = query
-        best = preferred(answer)
-        for k, bars in enumerate(self.bars):
-            for bar, value in zip(bars, features[k], strict=True):
+        shown = answer == SHOWN
+        best = 0 if shown else preferred(answer)
+        for k, bars in enumerate(self.bars):  # a smaller slate than the largest leaves bars out
+            for bar, value in zip(bars, features[k] if k < len(features) else 0 * features[0],
+                                  strict=True):
                 bar.set_height(value)
                 bar.set_alpha(1.0 if best in (None, k) else 0.3)
         said = ("skipped" if answer is None else "about equal" if answer == EQUAL
                 else "ranked " + " > ".join(str(k + 1) for k in answer)
                 if isinstance(answer, tuple) else f"prefers {best + 1}")
-        self.query_title.set_text(f"asked query: features of each option ({said})")
+        self.query_title.set_text("a demonstration: features of the trajectory shown" if shown
+                                  else f"asked query: features of each option ({said})")
         normal = features[0, [i, j]] - features[1, [i, j]] if len(features) == 2 else None
         if normal is not None and np.any(normal):
             direction = np.array([-normal[1], normal[0]]) / np.linalg.norm(normal)
