@@ -377,7 +377,12 @@ def make_query_type(name: str | QueryType, size: int = 2) -> QueryType:
     """A query type from its name (``"preference"``, ``"weak"``, ``"ranking"``) and size K."""
     if isinstance(name, QueryType):
         return name
-    return QUERY_TYPES[choice(name, "query_type", QUERY_TYPES)](size)
+    kind = QUERY_TYPES[choice(name, "query_type", QUERY_TYPES)]
+    try:
+        return kind(size)
+    except (TypeError, ValueError) as error:  # the query type's own "size" is query_size here
+        text = str(error)
+        raise type(error)(f"query_size: {text.removeprefix('size: ')}") from None
 
 
 @dataclass(frozen=True, eq=False)

@@ -614,6 +614,15 @@ def test_a_refused_reset_leaves_the_running_episode_as_it_was():
     np.testing.assert_array_equal(env.reset()[0]["candidates"], twin.reset()[0]["candidates"])
 
 
+def test_pool_options_are_named():
+    for options, error, name in (({"pool_seed": "x"}, TypeError, "pool_seed"),  # numpy's
+                                 ({"pool_seed": -1}, ValueError, "pool_seed"),
+                                 ({"pool_size": 1}, ValueError, "pool_size"),  # query_size
+                                 ({"query_size": 1}, ValueError, "query_size")):  # size
+        with pytest.raises(error, match=f"^{name}: "):
+            QuerySelectionEnv(**options)
+
+
 def test_flags_and_pickling_after_rgb_array_render():
     for name in ("learn_beta", "resample_pool"):
         with pytest.raises(TypeError, match=f"{name}: expected True or False"):

@@ -172,7 +172,8 @@ def test_random_candidates_and_mcmc_belief(rng):
         ({"num_candidates": 0}, "num_candidates"),
         ({"acquisition": "disagreement", "query_type": "ranking", "query_size": 3},
          "acquisition"),
-        ({"query_type": "ranking", "query_size": 9}, "size"),
+        ({"query_type": "ranking", "query_size": 9}, "^query_size: "),
+        ({"query_size": 1}, "^query_size: "),  # named the query type's own "size"
     ],
 )
 def test_bad_arguments_name_themselves(options, name):

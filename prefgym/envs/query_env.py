@@ -48,9 +48,9 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
     if not isinstance(trajectories, str | Path):
         raise TypeError("trajectories: expected a TrajectorySet, a pool name or a .npz path")
     if str(trajectories) == "synthetic":
-        return synthetic_pool(positive_int(config["pool_size"], "pool_size"),
+        return synthetic_pool(positive_int(config["pool_size"], "pool_size", minimum=2),
                               positive_int(config["dim"], "dim", minimum=2),
-                              config["pool_seed"])
+                              positive_int(config["pool_seed"], "pool_seed", minimum=0))
     if str(trajectories).endswith(".npz"):
         return TrajectorySet.load(trajectories)
     from prefgym.sources.pools import load_pool
