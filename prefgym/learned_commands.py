@@ -32,7 +32,8 @@ _ENV_FLAGS: dict[str, dict[str, Any]] = {
 }
 
 #: Library names in errors → the dest of the flag that sets them.
-_ERROR_NAMES = {"env_id": "env", "size": "query_size", "name": "trajectories"}
+_ERROR_NAMES = {"env_id": "env", "size": "query_size", "name": "trajectories",
+                "path": "trajectories"}
 
 
 def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:

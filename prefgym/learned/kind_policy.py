@@ -171,7 +171,8 @@ class KindPolicy(CandidatePolicy):
 
     def candidate_logits(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         """Unmasked logits for one observation (any d and C per kind), shape (1, A)."""
-        tensors = {name: torch.as_tensor(np.asarray(value)[None], dtype=torch.float32)
+        tensors = {name: torch.as_tensor(np.ascontiguousarray(np.asarray(value)[None]),
+                                         dtype=torch.float32)
                    for name, value in observation.items()}
         with torch.no_grad():
             features = kind_features(tensors, self.features_extractor.kinds)

@@ -102,10 +102,13 @@ class CandidatePolicy(MaskableActorCriticPolicy):
         spaces: the scorer is defined for every number of candidates and features. Large
         candidate lists are scored in chunks (the logits do not depend on the chunking).
         """
-        belief = torch.as_tensor(observation["belief"][None], dtype=torch.float32)
-        candidates = torch.as_tensor(observation["candidates"], dtype=torch.float32)
-        utilities = torch.as_tensor(observation["utilities"], dtype=torch.float32)
-        mask = torch.as_tensor(observation["action_mask"], dtype=torch.float32)
+        def tensor(value: np.ndarray) -> torch.Tensor:  # a flipped view has negative strides
+            return torch.as_tensor(np.ascontiguousarray(value), dtype=torch.float32)
+
+        belief = tensor(observation["belief"][None])
+        candidates = tensor(observation["candidates"])
+        utilities = tensor(observation["utilities"])
+        mask = tensor(observation["action_mask"])
         chunks = []
         with torch.no_grad():
             for start in range(0, len(candidates), _CHUNK):
