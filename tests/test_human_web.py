@@ -478,3 +478,53 @@ def test_query_page_with_clips_screenshot(browser, tmp_path):
     server.shutdown()
     server.server_close()
     session.close()
+
+
+@needs_chromium
+def test_a_double_click_or_a_held_key_answers_one_question(browser, tmp_path):
+    # the next question is drawn where the last was: the second click of a double-click
+    # and a key's auto-repeat answered questions the person never saw
+    path = tmp_path / "s.jsonl"
+    with serving(path) as url:
+        page = browser.new_page()
+        try:
+            page.goto(url)
+            page.wait_for_selector("text=Question 1 of 4")
+            page.locator("button.choose").nth(1).dblclick()
+            page.wait_for_selector("text=Question 2 of 4")
+            for _ in range(10):
+                page.keyboard.down("1")  # held: auto-repeat presses
+                time.sleep(0.03)
+            page.keyboard.up("1")
+            page.wait_for_selector("text=Question 3 of 4")
+            time.sleep(0.5)  # the repeats had answered 3 and 4 by now
+            assert progress(page) == "Question 3 of 4"
+        finally:
+            page.close()
+    with Session.open(path) as session:
+        assert [entry["answer"] for entry in session.history] == [1, 0]
+
+
+@needs_chromium
+def test_a_clip_that_fails_shows_the_features_instead(browser, tmp_path):
+    # a machine without the simulator: the first question showed two broken images
+    pytest.importorskip("highway_env")
+    from prefgym.human.clips import ClipStore
+
+    session = Session.create(tmp_path / "s.jsonl", SessionConfig(
+        env="prefgym/Driver-v0", budget=2, seed=4))
+    app = SessionApp(session, ClipStore(session.pool, tmp_path / "clips", cache=False))
+    server = make_server(app, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    page = browser.new_page()
+    page.route("**/clip/*.gif", lambda route: route.fulfill(status=500, body="no simulator"))
+    try:
+        page.goto(session_url(server, app))
+        page.wait_for_selector("text=Question 1 of 2")
+        page.wait_for_function("document.querySelectorAll('.card table').length === 2")
+        assert page.locator("img.clip").count() == 0
+    finally:
+        page.close()
+        server.shutdown()
+        server.server_close()
+        session.close()

@@ -98,9 +98,11 @@ function card(option, position, ranking) {
   node.dataset.position = position;
   node.append(el("div", {className: "label"}, [
     ranking ? el("span", {className: "rank"}) : "", `Option ${position + 1}`]));
-  if (option.clip) {
-    node.append(el("img", {className: "clip", src: option.clip, draggable: false,
-                           alt: `Clip of option ${position + 1}`}));
+  if (option.clip) {  // a clip that cannot be rendered falls back to the features
+    const clip = el("img", {className: "clip", src: option.clip, draggable: false,
+                            alt: `Clip of option ${position + 1}`});
+    clip.onerror = () => clip.replaceWith(featureTable(option.features));
+    node.append(clip);
   } else {
     node.append(featureTable(option.features));
   }
@@ -164,34 +166,42 @@ function render(state) {
     const node = card(option, position, ranking);
     if (ranking) makeRankable(node);
     else node.append(el("button", {textContent: `Option ${position + 1}`,
-                                   className: "choose", onclick: () => send(position)}));
+                                   className: "choose", onclick: once(() => send(position))}));
     options.append(node);
   });
   if (state.kind === "weak") {
     actions.append(el("button", {className: "secondary", textContent: "About equal",
-                                 onclick: () => send("equal")}));
+                                 onclick: once(() => send("equal"))}));
   }
   if (ranking) {
     renumber();
     actions.append(el("button", {textContent: "Submit ranking", id: "submit-ranking",
-      onclick: () => send([...options.children].map((n) => Number(n.dataset.position)))}));
+      onclick: once(() => send([...options.children].map((n) => Number(n.dataset.position))))}));
   }
   if (state.skip) {
     actions.append(el("button", {className: "secondary", textContent: "Can't tell (skip)",
-                                 onclick: () => send(null)}));
+                                 onclick: once(() => send(null))}));
   }
 }
+
+// The second click of a double-click (detail 2) lands on the next question, drawn where the
+// first one was: an answer to a question the person has not seen. So is a held-down key.
+const once = (action) => (event) => { if (event.detail <= 1) action(); };
 
 function setBusy(value) {
   busy = value;
   for (const button of document.querySelectorAll("button")) button.disabled = value;
 }
 
-async function refresh() {
+async function refresh(keepStatus = false) {
   for (;;) {
     try {
       const response = await fetch("state", {cache: "no-store"});
-      if (response.ok) { $("status").textContent = ""; render(await response.json()); return; }
+      if (response.ok) {
+        if (!keepStatus) $("status").textContent = "";
+        render(await response.json());
+        return;
+      }
       $("status").textContent = `The session is not available (${response.status}).`;
       return;
     } catch (error) {
@@ -210,7 +220,10 @@ async function send(answer) {
       body: JSON.stringify({number: current.number, answer: answer})});
     const body = await response.json().catch(() => ({}));
     if (response.ok) { $("status").textContent = ""; render(body); }
-    else { $("status").textContent = body.error || `Error ${response.status}`; await refresh(); }
+    else {
+      $("status").textContent = body.error || `Error ${response.status}`;
+      await refresh(true);  // the message stays beside the question now waiting
+    }
   } catch (error) {
     await refresh();
   } finally {
@@ -219,7 +232,7 @@ async function send(answer) {
 }
 
 document.addEventListener("keydown", (event) => {
-  if (!current || current.done || current.kind === "ranking") return;
+  if (event.repeat || !current || current.done || current.kind === "ranking") return;
   if (event.key === "=" && current.kind === "weak") send("equal");
   const number = Number(event.key);
   if (Number.isInteger(number) && number >= 1 && number <= current.options.length) {
