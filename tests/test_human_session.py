@@ -382,3 +382,27 @@ def test_open_creates_then_resumes(tmp_path):
     with Session.open(path) as session:
         assert session.token == token and len(session.history) == 1
         assert session.config.budget == 2 and session.pending.number == 2
+
+
+def test_an_answer_edited_so_that_it_replays_the_same_is_refused_too(tmp_path):
+    # the last answer decides no later query: an edit to it was resumed and exported silently
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=2, seed=4)) as session:
+        session.submit(1, 0)
+        session.submit(2, 0)
+    lines = records(path)
+    lines[-1]["answer"] = 1
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    with pytest.raises(ValueError, match=r"line 5 \(the answer to query 2\) was changed after "
+                                         r"prefgym wrote it"):
+        Session.resume(path)
+
+
+def test_open_refuses_a_config_the_file_was_not_started_with(tmp_path):
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=3, seed=1)):
+        pass
+    with pytest.raises(ValueError, match=r"config: .* was started with budget=3, not 50"):
+        Session.open(path, SessionConfig(budget=50, seed=1))  # was dropped silently
+    with Session.open(path, SessionConfig(budget=3)) as session:  # seed None: any
+        assert session.config.seed == 1

@@ -190,6 +190,13 @@ def _first_edited(records: list[dict[str, Any]]) -> int | None:
     return None
 
 
+def _what(record: dict[str, Any], index: int) -> str:
+    """What line ``index`` (``record``) of a session file holds, in words."""
+    return ("the header" if index == 0 else
+            f"query {record.get('number')}" if record.get("kind") == "query" else
+            f"the answer to query {record.get('number')}")
+
+
 def _json_line(line: bytes) -> Any:
     try:
         return json.loads(line)
@@ -320,7 +327,13 @@ class Session:
         self._env_done = False
         self.pending: PendingQuery | None = None
         self._shown_at = time.monotonic()
-        self._advance()
+        self._advance()  # the replay: a line edited so that it replays otherwise is named there
+        edited = _first_edited(records)  # an answer changed by hand can replay "fine"
+        if edited is not None:
+            self.env.close()
+            raise ValueError(f"session: {str(path)!r} line {edited + 1} "
+                             f"({_what(records[edited], edited)}) was changed after prefgym "
+                             "wrote it; restore that line to resume or export the session")
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -409,10 +422,20 @@ class Session:
 
     @classmethod
     def open(cls, path: str | Path, config: SessionConfig | None = None) -> Session:
-        """Resume ``path`` if it holds a session, else create one there with ``config``."""
+        """Resume ``path`` if it holds a session — started with ``config``, when one is given
+        (a ``seed`` of None agrees with any) — else create one there with ``config``."""
         path = Path(path)
         if path.exists() and path.stat().st_size > 0:
-            return cls.resume(path)
+            session = cls.resume(path)
+            if config is not None:
+                recorded = asdict(session.config)
+                for name, value in asdict(config).items():
+                    if recorded[name] != value and not (name == "seed" and value is None):
+                        session.close()
+                        raise ValueError(f"config: {str(path)!r} was started with {name}="
+                                         f"{recorded[name]!r}, not {value!r}; open it without "
+                                         f"a config to resume it as it was")
+            return session
         return cls.create(path, config)
 
     def close(self) -> None:
@@ -555,11 +578,8 @@ class Session:
         start = f"session: {str(self.path)!r} cannot be resumed exactly: {problem}"
         edited = _first_edited(self._records[: line + 1])
         if edited is not None:
-            record = self._records[edited]
-            what = ("the header" if edited == 0 else
-                    f"query {record.get('number')}" if record["kind"] == "query" else
-                    f"the answer to query {record.get('number')}")
-            return (f"{start}, because line {edited + 1} ({what}) was changed after prefgym "
+            return (f"{start}, because line {edited + 1} "
+                    f"({_what(self._records[edited], edited)}) was changed after prefgym "
                     "wrote it; restore that line")
         written = {"prefgym": self.header.get("prefgym"), "numpy": self.header.get("numpy")}
         running = {"prefgym": __version__, "numpy": np.__version__}
