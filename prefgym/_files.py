@@ -47,11 +47,23 @@ def sync_directory(path: str | Path) -> None:
 
 def append_json_line(handle: IO[Any], record: Any) -> None:
     """Append ``record`` as one JSON line to an open file (text or binary) and make it
-    durable before returning."""
+    durable before returning. Where that fails (a full disk), the file is cut back to its
+    length before: no part of the line stays in it — and none arrives later from a buffer
+    when the handle is unbuffered (``buffering=0``), as a session journal's is."""
     line = json.dumps(record) + "\n"
-    handle.write(line if isinstance(handle, io.TextIOBase) else line.encode())
-    handle.flush()
-    os.fsync(handle.fileno())
+    size = os.fstat(handle.fileno()).st_size
+    try:
+        if isinstance(handle, io.TextIOBase):
+            handle.write(line)
+        else:
+            data = memoryview(line.encode())
+            while data:  # a raw file may take part of it at a time
+                data = data[handle.write(data) or 0:]
+        handle.flush()
+        os.fsync(handle.fileno())
+    except OSError:
+        os.ftruncate(handle.fileno(), size)
+        raise
 
 
 def make_folder(folder: str | Path, name: str) -> Path:

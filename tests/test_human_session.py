@@ -406,3 +406,29 @@ def test_open_refuses_a_config_the_file_was_not_started_with(tmp_path):
         Session.open(path, SessionConfig(budget=50, seed=1))  # was dropped silently
     with Session.open(path, SessionConfig(budget=3)) as session:  # seed None: any
         assert session.config.seed == 1
+
+
+def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, monkeypatch):
+    # it stayed in the file's buffer and was written later: a resume found an answer the
+    # participant had been told failed (and a retry left two answer lines)
+    import errno
+    import os
+
+    path = tmp_path / "s.jsonl"
+    session = Session.create(path, SessionConfig(budget=3, seed=4))
+    before = path.read_bytes()
+    real_fsync = os.fsync
+
+    def full_disk(descriptor):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError):
+        session.submit(1, 0)
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    assert path.read_bytes() == before and not session.history
+    session.submit(1, 1)  # the retry: one answer line, and the check chain intact
+    session.close()
+    with Session.resume(path) as resumed:
+        assert [entry["answer"] for entry in resumed.history] == [1]
+    assert sum(1 for line in records(path) if line["kind"] == "answer") == 1

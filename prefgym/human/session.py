@@ -260,7 +260,8 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
             raise ValueError(f"path: no session file at {str(path)!r}") from None
         raise ValueError(f"path: cannot {'create' if create else 'open'} {str(path)!r} "
                          f"({error.strerror})") from None
-    handle = os.fdopen(descriptor, "r+b")
+    # unbuffered: an append that fails leaves nothing behind to be written later
+    handle = os.fdopen(descriptor, "r+b", buffering=0)
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -569,8 +570,9 @@ class Session:
             self._append(record)
 
     def _append(self, record: dict[str, Any]) -> None:
-        record["check"] = self._chain = _check(self._chain, record)
+        record["check"] = _check(self._chain, record)
         append_json_line(self._handle, record)
+        self._chain = record["check"]  # only once it is in the file
 
     def _refusal(self, problem: str, line: int, otherwise: str) -> str:
         """Why the file cannot be resumed: ``problem`` (found replaying record ``line``) and
