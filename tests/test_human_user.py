@@ -35,6 +35,7 @@ def test_parse_answer_numbers_options_from_one():
     (Preference(2), ""), (Preference(2), "-1"), (WeakComparison(), "equal"),
     (FullRanking(3), "1 1 2"), (FullRanking(3), "1 2"), (FullRanking(3), "1 2 4"),
     (FullRanking(3), "a b c"), (Preference(2), "1.0"),
+    (Preference(2), "²"), (Preference(2), "١"),  # digits to isdigit, not to int: its message
 ])
 def test_parse_answer_rejects_what_is_not_an_answer(kind, text):
     with pytest.raises(ValueError, match="is not an answer; type"):

@@ -134,6 +134,8 @@ def test_bad_requests_get_4xx_and_change_nothing(served):
         (url + "answer", {"number": 2, "answer": "equal"}, "application/json", 400),
         (url + "answer", {"number": 2, "answer": 0, "extra": 1}, "application/json", 400),
         (url + "answer", [2, 0], "application/json", 400),
+        (url + "answer", {"number": 2.0, "answer": 0}, "application/json", 400),  # not 409
+        (url + "answer", {"number": "2", "answer": 0}, "application/json", 400),
         (url + "answer", {"number": 1, "answer": 0}, "application/json", 409),  # replayed
         (url + "answer", {"number": 3, "answer": 0}, "application/json", 409),  # not yet asked
         (url + "answer", b"number=2&answer=0", "application/x-www-form-urlencoded", 415),

@@ -57,7 +57,7 @@ def parse_answer(text: str, query_type: QueryType) -> Any:
         return EQUAL
     tokens = [t for t in re.split(r"[\s,]+", typed) if t]
     problem = f"{typed!r} is not an answer; type {answer_hint(query_type)}"
-    if not tokens or not all(t.isdigit() for t in tokens):
+    if not tokens or not all(t.isdecimal() and t.isascii() for t in tokens):  # not "²"
         raise ValueError(problem)
     positions = [int(t) - 1 for t in tokens]
     if isinstance(query_type, FullRanking):

@@ -131,6 +131,9 @@ class SessionApp:
         """
         if not isinstance(body, dict) or set(body) != {"number", "answer"}:
             raise ValueError("body: expected a JSON object with exactly 'number' and 'answer'")
+        if isinstance(body["number"], bool) or not isinstance(body["number"], int):
+            raise ValueError(f"number: expected the waiting query's number, an integer, got "
+                             f"{body['number']!r}")  # malformed (400), not stale (409)
         if body["answer"] is None and not self.allow_skip:
             raise ValueError("answer: skipping is not allowed in this session")
         with self._lock:
