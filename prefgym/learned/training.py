@@ -294,6 +294,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
         policy_kwargs={"hidden": config.hidden}, seed=config.seed, device="cpu", verbose=0,
     )
     validation = _Validation(config)
+    start = time.perf_counter()  # wall time: imitation and training
     if config.imitate is not None:  # before any file: a baseline that cannot act here fails now
         imitation = _imitate(model.policy, config)
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
@@ -328,7 +329,6 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
             if config.eval_every and self.num_timesteps // config.eval_every > done:
                 validate(self.num_timesteps)
 
-    start = time.perf_counter()
     with (out / "evaluations.jsonl").open("w") as log, bar:
         if config.imitate is not None:
             timing["imitation"] = imitation
