@@ -618,7 +618,9 @@ class ParticleBelief(Belief):
 
     def _refit(self) -> None:
         target = self._log_posterior(self._samples, self._log_betas)
-        self._log_weights = self._log_weights + target - self._log_target
+        with np.errstate(invalid="ignore"):  # −inf − (−inf): a particle the prior rules out
+            gained = np.where(np.isneginf(self._log_target), -np.inf, target - self._log_target)
+        self._log_weights = self._log_weights + gained  # was NaN there, and then everywhere
         self._log_target = target
         self._resample_if_degenerate()
 
@@ -702,7 +704,13 @@ class MCMCBelief(Belief):
 
     def _refit(self) -> None:
         scale = self._proposal_scale() if self.proposal_scale is None else self.proposal_scale
-        starts = self.rng.choice(self.num_samples, size=self.num_chains, replace=False)
+        finite = np.isfinite(self._log_target)
+        if finite.all():
+            starts = self.rng.choice(self.num_samples, size=self.num_chains, replace=False)
+        else:  # a chain started where the prior rules out could stay there: a kept sample
+            support = np.flatnonzero(finite) if finite.any() else np.arange(self.num_samples)
+            starts = self.rng.choice(support, size=self.num_chains,
+                                     replace=len(support) < self.num_chains)
         samples, log_betas = self._samples[starts], self._log_betas[starts]
         log_target = self._log_posterior(samples, log_betas)
         per_chain = -(-self.num_samples // self.num_chains)

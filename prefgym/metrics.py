@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from scipy.special import logsumexp
 from scipy.stats import kendalltau, rankdata
 
 from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector
@@ -32,7 +33,6 @@ from prefgym.beliefs import (
     Belief,
     UtilityBelief,
     mean_directions,
-    predictive_probabilities,
     row_dots,
 )
 from prefgym.queries import Query, QueryType
@@ -102,9 +102,14 @@ def answer_log_likelihood(
     belief = _check_utility_belief(belief)
     _check_answers(belief, queries, answers)
     total = 0.0
+    with np.errstate(divide="ignore"):  # a zero weight is log 0 = −inf: no term
+        log_weights = np.log(belief.weights)
     for query, answer in zip(queries, answers, strict=True):
         response = query.query_type.response_index(answer)
-        total += float(np.log(predictive_probabilities(belief, query)[response]))
+        utilities = belief.utilities(query.features).T  # (M, K)
+        log_probs = query.query_type.log_likelihoods(utilities, belief.delta)[:, response]
+        # in log space: the predictive probability itself underflows for |u| in the hundreds
+        total += float(logsumexp(log_weights + log_probs))
     return total / len(queries)
 
 

@@ -414,8 +414,23 @@ class Query:
                 f"features: a {self.query_type!r} needs {self.query_type.size} rows, "
                 f"got {features.shape[0]}"
             )
+        if features is self.features:  # the caller's array: theirs to change, not ours
+            features = features.copy()
         features.flags.writeable = False
         object.__setattr__(self, "features", features)
+        if self.step_features is not None:
+            try:
+                steps = np.array(self.step_features, dtype=np.float64)  # a copy
+            except (TypeError, ValueError) as error:
+                raise TypeError("step_features: expected a numeric array (K, T, d)") from error
+            if steps.ndim != 3 or steps.shape[0] != features.shape[0] or (
+                    steps.shape[2] != features.shape[1]):
+                raise ValueError(f"step_features: expected shape ({features.shape[0]}, T, "
+                                 f"{features.shape[1]}), got {steps.shape}")
+            if not np.all(np.isfinite(steps)):
+                raise ValueError("step_features: contains NaN or infinite values")
+            steps.flags.writeable = False
+            object.__setattr__(self, "step_features", steps)
 
     @classmethod
     def from_pool(

@@ -335,6 +335,13 @@ class NoisyTeacher(SoftmaxUser):
         tired = self.mistake_rate + self.fatigue * self.questions
         return max(self.mistake_rate, min(tired, self.MAX_MISTAKE_RATE))
 
+    def draw_responses(self, query_type: QueryType, features: np.ndarray,
+                       rng: np.random.Generator) -> np.ndarray:
+        """Not for a teacher: its answers skip (no index), tire and err one by one, and the
+        inherited softmax draw had none of that; ask with :meth:`respond`."""
+        raise NotImplementedError("draw_responses: a NoisyTeacher answers one query at a "
+                                  "time (it skips, tires and errs); use respond")
+
     def respond(self, query: Query, rng: Any = None) -> Any:
         rng = as_generator(rng)
         self._check(query)

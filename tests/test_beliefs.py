@@ -220,3 +220,37 @@ def test_bad_update_changes_nothing(rng):
     assert belief.num_answers == 0 and belief.history == []
     np.testing.assert_array_equal(belief.samples, samples)
     np.testing.assert_array_equal(belief.weights, weights)
+
+
+def test_a_prior_with_a_zero_region_survives_demonstrations_and_mcmc():
+    # −inf − (−inf) made every particle weight NaN after a demonstration; MCMC kept chains
+    # that started where the prior is zero as posterior samples
+    import warnings
+
+    from prefgym.queries import Demonstration
+
+    half = lambda samples: np.where(samples[:, 0] > -0.3, 0.0, -np.inf)  # noqa: E731
+    belief = pg.ParticleBelief(2, 1000, log_prior=half, rng=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        belief.add_demonstrations([Demonstration([1.0, 0.0])], pg.TrajectorySet(np.eye(2)))
+    assert np.isfinite(belief.weights).all() and belief.effective_sample_size > 100
+    assert np.all(belief.weights[belief.samples[:, 0] <= -0.3] == 0)
+    cap = lambda samples: np.where(samples[:, 0] > 0.99, 0.0, -np.inf)  # noqa: E731
+    for mcmc in (pg.MCMCBelief(2, log_prior=cap, rng=0), pg.MCMCBelief.aprel(2, log_prior=cap,
+                                                                              rng=0)):
+        assert np.isfinite(mcmc.log_density()).all() and mcmc.samples[:, 0].min() > 0.99
+        mcmc.update(pg.Query(pg.Preference(2), np.array([[1.0, 0.2], [0.0, 1.0]])), 0)
+        assert np.isfinite(mcmc.log_density()).all()
+
+
+def test_a_query_keeps_its_own_copy_of_the_features():
+    buffer = np.array([[1.0, 0.0], [0.0, 1.0], [5.0, 5.0]])
+    query = pg.Query(pg.Preference(2), buffer[:2])
+    assert buffer.flags.writeable  # the caller's array stayed writable
+    buffer[:2] = [[0.0, 1.0], [1.0, 0.0]]  # reused: the answered query must not follow it
+    np.testing.assert_array_equal(query.features, [[1.0, 0.0], [0.0, 1.0]])
+    for steps, error in ((np.ones((7, 3, 5)), ValueError), (np.full((2, 3, 2), np.nan),
+                                                           ValueError)):
+        with pytest.raises(error, match="step_features"):
+            pg.Query(pg.Preference(2), np.eye(2), step_features=steps)

@@ -213,3 +213,18 @@ def test_true_rankings_give_kendall_taus_exactly(num):
     assert rankings.kendall_taus(estimate, np.array([1]))[0] == kendall_taus(estimate, fresh)[0]
     with pytest.raises(ValueError, match="truths"):
         TrueRankings([[1.0]])
+
+
+def test_answer_log_likelihood_stays_finite_where_the_probability_underflows():
+    # the log of the predictive probability was −inf (a divide-by-zero warning) at |u| ~ 1000
+    from prefgym import Preference, Query
+
+    belief = ParticleBelief(2, 200, beta=100.0, rng=0,
+                            log_prior=lambda s: np.where(s[:, 0] > 0.5, 0.0, -np.inf))
+    query = Query(Preference(2), [[10.0, 0.0], [-10.0, 0.0]])
+    utilities = belief.utilities(query.features)  # (K, M)
+    with np.errstate(divide="ignore"):
+        terms = np.log(belief.weights) - np.logaddexp(0.0, utilities[0] - utilities[1])
+    value = metrics.answer_log_likelihood(belief, [query], [1])
+    assert np.isfinite(value) and value < -500
+    assert value == pytest.approx(np.logaddexp.reduce(terms))

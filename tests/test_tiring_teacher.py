@@ -155,3 +155,10 @@ def test_tiring_teacher_env_and_the_skip_aware_baseline() -> None:
                                  ({"skip_ties": -1.0}, ValueError, "skip_ties")):
         with pytest.raises(error, match=f"^{name}: "):  # at construction, not at the first step
             BaselinePolicy("mutual_information", **options)
+
+
+def test_a_teacher_does_not_pretend_to_draw_answers_in_bulk():
+    # the inherited softmax draw had no mistakes, skips or fatigue
+    teacher = NoisyTeacher([1.0, 0.0], beta=1e6, mistake_rate=0.45, skip_ties=0.5)
+    with pytest.raises(NotImplementedError, match="respond"):
+        teacher.draw_responses(Preference(2), np.zeros((3, 2, 2)), np.random.default_rng(0))
