@@ -345,6 +345,20 @@ def people_for(pool: TrajectorySet) -> list[str]:
     return [name for name in PEOPLE if _misfit(name, pool) is None]
 
 
+def check_person_teacher(name: str, teacher: Any) -> None:
+    """A TypeError/ValueError naming ``teacher`` unless it is None, or NoisyTeacher options
+    (:func:`~prefgym.users.check_teacher`) for the ``linear`` person: a teacher's reward is
+    linear."""
+    if teacher is not None and not isinstance(teacher, dict):
+        raise TypeError(f"teacher: expected a dict of NoisyTeacher options or None, got "
+                        f"{type(teacher).__name__}")
+    if teacher:
+        if name != "linear":
+            raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
+                             f"combined with person={name!r}")
+        check_teacher(teacher)
+
+
 def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: float = 1.0,
                 delta: float = 1.0, true_weights: Sequence[float] | np.ndarray | None = None,
                 teacher: dict[str, Any] | None = None) -> SoftmaxUser:
@@ -392,14 +406,8 @@ def make_person(name: str, pool: TrajectorySet, rng: np.random.Generator, beta: 
             raise ValueError(f"true_weights: only the 'linear' person has weights, not {name!r}")
         weights = as_vector(true_weights, "true_weights", pool.dim)
         as_unit_vector(weights, "true_weights")  # refuses the zero vector
-    if teacher is not None and not isinstance(teacher, dict):
-        raise TypeError(f"teacher: expected a dict of NoisyTeacher options or None, got "
-                        f"{type(teacher).__name__}")
+    check_person_teacher(name, teacher)
     if teacher:
-        if name != "linear":
-            raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
-                             f"person {name!r}")
-        check_teacher(teacher)
         return _linear(pool, rng, beta, delta, weights, teacher)
     return PEOPLE[name].build(pool, rng, beta, delta, weights)
 

@@ -24,12 +24,11 @@ from prefgym.envs.actions import ACTION_MODES, CandidateActions, SlateActions, w
 from prefgym.envs.observation import ObservationEncoder, fitted_weights
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut, LearningLoop
-from prefgym.people import check_person, make_person
+from prefgym.people import check_person, check_person_teacher, make_person
 from prefgym.queries import Query, make_query_type
 from prefgym.search import focused_slates, search_slates
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
-from prefgym.users import check_teacher
 
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 RESET_OPTIONS = ("true_weights", "user")
@@ -276,13 +275,7 @@ class QuerySelectionEnv(gym.Env):
                 raise ValueError(f"{name}: only for the linear beliefs "
                                  f"({', '.join(LINEAR_BELIEFS)}), got belief="
                                  f"{self.belief_name!r}")
-        if config["teacher"] is not None and not isinstance(config["teacher"], dict):
-            raise TypeError("teacher: expected a dict of NoisyTeacher options or None")
-        if config["teacher"] and self.person != "linear":
-            raise ValueError(f"teacher: a NoisyTeacher has a linear reward; it cannot be "
-                             f"combined with person={self.person!r}")
-        if config["teacher"]:
-            check_teacher(config["teacher"])
+        check_person_teacher(self.person, config["teacher"])
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
