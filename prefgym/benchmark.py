@@ -44,6 +44,7 @@ from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
 from prefgym.envs.query_env import MEASURES
+from prefgym.envs.registration import check_env_id
 from prefgym.queries import QUERY_TYPES
 from prefgym.report import REPORT_FILES
 
@@ -138,11 +139,8 @@ class CompareConfig:
             if self.num_candidates < self.batch_size:
                 raise ValueError(f"batch_size: {self.batch_size} is more than the "
                                  f"{self.num_candidates} candidates")
-        known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
         for env_id in self.envs:
-            if env_id not in known:
-                raise ValueError(f"envs: unknown id {env_id!r}; expected one of "
-                                 f"{', '.join(known)}")
+            check_env_id(env_id, "envs")
         policies = {spec: make(spec, self.batch_method, num_candidates=self.num_candidates)
                     for spec in self.policies}
         names: dict[str, str] = {}

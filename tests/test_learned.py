@@ -217,7 +217,7 @@ def test_train_command_writes_the_model_and_its_config_and_never_overwrites(tmp_
     (("train", "--steps", "10"), "the following arguments are required: --out"),
     (("train", "--steps", "10", "--out", "x", "--gamma", "2"), "--gamma: expected a number"),
     (("train", "--steps", "10", "--out", "x", "--env", "prefgym/Nope-v0"),
-     "--env: unknown 'prefgym/Nope-v0'"),
+     "--env: unknown id 'prefgym/Nope-v0'"),
     (("train", "--steps", "10", "--out", "x", "--query-type", "essay"),
      "argument --query-type: invalid choice: 'essay'"),
     (("train", "--steps", "10", "--out", "x", "--reward", "money"),

@@ -46,6 +46,15 @@ def setting_ids() -> list[str]:
     return [f"prefgym/{stem}-v0" for stem in _settings()]
 
 
+def check_env_id(value: Any, name: str) -> str:
+    """``value`` if it is a registered prefgym env id, else a ValueError naming ``name``
+    and listing every one (pools and settings)."""
+    known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
+    if value not in known:
+        raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}")
+    return value
+
+
 def register_envs() -> None:
     """Register ``prefgym/Synthetic-v0``, one id per bundled trajectory pool, and the
     settings: ``prefgym/TiringTeacher-v0`` (Synthetic with

@@ -40,6 +40,7 @@ from prefgym._files import check_writable, make_folder
 from prefgym._validation import boolean, positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
+from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import episode_auc, evaluate
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
@@ -117,12 +118,7 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
-        if not isinstance(self.env_id, str) or not self.env_id.startswith("prefgym/"):
-            raise ValueError(f"env_id: expected a prefgym env id, got {self.env_id!r}")
-        if self.env_id not in gym.registry:
-            known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
-            raise ValueError(f"env_id: unknown {self.env_id!r}; expected one of "
-                             f"{', '.join(known)}")
+        check_env_id(self.env_id, "env_id")
         for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
                      "eval_seeds"):
             value = getattr(self, name)
