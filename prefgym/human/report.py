@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym.human.session import Session
+from prefgym.human.session import Session, json_answer
 from prefgym.metrics import answer_accuracy, answer_log_likelihood
 from prefgym.queries import Query
 
@@ -41,7 +41,7 @@ def _entry(session: Session, entry: dict[str, Any]) -> dict[str, Any]:
         probability = float(predicted[query.query_type.response_index(answer)])
     return {
         "number": entry["number"], "holdout": entry["holdout"], "slate": entry["slate"],
-        "answer": list(answer) if isinstance(answer, tuple) else answer,
+        "answer": json_answer(answer),
         "seconds": entry.get("seconds"), "time": entry.get("time"),
         "final_belief_probability": probability,
     }

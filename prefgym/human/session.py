@@ -165,7 +165,8 @@ def _to_env_order(answer: Any, order: tuple[int, ...]) -> Any:
     return answer  # EQUAL
 
 
-def _json_answer(answer: Any) -> Any:
+def json_answer(answer: Any) -> Any:
+    """An answer as a session file holds it: a ranking (a tuple) as a list."""
     return list(answer) if isinstance(answer, tuple) else answer
 
 
@@ -513,7 +514,7 @@ class Session:
                 ) -> None:
         if recorded is None:
             recorded = {"kind": "answer", "number": pending.number,
-                        "answer": _json_answer(answer),
+                        "answer": json_answer(answer),
                         "seconds": round(time.monotonic() - self._shown_at, 2), "time": _now()}
             self._append(recorded)
         self.history.append({**self._queries[pending.number], **recorded, "answer": answer,
