@@ -14,13 +14,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import choice
+from prefgym._validation import positive_int
 from prefgym.baselines import BaselinePolicy
 from prefgym.batch import BATCH_METHODS
 from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
-from prefgym.envs.registration import env_ids, setting_ids
+from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
@@ -63,9 +63,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         AUC, named in ``best``; paired by seed: the same people, pools and answer noise),
         ``alignment_final``, ``queries`` (mean per episode) and ``ms_per_query``.
     """
-    if not isinstance(seeds, int) or seeds < 2:
-        raise ValueError(f"seeds: expected an integer >= 2, got {seeds!r}")
-    choice(env_id, "env_id", [*env_ids(), *setting_ids()])
+    positive_int(seeds, "seeds", minimum=2)
+    check_env_id(env_id, "env_id")
     load_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)
@@ -112,9 +111,8 @@ def decision_times(
         Per policy: ``policy``, ``candidates``, ``ms_per_query`` (mean over ``seeds`` ×
         ``queries`` decisions) and ``speedup`` relative to mutual information.
     """
-    if not isinstance(queries, int) or queries < 1:
-        raise ValueError(f"queries: expected a positive integer, got {queries!r}")
-    choice(env_id, "env_id", [*env_ids(), *setting_ids()])
+    positive_int(queries, "queries")
+    check_env_id(env_id, "env_id")
     env = gym.make(env_id, num_candidates=None, budget=queries, **env_options)
     policies = {"learned": load_policy(model),
                 "mutual_information": BaselinePolicy("mutual_information")}

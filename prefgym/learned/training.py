@@ -124,8 +124,7 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-        if not isinstance(self.eval_every, int) or self.eval_every < 0:
-            raise ValueError(f"eval_every: expected an integer >= 0, got {self.eval_every!r}")
+        positive_int(self.eval_every, "eval_every", minimum=0)
         if not isinstance(self.env_options, dict):
             raise TypeError("env_options: expected a dict of env options")
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef"):
