@@ -418,6 +418,14 @@ class Query:
             features = features.copy()
         features.flags.writeable = False
         object.__setattr__(self, "features", features)
+        if self.slate is not None:  # what the optimizer leaves out as asked: one per member
+            slate = tuple(self.slate)
+            if (len(slate) != features.shape[0] or len(set(slate)) != len(slate)
+                    or not all(isinstance(i, numbers.Integral) and not isinstance(i, bool)
+                               and i >= 0 for i in slate)):
+                raise ValueError(f"slate: expected {features.shape[0]} distinct pool indices "
+                                 f"≥ 0, one per row of features, got {self.slate!r}")
+            object.__setattr__(self, "slate", tuple(int(i) for i in slate))
         if self.step_features is not None:
             try:
                 steps = np.array(self.step_features, dtype=np.float64)  # a copy

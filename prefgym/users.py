@@ -119,6 +119,8 @@ class SoftmaxUser:
         """
         features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
+        if not np.all(np.isfinite(features)):
+            raise ValueError("features: contains NaN or infinite values")
         return features @ self.weights
 
     def rewards(self, query: Query) -> np.ndarray:

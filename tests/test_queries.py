@@ -433,3 +433,14 @@ def test_query_likelihood_via_features() -> None:
 def test_query_from_pool_rejects_non_query_type(pool: TrajectorySet) -> None:
     with pytest.raises(TypeError, match="query_type"):
         Query.from_pool("preference", [0, 1], pool)
+
+
+def test_a_query_checks_the_slate_it_names():
+    # the optimizer leaves a belief's asked slates out by them: (5, 5, 9) for a pair was kept
+    with pytest.raises(ValueError, match="slate: expected 2 distinct pool indices"):
+        Query(Preference(2), np.eye(2), slate=(5, 5, 9))
+    with pytest.raises(ValueError, match="slate: "):
+        Query(Preference(2), np.eye(2), slate=(3, 3))
+    assert Query(Preference(2), np.eye(2), slate=(np.int64(4), 1)).slate == (4, 1)
+    with pytest.raises(ValueError, match="features: contains NaN"):
+        prefgym.SoftmaxUser(np.ones(2)).reward([[np.nan, 1.0]])
