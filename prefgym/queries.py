@@ -114,6 +114,7 @@ class QueryType(ABC):
                                delta: float = 1.0) -> np.ndarray:
         """Log-probability of the given response of each slate: utilities (..., K) and
         response indices broadcastable to (...) → (...) (:meth:`log_likelihoods`, picked)."""
+        responses = self._checked_responses(responses)
         log_p = self.log_likelihoods(utilities, delta)
         chosen = np.broadcast_to(responses, log_p.shape[:-1])
         # picked from the flat array: take_along_axis is 3x slower on these small blocks
@@ -141,6 +142,16 @@ class QueryType(ABC):
         gradient : ndarray, shape (..., K)
         hessian : ndarray, shape (..., K, K)
         """
+
+    def _checked_responses(self, responses: Any) -> np.ndarray:
+        """``responses`` as response indices in 0..R−1, or a ValueError naming them (an
+        index past R read another slate's entry, −1 the last answer's)."""
+        indices = np.asarray(responses)
+        if indices.size and (not np.issubdtype(indices.dtype, np.integer)
+                             or indices.min() < 0 or indices.max() >= self.num_responses):
+            raise ValueError(f"responses: expected response indices in "
+                             f"0..{self.num_responses - 1}, got {indices.ravel()[:8].tolist()}")
+        return indices
 
     @abstractmethod
     def response_index(self, answer: Any) -> int:
@@ -213,6 +224,7 @@ class Preference(QueryType):
         u = np.asarray(utilities, dtype=np.float64)
         if u.shape[-1] != 2:
             return super().chosen_log_likelihoods(u, responses, delta)
+        responses = self._checked_responses(responses)
         gap, tail = _pair_gap_and_tail(u)  # only the chosen column, the same operations
         signed = np.where(np.broadcast_to(responses, gap.shape) == 0, gap, -gap)
         return np.subtract(np.minimum(signed, 0.0, out=signed), tail, out=signed)
@@ -220,7 +232,7 @@ class Preference(QueryType):
     def log_likelihood_derivatives(self, utilities: np.ndarray, responses: np.ndarray,
                                    delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         u = np.asarray(utilities, dtype=np.float64)
-        chosen = np.asarray(responses)[..., None]
+        chosen = self._checked_responses(responses)[..., None]
         return _softmax_stage_derivatives(u, chosen, np.ones(u.shape[:-1] + (1, self.size)))
 
     def response_index(self, answer: Any) -> int:
@@ -262,7 +274,7 @@ class WeakComparison(QueryType):
         # "equal" is their sum; the second derivatives are −σ(x)σ(−x) at those points.
         delta = positive_float(delta, "delta")
         u = np.asarray(utilities, dtype=np.float64)
-        responses = np.asarray(responses)
+        responses = self._checked_responses(responses)
         gap = u[..., 1] - u[..., 0]
         up, down = delta + gap, delta - gap
         slope = np.where(responses == 1, 0.0, -_sigmoid(up)) + np.where(
@@ -347,8 +359,9 @@ class FullRanking(QueryType):
                                    delta: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         # K softmax stages: stage i chooses σ_i among the suffix {σ_i, …, σ_{K−1}}.
         u = np.asarray(utilities, dtype=np.float64)
-        suffixes = self._suffixes[np.asarray(responses)]  # (..., K) subset rows
-        return _softmax_stage_derivatives(u, self._orders[np.asarray(responses)],
+        responses = self._checked_responses(responses)
+        suffixes = self._suffixes[responses]  # (..., K) subset rows
+        return _softmax_stage_derivatives(u, self._orders[responses],
                                           self._members[suffixes])
 
     def response_index(self, answer: Any) -> int:

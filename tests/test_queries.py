@@ -444,3 +444,18 @@ def test_a_query_checks_the_slate_it_names():
     assert Query(Preference(2), np.eye(2), slate=(np.int64(4), 1)).slate == (4, 1)
     with pytest.raises(ValueError, match="features: contains NaN"):
         prefgym.SoftmaxUser(np.ones(2)).reward([[np.nan, 1.0]])
+
+
+@pytest.mark.parametrize("kind, utilities", [
+    (Preference(3), np.array([[0.0, 1.0, 2.0], [5.0, 0.0, 0.0]])),
+    (Preference(2), np.array([[0.0, 3.0], [1.0, 0.0]])),
+    (WeakComparison(), np.array([[0.0, 3.0], [1.0, 0.0]])),
+    (FullRanking(3), np.array([[0.0, 1.0, 2.0], [5.0, 0.0, 0.0]]))])
+def test_response_indices_out_of_range_are_refused(kind, utilities):
+    # Preference(3) read slate 1's entry for response 3 of slate 0; −1 meant the last answer;
+    # WeakComparison took any other index as "equal"
+    for bad in (np.array([kind.num_responses, 0]), np.array([-1, 0]), np.array([0.5, 0.0])):
+        with pytest.raises(ValueError, match="responses: expected response indices"):
+            kind.chosen_log_likelihoods(utilities, bad)
+        with pytest.raises(ValueError, match="responses: expected response indices"):
+            kind.log_likelihood_derivatives(utilities, bad)
