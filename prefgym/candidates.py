@@ -129,13 +129,23 @@ def first_distinct(draws: np.ndarray, pool_size: int
     return ordered, keys, kept & valid
 
 
+def _draw_plan(pool_size: int, size: int, num: int) -> str:
+    """How :func:`random_subsets` draws ``num``: ``"all"`` of them, ``"list"`` (most of a
+    listable set, from the list), ``"distinct"`` (rounds of K distinct members) or
+    ``"independent"`` (rounds of K independent members)."""
+    total = math.comb(pool_size, size)
+    if num >= total:
+        return "all"
+    if 2 * num > total and total <= MAX_ALL_SUBSETS:
+        return "list"
+    return "distinct" if size * (size - 1) > 2 * pool_size * math.log(2) else "independent"
+
+
 def draws_independently(pool_size: int, size: int, num: int) -> bool:
     """Whether :func:`random_subsets` of ``num`` starts with a round of ``2·num + 8`` slates of
     K independent members (``rng.integers(N, size=(2·num + 8, K))``) — what
     :mod:`prefgym.envs.candidate_draws` repeats for many envs at once."""
-    total = math.comb(pool_size, size)
-    return (num < total and not (2 * num > total and total <= MAX_ALL_SUBSETS)
-            and size * (size - 1) <= 2 * pool_size * math.log(2))
+    return _draw_plan(pool_size, size, num) == "independent"
 
 
 def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator) -> np.ndarray:
@@ -148,12 +158,13 @@ def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator
     members repeat one more often than not (K(K − 1) > 2N ln 2). (Near the total, or with K
     near N, independent draws were mostly repeats: 19,899 of 19,900 pairs took 13 s.)
     """
-    total = math.comb(pool_size, size)
-    if num >= total:
+    plan = _draw_plan(pool_size, size, num)
+    if plan == "all":
         return all_subsets(pool_size, size)
-    if 2 * num > total and total <= MAX_ALL_SUBSETS:
-        return all_subsets(pool_size, size)[rng.choice(total, num, replace=False)]
-    distinct = size * (size - 1) > 2 * pool_size * math.log(2)
+    if plan == "list":
+        subsets = all_subsets(pool_size, size)
+        return subsets[rng.choice(len(subsets), num, replace=False)]
+    distinct = plan == "distinct"
     found = np.empty((0, size), dtype=np.int64)
     while len(found) < num:
         rounds = 2 * (num - len(found)) + 8
