@@ -402,7 +402,7 @@ def test_open_refuses_a_config_the_file_was_not_started_with(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=3, seed=1)):
         pass
-    with pytest.raises(ValueError, match=r"config: .* was started with budget=3, not 50"):
+    with pytest.raises(ValueError, match=r"^budget: .* was started with 3, not 50; omit it"):
         Session.open(path, SessionConfig(budget=50, seed=1))  # was dropped silently
     with Session.open(path, SessionConfig(budget=3)) as session:  # seed None: any
         assert session.config.seed == 1

@@ -6,7 +6,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, path_text
@@ -29,12 +28,7 @@ def _open_session(args: argparse.Namespace) -> Session:
     path = Path(args.session or f"prefgym-session-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     if path.exists() and path.stat().st_size > 0:
         session = Session.resume(path)
-        recorded = asdict(session.config)
-        for name, value in given.items():
-            if recorded[name] != value:
-                session.close()
-                raise ValueError(f"{name}: {path} was started with {recorded[name]!r}, not "
-                                 f"{value!r}; omit it to resume")
+        session.check_started_with(given)
         print(f"Resuming {path}: {len(session.history)} of {session.total} answered.",
               flush=True)
         return session

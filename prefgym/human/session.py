@@ -430,15 +430,20 @@ class Session:
         if path.exists() and path.stat().st_size > 0:
             session = cls.resume(path)
             if config is not None:
-                recorded = asdict(session.config)
-                for name, value in asdict(config).items():
-                    if recorded[name] != value and not (name == "seed" and value is None):
-                        session.close()
-                        raise ValueError(f"config: {str(path)!r} was started with {name}="
-                                         f"{recorded[name]!r}, not {value!r}; open it without "
-                                         f"a config to resume it as it was")
+                session.check_started_with({name: value for name, value in asdict(config).items()
+                                            if not (name == "seed" and value is None)})
             return session
         return cls.create(path, config)
+
+    def check_started_with(self, given: dict[str, Any]) -> None:
+        """A ValueError naming the first option of ``given`` (a :class:`SessionConfig` field
+        → value) this session's file was not started with; the session is closed first."""
+        recorded = asdict(self.config)
+        for name, value in given.items():
+            if recorded[name] != value:
+                self.close()
+                raise ValueError(f"{name}: {self.path} was started with {recorded[name]!r}, "
+                                 f"not {value!r}; omit it to resume")
 
     def close(self) -> None:
         """Release the session file and the environment."""
