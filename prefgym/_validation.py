@@ -62,6 +62,20 @@ def as_unit_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     return vector / norm
 
 
+def renamed(error: Exception, old: str, new: str) -> Exception:
+    """``error`` with its leading ``old: `` read ``new: `` (an error of the same type), for a
+    check made under another name than the caller's; one naming something else, as it is."""
+    text = str(error)
+    if not text.startswith(f"{old}: "):
+        return error
+    return type(error)(f"{new}: {text.removeprefix(f'{old}: ')}")
+
+
+def is_integer(value: Any) -> bool:
+    """An int or a numpy integer, not a bool (which Python counts as an int)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
 def positive_float(value: Any, name: str) -> float:
     """A finite float > 0."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -100,7 +114,7 @@ def boolean(value: Any, name: str) -> bool:
 
 def positive_int(value: Any, name: str, minimum: int = 1) -> int:
     """An int ≥ ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+    if not is_integer(value):
         raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
     if value < minimum:
         raise ValueError(f"{name}: expected an integer ≥ {minimum}, got {value}")
@@ -119,6 +133,6 @@ def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
     """A ``numpy.random.Generator`` (an int or None seeds a new one)."""
     if isinstance(rng, np.random.Generator):
         return rng
-    if rng is None or isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+    if rng is None or is_integer(rng):
         return np.random.default_rng(rng)
     raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None")

@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import acquisition as acq
-from prefgym._validation import choice
+from prefgym._validation import choice, renamed
 from prefgym.batch import BATCH_METHODS
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import QUERY_KINDS
@@ -71,10 +71,7 @@ class BaselinePolicy:
             QueryOptimizer(self.acquisition, num_candidates=num_candidates,
                            top_candidates=top_candidates, skip_within=skip_ties)
         except (TypeError, ValueError) as error:
-            name, colon, rest = str(error).partition(": ")
-            if name != "skip_within":
-                raise
-            raise type(error)(f"skip_ties: {rest}") from None
+            raise renamed(error, "skip_within", "skip_ties") from None
         self.name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
         if skip_ties:
             self.name += f"(skips<{skip_ties:g})"

@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from prefgym._validation import is_integer
 from prefgym.envs.query_env import MEASURES
 from prefgym.stats import curve_areas
 
@@ -57,7 +58,7 @@ class EvaluationResult:
 
 
 def _seed_list(seeds: int | Iterable[int]) -> list[int]:
-    if isinstance(seeds, int | np.integer) and not isinstance(seeds, bool):
+    if is_integer(seeds):
         if seeds < 1:
             raise ValueError(f"seeds: expected a positive count or a list of seeds, got {seeds}")
         return list(range(int(seeds)))
@@ -67,8 +68,7 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
     values = list(seeds)
     if not values:
         raise ValueError("seeds: expected at least one seed")
-    if not all(isinstance(s, int | np.integer) and not isinstance(s, bool) and s >= 0
-               for s in values):
+    if not all(is_integer(s) and s >= 0 for s in values):
         raise ValueError(f"seeds: expected integers ≥ 0, got {values!r}")
     return [int(s) for s in values]
 

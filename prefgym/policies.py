@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from prefgym._validation import renamed
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 
 __all__ = ["BaselinePolicy", "InformationPerSecondPolicy", "baseline", "load", "make"]
@@ -46,5 +47,5 @@ def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
         try:
             return load(name[len("ppo:"):])
         except ValueError as error:  # the model file is this argument's: name it
-            raise ValueError(f"policy: {str(error).removeprefix('path: ')}") from None
+            raise renamed(error, "path", "policy") from None
     return baseline(name, batch_method, **options)

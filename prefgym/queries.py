@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,7 +28,14 @@ from typing import Any
 import numpy as np
 
 from prefgym._numerics import logsumexp, softplus
-from prefgym._validation import as_feature_matrix, choice, positive_float, positive_int
+from prefgym._validation import (
+    as_feature_matrix,
+    choice,
+    is_integer,
+    positive_float,
+    positive_int,
+    renamed,
+)
 from prefgym.trajectories import TrajectorySet
 
 EQUAL = "equal"
@@ -61,10 +67,6 @@ def _pair_gap_and_tail(utilities: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _sigmoid(values: np.ndarray) -> np.ndarray:
     """``1 / (1 + e^{−x})`` without overflow, elementwise."""
     return np.exp(-np.logaddexp(0.0, -values))
-
-
-def _is_index(value: Any) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 class QueryType(ABC):
@@ -236,7 +238,7 @@ class Preference(QueryType):
         return _softmax_stage_derivatives(u, chosen, np.ones(u.shape[:-1] + (1, self.size)))
 
     def response_index(self, answer: Any) -> int:
-        if not _is_index(answer) or not 0 <= answer < self.size:
+        if not is_integer(answer) or not 0 <= answer < self.size:
             raise ValueError(
                 f"answer: expected the slate position of the preferred trajectory, an integer "
                 f"in 0..{self.size - 1}, got {answer!r}"
@@ -288,7 +290,7 @@ class WeakComparison(QueryType):
     def response_index(self, answer: Any) -> int:
         if isinstance(answer, str) and answer == EQUAL:
             return 2
-        if _is_index(answer) and 0 <= answer < 2:
+        if is_integer(answer) and 0 <= answer < 2:
             return int(answer)
         raise ValueError(f"answer: expected 0, 1 or {EQUAL!r}, got {answer!r}")
 
@@ -371,7 +373,7 @@ class FullRanking(QueryType):
                 f"best first (a permutation of 0..{self.size - 1}), got {answer!r}"
             )
         order = list(answer)
-        if not all(_is_index(v) for v in order) or tuple(order) not in self._index:
+        if not all(is_integer(v) for v in order) or tuple(order) not in self._index:
             raise ValueError(
                 f"answer: {order!r} is not a ranking of {self.size} trajectories; expected each "
                 f"of 0..{self.size - 1} exactly once, best first"
@@ -394,8 +396,7 @@ def make_query_type(name: str | QueryType, size: int = 2) -> QueryType:
     try:
         return kind(size)
     except (TypeError, ValueError) as error:  # the query type's own "size" is query_size here
-        text = str(error)
-        raise type(error)(f"query_size: {text.removeprefix('size: ')}") from None
+        raise renamed(error, "size", "query_size") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -434,8 +435,7 @@ class Query:
         if self.slate is not None:  # what the optimizer leaves out as asked: one per member
             slate = tuple(self.slate)
             if (len(slate) != features.shape[0] or len(set(slate)) != len(slate)
-                    or not all(isinstance(i, numbers.Integral) and not isinstance(i, bool)
-                               and i >= 0 for i in slate)):
+                    or not all(is_integer(i) and i >= 0 for i in slate)):
                 raise ValueError(f"slate: expected {features.shape[0]} distinct pool indices "
                                  f"≥ 0, one per row of features, got {self.slate!r}")
             object.__setattr__(self, "slate", tuple(int(i) for i in slate))

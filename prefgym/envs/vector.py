@@ -9,7 +9,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from prefgym._validation import as_unit_vector, positive_int
+from prefgym._validation import as_unit_vector, is_integer, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
@@ -142,7 +142,7 @@ class QuerySelectionVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """Reset every env (or those in ``options["reset_mask"]``); see the class docstring."""
         count = self.num_envs
-        if seed is None or isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+        if seed is None or is_integer(seed):
             seeds = [None if seed is None else int(seed) + i for i in range(count)]
         elif isinstance(seed, list | tuple):
             seeds = list(seed)
@@ -153,8 +153,7 @@ class QuerySelectionVectorEnv(VectorEnv):
             raise TypeError(f"seed: expected an int, None or a list of {count} of them, got "
                             f"{type(seed).__name__}")
         # every seed is checked before any env is touched: a bad one resets none
-        if not all(s is None or isinstance(s, int | np.integer) and not isinstance(s, bool)
-                   and s >= 0 for s in seeds):
+        if not all(s is None or is_integer(s) and s >= 0 for s in seeds):
             raise ValueError(f"seed: expected integers ≥ 0 (or None), got {seeds!r}")
         options = dict(options or {})
         mask = options.pop("reset_mask", None)

@@ -44,7 +44,7 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler
 from typing import Any
 
-from prefgym._validation import boolean, positive_float, positive_int
+from prefgym._validation import boolean, is_integer, positive_float, positive_int
 from prefgym.human.clips import ClipStore
 from prefgym.human.page import PAGE
 from prefgym.human.session import Session, StaleAnswer
@@ -131,7 +131,7 @@ class SessionApp:
         """
         if not isinstance(body, dict) or set(body) != {"number", "answer"}:
             raise ValueError("body: expected a JSON object with exactly 'number' and 'answer'")
-        if isinstance(body["number"], bool) or not isinstance(body["number"], int):
+        if not is_integer(body["number"]):
             raise ValueError(f"number: expected the waiting query's number, an integer, got "
                              f"{body['number']!r}")  # malformed (400), not stale (409)
         if body["answer"] is None and not self.allow_skip:

@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 from prefgym._files import check_writable, make_folder
-from prefgym._validation import boolean, positive_int
+from prefgym._validation import boolean, is_integer, positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
@@ -122,7 +122,7 @@ class TrainConfig:
         for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
                      "eval_seeds"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if not is_integer(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         positive_int(self.eval_every, "eval_every", minimum=0)
         if not isinstance(self.env_options, dict):
@@ -135,8 +135,7 @@ class TrainConfig:
                 bound = ">= 0" if name == "ent_coef" else "in (0, 1]"
                 raise ValueError(f"{name}: expected a number {bound}, got {value!r}")
         last = VALIDATION_SEED - self.n_envs  # training envs are seeded seed … seed + n_envs − 1
-        if (isinstance(self.seed, bool) or not isinstance(self.seed, int)
-                or not 0 <= self.seed <= last):
+        if not is_integer(self.seed) or not 0 <= self.seed <= last:
             raise ValueError(f"seed: expected an integer in 0..{last}, so that training never "
                              f"plays the validation episodes (seeds {VALIDATION_SEED} …) or a "
                              f"report's test seeds, got {self.seed!r}")
