@@ -214,13 +214,22 @@ def _policy(spec: str, batch_method: str, num_candidates: int | None,
 
 
 def model_digest(spec: str) -> str | None:
-    """The SHA-256 of a ``ppo:PATH`` policy's model file, or None (a baseline, or no file)."""
+    """The SHA-256 of a ``ppo:PATH`` policy's model file, or None (a baseline, or no file);
+    read once per version of the file (path, size and modification time), not per episode."""
     if not spec.startswith("ppo:"):
         return None
+    path = Path(spec[len("ppo:"):]).resolve()
     try:
-        return hashlib.sha256(Path(spec[len("ppo:"):]).read_bytes()).hexdigest()
+        stat = path.stat()
+        return _file_digest(path, stat.st_size, stat.st_mtime_ns)
     except OSError:
         return None
+
+
+@lru_cache(maxsize=32)
+def _file_digest(path: Path, size: int, modified: int) -> str:
+    """The SHA-256 of the file at ``path`` as it is at that ``size`` and ``modified`` time."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
