@@ -22,6 +22,7 @@ from prefgym.sources import (
     standardise,
     trajectory_seeds,
 )
+from prefgym.sources.build import rebuild_command
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -232,8 +233,7 @@ def test_bundled_pool(name):
     raw = np.array([m["raw_features"] for m in pool.metadata])
     info = record["pool"]
     np.testing.assert_allclose(pool.features, (raw - info["mean"]) / np.array(info["scale"]))
-    # Built before --n became --pool-size: the recorded command still works (with a warning).
-    assert info["command"].startswith(f"prefgym build-pool {name} --n 1000")
+    assert info["command"] == rebuild_command(name, 1000, record["horizon"], 0)  # seed 0
     assert "actions" not in record and "states" not in record
     assert len({(m["policy"]["name"]) for m in pool.metadata}) >= 2  # a behaviour mix
     size = (Path(pg.__file__).parent / "sources" / "data" / f"{name}.npz").stat().st_size
