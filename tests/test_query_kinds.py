@@ -319,3 +319,39 @@ def test_rgb_array_frames_after_every_kind_of_question():
     assert len({frame.tobytes() for frame in frames}) == len(frames)
     bars = env._picture.bars
     assert len(bars) == 3  # the largest kind's members
+
+
+def test_the_budget_holds_every_question_the_time_pays_for():
+    # 0.3 / 0.1 is 2.9999999999999996 in floats: the budget was 2 and the episode ended with
+    # 0.1 s and four legal actions left
+    env = QueryKindsEnv(query_kinds=("preference",), query_costs={"preference": 0.1},
+                        time_budget=0.3, pool_size=10, num_candidates=4)
+    assert env.budget == 3
+    observation, _ = env.reset(seed=0)
+    for step in range(3):
+        observation, _, terminated, _, info = env.step(int(observation["action_mask"].argmax()))
+        assert terminated == (step == 2)
+    assert info["num_queries"] == 3 and not observation["action_mask"].any()
+
+
+def test_each_slate_kind_gets_c_candidates_of_its_own_size():
+    # a pool of 6 has 15 pairs and 20 triples: the triples' lists were cut to the pairs' 15
+    env = QueryKindsEnv(pool_size=6, num_candidates=16)
+    sizes = {name: len(slates) for name, slates in env.kind_candidates.items()}
+    assert sizes == {"preference": 15, "weak": 15, "best_of_3": 16, "ranking_3": 16}
+    assert env.observation_space["best_of_3_candidates"].shape[0] == 16
+    ranked = QueryKindsEnv(pool_size=3, query_type="ranking", query_size=3)
+    assert {name: len(slates) for name, slates in ranked.kind_candidates.items()} == {
+        "preference": 3, "weak": 3, "best_of_3": 1, "ranking_3": 1}
+
+
+def test_an_env_of_demonstrations_only_renders_and_passes_the_checker():
+    # with no slate kind the picture divided by a largest slate of 0
+    env = gym.make("prefgym/QueryKinds-v0", query_kinds=("demonstration",), pool_size=30,
+                   num_samples=100, render_mode="rgb_array").unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the checker's render warnings are not the point
+        check_env(env)
+    env.reset(seed=0)
+    env.step(0)
+    assert env.render().shape == (360, 640, 3)

@@ -26,6 +26,7 @@ from prefgym.query_kinds import (
 )
 
 _KIND_NAMES = tuple(QUERY_KINDS)
+_SLACK = 1e-9  # seconds: ratios and sums of costs miss by an ulp (0.3 / 0.1 = 2.9999999999999996)
 
 
 def _padded_keys(keys: np.ndarray, count: int, span: int) -> np.ndarray:
@@ -92,7 +93,9 @@ class QueryKindsEnv(QuerySelectionEnv):
     ## Observation Space
     ``Dict``: ``belief`` as in the base env, its last entry being the time used / the time
     budget; for each slate kind k: ``{k}_candidates`` ``(C, K_k, d)`` and
-    ``{k}_utilities`` ``(C, K_k, 2)`` as the base env's ``candidates`` and ``utilities``;
+    ``{k}_utilities`` ``(C, K_k, 2)`` as the base env's ``candidates`` and ``utilities``
+    (zero for asked slates; a kind the time left cannot pay for keeps its candidates in
+    view, masked in ``action_mask``);
     and over all ``A`` actions (kind after kind, in ``QUERY_KINDS`` order): ``bits`` (A,)
     the expected information of each candidate under the belief (0 when masked),
     ``costs`` (A,) its kind's seconds / the time budget, ``kinds`` (A, 5) a one-hot of its
@@ -154,7 +157,7 @@ class QueryKindsEnv(QuerySelectionEnv):
             if config[name]:
                 raise ValueError(f"{name}: this env draws its C candidates per kind "
                                  f"uniformly; got {name}={config[name]!r}")
-        budget = (math.floor(time_budget / costs.min()) if config["budget"] is None
+        budget = (math.floor(time_budget / costs.min() + _SLACK) if config["budget"] is None
                   else positive_int(config["budget"], "budget"))
         super().__init__(trajectories, render_mode, **{**options, "budget": budget})
         if (any(kind.query_type is None for kind in kinds)
@@ -168,7 +171,9 @@ class QueryKindsEnv(QuerySelectionEnv):
             raise ValueError(f"query_kinds: {', '.join(too_large)} show more trajectories "
                              f"than the pool holds ({len(self.trajectories)})")
         self.kinds, self.costs, self.time_budget = kinds, costs, time_budget
-        self._actions = _KindCandidates(kinds, len(self.trajectories), self.num_candidates)
+        # C per slate kind (the base env's num_candidates is cut to the slates of its own K)
+        self._actions = _KindCandidates(kinds, len(self.trajectories),
+                                        positive_int(config["num_candidates"], "num_candidates"))
         self.action_space = spaces.Discrete(self._actions.total)
         self._kind_names = np.array([kind.name for kind in kinds])[self._actions.kind_of]
         bounds = self._bounds(self.config["resample_pool"])
@@ -209,7 +214,7 @@ class QueryKindsEnv(QuerySelectionEnv):
     _episode_state = (*QuerySelectionEnv._episode_state, "seconds_used", "_last_kind")
 
     def _largest_slate(self) -> int:
-        return max(kind.size for kind in self.kinds)
+        return max(1, *(kind.size for kind in self.kinds))  # a demonstration draws as one
 
     def _check_user(self, user: Any) -> None:
         super()._check_user(user)
@@ -268,11 +273,11 @@ class QueryKindsEnv(QuerySelectionEnv):
         loop = self._running("step")
         left = self.time_budget - self.seconds_used
         self._actions.refresh(loop.asked_keys_of_size, len(loop.asked_keys),
-                              self._streams.candidates, self.costs <= left + 1e-9)
+                              self._streams.candidates, self.costs <= left + _SLACK)
 
     def _is_terminated(self) -> bool:
         left = self.time_budget - self.seconds_used
-        return bool(left < self.costs.min() - 1e-9 or self.num_queries >= self.budget)
+        return bool(left < self.costs.min() - _SLACK or self.num_queries >= self.budget)
 
     def _info(self) -> dict[str, Any]:
         info = super()._info()
