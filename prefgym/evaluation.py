@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._validation import is_integer
-from prefgym.envs.query_env import MEASURES
+from prefgym.envs.query_env import MEASURES, QuerySelectionEnv
 from prefgym.stats import curve_areas
 
 
@@ -91,6 +91,9 @@ def evaluate(
         env = gym.make(env, **env_options)
     elif env_options:
         raise TypeError("env_options: only allowed when env is an id to gym.make")
+    if not isinstance(getattr(env, "unwrapped", None), QuerySelectionEnv):
+        raise TypeError(f"env: expected a prefgym env id or a prefgym query env (a "
+                        f"QuerySelectionEnv, wrapped or not), got {type(env).__name__}")
     budget = env.unwrapped.budget
     curves = {name: np.zeros((len(seed_list), budget + 1)) for name in MEASURES}
     bits, seconds = np.zeros((len(seed_list), budget)), np.zeros((len(seed_list), budget))

@@ -23,11 +23,9 @@ from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import evaluate
 from prefgym.learned import load_policy
+from prefgym.learned.seeds import TEST_SEED
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
 from prefgym.stats import against_best, bootstrap_half_width
-
-#: Test episodes use seeds from here on (validation: 10_000 …; training: the run's seed …).
-TEST_SEED = 20_000
 
 
 def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:

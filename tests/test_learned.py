@@ -305,6 +305,11 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
     ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, ValueError, "seed"),
     ({"seed": 10_000}, ValueError, "seed"),  # trained on the validation episodes
     ({"env_options": {**SMALL, "trajectories": Path("pool.npz")}}, TypeError, "env_options"),
+    ({"eval_seeds": 10_001}, ValueError, "eval_seeds"),  # validated on the test seeds
+    ({"env_options": {**SMALL, "action_mode": "slates"}}, ValueError,  # crashed after work
+     r"env_options\['action_mode'\]"),
+    ({"env_options": {**SMALL, "batch_size": "5"}, "imitate": "random"}, TypeError,
+     r"env_options\['batch_size'\]"),  # a bare TypeError comparing str and int
 ])
 def test_bad_training_options_are_named_before_any_work(tmp_path, options, error, name):
     with pytest.raises(error, match=f"^{name}: "):

@@ -139,6 +139,9 @@ def test_evaluate_shapes_and_determinism():
         evaluate(policy, env, seeds=1, budget=3)
     with pytest.raises(TypeError, match="policy"):
         evaluate(lambda obs, env: 0, env, seeds=1)
+    for other in (5, None, gym.make("CartPole-v1")):  # AttributeError before
+        with pytest.raises(TypeError, match="env: expected a prefgym env id or a prefgym"):
+            evaluate(policy, other, seeds=1)
 
 
 def test_mutual_information_reaches_090_and_beats_random():

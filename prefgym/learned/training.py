@@ -45,14 +45,8 @@ from prefgym.evaluation import episode_auc, evaluate
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
+from prefgym.learned.seeds import IMITATION_SEED, TEST_SEED, VALIDATION_SEED
 from prefgym.stats import bootstrap_half_width, versions
-
-#: Seeds of validation episodes start here (training episodes use ``seed`` … ``seed + n_envs``
-#: and then continue those streams, so no validation pool or person is ever trained on).
-VALIDATION_SEED = 10_000
-#: Seeds of the episodes a baseline plays for behaviour cloning (``imitate``) start here
-#: (test episodes of ``prefgym learned report``: 20_000 …).
-IMITATION_SEED = 30_000
 
 
 @dataclass
@@ -125,8 +119,18 @@ class TrainConfig:
             if not is_integer(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         positive_int(self.eval_every, "eval_every", minimum=0)
+        if self.eval_seeds > TEST_SEED - VALIDATION_SEED:
+            raise ValueError(f"eval_seeds: expected at most {TEST_SEED - VALIDATION_SEED}, so "
+                             f"that validation never plays a report's test seeds ({TEST_SEED} "
+                             f"…), got {self.eval_seeds}")
         if not isinstance(self.env_options, dict):
             raise TypeError("env_options: expected a dict of env options")
+        batch_size = positive_int(self.env_options.get("batch_size", 1),
+                                  "env_options['batch_size']")
+        if self.env_options.get("action_mode", "candidates") != "candidates":
+            raise ValueError(f"env_options['action_mode']: a learned policy chooses among "
+                             f"candidates; expected 'candidates', got "
+                             f"{self.env_options['action_mode']!r}")
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -154,11 +158,11 @@ class TrainConfig:
             except ValueError as error:
                 raise ValueError(f"imitate: {error}") from None
             positive_int(self.imitate_decisions, "imitate_decisions")
-            if self.env_options.get("batch_size", 1) > 1 and not self.agents:
+            if batch_size > 1 and not self.agents:
                 raise ValueError("imitate: cloning a batch policy is done slot by slot, in "
                                  "the PettingZoo view of the batch; add agents=True (--agents)")
         boolean(self.agents, "agents")
-        if self.agents and self.env_options.get("batch_size", 1) < 2:
+        if self.agents and batch_size < 2:
             raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
                              "needs a batch_size of 2 or more")
 
