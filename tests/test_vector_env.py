@@ -337,6 +337,31 @@ def test_maskable_ppo_trains_through_the_sb3_adapter():
     envs.close()
 
 
+def test_the_sb3_adapter_masks_a_sync_vector_env_of_several_kinds():
+    # the kinds env has no native vector env; its sync one has no action_masks of its own,
+    # and MaskablePPO refused it ("does not support action masking")
+    pytest.importorskip("sb3_contrib")
+    from gymnasium.vector import AutoresetMode
+    from sb3_contrib import MaskablePPO
+
+    from prefgym.learned.kind_policy import KindPolicy
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    sync = gym.make_vec("prefgym/QueryKinds-v0", num_envs=2, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+                        pool_size=30, num_candidates=4, num_samples=50)
+    envs = VectorEnvAdapter(sync)
+    envs.reset()
+    expected = np.stack([env.unwrapped.action_masks() for env in sync.envs])
+    np.testing.assert_array_equal(envs.action_masks(), expected)
+    np.testing.assert_array_equal(np.stack(envs.env_method("action_masks")), expected)
+    assert envs.has_attr("action_masks")
+    model = MaskablePPO(KindPolicy, envs, n_steps=8, batch_size=8, seed=0, device="cpu")
+    model.learn(16)
+    assert model.num_timesteps == 16
+    envs.close()
+
+
 def test_bad_seeds_reset_no_env():
     env = QuerySelectionVectorEnv(2, budget=5)
     env.reset(seed=0)

@@ -9,7 +9,8 @@ it ends (``autoreset_mode=AutoresetMode.SAME_STEP``, SB3's own convention):
 - ``step_wait()`` → observations, float32 rewards (E,), ``dones`` = terminated or
   truncated, and a list of E info dicts, each with ``terminal_observation`` and
   ``TimeLimit.truncated`` when its episode ended (from ``final_obs``);
-- ``env_method("action_masks")`` → one mask per env, what MaskablePPO asks for.
+- ``env_method("action_masks")`` → one mask per env, what MaskablePPO asks for (a sync
+  or async vector env's, such as ``QueryKinds-v0``'s, from each env's own ``action_masks``).
 
 ``VectorEnvAdapter.make("prefgym/Synthetic-v0", num_envs=16, **options)`` builds one
 over the native vector env::
@@ -100,14 +101,17 @@ class VectorEnvAdapter(VecEnv):
         self.env.close()
 
     def action_masks(self) -> np.ndarray:
-        """Every env's legal actions, (E, …) booleans."""
-        return self.env.action_masks()
+        """Every env's legal actions, (E, …) booleans: the native vector env's, or each
+        env's own ``action_masks()`` in a sync or async vector env."""
+        if hasattr(self.env, "action_masks"):
+            return self.env.action_masks()
+        return np.stack(self.env.call("action_masks"))
 
     def _indices(self, indices: VecEnvIndices) -> Sequence[int]:
         return list(self._get_indices(indices))
 
     def has_attr(self, attr_name: str) -> bool:
-        return hasattr(self.env, attr_name)
+        return attr_name == "action_masks" or hasattr(self.env, attr_name)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         value = getattr(self.env, attr_name)
@@ -121,7 +125,7 @@ class VectorEnvAdapter(VecEnv):
                    **method_kwargs: Any) -> list[Any]:
         rows = self._indices(indices)
         if method_name == "action_masks":
-            masks = self.env.action_masks()
+            masks = self.action_masks()
             return [masks[row] for row in rows]
         result = getattr(self.env, method_name)(*method_args, **method_kwargs)
         return [result for _ in rows]
