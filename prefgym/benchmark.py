@@ -45,6 +45,7 @@ from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
 from prefgym.envs.query_env import MEASURES
 from prefgym.envs.registration import check_env_id
+from prefgym.learned import model_file
 from prefgym.queries import QUERY_TYPES
 from prefgym.report import REPORT_FILES
 
@@ -145,10 +146,12 @@ class CompareConfig:
                     for spec in self.policies}
         names: dict[str, str] = {}
         for spec, policy in policies.items():  # one policy under two names runs twice
-            if policy.name in names:
-                raise ValueError(f"policies: {names[policy.name]!r} and {spec!r} are the same "
+            same = (str(model_file(spec[len("ppo:"):]).resolve()) if spec.startswith("ppo:")
+                    else policy.name)  # ppo:runs/a and ppo:runs/a/model.zip: one model
+            if same in names:
+                raise ValueError(f"policies: {names[same]!r} and {spec!r} are the same "
                                  f"policy ({policy.name}); give it once")
-            names[policy.name] = spec
+            names[same] = spec
         for env_id, belief, (spec, policy) in itertools.product(self.envs, self.beliefs,
                                                                 policies.items()):
             env = gym.make(env_id, **self.env_kwargs(policy.action_mode, belief))
@@ -218,7 +221,7 @@ def model_digest(spec: str) -> str | None:
     read once per version of the file (path, size and modification time), not per episode."""
     if not spec.startswith("ppo:"):
         return None
-    path = Path(spec[len("ppo:"):]).resolve()
+    path = model_file(spec[len("ppo:"):]).resolve()
     try:
         stat = path.stat()
         return _file_digest(path, stat.st_size, stat.st_mtime_ns)

@@ -252,7 +252,8 @@ def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path
     assert "--budget T" in run_cli("learned", "timing", "--help").stdout
 
 
-def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path):
+@pytest.mark.parametrize("folder", [False, True])  # ppo:DIR was never checked
+def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path, folder):
     import shutil
 
     from prefgym.benchmark import CompareConfig, compare
@@ -260,7 +261,8 @@ def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path):
     path, _ = trained
     model = tmp_path / "model.zip"
     shutil.copy(path, model)
-    config = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=(f"ppo:{model}",),
+    spec = f"ppo:{tmp_path if folder else model}"
+    config = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=(spec,),
                            seeds=1, budget=3, num_candidates=12,
                            env_options={"pool_size": 30, "num_samples": 100})
     first = compare(config, tmp_path / "out", progress=False)
@@ -269,6 +271,17 @@ def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path):
     shutil.copy(path.parent / "checkpoints" / "model_1024.zip", model)  # retrained
     with pytest.raises(ValueError, match="policies: the model file of .* is not the one"):
         compare(config, tmp_path / "out", progress=False)  # reported the old model's results
+
+
+def test_compare_refuses_one_model_under_two_spellings(trained):
+    from prefgym.benchmark import CompareConfig
+
+    path, _ = trained
+    for specs in ((f"ppo:{path.parent}", f"ppo:{path}"),
+                  (f"ppo:{path}", f"ppo:{path.parent}/./model.zip")):
+        with pytest.raises(ValueError, match="policies: .* are the same policy"):
+            CompareConfig(envs=("prefgym/Synthetic-v0",), policies=specs, seeds=1,
+                          budget=3).validate()
 
 
 def test_each_checkpoint_is_the_policy_after_its_steps(tmp_path):

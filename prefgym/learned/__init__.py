@@ -11,6 +11,7 @@ not load torch.
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 from typing import Any
 
 _EXPORTS = {
@@ -19,7 +20,14 @@ _EXPORTS = {
     "TrainConfig": "prefgym.learned.training",
     "train": "prefgym.learned.training",
 }
-__all__ = sorted(_EXPORTS)
+__all__ = sorted([*_EXPORTS, "model_file"])
+
+
+def model_file(path: str | Path) -> Path:
+    """The file a saved policy is read from: ``model.zip`` in a folder (``prefgym train``'s
+    ``--out``), else ``path`` itself."""
+    file = Path(path)
+    return file / "model.zip" if file.is_dir() else file
 
 
 def __getattr__(name: str) -> Any:

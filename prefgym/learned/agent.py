@@ -14,6 +14,7 @@ from sb3_contrib import MaskablePPO
 from scipy.special import softmax
 
 from prefgym._validation import boolean
+from prefgym.learned import model_file
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.streams import policy_generator
 
@@ -96,9 +97,7 @@ def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolic
     """
     if not isinstance(path, str | Path):
         raise TypeError(f"path: expected a str or Path, got {type(path).__name__}")
-    file = Path(path)
-    if file.is_dir():
-        file = file / "model.zip"
+    file = model_file(path)
     if not file.is_file():
         raise ValueError(f"path: no saved model at {str(file)!r}")
     torch.set_num_threads(1)
