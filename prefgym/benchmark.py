@@ -286,8 +286,10 @@ class EpisodeStore:
 
     A last line cut short by a crash is dropped (that episode is simply run again); any
     other line that is not an episode record of this configuration, and a ``config.json``
-    that cannot be read, are refused with an error naming the file. ``config.json`` and the
-    repaired journal are written atomically (a temporary file renamed into place).
+    that cannot be read, are refused with an error naming the file. A ``config.json`` of
+    other settings is refused while the journal holds episodes, and replaced when it holds
+    none (a run stopped before its first episode). ``config.json`` and the repaired journal
+    are written atomically (a temporary file renamed into place).
     """
 
     def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
@@ -299,18 +301,24 @@ class EpisodeStore:
                                  "writes a file there")
         self.path = self.out_dir / EPISODES_FILE
         config_path = self.out_dir / CONFIG_FILE
-        if config_path.exists():
-            stored = _read_config(config_path)
-            if stored.get("key") != config.key():
-                raise ValueError(
-                    f"out: {str(self.out_dir)!r} holds results of a different configuration "
-                    f"({_differences(stored.get('settings'), config.settings())}); use "
-                    "another --out, or the options it was run with"
-                )
-        else:
-            write_text_atomically(config_path, json.dumps(
+        stored = _read_config(config_path) if config_path.exists() else None
+        if stored is not None and stored.get("key") != config.key() and self._has_episodes():
+            raise ValueError(
+                f"out: {str(self.out_dir)!r} holds results of a different configuration "
+                f"({_differences(stored.get('settings'), config.settings())}); use "
+                "another --out, or the options it was run with"
+            )
+        if stored is None or stored.get("key") != config.key():  # a run that stored nothing
+            write_text_atomically(config_path, json.dumps(  # (stopped early) claims nothing
                 {"key": config.key(), "settings": config.settings()}, indent=2))
         self.records = self._read(config.key())
+
+    def _has_episodes(self) -> bool:
+        """Whether the journal holds any line (a record, or one to be refused)."""
+        if not self.path.exists():
+            return False
+        with self.path.open("rb") as handle:
+            return any(line.strip() for line in handle)
 
     def _read(self, key: str) -> dict[tuple[str, str, int], dict[str, Any]]:
         records: dict[tuple[str, str, int], dict[str, Any]] = {}

@@ -91,6 +91,21 @@ def test_interrupted_run_resumes_without_redoing_or_losing(tmp_path):
                 progress=False)
 
 
+def test_a_run_stopped_before_its_first_episode_does_not_claim_the_folder(tmp_path):
+    # config.json is written when the folder is opened: a run stopped (Ctrl-C, a crash)
+    # before any episode locked --out to settings that had produced nothing
+    def stop_at_once(record):
+        raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        compare(TINY, tmp_path, progress=False, on_episode=stop_at_once)
+    (tmp_path / EPISODES_FILE).write_text("")  # as if stopped before the first was stored
+    other = CompareConfig(envs=TINY.envs, policies=TINY.policies, seeds=2, budget=6)
+    episodes = compare(other, tmp_path, progress=False)
+    assert len(episodes) == 8  # 2 envs × 2 policies × 2 seeds
+    assert json.loads((tmp_path / "config.json").read_text())["settings"]["budget"] == 6
+
+
 def test_local_processes_match_in_process(tmp_path):
     one = compare(TINY, tmp_path / "one", progress=False)
     two = compare(TINY, tmp_path / "two", workers=2, progress=False)
