@@ -272,7 +272,7 @@ def test_bad_options(options, error, name):
 def test_bad_trajectories():
     with pytest.raises(TypeError, match="trajectories"):
         QuerySelectionEnv(42)
-    with pytest.raises(ValueError, match="path"):
+    with pytest.raises(ValueError, match="^trajectories: no trajectory file at 'missing.npz'"):
         QuerySelectionEnv("missing.npz")
     with pytest.raises(ValueError, match="trajectories: every trajectory .* the same features"):
         QuerySelectionEnv(pg.TrajectorySet(np.ones((5, 3))))  # τ would be NaN: nothing to ask

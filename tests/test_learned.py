@@ -243,6 +243,16 @@ def test_bad_command_lines_print_one_line_and_exit_2(args, message, tmp_path):
     assert not list(tmp_path.iterdir())  # nothing written
 
 
+def test_learned_report_names_pool_for_a_missing_pool_file(trained, tmp_path):
+    # it said --model (the report maps the model loader's "path" to --model)
+    path, _ = trained
+    missing = tmp_path / "missing.npz"
+    result = run_cli("learned", "report", "--model", str(path), "--seeds", "2", "--pool",
+                     str(missing))
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        f"prefgym: error: --pool: no trajectory file at '{missing}'"]
+
+
 def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path):
     result = run_cli("learned", "timing", "--model", str(tmp_path / "missing.zip"),
                      "--queries", "3")

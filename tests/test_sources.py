@@ -198,6 +198,29 @@ def test_bad_input_names_the_argument():
         load_pool("nope")
 
 
+def test_every_pool_option_takes_the_same_names():
+    # render took env ids and not Paths; the env (train --pool, trajectories=) the reverse
+    from prefgym.envs.query_env import resolve_trajectories
+    from prefgym.sources.pools import resolve_pool
+
+    driver = load_pool("driver")
+    for source in ("driver", "prefgym/Driver-v0"):
+        np.testing.assert_array_equal(resolve_pool(source).features, driver.features)
+        np.testing.assert_array_equal(resolve_trajectories(source, {}).features,
+                                      driver.features)
+    path = Path(pg.__file__).parent / "sources" / "data" / "driver.npz"
+    np.testing.assert_array_equal(resolve_pool(path).features, driver.features)
+    config = {"pool_size": 7, "dim": 3, "pool_seed": 0}
+    assert resolve_trajectories("prefgym/Synthetic-v0", config).features.shape == (7, 3)
+    for source in ("Driver", "prefgym/Driver-v1", "nope"):
+        with pytest.raises(ValueError, match=f"^pool: '{source}' is not a .npz file"):
+            resolve_pool(source)
+        with pytest.raises(ValueError, match=f"^trajectories: '{source}' is not a .npz file"):
+            resolve_trajectories(source, config)
+    with pytest.raises(TypeError, match="^pool: expected a bundled pool name"):
+        resolve_pool(3)
+
+
 # --- bundled pools ------------------------------------------------------------------------
 
 

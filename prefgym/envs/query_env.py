@@ -41,20 +41,20 @@ def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> Trajecto
 
 
 def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> TrajectorySet:
-    """A TrajectorySet from an instance, ``"synthetic"``, a bundled pool name or a .npz path."""
+    """A TrajectorySet from an instance, ``"synthetic"`` (or ``prefgym/Synthetic-v0``: a
+    random pool of ``config``'s size), or what :func:`~prefgym.sources.pools.resolve_pool`
+    takes: a bundled pool name, its env id or a .npz path."""
     if isinstance(trajectories, TrajectorySet):
         return trajectories
     if not isinstance(trajectories, str | Path):
         raise TypeError("trajectories: expected a TrajectorySet, a pool name or a .npz path")
-    if str(trajectories) == "synthetic":
+    if str(trajectories) in ("synthetic", "prefgym/Synthetic-v0"):
         return synthetic_pool(positive_int(config["pool_size"], "pool_size", minimum=2),
                               positive_int(config["dim"], "dim", minimum=2),
                               positive_int(config["pool_seed"], "pool_seed", minimum=0))
-    if str(trajectories).endswith(".npz"):
-        return TrajectorySet.load(trajectories)
-    from prefgym.sources.pools import load_pool
+    from prefgym.sources.pools import resolve_pool
 
-    return load_pool(str(trajectories))
+    return resolve_pool(trajectories, "trajectories")
 
 
 def episode_streams(np_random: np.random.Generator) -> Streams:

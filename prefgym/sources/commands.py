@@ -37,7 +37,8 @@ def _build(args: argparse.Namespace) -> None:
 
 
 def _render(args: argparse.Namespace) -> None:
-    from prefgym.sources.replay import render_clip, resolve_pool
+    from prefgym.sources.pools import resolve_pool
+    from prefgym.sources.replay import render_clip
 
     pool = resolve_pool(args.pool)
     if not -len(pool) <= args.index < len(pool):

@@ -7,7 +7,9 @@ so ``gym.make("prefgym/Driver-v0")`` needs neither highway-env nor MuJoCo.
 from __future__ import annotations
 
 from importlib import resources
+from pathlib import Path
 
+from prefgym._validation import renamed
 from prefgym.trajectories import TrajectorySet
 
 #: env-id stem (``prefgym/<stem>-v0``) → bundled pool name.
@@ -30,3 +32,26 @@ def load_pool(name: str) -> TrajectorySet:
     resource = resources.files("prefgym.sources") / "data" / f"{name}.npz"
     with resources.as_file(resource) as path:
         return TrajectorySet.load(path)
+
+
+def resolve_pool(source: str | Path, name: str = "pool") -> TrajectorySet:
+    """A pool from a bundled pool name (``driver``), its env id (``prefgym/Driver-v0``) or a
+    ``.npz`` path — what every command and option that takes a pool accepts. Errors name
+    ``name``."""
+    if not isinstance(source, str | Path):
+        raise TypeError(f"{name}: expected a bundled pool name, an env id or a .npz path, "
+                        f"got {type(source).__name__}")
+    text = str(source)
+    if text.endswith(".npz"):
+        try:
+            return TrajectorySet.load(source)
+        except (ValueError, TypeError) as error:  # its "path: …" is this argument
+            raise renamed(error, "path", name) from None
+    stem = text.removeprefix("prefgym/").removesuffix("-v0")
+    if text == f"prefgym/{stem}-v0" and stem in BUNDLED_POOLS:  # not -v1, -vX or no version
+        return load_pool(BUNDLED_POOLS[stem])
+    if text in BUNDLED_POOLS.values():
+        return load_pool(text)
+    ids = [f"prefgym/{stem}-v0" for stem in BUNDLED_POOLS]
+    raise ValueError(f"{name}: {text!r} is not a .npz file, a bundled pool "
+                     f"({', '.join(BUNDLED_POOLS.values())}) or an env id ({', '.join(ids)})")

@@ -25,7 +25,6 @@ from prefgym._validation import positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
-from prefgym.trajectories import TrajectorySet
 
 _CLIP_SUFFIXES = (".gif", ".mp4")
 
@@ -318,20 +317,3 @@ def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stri
     path = check_clip_output(record, path)
     frames = render_frames(record, stride, size)
     return save_clip(frames, path, fps), len(frames)
-
-
-def resolve_pool(name: str) -> TrajectorySet:
-    """A pool from a bundled pool name (``driver``), an env id (``prefgym/Driver-v0``) or a
-    ``.npz`` path."""
-    from prefgym.sources.pools import BUNDLED_POOLS, load_pool
-
-    if name.endswith(".npz"):
-        return TrajectorySet.load(name)
-    stem = name.removeprefix("prefgym/").removesuffix("-v0")
-    if name == f"prefgym/{stem}-v0" and stem in BUNDLED_POOLS:  # not -v1, -vX or no version
-        return load_pool(BUNDLED_POOLS[stem])
-    if name in BUNDLED_POOLS.values():
-        return load_pool(name)
-    ids = [f"prefgym/{s}-v0" for s in BUNDLED_POOLS]
-    raise ValueError(f"pool: {name!r} is not a .npz file, a bundled pool "
-                     f"({', '.join(BUNDLED_POOLS.values())}) or an env id ({', '.join(ids)})")
