@@ -136,8 +136,8 @@ def _draw_plan(pool_size: int, size: int, num: int) -> str:
     total = math.comb(pool_size, size)
     if num >= total:
         return "all"
-    if 2 * num > total and total <= MAX_ALL_SUBSETS:
-        return "list"
+    if 2 * num > total:  # the list is at most twice what is asked for; rounds near the
+        return "list"  # total find fewer new slates each (a coupon collector: hours)
     return "distinct" if size * (size - 1) > 2 * pool_size * math.log(2) else "independent"
 
 
@@ -152,7 +152,7 @@ def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator
     """``num`` distinct K-subsets drawn uniformly, as sorted rows, shape (num, K).
 
     When ``num`` is at least C(N, K), every subset, in order; when it is more than half of
-    them (and they can be listed), ``num`` of the list without replacement, in random order.
+    them, ``num`` of the list without replacement, in random order.
     Else drawn in rounds of ``2·(num − found) + 8`` slates (:func:`first_distinct` keeps the
     new distinct ones), each of K independent members — or K distinct ones where independent
     members repeat one more often than not (K(K − 1) > 2N ln 2). (Near the total, or with K

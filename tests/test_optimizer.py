@@ -34,14 +34,16 @@ def test_random_subsets_are_distinct_and_valid(rng):
 
 
 @pytest.mark.parametrize("pool_size, size, num", [(200, 2, 19_899), (100, 2, 3000),
-                                                   (18, 16, 100), (20, 10, 1000)])
+                                                   (18, 16, 100), (20, 10, 1000),
+                                                   (3163, 2, 5_000_703 - 2000)])
 def test_random_subsets_near_the_total_or_with_k_near_n(pool_size, size, num, rng):
-    # Independent draws here are mostly repeats (19,899 of 19,900 pairs took 13 s): most of
-    # the list is chosen from the list, and K near N draws K distinct members.
+    # Independent draws here are mostly repeats (19,899 of 19,900 pairs took 13 s; all but
+    # 2,000 of 5,000,703, more than can be listed with num_candidates=None, ran for hours):
+    # most of the list is chosen from the list, and K near N draws K distinct members.
     subsets = random_subsets(pool_size, size, num, rng)
     assert subsets.shape == (num, size)
     assert np.all(np.diff(subsets, axis=1) > 0) and subsets.max() < pool_size
-    assert len(np.unique(slate_keys(subsets, pool_size))) == num
+    assert np.all(np.diff(np.sort(slate_keys(subsets, pool_size))) > 0)  # distinct
     assert not np.array_equal(subsets, np.sort(subsets, axis=0))  # in random order
     counts = np.bincount(subsets.ravel(), minlength=pool_size)  # every member about as often
     assert counts.min() > 0.6 * counts.mean() and counts.max() < 1.4 * counts.mean()
