@@ -233,15 +233,17 @@ def search_slates(
                                                   shifted=kept, reach=reach))
     members = _screen_members(extremes, spread, query_type.size, screen, rng)
     screened = members[all_subsets(len(members), query_type.size)]
-    screened = screened[problem.unasked(screened)]
     local = _in_range(fast_scores.exp_utilities(utilities(features[members]), weights,
                                                 fallback=True, reach=reach))
     screened_scores = fast_scores.scores(name, query_type, local,
                                          np.searchsorted(members, screened), delta)
-    order = np.argsort(-screened_scores, kind="stable")
-    met = [screened[order[:num]]]
+    ranked = screened[np.argsort(-screened_scores, kind="stable")]
+    unasked = ranked[problem.unasked(ranked)]
+    met = [unasked[:num]]
     passes: dict[tuple[int, ...], np.ndarray] = {}
-    for slate in _diverse(screened[order[:10 * starts]], starts):
+    # climbs start from the best unasked slates; from asked ones when the screen holds no
+    # other (a few members for K ≥ 6): the passes leave asked slates out
+    for slate in _diverse((unasked if len(unasked) else ranked)[:10 * starts], starts):
         met.extend(_climb(slate, problem, pool, rounds, shortlist, passes))
     met = np.concatenate(met)
     return problem.best_exactly(met[problem.unasked(met)], num)

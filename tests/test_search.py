@@ -65,6 +65,25 @@ def test_search_scores_are_exact_and_asked_slates_stay_out():
     np.testing.assert_array_equal(again[:5], slates[3:8])
 
 
+def test_climbs_start_from_asked_slates_when_the_screen_holds_no_other():
+    # K = 8 screens 9 members (9 slates): with those asked the search found nothing among
+    # the 2.6·10⁹ others
+    from prefgym.search import _pass_samples, _screen_members, _stream
+
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((60, 3)))
+    belief = pg.ParticleBelief(3, 20, rng=0)
+    columns, _ = _pass_samples(belief.weights, np.random.default_rng(0))  # M ≤ 32: no draw
+    extremes, spread, *_ = _stream(belief.utilities, pool.features, belief.weights, columns)
+    members = _screen_members(extremes, spread, 8, 600, np.random.default_rng(0))
+    asked = slate_keys(members[all_subsets(len(members), 8)], len(pool))
+    assert len(asked) == 9
+    slates, scores = search_slates("mutual_information", pg.Preference(8), belief.utilities,
+                                   pool.features, belief.weights, belief.delta, asked, 5,
+                                   np.random.default_rng(0))
+    assert len(slates) == 5 and np.all(scores > 0)
+    assert not np.isin(slate_keys(slates, len(pool)), asked).any()
+
+
 def test_the_optimizer_searches_pools_too_large_to_list():
     pool_size = 3200
     assert math.comb(pool_size, 2) > MAX_ALL_SUBSETS
