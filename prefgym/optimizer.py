@@ -170,7 +170,8 @@ class QueryOptimizer:
         Only for score acquisitions (not planners); ``rng`` feeds ``random``. Mutual
         information and volume removal use :mod:`prefgym.fast_scores` in :attr:`precision`;
         in float32 the best B = ``top_candidates`` are re-scored in log space (exact), the
-        others are within :func:`~prefgym.fast_scores.float32_error_bound`.
+        others are within :func:`~prefgym.fast_scores.float32_error_bound` and below the B
+        (one that came out above is held just below the lowest of them).
         """
         if self.plans:
             raise ValueError(f"acquisition: {self.acquisition!r} is a planner; it proposes "
@@ -206,6 +207,12 @@ class QueryOptimizer:
         if exp.exp.dtype == np.float32:  # the candidates the batch method sees: exact
             best = top_indices(out, top)
             out[best] = self._log_space_scores(belief, utilities, slates[best], rng)
+            # one whose float32 score passes the lowest exact one is within the error bound
+            # of it (a collapsed belief: every score float32 noise): held just below, so the
+            # B best — what is chosen and reported — stay the exact ones
+            rest = np.ones(len(out), dtype=bool)
+            rest[best] = False
+            np.minimum(out, np.nextafter(out[best].min(), -np.inf), out=out, where=rest)
         return out
 
     def _log_space_scores(self, belief: UtilityBelief, utilities: np.ndarray,

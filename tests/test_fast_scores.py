@@ -144,6 +144,20 @@ def test_float32_selection_is_the_float64_selection_with_exact_scores(kind):
                                    rtol=0, atol=1e-12)
 
 
+def test_a_collapsed_belief_reports_exact_scores():
+    # one sample: every MI is exactly 0 and float32 gives noise of ~1e-7; candidates beyond
+    # the re-scored B came out above them and were chosen, with their noise as the score
+    pool = pg.TrajectorySet(np.random.default_rng(5).normal(size=(1500, 4)))
+    belief = pg.ParticleBelief(4, 1, rng=0)
+    optimizer = pg.QueryOptimizer(batch_size=3)
+    chosen = optimizer.select(belief, pool, rng=0)
+    exact = acq.block_scores("mutual_information", chosen.slates,
+                             belief.utilities(pool.features), belief.weights, pg.Preference(2),
+                             belief.delta, None)
+    np.testing.assert_array_equal(chosen.scores, exact)
+    assert np.all(np.abs(chosen.scores) < 1e-12)  # not the ~1e-7 float32 noise
+
+
 def test_precision_is_checked():
     with pytest.raises(ValueError, match="precision"):
         pg.QueryOptimizer(precision="half")
