@@ -98,7 +98,10 @@ def top_indices(scores: np.ndarray, count: int) -> np.ndarray:
     """The ``count`` highest-scoring indices of ``scores`` (C,), best first (ties by index)."""
     if count >= scores.size:
         return np.argsort(-scores, kind="stable")
-    top = np.argpartition(-scores, count - 1)[:count]
+    # argpartition takes any members of a tie at the cut: the lowest indices of it are taken
+    cut = scores[np.argpartition(-scores, count - 1)[count - 1]]
+    above = np.flatnonzero(scores > cut)
+    top = np.concatenate([above, np.flatnonzero(scores == cut)[:count - len(above)]])
     return top[np.lexsort((top, -scores[top]))]
 
 

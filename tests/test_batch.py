@@ -22,6 +22,7 @@ from prefgym.batch import (
     medoids,
     query_distances,
     successive_elimination,
+    top_indices,
 )
 from prefgym.beliefs import ParticleBelief
 from prefgym.queries import Preference, WeakComparison
@@ -40,6 +41,19 @@ def _pairs_from_psi(psi: np.ndarray, seed: int = 0) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- query_distances
+
+
+def test_top_indices_break_ties_by_index() -> None:
+    # argpartition took any members of the tie at the cut ([268, 279, 280] here)
+    np.testing.assert_array_equal(top_indices(np.array([1.0] * 5 + [0.0] * 3 + [1.0] * 400), 3),
+                                  [0, 1, 2])
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        scores = rng.integers(0, 4, size=int(rng.integers(2, 60))).astype(float)
+        scores[rng.random(scores.size) < 0.1] = -np.inf
+        count = int(rng.integers(1, scores.size + 1))
+        np.testing.assert_array_equal(top_indices(scores, count),
+                                      np.argsort(-scores, kind="stable")[:count])
 
 
 def test_swapped_pair_is_at_distance_zero() -> None:
