@@ -27,6 +27,8 @@ from prefgym.acquisition import CandidateBlock
 from prefgym.beliefs import UtilityBelief, systematic_resample
 from prefgym.queries import QueryType
 
+_DISTANCE_ELEMENTS = 1 << 20  # slate differences held at once by query_distances
+
 # Above 6 dimensions nearly every point is a hull vertex and Qhull's cost explodes (100
 # random points in 8-D: 91 vertices, 46,000 facets, 0.5 s; 600 points in 6-D: 0.07 s).
 _MAX_HULL_DIM = 6
@@ -76,20 +78,25 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     Each query is centred (its mean feature vector removed, since only differences matter
     to the answer) and matched to the other under the best permutation of its slate:
     ``D_ij = min_σ ‖X_i − X_j[σ]‖_F``. For pairs this is ``min(‖ψ_i − ψ_j‖, ‖ψ_i + ψ_j‖)/√2``
-    with ``ψ = φ_a − φ_b``, so (a, b) and (b, a) are at distance 0.
+    with ``ψ = φ_a − φ_b``, so (a, b) and (b, a) are at distance 0. The differences are
+    summed directly (``‖x‖² + ‖y‖² − 2⟨x, y⟩`` left ~10⁻⁸ between equal queries) from
+    each slate's rows in one lexicographic order, so every ordering of the slates gives
+    the same distances, bit for bit.
     """
-    centred = slate_features - slate_features.mean(axis=1, keepdims=True)
-    num, size, _ = centred.shape
-    flat = centred.reshape(num, -1)
-    norms = np.einsum("ij,ij->i", flat, flat)
-    best_inner = np.full((num, num), -np.inf)
-    for order in itertools.permutations(range(size)):
-        permuted = centred[:, list(order)].reshape(num, -1)
-        np.maximum(best_inner, flat @ permuted.T, out=best_inner)
-    # Exactly symmetric (equal in exact arithmetic; rounding must not break medoid ties).
-    np.maximum(best_inner, best_inner.T, out=best_inner)
-    squared = norms[:, None] + norms[None, :] - 2 * best_inner
-    distances = np.sqrt(np.maximum(squared, 0.0))
+    num, size, dim = slate_features.shape
+    order = np.lexsort(slate_features.transpose(2, 0, 1), axis=-1)  # (B, K)
+    canonical = np.take_along_axis(slate_features, order[..., None], axis=1)
+    centred = canonical - canonical.mean(axis=1, keepdims=True)
+    squared = np.full((num, num), np.inf)
+    rows = max(1, _DISTANCE_ELEMENTS // max(1, num * size * dim))
+    for permutation in itertools.permutations(range(size)):
+        permuted = centred[:, list(permutation)]
+        for start in range(0, num, rows):
+            gaps = centred[start:start + rows, None] - permuted[None]  # (r, B, K, d)
+            np.minimum(squared[start:start + rows], np.einsum("rbkd,rbkd->rb", gaps, gaps),
+                       out=squared[start:start + rows])
+    np.minimum(squared, squared.T, out=squared)  # exactly symmetric: medoid ties hold
+    distances = np.sqrt(squared)
     np.fill_diagonal(distances, 0.0)
     return distances
 
@@ -174,8 +181,12 @@ def boundary_medoids(scores: np.ndarray, slate_features: np.ndarray, size: int) 
             hull_points = ConvexHull(orbits.reshape(-1, dim)).vertices
         except QhullError:
             hull_points = None
-        if hull_points is not None:
-            vertices = np.unique(hull_points % num)  # point o·B + i belongs to query i
+        if hull_points is not None:  # point o·B + i belongs to query i; Qhull keeps one of
+            # coincident points (equal queries: a pool with repeated trajectories), so every
+            # query with a point at a vertex is on the hull, whichever Qhull kept
+            points = orbits.reshape(-1, dim)
+            _, same = np.unique(points, axis=0, return_inverse=True)
+            vertices = np.unique(np.flatnonzero(np.isin(same, same[hull_points])) % num)
     if vertices is None or vertices.size < size:
         return medoids(scores, slate_features, size)
     return vertices[_k_medoids(query_distances(slate_features[vertices]), size)]

@@ -458,3 +458,25 @@ def test_every_method_ignores_the_order_within_slates(name: str, slate_size: int
     method = BATCH_METHODS[name]
     np.testing.assert_array_equal(np.sort(method(_candidates(scores, reordered), 5)),
                                   np.sort(method(_candidates(scores, slates), 5)))
+
+
+@pytest.mark.parametrize("name", sorted(BATCH_METHODS))
+@pytest.mark.parametrize("seed", range(8))
+def test_every_method_ignores_the_order_within_slates_of_repeated_queries(name: str,
+                                                                          seed: int) -> None:
+    # A pool with duplicate trajectories holds equal queries: ‖x‖² + ‖y‖² − 2⟨x, y⟩ put
+    # them ~1e-8 apart, rounding that changed with the order within slates, and with it the
+    # medoids (boundary medoids chose other queries 154 times in 40 seeds)
+    rng = np.random.default_rng(seed)
+    pool = rng.normal(size=(12, 3))
+    pool[11], pool[10] = pool[0], pool[3]
+    pairs = np.array(list(itertools.combinations(range(12), 2)))
+    slates, scores = pool[pairs], rng.random(len(pairs))
+    flipped = slates[:, ::-1]
+    distances = query_distances(slates)
+    np.testing.assert_array_equal(query_distances(flipped), distances)
+    same = [i for i, (a, b) in enumerate(pairs.tolist()) if (a, b) in ((0, 3), (3, 11), (10, 11))]
+    assert np.all(distances[np.ix_(same, same)] == 0.0)  # one query, three ways
+    method = BATCH_METHODS[name]
+    np.testing.assert_array_equal(np.sort(method(_candidates(scores, flipped), 10)),
+                                  np.sort(method(_candidates(scores, slates), 10)))
