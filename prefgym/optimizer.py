@@ -69,7 +69,8 @@ class QueryOptimizer:
         A score acquisition (``mutual_information``, ``volume_removal``, ``random``) or a
         planner (``disagreement``, ``regret``, ``thompson``).
     batch_method : str
-        One of ``greedy``, ``medoids``, ``boundary_medoids``, ``successive_elimination``, ``dpp``.
+        One of ``greedy``, ``medoids``, ``boundary_medoids``, ``successive_elimination``,
+        ``dpp``, ``joint_information``.
     batch_size : int
         Queries chosen per call (b).
     query_type : str or QueryType
@@ -263,6 +264,7 @@ class QueryOptimizer:
             episode), return those (possibly none) instead of raising ValueError.
         """
         self._check(belief, pool)
+        allow_fewer = boolean(allow_fewer, "allow_fewer")
         rng = as_generator(rng)
         asked = self._excluded_keys(belief, pool, exclude)
         if self.plans:

@@ -198,6 +198,8 @@ def test_bad_select_arguments(pool, rng):
     with pytest.raises(ValueError, match="num_candidates"):  # MI would search instead
         pg.QueryOptimizer("random", query_size=4).select(
             pg.ParticleBelief(3, 8), pg.TrajectorySet(np.ones((200, 3))), rng)
+    with pytest.raises(TypeError, match="allow_fewer"):  # "no" allowed fewer
+        pg.QueryOptimizer(batch_size=5).select(belief, pool, rng, allow_fewer="no")
 
 
 @pytest.mark.parametrize(
