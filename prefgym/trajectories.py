@@ -196,11 +196,14 @@ class TrajectorySet:
         if missing:
             raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
                              f"(missing {sorted(missing)})")
-        version = int(arrays.get("format_version", 1))
-        if version > _FORMAT_VERSION:
-            raise ValueError(f"path: {str(path)!r} was written by a newer prefgym (file format "
-                             f"{version}; this one reads up to {_FORMAT_VERSION})")
         try:
+            version = arrays.get("format_version", np.array(1))
+            if version.shape != () or version.dtype.kind not in "iu":
+                raise ValueError(f"format_version: expected an integer, got {version!r}")
+            if int(version) > _FORMAT_VERSION:
+                raise ValueError(f"path: {str(path)!r} was written by a newer prefgym (file "
+                                 f"format {int(version)}; this one reads up to "
+                                 f"{_FORMAT_VERSION})")
             shared = json.loads(_text(arrays.get("shared_metadata", np.array("{}"))))
             return cls(
                 arrays["features"],
@@ -208,7 +211,12 @@ class TrajectorySet:
                 [str(n) for n in arrays["feature_names"]],
                 arrays.get("step_features"),
             )
+        except RecursionError:  # JSON nested deeper than Python's stack
+            raise ValueError(f"path: {str(path)!r} holds no valid pool (its metadata is "
+                             f"nested too deeply)") from None
         except (ValueError, TypeError, AttributeError) as error:
+            if str(error).startswith("path: "):
+                raise
             raise ValueError(f"path: {str(path)!r} holds no valid pool ({error})") from None
 
 

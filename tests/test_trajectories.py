@@ -218,6 +218,22 @@ def test_load_truncated_or_corrupt_file_is_a_value_error_naming_it(pool, tmp_pat
         # a flipped byte in a stored name or padding can leave a readable pool: fine
 
 
+@pytest.mark.parametrize("change, why", [
+    ({"metadata": np.frombuffer(b"[" * 100_000 + b"]" * 100_000, dtype=np.uint8)},
+     "nested too deeply"),  # a RecursionError traceback
+    ({"format_version": np.array("two")}, "format_version: expected an integer"),
+    ({"format_version": np.array([1, 2])}, "format_version: expected an integer"),
+])
+def test_a_file_with_unreadable_parts_is_a_value_error_naming_it(pool, tmp_path, change,
+                                                                    why) -> None:
+    with np.load(pool.save(tmp_path / "pool.npz")) as stored:
+        arrays = {**dict(stored), **change}
+    target = tmp_path / "odd.npz"
+    np.savez(target, **arrays)
+    with pytest.raises(ValueError, match=f"^path: '{target}' holds no valid pool .*{why}"):
+        TrajectorySet.load(target)
+
+
 # --------------------------------------------------------------------------- bad input
 
 
