@@ -209,6 +209,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError) as error:
         print(f"prefgym: error: {_message(error, args.flags)}", file=sys.stderr)
         return 2
+    except MemoryError:  # numpy's names the array's shape, not the option that made it
+        print("prefgym: error: out of memory: these options need more than this machine "
+              "has (a --budget, --pool-size or --size this large?)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("prefgym: interrupted", file=sys.stderr)
         return 130

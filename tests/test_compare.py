@@ -160,6 +160,8 @@ def _one_error_line(result: subprocess.CompletedProcess) -> str:
          "--env: 'prefgym/Synthetic-v0' given twice"),
         (["--ray-address", "127.0.0.1:6379"], "--ray-address: a Ray cluster is only used "
                                               "with the ray backend"),
+        # ran for minutes (answer noise for 2·10⁹ queries), then a MemoryError traceback
+        (["--budget", "2000000000"], "--budget: expected at most 100,000 queries per episode"),
     ],
 )
 def test_bad_arguments_give_one_line_and_status_2(args, message, tmp_path):

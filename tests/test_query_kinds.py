@@ -355,3 +355,11 @@ def test_an_env_of_demonstrations_only_renders_and_passes_the_checker():
     env.reset(seed=0)
     env.step(0)
     assert env.render().shape == (360, 640, 3)
+
+
+def test_a_time_budget_of_more_questions_than_an_episode_holds_is_refused():
+    with pytest.raises(ValueError, match="^time_budget: 1e[+]06 s holds 1,000,000 questions"):
+        QueryKindsEnv(query_kinds=("preference",), query_costs={"preference": 1.0},
+                      time_budget=1e6)
+    assert QueryKindsEnv(query_kinds=("preference",), query_costs={"preference": 1.0},
+                         time_budget=1e6, budget=50).budget == 50

@@ -32,6 +32,8 @@ from prefgym.trajectories import TrajectorySet
 
 _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 RESET_OPTIONS = ("true_weights", "user")
+MAX_BUDGET = 100_000
+"""The most queries an episode may ask (a budget of 2·10⁹ ran for minutes before failing)."""
 
 
 def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> TrajectorySet:
@@ -248,6 +250,9 @@ class QuerySelectionEnv(gym.Env):
         self.query_type = make_query_type(config["query_type"], config["query_size"])
         self.batch_size = positive_int(config["batch_size"], "batch_size")
         self.budget = positive_int(config["budget"], "budget")
+        if self.budget > MAX_BUDGET:  # each episode holds arrays of its budget's length
+            raise ValueError(f"budget: expected at most {MAX_BUDGET:,} queries per episode, "
+                             f"got {self.budget:,}")
         self.belief_name = choice(config["belief"], "belief", BELIEFS)
         self.person = check_person(config["person"], self.trajectories)
         self.num_samples = (DEFAULT_NUM_SAMPLES[self.belief_name] if config["num_samples"] is None

@@ -15,7 +15,7 @@ from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.candidates import check_keyable
 from prefgym.envs.actions import CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
-from prefgym.envs.query_env import QuerySelectionEnv, read_only
+from prefgym.envs.query_env import MAX_BUDGET, QuerySelectionEnv, read_only
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import (
     QUERY_KINDS,
@@ -159,6 +159,10 @@ class QueryKindsEnv(QuerySelectionEnv):
                                  f"uniformly; got {name}={config[name]!r}")
         budget = (math.floor(time_budget / costs.min() + _SLACK) if config["budget"] is None
                   else positive_int(config["budget"], "budget"))
+        if config["budget"] is None and budget > MAX_BUDGET:
+            raise ValueError(f"time_budget: {time_budget:g} s holds {budget:,} questions of "
+                             f"{costs.min():g} s, more than an episode may ask "
+                             f"({MAX_BUDGET:,}); give a budget too, or less time")
         super().__init__(trajectories, render_mode, **{**options, "budget": budget})
         if (any(kind.query_type is None for kind in kinds)
                 and self.belief_name not in LINEAR_BELIEFS):
