@@ -155,9 +155,7 @@ class TrajectorySet:
         ``pool`` info, its env id, ...) is stored once, not N times; :meth:`load` gives
         every record that same object back.
         """
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz")
+        path = npz_path(path)
         extra = {} if self._step_features is None else {"step_features": self._step_features}
         seen: set[int] = set()  # containers shared by records (a built pool's info) once
         for number, record in enumerate(self._metadata):
@@ -218,6 +216,13 @@ class TrajectorySet:
             if str(error).startswith("path: "):
                 raise
             raise ValueError(f"path: {str(path)!r} holds no valid pool ({error})") from None
+
+
+def npz_path(path: str | Path) -> Path:
+    """The file :meth:`TrajectorySet.save` writes for ``path``: ``.npz`` added unless it
+    ends so (``pool`` → ``pool.npz``, ``pool.v2`` → ``pool.v2.npz``)."""
+    path = Path(path)
+    return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
 
 
 def _utf8(text: str) -> np.ndarray:

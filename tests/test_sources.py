@@ -294,3 +294,7 @@ def test_build_pool_refuses_an_output_it_cannot_write_before_any_rollout(tmp_pat
     result = _build_pool_command("--pool-size", "3", "-o", "pool.npz", cwd=tmp_path)
     assert result.returncode == 2 and result.stderr.splitlines() == [
         "prefgym: error: --output: 'pool.npz' is a folder; expected a file name"]
+    # -o pool is saved as pool.npz: that is the file checked (it was 'pool', after the rollouts)
+    result = _build_pool_command("--pool-size", "3", "-o", "pool", cwd=tmp_path)
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        "prefgym: error: --output: 'pool.npz' is a folder; expected a file name"]

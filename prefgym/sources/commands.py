@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, path_text, positive_count
 from prefgym._backends import add_backend_arguments
 from prefgym._files import check_writable
 from prefgym.sources.domains import DOMAIN_NAMES
+from prefgym.trajectories import npz_path
 
 
 def _build(args: argparse.Namespace) -> None:
     from prefgym.sources.build import build_pool
 
-    output = Path(args.output or f"{args.domain}.npz")
+    output = npz_path(args.output or args.domain)  # the file the pool is saved as
     if not output.parent.is_dir():  # before the rollouts, not after
         raise ValueError(f"output: cannot write {str(output)!r}: no folder "
                          f"{str(output.parent)!r}")
