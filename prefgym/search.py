@@ -272,10 +272,9 @@ def _screen_members(extremes: np.ndarray, spread: np.ndarray, size: int, screen:
     if len(chosen) > target:
         chosen = rng.choice(chosen, target, replace=False)
     missing = target - len(chosen)
-    if missing > 0:
-        others = np.setdiff1d(rng.choice(pool_size, min(pool_size, 2 * target), replace=False),
-                              chosen)[:missing]
-        chosen = np.concatenate([chosen, others])
+    if missing > 0:  # in draw order: setdiff1d's sorted output kept the lowest indices
+        drawn = rng.choice(pool_size, min(pool_size, 2 * target), replace=False)
+        chosen = np.concatenate([chosen, drawn[~np.isin(drawn, chosen)][:missing]])
     return np.sort(chosen)
 
 

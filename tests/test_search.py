@@ -84,6 +84,17 @@ def test_climbs_start_from_asked_slates_when_the_screen_holds_no_other():
     assert not np.isin(slate_keys(slates, len(pool)), asked).any()
 
 
+def test_the_screens_random_members_come_from_the_whole_pool():
+    # they were the lowest indices of twice as many draws: on a pool of 100,000 none above
+    # ~34,000, so the search depended on the order of the pool
+    from prefgym.search import _screen_members
+
+    members = _screen_members(np.array([0, 1]), np.zeros(100_000), 2, 600,
+                              np.random.default_rng(0))
+    assert len(members) == 600 == len(np.unique(members))
+    assert np.count_nonzero(members >= 50_000) > 100  # ~200 of the ~400 random ones
+
+
 def test_the_optimizer_searches_pools_too_large_to_list():
     pool_size = 3200
     assert math.comb(pool_size, 2) > MAX_ALL_SUBSETS
