@@ -39,6 +39,7 @@ import numpy as np
 
 from prefgym import acquisition as acq
 from prefgym import fast_scores
+from prefgym._validation import choice, positive_int
 from prefgym.beliefs import systematic_resample
 from prefgym.candidates import (
     all_subsets,
@@ -84,6 +85,8 @@ def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
     :func:`~prefgym.candidates.slate_keys` of slates to leave out.
     """
     pool_size = len(features)
+    _check_slates_wanted(size, num, pool_size)
+    focus = positive_int(focus, "focus", minimum=size)
     rows = (np.sort(rng.choice(pool_size, FOCUS_ROWS, replace=False))
             if FOCUS_ROWS < pool_size else np.arange(pool_size))
     focus = max(size, min(focus, len(rows)))
@@ -224,6 +227,14 @@ def search_slates(
     slates : ndarray, shape (S, K), S ≤ num
     scores : ndarray, shape (S,), exact, in decreasing order
     """
+    choice(name, "name", fast_scores.SCORE_NAMES)
+    if not fast_scores.supports(query_type):
+        raise ValueError(f"query_type: the search scores best-of-K, weak comparisons and "
+                         f"rankings, not {query_type!r}")
+    _check_slates_wanted(query_type.size, num, len(features))
+    screen = positive_int(screen, "screen", minimum=query_type.size + 1)
+    for value, label in ((starts, "starts"), (rounds, "rounds"), (shortlist, "shortlist")):
+        positive_int(value, label)
     problem = _Problem(name, query_type, utilities, features, weights, delta, asked, rng)
     columns, pass_weights = _pass_samples(weights, rng)
     extremes, spread, kept, top, bottom = _stream(utilities, features, weights, columns)
@@ -247,6 +258,14 @@ def search_slates(
         met.extend(_climb(slate, problem, pool, rounds, shortlist, passes))
     met = np.concatenate(met)
     return problem.best_exactly(met[problem.unasked(met)], num)
+
+
+def _check_slates_wanted(size: int, num: int, pool_size: int) -> None:
+    """A ValueError/TypeError naming ``size`` (K, 2 … N) or ``num`` (≥ 1) when either is bad."""
+    positive_int(size, "size", minimum=2)
+    if size > pool_size:
+        raise ValueError(f"size: K = {size} is more than the pool's {pool_size} trajectories")
+    positive_int(num, "num")
 
 
 def _in_range(exp: fast_scores.ExpUtilities | None) -> fast_scores.ExpUtilities:

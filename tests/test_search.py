@@ -95,6 +95,40 @@ def test_the_screens_random_members_come_from_the_whole_pool():
     assert np.count_nonzero(members >= 50_000) > 100  # ~200 of the ~400 random ones
 
 
+@pytest.mark.parametrize("change, error, message", [
+    ({"num": -1}, ValueError, "^num: expected an integer ≥ 1"),  # returned 1,223 slates
+    ({"name": "random"}, ValueError, "^name: unknown value 'random'"),  # scored as volume
+    ({"name": "bogus"}, ValueError, "^name: unknown value"),  # a KeyError
+    ({"screen": 2}, ValueError, "^screen: expected an integer ≥ 3"),  # returned nothing
+    ({"starts": 0}, ValueError, "^starts: "), ({"shortlist": 2.5}, TypeError, "^shortlist: "),
+    ({"query_type": pg.Preference(60)}, ValueError, "^size: K = 60 is more than"),
+])
+def test_bad_search_arguments_are_named_before_any_work(change, error, message):
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((50, 3)))
+    belief = pg.ParticleBelief(3, 10, rng=0)
+    arguments = {"name": "mutual_information", "query_type": pg.Preference(2),
+                 "utilities": belief.utilities, "features": pool.features,
+                 "weights": belief.weights, "delta": belief.delta, "asked": NONE_ASKED,
+                 "num": 5, "rng": np.random.default_rng(0), **change}
+    with pytest.raises(error, match=message):
+        search_slates(**arguments)
+
+
+@pytest.mark.parametrize("change, error, message", [
+    ({"num": -5}, ValueError, "^num: "), ({"size": 0}, ValueError, "^size: "),
+    ({"size": 60}, ValueError, "^size: K = 60"), ({"focus": -3}, ValueError, "^focus: "),
+    ({"focus": 2.5}, TypeError, "^focus: "),
+])
+def test_bad_focused_slates_arguments_are_named(change, error, message):
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((50, 3)))
+    belief = pg.ParticleBelief(3, 10, rng=0)
+    arguments = {"utilities": belief.utilities, "features": pool.features,
+                 "weights": belief.weights, "size": 2, "num": 5, "focus": 10,
+                 "asked": NONE_ASKED, "rng": np.random.default_rng(0), **change}
+    with pytest.raises(error, match=message):
+        focused_slates(**arguments)
+
+
 def test_the_optimizer_searches_pools_too_large_to_list():
     pool_size = 3200
     assert math.comb(pool_size, 2) > MAX_ALL_SUBSETS
