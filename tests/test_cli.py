@@ -141,6 +141,8 @@ def test_one_flag_per_idea_across_commands():
      "--candidates is deprecated; use --num-candidates"),
     (("learned", "timing", "--model", "m", "--queries", "2"), "budget", 2,
      "--queries is deprecated; use --budget"),
+    (("render", "driver", "0", "-o", "x.gif", "--size", "100"), "size", 100,
+     "--size is deprecated; use --frame-size"),  # build-pool's --size counts trajectories
 ])
 def test_old_spellings_still_work_with_one_warning(args, dest, value, warning, capsys):
     from prefgym.cli import build_parser

@@ -110,6 +110,15 @@ def run_prefgym(*args, stdin=""):
                           capture_output=True, text=True, timeout=120)
 
 
+def test_ask_takes_num_candidates_all_as_compare_and_train_do(tmp_path):
+    session = tmp_path / "all.jsonl"
+    result = run_prefgym("ask", "--session", str(session), "--budget", "1", "--holdout", "0",
+                         "--seed", "0", "--num-candidates", "all", "--no-clips", stdin="1\n")
+    assert result.returncode == 0, result.stderr
+    header = json.loads(session.read_text().splitlines()[0])
+    assert header["config"]["candidates"] is None  # every K-subset
+
+
 def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
     session = tmp_path / "p01.jsonl"
     first = run_prefgym("ask", "--session", str(session), "--budget", "4", "--seed", "3",

@@ -146,10 +146,16 @@ def test_gif_clips_need_no_render_extra(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "imageio.v2", None)
     clip = tmp_path / "c.gif"
     assert main(["render", "mountaincar", "3", "-o", str(clip), "--stride", "4",
-                 "--size", "150"]) == 0
+                 "--frame-size", "150"]) == 0
     with Image.open(clip) as gif:  # 201 frames (reset + 200 steps), every 4th; 600×400 / 4
         assert (gif.n_frames, gif.size, gif.info["loop"]) == (51, (150, 100), 0)
     assert capsys.readouterr().out.startswith(f"{clip}: 51 frames, ")
+    # --size (build-pool's counts trajectories) still works here, with a warning
+    assert main(["render", "mountaincar", "3", "-o", str(clip), "--stride", "4",
+                 "--size", "150"]) == 0
+    assert capsys.readouterr().err == "prefgym: warning: --size is deprecated; use --frame-size\n"
+    with Image.open(clip) as gif:
+        assert gif.size == (150, 100)
 
 
 @pytest.mark.parametrize("output", ["/nonexistent/dir/c.gif", "{tmp}"])

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from prefgym._argtypes import add_deprecated, at_least, path_text
+from prefgym._argtypes import add_deprecated, at_least, count_or_all, path_text
 from prefgym._files import write_text_atomically
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
@@ -25,6 +25,8 @@ def _open_session(args: argparse.Namespace) -> Session:
     every option checked through its first query, nothing written until :func:`_begin`."""
     given = {name: getattr(args, name) for name in _CONFIG_OPTIONS
              if getattr(args, name) is not None}
+    if given.get("candidates") == "all":  # every K-subset, as in compare and train
+        given["candidates"] = None
     path = Path(args.session or f"prefgym-session-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     if path.exists() and path.stat().st_size > 0:
         session = Session.resume(path)
@@ -147,9 +149,10 @@ def _session_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--holdout", type=at_least(0), metavar="N",
                         help="random queries asked after the budget to test the estimate "
                              f"(default {defaults.holdout})")
-    parser.add_argument("--num-candidates", dest="candidates", type=at_least(1), metavar="N",
-                        help="random candidate queries a baseline scores per decision "
-                             f"(default {defaults.candidates:,})")
+    parser.add_argument("--num-candidates", dest="candidates", type=count_or_all,
+                        metavar="N",
+                        help="random candidate queries a baseline scores per decision, or "
+                             f"'all' (every K-subset; default {defaults.candidates:,})")
     add_deprecated(parser, "--candidates", "--num-candidates")
     parser.add_argument("--seed", type=at_least(0), metavar="S",
                         help="seed of the session (default: drawn and recorded)")

@@ -90,6 +90,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help="frames per second (default 15)")
     render.add_argument("--stride", type=positive_count, default=1,
                         help="keep every STRIDE-th frame (default 1: all)")
-    render.add_argument("--size", type=at_least(16), default=None,
-                        help="at most about SIZE×SIZE pixels (default: the env's own size)")
+    render.add_argument("--frame-size", dest="size", type=at_least(16), default=None,
+                        metavar="PIXELS",
+                        help="at most about PIXELS×PIXELS (default: the env's own size)")
+    add_deprecated(render, "--size", "--frame-size")  # build-pool's --size counts trajectories
     render.set_defaults(run=_render)
