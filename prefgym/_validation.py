@@ -11,6 +11,8 @@ import numpy as np
 
 def as_feature_matrix(value: Any, name: str) -> np.ndarray:
     """A finite float64 array of shape (N, d) with N, d ≥ 1, or a ValueError/TypeError."""
+    if np.iscomplexobj(value):  # float64 would drop the imaginary parts with a warning
+        raise TypeError(f"{name}: expected real numbers, got complex ones")
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as error:

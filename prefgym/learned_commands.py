@@ -135,8 +135,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Test episodes (seeds 20000 …) of the learned policy and the baselines.")
     report.add_argument("--model", required=True, metavar="PATH", help="a model.zip or its folder")
     report.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID", help="env id")
-    report.add_argument("--seeds", type=positive_count, default=20, metavar="N",
-                        help="how many test episodes per policy")
+    report.add_argument("--seeds", type=at_least(2), default=20, metavar="N",
+                        help="how many test episodes per policy (≥ 2: intervals are paired "
+                             "by seed)")
     _add_env_flags(report, resample=True)
     report.set_defaults(run=_run_report, error_names={**_ERROR_NAMES, "path": "model"})
     timing = tools.add_parser(

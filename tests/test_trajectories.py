@@ -268,6 +268,8 @@ def test_zero_columns() -> None:
 def test_non_numeric_features() -> None:
     with pytest.raises(TypeError, match="features"):
         TrajectorySet([["a", "b"], ["c", "d"]])
+    with pytest.raises(TypeError, match="features: expected real numbers"):  # kept .real
+        TrajectorySet(np.array([[1 + 2j, 0], [3, 1j]]))
 
 
 @pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}], {"seed": 1}, "abcd"])
