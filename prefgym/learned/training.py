@@ -36,7 +36,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from prefgym._files import check_writable, make_folder
+from prefgym._files import check_writable, make_folder, replaced_atomically, write_text_atomically
 from prefgym._validation import boolean, is_integer, positive_int
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
@@ -310,7 +310,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
         log.flush()
         for key, value in record.items():
             model.logger.record(f"eval/{key}", value)
-        model.save(out / "checkpoints" / f"model_{steps}.zip")
+        _save(model, out / "checkpoints" / f"model_{steps}.zip")
         bar.set_postfix(auc=f"{record['auc']:.3f}", mi=f"{record['auc_mi_candidates']:.3f}")
 
     class Progress(BaseCallback):
@@ -337,11 +337,17 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
             model.logger.dump(model.num_timesteps)  # into progress.csv and TensorBoard too
     seconds = time.perf_counter() - start
     path = out / "model.zip"
-    model.save(path)
+    _save(model, path)
     summary = {"config": dataclasses.asdict(config), "trained_steps": model.num_timesteps,
                "wall_seconds": round(seconds, 1),
                "validation_seconds": round(timing["validation_seconds"], 1),
                "imitation": timing.get("imitation"),
                "final_validation": record, "versions": versions()}
-    (out / "config.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_text_atomically(out / "config.json", json.dumps(summary, indent=2) + "\n")
     return path
+
+
+def _save(model: MaskablePPO, path: Path) -> None:
+    """``model`` at ``path`` in one step: a run killed while saving leaves no cut-off zip."""
+    with replaced_atomically(path) as temporary, temporary.open("wb") as handle:
+        model.save(handle)
