@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -10,7 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import is_integer
+from prefgym._validation import choice, is_integer
 from prefgym.envs.query_env import MEASURES, QuerySelectionEnv
 from prefgym.stats import curve_areas
 
@@ -70,6 +71,9 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
         raise ValueError("seeds: expected at least one seed")
     if not all(is_integer(s) and s >= 0 for s in values):
         raise ValueError(f"seeds: expected integers ≥ 0, got {values!r}")
+    repeated = sorted(int(s) for s, count in Counter(values).items() if count > 1)
+    if repeated:  # the same episode again: intervals would count it as another seed
+        raise ValueError(f"seeds: {repeated} given more than once; each seed is one episode")
     return [int(s) for s in values]
 
 
@@ -134,5 +138,6 @@ def episode_auc(result: EvaluationResult, env: gym.Env, measure: str = "alignmen
     (:func:`~prefgym.stats.area_under_curve`), or over the person's time in an env with a
     time budget (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`;
     :func:`~prefgym.stats.area_under_time_curve`)."""
+    choice(measure, "measure", MEASURES)  # the (S, T + 1) curves, not per-query arrays
     return curve_areas(getattr(result, measure), result.person_seconds,
                        getattr(env.unwrapped, "time_budget", None))

@@ -104,7 +104,8 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
         reach = queries_to_reach(align, 0.9)
         row["queries_to_0.9_median"] = (float(np.nanmedian(reach)) if np.isfinite(reach).any()
                                         else None)
-        row["reached_0.9"] = int(np.isfinite(reach).sum())
+        row["reached_0.9"] = (None if np.isnan(align).all()  # alignment does not apply
+                              else int(np.isfinite(reach).sum()))
         row["bits_ceiling"] = round(max_bits, 5)
         row["invalid_actions"] = int(sum(r["invalid_actions"] for r in records))
         rows.append(row)
@@ -165,8 +166,9 @@ def format_paired(rows: Sequence[dict[str, Any]]) -> str:
 
 TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ π·cos(w, w*) "
               "after T queries (linear people and beliefs; - otherwise); AUC: its mean over "
-              "the budget; τ@T: Kendall's τ between the belief's mean utility and the true "
-              "reward over the pool; regret: normalised regret of the trajectory the belief "
+              "the budget (over the person's time where questions cost time); τ@T: "
+              "Kendall's τ between the belief's mean utility and the true reward over the "
+              "pool; regret: normalised regret of the trajectory the belief "
               "ranks best, at the end; acc: held-out answers predicted, at the end; "
               "bits/query: the expected information of an answer / the most one answer can "
               "carry (log2 of the number of possible answers).")

@@ -57,15 +57,32 @@ def paired_difference(values: np.ndarray, reference: np.ndarray
                       ) -> tuple[float, float, float]:
     """Mean of ``values − reference`` (both (S,), paired by seed) and its 95% bootstrap
     interval: (mean, low, high)."""
-    mean, low, high = bootstrap_mean(np.asarray(values) - np.asarray(reference))
+    values = np.asarray(values, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    if values.ndim != 1 or not len(values):
+        raise ValueError(f"values: expected one value per seed, shape (S,), got shape "
+                         f"{values.shape}")
+    if reference.shape != values.shape:  # a (1,) reference was paired with every seed
+        raise ValueError(f"reference: expected the shape of values {values.shape} (one per "
+                         f"seed, paired), got {reference.shape}")
+    mean, low, high = bootstrap_mean(values - reference)
     return float(mean), float(low), float(high)
 
 
 def against_best(values: Mapping[str, np.ndarray], baselines: Sequence[str]
                  ) -> tuple[str, dict[str, tuple[float, float, float]]]:
     """The baseline with the highest mean (of ``values[name]``, (S,) paired by seed) and
-    every entry's :func:`paired_difference` to it: (best, {name: (mean, low, high)})."""
-    best = max(baselines, key=lambda name: float(np.mean(values[name])))
+    every entry's :func:`paired_difference` to it: (best, {name: (mean, low, high)}).
+    A baseline whose mean is NaN (a measure that does not apply) is never the best."""
+    unknown = [name for name in baselines if name not in values]
+    if not baselines or unknown:
+        raise ValueError(f"baselines: expected names of values ({', '.join(values)}), got "
+                         f"{list(baselines)}")
+    means = {name: float(np.mean(values[name])) for name in baselines}
+    measured = [name for name in baselines if not np.isnan(means[name])]
+    if not measured:
+        raise ValueError("values: every baseline's mean is NaN; nothing to compare with")
+    best = max(measured, key=means.__getitem__)
     return best, {name: paired_difference(value, values[best]) for name, value in values.items()}
 
 
@@ -123,6 +140,9 @@ def curve_areas(values: np.ndarray, seconds: np.ndarray | None = None,
     :func:`area_under_time_curve`)."""
     if horizon is None:
         return area_under_curve(values)
+    if seconds is None:
+        raise ValueError("seconds: a time budget (horizon) needs the seconds used after "
+                         "each query, shape (S, T)")
     return area_under_time_curve(values, seconds, horizon)
 
 

@@ -279,6 +279,26 @@ def test_against_best_pairs_every_entry_with_the_best_baseline():
     assert best == "b" and differences["b"] == (0.0, 0.0, 0.0)
     mean, low, high = differences["learned"]  # differences 0.1, 0.2, 0.0
     assert mean == pytest.approx(0.1) and 0.0 <= low <= mean <= high <= 0.2 + 1e-12
+    # a NaN baseline listed first was "the best" (max compares NaN as it meets it)
+    best, _ = against_best({"a": np.array([np.nan, np.nan]), "b": np.array([1.0, 2.0])},
+                           ["a", "b"])
+    assert best == "b"
+    for baselines in ([], ["c"]):  # max() of nothing; a KeyError
+        with pytest.raises(ValueError, match="^baselines: expected names of values"):
+            against_best(areas, baselines)
+
+
+def test_paired_differences_refuse_unpaired_shapes():
+    from prefgym.stats import curve_areas, paired_difference
+
+    with pytest.raises(ValueError, match="^reference: expected the shape of values"):
+        paired_difference(np.array([1.0, 2.0, 3.0]), np.array([0.0]))  # (2.0, 1.0, 3.0)
+    with pytest.raises(ValueError, match="^reference: "):
+        paired_difference(np.array([1.0, 2.0, 3.0]), np.array([[0.0], [1.0], [2.0]]))
+    with pytest.raises(ValueError, match="^values: expected one value per seed"):
+        paired_difference(np.array([]), np.array([]))
+    with pytest.raises(ValueError, match="^seconds: a time budget"):  # an AxisError
+        curve_areas(np.zeros((2, 4)), None, 180.0)
 
 
 def test_the_summary_table_has_the_columns_of_every_budget(tmp_path):

@@ -415,6 +415,7 @@ def test_summarize_and_table(compared):
     for row in rows:
         assert row["belief"] in ("particles", "gp")
         assert row["auc"] is None and row["auc_low"] is None  # alignment does not apply
+        assert row["queries_to_0.9_median"] is None and row["reached_0.9"] is None  # not 0
         assert "alignment@10" not in row and "tau@10" not in row  # budget 3 < 10
         assert row["tau_auc"] is not None and -1 <= row["tau_auc"] <= 1
         assert row["regret@3"] is not None

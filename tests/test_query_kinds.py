@@ -251,6 +251,9 @@ def test_evaluate_records_the_persons_time_and_the_area_uses_it():
     assert np.all(result.alignment[:, 4:] == result.alignment[:, 4:5])  # held
     expected = area_under_time_curve(result.alignment, result.person_seconds, 40.0)
     np.testing.assert_array_equal(episode_auc(result, env), expected)
+    for measure in ("expected_bits", "heldout_accuracy"):  # a number; an IndexError
+        with pytest.raises(ValueError, match="^measure: unknown value"):
+            episode_auc(result, env, measure)
 
 
 @pytest.mark.parametrize("name", ["mutual_information", "mutual_information+dpp",
