@@ -116,6 +116,20 @@ class Asked:
     regret: float
 
 
+def _true_rewards(reward: Any, pool: TrajectorySet) -> np.ndarray:
+    """``reward(pool.features)`` as N finite floats, or an error naming ``user``."""
+    values = reward(pool.features)
+    try:
+        rewards = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"user: its reward(features) gave no numbers ({error})") from None
+    if rewards.shape != (len(pool),) or not np.all(np.isfinite(rewards)):
+        raise ValueError(f"user: reward(features) of the pool's {len(pool)} trajectories must "
+                         f"be {len(pool)} finite numbers, got shape {rewards.shape}"
+                         + ("" if rewards.shape != (len(pool),) else " with NaN or inf"))
+    return rewards
+
+
 class LearningLoop:
     """The loop core: asks a person slates of a pool, updates a belief, measures.
 
@@ -158,8 +172,7 @@ class LearningLoop:
         self._asked_sizes: list[int] = []  # K of each asked slate, beside its key
         self.asked: list[Asked] = []
         reward = getattr(user, "reward", None) if ranking else None
-        self.true_rewards = None if not callable(reward) else np.asarray(
-            reward(pool.features), dtype=np.float64)
+        self.true_rewards = None if not callable(reward) else _true_rewards(reward, pool)
         """The person's true reward of each pool trajectory, (N,), or None."""
         self._ranking = (None if self.true_rewards is None
                          else TrueRankings(self.true_rewards[None]))
@@ -319,8 +332,13 @@ def simulate(
     queries: list[Query] = []
     while len(queries) < num_queries:
         start = time.perf_counter()
-        selection = optimizer.select(belief, pool, choosing, exclude=loop.asked_slates)
-        batch = selection.queries[: num_queries - len(queries)]
+        remaining = num_queries - len(queries)  # a last batch may be cut short: fewer will do
+        selection = optimizer.select(belief, pool, choosing, exclude=loop.asked_slates,
+                                     allow_fewer=True)
+        batch = selection.queries[:remaining]
+        if len(batch) < min(remaining, optimizer.batch_size):
+            raise ValueError(f"num_queries: the pool has only {len(queries) + len(batch)} "
+                             f"distinct queries to ask, not {num_queries}")
         seconds.extend([(time.perf_counter() - start) / len(selection.queries)] * len(batch))
         records.extend(loop.ask([query.slate for query in batch]))
         queries.extend(batch)

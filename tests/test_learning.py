@@ -44,6 +44,18 @@ def test_simulate_records_a_full_curve(rng):
     assert curve.mean_cosine[-1] == pytest.approx(pg.mean_cosine(belief, user.weights))
 
 
+def test_simulate_asks_a_last_batch_that_only_fewer_slates_fill(rng):
+    # 3 pairs, batches of 2, 3 queries: the last batch needs 1 of the 1 left (it raised)
+    pool = pg.TrajectorySet(rng.standard_normal((3, 2)))
+    user = pg.SoftmaxUser([1.0, 0.0])
+    optimizer = pg.QueryOptimizer("random", batch_size=2)
+    curve = pg.simulate(pool, user, optimizer, pg.ParticleBelief(2, 20, rng=rng), 3, rng)
+    assert sorted(q.slate for q in curve.queries) == [(0, 1), (0, 2), (1, 2)]
+    with pytest.raises(ValueError, match="^num_queries: the pool has only 3 distinct"):
+        pg.simulate(pool, user, pg.QueryOptimizer("random", batch_size=4),
+                    pg.ParticleBelief(2, 20, rng=rng), 5, rng)
+
+
 def test_simulate_rejects_mismatched_pieces(rng):
     pool = pg.TrajectorySet(rng.standard_normal((20, 3)))
     belief = pg.ParticleBelief(3, 50, rng=rng)
@@ -52,6 +64,16 @@ def test_simulate_rejects_mismatched_pieces(rng):
     with pytest.raises(TypeError, match="optimizer"):
         pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0, 0.0]), "mi", belief, 5, rng)
     assert belief.num_answers == 0
+
+
+class _Rewarded:
+    """A person of one's own: answers the first trajectory, rewards by ``reward``."""
+
+    def __init__(self, reward):
+        self.reward = reward
+
+    def respond(self, query, rng):
+        return 0
 
 
 def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
@@ -65,7 +87,12 @@ def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
     for place, bad, error, name in ((0, pool.features, TypeError, "pool"),
                                     (2, None, TypeError, "belief"),
                                     (4, 0, TypeError, "streams"),
-                                    (2, pg.ParticleBelief(4, 8), ValueError, "belief: .*d = 4")):
+                                    (2, pg.ParticleBelief(4, 8), ValueError, "belief: .*d = 4"),
+                                    # a reward of another length broke the first measurement
+                                    (1, _Rewarded(lambda f: f[:5, 0]), ValueError,
+                                     "user: reward.* 10 finite numbers, got shape .5,."),
+                                    (1, _Rewarded(lambda f: f[:, 0] * np.nan), ValueError,
+                                     "user: .* with NaN")):
         wrong = list(parts)
         wrong[place] = bad
         with pytest.raises(error, match=f"^{name}"):
