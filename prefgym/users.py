@@ -264,8 +264,12 @@ class NoisyTeacher(SoftmaxUser):
     2. **equal** — for a pair whose rewards differ by less than ``equal_threshold``, a weak
        comparison is answered :data:`~prefgym.queries.EQUAL` and a strict one by a coin flip.
     3. otherwise the softmax answer, which with probability ``mistake_rate + fatigue · t``
-       (at most 0.5; t: the questions put to this teacher before, skipped ones included —
-       watching the clips is what tires) is replaced by a uniformly drawn *other* answer.
+       (fatigue never takes it above 0.5; t: the questions put to this teacher before,
+       skipped ones included — watching the clips is what tires) is replaced by a
+       uniformly drawn *other* answer.
+
+    :meth:`response_probabilities` gives the distribution of these answers now (at the
+    current mistake rate).
 
     With ``fatigue`` > 0 the teacher is stateful: make a fresh one for every episode (the
     env and :func:`prefgym.people.make_person` do).
@@ -336,6 +340,25 @@ class NoisyTeacher(SoftmaxUser):
         at most :attr:`MAX_MISTAKE_RATE` (never lowered below ``mistake_rate``)."""
         tired = self.mistake_rate + self.fatigue * self.questions
         return max(self.mistake_rate, min(tired, self.MAX_MISTAKE_RATE))
+
+    def response_probabilities(self, query: Query) -> np.ndarray:
+        """Probability of every answer in ``query.query_type.responses`` that :meth:`respond`
+        gives now, shape (R,): the softmax ``p`` with mistakes at the current rate m,
+        ``(1 − m)·p + m·(1 − p)/(R − 1)``; the equal rule's answer; all zeros for a query it
+        skips (it answers None)."""
+        self._check(query)
+        rewards = self.rewards(query)
+        kind = query.query_type
+        if ((self.skip_below is not None and np.all(rewards < self.skip_below))
+                or top_two_gaps(rewards) < self.skip_ties):
+            return np.zeros(kind.num_responses)
+        if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
+            if isinstance(kind, WeakComparison):
+                return np.eye(kind.num_responses)[kind.response_index(EQUAL)]
+            return np.array([0.5, 0.5])
+        softmax = answer_probabilities(kind, rewards, self.beta, self.delta)
+        mistakes = self.current_mistake_rate
+        return (1 - mistakes) * softmax + mistakes * (1 - softmax) / (kind.num_responses - 1)
 
     def draw_responses(self, query_type: QueryType, features: np.ndarray,
                        rng: np.random.Generator) -> np.ndarray:

@@ -243,6 +243,28 @@ def test_mistake_rate_spreads_over_the_other_answers() -> None:
     _assert_within_three_se(_frequencies(teacher, query, seed=11), {0: 0.15, 1: 0.7, 2: 0.15})
 
 
+def test_a_teachers_probabilities_are_those_of_its_answers() -> None:
+    # they were the mistake-free softmax's ([0.881, 0.119] here; respond gave 0.652)
+    teacher = NoisyTeacher([1.0, 0.0], beta=2.0, mistake_rate=0.3)
+    query = _pair([1.0, 0.0], [0.0, 0.0])
+    softmax = 1 / (1 + math.exp(-2.0))
+    expected = [0.7 * softmax + 0.3 * (1 - softmax), 0.7 * (1 - softmax) + 0.3 * softmax]
+    np.testing.assert_allclose(teacher.response_probabilities(query), expected, rtol=1e-12)
+    _assert_within_three_se(_frequencies(teacher, query, seed=14),
+                            dict(enumerate(expected)))
+    tired = NoisyTeacher([1.0, 0.0], beta=1e3, mistake_rate=0.1, fatigue=0.1)
+    tired.questions = 2  # mistakes at 0.3, spread over the two other answers
+    three = Query(Preference(3), np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0]]))
+    np.testing.assert_allclose(tired.response_probabilities(three), [0.15, 0.7, 0.15],
+                               atol=1e-12)
+    skipping = NoisyTeacher([1.0, 0.0], skip_ties=2.0, equal_threshold=0.5)
+    assert not skipping.response_probabilities(query).any()  # a near-tie: None
+    equal = NoisyTeacher([1.0, 0.0], equal_threshold=2.0)
+    np.testing.assert_array_equal(equal.response_probabilities(query), [0.5, 0.5])
+    weak = Query(WeakComparison(), query.features)
+    np.testing.assert_array_equal(equal.response_probabilities(weak), [0.0, 0.0, 1.0])
+
+
 def test_no_mistakes_when_rate_is_zero() -> None:
     teacher = NoisyTeacher([1.0, 0.0], beta=1e3)
     query = _pair([0.0, 0.0], [1.0, 0.0])
