@@ -52,7 +52,12 @@ def answer_probabilities(query_type: QueryType, rewards: np.ndarray, beta: float
                          delta: float) -> np.ndarray:
     """The softmax person's probability of every answer: rewards ``w*·φ`` (..., K) →
     (..., R) (β scales the rewards, δ is the weak-comparison margin)."""
-    return np.exp(query_type.log_likelihoods(beta * rewards, delta))
+    with np.errstate(over="ignore"):
+        utilities = beta * rewards
+    if not np.all(np.isfinite(utilities)):  # inf − inf: NaN answers, drawn as answer 0
+        raise ValueError(f"beta: β·reward overflows (β = {beta:g}, rewards up to "
+                         f"{np.max(np.abs(rewards)):g}); expected a finite product")
+    return np.exp(query_type.log_likelihoods(utilities, delta))
 
 
 def draw_answers(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:

@@ -265,6 +265,14 @@ def test_a_teachers_probabilities_are_those_of_its_answers() -> None:
     np.testing.assert_array_equal(equal.response_probabilities(weak), [0.0, 0.0, 1.0])
 
 
+def test_a_rationality_that_overflows_the_rewards_is_refused() -> None:
+    # β·r = inf gave NaN probabilities, and every answer was then 0
+    user = SoftmaxUser([1.0, 0.0], beta=1e308)
+    query = _pair([2.0, 0.0], [3.0, 0.0])
+    with pytest.raises(ValueError, match="^beta: β·reward overflows"):
+        user.respond(query, np.random.default_rng(0))
+
+
 def test_no_mistakes_when_rate_is_zero() -> None:
     teacher = NoisyTeacher([1.0, 0.0], beta=1e3)
     query = _pair([0.0, 0.0], [1.0, 0.0])
