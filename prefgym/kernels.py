@@ -41,7 +41,11 @@ def _check_kernel(kernel: str, lengthscale: float, outputscale: float) -> tuple[
 
 def squared_distances(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """``‖left_i − right_j‖²`` from the Gram matrix, clipped at 0 (rounding can make the
-    expansion slightly negative): (n, d), (m, d) → (n, m)."""
+    expansion slightly negative): (n, d), (m, d) → (n, m). Both are first centred on
+    ``left``'s mean, so features far from 0 keep their distances (shifted by 10⁸, an
+    N(0, I) pool's came out as 0 and its kernel as 1)."""
+    centre = left.mean(axis=0) if len(left) else 0.0
+    left, right = left - centre, right - centre
     squared = (np.square(left).sum(1)[:, None] + np.square(right).sum(1)[None]
                - 2.0 * left @ right.T)
     return np.maximum(squared, 0.0)
@@ -51,7 +55,8 @@ def kernel_matrix(kernel: str, left: np.ndarray, right: np.ndarray, lengthscale:
                   outputscale: float = 1.0) -> np.ndarray:
     """``k(left_i, right_j)`` of a stationary kernel: (n, d), (m, d) → (n, m)."""
     kernel, lengthscale, outputscale = _check_kernel(kernel, lengthscale, outputscale)
-    left, right = _rows(left, "left"), _rows(right, "right", left.shape[1])
+    left = _rows(left, "left")
+    right = _rows(right, "right", left.shape[1])
     scaled = squared_distances(left, right) / lengthscale**2  # r²
     if kernel == "rbf":
         return outputscale * np.exp(-0.5 * scaled)

@@ -136,3 +136,19 @@ def test_bad_rows_are_named():
     assert FourierFeatures("rbf", 2, 8, 0)(np.ones((1, 2))).shape == (1, 8)  # an int seeds it
     with pytest.raises(ValueError, match="features: .*d = 2"):
         FourierFeatures("rbf", 2, 8, rng)(np.ones((1, 3)))
+
+
+def test_distances_and_kernels_do_not_change_when_the_features_are_shifted():
+    # the Gram expansion cancelled: shifted by 1e8 the kernel of an N(0, I) pool was all ~1
+    # and its median distance 2.83 instead of 2.13
+    points = np.random.default_rng(0).standard_normal((50, 3))
+    for shift in (1e6, 1e8):
+        np.testing.assert_allclose(kernel_matrix("rbf", points + shift, points + shift, 1.0),
+                                   kernel_matrix("rbf", points, points, 1.0), atol=1e-6)
+        assert median_lengthscale(points + shift) == pytest.approx(median_lengthscale(points),
+                                                                   rel=1e-6)
+
+
+def test_kernel_matrix_takes_lists():  # read left.shape of the list
+    np.testing.assert_allclose(kernel_matrix("rbf", [[0.0, 1.0]], [[1.0, 1.0]], 1.0),
+                               [[np.exp(-0.5)]])
