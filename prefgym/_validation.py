@@ -31,6 +31,8 @@ def as_feature_matrix(value: Any, name: str) -> np.ndarray:
 def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
     """A float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else any
     d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
+    if np.iscomplexobj(value):  # float64 would drop the imaginary parts with a warning
+        raise TypeError(f"{name}: expected real numbers, got complex ones")
     try:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as error:

@@ -160,7 +160,10 @@ class QueryType(ABC):
         """Validate ``answer`` and return its index in :attr:`responses`."""
 
     def answer(self, index: int) -> Any:
-        """The answer with response index ``index``."""
+        """The answer with response index ``index`` (0 … R − 1)."""
+        if not is_integer(index) or not 0 <= index < self.num_responses:  # −1: the last one
+            raise ValueError(f"index: expected a response index in 0..{self.num_responses - 1}, "
+                             f"got {index!r}")
         return self.responses[index]
 
     def __eq__(self, other: object) -> bool:
@@ -497,3 +500,6 @@ class Demonstration:
         if features.shape[0] != 1:
             raise ValueError(f"features: expected one feature vector (d,), got {features.shape}")
         object.__setattr__(self, "features", features[0])
+        if self.index is not None and not (is_integer(self.index) and self.index >= 0):
+            raise ValueError(f"index: expected the trajectory's index in its pool (an integer "
+                             f"≥ 0) or None, got {self.index!r}")

@@ -69,6 +69,13 @@ def demonstration_information(belief: Belief, pool: TrajectorySet) -> float:
     over the whole pool, scored by :func:`~prefgym.acquisition.mutual_information` over
     the (1, M, N) log-likelihoods.
     """
+    if not isinstance(belief, Belief):
+        raise TypeError(f"belief: a demonstration's information needs a belief over linear "
+                        f"weights, got {type(belief).__name__}")
+    if not isinstance(pool, TrajectorySet):
+        raise TypeError(f"pool: expected a TrajectorySet, got {type(pool).__name__}")
+    if pool.dim != belief.dim:
+        raise ValueError(f"pool: features have d = {pool.dim}, the belief d = {belief.dim}")
     scaled = belief.beta_demo * (belief.samples @ pool.features.T)  # (M, N)
     log_probs = scaled - logsumexp(scaled)[:, None]
     return float(mutual_information(log_probs[None], belief.weights)[0])

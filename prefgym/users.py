@@ -32,6 +32,7 @@ from prefgym._validation import (
     as_feature_rows,
     as_generator,
     as_unit_vector,
+    is_integer,
     non_negative_float,
     positive_float,
     positive_int,
@@ -151,6 +152,13 @@ class SoftmaxUser:
         """Answers to n slates of one type at once, as response indices (n,): features
         (n, K, d). The softmax draws :meth:`respond` makes one by one, from the same
         uniforms (one ``rng.random()`` per slate, in order)."""
+        if not isinstance(query_type, QueryType):
+            raise TypeError(f"query_type: expected a QueryType, got {type(query_type).__name__}")
+        features = as_feature_rows(features, self.dim)
+        if features.ndim != 3 or features.shape[1] != query_type.size:
+            raise ValueError(f"features: expected slates of shape (n, {query_type.size}, d), "
+                             f"got {features.shape}")
+        rng = as_generator(rng)
         probabilities = answer_probabilities(query_type, self.reward(features), self.beta,
                                              self.delta)
         return draw_answers(probabilities, rng.random(len(features)))
@@ -240,6 +248,8 @@ class FunctionUser(SoftmaxUser):
         if not np.all(np.isfinite(rows)):  # the caller's fault, not reward_fn's
             raise ValueError("features: contains NaN or infinite values")
         values = self.reward_fn(rows)
+        if np.iscomplexobj(values):
+            raise ValueError("reward_fn: expected it to return real numbers, got complex ones")
         try:
             values = np.asarray(values, dtype=np.float64)
         except (TypeError, ValueError) as error:
@@ -327,9 +337,10 @@ class NoisyTeacher(SoftmaxUser):
         """Questions put to this teacher so far (skipped ones too): what ``fatigue`` grows
         with."""
         self.equal_threshold = non_negative_float(equal_threshold, "equal_threshold")
-        self.myopic_discount = probability(myopic_discount, "myopic_discount", allow_one=True)
-        if self.myopic_discount == 0:
-            raise ValueError("myopic_discount: expected a number in (0, 1], got 0")
+        self.myopic_discount = positive_float(myopic_discount, "myopic_discount")
+        if self.myopic_discount > 1:  # said [0, 1] though 0 is refused
+            raise ValueError(f"myopic_discount: expected a number in (0, 1], got "
+                             f"{self.myopic_discount}")
 
     def rewards(self, query: Query) -> np.ndarray:
         steps = query.step_features
@@ -434,8 +445,13 @@ class RecordedUser:
             self.add(slate, answer)
 
     def add(self, slate: Any, answer: Any) -> None:
-        """Queue ``answer``, given to ``slate``."""
-        self._answers.append((tuple(int(i) for i in slate), answer))
+        """Queue ``answer``, given to ``slate`` (pool indices)."""
+        if isinstance(slate, str | bytes) or not hasattr(slate, "__iter__"):
+            raise TypeError(f"slate: expected the pool indices of the slate, got {slate!r}")
+        members = list(slate)
+        if not all(is_integer(i) for i in members):
+            raise TypeError(f"slate: expected integer pool indices, got {members!r}")
+        self._answers.append((tuple(int(i) for i in members), answer))
 
     @property
     def pending(self) -> int:
@@ -447,6 +463,8 @@ class RecordedUser:
         self._answers.clear()
 
     def respond(self, query: Query, rng: Any = None) -> Any:
+        if not isinstance(query, Query):
+            raise TypeError(f"query: expected a Query, got {type(query).__name__}")
         if not self._answers:
             raise ValueError(f"query: no recorded answer is left for slate {query.slate}")
         slate, answer = self._answers[0]

@@ -306,6 +306,26 @@ def test_full_ranking_rejects_bad_answers(answer) -> None:
         FullRanking(3).response_index(answer)
 
 
+@pytest.mark.parametrize("kind", [Preference(2), WeakComparison(), FullRanking(3)], ids=repr)
+def test_answers_round_trip_and_bad_indices_are_refused(kind) -> None:
+    for index in range(kind.num_responses):
+        assert kind.response_index(kind.answer(index)) == index
+        assert kind.answer(np.intp(index)) == kind.answer(index)
+    for bad in (-1, kind.num_responses, True, 1.0, "0"):  # −1 read as the last answer
+        with pytest.raises(ValueError, match=f"^index: expected a response index in "
+                                             f"0..{kind.num_responses - 1}"):
+            kind.answer(bad)
+
+
+def test_a_demonstrations_index_is_checked() -> None:
+    from prefgym.queries import Demonstration
+
+    assert Demonstration(np.ones(2), 3).index == 3 and Demonstration(np.ones(2)).index is None
+    for bad in (-3, "a", 1.5):
+        with pytest.raises(ValueError, match="^index: expected the trajectory's index"):
+            Demonstration(np.ones(2), bad)
+
+
 # --------------------------------------------------------------------------- construction
 
 

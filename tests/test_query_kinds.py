@@ -160,6 +160,10 @@ def test_demonstration_information_hand_computed():
     information = (belief.weights @ np.sum(probabilities * np.log2(probabilities / marginal),
                                            axis=1))
     assert demonstration_information(belief, pool) == pytest.approx(information, rel=1e-9)
+    with pytest.raises(ValueError, match="^pool: features have d = 3"):  # a matmul error
+        demonstration_information(belief, prefgym.TrajectorySet(np.ones((5, 3))))
+    with pytest.raises(TypeError, match="^pool: expected a TrajectorySet"):
+        demonstration_information(belief, pool.features)
 
 
 def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():

@@ -19,6 +19,7 @@ from prefgym import (
     TrajectorySet,
     WeakComparison,
 )
+from prefgym.users import RecordedUser
 
 DRAWS = 4000
 
@@ -271,6 +272,32 @@ def test_a_rationality_that_overflows_the_rewards_is_refused() -> None:
     query = _pair([2.0, 0.0], [3.0, 0.0])
     with pytest.raises(ValueError, match="^beta: β·reward overflows"):
         user.respond(query, np.random.default_rng(0))
+
+
+def test_drawn_answers_check_their_arguments() -> None:
+    # a pair's 'answer 2', a (K, d) slate read as two slates, an int rng: all went through
+    user = SoftmaxUser([1.0, 0.0])
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match=r"^features: expected slates of shape \(n, 2, d\)"):
+        user.draw_responses(Preference(2), np.zeros((6, 3, 2)), rng)
+    with pytest.raises(ValueError, match="^features: expected slates"):
+        user.draw_responses(Preference(2), np.array([[1.0, 0.0], [0.0, 0.0]]), rng)
+    with pytest.raises(TypeError, match="^query_type: expected a QueryType"):
+        user.draw_responses("preference", np.zeros((3, 2, 2)), rng)
+    assert user.draw_responses(Preference(2), np.zeros((3, 2, 2)), 0).shape == (3,)
+    with pytest.raises(TypeError, match="^features: expected real numbers"):
+        user.reward([[1 + 5j, 0.0]])  # kept the real part
+
+
+def test_recorded_answers_name_a_bad_slate_or_query() -> None:
+    recorded = RecordedUser()
+    for bad in ("ab", 5, [0.5, 1]):
+        with pytest.raises(TypeError, match="^slate: expected"):
+            recorded.add(bad, 0)
+    recorded.add(np.array([0, 1]), 1)
+    with pytest.raises(TypeError, match="^query: expected a Query"):
+        recorded.respond("q")
+    assert recorded.respond(Query(Preference(2), np.eye(2), slate=(0, 1))) == 1
 
 
 def test_no_mistakes_when_rate_is_zero() -> None:
