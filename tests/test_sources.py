@@ -219,6 +219,8 @@ def test_every_pool_option_takes_the_same_names():
             resolve_trajectories(source, config)
     with pytest.raises(TypeError, match="^pool: expected a bundled pool name"):
         resolve_pool(3)
+    with pytest.raises(ValueError, match="^pool: 'prefgym/Synthetic-v0' is a random pool"):
+        resolve_pool("prefgym/Synthetic-v0")  # "not an env id", it said
 
 
 # --- bundled pools ------------------------------------------------------------------------

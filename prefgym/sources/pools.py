@@ -52,6 +52,9 @@ def resolve_pool(source: str | Path, name: str = "pool") -> TrajectorySet:
         return load_pool(BUNDLED_POOLS[stem])
     if text in BUNDLED_POOLS.values():
         return load_pool(text)
+    if text in ("synthetic", "prefgym/Synthetic-v0"):  # the env draws it: nothing stored
+        raise ValueError(f"{name}: {text!r} is a random pool the env draws, with no stored "
+                         f"trajectories; give a bundled pool or a .npz file")
     ids = [f"prefgym/{stem}-v0" for stem in BUNDLED_POOLS]
     raise ValueError(f"{name}: {text!r} is not a .npz file, a bundled pool "
                      f"({', '.join(BUNDLED_POOLS.values())}) or an env id ({', '.join(ids)})")
