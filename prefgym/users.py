@@ -357,6 +357,15 @@ class NoisyTeacher(SoftmaxUser):
         tired = self.mistake_rate + self.fatigue * self.questions
         return max(self.mistake_rate, min(tired, self.MAX_MISTAKE_RATE))
 
+    def _skips(self, rewards: np.ndarray) -> bool:
+        """Rule 1: a slate (rewards (K,)) all below ``skip_below``, or a near-tie."""
+        return bool((self.skip_below is not None and np.all(rewards < self.skip_below))
+                    or top_two_gaps(rewards) < self.skip_ties)
+
+    def _about_equal(self, kind: QueryType, rewards: np.ndarray) -> bool:
+        """Rule 2: a pair whose rewards differ by less than ``equal_threshold``."""
+        return kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold
+
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Probability of every answer in ``query.query_type.responses`` that :meth:`respond`
         gives now, shape (R,): the softmax ``p`` with mistakes at the current rate m,
@@ -365,10 +374,9 @@ class NoisyTeacher(SoftmaxUser):
         self._check(query)
         rewards = self.rewards(query)
         kind = query.query_type
-        if ((self.skip_below is not None and np.all(rewards < self.skip_below))
-                or top_two_gaps(rewards) < self.skip_ties):
+        if self._skips(rewards):
             return np.zeros(kind.num_responses)
-        if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
+        if self._about_equal(kind, rewards):
             if isinstance(kind, WeakComparison):
                 return np.eye(kind.num_responses)[kind.response_index(EQUAL)]
             return np.array([0.5, 0.5])
@@ -390,11 +398,9 @@ class NoisyTeacher(SoftmaxUser):
         kind = query.query_type
         mistake_rate = self.current_mistake_rate
         self.questions += 1
-        if self.skip_below is not None and np.all(rewards < self.skip_below):
+        if self._skips(rewards):
             return None
-        if top_two_gaps(rewards) < self.skip_ties:
-            return None
-        if kind.size == 2 and abs(rewards[0] - rewards[1]) < self.equal_threshold:
+        if self._about_equal(kind, rewards):
             if isinstance(kind, WeakComparison):
                 return EQUAL
             return kind.answer(int(rng.integers(2)))
