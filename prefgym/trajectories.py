@@ -288,7 +288,8 @@ def _non_string_key(value: Any, seen: set[int]) -> Any:
 
 
 def _join_shared(shared: dict[str, Any], own: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Inverse of :func:`_split_shared`, keys in the writer's order; every record gets the
+    """Inverse of :func:`_split_shared`, keys in the first record's order (a record that
+    had its keys in another order comes back equal, in that order); every record gets the
     same shared objects, not copies."""
     values, order = shared.get("values", {}), shared.get("order", [])
     if not values:
