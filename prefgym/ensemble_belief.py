@@ -130,6 +130,11 @@ class _Networks:
         self.b1 = params[:, start:start + hidden]
         self.w2 = params[:, start + hidden:]
 
+    def __reduce__(self) -> tuple:
+        # rebuilt from params: a copied or pickled view would no longer be one (training
+        # moved params, the utilities read the stale copies)
+        return (_Networks, (self.params, self.dim, self.hidden))
+
     @staticmethod
     def size(dim: int, hidden: int) -> int:
         """Parameters per network, P."""

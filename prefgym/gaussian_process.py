@@ -217,6 +217,11 @@ class GaussianProcessBelief(EquallyWeighted):
         return values
 
     # ----------------------------------------------------------------- the contract
+    def __getstate__(self) -> dict[str, Any]:
+        # the utilities cache is keyed by a memory address, which means nothing in a copy
+        # (another pool could come to live there and be handed these utilities)
+        return {**self.__dict__, "_cache": None}
+
     def utilities(self, features: np.ndarray) -> np.ndarray:
         """``β·f_m(x)`` of each feature row under each sample: (..., d) → (..., M).
 

@@ -286,3 +286,21 @@ def test_defaults_are_the_documented_ones():
     assert (PRIOR_SCALE, WEIGHT_DECAY, TRAIN_STEPS, LEARNING_RATE) == (2.0, 0.1, 60, 0.03)
     assert (belief.prior_scale, belief.weight_decay, belief.train_steps,
             belief.learning_rate) == (PRIOR_SCALE, WEIGHT_DECAY, TRAIN_STEPS, LEARNING_RATE)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_ensemble_goes_on_learning_like_the_original(how):
+    # the copy's network views were separate arrays: it trained params, its utilities
+    # stayed those of the moment of the copy (8.3 apart after one more answer)
+    import copy
+    import pickle
+
+    features = np.random.default_rng(0).standard_normal((20, 3))
+    original = EnsembleBelief(3, rng=1)
+    original.update(pg.Query(pg.Preference(2), features[:2]), 0)
+    twin = (copy.deepcopy(original) if how == "deepcopy"
+            else pickle.loads(pickle.dumps(original)))
+    query = pg.Query(pg.Preference(2), features[2:4])
+    original.update(query, 1)
+    twin.update(query, 1)
+    np.testing.assert_array_equal(twin.utilities(features), original.utilities(features))

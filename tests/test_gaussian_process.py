@@ -482,3 +482,19 @@ def test_utilities_of_frozen_rows_are_kept_until_the_next_update():
     after = belief.utilities(pool.features)
     assert not np.allclose(after, again)
     np.testing.assert_allclose(after, belief._compute_utilities(pool.features))
+
+
+def test_a_pickled_gp_keeps_no_utilities_cache_of_memory_it_does_not_own():
+    # the cache is keyed by the rows' address: a copy kept the key, so another pool that
+    # came to live at that address was handed the first pool's utilities
+    import pickle
+
+    rng = np.random.default_rng(0)
+    belief = GaussianProcessBelief(3, 50, rng=1)
+    pool = TrajectorySet(rng.standard_normal((400, 3)))
+    belief.update(Query.from_pool(Preference(2), [0, 1], pool), 0)
+    belief.utilities(pool.features)  # cached
+    copied = pickle.loads(pickle.dumps(belief))
+    assert copied._cache is None
+    np.testing.assert_array_equal(copied.utilities(pool.features),
+                                  belief.utilities(pool.features))
