@@ -240,6 +240,11 @@ def metropolis_step(
         proposed_betas[reflect_low] = 2 * low - proposed_betas[reflect_low]
         reflect_high = proposed_betas > high
         proposed_betas[reflect_high] = 2 * high - proposed_betas[reflect_high]
+        beyond = (proposed_betas < low) | (proposed_betas > high)  # a step wider than the
+        if beyond.any():  # range: fold it in (reflected again and again; still symmetric)
+            span = high - low
+            folded = np.mod(proposed_betas[beyond] - low, 2 * span)
+            proposed_betas[beyond] = low + np.where(folded > span, 2 * span - folded, folded)
     proposed = log_posterior(proposal, proposed_betas)
     with np.errstate(invalid="ignore"):  # −inf − −inf (both outside the prior) rejects
         accept = np.log(_draw(rngs, "random", log_target.shape)) < proposed - log_target

@@ -254,3 +254,14 @@ def test_a_query_keeps_its_own_copy_of_the_features():
                                                            ValueError)):
         with pytest.raises(error, match="step_features"):
             pg.Query(pg.Preference(2), np.eye(2), step_features=steps)
+
+
+@pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
+def test_learned_betas_stay_in_a_narrow_range(cls):
+    # a log-β step of 0.1·N(0, 1) reflected once left [1, 1.02]: 94 % of the samples were
+    # outside it after 30 answers (the least 0.42)
+    belief = cls(2, 500, learn_beta=True, beta_range=(1.0, 1.02), rng=1)
+    _, answers = fixed_answers(pg.Preference(2), num=30)
+    for query, answer in answers:
+        belief.update(query, answer)
+    assert 1.0 <= belief.betas.min() and belief.betas.max() <= 1.02
