@@ -51,6 +51,7 @@ from prefgym._numerics import logsumexp
 from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_matrix,
+    as_feature_rows,
     as_generator,
     boolean,
     positive_float,
@@ -415,7 +416,9 @@ class Belief(ABC):
         self.delta = positive_float(delta, "delta")
         self.beta_demo = positive_float(beta_demo, "beta_demo")
         self.learn_beta = boolean(learn_beta, "learn_beta")
-        if isinstance(beta_range, str) or len(beta_range) != 2:
+        if isinstance(beta_range, str | bytes) or not hasattr(beta_range, "__len__"):
+            raise TypeError(f"beta_range: expected (low, high), got {beta_range!r}")
+        if len(beta_range) != 2:
             raise ValueError(f"beta_range: expected (low, high), got {beta_range!r}")
         low, high = (positive_float(b, "beta_range") for b in beta_range)
         if low >= high:
@@ -469,6 +472,7 @@ class Belief(ABC):
 
     def utilities(self, features: np.ndarray) -> np.ndarray:
         """Utility ``β_m·φ·w_m`` of each feature row under each sample: (..., d) → (..., M)."""
+        features = as_feature_rows(features, self.dim)  # named, as the GP and ensemble do
         return linear_utilities(self._samples, self.betas, features)
 
     def log_density(self) -> np.ndarray:
@@ -537,12 +541,19 @@ class Belief(ABC):
         if not isinstance(pool, TrajectorySet):
             raise TypeError("pool: expected a TrajectorySet")
         if isinstance(demonstrations, np.ndarray):
+            if demonstrations.ndim == 2 and len(demonstrations) == 0:
+                return  # (0, d): nothing demonstrated
             features = as_feature_matrix(demonstrations, "demonstrations")
         else:
+            demonstrations = list(demonstrations)  # a generator is read once
             if not all(isinstance(demo, Demonstration) for demo in demonstrations):
                 raise TypeError("demonstrations: expected Demonstration objects or an (n, d) array")
             if len(demonstrations) == 0:
                 return
+            sizes = sorted({len(demo.features) for demo in demonstrations})
+            if sizes != [self.dim]:
+                raise ValueError(f"demonstrations: expected d = {self.dim} features each, got "
+                                 f"d = {', '.join(map(str, sizes))}")
             features = np.stack([demo.features for demo in demonstrations])
         if features.shape[1] != self.dim or pool.dim != self.dim:
             raise ValueError(f"demonstrations: expected d = {self.dim} features (pool d = "
@@ -652,7 +663,8 @@ class MCMCBelief(Belief):
     follows the spread of the previous samples; with it the defaults (1000 samples, 200
     chains, burn-in 30, thin 5) are within 0.4° (mean) of an exact grid posterior in d = 2
     after 15 answers, at about 9 ms per answer. :meth:`aprel` gives the reference's
-    settings (3–7° off on the same check, 30 ms per answer).
+    settings (1.6° on average, 5.2° at worst, on the same check — 4.0° and 15.5° with other
+    sampler seeds — at about 18 ms per answer; ``prefgym bench beliefs``).
 
     Parameters
     ----------

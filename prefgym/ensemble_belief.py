@@ -3,8 +3,9 @@
 :class:`EnsembleBelief` keeps M reward functions of the trajectory features, each one
 equally weighted "sample" of the belief; where they disagree is what the acquisitions
 (mutual information, volume removal, the planners) see. It keeps the
-:class:`~prefgym.beliefs.UtilityBelief` contract and has no weight vectors (alignment
-metrics are NaN for it).
+:class:`~prefgym.beliefs.UtilityBelief` contract and has no weight vectors:
+:func:`prefgym.alignment` refuses it (TypeError), and the loop and the env record alignment
+as NaN / leave it out of ``info``.
 
 **Model.** Member m's reward is ``f_m(x) = g_m(x) + s·p_m(x)`` (s = ``prior_scale``), with
 

@@ -199,6 +199,29 @@ def test_bad_options_are_rejected(options, name):
             cls(**arguments)
 
 
+def test_bad_beta_ranges_features_and_demonstrations_are_named():
+    for bad in (None, 5):  # "object of type 'NoneType' has no len()"
+        with pytest.raises(TypeError, match="^beta_range: expected .low, high."):
+            pg.ParticleBelief(2, learn_beta=True, beta_range=bad)
+    belief = pg.ParticleBelief(3, 50, rng=0)
+    with pytest.raises(ValueError, match="^features: expected shape .* d = 3"):  # matmul's
+        belief.utilities(np.ones((5, 2)))
+    np.testing.assert_array_equal(belief.utilities([[1.0, 0.0, 0.0]]),  # a list: no .reshape
+                                  belief.utilities(np.array([[1.0, 0.0, 0.0]])))
+    pool = pg.TrajectorySet(np.eye(3))
+    mixed = [pg.Demonstration(np.ones(3)), pg.Demonstration(np.ones(2))]
+    with pytest.raises(ValueError, match="^demonstrations: expected d = 3 features each"):
+        belief.add_demonstrations(mixed, pool)
+    # a generator was consumed by the type check and then had no len()
+    belief.add_demonstrations((pg.Demonstration(row) for row in np.eye(3)[:2]), pool)
+    listed = pg.ParticleBelief(3, 50, rng=0)
+    listed.add_demonstrations([pg.Demonstration(row) for row in np.eye(3)[:2]], pool)
+    np.testing.assert_array_equal(belief.weights, listed.weights)
+    before = belief.weights.copy()
+    belief.add_demonstrations(np.empty((0, 3)), pool)  # nothing ("the pool is empty")
+    np.testing.assert_array_equal(belief.weights, before)
+
+
 def test_an_ess_threshold_of_zero_is_refused():
     with pytest.raises(ValueError, match=r"ess_threshold: expected a number in \(0, 1\]"):
         pg.ParticleBelief(2, 10, ess_threshold=0)
