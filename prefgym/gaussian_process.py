@@ -264,17 +264,29 @@ class GaussianProcessBelief(EquallyWeighted):
         ``fit_hyperparameters``, new ℓ, σ² and σ_l²), then M new function samples."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        kind = query.query_type
-        members = np.array([[self._point(row) for row in query.features]], dtype=np.intp)
-        slates, responses = self._answers.get(
-            kind, (np.empty((0, kind.size), dtype=np.intp), np.empty(0, dtype=np.intp)))
-        self._answers[kind] = (np.concatenate([slates, members]), np.append(responses, response))
-        self.history.append((query, answer))
-        if self.fit_hyperparameters:
-            self._fit_hyperparameters()
-        else:
-            self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
-        self._draw_samples()
+        before = ({**self.__dict__, "_point_index": dict(self._point_index),
+                   "_answers": dict(self._answers), "history": list(self.history)},
+                  self._prior.lengthscale, self._prior.outputscale)
+        try:
+            kind = query.query_type
+            members = np.array([[self._point(row) for row in query.features]], dtype=np.intp)
+            slates, responses = self._answers.get(
+                kind, (np.empty((0, kind.size), dtype=np.intp), np.empty(0, dtype=np.intp)))
+            self._answers[kind] = (np.concatenate([slates, members]),
+                                   np.append(responses, response))
+            self.history.append((query, answer))
+            if self.fit_hyperparameters:
+                self._fit_hyperparameters()
+            else:
+                self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
+            self._draw_samples()
+        except np.linalg.LinAlgError as error:  # utilities far beyond |u| ≈ 1e4: no fit
+            state, self._prior.lengthscale, self._prior.outputscale = before
+            self.__dict__.clear()
+            self.__dict__.update(state)
+            raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
+                             f"belief is unchanged (features this far apart need a smaller "
+                             f"output scale or standardised features)") from None
 
     def _checked(self, features: Any, name: str) -> np.ndarray:
         """``features`` as finite rows (r, d) of this belief's d, or an error naming ``name``."""
