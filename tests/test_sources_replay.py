@@ -83,6 +83,23 @@ def test_build_pool_and_render_commands(tmp_path, capsys):
     assert "frames" in capsys.readouterr().out
 
 
+def test_an_mp4_of_odd_frames_is_written_even_and_an_empty_clip_is_an_error(tmp_path):
+    # 75×50 frames: libx264 refused them, printed why, and the 0-byte file was "written"
+    import imageio.v2 as imageio
+
+    from prefgym.sources.replay import save_clip
+
+    frames = [np.full((50, 75, 3), 40 * i, dtype=np.uint8) for i in range(5)]
+    path = save_clip(frames, tmp_path / "odd.mp4", fps=5)
+    assert path.stat().st_size > 0
+    read = imageio.mimread(path)
+    assert len(read) == 5 and read[0].shape == (50, 76, 3)
+    for fps in (0, -5, "a"):  # a ZeroDivisionError, an OverflowError, a TypeError
+        with pytest.raises((ValueError, TypeError), match="^fps: "):
+            save_clip(frames, tmp_path / "x.gif", fps=fps)
+    assert save_clip(np.stack(frames), tmp_path / "a.gif").is_file()  # an array of frames
+
+
 @pytest.mark.parametrize("argv", [
     ["build-pool", "nope", "--pool-size", "3"],
     ["build-pool", "mountaincar", "--pool-size", "0"],

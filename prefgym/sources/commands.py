@@ -81,7 +81,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     render = commands.add_parser(
         "render", help="replay one trajectory of a pool and save it as a GIF or MP4",
         description="Replay trajectory INDEX of a pool (a bundled pool name, an env id such as "
-                    "prefgym/Driver-v0, or a .npz file) and write its frames with imageio.")
+                    "prefgym/Driver-v0, or a .npz file) and write its frames (GIF with Pillow, "
+                    "MP4 with imageio-ffmpeg).")
     render.add_argument("pool", help="bundled pool name, prefgym/<Name>-v0 id or .npz path")
     render.add_argument("index", type=at_least(0), help="trajectory index in the pool")
     render.add_argument("-o", "--output", type=path_text, required=True,

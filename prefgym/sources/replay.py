@@ -14,7 +14,7 @@ import json
 import os
 import tempfile
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -288,13 +288,16 @@ def _write_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
                    duration=round(1000 / fps), loop=0)
 
 
-def save_clip(frames: list[np.ndarray], path: str | Path, fps: int = 15) -> Path:
+def save_clip(frames: Sequence[np.ndarray], path: str | Path, fps: int = 15) -> Path:
     """Write frames to ``path`` (``.gif`` with Pillow, ``.mp4`` with imageio-ffmpeg, chosen by
-    the suffix) in one step: a half-written clip never has the final name."""
+    the suffix) in one step: a half-written clip never has the final name. An MP4's frames
+    of odd width or height get one more column or row (a copy of the last): H.264 takes
+    only even sizes."""
     path = Path(path)
+    fps = positive_int(fps, "fps")
     if path.suffix.lower() not in _CLIP_SUFFIXES:
         raise ValueError(f"path: expected a .gif or .mp4 file name, got {str(path)!r}")
-    if not frames:
+    if len(frames) == 0:
         raise ValueError("frames: nothing to write (the env rendered no frames)")
     if not path.parent.is_dir():
         raise ValueError(f"path: the folder {str(path.parent)!r} does not exist")
@@ -305,15 +308,27 @@ def save_clip(frames: list[np.ndarray], path: str | Path, fps: int = 15) -> Path
         else:
             import imageio.v2 as imageio
 
-            imageio.mimsave(partial, frames, fps=fps, macro_block_size=1)
+            imageio.mimsave(partial, [_even(frame) for frame in frames], fps=fps,
+                            macro_block_size=1)
+        if not partial.is_file() or partial.stat().st_size == 0:  # ffmpeg only complains
+            raise ValueError(f"path: the encoder wrote nothing for {str(path)!r}")
         os.replace(partial, path)
     return path
+
+
+def _even(frame: np.ndarray) -> np.ndarray:
+    """``frame`` (H, W, 3) with its last row and column repeated to even H and W."""
+    rows, columns = frame.shape[0] % 2, frame.shape[1] % 2
+    if not rows and not columns:
+        return frame
+    return np.pad(frame, ((0, rows), (0, columns), (0, 0)), mode="edge")
 
 
 def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stride: int = 1,
                 size: int | None = None) -> tuple[Path, int]:
     """Replay a trajectory and save it as a clip (:func:`render_frames`, :func:`save_clip`),
     after :func:`check_clip_output`; returns the path and the frame count."""
+    positive_int(fps, "fps")  # before the rendering, not after it
     path = check_clip_output(record, path)
     frames = render_frames(record, stride, size)
     return save_clip(frames, path, fps), len(frames)
