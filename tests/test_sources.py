@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -116,6 +117,10 @@ def test_standardise_and_seeds():
     np.testing.assert_allclose(features, [[-1, 0], [1, 0]])
     np.testing.assert_allclose(mean, [2, 5])
     np.testing.assert_allclose(scale, [1, 1])
+    # a constant column whose mean rounds: std 1.4e-17, and the column came out all −1
+    features, _, scale = standardise(np.array([[0.1, 1.0], [0.1, 2.0], [0.1, 3.0]]))
+    np.testing.assert_array_equal(features[:, 0], 0.0)
+    assert scale[0] == 1.0
     seeds = trajectory_seeds(3, 50)
     assert len(set(seeds)) == 50 and seeds == trajectory_seeds(3, 50)
 
@@ -148,6 +153,18 @@ def test_an_env_instance_made_with_kwargs_records_them_and_replays():
     with pytest.raises(ValueError, match="env_kwargs: an env instance is already made"):
         rollout_pool(gym.make("Pendulum-v1"), mean_state, n=2, horizon=5,
                      env_kwargs={"g": 3.0})
+    # replays remake the env from its id and kwargs: a wrapper was dropped (another env
+    # stepped, other features), an env made without gym.make was recorded by class name
+    from gymnasium.envs.classic_control import PendulumEnv
+
+    wrapped = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    with pytest.raises(ValueError, match="^env: this instance is wrapped in RescaleAction"):
+        rollout_pool(wrapped, mean_state, n=2, horizon=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # its own Box precision warnings
+        bare = PendulumEnv()
+    with pytest.raises(ValueError, match="^env: this instance was not made by gym.make"):
+        rollout_pool(bare, mean_state, n=2, horizon=5)
 
 
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):

@@ -190,9 +190,9 @@ def standardise(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Column means and standard deviations (1 where a column is constant).
     """
     mean = raw.mean(axis=0)
-    scale = raw.std(axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
-    return (raw - mean) / scale, mean, scale
+    constant = np.ptp(raw, axis=0) == 0  # its std is rounding (~1e-17), not 0
+    scale = np.where(constant, 1.0, raw.std(axis=0))
+    return np.where(constant, 0.0, (raw - mean) / scale), mean, scale
 
 
 def rollout_pool(
@@ -244,8 +244,14 @@ def rollout_pool(
             raise ValueError("env_kwargs: an env instance is already made; pass its id to "
                              "make it with these kwargs")
         # the spec's kwargs are what it was made with: replay makes it again from them
-        env_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
-        kwargs = copy.deepcopy(dict(env.spec.kwargs)) if env.spec is not None else {}
+        if env.spec is None or env.spec.additional_wrappers:
+            made = ("was not made by gym.make" if env.spec is None else
+                    f"is wrapped in {', '.join(w.name for w in env.spec.additional_wrappers)}")
+            raise ValueError(f"env: this instance {made}, and replays remake an env from its "
+                             f"id and kwargs alone (they would step another env); pass the "
+                             f"id of an env made with the wrappers")
+        env_id = env.spec.id
+        kwargs = copy.deepcopy(dict(env.spec.kwargs))
         instance: gym.Env | None = env
     elif isinstance(env, str):
         env_id, instance = env, None
