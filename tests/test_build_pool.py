@@ -216,3 +216,15 @@ def test_the_command_refuses_bad_arguments_in_one_line(cache, tmp_path, args, li
     assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("prefgym: error:")
     assert line is None or lines[0] == line
     assert not cache.exists() and not (tmp_path / "x.npz").exists()
+
+
+@pytest.mark.parametrize("domain, horizon, limit", [("driver", 45, 30), ("reacher", 80, 50),
+                                                    ("multiwalker", 600, 500)])
+def test_a_horizon_beyond_the_envs_own_limit_is_refused_before_any_rollout(cache, domain,
+                                                                            horizon, limit):
+    # driver stops at 30 steps: at horizon 45 a crash at step 27 scored collision 0.4 (lost
+    # steps 18 of 45, though only 3 drivable ones were lost) and a full drive 0
+    with pytest.raises(ValueError, match=f"^horizon: {domain} episodes end after at most "
+                                         f"{limit} steps"):
+        build_pool(domain, n=2, horizon=horizon, progress=False)
+    assert not cache.exists()

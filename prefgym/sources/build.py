@@ -195,6 +195,14 @@ def standardise(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.where(constant, 0.0, (raw - mean) / scale), mean, scale
 
 
+def _registered_limit(env_id: str) -> int | None:
+    """``max_episode_steps`` of a registered Gymnasium id, or None (unregistered, no limit)."""
+    try:
+        return gym.spec(env_id).max_episode_steps
+    except (gym.error.Error, ImportError, ValueError):  # not registered (here)
+        return None
+
+
 def rollout_pool(
     env: str | gym.Env,
     features: FeatureFn,
@@ -367,6 +375,10 @@ def build_pool(
     cache = cache and spec.name in DOMAIN_NAMES and spec == get_domain(spec.name)
     horizon = spec.horizon if horizon is None else horizon
     env_id, versions = resolve_env_id(spec.env_id), installed_versions(spec.packages)
+    limit = spec.max_horizon or _registered_limit(env_id)
+    if limit is not None and horizon > limit:  # 1 − t_crash / horizon would mean another thing
+        raise ValueError(f"horizon: {spec.name} episodes end after at most {limit} steps; "
+                         f"expected a horizon of at most {limit}, got {horizon}")
     env_kwargs = copy.deepcopy(spec.env_kwargs)  # the records' own: editing one spares the domain
     recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": env_kwargs,
                   "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,

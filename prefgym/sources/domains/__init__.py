@@ -53,6 +53,10 @@ class Domain:
         The distributions whose versions the rollouts depend on (recorded in built pools).
     probe : callable, optional
         Simulator state recorded after reset and every step.
+    max_horizon : int, optional
+        The most steps an episode of the env runs, where its registration does not say
+        (``max_episode_steps``): longer horizons are refused, since features scaled by the
+        horizon would mean something else.
     """
 
     name: str
@@ -65,6 +69,7 @@ class Domain:
     sample_policy: Callable[[np.random.Generator], tuple[str, dict[str, Any]]]
     packages: tuple[str, ...]
     probe: Probe | None = None
+    max_horizon: int | None = None
 
 
 def get_domain(name: str) -> Domain:

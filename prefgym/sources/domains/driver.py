@@ -46,8 +46,9 @@ def features(rollout: Rollout) -> np.ndarray:
           near 0, driving on a lane line gives 2 m.
         - ``speed_error``: mean |speed − 25 m/s| (m/s).
         - ``heading``: mean |heading relative to the lane| (rad).
-        - ``proximity``: mean exp(−d²/(2·(10 m)²)), d = distance to the nearest car (m);
-          1 when touching another car, ~0 with nobody within 30 m.
+        - ``proximity``: mean exp(−d²/(2·(10 m)²)), d = centre-to-centre distance to the
+          nearest car (m); 1 at d = 0 (two cars touching are ~5 m apart: ~0.88), ~0 with
+          nobody within 30 m.
         - ``collision``: fraction of the horizon lost to a crash, 1 − t_crash / horizon
           (0 without a crash).
         - ``off_road``: fraction of steps with the ego car off the road.
@@ -99,6 +100,7 @@ DOMAINS = {
         env_kwargs={"config": {"action": {"type": "ContinuousAction"}, "duration": 15,
                                        "policy_frequency": 2}},
         horizon=30,
+        max_horizon=30,  # duration 15 s at policy_frequency 2
         feature_names=("lane_offset", "speed_error", "heading", "proximity", "collision",
                        "off_road"),
         features=features,

@@ -80,6 +80,7 @@ DOMAINS = {
         env_id="pettingzoo:sisl.multiwalker_v10",  # _v9 under pettingzoo 1.27 (PETTINGZOO_TWINS)
         env_kwargs={"n_walkers": 3, "max_cycles": 500, "remove_on_fall": False},
         horizon=150,
+        max_horizon=500,  # max_cycles
         feature_names=("package_progress", "package_tilt", "walker_spread", "hull_tilt",
                        "control_effort", "survival"),
         features=features,
