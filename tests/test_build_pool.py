@@ -228,3 +228,12 @@ def test_a_horizon_beyond_the_envs_own_limit_is_refused_before_any_rollout(cache
                                          f"{limit} steps"):
         build_pool(domain, n=2, horizon=horizon, progress=False)
     assert not cache.exists()
+
+
+def test_a_damaged_cache_entry_says_what_to_do(cache):
+    build_pool("mountaincar", n=3, horizon=5, progress=False)
+    (entry,) = cache.glob("mountaincar-*.npz")
+    entry.write_bytes(entry.read_bytes()[:100])  # cut short
+    with pytest.raises(ValueError, match="^cache: .*; delete it to build the pool again, or "
+                                         "build with --no-cache"):
+        build_pool("mountaincar", n=3, horizon=5, progress=False)

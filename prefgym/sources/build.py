@@ -387,7 +387,12 @@ def build_pool(
     path = cache_dir() / f"{spec.name}-{digest}.npz"
     with _building(path if cache else None, progress) as work:
         if cache and path.is_file():  # built before, or by the build this one waited for
-            return TrajectorySet.load(path)
+            try:
+                return TrajectorySet.load(path)
+            except ValueError as error:  # a damaged entry would fail every later build too
+                raise ValueError(f"cache: {error.args[0].removeprefix('path: ')}; delete it "
+                                 f"to build the pool again, or build with --no-cache "
+                                 f"(cache=False)") from None
         seeds = trajectory_seeds(int(seed), n)
         items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
         recipe = _Recipe(env_id, env_kwargs, horizon, spec.features, spec.policies, spec.probe,
