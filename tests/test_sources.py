@@ -165,6 +165,9 @@ def test_an_env_instance_made_with_kwargs_records_them_and_replays():
         bare = PendulumEnv()
     with pytest.raises(ValueError, match="^env: this instance was not made by gym.make"):
         rollout_pool(bare, mean_state, n=2, horizon=5)
+    for bad in ({"policy": 5}, {"probe": 5}, {"feature_names": "abc"}):  # after the env
+        with pytest.raises(TypeError, match=f"^{next(iter(bad))}: expected"):
+            rollout_pool("Pendulum-v1", mean_state, n=2, horizon=5, **bad)
 
 
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):

@@ -244,6 +244,13 @@ def rollout_pool(
     seed = positive_int(seed, "seed", minimum=0)
     if not callable(features):
         raise TypeError("features: expected a callable features(rollout) -> array")
+    if not callable(policy):
+        raise TypeError("policy: expected a callable policy(observation, env, rng) -> action")
+    if probe is not None and not callable(probe):
+        raise TypeError("probe: expected a callable probe(env) -> dict, or None")
+    if feature_names is not None and (isinstance(feature_names, str)
+                                      or not all(isinstance(n, str) for n in feature_names)):
+        raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
     if isinstance(env, gym.Env):
         if workers != 1:
             raise ValueError("workers: an env instance can only be rolled out in one process; "
