@@ -24,6 +24,7 @@ from functools import cached_property
 import numpy as np
 from scipy.special import xlogy
 
+from prefgym._validation import choice, non_negative_float
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.queries import QueryType, top_two_gaps
 
@@ -232,7 +233,8 @@ def block_scores(name: str, slates: np.ndarray, pool_utilities: np.ndarray, weig
                  chunk_elements: int = 1 << 17, skip_within: float = 0.0) -> np.ndarray:
     """``SCORES[name]`` of every slate (C, K), over chunks of at most ``chunk_elements``
     (chunk × M × R) likelihoods, shape (C,); ``skip_within`` as in :class:`CandidateBlock`."""
-    score = SCORES[name]
+    score = SCORES[choice(name, "name", SCORES)]  # a planner or a typo: a KeyError before
+    non_negative_float(skip_within, "skip_within")
     per_candidate = pool_utilities.shape[1] * max(query_type.size, query_type.num_responses)
     chunk = max(1, chunk_elements // per_candidate)
     out = np.empty(len(slates))

@@ -73,8 +73,8 @@ class BaselinePolicy:
         except (TypeError, ValueError) as error:
             raise renamed(error, "skip_within", "skip_ties") from None
         self.name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
-        if skip_ties:
-            self.name += f"(skips<{skip_ties:g})"
+        if skip_ties:  # repr: the shortest text that reads back as this float (:g rounded)
+            self.name += f"(skips<{float(skip_ties)!r})"
         self._optimizers: dict[tuple, QueryOptimizer] = {}
         self._rng = policy_generator(None)
 
@@ -105,7 +105,7 @@ class BaselinePolicy:
         if base.candidate_slates is None:  # an env of several lists (kinds of question)
             raise ValueError(f"env: {self.name} scores one candidate list, and this env has "
                              f"one per kind of question; use mi_per_second or "
-                             f"{self.acquisition}[KIND] there")
+                             f"mutual_information[KIND] there")
         legal = np.flatnonzero(base.candidate_mask)
         slates = base.candidate_slates[legal]
         picks = legal[:0]
@@ -128,7 +128,7 @@ class BaselinePolicy:
         return np.concatenate(slates).astype(np.int64)
 
     def __repr__(self) -> str:
-        skips = f", skip_ties={self.skip_ties:g}" if self.skip_ties else ""
+        skips = f", skip_ties={float(self.skip_ties)!r}" if self.skip_ties else ""
         return f"BaselinePolicy({self.acquisition!r}, {self.batch_method!r}{skips})"
 
 
@@ -194,8 +194,17 @@ def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
       :class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`
       (:class:`InformationPerSecondPolicy`).
 
-    ``options`` go to :class:`BaselinePolicy` (``num_candidates``, ``top_candidates``).
+    ``options`` go to :class:`BaselinePolicy` (``num_candidates``, ``top_candidates``);
+    they and ``batch_method`` are checked for the greedy-per-second policies too, which
+    ignore them.
     """
+    choice(batch_method, "batch_method", BATCH_METHODS)
+    unknown = sorted(set(options) - {"num_candidates", "top_candidates"})
+    if unknown:  # skip_ties: Python's "got multiple values"; others: accepted silently
+        raise TypeError(f"options: unknown {', '.join(unknown)}; a baseline takes "
+                        f"num_candidates and top_candidates (a skip threshold goes in the "
+                        f"name: mutual_information(skips<T))")
+    QueryOptimizer(**options)  # their values, checked by name, whatever the policy
     if name == "mi_per_second":
         return InformationPerSecondPolicy()
     kind = re.fullmatch(r"mutual_information\[(\w+)\]", name) if isinstance(name, str) else None

@@ -40,7 +40,7 @@ def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:
         return (*(f"mutual_information+{method}" if method != "greedy" else "mutual_information"
                   for method in BATCH_METHODS), "random")
     skips = (env.config["teacher"] or {}).get("skip_ties", 0.0)
-    aware = (f"mutual_information(skips<{skips:g})",) if skips else ()
+    aware = (f"mutual_information(skips<{float(skips)!r})",) if skips else ()
     return ("mutual_information", *aware, "volume_removal", "random")
 
 

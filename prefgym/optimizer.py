@@ -66,8 +66,9 @@ class QueryOptimizer:
     Parameters
     ----------
     acquisition : str
-        A score acquisition (``mutual_information``, ``volume_removal``, ``random``) or a
-        planner (``disagreement``, ``regret``, ``thompson``).
+        A score acquisition (``mutual_information``, ``volume_removal``,
+        ``ranking_error_reduction``, ``random``) or a planner (``disagreement``, ``regret``,
+        ``thompson``).
     batch_method : str
         One of ``greedy``, ``medoids``, ``boundary_medoids``, ``successive_elimination``,
         ``dpp``, ``joint_information``.
@@ -188,7 +189,9 @@ class QueryOptimizer:
         touched = np.zeros(len(pool), dtype=bool)  # a mask, not np.unique: no sort of C·K
         touched[slates.ravel()] = True
         rows = np.flatnonzero(touched)
-        if 2 * len(rows) < len(pool):  # a few candidates of a large pool: their rows only
+        # a few candidates of a large pool: their rows only — not for ranking error
+        # reduction, whose target pairs are the pool's, not the candidates' trajectories
+        if 2 * len(rows) < len(pool) and self.acquisition != "ranking_error_reduction":
             utilities = belief.utilities(pool.features[rows])  # (R, M)
             local = np.cumsum(touched) - 1  # pool index → row of ``utilities``
             slates = local[slates]

@@ -210,7 +210,7 @@ def main() -> None:
 
     if "tiring" in args.settings:
         teacher = {**TIRING_TEACHER, "skip_ties": args.skip_ties}
-        baselines = ["mutual_information", f"mutual_information(skips<{args.skip_ties:g})"]
+        baselines = ["mutual_information", f"mutual_information(skips<{float(args.skip_ties)!r})"]
         tiring = {name: areas(make(name), "prefgym/TiringTeacher-v0", teacher=teacher)
                   for name in baselines}
         for oracle in (True, False):

@@ -239,3 +239,29 @@ def test_registries_hold_every_acquisition_once():
                                 "ranking_error_reduction", "disagreement", "regret",
                                 "thompson")
     assert set(acq.SCORES).isdisjoint(acq.PLANNERS)
+
+
+def test_block_scores_names_a_bad_acquisition_or_margin():
+    from prefgym.acquisition import block_scores
+
+    utilities = np.random.default_rng(0).standard_normal((4, 5))
+    arguments = (np.array([[0, 1]]), utilities, np.full(5, 0.2), pg.Preference(2), 1.0, None)
+    for name in ("foo", "thompson"):  # a KeyError
+        with pytest.raises(ValueError, match="^name: unknown value"):
+            block_scores(name, *arguments)
+    with pytest.raises(ValueError, match="^skip_within: "):  # accepted
+        block_scores("mutual_information", *arguments, skip_within=-1.0)
+
+
+def test_ranking_error_reduction_aims_at_the_pools_pairs_however_many_candidates():
+    # with the candidates' rows only (under half the pool), the target pairs were drawn
+    # among the candidates' trajectories: two candidates scored 0.0097, 0.2025 alone and
+    # 0.0107, 0.1291 among 25
+    rng = np.random.default_rng(0)
+    pool = pg.TrajectorySet(rng.normal(size=(50, 3)))
+    belief = pg.ParticleBelief(3, 200, rng=0)
+    optimizer = pg.QueryOptimizer("ranking_error_reduction")
+    few = np.array([[0, 1], [2, 3]])
+    many = np.concatenate([few, pg.candidates.all_subsets(50, 2)[100:123]])
+    np.testing.assert_allclose(optimizer.scores(belief, pool, few, 0),
+                               optimizer.scores(belief, pool, many, 0)[:2], rtol=1e-12)

@@ -178,3 +178,25 @@ def test_a_pool_with_too_few_slates_runs_out_cleanly(name):
     assert result.invalid_actions.tolist() == [4]
     assert np.all(result.alignment[0, 11:] == result.alignment[0, 10])
     assert np.all(result.expected_bits[0, 10:] == 0)
+
+
+def test_a_skip_aware_policys_name_reads_back_as_the_same_policy():
+    # the name rounded the threshold (:g): two thresholds, one name, refused as "the same"
+    for threshold in (0.5, 1.0, 0.1234567, 1e-5):
+        policy = policies.make(f"mutual_information(skips<{threshold})")
+        assert policies.make(policy.name).skip_ties == threshold == policy.skip_ties
+    assert (policies.make("mutual_information(skips<0.1234567)").name
+            != policies.make("mutual_information(skips<0.1234568)").name)
+
+
+@pytest.mark.parametrize("call, error, message", [
+    (lambda: policies.make("mi_per_second", "nonsense"), ValueError, "^batch_method: "),
+    (lambda: policies.make("mi_per_second", bogus=1), TypeError, "^options: unknown bogus"),
+    (lambda: policies.make("mutual_information[weak]", top_candidates=-5), ValueError,
+     "^top_candidates: "),
+    (lambda: policies.make("mutual_information", skip_ties=0.5), TypeError,  # "got
+     "^options: unknown skip_ties"),                                            # multiple values"
+])
+def test_baseline_options_are_checked_for_every_baseline(call, error, message):
+    with pytest.raises(error, match=message):
+        call()
