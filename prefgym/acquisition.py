@@ -11,8 +11,8 @@ signature; adding one is one function and one registry line:
   small pure functions over log-likelihoods (:func:`mutual_information`,
   :func:`volume_removal`, :func:`ranking_error_reduction`).
 - :data:`PLANNERS` — planners over belief samples, each sample's best trajectory being its
-  plan, given a :class:`PlanInput`; they propose slates with scores: disagreement, regret
-  (pairs only) and Thompson sampling. No slate ever shows a trajectory twice.
+  plan, given a :class:`PlanInput`; they propose slates with scores: disagreement and
+  regret (both pairs only) and Thompson sampling. No slate ever shows a trajectory twice.
 """
 
 from __future__ import annotations
