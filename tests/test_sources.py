@@ -157,12 +157,12 @@ def test_an_env_instance_made_with_kwargs_records_them_and_replays():
     # stepped, other features), an env made without gym.make was recorded by class name
     from gymnasium.envs.classic_control import PendulumEnv
 
-    wrapped = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # their own Box precision warnings
+        wrapped = gym.wrappers.RescaleAction(gym.make("Pendulum-v1"), -1.0, 1.0)
+        bare = PendulumEnv()
     with pytest.raises(ValueError, match="^env: this instance is wrapped in RescaleAction"):
         rollout_pool(wrapped, mean_state, n=2, horizon=5)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # its own Box precision warnings
-        bare = PendulumEnv()
     with pytest.raises(ValueError, match="^env: this instance was not made by gym.make"):
         rollout_pool(bare, mean_state, n=2, horizon=5)
     for bad in ({"policy": 5}, {"probe": 5}, {"feature_names": "abc"}):  # after the env
