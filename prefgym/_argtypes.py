@@ -48,7 +48,13 @@ positive_count = at_least(1)
 
 def count_or_all(text: str) -> int | str:
     """An argparse type: a positive integer, or ``"all"`` (every K-subset of the pool)."""
-    return "all" if text == "all" else positive_count(text)
+    if text == "all":
+        return "all"
+    try:
+        return positive_count(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'all', got "
+                                         f"{text!r}") from None
 
 
 def add_deprecated(parser: argparse.ArgumentParser, old: str, new: str) -> None:

@@ -27,7 +27,8 @@ _ENV_FLAGS: dict[str, dict[str, Any]] = {
     "--query-size": {"type": positive_count, "metavar": "K", "help": "trajectories per query"},
     "--batch-size": {"type": positive_count, "metavar": "B", "help": "queries per step"},
     "--reward": {"choices": list(REWARDS),
-                 "help": "change in alignment, or expected bits of the answer"},
+                 "help": "change in alignment, in Kendall's tau (ranking), or expected bits "
+                         "of the answer"},
     "--beta": {"type": float, "help": "rationality of the simulated person"},
 }
 
@@ -37,9 +38,13 @@ _ERROR_NAMES = {"env_id": "env", "size": "query_size", "name": "trajectories",
 
 
 def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:
+    from prefgym.belief_factory import DEFAULT_NUM_SAMPLES
     from prefgym.envs.query_env import QuerySelectionEnv
 
-    defaults = QuerySelectionEnv.default_config()
+    defaults = {**QuerySelectionEnv.default_config(),  # these two follow belief and person
+                "num_samples": f"{DEFAULT_NUM_SAMPLES['particles']}, "
+                               f"{DEFAULT_NUM_SAMPLES['ensemble']} for an ensemble",
+                "reward": "alignment for a linear person and belief, else ranking"}
     group = parser.add_argument_group("env options (default: the env's own)")
     for flag, keywords in _ENV_FLAGS.items():
         default = defaults[flag.removeprefix("--").replace("-", "_")]

@@ -150,7 +150,7 @@ def _session_options(parser: argparse.ArgumentParser) -> None:
                         help="random queries asked after the budget to test the estimate "
                              f"(default {defaults.holdout})")
     parser.add_argument("--num-candidates", dest="candidates", type=count_or_all,
-                        metavar="N",
+                        metavar="N|all",
                         help="random candidate queries a baseline scores per decision, or "
                              f"'all' (every K-subset; default {defaults.candidates:,})")
     add_deprecated(parser, "--candidates", "--num-candidates")
