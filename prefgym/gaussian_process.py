@@ -281,9 +281,10 @@ class GaussianProcessBelief(EquallyWeighted):
                 self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
             self._draw_samples()
         except np.linalg.LinAlgError as error:  # utilities far beyond |u| ≈ 1e4: no fit
-            state, self._prior.lengthscale, self._prior.outputscale = before
+            state, lengthscale, outputscale = before
             self.__dict__.clear()
             self.__dict__.update(state)
+            self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
                              f"belief is unchanged (features this far apart need a smaller "
                              f"output scale or standardised features)") from None

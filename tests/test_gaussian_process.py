@@ -500,12 +500,13 @@ def test_a_pickled_gp_keeps_no_utilities_cache_of_memory_it_does_not_own():
                                   belief.utilities(pool.features))
 
 
-def test_an_update_whose_fit_fails_leaves_the_belief_as_it_was():
+@pytest.mark.parametrize("fit", [False, True])
+def test_an_update_whose_fit_fails_leaves_the_belief_as_it_was(fit):
     # features ~1e10 apart: the Laplace Cholesky failed after the answer had been recorded,
     # and every later call failed too
     import pickle
 
-    belief = GaussianProcessBelief(2, 20, linear_variance=0.5, rng=0)
+    belief = GaussianProcessBelief(2, 20, linear_variance=0.5, fit_hyperparameters=fit, rng=0)
     far = np.random.default_rng(0).standard_normal((2, 2)) * 1e10
     before = pickle.dumps(belief)
     with pytest.raises(ValueError, match="^query: the Laplace fit failed"):
