@@ -234,3 +234,22 @@ def test_mujoco_frames_at_their_size_from_one_renderer_per_thread(monkeypatch):
     for a, b in zip(clips["a"], clips["a again"], strict=True):  # the reused env reproduces it
         np.testing.assert_array_equal(a, b)
     assert not np.array_equal(clips["a"][-1], clips["b"][-1])
+
+
+def test_rollout_and_replay_arguments_are_named():
+    import gymnasium as gym
+
+    from prefgym.sources.rollout import make_env, run_episode
+
+    with pytest.raises(ValueError, match="^env_id: 'nomod:X-v0': No module named 'nomod'"):
+        make_env("nomod:X-v0")  # a ModuleNotFoundError traceback
+    with pytest.raises(TypeError, match="^env_kwargs: expected a dict"):
+        make_env("CartPole-v1", [1])
+    for horizon in (0, -3, 2.5):  # ran nothing, or failed inside range()
+        with pytest.raises((ValueError, TypeError), match="^horizon: "):
+            run_episode(gym.make("CartPole-v1"), horizon, 0, policy=lambda o, e, r: 0)
+    record = {**load_pool("mountaincar").metadata[5]}
+    for policy in (None, {"name": "zzz", "params": {}}):  # a KeyError
+        record["policy"] = policy
+        with pytest.raises(ValueError, match="^record: its behaviour policy"):
+            replay(record)

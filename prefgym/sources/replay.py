@@ -169,7 +169,12 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
         features = features or domain.features
         probe = probe or domain.probe
         if "actions" not in record:
-            spec = record["policy"]
+            spec = record.get("policy")
+            if (not isinstance(spec, Mapping) or spec.get("name") not in domain.policies
+                    or not isinstance(spec.get("params"), Mapping)):
+                raise ValueError(f"record: its behaviour policy {spec!r} is not one of "
+                                 f"{record['domain']}'s ({', '.join(domain.policies)}) with "
+                                 f"params")
             policy = domain.policies[spec["name"]](**spec["params"])
     env = _make_env(record, None) if frames is None else _render_env(record, frames.size)
     try:

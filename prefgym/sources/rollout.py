@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from prefgym._validation import positive_int
 from prefgym.sources.versions import requirement
 
 
@@ -129,6 +130,8 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
     :data:`PETTINGZOO_TWINS`)."""
     if not isinstance(env_id, str) or not env_id:
         raise TypeError(f"env_id: expected a non-empty string, got {env_id!r}")
+    if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
+        raise TypeError(f"env_kwargs: expected a dict of keyword arguments, got {env_kwargs!r}")
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -141,6 +144,8 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
         return gym.make(env_id, **kwargs)
     except gym.error.Error as error:
         raise ValueError(f"env_id: {error}") from error
+    except ModuleNotFoundError as error:  # "module:Id" names a module that is not installed
+        raise ValueError(f"env_id: {env_id!r}: {error}") from None
 
 
 def encode_action(action: Any, space: gym.Space) -> Any:
@@ -188,6 +193,7 @@ def run_episode(
     """
     if actions is None and policy is None:
         raise ValueError("policy: give a policy or a list of recorded actions")
+    horizon = positive_int(horizon, "horizon")  # 0 or −3 ran nothing; 2.5 failed in range()
     rng = policy_generator(seed)
     observation, _ = env.reset(seed=int(seed))
     observations, applied, rewards, infos = [observation], [], [], []
