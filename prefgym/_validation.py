@@ -3,20 +3,30 @@
 from __future__ import annotations
 
 import numbers
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
 
+def _real_array(value: Any, name: str, shape: str) -> np.ndarray:
+    """``value`` as a float64 array, or a TypeError naming ``name`` and the ``shape`` wanted
+    (complex numbers too: float64 would keep their real parts, with only a warning)."""
+    try:
+        array = np.asarray(value)
+        real = not np.iscomplexobj(array)
+        if real:
+            array = np.asarray(array, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name}: expected a numeric array of shape {shape}") from error
+    if not real:
+        raise TypeError(f"{name}: expected real numbers, got complex ones")
+    return array
+
+
 def as_feature_matrix(value: Any, name: str) -> np.ndarray:
     """A finite float64 array of shape (N, d) with N, d ≥ 1, or a ValueError/TypeError."""
-    if np.iscomplexobj(value):  # float64 would drop the imaginary parts with a warning
-        raise TypeError(f"{name}: expected real numbers, got complex ones")
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f"{name}: expected a numeric array of shape (N, d)") from error
+    array = _real_array(value, name, "(N, d)")
     if array.ndim != 2:
         raise ValueError(f"{name}: expected shape (N, d), got an array of shape {array.shape}")
     if array.shape[0] == 0:
@@ -31,12 +41,7 @@ def as_feature_matrix(value: Any, name: str) -> np.ndarray:
 def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
     """A float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else any
     d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
-    if np.iscomplexobj(value):  # float64 would drop the imaginary parts with a warning
-        raise TypeError(f"{name}: expected real numbers, got complex ones")
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f"{name}: expected a numeric array of shape (..., d)") from error
+    array = _real_array(value, name, "(..., d)")
     if array.ndim == 0 or array.shape[-1] == 0 or (dim is not None and array.shape[-1] != dim):
         wanted = "d ≥ 1" if dim is None else f"d = {dim}"
         raise ValueError(f"{name}: expected shape (..., d) with {wanted}, got {array.shape}")
@@ -73,6 +78,15 @@ def renamed(error: Exception, old: str, new: str) -> Exception:
     if not text.startswith(f"{old}: "):
         return error
     return type(error)(f"{new}: {text.removeprefix(f'{old}: ')}")
+
+
+def check_distinct(values: Sequence[Any], name: str) -> None:
+    """A ValueError naming ``name`` when some of ``values`` repeat: the same env, policy or
+    seed again would play the same episodes, and count them as more seeds."""
+    twice = sorted({value for value in values if values.count(value) > 1})
+    if twice:
+        raise ValueError(f"{name}: {', '.join(map(repr, twice))} given twice; each would run "
+                         "the same episodes again and count them as more seeds")
 
 
 def is_integer(value: Any) -> bool:

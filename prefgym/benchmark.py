@@ -39,7 +39,7 @@ from prefgym._files import (
     make_folder,
     write_text_atomically,
 )
-from prefgym._validation import choice, positive_int
+from prefgym._validation import check_distinct, choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
@@ -123,10 +123,7 @@ class CompareConfig:
         for belief in self.beliefs:
             choice(belief, "belief", BELIEFS)
         for name in ("envs", "policies", "beliefs"):
-            twice = sorted({v for v in getattr(self, name) if getattr(self, name).count(v) > 1})
-            if twice:
-                raise ValueError(f"{name}: {', '.join(map(repr, twice))} given twice; each "
-                                 "would run the same episodes again and count them as more seeds")
+            check_distinct(list(getattr(self, name)), name)
         positive_int(self.seeds, "seeds")
         positive_int(self.first_seed, "first_seed", minimum=0)
         if self.action_mode is not None:

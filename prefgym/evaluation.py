@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -11,7 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import choice, is_integer
+from prefgym._validation import check_distinct, choice, is_integer
 from prefgym.envs.query_env import MEASURES, QuerySelectionEnv
 from prefgym.stats import curve_areas
 
@@ -71,10 +70,9 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
         raise ValueError("seeds: expected at least one seed")
     if not all(is_integer(s) and s >= 0 for s in values):
         raise ValueError(f"seeds: expected integers ≥ 0, got {values!r}")
-    repeated = sorted(int(s) for s, count in Counter(values).items() if count > 1)
-    if repeated:  # the same episode again: intervals would count it as another seed
-        raise ValueError(f"seeds: {repeated} given more than once; each seed is one episode")
-    return [int(s) for s in values]
+    seeds = [int(s) for s in values]
+    check_distinct(seeds, "seeds")
+    return seeds
 
 
 def evaluate(

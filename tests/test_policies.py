@@ -132,7 +132,7 @@ def test_evaluate_shapes_and_determinism():
     for seeds in ([-1], [1.5], [True]):
         with pytest.raises(ValueError, match="seeds: expected integers ≥ 0"):
             evaluate(policy, env, seeds=seeds)
-    with pytest.raises(ValueError, match=r"seeds: \[3\] given more than once"):
+    with pytest.raises(ValueError, match=r"^seeds: 3 given twice; each would run the same"):
         evaluate(policy, env, seeds=[3, 3, 4])  # counted as two episodes
     for seeds in (2.0, True, None, "01"):
         with pytest.raises(TypeError, match="seeds: expected a positive count or a list"):
