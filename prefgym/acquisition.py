@@ -32,6 +32,9 @@ _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 
 _DISAGREEMENT_LAMBDA = 0.01
 RANKING_PAIRS = 1024
 """Distinct random pairs of trajectories whose order ``ranking_error_reduction`` is aimed at."""
+POOL_SCORES = frozenset({"ranking_error_reduction"})
+"""Scores that read every row of the utilities they are given, not only the candidates'
+(their targets are pairs of the pool): they need the whole pool's."""
 _RANKING_BLOCK = 1 << 17  # elements of q (candidates × answers × pairs) computed at once
 
 

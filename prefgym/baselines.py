@@ -198,18 +198,17 @@ def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
     they and ``batch_method`` are checked for the greedy-per-second policies too, which
     ignore them.
     """
-    choice(batch_method, "batch_method", BATCH_METHODS)
     unknown = sorted(set(options) - {"num_candidates", "top_candidates"})
     if unknown:  # skip_ties: Python's "got multiple values"; others: accepted silently
         raise TypeError(f"options: unknown {', '.join(unknown)}; a baseline takes "
                         f"num_candidates and top_candidates (a skip threshold goes in the "
                         f"name: mutual_information(skips<T))")
-    QueryOptimizer(**options)  # their values, checked by name, whatever the policy
-    if name == "mi_per_second":
-        return InformationPerSecondPolicy()
     kind = re.fullmatch(r"mutual_information\[(\w+)\]", name) if isinstance(name, str) else None
-    if kind:
-        return InformationPerSecondPolicy(kind.group(1))
+    if name == "mi_per_second" or kind:
+        # these ignore the batch method and options; BaselinePolicy checks its own
+        choice(batch_method, "batch_method", BATCH_METHODS)
+        QueryOptimizer(**options)  # their values, by name
+        return InformationPerSecondPolicy(kind.group(1) if kind else None)
     parts = _BASELINE_NAME.fullmatch(name) if isinstance(name, str) else None
     acquisition = parts.group("acquisition") if parts else name
     if acquisition not in acq.ACQUISITIONS:

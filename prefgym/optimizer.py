@@ -189,9 +189,9 @@ class QueryOptimizer:
         touched = np.zeros(len(pool), dtype=bool)  # a mask, not np.unique: no sort of C·K
         touched[slates.ravel()] = True
         rows = np.flatnonzero(touched)
-        # a few candidates of a large pool: their rows only — not for ranking error
-        # reduction, whose target pairs are the pool's, not the candidates' trajectories
-        if 2 * len(rows) < len(pool) and self.acquisition != "ranking_error_reduction":
+        # a few candidates of a large pool: their rows only (not for a score aimed at pairs
+        # of the pool)
+        if 2 * len(rows) < len(pool) and self.acquisition not in acq.POOL_SCORES:
             utilities = belief.utilities(pool.features[rows])  # (R, M)
             local = np.cumsum(touched) - 1  # pool index → row of ``utilities``
             slates = local[slates]
