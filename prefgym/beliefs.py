@@ -333,38 +333,60 @@ def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
     return predictive(log_probs[None], belief.weights)[0]
 
 
-class _AnswerLog:
-    """Every answer and demonstration so far, stacked per query type for vectorised likelihoods."""
+class AnswerGroups:
+    """The answers so far, grouped by query type (in order of each type's first answer), with
+    each group's arrays stacked for vectorised likelihoods — one store for every belief.
+
+    ``add(kind, response, *arrays)`` records one answer: its response index and the arrays
+    the belief keeps per answer, each of one shape within a type (a slate's features (K, d),
+    its latent points (K,), bootstrap counts (M,)). ``groups()`` lists ``(kind, responses
+    (n,), *arrays stacked (n, ...))`` per type, restacking a type only after it gained one.
+    """
 
     def __init__(self) -> None:
-        self._features: dict[QueryType, list[np.ndarray]] = {}
-        self._responses: dict[QueryType, list[int]] = {}
-        self._stacked: dict[QueryType, tuple[np.ndarray, np.ndarray]] = {}
-        self._demos: list[tuple[np.ndarray, int, np.ndarray]] = []
+        self._answers: dict[QueryType, list[tuple[int, ...]]] = {}
+        self._stacked: dict[QueryType, tuple[np.ndarray, ...]] = {}
         self.num_answers = 0
 
-    def add(self, query: Query, response: int) -> None:
-        self._features.setdefault(query.query_type, []).append(query.features)
-        self._responses.setdefault(query.query_type, []).append(response)
-        self._stacked.pop(query.query_type, None)
+    def add(self, kind: QueryType, response: int, *arrays: np.ndarray) -> None:
+        self._answers.setdefault(kind, []).append((response, *arrays))
+        self._stacked.pop(kind, None)
         self.num_answers += 1
+
+    def groups(self) -> list[tuple[Any, ...]]:
+        """``(kind, responses (n,), *arrays (n, ...))`` for every type answered so far."""
+        for kind, answers in self._answers.items():
+            if kind not in self._stacked:
+                responses, *arrays = zip(*answers, strict=True)
+                self._stacked[kind] = (np.array(responses, dtype=np.intp),
+                                       *(np.stack(array) for array in arrays))
+        return [(kind, *self._stacked[kind]) for kind in self._answers]
+
+    def copy(self) -> AnswerGroups:
+        """An independent store with the same answers (the arrays themselves are shared)."""
+        twin = AnswerGroups()
+        twin._answers = {kind: list(answers) for kind, answers in self._answers.items()}
+        twin._stacked = dict(self._stacked)
+        twin.num_answers = self.num_answers
+        return twin
+
+
+class _AnswerLog:
+    """Every answer (an :class:`AnswerGroups` of slate features) and demonstration so far."""
+
+    def __init__(self) -> None:
+        self.answers = AnswerGroups()
+        self._demos: list[tuple[np.ndarray, int, np.ndarray]] = []
 
     def add_demonstrations(self, demo_features: np.ndarray, pool_features: np.ndarray) -> None:
         self._demos.append((demo_features.sum(axis=0), demo_features.shape[0], pool_features))
-
-    def _group(self, kind: QueryType) -> tuple[np.ndarray, np.ndarray]:
-        if kind not in self._stacked:
-            self._stacked[kind] = (np.stack(self._features[kind]),
-                                   np.array(self._responses[kind], dtype=np.intp))
-        return self._stacked[kind]
 
     def log_likelihood(
         self, weights: np.ndarray, betas: np.ndarray, delta: float, beta_demo: float
     ) -> np.ndarray:
         """Sum of the log-likelihoods of all data at each sample: (M, d), (M,) → (M,)."""
         total = np.zeros(weights.shape[0])
-        for kind in self._features:
-            features, responses = self._group(kind)
+        for kind, responses, features in self.answers.groups():
             total += answer_log_likelihoods(kind, weights[None], betas[None], delta,
                                             features[None], responses[None])[0].sum(1)
         for feature_sum, count, pool in self._demos:
@@ -468,7 +490,7 @@ class Belief(ABC):
     @property
     def num_answers(self) -> int:
         """Number of answers incorporated so far."""
-        return self._log.num_answers
+        return self._log.answers.num_answers
 
     def utilities(self, features: np.ndarray) -> np.ndarray:
         """Utility ``β_m·φ·w_m`` of each feature row under each sample: (..., d) → (..., M)."""
@@ -526,7 +548,7 @@ class Belief(ABC):
         """Condition on the person's ``answer`` to ``query`` (with one BLAS thread)."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        self._log.add(query, response)
+        self._log.answers.add(query.query_type, response, query.features)
         self.history.append((query, answer))
         self._incorporate(query, response)
 

@@ -94,7 +94,7 @@ from prefgym._validation import (
     positive_float,
     positive_int,
 )
-from prefgym.beliefs import EquallyWeighted, check_query
+from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query
 from prefgym.queries import Query, QueryType
 
 PRIOR_SCALE = 2.0
@@ -172,7 +172,8 @@ class _Networks:
 
 
 class _Answers:
-    """The answers so far, per query type: slate features, responses, bootstrap counts.
+    """The answers so far as training reads them, from an :class:`~prefgym.beliefs.
+    AnswerGroups` of slate features and bootstrap counts.
 
     ``points`` stacks every answered slate's rows (all types, in type order) into one
     (Σ n_t·K_t, d) array; ``groups`` gives each type's (type, offset, n, K, responses
@@ -180,30 +181,22 @@ class _Answers:
     """
 
     def __init__(self) -> None:
-        self._features: dict[QueryType, list[np.ndarray]] = {}
-        self._responses: dict[QueryType, list[int]] = {}
-        self._counts: dict[QueryType, list[np.ndarray]] = {}
-        self.num_answers = 0
+        self._store = AnswerGroups()
         self.points = np.empty((0, 0))
         self.groups: list[tuple[QueryType, int, int, int, np.ndarray, np.ndarray]] = []
 
-    def add(self, query: Query, response: int, counts: np.ndarray) -> None:
-        kind = query.query_type
-        self._features.setdefault(kind, []).append(query.features)
-        self._responses.setdefault(kind, []).append(response)
-        self._counts.setdefault(kind, []).append(counts)
-        self.num_answers += 1
-        self._stack()
+    @property
+    def num_answers(self) -> int:
+        return self._store.num_answers
 
-    def _stack(self) -> None:
+    def add(self, query: Query, response: int, counts: np.ndarray) -> None:
+        self._store.add(query.query_type, response, query.features, counts)
         blocks, groups, offset = [], [], 0
-        for kind, features in self._features.items():
-            slates = np.stack(features)  # (n, K, d)
-            num, size = slates.shape[:2]
+        for kind, responses, slates, kind_counts in self._store.groups():
+            num, size = slates.shape[:2]  # (n, K, d)
             blocks.append(slates.reshape(num * size, -1))
-            groups.append((kind, offset, num, size,
-                           np.array(self._responses[kind], dtype=np.intp),
-                           np.stack(self._counts[kind], axis=1).astype(np.float64)))
+            groups.append((kind, offset, num, size, responses,
+                           np.ascontiguousarray(kind_counts.T, dtype=np.float64)))
             offset += num * size
         self.points = np.concatenate(blocks)
         self.groups = groups

@@ -62,9 +62,9 @@ from prefgym._validation import (
     positive_float,
     positive_int,
 )
-from prefgym.beliefs import EquallyWeighted, check_query
+from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query
 from prefgym.kernels import FourierFeatures, kernel_matrix
-from prefgym.queries import Query, QueryType
+from prefgym.queries import Query
 
 _CHUNK_ROWS = 4096
 _NEWTON_STEPS = 100
@@ -154,8 +154,8 @@ class GaussianProcessBelief(EquallyWeighted):
         self.history: list[tuple[Query, Any]] = []
         self._points = np.empty((0, self.dim))  # the distinct asked trajectories (n, d)
         self._point_index: dict[bytes, int] = {}
-        # per query type: the answered slates as latent-point indices (q, K), responses (q,)
-        self._answers: dict[QueryType, tuple[np.ndarray, np.ndarray]] = {}
+        # the answered slates as latent-point indices (K,) per answer, by query type
+        self._answers = AnswerGroups()
         self._whitened = np.empty(0)  # â, the mode in whitened coordinates
         self._fit_state(self._prior.lengthscale, self._prior.outputscale, self.linear_variance)
         self._draw_samples()
@@ -265,15 +265,11 @@ class GaussianProcessBelief(EquallyWeighted):
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
         before = ({**self.__dict__, "_point_index": dict(self._point_index),
-                   "_answers": dict(self._answers), "history": list(self.history)},
+                   "_answers": self._answers.copy(), "history": list(self.history)},
                   self._prior.lengthscale, self._prior.outputscale)
         try:
-            kind = query.query_type
-            members = np.array([[self._point(row) for row in query.features]], dtype=np.intp)
-            slates, responses = self._answers.get(
-                kind, (np.empty((0, kind.size), dtype=np.intp), np.empty(0, dtype=np.intp)))
-            self._answers[kind] = (np.concatenate([slates, members]),
-                                   np.append(responses, response))
+            members = np.array([self._point(row) for row in query.features], dtype=np.intp)
+            self._answers.add(query.query_type, response, members)
             self.history.append((query, answer))
             if self.fit_hyperparameters:
                 self._fit_hyperparameters()
@@ -310,7 +306,7 @@ class GaussianProcessBelief(EquallyWeighted):
     def _log_likelihood(self, latent: np.ndarray) -> np.ndarray:
         """Log-likelihood of every answer at latent values (n, M) → (M,)."""
         total = np.zeros(latent.shape[1])
-        for kind, (slates, responses) in self._answers.items():
+        for kind, responses, slates in self._answers.groups():
             utilities = self.beta * latent[slates].transpose(2, 0, 1)  # (M, q, K)
             total += kind.chosen_log_likelihoods(utilities, responses, self.delta).sum(axis=1)
         return total
@@ -319,7 +315,7 @@ class GaussianProcessBelief(EquallyWeighted):
         """Gradient (n,) and negative Hessian W (n, n) of the log-likelihood at ``latent`` (n,)."""
         count = len(latent)
         gradient, curvature = np.zeros(count), np.zeros((count, count))
-        for kind, (members, responses) in self._answers.items():
+        for kind, responses, members in self._answers.groups():
             grad, hess = kind.log_likelihood_derivatives(self.beta * latent[members],
                                                          responses, self.delta)
             np.add.at(gradient, members, self.beta * grad)

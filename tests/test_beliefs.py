@@ -288,3 +288,21 @@ def test_learned_betas_stay_in_a_narrow_range(cls):
     for query, answer in answers:
         belief.update(query, answer)
     assert 1.0 <= belief.betas.min() and belief.betas.max() <= 1.02
+
+
+def test_answer_groups_stack_each_type_in_order_and_copies_are_independent():
+    from prefgym.beliefs import AnswerGroups
+
+    pairs, triples = pg.Preference(), pg.FullRanking(3)
+    store = AnswerGroups()
+    store.add(triples, 4, np.arange(3))
+    store.add(pairs, 1, np.array([5, 6]))
+    store.add(triples, 0, np.array([7, 8, 9]))
+    twin = store.copy()
+    store.add(pairs, 0, np.array([1, 2]))
+    (kind_a, responses_a, members_a), (kind_b, responses_b, members_b) = store.groups()
+    assert (kind_a, kind_b) == (triples, pairs)  # in order of each type's first answer
+    assert responses_a.tolist() == [4, 0] and members_a.tolist() == [[0, 1, 2], [7, 8, 9]]
+    assert responses_b.tolist() == [1, 0] and members_b.tolist() == [[5, 6], [1, 2]]
+    assert store.num_answers == 4 and twin.num_answers == 3
+    assert twin.groups()[1][1].tolist() == [1]  # the copy did not see the later answer
