@@ -373,3 +373,16 @@ def test_bad_seeds_reset_no_env():
             env.reset(seed=seed)  # [1, -1] gave env 0 a new person and kept its belief
     np.testing.assert_array_equal(env.true_weights, weights)
     assert env.num_queries.tolist() == [1, 1]
+
+
+def test_numpy_integer_seeds_in_a_list_seed_their_envs():
+    # [None, np.int64(5)] passed the check, gave env 0 a new person, then Gymnasium's
+    # seeding refused the numpy integer: env 0 was left half reset
+    env, expected = QuerySelectionVectorEnv(2, budget=5), QuerySelectionVectorEnv(2, budget=5)
+    env.reset(seed=0)
+    env.step(np.array([0, 0]))
+    expected.reset(seed=0)
+    expected.step(np.array([0, 0]))
+    assert_same(env.reset(seed=[None, np.int64(5)]), expected.reset(seed=[None, 5]))
+    assert env.num_queries.tolist() == [0, 0]
+    np.testing.assert_array_equal(env.true_weights, expected.true_weights)

@@ -155,6 +155,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         # every seed is checked before any env is touched: a bad one resets none
         if not all(s is None or is_integer(s) and s >= 0 for s in seeds):
             raise ValueError(f"seed: expected integers ≥ 0 (or None), got {seeds!r}")
+        seeds = [None if s is None else int(s) for s in seeds]  # Gymnasium seeds only ints
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         if options:
