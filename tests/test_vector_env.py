@@ -386,3 +386,21 @@ def test_numpy_integer_seeds_in_a_list_seed_their_envs():
     assert_same(env.reset(seed=[None, np.int64(5)]), expected.reset(seed=[None, 5]))
     assert env.num_queries.tolist() == [0, 0]
     np.testing.assert_array_equal(env.true_weights, expected.true_weights)
+
+
+def test_the_sb3_adapter_resets_with_the_options_set():
+    # set_options was stored by SB3's VecEnv and never passed on: the people were drawn
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    sync = reference(2, AutoresetMode.SAME_STEP, budget=3)
+    envs = VectorEnvAdapter(sync)
+    truth = np.array([0.0, 1.0, 0.0, 0.0])
+    envs.set_options({"true_weights": truth})
+    envs.reset()
+    for env in sync.envs:
+        np.testing.assert_array_equal(env.unwrapped.user.weights, truth)
+    envs.reset()  # options are for the next reset only, as in SB3's vec envs
+    assert not any(np.array_equal(env.unwrapped.user.weights, truth) for env in sync.envs)
+    with pytest.raises(TypeError, match="options"):
+        envs.set_options([{"true_weights": truth}, {}])

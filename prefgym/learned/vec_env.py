@@ -5,7 +5,8 @@ Stable-Baselines3 (and sb3-contrib's MaskablePPO) take only their own ``VecEnv``
 it ends (``autoreset_mode=AutoresetMode.SAME_STEP``, SB3's own convention):
 
 - ``reset()`` → the batched observation (dict of (E, ...) arrays), seeded by
-  ``seed(s)`` (env e gets s + e) as SB3's vec envs are;
+  ``seed(s)`` (env e gets s + e) as SB3's vec envs are, with the options of
+  ``set_options(dict)`` (one dict for every env);
 - ``step_wait()`` → observations, float32 rewards (E,), ``dones`` = terminated or
   truncated, and a list of E info dicts, each with ``terminal_observation`` and
   ``TimeLimit.truncated`` when its episode ended (from ``final_obs``);
@@ -69,11 +70,19 @@ class VectorEnvAdapter(VecEnv):
 
     def reset(self) -> dict[str, np.ndarray]:
         seeds = None if all(seed is None for seed in self._seeds) else list(self._seeds)
-        observation, infos = self.env.reset(seed=seeds)
+        observation, infos = self.env.reset(seed=seeds, options=self._options[0] or None)
         self.reset_infos = self._split(infos)
         self._reset_seeds()
         self._reset_options()
         return observation
+
+    def set_options(self, options: dict[str, Any] | None = None) -> None:
+        """``options`` for the next :meth:`reset`: one dict for every env (a Gymnasium
+        vector env resets all its envs with the same options)."""
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options: expected one dict for every env (a Gymnasium vector "
+                            f"env takes no options per env), got {type(options).__name__}")
+        super().set_options(options)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
