@@ -404,3 +404,30 @@ def test_the_sb3_adapter_resets_with_the_options_set():
     assert not any(np.array_equal(env.unwrapped.user.weights, truth) for env in sync.envs)
     with pytest.raises(TypeError, match="options"):
         envs.set_options([{"true_weights": truth}, {}])
+
+
+@pytest.mark.parametrize("vectorization", ["native", "sync"])
+def test_the_sb3_adapter_gives_the_last_info_of_an_ended_episode(vectorization):
+    # an ended env's info was its next episode's reset info (num_queries 0, no held-out
+    # accuracy), where SB3's vec envs give the episode's last info
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    make = native if vectorization == "native" else reference
+    envs = VectorEnvAdapter(make(2, AutoresetMode.SAME_STEP, budget=3))
+    singles = [gym.make(ID, budget=3) for _ in range(2)]
+    envs.seed(0)
+    envs.reset()
+    starts = [single.reset(seed=seed)[1] for seed, single in enumerate(singles)]
+    for _ in range(3):
+        *_, dones, infos = envs.step(np.array([0, 1]))
+        last = [single.step(action)[4] for action, single in zip((0, 1), singles, strict=True)]
+    assert dones.all()
+    for info, expected in zip(infos, last, strict=True):
+        assert info["num_queries"] == 3 and info["invalid_actions"] == 0
+        assert info["heldout_accuracy"] == expected["heldout_accuracy"]
+        assert info["alignment"] == expected["alignment"] and info["query"] == expected["query"]
+        assert "terminal_observation" in info and info["TimeLimit.truncated"] is False
+    for info, single in zip(envs.reset_infos, singles, strict=True):
+        assert info["num_queries"] == 0 and info["alignment"] == single.reset()[1]["alignment"]
+    assert starts[0]["alignment"] != envs.reset_infos[0]["alignment"]  # a new episode

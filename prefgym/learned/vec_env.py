@@ -8,8 +8,10 @@ it ends (``autoreset_mode=AutoresetMode.SAME_STEP``, SB3's own convention):
   ``seed(s)`` (env e gets s + e) as SB3's vec envs are, with the options of
   ``set_options(dict)`` (one dict for every env);
 - ``step_wait()`` → observations, float32 rewards (E,), ``dones`` = terminated or
-  truncated, and a list of E info dicts, each with ``terminal_observation`` and
-  ``TimeLimit.truncated`` when its episode ended (from ``final_obs``);
+  truncated, and a list of E info dicts; an env whose episode ended has its last step's
+  info (``final_info``) with ``terminal_observation`` (``final_obs``) and
+  ``TimeLimit.truncated``, and its new episode's info in ``reset_infos``, as SB3's own
+  vec envs;
 - ``env_method("action_masks")`` → one mask per env, what MaskablePPO asks for (a sync
   or async vector env's, such as ``QueryKinds-v0``'s, from each env's own ``action_masks``).
 
@@ -91,7 +93,10 @@ class VectorEnvAdapter(VecEnv):
         observation, rewards, terminated, truncated, infos = self.env.step(self._actions)
         dones = terminated | truncated
         split = self._split(infos)
-        for row in np.flatnonzero(dones).tolist():
+        rows = np.flatnonzero(dones).tolist()
+        ended = self._split(infos["final_info"]) if rows else []
+        for row in rows:  # SB3's convention: the episode's last info, the next one's aside
+            self.reset_infos[row], split[row] = split[row], ended[row]
             split[row]["terminal_observation"] = infos["final_obs"][row]
             split[row]["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
         return observation, rewards.astype(np.float32), dones, split
