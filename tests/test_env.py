@@ -330,6 +330,16 @@ def test_synthetic_only_options_are_refused_on_other_pools(option):
         gym.make("prefgym/Driver-v0", **option)
 
 
+def test_the_synthetic_ids_name_takes_the_synthetic_pool_options():
+    # resolve_trajectories took the id as the synthetic pool, and the options check
+    # refused its pool_size, dim, ... as "only for synthetic pools"
+    env = QuerySelectionEnv("prefgym/Synthetic-v0", pool_size=50, dim=3, pool_seed=2)
+    np.testing.assert_array_equal(env.trajectories.features,
+                                  QuerySelectionEnv("synthetic", pool_size=50, dim=3,
+                                                    pool_seed=2).trajectories.features)
+    assert env.trajectories.features.shape == (50, 3)
+
+
 def test_misspelled_reset_options_are_refused():
     env = QuerySelectionEnv("synthetic")
     with pytest.raises(ValueError, match=r"options: unknown reset option\(s\) \['tru_weights'\]"):

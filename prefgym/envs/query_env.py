@@ -42,6 +42,13 @@ def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> Trajecto
     return TrajectorySet(generator.standard_normal((pool_size, dim)))
 
 
+def is_synthetic(trajectories: Any) -> bool:
+    """Whether ``trajectories`` names the synthetic pool: ``"synthetic"`` or
+    ``prefgym/Synthetic-v0`` (the env draws it, of the synthetic-pool options' size)."""
+    return isinstance(trajectories, str | Path) and str(trajectories) in (
+        "synthetic", "prefgym/Synthetic-v0")
+
+
 def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> TrajectorySet:
     """A TrajectorySet from an instance, ``"synthetic"`` (or ``prefgym/Synthetic-v0``: a
     random pool of ``config``'s size), or what :func:`~prefgym.sources.pools.resolve_pool`
@@ -50,7 +57,7 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
         return trajectories
     if not isinstance(trajectories, str | Path):
         raise TypeError("trajectories: expected a TrajectorySet, a pool name or a .npz path")
-    if str(trajectories) in ("synthetic", "prefgym/Synthetic-v0"):
+    if is_synthetic(trajectories):
         return synthetic_pool(positive_int(config["pool_size"], "pool_size", minimum=2),
                               positive_int(config["dim"], "dim", minimum=2),
                               positive_int(config["pool_seed"], "pool_seed", minimum=0))
@@ -230,7 +237,7 @@ class QuerySelectionEnv(gym.Env):
             raise TypeError(f"options: unknown {sorted(unknown)}; expected any of "
                             f"{', '.join(self.default_config())}")
         ignored = [name for name in _SYNTHETIC_OPTIONS if name in options]
-        if ignored and not (isinstance(trajectories, str) and trajectories == "synthetic"):
+        if ignored and not is_synthetic(trajectories):
             raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
                              f"{trajectories!r}, which has its own size and features")
         config = {**self.default_config(), **options}
