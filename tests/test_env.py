@@ -340,6 +340,17 @@ def test_the_synthetic_ids_name_takes_the_synthetic_pool_options():
     assert env.trajectories.features.shape == (50, 3)
 
 
+def test_true_weights_beside_a_user_are_refused():
+    # the user was put in the loop and the true weights were silently dropped
+    env = QuerySelectionEnv("synthetic", budget=3)
+    env.reset(seed=0)
+    weights = env.user.weights.copy()
+    user = pg.SoftmaxUser(np.array([1.0, 0.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="true_weights"):
+        env.reset(seed=1, options={"user": user, "true_weights": np.array([0.0, 1.0, 0.0, 0.0])})
+    np.testing.assert_array_equal(env.user.weights, weights)  # the episode is kept
+
+
 def test_misspelled_reset_options_are_refused():
     env = QuerySelectionEnv("synthetic")
     with pytest.raises(ValueError, match=r"options: unknown reset option\(s\) \['tru_weights'\]"):

@@ -366,6 +366,9 @@ class QuerySelectionEnv(gym.Env):
             raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
                              f"{', '.join(RESET_OPTIONS)}")
         if options.get("user") is not None:
+            if options.get("true_weights") is not None:
+                raise ValueError("options: 'true_weights' are for the simulated person, and "
+                                 "'user' puts another in the loop; give one of the two")
             self._check_user(options["user"])
         # a refused reset (a bad true_weights, a user of another d) leaves the running
         # episode as it was: what the new one replaces is put back
