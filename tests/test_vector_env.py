@@ -431,3 +431,32 @@ def test_the_sb3_adapter_gives_the_last_info_of_an_ended_episode(vectorization):
     for info, single in zip(envs.reset_infos, singles, strict=True):
         assert info["num_queries"] == 0 and info["alignment"] == single.reset()[1]["alignment"]
     assert starts[0]["alignment"] != envs.reset_infos[0]["alignment"]  # a new episode
+
+
+@pytest.mark.parametrize("vectorization", ["native", "sync"])
+def test_the_sb3_adapter_splits_the_infos_of_gymnasiums_episode_statistics(vectorization):
+    # a dict info (the vector RecordEpisodeStatistics' "episode", with no masks of its own
+    # keys; a single env's, batched by the sync env) was indexed by env: a KeyError
+    pytest.importorskip("stable_baselines3")
+    from gymnasium.wrappers import RecordEpisodeStatistics
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics as RecordVectorStatistics
+
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    envs = VectorEnvAdapter(
+        RecordVectorStatistics(native(2, AutoresetMode.SAME_STEP, budget=2))
+        if vectorization == "native" else
+        gym.make_vec(ID, num_envs=2, vectorization_mode="sync", budget=2,
+                     vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+                     wrappers=[RecordEpisodeStatistics]))
+    envs.seed(0)
+    envs.reset()
+    returns = np.zeros(2)
+    for step in range(2):
+        *_, rewards, dones, infos = envs.step(np.array([0, 1]))
+        returns += rewards
+        assert dones.all() == (step == 1)
+        assert all(("episode" in info) == (step == 1) for info in infos)
+    for info, total in zip(infos, returns, strict=True):
+        assert info["episode"]["l"] == 2 and info["num_queries"] == 2
+        assert info["episode"]["r"] == pytest.approx(total)

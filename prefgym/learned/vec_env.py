@@ -96,18 +96,24 @@ class VectorEnvAdapter(VecEnv):
         rows = np.flatnonzero(dones).tolist()
         ended = self._split(infos["final_info"]) if rows else []
         for row in rows:  # SB3's convention: the episode's last info, the next one's aside
-            self.reset_infos[row], split[row] = split[row], ended[row]
+            # (over the step's own: a vector wrapper's keys, such as "episode", are kept)
+            self.reset_infos[row], split[row] = split[row], {**split[row], **ended[row]}
             split[row]["terminal_observation"] = infos["final_obs"][row]
             split[row]["TimeLimit.truncated"] = bool(truncated[row] and not terminated[row])
         return observation, rewards.astype(np.float32), dones, split
 
     def _split(self, infos: dict[str, Any]) -> list[dict[str, Any]]:
-        """Gymnasium's batched infos (arrays with ``_key`` masks) as one dict per env."""
+        """Gymnasium's batched infos (arrays with ``_key`` masks; a dict of them for an
+        info that is a dict, such as RecordEpisodeStatistics' ``episode``, whose keys may
+        have no masks of their own) as one dict per env."""
         split: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for name, values in infos.items():
             if name.startswith("_") or name in ("final_obs", "final_info"):
                 continue
-            for row in np.flatnonzero(infos[f"_{name}"]).tolist():
+            if isinstance(values, dict):
+                values = self._split(values)
+            mask = infos.get(f"_{name}")
+            for row in range(self.num_envs) if mask is None else np.flatnonzero(mask).tolist():
                 split[row][name] = values[row]
         return split
 
