@@ -89,10 +89,11 @@ def test_resume_after_a_kill_between_writes(tmp_path):
     assert path.read_text().endswith("\n") and len(records(path)) == 4
 
 
-@pytest.mark.parametrize("drop", ["number", "slate"])
+@pytest.mark.parametrize("drop", ["number", "slate", "holdout"])
 def test_a_record_without_the_fields_a_session_reads_is_named(tmp_path, drop):
+    # a query line without "holdout" was a KeyError once the budget was spent
     path = tmp_path / "s.jsonl"
-    with Session.create(path, SessionConfig(budget=3, seed=2)) as session:
+    with Session.create(path, SessionConfig(budget=1, holdout=1, seed=2)) as session:
         session.submit(1, 0)
     lines = path.read_text().splitlines(keepends=True)
     query = json.loads(lines[1])

@@ -241,7 +241,7 @@ def _is_record(record: Any) -> bool:
     if record["kind"] == "answer":
         return "answer" in record
     slate = record.get("slate")
-    return isinstance(slate, list) and all(
+    return isinstance(record.get("holdout"), bool) and isinstance(slate, list) and all(
         isinstance(i, int) and not isinstance(i, bool) for i in slate)
 
 
