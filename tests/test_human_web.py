@@ -102,6 +102,24 @@ def test_state_page_and_answers_over_http(served):
     assert status == 200 and after["number"] == 2 and after["answered"] == 1
 
 
+def test_response_times_count_from_when_the_page_first_shows_the_query(tmp_path):
+    # they counted from when the server started (or restarted): the first answer's
+    # seconds held however long the participant took to open the URL
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=3, seed=2)) as session:
+        app = SessionApp(session)
+        time.sleep(0.6)  # served, but nobody has opened the page yet
+        app.answer({"number": app.state()["number"], "answer": 0})
+        time.sleep(0.3)
+        app.state()  # the page shows query 2, then is reloaded: its clock keeps running
+        time.sleep(0.3)
+        app.state()
+        app.answer({"number": 2, "answer": 1})
+    seconds = [json.loads(line)["seconds"] for line in path.read_text().splitlines()
+               if json.loads(line)["kind"] == "answer"]
+    assert seconds[0] < 0.3 and 0.6 <= seconds[1] < 1.5
+
+
 def test_the_standard_librarys_own_errors_carry_the_security_headers(served):
     url, path = served
     before = path.read_bytes()

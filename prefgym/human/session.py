@@ -329,6 +329,7 @@ class Session:
         self._env_done = False
         self.pending: PendingQuery | None = None
         self._shown_at = time.monotonic()
+        self._on_screen = False  # showing() has been called for the waiting query
         self._advance()  # the replay: a line edited so that it replays otherwise is named there
         edited = _first_edited(records)  # an answer changed by hand can replay "fine"
         if edited is not None:
@@ -484,6 +485,13 @@ class Session:
         return int(np.argmax(self.pool.features @ self.estimate))
 
     # ------------------------------------------------------------------ answering
+    def showing(self) -> None:
+        """The waiting query is on the person's screen now: its answer's ``seconds`` count
+        from the first call (for a front end that shows it later than it is chosen, such as
+        a web page opened after the server started); without one, from when it was chosen."""
+        if self.pending is not None and not self._on_screen:
+            self._shown_at, self._on_screen = time.monotonic(), True
+
     def submit(self, number: int, answer: Any) -> None:
         """Record the person's ``answer`` to query ``number`` and move on to the next one.
 
@@ -543,7 +551,7 @@ class Session:
                 return
             number = self.pending.number
             self._log_query(self.pending)
-            self._shown_at = time.monotonic()
+            self._shown_at, self._on_screen = time.monotonic(), False
             if number not in self._answers:
                 return
             stored = self._answers[number]

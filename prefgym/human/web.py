@@ -102,6 +102,7 @@ class SessionApp:
             pending = session.pending
             if pending is None:
                 return state
+            session.showing()  # the page shows it now: its response time starts here
             query = pending.query
             names = session.pool.feature_names
             clips = self.clips is not None and self.clips.available
