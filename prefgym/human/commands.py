@@ -40,7 +40,11 @@ def _open_session(args: argparse.Namespace) -> Session:
 def _begin(session: Session) -> None:
     """Write a drafted session's file, once the command has checked all it needs."""
     if session.read_only:
-        session.begin()
+        try:
+            session.begin()
+        except OSError as error:  # a full disk: nothing of the session is in the file
+            raise ValueError(f"session: cannot write {str(session.path)!r} "
+                             f"({error.strerror})") from None
         print(f"Session file: {session.path}", flush=True)
 
 
@@ -68,7 +72,14 @@ def _ask(args: argparse.Namespace) -> None:
                 pending = session.pending
                 print(f"\n── Question {pending.number} of {session.total} ──")
                 answer = person.respond(pending.query)
-                session.submit(pending.number, answer)
+                try:
+                    session.submit(pending.number, answer)
+                except OSError as error:  # a full disk: this answer is not in the file
+                    raise ValueError(
+                        f"session: cannot save the answer to question {pending.number} in "
+                        f"{str(session.path)!r} ({error.strerror}); the answers before it are "
+                        "saved: once the file can be written, resume with: prefgym ask "
+                        f"--session {session.path}") from None
                 if not pending.holdout:
                     print(_estimate_line(session))
                     if args.show_best:
