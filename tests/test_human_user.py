@@ -200,6 +200,29 @@ def test_a_session_or_export_that_cannot_be_written_is_one_line(tmp_path):
     assert session.read_text() == kept
 
 
+def test_ask_times_each_answer_from_its_prompt_not_from_before_its_clips(
+        tmp_path, monkeypatch):
+    # the time the terminal spent rendering a query's clips (0.6 s here) was counted
+    # as the person's response time
+    import time
+
+    from prefgym import cli
+
+    real_show = HumanUser.show
+
+    def slow_show(self, query):
+        time.sleep(0.6)  # its clips rendering
+        real_show(self, query)
+
+    monkeypatch.setattr(HumanUser, "show", slow_show)
+    monkeypatch.setattr("sys.stdin", io.StringIO("1\n2\n"))
+    session = tmp_path / "s.jsonl"
+    assert cli.main(["ask", "--session", str(session), "--budget", "2", "--seed", "1"]) == 0
+    seconds = [r["seconds"] for r in map(json.loads, session.read_text().splitlines())
+               if r["kind"] == "answer"]
+    assert len(seconds) == 2 and max(seconds) < 0.3
+
+
 def test_a_full_disk_during_ask_is_one_line_and_keeps_the_answers_before(
         tmp_path, monkeypatch, capsys):
     # it was an OSError traceback, at the first answer and at the session file's creation

@@ -71,7 +71,9 @@ def _ask(args: argparse.Namespace) -> None:
             while not session.done:
                 pending = session.pending
                 print(f"\n── Question {pending.number} of {session.total} ──")
-                answer = person.respond(pending.query)
+                person.show(pending.query)  # and its clips, as each is rendered
+                session.showing()  # the answer's seconds count from the prompt
+                answer = person.read_answer(pending.query)
                 try:
                     session.submit(pending.number, answer)
                 except OSError as error:  # a full disk: this answer is not in the file

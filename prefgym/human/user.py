@@ -174,6 +174,13 @@ class HumanUser:
             On ``q`` or end of input.
         """
         self.show(query)
+        return self.read_answer(query)
+
+    def read_answer(self, query: Query) -> Any:
+        """Prompt for the answer to ``query`` (shown already, :meth:`show`) and read it,
+        asking again until it is valid; the answer as :meth:`respond` returns it."""
+        if not isinstance(query, Query):
+            raise TypeError("query: expected a prefgym.Query")
         extra = ", s to skip" if self.allow_skip else ""
         prompt = f"Answer ({answer_hint(query.query_type)}{extra}, q to stop): "
         while True:
