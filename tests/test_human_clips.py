@@ -76,6 +76,31 @@ def test_without_a_writable_cache_clips_go_to_the_folder_alone(pool, tmp_path, m
     assert clip.read_bytes()[:6] == b"GIF89a"
 
 
+def test_a_copy_cut_short_never_stands_as_the_clip(pool, tmp_path, monkeypatch):
+    # the half-copied GIF kept the clip's name: the resumed session showed it as the clip
+    import errno
+    import os
+    import shutil
+
+    whole = ClipStore(pool, tmp_path / "a").path(0)  # in the cache now
+    real_copy = shutil.copyfile
+
+    def no_links(source, target):  # the session's folder is on another file system
+        raise OSError(errno.EXDEV, "Invalid cross-device link")
+
+    def copy_until_the_disk_is_full(source, target):
+        with open(target, "wb") as out:
+            out.write(whole.read_bytes()[:100])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "link", no_links)
+    monkeypatch.setattr(shutil, "copyfile", copy_until_the_disk_is_full)
+    assert ClipStore(pool, tmp_path / "b").path(0) is None  # features shown instead
+    assert not list((tmp_path / "b").iterdir())
+    monkeypatch.setattr(shutil, "copyfile", real_copy)
+    assert ClipStore(pool, tmp_path / "b").path(0).read_bytes() == whole.read_bytes()
+
+
 def test_a_clip_asked_for_jumps_the_queue(pool, tmp_path, monkeypatch):
     real = replay_module.render_frames
     seeds = [record["seed"] for record in pool.metadata]

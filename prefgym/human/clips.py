@@ -27,6 +27,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from prefgym._files import replaced_atomically
 from prefgym._validation import boolean, positive_int
 from prefgym.trajectories import TrajectorySet
 
@@ -204,7 +205,8 @@ class ClipStore:
             except FileExistsError:
                 pass
             except OSError:  # another file system, or no hard links there
-                shutil.copyfile(source, target)
+                with replaced_atomically(target) as temporary:  # a copy cut short is no clip
+                    shutil.copyfile(source, temporary)
         return target
 
     def __repr__(self) -> str:
