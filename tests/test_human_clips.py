@@ -170,3 +170,31 @@ def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):
         app.answer({"number": number, "answer": 0})
     wait_until(lambda: all(store.ready(i) for i in session.pending.query.slate))
     session.close()
+
+
+def test_a_refused_serve_renders_no_clips_into_the_sessions_folder(tmp_path, monkeypatch):
+    # the waiting query's clips were queued before the address was bound: a port in use
+    # left a "<session>.clips" folder behind
+    import socket
+
+    from prefgym import cli
+
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path / "cache"))
+    queued, real_prefetch = [], ClipStore.prefetch
+    monkeypatch.setattr(ClipStore, "prefetch", lambda self, indices: queued.append(indices))
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = str(taken.getsockname()[1])
+        assert cli.main(["serve", "--env", "prefgym/MountainCar-v0", "--budget", "2",
+                         "--seed", "1", "--num-candidates", "50", "--port", port,
+                         "--session", str(tmp_path / "s.jsonl")]) == 2
+    assert not queued and not list(tmp_path.iterdir())
+    monkeypatch.setattr(ClipStore, "prefetch", real_prefetch)
+    with Session.create(tmp_path / "s.jsonl", SessionConfig(
+            env="prefgym/MountainCar-v0", budget=2, seed=1, candidates=50)) as session:
+        app = SessionApp(session)
+        store = ClipStore(session.pool, tmp_path / "clips")
+        app.use_clips(store)  # as serve does once it runs: the waiting query's are queued
+        wait_until(lambda: all(store.ready(i) for i in session.pending.query.slate))
+        assert app.state()["options"][0]["clip"] == f"clip/{session.pending.query.slate[0]}.gif"
+    with pytest.raises(TypeError, match="clips: expected"):
+        app.use_clips("clips")

@@ -100,13 +100,14 @@ def _serve(args: argparse.Namespace) -> None:
     from prefgym.human.web import SessionApp, make_server, session_url
 
     with _open_session(args) as session:
-        app = SessionApp(session, _clips(args, session), allow_skip=not args.no_skip)
+        app = SessionApp(session, allow_skip=not args.no_skip)
         server = make_server(app, args.host, args.port)  # bound: the address is usable
         try:
             _begin(session)
         except BaseException:
             server.server_close()
             raise
+        app.use_clips(_clips(args, session))  # rendered only for a session that runs
         if not server.loopback:
             print(f"prefgym: warning: --host {args.host} is not loopback, so the page is reachable "
                   "from the network, over plain HTTP: whoever learns the URL can answer, and "

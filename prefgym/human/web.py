@@ -86,6 +86,16 @@ class SessionApp:
         self._lock = threading.Lock()
         self._prefetch()
 
+    def use_clips(self, clips: ClipStore | None) -> None:
+        """Show ``clips`` from now on, the waiting query's queued at once (``prefgym serve``
+        sets them once it has bound its address and written the session file, so that a
+        refused command renders nothing into the session's folder)."""
+        if clips is not None and not isinstance(clips, ClipStore):
+            raise TypeError("clips: expected a prefgym.human.ClipStore or None")
+        with self._lock:
+            self.clips = clips
+        self._prefetch()
+
     def _prefetch(self) -> None:
         """Queue the waiting query's clips as soon as it is chosen, so they render while the
         page loads (a clip request then waits only for what is left of its own)."""
