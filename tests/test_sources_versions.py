@@ -11,6 +11,7 @@ import pytest
 
 from prefgym.cli import main
 from prefgym.sources import build, build_pool, load_pool, replay
+from prefgym.sources.replay import REPLAY_TOLERANCE
 from prefgym.sources.rollout import make_env, resolve_env_id
 from prefgym.trajectories import TrajectorySet
 
@@ -197,3 +198,24 @@ def test_render_of_a_mismatching_record_is_one_line_and_exit_2(tmp_path, capsys)
     assert err.startswith("prefgym: error: record: the replayed raw features differ")
     assert err.endswith("; install the recorded version: pip install 'gymnasium==0.29.1'\n")
     assert err.count("\n") == 1 and not (tmp_path / "clip.gif").exists()
+
+
+def test_rounding_noise_within_the_tolerance_replays():
+    pool = build_pool("mountaincar", n=4, horizon=5, progress=False, cache=False)
+    record = {**pool.metadata[1]}
+    raw = np.array(record["raw_features"])
+    scale = np.array(record["pool"]["scale"])
+    record["raw_features"] = (raw + 0.5 * REPLAY_TOLERANCE * scale).tolist()  # a few ulps
+    np.testing.assert_array_equal(replay(record)[1], raw)  # the replay's own features
+    record["raw_features"] = (raw + 2 * REPLAY_TOLERANCE * scale).tolist()
+    with pytest.raises(ValueError, match="differ from its raw_features"):
+        replay(record)
+
+
+def test_bundled_driver_trajectories_replay_under_the_installed_highway_env():
+    pytest.importorskip("highway_env")
+    pool = load_pool("driver")
+    for index in (0, 24, 45):  # a few ulps apart under highway-env 1.12.2 (built with 1.12.1)
+        raw = replay(pool.metadata[index])[1]
+        np.testing.assert_allclose(raw, pool.metadata[index]["raw_features"], rtol=0,
+                                   atol=1e-14)

@@ -4,8 +4,8 @@ A record (``pool.metadata[i]``) holds the env id and kwargs, the reset seed, the
 either the recorded actions or the built-in behaviour policy that generated them (re-run
 with the same seed, it regenerates them exactly). A built-in domain's record also holds its
 ``raw_features`` and the library versions it was built with: a replay that does not reproduce
-them bit for bit is an error that says which version to install (or that the pool must be
-rebuilt), never a clip of a different trajectory.
+them (to :data:`REPLAY_TOLERANCE`) is an error that says which version to install (or that the
+pool must be rebuilt), never a clip of a different trajectory.
 """
 
 from __future__ import annotations
@@ -27,6 +27,13 @@ from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_epi
 from prefgym.sources.versions import needs, version_changes
 
 _CLIP_SUFFIXES = (".gif", ".mp4")
+
+REPLAY_TOLERANCE = 1e-12
+"""A replay reproduces its record when every raw feature is the recorded one, or within this
+fraction of the pool's spread of that feature (``record["pool"]["scale"]``): rounding noise of
+another simulator release (highway-env 1.12.2 against 1.12.1: ~1e-16, a few ulps, on 8 % of
+the bundled driver trajectories), never a different trajectory (a record without its pool's
+spread must be reproduced bit for bit)."""
 
 
 def _headless() -> None:
@@ -57,12 +64,19 @@ def _version_changes(record: Mapping[str, Any]) -> list[tuple[str, str, str | No
 
 
 def _check_reproduced(record: Mapping[str, Any], raw: np.ndarray) -> None:
-    """Raise unless ``raw`` (d,) is bit for bit the record's ``raw_features``, saying why."""
+    """Raise unless ``raw`` (d,) is the record's ``raw_features`` (to
+    :data:`REPLAY_TOLERANCE` of the pool's spread), saying why."""
     expected = np.asarray(record["raw_features"], dtype=np.float64)
     if np.array_equal(raw, expected):
         return
-    gap = (f"largest difference {np.max(np.abs(raw - expected)):.3g}"
-           if raw.shape == expected.shape else f"{raw.size} values, not {expected.size}")
+    if raw.shape != expected.shape:
+        gap = f"{raw.size} values, not {expected.size}"
+    else:
+        difference = np.abs(raw - expected)
+        scale = np.asarray(_pool_info(record).get("scale", np.zeros_like(expected)), np.float64)
+        if scale.shape == expected.shape and np.all(difference <= REPLAY_TOLERANCE * scale):
+            return
+        gap = f"largest difference {np.max(difference):.3g}"
     what = f"record: the replayed raw features differ from its raw_features ({gap})"
     pool = _pool_info(record)
     rebuild = f"rebuild the pool: {pool.get('command', 'prefgym build-pool ' + record['domain'])}"
@@ -200,7 +214,8 @@ def replay(record: Mapping[str, Any], features: FeatureFn | None = None,
         :func:`~prefgym.sources.rollout_pool`.
     features, probe : callable, optional
         The feature function (and probe) to apply; a built-in domain's by default, and then
-        the replayed raw features must equal ``record["raw_features"]`` bit for bit.
+        the replayed raw features must be ``record["raw_features"]`` (to
+        :data:`REPLAY_TOLERANCE`).
 
     Returns
     -------
