@@ -250,6 +250,7 @@ def run_episode(config: dict[str, Any], task: dict[str, Any]) -> dict[str, Any]:
         "expected_bits": result.expected_bits[0].tolist(),
         "seconds": result.seconds[0].tolist(),
         "invalid_actions": int(result.invalid_actions[0]),
+        "max_bits": env.unwrapped.max_bits,  # the bits/query ceiling of this env's questions
     }
     if digest is not None:  # which model played it: a replaced file is not these episodes'
         record["model_sha256"] = digest

@@ -76,8 +76,10 @@ def mean_asked(record: dict[str, Any], name: str) -> float:
 
 def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[str, Any]]:
     """One row per (env, policy, belief): means with 95% bootstrap CIs over seeds (None for
-    a measure that does not apply, such as alignment for a non-linear person);
-    ``max_bits`` is the most one answer can carry (``QueryType.max_bits``)."""
+    a measure that does not apply, such as alignment for a non-linear person). The bits
+    ceiling is the most one question of the env can carry (its records' ``max_bits``:
+    several kinds of question carry more than the held-out one); ``max_bits``
+    (``QueryType.max_bits``) for records that do not say (written by older versions)."""
     rows = []
     for (env_id, policy, belief), records in group_episodes(episodes).items():
         align, tau = curves(records, "alignment"), curves(records, "kendall_tau")
@@ -106,7 +108,7 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
                                         else None)
         row["reached_0.9"] = (None if np.isnan(align).all()  # alignment does not apply
                               else int(np.isfinite(reach).sum()))
-        row["bits_ceiling"] = round(max_bits, 5)
+        row["bits_ceiling"] = round(max(r.get("max_bits", max_bits) for r in records), 5)
         row["invalid_actions"] = int(sum(r["invalid_actions"] for r in records))
         rows.append(row)
     return rows

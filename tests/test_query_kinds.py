@@ -296,6 +296,24 @@ def test_compare_stores_the_persons_time_and_summarises_over_it(tmp_path):
     assert rows["mutual_information[ranking_3]"]["auc"] == pytest.approx(areas.mean(), abs=1e-5)
 
 
+@pytest.mark.parametrize("kinds, answers", [(None, 30), (["preference", "ranking_3"], 6)])
+def test_the_bits_ceiling_is_the_env_questions_not_the_held_out_ones(tmp_path, kinds, answers):
+    from prefgym.benchmark import CompareConfig, compare
+    from prefgym.report import summarize
+
+    options = {"pool_size": 30, "num_samples": 100, "time_budget": 40.0}
+    config = CompareConfig(envs=("prefgym/QueryKinds-v0",), seeds=1,
+                           policies=("mi_per_second",), num_candidates=4,
+                           action_mode="candidates",
+                           env_options={**options, **({"query_kinds": kinds} if kinds else {})})
+    episodes = compare(config, out_dir=tmp_path, progress=False)
+    # the pair's 1 bit (the held-out kind) was printed: a demonstration has N = 30
+    # answers, a ranking of three 6
+    assert summarize(episodes, 1.0)[0]["bits_ceiling"] == round(math.log2(answers), 5)
+    assert small_env(**({"query_kinds": kinds} if kinds else {})).observation_space[
+        "bits"].high.max() == np.float32(math.log2(answers))
+
+
 def test_a_refused_reset_keeps_the_time_spent_and_a_user_who_cannot_demonstrate_is_refused():
     env = QueryKindsEnv()
     env.reset(seed=0)

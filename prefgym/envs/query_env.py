@@ -554,6 +554,11 @@ class QuerySelectionEnv(gym.Env):
         return read_only(self._actions.mask) if self.action_mode == "candidates" else None
 
     @property
+    def max_bits(self) -> float:
+        """The most information one question can carry, in bits: ``query_type.max_bits``."""
+        return self.query_type.max_bits
+
+    @property
     def asked_slates(self) -> list[tuple[int, ...]]:
         """Every slate asked this episode, in order (skipped ones included)."""
         return [] if self._loop is None else self._loop.asked_slates

@@ -204,15 +204,20 @@ class QueryKindsEnv(QuerySelectionEnv):
         for name, encoder in self._kind_encoders.items():
             parts[f"{name}_candidates"] = encoder.space["candidates"]
             parts[f"{name}_utilities"] = encoder.space["utilities"]
-        # The most answers a question has: a demonstration's are the N trajectories.
-        most = max(len(self.trajectories) if kind.query_type is None
-                   else kind.query_type.num_responses for kind in self.kinds)
-        parts["bits"] = spaces.Box(0.0, float(np.log2(most)), (total,), np.float32)
+        parts["bits"] = spaces.Box(0.0, self.max_bits, (total,), np.float32)
         parts["costs"] = spaces.Box(0.0, float(self.costs.max() / self.time_budget), (total,),
                                     np.float32)
         parts["kinds"] = spaces.Box(0.0, 1.0, (total, len(QUERY_KINDS)), np.float32)
         parts["action_mask"] = spaces.MultiBinary(total)
         return spaces.Dict(parts)
+
+    @property
+    def max_bits(self) -> float:
+        """The most information one question of any of its kinds can carry, in bits: log2
+        of the most answers one has (a demonstration's are the N trajectories)."""
+        most = max(len(self.trajectories) if kind.query_type is None
+                   else kind.query_type.num_responses for kind in self.kinds)
+        return math.log2(most)
 
     # ------------------------------------------------------------------ episode
     _episode_state = (*QuerySelectionEnv._episode_state, "seconds_used", "_last_kind")
