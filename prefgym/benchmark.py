@@ -114,6 +114,11 @@ class CompareConfig:
         decision each, no episodes)."""
         from prefgym.policies import make
 
+        for name in ("envs", "policies", "beliefs"):  # a str would be a tuple of letters
+            value = getattr(self, name)
+            if isinstance(value, str):
+                raise TypeError(f"{name}: expected a tuple of names, got the str {value!r} "
+                                f"(one name is ({value!r},))")
         if not self.envs:
             raise ValueError("envs: expected at least one env id")
         if not self.policies:

@@ -436,6 +436,17 @@ def test_numpy_integers_are_taken_as_the_ints_they_are(tmp_path):
     assert json.loads((tmp_path / "config.json").read_text())["key"] == SMALL.key()
 
 
+@pytest.mark.parametrize("field", ["envs", "policies", "beliefs"])
+def test_one_name_as_a_str_is_refused_naming_the_field(field):
+    # a str was a tuple of its letters: "envs: 'e', 't', 'y' given twice", "policy: unknown
+    # value 'r'", "belief: unknown value 'g'"
+    value = {"envs": "prefgym/Synthetic-v0", "policies": "random", "beliefs": "gp"}[field]
+    config = dataclasses.replace(SMALL, **{field: value})
+    with pytest.raises(TypeError, match=f"^{field}: expected a tuple of names, got the str "
+                                        f"'{value}'"):
+        config.validate()
+
+
 def test_out_must_be_a_folder_that_can_be_made(tmp_path):
     file = tmp_path / "file"
     file.write_text("keep me")
