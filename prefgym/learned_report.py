@@ -66,16 +66,18 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     load_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)
-    fixed = {"num_candidates", "budget", "batch_size", "action_mode"}
+    own = {k: env_options[k] for k in ("query_type", "query_size", "person") if k in env_options}
+    fixed = {"num_candidates", "budget", "batch_size", "action_mode", "belief", *own}
     learned = f"ppo:{model}"
+    belief = env_options.get("belief", "particles")
     config = CompareConfig(envs=(env_id,), policies=(learned, *baselines), seeds=seeds,
                            first_seed=TEST_SEED, budget=probe.budget,
                            batch_size=probe.batch_size,
                            num_candidates=env_options.get("num_candidates", probe.num_candidates),
-                           action_mode="candidates",
+                           action_mode="candidates", beliefs=(belief,), **own,
                            env_options={k: v for k, v in env_options.items() if k not in fixed})
     groups = group_episodes(compare(config, progress=False))
-    records = {name: groups[env_id, name, "particles"] for name in config.policies}
+    records = {name: groups[env_id, name, belief] for name in config.policies}
     areas = {name: record_areas(group, "alignment") for name, group in records.items()}
     best, differences = against_best(areas, baselines)
     rows = []

@@ -447,6 +447,16 @@ def test_one_name_as_a_str_is_refused_naming_the_field(field):
         config.validate()
 
 
+def test_env_options_the_config_sets_itself_are_refused():
+    # they won over the fields: episodes labelled 'particles' with a budget of 2 were
+    # played by a GP belief over 4 queries
+    config = dataclasses.replace(SMALL, env_options={"pool_size": 20, "belief": "gp",
+                                                     "budget": 4})
+    with pytest.raises(ValueError, match=r"^env_options: belief, budget are set by the "
+                                         r"config's beliefs, budget; give them there"):
+        config.validate()
+
+
 def test_out_must_be_a_folder_that_can_be_made(tmp_path):
     file = tmp_path / "file"
     file.write_text("keep me")
