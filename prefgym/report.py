@@ -128,15 +128,21 @@ def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
 def paired_differences(episodes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Kendall's τ after the last query, method against method, paired by seed (the same
     person and answer noise, :mod:`prefgym.streams`): in each env, each belief against the
-    first belief (same policy), and each policy against the first policy (same belief).
-    One row per comparison: the mean difference and its 95 % bootstrap interval."""
+    first belief (same policy), and each policy against the first policy (same belief) —
+    the first in the episodes' order of those the env has. One row per comparison: the
+    mean difference and its 95 % bootstrap interval."""
     groups = group_episodes(episodes)
     beliefs = list(dict.fromkeys(r["belief"] for r in episodes))
     policies = list(dict.fromkeys(r["policy"] for r in episodes))
-    pairs = [((env, policy, belief), (env, policy, beliefs[0]))
-             for env, policy, belief in groups if belief != beliefs[0]]
-    pairs += [((env, policy, belief), (env, policies[0], belief))
-              for env, policy, belief in groups if policy != policies[0]]
+    first = {}  # env → its first policy and first belief
+    for env in dict.fromkeys(env for env, _, _ in groups):
+        held = [key for key in groups if key[0] == env]
+        first[env] = (next(p for p in policies if p in {key[1] for key in held}),
+                      next(b for b in beliefs if b in {key[2] for key in held}))
+    pairs = [((env, policy, belief), (env, policy, first[env][1]))
+             for env, policy, belief in groups if belief != first[env][1]]
+    pairs += [((env, policy, belief), (env, first[env][0], belief))
+              for env, policy, belief in groups if policy != first[env][0]]
     rows = []
     for key, reference in pairs:
         if reference not in groups:

@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from prefgym.benchmark import EPISODES_FILE, CompareConfig, compare
-from prefgym.report import TABLE_NOTE, bootstrap_mean, learning_figure, load_results, summarize
+from prefgym.report import (
+    TABLE_NOTE,
+    bootstrap_mean,
+    learning_figure,
+    load_results,
+    paired_differences,
+    summarize,
+)
 
 TINY = CompareConfig(envs=("prefgym/Synthetic-v0", "prefgym/Driver-v0"),
                      policies=("mutual_information", "random"), seeds=2, budget=5,
@@ -334,6 +341,25 @@ def _episode(env, budget, policy="p", asked=None):
             budget - asked)
         record["time_budget"] = 6.0 * asked
     return record
+
+
+def test_each_env_pairs_its_policies_with_its_own_first_policy():
+    # a folder of two runs, E with a and b, then F with c and b: the report lists c, b,
+    # then a, and E — which has no c — was left out
+    def final(env, policy, seed, tau):
+        record = {**_episode(env, 2, policy), "seed": seed}
+        return {**record, "kendall_tau": [0.0, 0.0, tau]}
+
+    episodes = [final("F", "c", s, 0.1) for s in (0, 1)] + [
+        final("F", "b", s, 0.4) for s in (0, 1)] + [
+        final("E", "a", s, 0.5) for s in (0, 1)] + [final("E", "b", 0, 0.2),
+                                                     final("E", "b", 1, 0.4)]
+    rows = {(r["env"], r["policy"]): r for r in paired_differences(episodes)}
+    assert set(rows) == {("F", "b"), ("E", "a")}
+    assert rows["F", "b"]["against"] == "c · particles"
+    assert rows["F", "b"]["tau_difference"] == pytest.approx(0.3)
+    assert rows["E", "a"]["against"] == "b · particles"
+    assert rows["E", "a"]["tau_difference"] == pytest.approx(0.2)
 
 
 def test_bits_and_time_per_query_count_only_the_queries_asked():
