@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -16,9 +17,11 @@ def aligned_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 def print_records(records: Sequence[dict[str, Any]], group_by: str | None = None) -> None:
-    """Each record as a JSON line, then aligned tables (one per ``group_by`` value)."""
+    """Each record as a JSON line (a NaN or infinite value as null: JSON has neither), then
+    aligned tables (one per ``group_by`` value)."""
     for record in records:
-        print(json.dumps(record))
+        print(json.dumps({key: None if isinstance(value, float) and not math.isfinite(value)
+                          else value for key, value in record.items()}))
     groups: dict[Any, list[dict[str, Any]]] = {}
     for record in records:
         groups.setdefault(record[group_by] if group_by else None, []).append(record)

@@ -149,3 +149,14 @@ def test_old_spellings_still_work_with_one_warning(args, dest, value, warning, c
 
     assert getattr(build_parser().parse_args(args), dest) == value
     assert capsys.readouterr().err == f"prefgym: warning: {warning}\n"
+
+
+def test_records_print_as_valid_json_lines_with_nan_as_null(capsys):
+    from prefgym._text import print_records
+
+    print_records([{"bench": "efficiency", "alignment@3": 0.5, "ci95@3": float("nan"),
+                    "speed": float("inf")}], group_by="bench")
+    line = capsys.readouterr().out.splitlines()[0]
+    assert json.loads(line) == {"bench": "efficiency", "alignment@3": 0.5, "ci95@3": None,
+                                "speed": None}  # json.loads takes NaN; strict parsers do not
+    assert "NaN" not in line and "Infinity" not in line
