@@ -63,13 +63,15 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
         description="Run every (env, policy, seed) episode, then write results.json, "
         "summary.csv, alignment.png, ranking.png and time.png to --out and print a summary "
         "table. "
-        "With no arguments: every registered env, every single-query baseline but "
+        "With no arguments: every pool's env, every single-query baseline but "
         "ranking_error_reduction, 20 seeds. "
         "Seed s is the same simulated person, with the same answer noise, for every policy "
         "(common random numbers). Re-running with the same --out resumes from the finished "
         "episodes, and the report always covers every episode in --out.")
     parser.add_argument("--env", nargs="+", metavar="ID",
-                        help="env ids, each once (default: every prefgym env)")
+                        help="env ids, each once (default: every pool's env, Synthetic-v0 then "
+                        "the bundled domains; the settings TiringTeacher-v0 and QueryKinds-v0 "
+                        "only when named)")
     parser.add_argument("--policies", nargs="+", metavar="NAME",
                         help=f"each once: any of {', '.join(ACQUISITIONS)}, with +METHOD for "
                         "a batch method (mutual_information+dpp), mutual_information(skips<T), "
@@ -101,8 +103,8 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         help=f"the simulated people: {', '.join(PEOPLE)} (a domain's own "
                         "only on its pool; default: linear)")
     parser.add_argument("--pool-size", type=positive_count, default=None, metavar="N",
-                        help="trajectories in the synthetic pool (Synthetic-v0 only; "
-                        "default: the env's, 200)")
+                        help="trajectories in the synthetic pool (envs on a synthetic pool: "
+                        "Synthetic-v0 and the settings; default: the env's, 200)")
     parser.add_argument("--workers", type=positive_count, default=2, metavar="W",
                         help="local processes")
     add_backend_arguments(parser)
