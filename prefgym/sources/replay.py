@@ -31,9 +31,9 @@ _CLIP_SUFFIXES = (".gif", ".mp4")
 REPLAY_TOLERANCE = 1e-12
 """A replay reproduces its record when every raw feature is the recorded one, or within this
 fraction of the pool's spread of that feature (``record["pool"]["scale"]``): rounding noise of
-another simulator release (highway-env 1.12.2 against 1.12.1: ~1e-16, a few ulps, on 8 % of
-the bundled driver trajectories), never a different trajectory (a record without its pool's
-spread must be reproduced bit for bit)."""
+another simulator release (highway-env 1.12.2 against 1.12.1: 132 of the 1000 bundled driver
+trajectories differ, by at most 4.2e-15 of the spread), never a different trajectory (a
+record without its pool's spread must be reproduced bit for bit)."""
 
 
 def _headless() -> None:
