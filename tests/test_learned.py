@@ -339,3 +339,19 @@ def test_bad_training_options_are_named_before_any_work(tmp_path, options, error
         train(TrainConfig(**{"steps": 256, "out": str(tmp_path / "run"), "env_options": SMALL,
                              **options}))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("draw", [{"focus_candidates": 10}, {"candidate_search": True}])
+def test_training_on_focused_or_searched_candidates_validates_against_mi_over_the_pool(
+        tmp_path, draw):
+    # the pool baseline's slate-mode env was made with these candidate-mode options and
+    # refused them: no run could train on the candidates it would be used with
+    options = {**SMALL, **draw}
+    config = TrainConfig(steps=64, out=str(tmp_path / "run"), env_options=options, n_envs=2,
+                         n_steps=32, batch_size=64, n_epochs=1, eval_every=0, eval_seeds=2)
+    path = train(config, progress=False)
+    record = json.loads((path.parent / "evaluations.jsonl").read_text().splitlines()[-1])
+    pool = gym.make("prefgym/Synthetic-v0", **{**SMALL, "action_mode": "slates"})
+    result = prefgym.evaluate(make("mutual_information"), pool, [10_000, 10_001])
+    assert record["auc_mi_pool"] == pytest.approx(
+        float(prefgym.evaluation.episode_auc(result, pool).mean()))

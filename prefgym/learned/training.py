@@ -180,7 +180,10 @@ class _Validation:
                     "mi_pairs": (InformationPerSecondPolicy("preference"), self.env)}
         else:
             mi = BaselinePolicy("mutual_information")
-            pool_env = gym.make(config.env_id, **{**config.env_options, "action_mode": "slates"})
+            # how the candidates are drawn is no option of MI over the pool (slate mode)
+            pool_options = {key: value for key, value in config.env_options.items()
+                            if key not in ("candidate_search", "focus_candidates")}
+            pool_env = gym.make(config.env_id, **{**pool_options, "action_mode": "slates"})
             runs = {"mi_candidates": (mi, self.env), "mi_pool": (mi, pool_env)}
         self.baselines = {name: float(episode_auc(evaluate(policy, env, self.seeds), env).mean())
                           for name, (policy, env) in runs.items()}
