@@ -333,6 +333,9 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
      r"env_options\['action_mode'\]"),
     ({"env_options": {**SMALL, "batch_size": "5"}, "imitate": "random"}, TypeError,
      r"env_options\['batch_size'\]"),  # a bare TypeError comparing str and int
+    ({"batch_size": 1}, ValueError, "batch_size"),  # NaN advantages: died mid-training
+    ({"n_envs": 1, "n_steps": 1}, ValueError, "batch_size"),  # one step per update
+    ({"n_envs": 1, "n_steps": 17, "batch_size": 16}, ValueError, "batch_size"),  # 16 + 1
 ])
 def test_bad_training_options_are_named_before_any_work(tmp_path, options, error, name):
     with pytest.raises(error, match=f"^{name}: "):

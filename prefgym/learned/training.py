@@ -165,6 +165,13 @@ class TrainConfig:
         if self.agents and batch_size < 2:
             raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
                              "needs a batch_size of 2 or more")
+        rollout = _indices(self) * self.n_steps  # steps per update, cut into minibatches
+        if min(self.batch_size, rollout) < 2 or rollout % self.batch_size == 1:
+            raise ValueError(f"batch_size: PPO normalises each minibatch's advantages, which "
+                             f"a minibatch of one step makes NaN; expected minibatches of 2 "
+                             f"or more steps from the {rollout} of each update (n_envs × "
+                             f"{'b agents × ' if self.agents else ''}n_steps), got "
+                             f"batch_size {self.batch_size}")
 
 
 class _Validation:
