@@ -135,8 +135,8 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise TypeError(f"{name}: expected a number, got {value!r}")
-            if not (0 <= value if name == "ent_coef" else 0 < value <= 1):  # NaN fails too
-                bound = ">= 0" if name == "ent_coef" else "in (0, 1]"
+            if not (0 <= value < math.inf if name == "ent_coef" else 0 < value <= 1):  # NaN too
+                bound = "finite and >= 0" if name == "ent_coef" else "in (0, 1]"
                 raise ValueError(f"{name}: expected a number {bound}, got {value!r}")
         last = VALIDATION_SEED - self.n_envs  # training envs are seeded seed … seed + n_envs − 1
         if not is_integer(self.seed) or not 0 <= self.seed <= last:
