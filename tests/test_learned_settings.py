@@ -182,3 +182,19 @@ def test_an_expert_that_cannot_act_in_the_env_fails_before_any_file(tmp_path):
     assert not out.exists()  # it left checkpoints and logs, and a rerun was refused
     with pytest.raises(ValueError, match="imitate: .*not a learned policy"):
         train(TrainConfig(imitate="ppo:model.zip", steps=256, out=str(out)))
+
+
+@pytest.mark.parametrize("expert, message", [
+    ("mi_per_second", "imitate: mi_per_second chooses among kinds of question"),
+    ("disagreement", "imitate: 'disagreement' plans slates from the whole pool"),
+    ("thompson+dpp", "imitate: 'thompson\\+dpp' plans slates"),
+])
+def test_an_expert_that_cannot_be_cloned_is_named_as_imitate(tmp_path, expert, message):
+    # it said "policy: …" (no flag of prefgym train), or "env: … make the env with
+    # action_mode='slates'", which training refuses
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=f"^{message}"):
+        train(TrainConfig(imitate=expert, imitate_decisions=10, steps=256, out=str(out),
+                          env_options={"pool_size": 30, "num_candidates": 4, "budget": 4,
+                                       "num_samples": 100}, n_envs=2, eval_seeds=2))
+    assert not out.exists()

@@ -37,7 +37,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 from prefgym._files import check_writable, make_folder, replaced_atomically, write_text_atomically
-from prefgym._validation import boolean, is_integer, positive_int
+from prefgym._validation import boolean, is_integer, positive_int, renamed
+from prefgym.acquisition import PLANNERS
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
@@ -154,9 +155,13 @@ class TrainConfig:
                              f"learned policy ({self.imitate!r})")
         if self.imitate is not None:
             try:  # a clear error for an unknown name, before any work
-                baseline(self.imitate)
+                expert = baseline(self.imitate)
             except ValueError as error:
                 raise ValueError(f"imitate: {error}") from None
+            if getattr(expert, "acquisition", None) in PLANNERS:
+                raise ValueError(f"imitate: {self.imitate!r} plans slates from the whole pool; "
+                                 "a learned policy chooses among the env's candidates, where "
+                                 "it makes no decisions to clone")
             positive_int(self.imitate_decisions, "imitate_decisions")
             if batch_size > 1 and not self.agents:
                 raise ValueError("imitate: cloning a batch policy is done slot by slot, in "
@@ -256,8 +261,11 @@ def _imitate(policy: CandidatePolicy, config: TrainConfig) -> dict[str, float]:
     from prefgym.learned.imitation import clone, expert_decisions
 
     start = time.perf_counter()
-    data = expert_decisions(config.imitate, config.env_id, config.env_options,
-                            config.imitate_decisions, IMITATION_SEED, agents=config.agents)
+    try:
+        data = expert_decisions(config.imitate, config.env_id, config.env_options,
+                                config.imitate_decisions, IMITATION_SEED, agents=config.agents)
+    except ValueError as error:  # a baseline names itself "policy"; here it is imitate's
+        raise renamed(error, "policy", "imitate") from None
     fit = clone(policy, *data, seed=config.seed)
     return {**fit, "decisions": len(data[1]), "seconds": round(time.perf_counter() - start, 1)}
 
