@@ -113,7 +113,14 @@ def decision_times(
     """
     positive_int(queries, "queries")
     check_env_id(env_id, "env_id")
-    env = gym.make(env_id, num_candidates=None, budget=queries, **env_options)
+    try:
+        env = gym.make(env_id, num_candidates=None, budget=queries, **env_options)
+    except ValueError as error:  # num_candidates is this function's, not the caller's
+        if not str(error).startswith("num_candidates: "):
+            raise
+        raise ValueError(f"env_id: timing makes every K-subset of the pool a candidate, which "
+                         f"{env_id} cannot ({str(error).removeprefix('num_candidates: ')})"
+                         ) from None
     policies = {"learned": load_policy(model),
                 "mutual_information": BaselinePolicy("mutual_information")}
     times = {label: float(evaluate(policy, env, seeds).seconds.mean())

@@ -262,6 +262,15 @@ def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path
     assert "--budget T" in run_cli("learned", "timing", "--help").stdout
 
 
+def test_learned_timing_names_env_for_an_env_without_every_pair_as_candidates(tmp_path):
+    # it said "num_candidates: …", an option the command does not have
+    result = run_cli("learned", "timing", "--model", str(tmp_path / "missing.zip"), "--env",
+                     "prefgym/QueryKinds-v0")
+    assert result.returncode == 2 and result.stderr.splitlines() == [
+        "prefgym: error: --env: timing makes every K-subset of the pool a candidate, which "
+        "prefgym/QueryKinds-v0 cannot (expected C random candidates per kind (an int))"]
+
+
 @pytest.mark.parametrize("folder", [False, True])  # ppo:DIR was never checked
 def test_compare_refuses_episodes_of_a_replaced_model(trained, tmp_path, folder):
     import shutil
