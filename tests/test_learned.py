@@ -334,6 +334,7 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
 @pytest.mark.parametrize("options, error, name", [
     ({"ent_coef": float("nan")}, ValueError, "ent_coef"),  # died mid-training
     ({"ent_coef": float("inf")}, ValueError, "ent_coef"),  # so did this
+    ({"out": 5}, TypeError, "out"),  # a bare TypeError from pathlib
     ({"learning_rate": "0.001"}, TypeError, "learning_rate"),
     ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, ValueError, "seed"),
     ({"seed": 10_000}, ValueError, "seed"),  # trained on the validation episodes

@@ -114,6 +114,8 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
         check_env_id(self.env_id, "env_id")
+        if not isinstance(self.out, str):
+            raise TypeError(f"out: expected a folder path as a str, got {type(self.out).__name__}")
         for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
                      "eval_seeds"):
             value = getattr(self, name)
