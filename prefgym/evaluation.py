@@ -130,6 +130,12 @@ def evaluate(
                             invalid_actions=invalid, seeds=seed_list)
 
 
+def rating_measure(env: gym.Env) -> str:
+    """The measure whose area rates a policy in ``env``: ``"alignment"`` for a linear person
+    and belief (``env.linear``), else ``"kendall_tau"`` (alignment does not apply)."""
+    return "alignment" if getattr(env.unwrapped, "linear", True) else "kendall_tau"
+
+
 def episode_auc(result: EvaluationResult, env: gym.Env, measure: str = "alignment"
                 ) -> np.ndarray:
     """Area under each episode's ``measure`` curve, shape (S,): over its queries

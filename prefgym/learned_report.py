@@ -21,7 +21,7 @@ from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
-from prefgym.evaluation import evaluate
+from prefgym.evaluation import evaluate, rating_measure
 from prefgym.learned import load_policy
 from prefgym.learned.seeds import TEST_SEED
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
@@ -50,8 +50,9 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
 
     Every policy chooses among the same candidates: the env's (``num_candidates`` random
     slates per step, or every slate with ``num_candidates=None``). Runs through
-    :func:`prefgym.benchmark.compare`. AUC is the area under the alignment curve over the
-    queries, or over the person's time in an env with a time budget.
+    :func:`prefgym.benchmark.compare`. AUC is the area under the alignment curve (Kendall
+    τ's for a non-linear person or belief: ``measure``) over the queries, or over the
+    person's time in an env with a time budget.
 
     Returns
     -------
@@ -59,7 +60,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         Per policy: ``policy``, ``auc`` and its 95 % bootstrap half-width ``auc_ci95``,
         ``minus_best`` and ``minus_best_ci95`` (against the baseline with the highest mean
         AUC, named in ``best``; paired by seed: the same people, pools and answer noise),
-        ``alignment_final``, ``queries`` (mean per episode) and ``ms_per_query``.
+        ``alignment_final`` (``kendall_tau_final``), ``queries`` (mean per episode) and
+        ``ms_per_query``.
     """
     positive_int(seeds, "seeds", minimum=2)
     check_env_id(env_id, "env_id")
@@ -78,7 +80,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            env_options={k: v for k, v in env_options.items() if k not in fixed})
     groups = group_episodes(compare(config, progress=False))
     records = {name: groups[env_id, name, belief] for name in config.policies}
-    areas = {name: record_areas(group, "alignment") for name, group in records.items()}
+    measure = rating_measure(probe)  # alignment's area, or τ's where alignment does not apply
+    areas = {name: record_areas(group, measure) for name, group in records.items()}
     best, differences = against_best(areas, baselines)
     rows = []
     for name, group in records.items():
@@ -86,11 +89,11 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         rows.append({
             "policy": "learned" if name == learned else name,
             "candidates": "all" if config.num_candidates is None else config.num_candidates,
-            "auc": round(float(areas[name].mean()), 4),
+            "measure": measure, "auc": round(float(areas[name].mean()), 4),
             "auc_ci95": round(float(bootstrap_half_width(areas[name])), 4),
             "minus_best": round(difference, 4), "minus_best_ci95": round((above - below) / 2, 4),
             "best": best,
-            "alignment_final": round(float(curves(group, "alignment")[:, -1].mean()), 4),
+            f"{measure}_final": round(float(curves(group, measure)[:, -1].mean()), 4),
             "queries": round(float(np.mean([queries_asked(r) for r in group])), 1),
             "ms_per_query": round(1e3 * float(np.mean([mean_asked(r, "seconds")
                                                        for r in group])), 3),

@@ -369,3 +369,34 @@ def test_training_on_focused_or_searched_candidates_validates_against_mi_over_th
     result = prefgym.evaluate(make("mutual_information"), pool, [10_000, 10_001])
     assert record["auc_mi_pool"] == pytest.approx(
         float(prefgym.evaluation.episode_auc(result, pool).mean()))
+
+
+def test_training_with_a_non_linear_person_rates_by_kendall_tau_in_strict_json(tmp_path):
+    # alignment does not apply: the AUCs were NaN, and evaluations.jsonl / config.json held
+    # NaN, which strict JSON parsers refuse
+    options = {**SMALL, "person": "gp"}
+    config = TrainConfig(steps=64, out=str(tmp_path / "run"), env_options=options, n_envs=2,
+                         n_steps=32, batch_size=64, n_epochs=1, eval_every=0, eval_seeds=2)
+    path = train(config, progress=False)
+    strict = {"parse_constant": lambda name: pytest.fail(f"{name} in the JSON")}
+    record = json.loads((path.parent / "evaluations.jsonl").read_text().splitlines()[-1],
+                        **strict)
+    json.loads((path.parent / "config.json").read_text(), **strict)
+    assert record["measure"] == "kendall_tau" and "kendall_tau_final" in record
+    pool = gym.make("prefgym/Synthetic-v0", **{**options, "action_mode": "slates"})
+    result = prefgym.evaluate(make("mutual_information"), pool, [10_000, 10_001])
+    assert record["auc_mi_pool"] == pytest.approx(
+        float(prefgym.evaluation.episode_auc(result, pool, "kendall_tau").mean()))
+    assert np.isfinite([record["auc"], record["auc_mi_candidates"]]).all()
+
+
+def test_the_learned_report_rates_by_kendall_tau_for_a_non_linear_person(trained):
+    # it failed with "every baseline's mean is NaN" (the areas under alignment curves)
+    from prefgym.learned_report import auc_table
+
+    path, _ = trained
+    rows = {row["policy"]: row for row in auc_table(str(path), "prefgym/Synthetic-v0", 2,
+                                                    person="gp", **SMALL)}
+    assert {row["measure"] for row in rows.values()} == {"kendall_tau"}
+    assert np.isfinite([row["auc"] for row in rows.values()]).all()
+    assert rows[rows["learned"]["best"]]["minus_best"] == 0.0

@@ -189,6 +189,7 @@ class QuerySelectionEnv(gym.Env):
     d ≥ 2 features) and the options of :meth:`default_config` (``pool_size``, ``dim``,
     ``pool_seed`` and ``resample_pool`` only with ``"synthetic"``).
 
+    ``linear``: whether the person and the belief are linear, so that alignment applies.
     Public views, read-only: ``trajectories``, ``belief``, ``user``, ``asked_slates``,
     ``candidate_slates`` and ``candidate_mask`` (candidate mode); :meth:`slates_for` says
     what an action would ask; :meth:`ask` asks any slates (a tool for people and scripts,
@@ -267,7 +268,7 @@ class QuerySelectionEnv(gym.Env):
                                               MIN_NUM_SAMPLES.get(self.belief_name, 1)))
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
-        linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
+        self.linear = linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
         self.reward_mode = choice(config["reward"] or ("alignment" if linear else "ranking"),
                                   "reward", REWARDS)
         self.measure_ranking = boolean(config["measure_ranking"], "measure_ranking")

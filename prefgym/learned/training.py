@@ -5,8 +5,9 @@
 - ``model.zip`` — the final model (``prefgym.policies.load`` / ``make("ppo:PATH")``);
 - ``config.json`` — the full configuration, library versions, steps and wall time;
 - ``evaluations.jsonl`` — one line per validation: the learned policy's area under the
-  alignment curve on held-out seeds, next to mutual information's over the same candidates
-  and over the pool (computed once);
+  alignment curve on held-out seeds (Kendall τ's for a non-linear person or belief:
+  ``measure``), next to mutual information's over the same candidates and over the pool
+  (computed once);
 - ``checkpoints/model_<steps>.zip`` at every validation;
 - ``progress.csv`` (sb3's logger) and TensorBoard event files when ``tensorboard`` is
   installed (``pip install prefgym[tensorboard]``).
@@ -42,7 +43,7 @@ from prefgym.acquisition import PLANNERS
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
-from prefgym.evaluation import episode_auc, evaluate
+from prefgym.evaluation import episode_auc, evaluate, rating_measure
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
@@ -199,16 +200,18 @@ class _Validation:
                             if key not in ("candidate_search", "focus_candidates")}
             pool_env = gym.make(config.env_id, **{**pool_options, "action_mode": "slates"})
             runs = {"mi_candidates": (mi, self.env), "mi_pool": (mi, pool_env)}
-        self.baselines = {name: float(episode_auc(evaluate(policy, env, self.seeds), env).mean())
+        self.measure = rating_measure(self.env)
+        self.baselines = {name: float(episode_auc(evaluate(policy, env, self.seeds), env,
+                                                  self.measure).mean())
                           for name, (policy, env) in runs.items()}
 
     def __call__(self, policy: CandidatePolicy, steps: int) -> dict[str, Any]:
         result = evaluate(LearnedPolicy(policy), self.env, self.seeds)
-        auc = episode_auc(result, self.env)
+        auc = episode_auc(result, self.env, self.measure)
         half = float(bootstrap_half_width(auc))
-        return {"steps": steps, "auc": float(auc.mean()),
+        return {"steps": steps, "measure": self.measure, "auc": float(auc.mean()),
                 "auc_ci95": half if math.isfinite(half) else None,  # one seed: no interval
-                "alignment_final": float(result.alignment[:, -1].mean()),
+                f"{self.measure}_final": float(getattr(result, self.measure)[:, -1].mean()),
                 "invalid_actions": int(result.invalid_actions.sum()),
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
 
