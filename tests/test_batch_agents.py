@@ -203,3 +203,28 @@ def test_slot_policy_trains_saves_loads_and_acts_on_its_slots_head(tmp_path):
         expected = torch.log_softmax(torch.as_tensor(heads[slot]), dim=0)
         torch.testing.assert_close(distribution.logits[0], expected)
         torch.testing.assert_close(log_prob, expected)
+
+
+def test_agents_vec_env_reports_each_copys_episode_once_for_sb3s_logger():
+    # progress.csv had no rollout/ep_rew_mean for agents training: no info carried "episode"
+    envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
+    envs.seed(0)
+    envs.reset()
+    returns, steps = np.zeros(2), 0
+    while True:
+        masks = get_action_masks(envs)
+        _, rewards, dones, infos = envs.step(np.array([np.flatnonzero(m)[i % 3]
+                                                       for i, m in enumerate(masks)]))
+        returns += rewards[::3]
+        steps += 1
+        if dones.any():
+            break
+    assert dones.all() and steps == 2  # 3 queries a step, a budget of 6
+    episodes = [info.get("episode") for info in infos]
+    assert [episode is not None for episode in episodes] == [True, False, False] * 2
+    for copy in range(2):
+        episode = episodes[3 * copy]
+        assert episode["l"] == steps and episode["t"] >= 0.0
+        assert episode["r"] == pytest.approx(returns[copy], rel=1e-6)  # float32 rewards
+    _, _, dones, infos = envs.step(np.zeros(6, dtype=np.int64))
+    assert not dones.any() and not any("episode" in info for info in infos)

@@ -12,7 +12,9 @@ tells the policy which slot it fills.
 - ``step_wait()`` → observations, float32 rewards (E·b,) (the joint reward, repeated for
   each agent of a copy), ``dones`` and one info dict per index. A copy whose episode ended
   is reset in the same step, SB3's convention: its b infos carry ``terminal_observation``
-  (that agent's last observation) and ``TimeLimit.truncated``;
+  (that agent's last observation) and ``TimeLimit.truncated``, and its first agent's the
+  episode's ``episode`` statistics (joint return ``r``, steps ``l``, seconds ``t``), as
+  SB3's ``Monitor`` gives them: one episode per copy, for ``rollout/ep_rew_mean``;
 - ``env_method("action_masks")`` → one (C,) mask per index, what MaskablePPO asks for.
 
 ``AgentsVecEnv.make("prefgym/Synthetic-v0", num_copies=8, batch_size=3, **options)``::
@@ -28,6 +30,7 @@ tells the policy which slot it fills.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -72,6 +75,9 @@ class AgentsVecEnv(VecEnv):
         self.agents_per_env = len(agents)
         super().__init__(len(copies) * len(agents), *first)
         self._actions: np.ndarray | None = None
+        self._returns = np.zeros(len(copies))  # each copy's episode so far: joint return,
+        self._lengths = np.zeros(len(copies), dtype=np.int64)  # steps
+        self._started = time.perf_counter()
 
     @classmethod
     def make(cls, env_id: str = "prefgym/Synthetic-v0", num_copies: int = 1,
@@ -95,6 +101,7 @@ class AgentsVecEnv(VecEnv):
             observations += observation.values()
             infos += info.values()
         self.reset_infos = infos
+        self._returns[:], self._lengths[:] = 0.0, 0
         self._reset_seeds()
         self._reset_options()
         return _stack(observations)
@@ -106,15 +113,21 @@ class AgentsVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait: call step_async(actions) first")
         observations, rewards, dones, infos = [], [], [], []
-        for env, picks in zip(self.envs, self._actions, strict=True):
+        for copy, (env, picks) in enumerate(zip(self.envs, self._actions, strict=True)):
             agents = env.agents
             observation, reward, terminated, truncated, info = env.step(
                 dict(zip(agents, picks, strict=True)))
             ended = [terminated[agent] or truncated[agent] for agent in agents]
+            self._returns[copy] += reward[agents[0]]  # the joint reward, the same for all
+            self._lengths[copy] += 1
             if any(ended):  # agents of one copy end together (one base env)
                 for agent in agents:
                     info[agent]["terminal_observation"] = observation[agent]
                     info[agent]["TimeLimit.truncated"] = truncated[agent] and not terminated[agent]
+                info[agents[0]]["episode"] = {
+                    "r": float(self._returns[copy]), "l": int(self._lengths[copy]),
+                    "t": round(time.perf_counter() - self._started, 6)}
+                self._returns[copy], self._lengths[copy] = 0.0, 0
                 observation, _ = env.reset()
             observations += [observation[agent] for agent in agents]
             rewards += [reward[agent] for agent in agents]
