@@ -23,7 +23,7 @@ from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import evaluate, rating_measure
 from prefgym.learned import load_policy
-from prefgym.learned.seeds import TEST_SEED
+from prefgym.learned.seeds import IMITATION_SEED, TEST_SEED
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
 from prefgym.stats import against_best, bootstrap_half_width
 
@@ -63,7 +63,10 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
         ``alignment_final`` (``kendall_tau_final``), ``queries`` (mean per episode) and
         ``ms_per_query``.
     """
-    positive_int(seeds, "seeds", minimum=2)
+    if positive_int(seeds, "seeds", minimum=2) > IMITATION_SEED - TEST_SEED:
+        raise ValueError(f"seeds: expected at most {IMITATION_SEED - TEST_SEED}, so that the "
+                         f"test never plays the imitation episodes (seeds {IMITATION_SEED} "
+                         f"…), got {seeds}")
     check_env_id(env_id, "env_id")
     load_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped

@@ -400,3 +400,12 @@ def test_the_learned_report_rates_by_kendall_tau_for_a_non_linear_person(trained
     assert {row["measure"] for row in rows.values()} == {"kendall_tau"}
     assert np.isfinite([row["auc"] for row in rows.values()]).all()
     assert rows[rows["learned"]["best"]]["minus_best"] == 0.0
+
+
+def test_the_learned_report_never_plays_the_imitation_seeds(trained):
+    from prefgym.learned_report import auc_table
+
+    path, _ = trained
+    with pytest.raises(ValueError, match=r"^seeds: expected at most 10000, so that the test "
+                                         r"never plays the imitation episodes"):
+        auc_table(str(path), "prefgym/Synthetic-v0", 10_001, **SMALL)
