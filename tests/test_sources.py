@@ -170,6 +170,26 @@ def test_an_env_instance_made_with_kwargs_records_them_and_replays():
             rollout_pool("Pendulum-v1", mean_state, n=2, horizon=5, **bad)
 
 
+def test_an_env_instance_with_its_own_step_limit_records_it_and_replays():
+    import gymnasium as gym
+
+    def length(rollout: Rollout) -> np.ndarray:
+        return np.array([len(rollout), rollout.rewards.sum()])
+
+    # Pendulum-v1 stops at 200 steps: the replay of a 260-step trajectory stopped there
+    pool = rollout_pool(gym.make("Pendulum-v1", max_episode_steps=260), length, n=2,
+                        horizon=300, seed=0)
+    assert pool.metadata[0]["env_kwargs"] == {"max_episode_steps": 260}
+    assert pool.features[:, 0].tolist() == [260, 260]
+    for record, features in zip(pool.metadata, pool.features, strict=True):
+        np.testing.assert_array_equal(replay(record, length)[1], features)
+    shorter = rollout_pool(gym.wrappers.TimeLimit(gym.make("Pendulum-v1"), 7), length, n=1,
+                           horizon=20)
+    assert shorter.metadata[0]["env_kwargs"] == {"max_episode_steps": 7}
+    assert rollout_pool(gym.make("Pendulum-v1"), length, n=1, horizon=5).metadata[0][
+        "env_kwargs"] == {}
+
+
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
     one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)

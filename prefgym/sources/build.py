@@ -222,7 +222,8 @@ def rollout_pool(
     ----------
     env : str or gymnasium.Env
         An env id (made with ``env_kwargs``) or an env instance (then ``workers`` must be 1
-        and its spec, if it has one, gives the id and kwargs the records keep).
+        and its spec, if it has one, gives the id and kwargs the records keep, with its
+        ``max_episode_steps`` where that is not the registered one).
     features : callable
         ``features(rollout) -> array of shape (d,)`` over a :class:`~prefgym.sources.Rollout`.
     n, horizon : int
@@ -267,6 +268,10 @@ def rollout_pool(
                              f"id of an env made with the wrappers")
         env_id = env.spec.id
         kwargs = copy.deepcopy(dict(env.spec.kwargs))
+        # and its own step limit (gym.make(id, max_episode_steps=...), a TimeLimit), which
+        # the spec keeps apart: a replay under the registered one ran another number of steps
+        if env.spec.max_episode_steps != _registered_limit(env_id):
+            kwargs["max_episode_steps"] = env.spec.max_episode_steps
         instance: gym.Env | None = env
     elif isinstance(env, str):
         env_id, instance = env, None
