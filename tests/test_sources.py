@@ -190,6 +190,23 @@ def test_an_env_instance_with_its_own_step_limit_records_it_and_replays():
         "env_kwargs"] == {}
 
 
+def _pendulum_effort(rollout: Rollout) -> np.ndarray:
+    return np.array([np.mean(rollout.actions**2)])
+
+
+def test_functions_that_cannot_reach_the_workers_are_named_before_any_rollout():
+    # a PicklingError traceback from multiprocessing's task thread, after the env was made
+    for bad in ({"features": lambda r: np.zeros(1)}, {"policy": lambda o, e, r: [0.0]},
+                {"probe": lambda e: {}}):
+        arguments = {"features": _pendulum_effort, **bad}
+        with pytest.raises(TypeError, match=f"^{next(iter(bad))}: with workers > 1 it is "
+                                            "sent to other processes and must pickle"):
+            rollout_pool("Pendulum-v1", n=3, horizon=4, workers=2, **arguments)
+    two = rollout_pool("Pendulum-v1", _pendulum_effort, n=3, horizon=4, workers=2)
+    one = rollout_pool("Pendulum-v1", lambda r: _pendulum_effort(r), n=3, horizon=4)
+    np.testing.assert_array_equal(two.features, one.features)
+
+
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
     one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)

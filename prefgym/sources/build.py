@@ -16,6 +16,7 @@ import copy
 import hashlib
 import json
 import os
+import pickle
 import shutil
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -278,6 +279,9 @@ def rollout_pool(
         kwargs = copy.deepcopy(dict(env_kwargs or {}))
     else:
         raise TypeError(f"env: expected an env id or a gymnasium.Env, got {type(env).__name__}")
+    if workers > 1:
+        for name, value in (("features", features), ("policy", policy), ("probe", probe)):
+            _check_picklable(value, name)
     recipe = _Recipe(env_id, kwargs, horizon, features, {"policy": _Fixed(policy)}, probe,
                      actions=True)
     seeds = trajectory_seeds(seed, n)
@@ -288,6 +292,16 @@ def rollout_pool(
     records = [{"env": env_id, "env_kwargs": kwargs, "seed": s, "horizon": horizon,
                 "actions": r.actions} for s, r in zip(seeds, results, strict=True)]
     return TrajectorySet(raw, records, feature_names)
+
+
+def _check_picklable(value: Any, name: str) -> None:
+    """A TypeError naming ``name`` unless ``value`` pickles, as it must to reach a worker."""
+    try:
+        pickle.dumps(value)
+    except (pickle.PicklingError, AttributeError, TypeError) as error:
+        raise TypeError(f"{name}: with workers > 1 it is sent to other processes and must "
+                        f"pickle: pass a module-level function, not a lambda or a local one "
+                        f"({error})") from None
 
 
 @dataclass(frozen=True)
