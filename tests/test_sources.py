@@ -207,6 +207,18 @@ def test_functions_that_cannot_reach_the_workers_are_named_before_any_rollout():
     np.testing.assert_array_equal(two.features, one.features)
 
 
+def test_a_feature_function_of_the_wrong_shape_is_named():
+    # a float was "len() of unsized object"; a length that varies, numpy's stack error
+    for function, names, got in ((lambda r: float(r.rewards.sum()), None, r"\(\)"),
+                                 (lambda r: float(r.rewards.sum()), ["reward"], r"\(\)"),
+                                 (lambda r: np.zeros(len(r) % 2 + 1), None, r"\(1,\), \(2,\)"),
+                                 (lambda r: np.zeros((2, 1)), None, r"\(2, 1\)")):
+        with pytest.raises(ValueError, match=rf"^features: expected \d features per trajectory "
+                                             rf"\(shape \(\d,\)\), got shape {got}$"):
+            rollout_pool("CartPole-v1", function, n=6, horizon=30, seed=2,
+                         feature_names=names)
+
+
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
     one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)

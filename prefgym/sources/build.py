@@ -167,10 +167,11 @@ def _build_shards(recipe: _Recipe, items: Sequence[_Item], work: Path | None, wo
 
 
 def _check_raw(results: list[_Result], names: Sequence[str]) -> np.ndarray:
+    shapes = sorted({r.raw.shape for r in results})
+    if shapes != [(len(names),)]:  # a scalar, a matrix, or a length that varies
+        raise ValueError(f"features: expected {len(names)} features per trajectory (shape "
+                         f"({len(names)},)), got shape {', '.join(map(str, shapes))}")
     raw = np.stack([r.raw for r in results])
-    if raw.ndim != 2 or raw.shape[1] != len(names):
-        raise ValueError(f"features: expected {len(names)} features per trajectory, "
-                         f"got shape {raw.shape[1:]}")
     if not np.all(np.isfinite(raw)):
         raise ValueError("features: the feature function returned NaN or infinite values")
     return raw
@@ -288,7 +289,7 @@ def rollout_pool(
     items = [(s, "policy", {}) for s in seeds]
     results = _build_shards(recipe, items, None, workers, "local", None, progress, "rollouts",
                             instance)
-    raw = _check_raw(results, feature_names or [f"f{j}" for j in range(len(results[0].raw))])
+    raw = _check_raw(results, feature_names or [f"f{j}" for j in range(results[0].raw.size)])
     records = [{"env": env_id, "env_kwargs": kwargs, "seed": s, "horizon": horizon,
                 "actions": r.actions} for s, r in zip(seeds, results, strict=True)]
     return TrajectorySet(raw, records, feature_names)
