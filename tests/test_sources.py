@@ -219,6 +219,23 @@ def test_a_feature_function_of_the_wrong_shape_is_named():
                          feature_names=names)
 
 
+def test_observations_of_a_tuple_space_with_parts_of_other_shapes_are_kept():
+    import gymnasium as gym
+
+    from prefgym.sources import run_episode
+
+    spaces = gym.spaces
+    base = gym.make("CartPole-v1")
+    space = spaces.Tuple((base.observation_space, spaces.Discrete(3)))
+    env = gym.wrappers.TransformObservation(base, lambda o: (o, 2), space)
+    # numpy's "inhomogeneous shape" ValueError ended the rollout
+    rollout = run_episode(env, 5, seed=0, policy=lambda o, e, rng: 1)
+    assert rollout.observations.shape == (6,) and rollout.observations.dtype == object
+    plain = run_episode(base, 5, seed=0, policy=lambda o, e, rng: 1).observations
+    np.testing.assert_array_equal(np.stack([o[0] for o in rollout.observations]), plain)
+    assert [o[1] for o in rollout.observations] == [2] * 6
+
+
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
     one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)

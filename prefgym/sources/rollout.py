@@ -44,7 +44,8 @@ class Rollout:
     Attributes
     ----------
     observations : ndarray, shape (T + 1, ...)
-        The reset observation, then one per step.
+        The reset observation, then one per step (of a Dict or Tuple space: an object array
+        of shape (T + 1,), one dict or tuple a step).
     actions : ndarray, shape (T, ...)
         The actions applied (after their JSON round trip).
     rewards : ndarray, shape (T,)
@@ -217,8 +218,20 @@ def run_episode(
         if terminated or truncated:
             break
     stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
-    return Rollout(np.asarray(observations), np.asarray(applied), np.asarray(rewards), infos,
+    return Rollout(_stack(observations), np.asarray(applied), np.asarray(rewards), infos,
                    stacked, bool(terminated), bool(truncated), int(horizon))
+
+
+def _stack(observations: list[Any]) -> np.ndarray:
+    """The observations as one array; a Tuple space's with parts of other shapes (numpy
+    cannot stack them) one object a step, as a Dict space's are."""
+    try:
+        return np.asarray(observations)
+    except ValueError:  # "inhomogeneous shape"
+        stacked = np.empty(len(observations), dtype=object)
+        for t, observation in enumerate(observations):
+            stacked[t] = observation
+        return stacked
 
 
 def policy_generator(seed: int) -> np.random.Generator:
