@@ -204,8 +204,11 @@ def test_frames_stride_and_size():
     full = render_frames(record)
     assert len(full) == record["steps"] + 1 and full[0].shape == (400, 600, 3)
     strided = render_frames(record, stride=3)
-    assert len(strided) == len(full[::3])
-    for a, b in zip(strided, full[::3], strict=True):
+    # 200 steps: frames 0, 3, …, 198, and the last, 200, where the trajectory ends (a crash,
+    # a goal); the clip stopped at 198, and at stride 2 half the crashes in the bundled
+    # driver pool were never shown
+    assert len(strided) == len(full[::3]) + 1 == 68
+    for a, b in zip(strided, [*full[::3], full[-1]], strict=True):
         np.testing.assert_array_equal(a, b)
     small = render_frames(record, stride=3, size=300)  # 600×400 → 2×2 blocks → 300×200
     np.testing.assert_array_equal(small[4], np.asarray(Image.fromarray(full[12]).reduce(2)))

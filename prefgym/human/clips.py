@@ -34,7 +34,7 @@ from prefgym.trajectories import TrajectorySet
 _log = logging.getLogger(__name__)
 
 # Part of every cached clip's key: change it when the drawing (prefgym.sources.replay) changes.
-_LOOK = "flat-1"
+_LOOK = "flat-2"  # 2: every clip ends on its last frame
 
 
 def has_replay_records(pool: TrajectorySet) -> bool:

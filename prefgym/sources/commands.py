@@ -90,7 +90,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     render.add_argument("--fps", type=positive_count, default=15,
                         help="frames per second (default 15)")
     render.add_argument("--stride", type=positive_count, default=1,
-                        help="keep every STRIDE-th frame (default 1: all)")
+                        help="keep every STRIDE-th frame and the last (default 1: all)")
     render.add_argument("--frame-size", dest="size", type=at_least(16), default=None,
                         metavar="PIXELS",
                         help="at most about PIXELS×PIXELS (default: the env's own size)")

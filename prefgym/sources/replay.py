@@ -152,7 +152,8 @@ def _shrink(frame: np.ndarray, size: int | None) -> np.ndarray:
 
 
 class _Frames:
-    """``on_step`` for :func:`run_episode`: keeps the frame after every ``stride``-th call."""
+    """``on_step`` for :func:`run_episode`: keeps the frame after every ``stride``-th call,
+    and with :meth:`finish` the last one."""
 
     def __init__(self, stride: int, size: int | None) -> None:
         self.stride, self.size = stride, size
@@ -161,14 +162,22 @@ class _Frames:
 
     def __call__(self, env: Any) -> None:
         if self._calls % self.stride == 0:
-            try:
-                frame = env.render()
-            except gym.error.DependencyNotInstalled as error:
-                raise ValueError(f"record: rendering {env.spec.id if env.spec else 'it'} "
-                                 f"needs a package that is not installed: {error}") from error
-            if frame is not None and np.ndim(frame) == 3:
-                self.frames.append(_shrink(frame, self.size))
+            self._keep(env)
         self._calls += 1
+
+    def finish(self, env: Any) -> None:
+        """Keep the final frame (a crash, a landing) where the stride skipped it."""
+        if (self._calls - 1) % self.stride:
+            self._keep(env)
+
+    def _keep(self, env: Any) -> None:
+        try:
+            frame = env.render()
+        except gym.error.DependencyNotInstalled as error:
+            raise ValueError(f"record: rendering {env.spec.id if env.spec else 'it'} "
+                             f"needs a package that is not installed: {error}") from error
+        if frame is not None and np.ndim(frame) == 3:
+            self.frames.append(_shrink(frame, self.size))
 
 
 def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe | None,
@@ -194,6 +203,8 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
     try:
         rollout = run_episode(env, int(record["horizon"]), int(record["seed"]), policy, probe,
                               record.get("actions"), frames)
+        if frames is not None:
+            frames.finish(env)
     finally:
         if frames is None:
             env.close()
@@ -246,7 +257,8 @@ def render_frames(record: Mapping[str, Any], stride: int = 1,
         :func:`replay` (checked after the rendered replay: a clip of a different trajectory
         is never returned).
     stride : int
-        Keep the frame after every ``stride``-th step (the others are not drawn).
+        Keep the frame after every ``stride``-th step, and the last one, where the
+        trajectory ends (the others are not drawn).
     size : int, optional
         At most about size×size pixels: MuJoCo draws at size×size, other frames are averaged
         over blocks. None keeps the env's own size (MuJoCo 480×480).
