@@ -272,8 +272,9 @@ def test_bad_input_names_the_argument():
             rollout_pool("CartPole-v1", lambda r: np.zeros(1), n=2, horizon=2, seed=seed)
     with pytest.raises(TypeError, match="env"):
         rollout_pool(42, lambda r: np.zeros(1), n=2, horizon=2)
-    with pytest.raises(ValueError, match="env_id"):
-        rollout_pool("NoSuchEnv-v0", lambda r: np.zeros(1), n=2, horizon=2)
+    for unknown, named in (("NoSuchEnv-v0", "`NoSuchEnv`"), ("nomod:X-v0", "'nomod'")):
+        with pytest.raises(ValueError, match=f"^env: .*{named}"):  # "env_id:", no argument
+            rollout_pool(unknown, lambda r: np.zeros(1), n=2, horizon=2)
     with pytest.raises(ValueError, match="features"):
         rollout_pool("CartPole-v1", lambda r: np.array([np.nan]), n=2, horizon=2)
     import gymnasium as gym

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import replaced_atomically
-from prefgym._validation import positive_int
+from prefgym._validation import positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
@@ -287,8 +287,11 @@ def rollout_pool(
                      actions=True)
     seeds = trajectory_seeds(seed, n)
     items = [(s, "policy", {}) for s in seeds]
-    results = _build_shards(recipe, items, None, workers, "local", None, progress, "rollouts",
-                            instance)
+    try:
+        results = _build_shards(recipe, items, None, workers, "local", None, progress,
+                                "rollouts", instance)
+    except ValueError as error:  # make_env's "env_id: …" is this function's env
+        raise renamed(error, "env_id", "env") from None
     raw = _check_raw(results, feature_names or [f"f{j}" for j in range(results[0].raw.size)])
     records = [{"env": env_id, "env_kwargs": kwargs, "seed": s, "horizon": horizon,
                 "actions": r.actions} for s, r in zip(seeds, results, strict=True)]
