@@ -236,6 +236,31 @@ def test_observations_of_a_tuple_space_with_parts_of_other_shapes_are_kept():
     assert [o[1] for o in rollout.observations] == [2] * 6
 
 
+def test_actions_of_dict_and_tuple_spaces_reach_the_env_and_replay():
+    import json
+
+    import gymnasium as gym
+
+    from prefgym.sources import run_episode
+    from prefgym.sources.rollout import encode_action
+
+    spaces = gym.spaces
+    space = spaces.Dict({"push": spaces.Tuple((spaces.Discrete(2), spaces.Box(0, 1, (1,))))})
+    env = gym.wrappers.TransformAction(gym.make("CartPole-v1"),
+                                       lambda a: int(a["push"][0]), space)
+
+    def policy(observation, env, rng):
+        return {"push": (int(rng.integers(2)), rng.uniform(0, 1, 1).astype(np.float32))}
+
+    # the env was stepped with np.asarray(dict), a 0-d object array, not the dict
+    rollout = run_episode(env, 8, seed=3, policy=policy)
+    assert rollout.actions.shape == (len(rollout),) and isinstance(rollout.actions[0], dict)
+    recorded = json.loads(json.dumps([encode_action(a, space) for a in rollout.actions]))
+    again = run_episode(env, 8, seed=3, actions=recorded)
+    np.testing.assert_array_equal(again.observations, rollout.observations)
+    assert [a["push"][0] for a in again.actions] == [a["push"][0] for a in rollout.actions]
+
+
 def test_workers_and_cache_do_not_change_the_pool(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path))
     one = build_pool("mountaincar", n=12, horizon=20, seed=4, progress=False)

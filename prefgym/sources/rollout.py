@@ -44,10 +44,11 @@ class Rollout:
     Attributes
     ----------
     observations : ndarray, shape (T + 1, ...)
-        The reset observation, then one per step (of a Dict or Tuple space: an object array
-        of shape (T + 1,), one dict or tuple a step).
+        The reset observation, then one per step (a Dict space's, or a Tuple space's whose
+        parts numpy cannot stack: an object array of shape (T + 1,), one dict or tuple a
+        step).
     actions : ndarray, shape (T, ...)
-        The actions applied (after their JSON round trip).
+        The actions applied (after their JSON round trip), stacked as the observations.
     rewards : ndarray, shape (T,)
         The env's rewards.
     infos : list of dict, length T
@@ -150,13 +151,22 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
 
 
 def encode_action(action: Any, space: gym.Space) -> Any:
-    """The JSON-serialisable form of ``action`` (a number or nested list)."""
+    """The JSON-serialisable form of ``action`` (a number or nested list; a dict or list of
+    its parts' for a Dict or Tuple space)."""
+    if isinstance(space, gym.spaces.Dict):
+        return {key: encode_action(action[key], part) for key, part in space.spaces.items()}
+    if isinstance(space, gym.spaces.Tuple):
+        return [encode_action(a, part) for a, part in zip(action, space.spaces, strict=True)]
     dtype = getattr(space, "dtype", None)
     return np.asarray(action, dtype=dtype).tolist()
 
 
 def decode_action(value: Any, space: gym.Space) -> Any:
     """The action the env is stepped with, from its JSON form."""
+    if isinstance(space, gym.spaces.Dict):
+        return {key: decode_action(value[key], part) for key, part in space.spaces.items()}
+    if isinstance(space, gym.spaces.Tuple):
+        return tuple(decode_action(v, part) for v, part in zip(value, space.spaces, strict=True))
     if isinstance(space, gym.spaces.Discrete):
         return int(value)
     return np.asarray(value, dtype=getattr(space, "dtype", None))
@@ -218,19 +228,19 @@ def run_episode(
         if terminated or truncated:
             break
     stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
-    return Rollout(_stack(observations), np.asarray(applied), np.asarray(rewards), infos,
+    return Rollout(_stack(observations), _stack(applied), np.asarray(rewards), infos,
                    stacked, bool(terminated), bool(truncated), int(horizon))
 
 
-def _stack(observations: list[Any]) -> np.ndarray:
-    """The observations as one array; a Tuple space's with parts of other shapes (numpy
-    cannot stack them) one object a step, as a Dict space's are."""
+def _stack(values: list[Any]) -> np.ndarray:
+    """Observations or actions as one array; a Tuple space's with parts of other shapes
+    (numpy cannot stack them) one object a step, as a Dict space's are."""
     try:
-        return np.asarray(observations)
+        return np.asarray(values)
     except ValueError:  # "inhomogeneous shape"
-        stacked = np.empty(len(observations), dtype=object)
-        for t, observation in enumerate(observations):
-            stacked[t] = observation
+        stacked = np.empty(len(values), dtype=object)
+        for t, value in enumerate(values):
+            stacked[t] = value
         return stacked
 
 
