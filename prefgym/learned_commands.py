@@ -136,8 +136,13 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     learned = commands.add_parser("learned", help="results of a trained policy")
     tools = learned.add_subparsers(dest="learned", required=True, parser_class=type(learned))
     report = tools.add_parser(
-        "report", help="AUC of alignment vs mutual information, volume removal, random",
-        description="Test episodes (seeds 20000 …) of the learned policy and the baselines.")
+        "report", help="AUC (of alignment, or Kendall's tau where alignment does not apply) "
+                       "against the setting's baselines",
+        description="Test episodes (seeds 20000 …) of the learned policy and the setting's "
+                    "baselines: mutual information, volume removal and random (with MI "
+                    "that knows the skip model for a teacher who skips near-ties); MI with "
+                    "every batch method and random for a batch; greedy MI per second and MI "
+                    "with each fixed kind in prefgym/QueryKinds-v0.")
     report.add_argument("--model", required=True, metavar="PATH", help="a model.zip or its folder")
     report.add_argument("--env", default="prefgym/Synthetic-v0", metavar="ID", help="env id")
     report.add_argument("--seeds", type=at_least(2), default=20, metavar="N",
