@@ -235,6 +235,17 @@ def rollout_pool(
         it, ``features`` and ``probe`` must be picklable (module-level functions).
     seed : int
         Pool seed; trajectory i is reset with seed ``trajectory_seeds(seed, n)[i]``.
+    feature_names : sequence of str, optional
+        One name per feature (default ``f0``, ``f1``, …).
+    probe : callable, optional
+        ``probe(env) -> dict``, called after ``reset`` and after every ``step``; its values
+        arrive stacked in ``rollout.states`` (shape ``(T + 1, ...)``).
+    env_kwargs : mapping, optional
+        Keyword arguments of ``gym.make`` for an env id (not for an env instance).
+    workers : int
+        Local processes; the pool does not depend on their number.
+    progress : bool
+        Show a progress bar.
 
     Returns
     -------
