@@ -409,6 +409,9 @@ class Belief(ABC):
         rationality β_D (all > 0). ``beta`` is ignored when ``learn_beta``.
     learn_beta : bool
         Sample β jointly with w, log-uniform prior on ``beta_range``.
+    beta_range : (float, float)
+        The (low, high) range of that prior, 0 < low < high (default ``BETA_RANGE``,
+        (0.1, 10)).
     log_prior : callable, optional
         Log-density of the prior over w up to a constant: (M, d) → (M,).
     rng : numpy.random.Generator or int, optional
