@@ -177,14 +177,18 @@ def boundary_medoids(scores: np.ndarray, slate_features: np.ndarray, size: int) 
     num_orders, num, dim = orbits.shape
     vertices = None
     if 2 <= dim <= _MAX_HULL_DIM and num_orders * num > dim + 1:
+        points = orbits.reshape(-1, dim)
+        # Qhull gets the points in one lexicographic order: on the nearly coplanar points
+        # of shared members its facet merges (and so which points it calls vertices)
+        # depend on the order of its input, which the order within slates permutes
+        canonical = np.lexsort(points.T)
         try:
-            hull_points = ConvexHull(orbits.reshape(-1, dim)).vertices
+            hull_points = canonical[ConvexHull(points[canonical]).vertices]
         except QhullError:
             hull_points = None
         if hull_points is not None:  # point o·B + i belongs to query i; Qhull keeps one of
             # coincident points (equal queries: a pool with repeated trajectories), so every
             # query with a point at a vertex is on the hull, whichever Qhull kept
-            points = orbits.reshape(-1, dim)
             _, same = np.unique(points, axis=0, return_inverse=True)
             vertices = np.unique(np.flatnonzero(np.isin(same, same[hull_points])) % num)
     if vertices is None or vertices.size < size:

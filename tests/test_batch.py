@@ -480,3 +480,20 @@ def test_every_method_ignores_the_order_within_slates_of_repeated_queries(name: 
     method = BATCH_METHODS[name]
     np.testing.assert_array_equal(np.sort(method(_candidates(scores, flipped), 10)),
                                   np.sort(method(_candidates(scores, slates), 10)))
+
+
+@pytest.mark.parametrize("seed", [1, 9])
+def test_boundary_medoids_ignores_the_order_within_slates_that_share_members(seed: int) -> None:
+    # Every triple of 8 trajectories in d = 3: slates sharing members put many orbit points
+    # nearly on one facet, and Qhull's merges there followed the order of its input points
+    # (seed 1 chose [3, 15, 16, 28], and [2, 5, 37, 51] with the slates reordered)
+    rng = np.random.default_rng(seed)
+    pool = rng.normal(size=(8, 3))
+    slates = pool[np.array(list(itertools.combinations(range(8), 3)))]
+    scores = rng.random(len(slates))
+    reordered = np.stack([slate[rng.permutation(3)] for slate in slates])
+    chosen = np.sort(boundary_medoids(scores, slates, 4))
+    np.testing.assert_array_equal(np.sort(boundary_medoids(scores, reordered, 4)), chosen)
+    rows = rng.permutation(len(slates))  # and in another order of the candidates
+    np.testing.assert_array_equal(np.sort(rows[boundary_medoids(scores[rows], slates[rows], 4)]),
+                                  chosen)
