@@ -38,6 +38,18 @@ def as_feature_matrix(value: Any, name: str) -> np.ndarray:
     return array
 
 
+def as_step_features(value: Any, count: int, dim: int) -> np.ndarray:
+    """Per-step features as a finite, read-only float64 copy of shape (``count``, T, ``dim``),
+    or a ValueError/TypeError naming ``step_features`` (complex numbers too)."""
+    steps = np.array(_real_array(value, "step_features", f"({count}, T, {dim})"))  # a copy
+    if steps.ndim != 3 or steps.shape[0] != count or steps.shape[2] != dim:
+        raise ValueError(f"step_features: expected shape ({count}, T, {dim}), got {steps.shape}")
+    if not np.all(np.isfinite(steps)):
+        raise ValueError("step_features: contains NaN or infinite values")
+    steps.flags.writeable = False
+    return steps
+
+
 def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
     """A float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else any
     d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""

@@ -30,6 +30,7 @@ import numpy as np
 from prefgym._numerics import logsumexp, softplus
 from prefgym._validation import (
     as_feature_matrix,
+    as_step_features,
     choice,
     is_integer,
     positive_float,
@@ -443,18 +444,8 @@ class Query:
                                  f"≥ 0, one per row of features, got {self.slate!r}")
             object.__setattr__(self, "slate", tuple(int(i) for i in slate))
         if self.step_features is not None:
-            try:
-                steps = np.array(self.step_features, dtype=np.float64)  # a copy
-            except (TypeError, ValueError) as error:
-                raise TypeError("step_features: expected a numeric array (K, T, d)") from error
-            if steps.ndim != 3 or steps.shape[0] != features.shape[0] or (
-                    steps.shape[2] != features.shape[1]):
-                raise ValueError(f"step_features: expected shape ({features.shape[0]}, T, "
-                                 f"{features.shape[1]}), got {steps.shape}")
-            if not np.all(np.isfinite(steps)):
-                raise ValueError("step_features: contains NaN or infinite values")
-            steps.flags.writeable = False
-            object.__setattr__(self, "step_features", steps)
+            object.__setattr__(self, "step_features",
+                               as_step_features(self.step_features, *features.shape))
 
     @classmethod
     def from_pool(

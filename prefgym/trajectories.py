@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from prefgym._files import replaced_atomically
-from prefgym._validation import as_feature_matrix
+from prefgym._validation import as_feature_matrix, as_step_features
 
 _FORMAT_VERSION = 2  # 2: metadata values equal in every record are stored once
 
@@ -67,17 +67,7 @@ class TrajectorySet:
     ) -> None:
         matrix = as_feature_matrix(features, "features")
         if step_features is not None:
-            steps = np.asarray(step_features, dtype=np.float64)
-            expected = (matrix.shape[0], matrix.shape[1])
-            if steps.ndim != 3 or (steps.shape[0], steps.shape[2]) != expected:
-                raise ValueError(
-                    f"step_features: expected shape ({matrix.shape[0]}, T, {matrix.shape[1]}), "
-                    f"got {steps.shape}"
-                )
-            if not np.all(np.isfinite(steps)):
-                raise ValueError("step_features: contains NaN or infinite values")
-            steps = steps.copy()
-            steps.flags.writeable = False
+            steps = as_step_features(step_features, *matrix.shape)
         if metadata is None:
             records = [{} for _ in range(len(matrix))]
         else:

@@ -320,6 +320,20 @@ def test_bad_step_features_shape(shape) -> None:
         TrajectorySet(FEATURES, step_features=np.zeros(shape))
 
 
+@pytest.mark.parametrize("steps, error", [(_steps() + 1j, TypeError),
+                                           (np.full((4, 2, 3), "a"), TypeError)],
+                         ids=["complex", "text"])
+def test_non_real_step_features_name_them(steps, error) -> None:
+    # complex ones lost their imaginary parts with only a ComplexWarning, text failed
+    # in numpy ("could not convert string to float") — as the features are refused
+    from prefgym import Preference, Query
+
+    with pytest.raises(error, match="^step_features: "):
+        TrajectorySet(FEATURES, step_features=steps)
+    with pytest.raises(error, match="^step_features: "):
+        Query(Preference(4), FEATURES, step_features=steps)
+
+
 def test_non_finite_step_features() -> None:
     steps = _steps()
     steps[0, 1, 2] = np.nan
