@@ -490,7 +490,9 @@ class Demonstration:
         features = as_feature_matrix(np.atleast_2d(self.features), "features")
         if features.shape[0] != 1:
             raise ValueError(f"features: expected one feature vector (d,), got {features.shape}")
-        object.__setattr__(self, "features", features[0])
+        features = features[0].copy()  # as a Query's: the caller's array stays theirs
+        features.flags.writeable = False
+        object.__setattr__(self, "features", features)
         if self.index is not None and not (is_integer(self.index) and self.index >= 0):
             raise ValueError(f"index: expected the trajectory's index in its pool (an integer "
                              f"≥ 0) or None, got {self.index!r}")

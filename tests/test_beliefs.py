@@ -279,6 +279,14 @@ def test_a_query_keeps_its_own_copy_of_the_features():
             pg.Query(pg.Preference(2), np.eye(2), step_features=steps)
 
 
+def test_a_demonstration_keeps_its_own_copy_of_the_features():
+    buffer = np.array([1.0, 0.0, 2.0])
+    demonstration = pg.Demonstration(buffer, 4)
+    buffer[:] = [0.0, 1.0, 0.0]  # reused for the next one: the shown one must not follow
+    np.testing.assert_array_equal(demonstration.features, [1.0, 0.0, 2.0])
+    assert not demonstration.features.flags.writeable  # frozen, as a Query's features
+
+
 @pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
 def test_learned_betas_stay_in_a_narrow_range(cls):
     # a log-β step of 0.1·N(0, 1) reflected once left [1, 1.02]: 94 % of the samples were
