@@ -42,7 +42,8 @@ beliefs here call them with E = 1, the vector env's
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -551,9 +552,10 @@ class Belief(ABC):
         """Condition on the person's ``answer`` to ``query`` (with one BLAS thread)."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        self._log.answers.add(query.query_type, response, query.features)
-        self.history.append((query, answer))
-        self._incorporate(query, response)
+        with self._unchanged_on_error():
+            self._log.answers.add(query.query_type, response, query.features)
+            self.history.append((query, answer))
+            self._incorporate(query, response)
 
     def add_demonstrations(
         self, demonstrations: Sequence[Demonstration] | np.ndarray, pool: TrajectorySet
@@ -583,8 +585,26 @@ class Belief(ABC):
         if features.shape[1] != self.dim or pool.dim != self.dim:
             raise ValueError(f"demonstrations: expected d = {self.dim} features (pool d = "
                              f"{pool.dim}, demonstrations d = {features.shape[1]})")
-        self._log.add_demonstrations(features, pool.features)
-        self._refit()
+        with self._unchanged_on_error():
+            self._log.add_demonstrations(features, pool.features)
+            self._refit()
+
+    @contextmanager
+    def _unchanged_on_error(self) -> Iterator[None]:
+        """Put the samples, the data and the generator back as they were if the block
+        raises (a ``log_prior`` that gives NaN where the moves went, an interrupt): an
+        answer the belief failed to take is not counted."""
+        state, history = dict(self.__dict__), len(self.history)
+        log = (self._log.answers.copy(), list(self._log._demos))
+        generator = self.rng.bit_generator.state
+        try:
+            yield
+        except BaseException:
+            self.__dict__.update(state)
+            self._log.answers, self._log._demos = log
+            del self.history[history:]
+            self.rng.bit_generator.state = generator
+            raise
 
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Predictive probability of each answer under the belief, shape (R,)."""

@@ -279,6 +279,45 @@ def test_a_query_keeps_its_own_copy_of_the_features():
             pg.Query(pg.Preference(2), np.eye(2), step_features=steps)
 
 
+@pytest.mark.parametrize("cls", [pg.ParticleBelief, pg.MCMCBelief])
+@pytest.mark.parametrize("demonstrated", [False, True])
+def test_a_failed_update_leaves_the_belief_as_it_was(cls, demonstrated):
+    # a log_prior that failed while the moves ran (NaN there, an interrupt) left the answer
+    # counted (num_answers and history one longer) without the refit: asked again, twice
+    armed = [False]
+
+    def log_prior(samples):
+        if armed[0]:
+            raise FloatingPointError("the prior failed")
+        return np.zeros(len(samples))
+
+    pool = pg.TrajectorySet(np.eye(3))
+    belief, twin = (cls(3, 200, log_prior=log_prior, rng=5) for _ in range(2))
+    query = pg.Query(pg.Preference(2), np.array([[30.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    for each in (belief, twin):
+        each.update(query, 1)
+    before = (belief.samples.copy(), belief.weights.copy(), belief.log_density())
+    armed[0] = True
+    with pytest.raises(FloatingPointError):
+        if demonstrated:
+            belief.add_demonstrations(np.array([[0.0, 0.0, 1.0]]), pool)
+        else:
+            belief.update(query, 0)  # the other answer: the particles must move
+    assert belief.num_answers == 1 and len(belief.history) == 1
+    for kept, now in zip(before, (belief.samples, belief.weights, belief.log_density()),
+                         strict=True):
+        np.testing.assert_array_equal(now, kept)
+    armed[0] = False  # the same call again gives what it gives a belief that never failed
+    for each in (belief, twin):
+        if demonstrated:
+            each.add_demonstrations(np.array([[0.0, 0.0, 1.0]]), pool)
+        else:
+            each.update(query, 0)
+    assert belief.num_answers == twin.num_answers == 2 - demonstrated
+    np.testing.assert_array_equal(belief.samples, twin.samples)
+    np.testing.assert_array_equal(belief.log_density(), twin.log_density())
+
+
 def test_a_demonstration_keeps_its_own_copy_of_the_features():
     buffer = np.array([1.0, 0.0, 2.0])
     demonstration = pg.Demonstration(buffer, 4)
