@@ -266,7 +266,8 @@ class GaussianProcessBelief(EquallyWeighted):
         response = query.query_type.response_index(answer)
         before = ({**self.__dict__, "_point_index": dict(self._point_index),
                    "_answers": self._answers.copy(), "history": list(self.history)},
-                  self._prior.lengthscale, self._prior.outputscale)
+                  self._prior.lengthscale, self._prior.outputscale,
+                  self.rng.bit_generator.state)
         try:
             members = np.array([self._point(row) for row in query.features], dtype=np.intp)
             self._answers.add(query.query_type, response, members)
@@ -276,11 +277,16 @@ class GaussianProcessBelief(EquallyWeighted):
             else:
                 self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
             self._draw_samples()
-        except np.linalg.LinAlgError as error:  # utilities far beyond |u| ≈ 1e4: no fit
-            state, lengthscale, outputscale = before
+        except BaseException as error:  # an interrupt too: the answer is not half taken
+            state, lengthscale, outputscale, generator = before
             self.__dict__.clear()
             self.__dict__.update(state)
             self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
+            self.rng.bit_generator.state = generator
+            # utilities far beyond |u| ≈ 1e4 (LinAlgError), features whose kernel overflows
+            # (scipy's ValueError: infs or NaNs): no fit
+            if not isinstance(error, np.linalg.LinAlgError | ValueError):
+                raise
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
                              f"belief is unchanged (features this far apart need a smaller "
                              f"output scale or standardised features)") from None

@@ -465,6 +465,23 @@ def test_failed_updates_leave_state_unchanged():
     assert belief.num_answers == 6 and len(belief.latent_points) == len(before[1]) + 2
 
 
+def test_an_update_whose_fit_fails_in_scipy_leaves_state_unchanged():
+    # features so large that the linear kernel overflows: scipy's "array must not contain
+    # infs or NaNs" (a ValueError, not a LinAlgError) left the answer and its two latent
+    # points in the belief, unnamed
+    belief = GaussianProcessBelief(2, 16, linear_variance=1.0, rng=0)
+    rows = np.random.default_rng(9).standard_normal((6, 2))
+    belief.update(Query(Preference(2), rows[:2]), 0)
+    before = (belief.latent_points, belief.utilities(rows), belief.rng.bit_generator.state)
+    with np.errstate(over="ignore", invalid="ignore"), pytest.raises(
+            ValueError, match="^query: the Laplace fit failed"):
+        belief.update(Query(Preference(2), np.array([[1e160, 0.0], [0.0, 1e160]])), 0)
+    assert belief.num_answers == 1 and len(belief.history) == 1
+    np.testing.assert_array_equal(belief.latent_points, before[0])
+    np.testing.assert_array_equal(belief.utilities(rows), before[1])
+    assert belief.rng.bit_generator.state == before[2]
+
+
 def test_utilities_of_frozen_rows_are_kept_until_the_next_update():
     rng = np.random.default_rng(3)
     pool = TrajectorySet(rng.standard_normal((40, 3)))  # read-only features
