@@ -31,3 +31,14 @@ def test_a_readme_example_runs(index, tmp_path):
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_the_readme_names_every_export():
+    # Asked, Belief, LearningCurve, QueryType, make_query_type, Streams, BaselinePolicy,
+    # EvaluationResult and register_envs were exported by `import prefgym` and named nowhere
+    import prefgym
+
+    text = README.read_text(encoding="utf-8")
+    missing = [name for name in prefgym.__all__ if not name.startswith("__")
+               and not re.search(rf"\b{name}\b", text)]
+    assert missing == []
