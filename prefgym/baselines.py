@@ -43,7 +43,8 @@ class BaselinePolicy:
         differ by less than this (a :class:`~prefgym.users.NoisyTeacher`'s ``skip_ties``),
         and the policy knows it: it scores the information of the answers given
         (:func:`~prefgym.acquisition.answered_information`, on utilities β·reward, so with a
-        threshold of β · ``skip_ties`` for the env's β). 0: the person never skips.
+        threshold of β · ``skip_ties`` for the env's β; a belief that learns β is refused,
+        its samples' utilities have scales of their own). 0: the person never skips.
 
     Attributes
     ----------
@@ -96,6 +97,12 @@ class BaselinePolicy:
         """The next action for ``env`` (wrapped or not; the observation itself is not needed:
         the belief and candidate list are read from the env's public views)."""
         base = env.unwrapped
+        if self.skip_ties and getattr(base.belief, "learn_beta", False):
+            # utilities β_m·w·φ with a β per sample: the threshold β·skip_ties of the env's β
+            # would predict other skips than the teacher's (w*·φ gaps below skip_ties)
+            raise ValueError(f"skip_ties: {self.name} knows the skips on utilities at the "
+                             f"env's β = {base.beta:g}, and this env's belief learns β per "
+                             f"sample (learn_beta=True); use it with a fixed β")
         optimizer = self._optimizer(base)
         if base.action_mode == "slates":
             return self._slate_action(optimizer, base)

@@ -162,3 +162,16 @@ def test_a_teacher_does_not_pretend_to_draw_answers_in_bulk():
     teacher = NoisyTeacher([1.0, 0.0], beta=1e6, mistake_rate=0.45, skip_ties=0.5)
     with pytest.raises(NotImplementedError, match="respond"):
         teacher.draw_responses(Preference(2), np.zeros((3, 2, 2)), np.random.default_rng(0))
+
+
+def test_the_skip_aware_baseline_refuses_a_belief_that_learns_beta() -> None:
+    # β_m·w·φ gaps against 0.5·β: a sample with β_m = 10 would expect answers to gaps of
+    # 0.05 in w·φ, one with β_m = 0.1 skips below 5 — not the teacher's skips below 0.5
+    env = gym.make("prefgym/TiringTeacher-v0", learn_beta=True, budget=3, num_candidates=8,
+                   pool_size=30, num_samples=50)
+    observation, _ = env.reset(seed=0)
+    assert np.ptp(env.unwrapped.belief.betas) > 1.0
+    policy = BaselinePolicy("mutual_information", skip_ties=0.5)
+    with pytest.raises(ValueError, match=r"^skip_ties: .*learn_beta=True"):
+        policy(observation, env)
+    assert 0 <= BaselinePolicy("mutual_information")(observation, env) < 8  # no skips: fine
