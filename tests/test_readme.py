@@ -4,12 +4,15 @@ block in a fresh interpreter, in an empty folder."""
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from prefgym.users import NoisyTeacher
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), re.S)
@@ -42,3 +45,10 @@ def test_the_readme_names_every_export():
     missing = [name for name in prefgym.__all__ if not name.startswith("__")
                and not re.search(rf"\b{name}\b", text)]
     assert missing == []
+
+
+def test_the_readme_names_every_teacher_option():
+    entry = re.search(r"`NoisyTeacher\(\.\.\., ([^)]*)\)`", README.read_text(encoding="utf-8"))
+    options = [name for name, parameter in inspect.signature(NoisyTeacher).parameters.items()
+               if parameter.kind is inspect.Parameter.KEYWORD_ONLY]
+    assert entry.group(1).split(", ") == options
