@@ -382,6 +382,12 @@ class _AnswerLog:
     def add_demonstrations(self, demo_features: np.ndarray, pool_features: np.ndarray) -> None:
         self._demos.append((demo_features.sum(axis=0), demo_features.shape[0], pool_features))
 
+    def copy(self) -> _AnswerLog:
+        """An independent log with the same data (the arrays themselves are shared)."""
+        twin = _AnswerLog()
+        twin.answers, twin._demos = self.answers.copy(), list(self._demos)
+        return twin
+
     def log_likelihood(
         self, weights: np.ndarray, betas: np.ndarray, delta: float, beta_demo: float
     ) -> np.ndarray:
@@ -594,14 +600,12 @@ class Belief(ABC):
         """Put the samples, the data and the generator back as they were if the block
         raises (a ``log_prior`` that gives NaN where the moves went, an interrupt): an
         answer the belief failed to take is not counted."""
-        state, history = dict(self.__dict__), len(self.history)
-        log = (self._log.answers.copy(), list(self._log._demos))
-        generator = self.rng.bit_generator.state
+        state = {**self.__dict__, "_log": self._log.copy()}
+        history, generator = len(self.history), self.rng.bit_generator.state
         try:
             yield
         except BaseException:
             self.__dict__.update(state)
-            self._log.answers, self._log._demos = log
             del self.history[history:]
             self.rng.bit_generator.state = generator
             raise
