@@ -327,11 +327,17 @@ class EquallyWeighted:
         return predictive_probabilities(self, check_query(query, self.dim))
 
 
+def sample_log_likelihoods(belief: Any, query: Query) -> np.ndarray:
+    """``log P(answer r | query, sample m)`` under each of the belief's samples, (M, R):
+    the query's utilities under every sample through its query type's likelihood (the
+    belief is anything with ``utilities`` and ``delta``)."""
+    utilities = belief.utilities(query.features).T  # (M, K)
+    return query.query_type.log_likelihoods(utilities, belief.delta)
+
+
 def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
     """``Σ_m π_m P(answer | sample m)`` for every answer of ``query``, shape (R,)."""
-    utilities = belief.utilities(query.features).T  # (M, K)
-    log_probs = query.query_type.log_likelihoods(utilities, belief.delta)
-    return predictive(log_probs[None], belief.weights)[0]
+    return predictive(sample_log_likelihoods(belief, query)[None], belief.weights)[0]
 
 
 class AnswerGroups:
@@ -675,8 +681,7 @@ class ParticleBelief(Belief):
         return self._weights
 
     def _incorporate(self, query: Query, response: int) -> None:
-        utilities = self.utilities(query.features).T  # (M, K)
-        log_lik = query.query_type.log_likelihoods(utilities, self.delta)[:, response]
+        log_lik = sample_log_likelihoods(self, query)[:, response]
         self._log_weights = self._log_weights + log_lik
         self._log_target = self._log_target + log_lik
         self._resample_if_degenerate()

@@ -18,7 +18,7 @@ import numpy as np
 
 from prefgym._validation import as_generator, positive_int
 from prefgym.acquisition import mutual_information
-from prefgym.beliefs import Belief, UtilityBelief
+from prefgym.beliefs import Belief, UtilityBelief, sample_log_likelihoods
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.metrics import (
     TrueRankings,
@@ -198,8 +198,7 @@ class LearningLoop:
     def expected_bits(self, query: Query) -> float:
         """Mutual information (bits) between the answer to ``query`` and the reward, under
         the current belief."""
-        utilities = self.belief.utilities(query.features).T  # (M, K)
-        log_probs = query.query_type.log_likelihoods(utilities, self.belief.delta)
+        log_probs = sample_log_likelihoods(self.belief, query)
         return float(mutual_information(log_probs[None], self.belief.weights)[0])
 
     def ask(self, slates: Sequence[Sequence[int]],

@@ -34,6 +34,7 @@ from prefgym.beliefs import (
     UtilityBelief,
     mean_directions,
     row_dots,
+    sample_log_likelihoods,
 )
 from prefgym.queries import Query, QueryType
 from prefgym.trajectories import TrajectorySet
@@ -106,8 +107,7 @@ def answer_log_likelihood(
         log_weights = np.log(belief.weights)
     for query, answer in zip(queries, answers, strict=True):
         response = query.query_type.response_index(answer)
-        utilities = belief.utilities(query.features).T  # (M, K)
-        log_probs = query.query_type.log_likelihoods(utilities, belief.delta)[:, response]
+        log_probs = sample_log_likelihoods(belief, query)[:, response]
         # in log space: the predictive probability itself underflows for |u| in the hundreds
         total += float(logsumexp(log_weights + log_probs))
     return total / len(queries)
