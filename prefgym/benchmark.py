@@ -43,9 +43,9 @@ from prefgym._validation import check_distinct, choice, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
-from prefgym.envs.query_env import MEASURES
 from prefgym.envs.registration import check_env_id
 from prefgym.learned import model_file
+from prefgym.loop import MEASURES
 from prefgym.queries import QUERY_TYPES
 from prefgym.report import REPORT_FILES
 

@@ -11,7 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._validation import check_distinct, choice, is_integer
-from prefgym.envs.query_env import MEASURES, QuerySelectionEnv
+from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.loop import MEASURES
 from prefgym.stats import curve_areas
 
 

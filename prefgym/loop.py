@@ -35,6 +35,16 @@ from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser, User
 
+WEIGHT_MEASURES = ("alignment", "mean_cosine")
+"""Measures against the person's true weights: for a known w* and a linear belief."""
+RANKING_MEASURES = ("kendall_tau", "regret")
+"""Measures against the person's true reward of the pool: for a known reward(features)."""
+MEASURES = WEIGHT_MEASURES + RANKING_MEASURES
+"""What the loop measures after every query (:attr:`LearningLoop.measures`: those that
+apply; the others are NaN). The env's ``info`` has each that applies now, and a list of it
+(``alignments``, …) with its value after every place of the step; one that does not apply
+is left out (NaN would make two equal infos unequal)."""
+
 HELDOUT_QUERIES = 100
 """Held-out questions per episode (:class:`HeldOut`)."""
 
@@ -246,17 +256,21 @@ class LearningLoop:
         """The measures that apply to this person and belief: ``alignment`` and
         ``mean_cosine`` (known true weights, a linear belief), ``kendall_tau`` and
         ``regret`` (a known true reward); the others are NaN."""
-        linear = getattr(self.user, "weights", None) is not None and isinstance(
-            self.belief, Belief)
-        return ((("alignment", "mean_cosine") if linear else ())
-                + (("kendall_tau", "regret") if self.true_rewards is not None else ()))
+        return ((WEIGHT_MEASURES if self._true_weights() is not None else ())
+                + (RANKING_MEASURES if self.true_rewards is not None else ()))
+
+    def _true_weights(self) -> Any:
+        """The person's true weights where alignment applies (known weights, a belief over
+        linear weights), else None."""
+        truth = getattr(self.user, "weights", None)
+        return truth if isinstance(self.belief, Belief) else None
 
     def _measure(self) -> None:
         """``alignment`` and ``mean_cosine`` with the user's true weights (NaN when the
         person has no known weights or the belief no weight samples), ``kendall_tau`` and
         ``regret`` against the true rewards (NaN when unknown)."""
-        truth = getattr(self.user, "weights", None)
-        if truth is None or not isinstance(self.belief, Belief):
+        truth = self._true_weights()
+        if truth is None:
             self.alignment = self.mean_cosine = float("nan")
         else:
             self.alignment = alignment(self.belief, truth)
@@ -342,6 +356,6 @@ def simulate(
         records.extend(loop.ask([query.slate for query in batch]))
         queries.extend(batch)
     curves = {name: np.array([getattr(record, name) for record in records])
-              for name in ("alignment", "mean_cosine", "kendall_tau", "regret")}
+              for name in MEASURES}
     return LearningCurve(**curves, seconds=np.array(seconds), queries=queries,
                          answers=[record.answer for record in loop.asked])

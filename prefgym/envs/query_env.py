@@ -72,13 +72,6 @@ def episode_streams(np_random: np.random.Generator) -> Streams:
     return Streams.spawn(np.random.SeedSequence(np_random.integers(2**63, size=4)))
 
 
-MEASURES = ("alignment", "mean_cosine", "kendall_tau", "regret")
-"""What the loop measures after every query. ``info`` has each that applies
-(:attr:`~prefgym.loop.LearningLoop.measures`) now, and a list of it (``alignments``, …)
-with its value after every place of the step; one that does not apply is left out (NaN
-would make two equal infos unequal)."""
-
-
 def step_lists(asked: Sequence[Asked], wasted: int, now: dict[str, float]) -> dict[str, list]:
     """A step's info lists: each asked query's slate, answer, the measures ``now`` has
     after it (``alignments``, ``mean_cosines``, ``kendall_taus``, ``regrets``) and expected

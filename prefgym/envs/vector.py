@@ -15,9 +15,9 @@ from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
 from prefgym.envs.actions import action_indices, within_budget
 from prefgym.envs.philox import first_uniforms
-from prefgym.envs.query_env import MEASURES, QuerySelectionEnv, episode_streams, step_lists
+from prefgym.envs.query_env import QuerySelectionEnv, episode_streams, step_lists
 from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
-from prefgym.loop import Asked, HeldOut
+from prefgym.loop import MEASURES, WEIGHT_MEASURES, Asked, HeldOut
 from prefgym.metrics import (
     TrueRankings,
     alignments,
@@ -344,7 +344,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         """The envs' infos as SyncVectorEnv gathers them: one array per key (object arrays
         for lists) and a ``_key`` mask; ``rows`` (E,) says which envs report."""
         count = self.num_envs
-        reported = MEASURES if self._ranking else ("alignment", "mean_cosine")
+        reported = MEASURES if self._ranking else WEIGHT_MEASURES
         measures = {name: self._measures[name] for name in reported}
         lists = {name: np.full(count, None, dtype=object) for name in
                  ("query", "answer", *(f"{m}s" for m in measures), "expected_bits")}
