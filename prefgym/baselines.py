@@ -25,6 +25,21 @@ from prefgym.query_kinds import QUERY_KINDS
 from prefgym.streams import policy_generator
 
 
+def baseline_name(acquisition: str, batch_method: str = "greedy", skip_ties: float = 0.0
+                  ) -> str:
+    """The name of a :class:`BaselinePolicy` — ``acquisition[+method][(skips<T)]``, what
+    :func:`baseline` reads back: the batch method unless greedy, the skip threshold unless
+    0 (as its repr: the shortest text that reads back as this float)."""
+    name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
+    return f"{name}(skips<{float(skip_ties)!r})" if skip_ties else name
+
+
+def per_second_name(kind: str | None = None) -> str:
+    """The name of an :class:`InformationPerSecondPolicy`: ``mi_per_second`` over every kind
+    of question, ``mutual_information[KIND]`` for one kind."""
+    return "mi_per_second" if kind is None else f"mutual_information[{kind}]"
+
+
 class BaselinePolicy:
     """An acquisition function + batch method acting in a :class:`QuerySelectionEnv`.
 
@@ -73,9 +88,7 @@ class BaselinePolicy:
                            top_candidates=top_candidates, skip_within=skip_ties)
         except (TypeError, ValueError) as error:
             raise renamed(error, "skip_within", "skip_ties") from None
-        self.name = acquisition if batch_method == "greedy" else f"{acquisition}+{batch_method}"
-        if skip_ties:  # repr: the shortest text that reads back as this float (:g rounded)
-            self.name += f"(skips<{float(skip_ties)!r})"
+        self.name = baseline_name(acquisition, batch_method, skip_ties)
         self._optimizers: dict[tuple, QueryOptimizer] = {}
         self._rng = policy_generator(None)
 
@@ -158,7 +171,7 @@ class InformationPerSecondPolicy:
         if kind is not None:
             choice(kind, "kind", QUERY_KINDS)
         self.kind = kind
-        self.name = "mi_per_second" if kind is None else f"mutual_information[{kind}]"
+        self.name = per_second_name(kind)
 
     def reset(self, seed: int | None = None) -> None:
         """Nothing to reseed: the choice is deterministic."""

@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._validation import positive_int
-from prefgym.baselines import BaselinePolicy
+from prefgym.baselines import BaselinePolicy, baseline_name, per_second_name
 from prefgym.batch import BATCH_METHODS
 from prefgym.benchmark import CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
@@ -35,12 +35,12 @@ def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:
     every batch method (batches); otherwise mutual information — also knowing the skip
     model when the person skips near-ties —, volume removal and random."""
     if isinstance(env, QueryKindsEnv):
-        return ("mi_per_second", *(f"mutual_information[{kind.name}]" for kind in env.kinds))
+        return (per_second_name(), *(per_second_name(kind.name) for kind in env.kinds))
     if env.batch_size > 1:
-        return (*(f"mutual_information+{method}" if method != "greedy" else "mutual_information"
-                  for method in BATCH_METHODS), "random")
+        return (*(baseline_name("mutual_information", method) for method in BATCH_METHODS),
+                "random")
     skips = (env.config["teacher"] or {}).get("skip_ties", 0.0)
-    aware = (f"mutual_information(skips<{float(skips)!r})",) if skips else ()
+    aware = (baseline_name("mutual_information", skip_ties=skips),) if skips else ()
     return ("mutual_information", *aware, "volume_removal", "random")
 
 
