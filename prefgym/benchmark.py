@@ -44,7 +44,7 @@ from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
 from prefgym.envs.registration import check_env_id
-from prefgym.learned import model_file
+from prefgym.learned import learned_path, model_file
 from prefgym.loop import MEASURES
 from prefgym.queries import QUERY_TYPES
 from prefgym.report import REPORT_FILES
@@ -160,8 +160,8 @@ class CompareConfig:
                     for spec in self.policies}
         names: dict[str, str] = {}
         for spec, policy in policies.items():  # one policy under two names runs twice
-            same = (str(model_file(spec[len("ppo:"):]).resolve()) if spec.startswith("ppo:")
-                    else policy.name)  # ppo:runs/a and ppo:runs/a/model.zip: one model
+            path = learned_path(spec)  # ppo:runs/a and ppo:runs/a/model.zip: one model
+            same = policy.name if path is None else str(model_file(path).resolve())
             if same in names:
                 raise ValueError(f"policies: {names[same]!r} and {spec!r} are the same "
                                  f"policy ({policy.name}); give it once")
@@ -233,9 +233,10 @@ def _policy(spec: str, batch_method: str, num_candidates: int | None,
 def model_digest(spec: str) -> str | None:
     """The SHA-256 of a ``ppo:PATH`` policy's model file, or None (a baseline, or no file);
     read once per version of the file (path, size and modification time), not per episode."""
-    if not spec.startswith("ppo:"):
+    learned = learned_path(spec)
+    if learned is None:
         return None
-    path = model_file(spec[len("ppo:"):]).resolve()
+    path = model_file(learned).resolve()
     try:
         stat = path.stat()
         return _file_digest(path, stat.st_size, stat.st_mtime_ns)

@@ -20,6 +20,7 @@ from typing import Any
 
 from prefgym._validation import renamed
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
+from prefgym.learned import learned_path
 
 __all__ = ["BaselinePolicy", "InformationPerSecondPolicy", "baseline", "load", "make"]
 
@@ -41,11 +42,12 @@ def make(name: str, batch_method: str = "greedy", **options: Any) -> Any:
     ``options`` go to :class:`~prefgym.baselines.BaselinePolicy` (``num_candidates``,
     ``top_candidates``).
     """
-    if isinstance(name, str) and name.startswith("ppo:"):
-        if name == "ppo:":  # the current folder's model.zip, silently
+    path = learned_path(name)
+    if path is not None:
+        if not path:  # the current folder's model.zip, silently
             raise ValueError("policy: ppo: needs the path of a saved model, ppo:PATH")
         try:
-            return load(name[len("ppo:"):])
+            return load(path)
         except ValueError as error:  # the model file is this argument's: name it
             raise renamed(error, "path", "policy") from None
     return baseline(name, batch_method, **options)

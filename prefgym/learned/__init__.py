@@ -20,7 +20,15 @@ _EXPORTS = {
     "TrainConfig": "prefgym.learned.training",
     "train": "prefgym.learned.training",
 }
-__all__ = sorted([*_EXPORTS, "model_file"])
+__all__ = sorted([*_EXPORTS, "learned_path", "model_file"])
+
+
+def learned_path(name: Any) -> str | None:
+    """The PATH of a learned policy's name ``ppo:PATH`` (what
+    :func:`prefgym.policies.make` loads), or None for any other name (a baseline's)."""
+    if isinstance(name, str) and name.startswith("ppo:"):
+        return name[len("ppo:"):]
+    return None
 
 
 def model_file(path: str | Path) -> Path:

@@ -44,6 +44,7 @@ from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseli
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import episode_auc, evaluate, rating_measure
+from prefgym.learned import learned_path
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
@@ -153,7 +154,7 @@ class TrainConfig:
             except (TypeError, ValueError) as error:
                 raise TypeError(f"{entry.name}: expected JSON values (a path as a str): "
                                 f"{error}") from None
-        if isinstance(self.imitate, str) and self.imitate.startswith("ppo:"):
+        if learned_path(self.imitate) is not None:
             raise ValueError(f"imitate: behaviour cloning copies a built-in baseline, not a "
                              f"learned policy ({self.imitate!r})")
         if self.imitate is not None:
