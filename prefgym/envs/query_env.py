@@ -27,6 +27,7 @@ from prefgym.loop import Asked, HeldOut, LearningLoop
 from prefgym.people import check_person, check_person_teacher, make_person
 from prefgym.queries import Query, make_query_type
 from prefgym.search import focused_slates, search_slates
+from prefgym.sources.pools import is_synthetic, resolve_pool
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
 
@@ -42,13 +43,6 @@ def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> Trajecto
     return TrajectorySet(generator.standard_normal((pool_size, dim)))
 
 
-def is_synthetic(trajectories: Any) -> bool:
-    """Whether ``trajectories`` names the synthetic pool: ``"synthetic"`` or
-    ``prefgym/Synthetic-v0`` (the env draws it, of the synthetic-pool options' size)."""
-    return isinstance(trajectories, str | Path) and str(trajectories) in (
-        "synthetic", "prefgym/Synthetic-v0")
-
-
 def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> TrajectorySet:
     """A TrajectorySet from an instance, ``"synthetic"`` (or ``prefgym/Synthetic-v0``: a
     random pool of ``config``'s size), or what :func:`~prefgym.sources.pools.resolve_pool`
@@ -57,12 +51,10 @@ def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> Trajector
         return trajectories
     if not isinstance(trajectories, str | Path):
         raise TypeError("trajectories: expected a TrajectorySet, a pool name or a .npz path")
-    if is_synthetic(trajectories):
+    if is_synthetic(trajectories):  # the env draws it, of the synthetic-pool options' size
         return synthetic_pool(positive_int(config["pool_size"], "pool_size", minimum=2),
                               positive_int(config["dim"], "dim", minimum=2),
                               positive_int(config["pool_seed"], "pool_seed", minimum=0))
-    from prefgym.sources.pools import resolve_pool
-
     return resolve_pool(trajectories, "trajectories")
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from prefgym.sources.pools import BUNDLED_POOLS
+from prefgym.sources.pools import BUNDLED_POOLS, env_id
 from prefgym.users import TIRING_TEACHER
 
 ENTRY_POINT = "prefgym.envs.query_env:QuerySelectionEnv"
@@ -37,13 +37,13 @@ def _settings() -> dict[str, tuple[str, dict[str, Any]]]:
 def env_ids() -> list[str]:
     """The pools' ids that :func:`register_envs` registers (``prefgym compare``'s default
     envs): Synthetic, then every bundled pool."""
-    return [f"prefgym/{stem}-v0" for stem in _pools()]
+    return [env_id(stem) for stem in _pools()]
 
 
 def setting_ids() -> list[str]:
     """The settings' ids that :func:`register_envs` registers: ``prefgym/TiringTeacher-v0``
     and ``prefgym/QueryKinds-v0`` (:class:`~prefgym.envs.query_kinds_env.QueryKindsEnv`)."""
-    return [f"prefgym/{stem}-v0" for stem in _settings()]
+    return [env_id(stem) for stem in _settings()]
 
 
 def check_env_id(value: Any, name: str) -> str:
@@ -61,11 +61,9 @@ def register_envs() -> None:
     :data:`~prefgym.users.TIRING_TEACHER`) and ``prefgym/QueryKinds-v0`` (Synthetic, every
     kind of question under a time budget)."""
     for stem, pool in _pools().items():
-        env_id = f"prefgym/{stem}-v0"
-        if env_id not in gym.registry:
-            gym.register(env_id, entry_point=ENTRY_POINT, vector_entry_point=VECTOR_ENTRY_POINT,
-                         kwargs={"trajectories": pool})
+        if env_id(stem) not in gym.registry:
+            gym.register(env_id(stem), entry_point=ENTRY_POINT,
+                         vector_entry_point=VECTOR_ENTRY_POINT, kwargs={"trajectories": pool})
     for stem, (entry_point, options) in _settings().items():
-        env_id = f"prefgym/{stem}-v0"
-        if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry_point, kwargs=options)
+        if env_id(stem) not in gym.registry:
+            gym.register(env_id(stem), entry_point=entry_point, kwargs=options)

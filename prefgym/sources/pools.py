@@ -24,6 +24,18 @@ BUNDLED_POOLS: dict[str, str] = {
 }
 
 
+def env_id(stem: str) -> str:
+    """The prefgym env id of an id stem: ``prefgym/<stem>-v0``."""
+    return f"prefgym/{stem}-v0"
+
+
+def is_synthetic(source: object) -> bool:
+    """Whether ``source`` names the synthetic pool: ``"synthetic"`` or
+    ``prefgym/Synthetic-v0`` (a str or a Path) — a random pool the env draws, with no
+    stored trajectories."""
+    return isinstance(source, str | Path) and str(source) in ("synthetic", env_id("Synthetic"))
+
+
 def load_pool(name: str) -> TrajectorySet:
     """The bundled pool ``name`` (a value of :data:`BUNDLED_POOLS`), standardised features."""
     if name not in BUNDLED_POOLS.values():
@@ -48,13 +60,13 @@ def resolve_pool(source: str | Path, name: str = "pool") -> TrajectorySet:
         except (ValueError, TypeError) as error:  # its "path: …" is this argument
             raise renamed(error, "path", name) from None
     stem = text.removeprefix("prefgym/").removesuffix("-v0")
-    if text == f"prefgym/{stem}-v0" and stem in BUNDLED_POOLS:  # not -v1, -vX or no version
+    if text == env_id(stem) and stem in BUNDLED_POOLS:  # not -v1, -vX or no version
         return load_pool(BUNDLED_POOLS[stem])
     if text in BUNDLED_POOLS.values():
         return load_pool(text)
-    if text in ("synthetic", "prefgym/Synthetic-v0"):  # the env draws it: nothing stored
+    if is_synthetic(text):  # the env draws it: nothing stored
         raise ValueError(f"{name}: {text!r} is a random pool the env draws, with no stored "
                          f"trajectories; give a bundled pool or a .npz file")
-    ids = [f"prefgym/{stem}-v0" for stem in BUNDLED_POOLS]
+    ids = [env_id(stem) for stem in BUNDLED_POOLS]
     raise ValueError(f"{name}: {text!r} is not a .npz file, a bundled pool "
                      f"({', '.join(BUNDLED_POOLS.values())}) or an env id ({', '.join(ids)})")
