@@ -53,8 +53,8 @@ print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
 """
 
 _UNDER_LOAD_SCRIPT = """
-import copy, json, time, numpy as np
-from prefgym.bench import _answered_belief
+import json, numpy as np
+from prefgym.bench import _answered_belief, _update_seconds
 from prefgym.queries import Preference, Query
 rng = np.random.default_rng(0)
 belief, pool, user = _answered_belief({num_answers}, 1000, rng)
@@ -63,13 +63,7 @@ answer = user.respond(query, rng)
 times = {{}}
 for label, update in (("default_threads_ms", type(belief).update.__wrapped__),
                       ("one_thread_ms", type(belief).update)):
-    runs = []
-    for _ in range({repeats}):
-        fresh = copy.deepcopy(belief)
-        fresh.ess_threshold = 1.0
-        start = time.perf_counter()
-        update(fresh, query, answer)
-        runs.append(time.perf_counter() - start)
+    runs = _update_seconds(update, belief, query, answer, 1.0, {repeats})
     times[label] = [round(1e3 * min(runs), 2), round(1e3 * max(runs), 2)]
 print(json.dumps(times))
 """
@@ -119,6 +113,20 @@ def _answered_belief(num_answers: int, num_samples: int, rng: np.random.Generato
         query = Query.from_pool(Preference(2), rng.choice(1000, 2, replace=False), pool)
         belief.update(query, user.respond(query, rng))
     return belief, pool, user
+
+
+def _update_seconds(update: Any, belief: ParticleBelief, query: Query, answer: Any,
+                    threshold: float, repeats: int) -> list[float]:
+    """Seconds of ``repeats`` runs of ``update(copy, query, answer)``, each on a fresh copy
+    of ``belief`` with ``ess_threshold`` = ``threshold`` (0: never resample; 1: always)."""
+    times = []
+    for _ in range(repeats):
+        fresh = copy.deepcopy(belief)
+        fresh.ess_threshold = threshold
+        start = time.perf_counter()
+        update(fresh, query, answer)
+        times.append(time.perf_counter() - start)
+    return times
 
 
 def env_speed(
@@ -313,13 +321,8 @@ def speed(
         answer = user.respond(query, rng)
         timings = {}
         for label, threshold in (("reweight_ms", 0.0), ("resample_move_ms", 1.0)):
-            times = []
-            for _ in range(repeats):
-                fresh = copy.deepcopy(belief)
-                fresh.ess_threshold = threshold  # 0: never resample; 1: always resample
-                start = time.perf_counter()
-                fresh.update(query, answer)
-                times.append(time.perf_counter() - start)
+            times = _update_seconds(type(belief).update, belief, query, answer, threshold,
+                                    repeats)
             timings[label] = round(min(times) * 1e3, 3)
         records.append({"bench": "update", "belief": "particles", "num_samples": 1000,
                         "answers": num_answers, **timings})
