@@ -57,6 +57,13 @@ def count_or_all(text: str) -> int | str:
                                          f"{text!r}") from None
 
 
+def all_as_none(value: int | str) -> int | None:
+    """A :func:`count_or_all` value as the library takes it: None for ``"all"`` (every
+    K-subset of the pool), else the count. (The option's own default may be None for "not
+    given"; convert only a value that was given.)"""
+    return None if value == "all" else value
+
+
 def add_deprecated(parser: argparse.ArgumentParser, old: str, new: str) -> None:
     """Accept ``old`` as a hidden, deprecated spelling of ``parser``'s option ``new``: it sets
     the same value and prints a one-line warning on stderr."""

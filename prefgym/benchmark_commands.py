@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from prefgym._argtypes import count_or_all, path_text, positive_count
+from prefgym._argtypes import all_as_none, count_or_all, path_text, positive_count
 from prefgym._backends import add_backend_arguments
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.batch import BATCH_METHODS
@@ -32,7 +32,7 @@ def _run_compare(args: argparse.Namespace) -> None:
         seeds=args.seeds, budget=args.budget, batch_size=args.batch_size,
         batch_method=args.batch_method, query_type=args.query_type,
         query_size=args.query_size,
-        num_candidates=None if args.num_candidates == "all" else args.num_candidates,
+        num_candidates=all_as_none(args.num_candidates),
         action_mode=args.action_mode, beliefs=tuple(args.belief), person=args.person,
         env_options={} if args.pool_size is None else {"pool_size": args.pool_size},
     )

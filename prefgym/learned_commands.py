@@ -8,7 +8,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from prefgym._argtypes import add_deprecated, at_least, count_or_all, path_text, positive_count
+from prefgym._argtypes import (
+    add_deprecated,
+    all_as_none,
+    at_least,
+    count_or_all,
+    path_text,
+    positive_count,
+)
 from prefgym._text import print_records
 from prefgym.envs.rewards import REWARDS
 from prefgym.queries import QUERY_TYPES
@@ -61,8 +68,8 @@ def _add_env_flags(parser: argparse.ArgumentParser, *, resample: bool) -> None:
 def _env_options(args: argparse.Namespace) -> dict[str, Any]:
     names = (flag.removeprefix("--").replace("-", "_") for flag in _ENV_FLAGS)
     options = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
-    if options.get("num_candidates") == "all":
-        options["num_candidates"] = None  # every K-subset of the pool
+    if "num_candidates" in options:
+        options["num_candidates"] = all_as_none(options["num_candidates"])
     if getattr(args, "resample_pool", False):
         options["resample_pool"] = True
     if getattr(args, "trajectories", None) is not None:

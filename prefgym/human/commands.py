@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from prefgym._argtypes import add_deprecated, at_least, count_or_all, path_text
+from prefgym._argtypes import add_deprecated, all_as_none, at_least, count_or_all, path_text
 from prefgym._files import write_text_atomically
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
@@ -25,8 +25,8 @@ def _open_session(args: argparse.Namespace) -> Session:
     every option checked through its first query, nothing written until :func:`_begin`."""
     given = {name: getattr(args, name) for name in _CONFIG_OPTIONS
              if getattr(args, name) is not None}
-    if given.get("candidates") == "all":  # every K-subset, as in compare and train
-        given["candidates"] = None
+    if "candidates" in given:
+        given["candidates"] = all_as_none(given["candidates"])
     path = Path(args.session or f"prefgym-session-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     if path.exists() and path.stat().st_size > 0:
         session = Session.resume(path)
