@@ -25,7 +25,7 @@ from prefgym.evaluation import evaluate, rating_measure
 from prefgym.learned import load_policy
 from prefgym.learned.seeds import IMITATION_SEED, TEST_SEED
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
-from prefgym.stats import against_best, bootstrap_half_width
+from prefgym.stats import against_best, bootstrap_half_width, half_width
 
 
 def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:
@@ -94,8 +94,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
             "candidates": "all" if config.num_candidates is None else config.num_candidates,
             "measure": measure, "auc": round(float(areas[name].mean()), 4),
             "auc_ci95": round(float(bootstrap_half_width(areas[name])), 4),
-            "minus_best": round(difference, 4), "minus_best_ci95": round((above - below) / 2, 4),
-            "best": best,
+            "minus_best": round(difference, 4),
+            "minus_best_ci95": round(half_width(below, above), 4), "best": best,
             f"{measure}_final": round(float(curves(group, measure)[:, -1].mean()), 4),
             "queries": round(float(np.mean([queries_asked(r) for r in group])), 1),
             "ms_per_query": round(1e3 * float(np.mean([mean_asked(r, "seconds")

@@ -23,6 +23,7 @@ from prefgym.stats import (
     MARKS,
     bootstrap_mean,
     curve_areas,
+    half_width,
     paired_difference,
     queries_to_reach,
     versions,
@@ -121,7 +122,7 @@ def format_interval(row: dict[str, Any], name: str, digits: int = 3) -> str:
         return "-"
     if row.get(f"{name}_low") is None:  # one seed: no interval
         return f"{row[name]:.{digits}f} ± n/a"
-    half = (row[f"{name}_high"] - row[f"{name}_low"]) / 2
+    half = half_width(row[f"{name}_low"], row[f"{name}_high"])
     return f"{row[name]:.{digits}f} ± {half:.{digits}f}"
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import platform
 from collections.abc import Mapping, Sequence
 from importlib import metadata
+from typing import Any
 
 import numpy as np
 
@@ -46,11 +47,16 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
     return mean, low, high
 
 
-def bootstrap_half_width(values: np.ndarray) -> np.ndarray | float:
-    """Half the width of :func:`bootstrap_mean`'s 95% interval — the ``±`` the tables
-    print — of ``values`` (S, ...) over seeds: a float, or (...)."""
-    _, low, high = bootstrap_mean(values)
+def half_width(low: Any, high: Any) -> Any:
+    """Half the width of the interval [low, high]: the ``±`` the tables print."""
     return (high - low) / 2
+
+
+def bootstrap_half_width(values: np.ndarray) -> np.ndarray | float:
+    """:func:`half_width` of :func:`bootstrap_mean`'s 95% interval of ``values`` (S, ...)
+    over seeds: a float, or (...)."""
+    _, low, high = bootstrap_mean(values)
+    return half_width(low, high)
 
 
 def paired_difference(values: np.ndarray, reference: np.ndarray
