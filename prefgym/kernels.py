@@ -119,6 +119,8 @@ def median_lengthscale(features: np.ndarray, max_points: int = 1000) -> float:
     """The median Euclidean distance between distinct rows of ``features`` (N, d) — of the
     first ``max_points`` rows for a large pool; 1 when every row is the same."""
     points = as_feature_matrix(features, "features")[:positive_int(max_points, "max_points")]
-    upper = squared_distances(points, points)[np.triu_indices(len(points), k=1)]
-    upper = np.sqrt(upper[upper > 1e-24])  # distinct rows only
-    return float(np.median(upper)) if upper.size else 1.0
+    # equal rows by value (+ 0.0: −0.0 is 0.0), not by a small squared distance: the Gram
+    # expansion leaves rounding of ~1e-15·‖x‖² between a row and its copy
+    ids = np.unique(points + 0.0, axis=0, return_inverse=True)[1].ravel()
+    upper = squared_distances(points, points)[np.triu(ids[:, None] != ids[None], k=1)]
+    return float(np.median(np.sqrt(upper))) if upper.size else 1.0

@@ -104,6 +104,21 @@ def test_median_lengthscale_hand_examples():
                               max_points=2) == pytest.approx(1.0)
 
 
+def test_median_lengthscale_leaves_out_every_pair_of_equal_rows():
+    # a row and its copy came out ~4e-8 apart (rounding of the Gram expansion, above the
+    # 1e-24 cut-off) for 135 of the 900 copy pairs: the median fell to 2.845 from 2.866
+    base = np.random.default_rng(0).standard_normal((20, 5))
+    pool = np.repeat(base, 10, axis=0)  # every trajectory ten times
+    distances = np.linalg.norm(pool[:, None] - pool[None], axis=-1)
+    different = np.repeat(np.arange(20), 10)
+    upper = np.triu(different[:, None] != different[None], k=1)
+    expected = np.median(distances[upper])
+    assert median_lengthscale(pool) == pytest.approx(expected, rel=1e-12)
+    assert median_lengthscale(np.repeat(base * 1e3, 3, axis=0)) == pytest.approx(
+        1e3 * median_lengthscale(base), rel=1e-9)
+    assert median_lengthscale(np.array([[0.0, 1.0], [-0.0, 1.0], [0.0, 3.0]])) == 2.0
+
+
 @pytest.mark.parametrize("lengthscale", [0.0, -1.0])
 def test_bad_lengthscale(lengthscale):
     with pytest.raises(ValueError, match="lengthscale"):
