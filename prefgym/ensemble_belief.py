@@ -189,6 +189,12 @@ class _Answers:
     def num_answers(self) -> int:
         return self._store.num_answers
 
+    def copy(self) -> _Answers:
+        """An independent store with the same answers (the arrays themselves are shared)."""
+        twin = _Answers()
+        twin._store, twin.points, twin.groups = self._store.copy(), self.points, self.groups
+        return twin
+
     def add(self, query: Query, response: int, counts: np.ndarray) -> None:
         self._store.add(query.query_type, response, query.features, counts)
         blocks, groups, offset = [], [], 0
@@ -314,19 +320,29 @@ class EnsembleBelief(EquallyWeighted):
     @one_blas_thread
     def update(self, query: Query, answer: Any) -> None:
         """Condition on the person's ``answer`` to ``query``: draw each member's bootstrap
-        count for it and retrain every member (with one BLAS thread)."""
+        count for it and retrain every member (with one BLAS thread). If that fails (an
+        interrupt mid-training) the belief is put back as it was."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        counts = self.rng.poisson(1.0, size=self.num_samples)
-        self._answers.add(query, response, counts)
-        self.history.append((query, answer))
-        points = self._answers.points
-        if self.prior_scale > 0:
-            self._prior_at_points = self.prior_scale * self._prior.outputs(
-                points, self._prior.hidden_units(points))
-        else:
-            self._prior_at_points = np.zeros((self.num_samples, points.shape[0]))
-        self._train()
+        state = {**self.__dict__, "_answers": self._answers.copy(),
+                 "history": list(self.history)}
+        params, generator = self._net.params.copy(), self.rng.bit_generator.state
+        try:
+            counts = self.rng.poisson(1.0, size=self.num_samples)
+            self._answers.add(query, response, counts)
+            self.history.append((query, answer))
+            points = self._answers.points
+            if self.prior_scale > 0:
+                self._prior_at_points = self.prior_scale * self._prior.outputs(
+                    points, self._prior.hidden_units(points))
+            else:
+                self._prior_at_points = np.zeros((self.num_samples, points.shape[0]))
+            self._train()
+        except BaseException:
+            self.__dict__.update(state)
+            self._net.params[...] = params  # trained in place (v, w1, b1, w2 view it)
+            self.rng.bit_generator.state = generator
+            raise
 
     # ------------------------------------------------------------------ training
     def _loss_and_gradient(self, params: np.ndarray, bootstrap: bool = True,

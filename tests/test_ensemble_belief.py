@@ -304,3 +304,34 @@ def test_a_copied_ensemble_goes_on_learning_like_the_original(how):
     original.update(query, 1)
     twin.update(query, 1)
     np.testing.assert_array_equal(twin.utilities(features), original.utilities(features))
+
+
+def test_an_interrupted_update_leaves_the_ensemble_as_it_was(pool, monkeypatch):
+    # an interrupt mid-training kept the answer (num_answers, history) and the half-trained
+    # parameters behind the old utilities; the next answer then trained from those
+    import pickle
+
+    answers = random_answers(pool, pg.Preference(2), 3, nonlinear_reward, seed=6)
+    belief, twin = EnsembleBelief(4, 4, rng=0), EnsembleBelief(4, 4, rng=0)
+    for query, given in answers[:2]:
+        belief.update(query, given)
+        twin.update(query, given)
+    before = pickle.dumps(belief)
+    gradient, calls = _Networks.gradient, []
+
+    def interrupted(self, *args):
+        calls.append(1)
+        if len(calls) == 10:  # after nine Adam steps
+            raise KeyboardInterrupt
+        return gradient(self, *args)
+
+    monkeypatch.setattr(_Networks, "gradient", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        belief.update(*answers[2])
+    monkeypatch.undo()
+    assert belief.num_answers == 2 and len(belief.history) == 2
+    assert pickle.dumps(belief) == before
+    belief.update(*answers[2])
+    twin.update(*answers[2])
+    np.testing.assert_array_equal(belief.utilities(pool), twin.utilities(pool))
+    np.testing.assert_array_equal(belief.log_density(), twin.log_density())
