@@ -340,6 +340,26 @@ def predictive_probabilities(belief: UtilityBelief, query: Query) -> np.ndarray:
     return predictive(sample_log_likelihoods(belief, query)[None], belief.weights)[0]
 
 
+@contextmanager
+def unchanged_on_error(belief: Any, copies: dict[str, Any],
+                       restore: Callable[[], None] | None = None) -> Iterator[None]:
+    """Put ``belief`` back as it was if the block raises (a fit that fails, a prior that
+    gives NaN where the moves went, an interrupt): an answer it failed to take is not half
+    taken. Its attributes are put back as they were on entry, with ``copies`` (fresh copies
+    of what the block changes in place: the answer store, the history) in their place; its
+    generator's state too; then ``restore()`` puts back what lives elsewhere."""
+    state, generator = {**belief.__dict__, **copies}, belief.rng.bit_generator.state
+    try:
+        yield
+    except BaseException:
+        belief.__dict__.clear()
+        belief.__dict__.update(state)
+        belief.rng.bit_generator.state = generator
+        if restore is not None:
+            restore()
+        raise
+
+
 class AnswerGroups:
     """The answers so far, grouped by query type (in order of each type's first answer), with
     each group's arrays stacked for vectorised likelihoods — one store for every belief.
@@ -564,7 +584,7 @@ class Belief(ABC):
         """Condition on the person's ``answer`` to ``query`` (with one BLAS thread)."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        with self._unchanged_on_error():
+        with unchanged_on_error(self, self._data_copies()):
             self._log.answers.add(query.query_type, response, query.features)
             self.history.append((query, answer))
             self._incorporate(query, response)
@@ -597,24 +617,13 @@ class Belief(ABC):
         if features.shape[1] != self.dim or pool.dim != self.dim:
             raise ValueError(f"demonstrations: expected d = {self.dim} features (pool d = "
                              f"{pool.dim}, demonstrations d = {features.shape[1]})")
-        with self._unchanged_on_error():
+        with unchanged_on_error(self, self._data_copies()):
             self._log.add_demonstrations(features, pool.features)
             self._refit()
 
-    @contextmanager
-    def _unchanged_on_error(self) -> Iterator[None]:
-        """Put the samples, the data and the generator back as they were if the block
-        raises (a ``log_prior`` that gives NaN where the moves went, an interrupt): an
-        answer the belief failed to take is not counted."""
-        state = {**self.__dict__, "_log": self._log.copy()}
-        history, generator = len(self.history), self.rng.bit_generator.state
-        try:
-            yield
-        except BaseException:
-            self.__dict__.update(state)
-            del self.history[history:]
-            self.rng.bit_generator.state = generator
-            raise
+    def _data_copies(self) -> dict[str, Any]:
+        """Copies of what an update changes in place, for :func:`unchanged_on_error`."""
+        return {"_log": self._log.copy(), "history": list(self.history)}
 
     def response_probabilities(self, query: Query) -> np.ndarray:
         """Predictive probability of each answer under the belief, shape (R,)."""

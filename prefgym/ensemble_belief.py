@@ -94,7 +94,7 @@ from prefgym._validation import (
     positive_float,
     positive_int,
 )
-from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query
+from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query, unchanged_on_error
 from prefgym.queries import Query, QueryType
 
 PRIOR_SCALE = 2.0
@@ -324,10 +324,13 @@ class EnsembleBelief(EquallyWeighted):
         interrupt mid-training) the belief is put back as it was."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        state = {**self.__dict__, "_answers": self._answers.copy(),
-                 "history": list(self.history)}
-        params, generator = self._net.params.copy(), self.rng.bit_generator.state
-        try:
+        params = self._net.params.copy()
+
+        def restore_params() -> None:
+            self._net.params[...] = params  # trained in place (v, w1, b1, w2 view it)
+
+        with unchanged_on_error(self, {"_answers": self._answers.copy(),
+                                       "history": list(self.history)}, restore_params):
             counts = self.rng.poisson(1.0, size=self.num_samples)
             self._answers.add(query, response, counts)
             self.history.append((query, answer))
@@ -338,11 +341,6 @@ class EnsembleBelief(EquallyWeighted):
             else:
                 self._prior_at_points = np.zeros((self.num_samples, points.shape[0]))
             self._train()
-        except BaseException:
-            self.__dict__.update(state)
-            self._net.params[...] = params  # trained in place (v, w1, b1, w2 view it)
-            self.rng.bit_generator.state = generator
-            raise
 
     # ------------------------------------------------------------------ training
     def _loss_and_gradient(self, params: np.ndarray, bootstrap: bool = True,

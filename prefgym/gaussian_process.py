@@ -62,7 +62,7 @@ from prefgym._validation import (
     positive_float,
     positive_int,
 )
-from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query
+from prefgym.beliefs import AnswerGroups, EquallyWeighted, check_query, unchanged_on_error
 from prefgym.kernels import FourierFeatures, kernel_matrix
 from prefgym.queries import Query
 
@@ -264,29 +264,27 @@ class GaussianProcessBelief(EquallyWeighted):
         ``fit_hyperparameters``, new ℓ, σ² and σ_l²), then M new function samples."""
         check_query(query, self.dim)
         response = query.query_type.response_index(answer)
-        before = ({**self.__dict__, "_point_index": dict(self._point_index),
-                   "_answers": self._answers.copy(), "history": list(self.history)},
-                  self._prior.lengthscale, self._prior.outputscale,
-                  self.rng.bit_generator.state)
+        copies = {"_point_index": dict(self._point_index), "_answers": self._answers.copy(),
+                  "history": list(self.history)}
+        scales = self._prior.lengthscale, self._prior.outputscale
+
+        def restore_scales() -> None:
+            self._prior.lengthscale, self._prior.outputscale = scales
+
         try:
-            members = np.array([self._point(row) for row in query.features], dtype=np.intp)
-            self._answers.add(query.query_type, response, members)
-            self.history.append((query, answer))
-            if self.fit_hyperparameters:
-                self._fit_hyperparameters()
-            else:
-                self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
-            self._draw_samples()
-        except BaseException as error:  # an interrupt too: the answer is not half taken
-            state, lengthscale, outputscale, generator = before
-            self.__dict__.clear()
-            self.__dict__.update(state)
-            self._prior.lengthscale, self._prior.outputscale = lengthscale, outputscale
-            self.rng.bit_generator.state = generator
+            with unchanged_on_error(self, copies, restore_scales):
+                members = np.array([self._point(row) for row in query.features],
+                                   dtype=np.intp)
+                self._answers.add(query.query_type, response, members)
+                self.history.append((query, answer))
+                if self.fit_hyperparameters:
+                    self._fit_hyperparameters()
+                else:
+                    self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
+                self._draw_samples()
+        except (np.linalg.LinAlgError, ValueError) as error:
             # utilities far beyond |u| ≈ 1e4 (LinAlgError), features whose kernel overflows
             # (scipy's ValueError: infs or NaNs): no fit
-            if not isinstance(error, np.linalg.LinAlgError | ValueError):
-                raise
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
                              f"belief is unchanged (features this far apart need a smaller "
                              f"output scale or standardised features)") from None
