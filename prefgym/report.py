@@ -238,8 +238,12 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     colors = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
-    figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.4 * rows + 0.8),
-                                squeeze=False, sharey=True, layout="constrained")
+    entry_inches = 0.6 + 0.075 * max(map(len, labels))  # a line and its label at 9 pt
+    legend_columns = max(1, min(len(labels), int(4.2 * columns // entry_inches)))
+    legend_rows = -(-len(labels) // legend_columns)  # ~0.2 inch each: the figure grows
+    figure, axes = plt.subplots(rows, columns, squeeze=False, sharey=True,
+                                figsize=(4.2 * columns, 3.4 * rows + 0.6 + 0.2 * legend_rows),
+                                layout="constrained")
     for axis, env_id in zip(axes.flat, envs, strict=False):
         for (env, _, _), records in group_episodes(episodes).items():
             values = curves(records, measure)
@@ -259,10 +263,8 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
         axis.set_ylabel(ylabel)
     figure.suptitle(f"{title} vs queries: mean over seeds, 95 % bootstrap band")
     handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in labels]
-    entry_inches = 0.6 + 0.075 * max(map(len, labels))  # a line and its label at 9 pt
-    fitting = int(figure.get_figwidth() // entry_inches)
     figure.legend(handles, labels, loc="outside lower center", frameon=False, fontsize=9,
-                  ncol=max(1, min(len(labels), fitting)))
+                  ncol=legend_columns)
     return figure
 
 
@@ -286,7 +288,11 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     several = len({r["belief"] for r in rows}) > 1
     policies = list(dict.fromkeys(curve_label(r, several) for r in rows))
     width = 0.8 / len(policies)
-    figure, axis = plt.subplots(figsize=(min(14.0, 3.0 + 1.4 * len(envs)), 4.6))
+    inches = min(14.0, 3.0 + 1.4 * len(envs))
+    entry_inches = 0.5 + 0.065 * max(map(len, policies))  # a patch and its label at 8 pt
+    legend_columns = max(1, min(len(policies), 6, int(inches // entry_inches)))
+    legend_rows = -(-len(policies) // legend_columns)  # ~0.17 inch each: the figure grows
+    figure, axis = plt.subplots(figsize=(inches, 4.6 + 0.17 * (legend_rows - 1)))
     for k, policy in enumerate(policies):
         chosen = [next((r for r in rows if r["env"] == e and curve_label(r, several) == policy),
                        None) for e in envs]
@@ -303,7 +309,7 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     axis.yaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
     axis.yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     axis.set_ylabel("ms per query (decision)")
-    axis.legend(fontsize=8, ncol=min(len(policies), 6), loc="lower center",
+    axis.legend(fontsize=8, ncol=legend_columns, loc="lower center",
                 bbox_to_anchor=(0.5, 1.0), frameon=False)
     axis.grid(alpha=0.3, axis="y")
     figure.tight_layout()

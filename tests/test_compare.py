@@ -6,6 +6,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -387,8 +388,10 @@ def test_one_seed_has_no_interval(tmp_path):
 def test_a_report_of_many_curves_and_of_none(tmp_path):
     from prefgym.report import write_report
 
-    many = [_episode("E", 2, policy=f"p{i}") for i in range(105)]  # colours ran out at 100
-    paths = write_report(tmp_path, many, 1.0, {})
+    many = [_episode("E", 2, policy=f"mutual_information_{i}") for i in range(105)]  # > 100 colours
+    with warnings.catch_warnings():  # the legends squeezed the panels out (and ran wide)
+        warnings.simplefilter("error", UserWarning)  # ("constrained_layout not applied")
+        paths = write_report(tmp_path, many, 1.0, {})
     assert all(path.exists() for path in paths.values())
     with pytest.raises(ValueError, match="episodes: no episode"):
         write_report(tmp_path / "empty", [], 1.0, {})
