@@ -186,6 +186,8 @@ class QueryOptimizer:
     def _scores(self, belief: UtilityBelief, pool: TrajectorySet, slates: np.ndarray,
                 rng: np.random.Generator) -> np.ndarray:
         """:meth:`scores` of checked slates."""
+        if not len(slates):  # none left (a small pool late in an episode): no utilities
+            return np.empty(0)
         touched = np.zeros(len(pool), dtype=bool)  # a mask, not np.unique: no sort of C·K
         touched[slates.ravel()] = True
         rows = np.flatnonzero(touched)

@@ -289,3 +289,16 @@ def test_few_candidates_of_a_large_pool_score_as_over_the_whole_pool(count):
                                 belief.weights, optimizer.query_type, belief.delta, rng)
     np.testing.assert_allclose(optimizer.scores(belief, pool, slates), expected,
                                rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_no_unasked_candidate_left_selects_none_in_either_precision(precision, rng):
+    # float64 took the fast path for any number of candidates, and the midpoints of no
+    # utilities raised numpy's "zero-size array to reduction operation maximum"
+    pool = pg.TrajectorySet(rng.standard_normal((3, 3)))
+    belief = pg.ParticleBelief(3, 50, rng=0)
+    optimizer = pg.QueryOptimizer(precision=precision)
+    selection = optimizer.select(belief, pool, 0, exclude=[[0, 1], [0, 2], [1, 2]],
+                                 allow_fewer=True)
+    assert selection.slates.shape == (0, 2) and selection.num_candidates == 0
+    assert optimizer.scores(belief, pool, np.empty((0, 2), dtype=int)).shape == (0,)
