@@ -14,12 +14,14 @@ float32 or float64 over chunks of candidates small enough to stay in cache.
 Exactness: in float64 the scores agree with :mod:`prefgym.acquisition`'s to about 1e-15.
 In float32 every probability and log-probability is exact to a few units of 2⁻²⁴ times
 the largest |u − c_m| (r, at most half of a sample's utility range over the pool), so a
-score is off by at most :func:`float32_error_bound` bits; the query optimizer re-scores its
-top candidates in float64, so the scores it reports are exact. Products of two exponentials
-(``E_r/S ≥ e^{−2r}/K``) must stay above the smallest normal number — subnormal arithmetic
-is about 100× slower on x86 — so the path takes r ≤ 40 in float32 and r ≤ 350 in float64
-(r + δ for weak comparisons, whose sums scale one member by ``e^δ``: :func:`reach`);
-:func:`exp_utilities` returns None beyond, and the caller falls back to the log-space path.
+score is off by at most :func:`float32_error_bound` bits (its belief averages are summed in
+float64 over more than 256 samples: float32 sums lose more with every sample); the query
+optimizer re-scores its top candidates in float64, so the scores it reports are exact.
+Products of two exponentials (``E_r/S ≥ e^{−2r}/K``) must stay above the smallest normal
+number — subnormal arithmetic is about 100× slower on x86 — so the path takes r ≤ 40 in
+float32 and r ≤ 350 in float64 (r + δ for weak comparisons, whose sums scale one member by
+``e^δ``: :func:`reach`); :func:`exp_utilities` returns None beyond, and the caller falls
+back to the log-space path.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ SCORE_NAMES = ("mutual_information", "volume_removal")
 _MAX_HALF_RANGE = {np.dtype(np.float32): 40.0, np.dtype(np.float64): 350.0}
 _MIN_LOG = {np.dtype(np.float32): -80.0, np.dtype(np.float64): -700.0}  # e^x stays normal
 _CHUNK_ELEMENTS = 1 << 15  # one (chunk × M) array: 128 KB in float32; a chunk stays in L2
+# Belief averages over more samples are summed in float64: float32 sums of M = 1,000 equal
+# weights (BLAS accumulates them in float32) lost 2.6× the bound, 6× at M = 4,096.
+_FLOAT32_SUMS = 256
 _LN2 = float(np.log(2.0))
 
 
@@ -75,7 +80,7 @@ class ExpUtilities:
     weighted : ndarray, shape (N, M)
         ``F = E·(u − c_m)``.
     weights : ndarray, shape (M,)
-        Sample weights π.
+        Sample weights π, in float64 when M > 256 (the belief averages' sums then are).
     half_range : float
         The largest |u − c_m|.
     """
@@ -131,7 +136,8 @@ def exp_utilities_of(rows_of: Callable[[slice], np.ndarray], count: int, top: np
         np.subtract(rows_of(rows), middle, out=shifted[rows], casting="same_kind")
         np.exp(shifted[rows], out=exp[rows])
         np.multiply(exp[rows], shifted[rows], out=weighted[rows])
-    return ExpUtilities(shifted, exp, weighted, weights.astype(dtype), half_range)
+    sums = dtype if len(weights) <= _FLOAT32_SUMS else np.dtype(np.float64)
+    return ExpUtilities(shifted, exp, weighted, weights.astype(sums), half_range)
 
 
 def scores(name: str, query_type: QueryType, pool: ExpUtilities, slates: np.ndarray,

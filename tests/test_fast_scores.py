@@ -84,6 +84,23 @@ def test_rankings_of_six_keep_the_bound(rng):
     assert error <= bound
 
 
+
+@pytest.mark.parametrize("kind", KINDS, ids=repr)
+def test_many_equally_weighted_samples_keep_the_bound(kind):
+    # M = 1,000 (the particle and MCMC beliefs' default) of equal weight over a near-tie pool:
+    # float32 sums of every sample's entropy (BLAS adds them in float32) lost 2.6× the bound
+    utilities = _utilities(np.random.default_rng(3), 7, 1000, 0.05)
+    weights = np.full(1000, 1 / 1000)
+    slates = all_subsets(7, kind.size)
+    single = fast_scores.exp_utilities(utilities, weights, np.float32,
+                                       reach=fast_scores.reach(kind, 1e-3))
+    bound = fast_scores.float32_error_bound(single.half_range + fast_scores.reach(kind, 1e-3),
+                                            kind.size, kind.num_responses)
+    for name in LOG_SPACE:
+        expected = _reference(name, kind, utilities, weights, slates, 1e-3)
+        error = np.abs(fast_scores.scores(name, kind, single, slates, 1e-3) - expected).max()
+        assert error <= bound, (name, error / bound)
+
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_weak_comparisons_with_a_wide_margin_fall_back_instead_of_overflowing(precision):
     # e^δ·E overflows once u + δ passes the exponent range: such pools go to log space.
