@@ -84,7 +84,6 @@ def test_rankings_of_six_keep_the_bound(rng):
     assert error <= bound
 
 
-
 @pytest.mark.parametrize("kind", KINDS, ids=repr)
 def test_many_equally_weighted_samples_keep_the_bound(kind):
     # M = 1,000 (the particle and MCMC beliefs' default) of equal weight over a near-tie pool:
@@ -100,6 +99,7 @@ def test_many_equally_weighted_samples_keep_the_bound(kind):
         expected = _reference(name, kind, utilities, weights, slates, 1e-3)
         error = np.abs(fast_scores.scores(name, kind, single, slates, 1e-3) - expected).max()
         assert error <= bound, (name, error / bound)
+
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_weak_comparisons_with_a_wide_margin_fall_back_instead_of_overflowing(precision):
