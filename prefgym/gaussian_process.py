@@ -283,6 +283,8 @@ class GaussianProcessBelief(EquallyWeighted):
                     self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
                 self._draw_samples()
         except (np.linalg.LinAlgError, ValueError) as error:
+            if str(error).startswith("features: "):  # the fit's own, named (a singular K_nn)
+                raise
             # utilities far beyond |u| ≈ 1e4 (LinAlgError), features whose kernel overflows
             # (scipy's ValueError: infs or NaNs): no fit
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "

@@ -482,6 +482,26 @@ def test_an_update_whose_fit_fails_in_scipy_leaves_state_unchanged():
     assert belief.rng.bit_generator.state == before[2]
 
 
+def test_the_fits_own_named_error_passes_through_with_the_belief_unchanged(monkeypatch):
+    # it was re-worded as "the Laplace fit failed ... features this far apart need a smaller
+    # output scale", advice that is wrong for a kernel matrix singular even with jitter
+    belief = GaussianProcessBelief(2, 16, rng=0)
+    rows = np.random.default_rng(9).standard_normal((4, 2))
+    belief.update(Query(Preference(2), rows[:2]), 0)
+    before = belief.utilities(rows)
+    singular = "features: the asked trajectories' kernel matrix is singular even with jitter"
+
+    def fails(*args):
+        raise ValueError(singular)
+
+    monkeypatch.setattr(belief, "_fit_state", fails)
+    with pytest.raises(ValueError, match=f"^{singular}$"):
+        belief.update(Query(Preference(2), rows[2:]), 1)
+    monkeypatch.undo()
+    assert belief.num_answers == 1
+    np.testing.assert_array_equal(belief.utilities(rows), before)
+
+
 def test_utilities_of_frozen_rows_are_kept_until_the_next_update():
     rng = np.random.default_rng(3)
     pool = TrajectorySet(rng.standard_normal((40, 3)))  # read-only features
