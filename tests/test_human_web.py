@@ -548,3 +548,24 @@ def test_a_clip_that_fails_shows_the_features_instead(browser, tmp_path):
         server.shutdown()
         server.server_close()
         session.close()
+
+
+@needs_chromium
+def test_the_feature_gauges_share_one_scale_across_the_options(browser, served):
+    # each card scaled its gauges by its own largest |value|: option 1's 3.07 and option 2's
+    # -3.77 drew bars of the same length, and equal values drew different lengths
+    url, _ = served
+    page = browser.new_page(viewport={"width": 1200, "height": 640})
+    try:
+        page.goto(url)
+        page.wait_for_selector(".card table")
+        rows = page.evaluate("""[...document.querySelectorAll('.card tr')].map((row) => [
+            row.querySelector('.gauge span').getBoundingClientRect().width,
+            Math.abs(Number(row.querySelector('.value').textContent))])""")
+    finally:
+        page.close()
+    widest = max(width for width, _ in rows)
+    largest = max(value for _, value in rows)
+    assert {round(width, 0) for width, value in rows if value == largest} == {round(widest, 0)}
+    for width, value in rows:
+        assert width == pytest.approx(widest * value / largest, abs=1.5)

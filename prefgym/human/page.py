@@ -81,8 +81,8 @@ const el = (tag, props = {}, children = []) => {
   return node;
 };
 
-function featureTable(features) {
-  const scale = Math.max(1e-9, ...features.map(([, v]) => Math.abs(v)));
+// One scale for every option of the question, so that a bar means the same in each card.
+function featureTable(features, scale) {
   return el("table", {}, features.map(([name, value]) => {
     const width = (50 * Math.abs(value) / scale).toFixed(1) + "%";
     const bar = el("span", {className: value < 0 ? "neg" : ""});
@@ -93,7 +93,7 @@ function featureTable(features) {
   }));
 }
 
-function card(option, position, ranking) {
+function card(option, position, ranking, scale) {
   const node = el("div", {className: "card" + (ranking ? " ranked" : "")});
   node.dataset.position = position;
   node.append(el("div", {className: "label"}, [
@@ -101,10 +101,10 @@ function card(option, position, ranking) {
   if (option.clip) {  // a clip that cannot be rendered falls back to the features
     const clip = el("img", {className: "clip", src: option.clip, draggable: false,
                             alt: `Clip of option ${position + 1}`});
-    clip.onerror = () => clip.replaceWith(featureTable(option.features));
+    clip.onerror = () => clip.replaceWith(featureTable(option.features, scale));
     node.append(clip);
   } else {
-    node.append(featureTable(option.features));
+    node.append(featureTable(option.features, scale));
   }
   return node;
 }
@@ -162,8 +162,10 @@ function render(state) {
   const actions = $("actions");
   options.replaceChildren();
   actions.replaceChildren();
+  const scale = Math.max(1e-9, ...state.options.flatMap(
+    (option) => option.features.map(([, v]) => Math.abs(v))));
   state.options.forEach((option, position) => {
-    const node = card(option, position, ranking);
+    const node = card(option, position, ranking, scale);
     if (ranking) makeRankable(node);
     else node.append(el("button", {textContent: `Option ${position + 1}`,
                                    className: "choose", onclick: once(() => send(position))}));
