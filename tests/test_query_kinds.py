@@ -346,6 +346,20 @@ def test_rgb_array_frames_after_every_kind_of_question():
     assert len(bars) == 3  # the largest kind's members
 
 
+def test_the_renders_show_the_time_spent_of_the_time_budget():
+    # they showed "queries 1/30" only: the 30 questions the cheapest kind fits, while a
+    # demonstration had spent 30 of the 180 s and the episode ends when the time does
+    text = QueryKindsEnv(render_mode="ansi", pool_size=30, num_samples=100)
+    picture = QueryKindsEnv(render_mode="rgb_array", pool_size=30, num_samples=100)
+    for env in (text, picture):
+        env.reset(seed=0)
+        env.step(env.action_start["demonstration"])
+        env.step(env.action_start["preference"])
+    assert text.render().startswith("queries 2/30   seconds 36/180   alignment ")
+    picture.render()
+    assert picture._picture.heading.get_text().startswith("queries 2/30   seconds 36/180   ")
+
+
 def test_the_budget_holds_every_question_the_time_pays_for():
     # 0.3 / 0.1 is 2.9999999999999996 in floats: the budget was 2 and the episode ended with
     # 0.1 s and four legal actions left

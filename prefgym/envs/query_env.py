@@ -577,7 +577,7 @@ class QuerySelectionEnv(gym.Env):
         _, _, estimate = self._belief_picture()
         mean = ", ".join(f"{n}={v:+.2f}" for n, v in zip(names, estimate, strict=True))
         lines = [
-            f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.3f}   "
+            f"{self._spent()}   alignment {loop.alignment:.3f}   "
             f"tau {loop.kendall_tau:.3f}   ESS {loop.belief.effective_sample_size:.0f}/"
             f"{loop.belief.num_samples}",
             f"belief mean: {mean}",
@@ -595,6 +595,10 @@ class QuerySelectionEnv(gym.Env):
         samples = (belief.samples if isinstance(belief, Belief)
                    else fitted_weights(belief, self.trajectories)[0])
         return samples, belief.weights, mean_directions(samples[None], belief.weights[None])[0]
+
+    def _spent(self) -> str:
+        """What the episode has spent of its budget, as the renders show it."""
+        return f"queries {self.num_queries}/{self.budget}"
 
     def _largest_slate(self) -> int:
         """The most trajectories one question of this env shows (the picture's bars)."""
@@ -615,7 +619,7 @@ class QuerySelectionEnv(gym.Env):
             query = (self.trajectories.features[[last.answer]], SHOWN)
         else:
             query = (self.trajectories.features[list(last.slate)], last.answer)
-        heading = (f"queries {self.num_queries}/{self.budget}   alignment {loop.alignment:.2f}"
+        heading = (f"{self._spent()}   alignment {loop.alignment:.2f}"
                    f"   ESS {belief.effective_sample_size:.0f}/{belief.num_samples}")
         return self._picture.draw(*self._belief_picture(),
                                   getattr(self.user, "weights", None), query,

@@ -225,6 +225,9 @@ class QueryKindsEnv(QuerySelectionEnv):
     def _largest_slate(self) -> int:
         return max(1, *(kind.size for kind in self.kinds))  # a demonstration draws as one
 
+    def _spent(self) -> str:
+        return f"{super()._spent()}   seconds {self.seconds_used:g}/{self.time_budget:g}"
+
     def _check_user(self, user: Any) -> None:
         super()._check_user(user)
         if (any(kind.query_type is None for kind in self.kinds)
