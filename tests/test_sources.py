@@ -412,3 +412,10 @@ def test_build_pool_refuses_an_output_it_cannot_write_before_any_rollout(tmp_pat
     result = _build_pool_command("--pool-size", "3", "-o", "pool", cwd=tmp_path)
     assert result.returncode == 2 and result.stderr.splitlines() == [
         "prefgym: error: --output: 'pool.npz' is a folder; expected a file name"]
+    # a folder given as -o (pools/, or pools) is refused too: it was saved as pools.npz beside it
+    (tmp_path / "pools").mkdir()
+    for given in ("pools", "pools/"):
+        result = _build_pool_command("--pool-size", "3", "-o", given, cwd=tmp_path)
+        assert result.returncode == 2 and result.stderr.splitlines() == [
+            f"prefgym: error: --output: {given!r} is a folder; expected a file name"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pool.npz", "pools"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, path_text, positive_count
 from prefgym._backends import add_backend_arguments
@@ -15,6 +16,8 @@ from prefgym.trajectories import npz_path
 def _build(args: argparse.Namespace) -> None:
     from prefgym.sources.build import build_pool
 
+    if args.output is not None and Path(args.output).is_dir():  # else saved beside it, as DIR.npz
+        raise ValueError(f"output: {args.output!r} is a folder; expected a file name")
     output = npz_path(args.output or args.domain)  # the file the pool is saved as
     if not output.parent.is_dir():  # before the rollouts, not after
         raise ValueError(f"output: cannot write {str(output)!r}: no folder "
