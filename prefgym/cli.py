@@ -73,11 +73,13 @@ def _leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentPars
 def _name_flags(parser: argparse.ArgumentParser) -> None:
     """Give each command its ``flags``: library argument names → the flag a user types.
 
-    An option's dest names its own flag (``query_size`` → ``--query-size``); a command's
-    ``error_names`` default maps other names its library code uses to a dest."""
+    An option's dest names its own flag (``query_size`` → ``--query-size``), a positional
+    argument's its name in the usage line; a command's ``error_names`` default maps other
+    names its library code uses to a dest."""
     for leaf in _leaf_parsers(parser):
-        flags = {a.dest: max(a.option_strings, key=len) for a in leaf._actions
-                 if a.option_strings and a.help is not argparse.SUPPRESS}
+        flags = {a.dest: max(a.option_strings, key=len) if a.option_strings
+                 else a.metavar or a.dest
+                 for a in leaf._actions if a.help is not argparse.SUPPRESS}
         for name, dest in (leaf.get_default("error_names") or {}).items():
             flags[name] = flags[dest]
         leaf.set_defaults(flags=flags)

@@ -160,7 +160,7 @@ def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
     (("serve", "--port", "-1"), "argument --port: expected an integer from 0 to 65535"),
     (("serve", "--port", "99999"), "argument --port: expected an integer from 0 to 65535"),
     (("serve", "--host", "999.1.1.1", "--port", "0"), "--host: cannot resolve '999.1.1.1'"),
-    (("export", "missing.jsonl"), "path: no session file at 'missing.jsonl'"),
+    (("export", "missing.jsonl"), "file: no session file at 'missing.jsonl'"),
     (("ask", "--policy", "ppo:bad.zip"), "--policy: no saved model at 'bad.zip'"),
     (("ask", "--policy", "mi_per_second"), "--policy: mi_per_second chooses among kinds"),
 ])
@@ -272,3 +272,14 @@ def test_old_option_spellings_still_work_with_a_warning(tmp_path):
     assert clash.returncode == 2 and clash.stderr.splitlines() == [
         f"prefgym: error: --num-candidates: {session} was started with 50, not 60; "
         "omit it to resume"]
+
+
+def test_export_errors_name_its_file_argument_not_a_library_name(tmp_path):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a session\n")
+    for file, message in ((notes, f"file: {str(notes)!r} is not a prefgym session file"),
+                          (tmp_path / "none.jsonl",
+                           f"file: no session file at {str(tmp_path / 'none.jsonl')!r}")):
+        result = run_prefgym("export", str(file))
+        assert result.returncode == 2 and result.stderr.splitlines() == [
+            f"prefgym: error: {message}"]

@@ -211,4 +211,4 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     export.add_argument("file", help="session file (.jsonl)")
     export.add_argument("-o", "--output", type=path_text, metavar="FILE",
                         help="write the JSON here and print a summary")
-    export.set_defaults(run=_export)
+    export.set_defaults(run=_export, error_names={"path": "file", "session": "file"})
