@@ -75,6 +75,11 @@ _AMPLITUDE_STEPS = np.log([0.25, 4.0])
 _LOCAL_EVALUATIONS = 20  # evidence evaluations of the fit's local refinement
 
 
+class SingularKernelError(ValueError):
+    """K_nn of the asked trajectories is singular even with the most jitter: the fit's own
+    named error, which :meth:`GaussianProcessBelief.update` passes through as it is."""
+
+
 def _frozen_key(features: np.ndarray) -> tuple | None:
     """Where and how ``features`` lies in memory, when neither it nor the memory it views
     can be written (so equal keys mean equal rows); None otherwise."""
@@ -282,9 +287,9 @@ class GaussianProcessBelief(EquallyWeighted):
                 else:
                     self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
                 self._draw_samples()
+        except SingularKernelError:  # the fit's own, named
+            raise
         except (np.linalg.LinAlgError, ValueError) as error:
-            if str(error).startswith("features: "):  # the fit's own, named (a singular K_nn)
-                raise
             # utilities far beyond |u| ≈ 1e4 (LinAlgError), features whose kernel overflows
             # (scipy's ValueError: infs or NaNs): no fit
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
@@ -345,8 +350,8 @@ class GaussianProcessBelief(EquallyWeighted):
             except np.linalg.LinAlgError:
                 continue
         else:
-            raise ValueError("features: the asked trajectories' kernel matrix is singular "
-                             "even with jitter; increase jitter")
+            raise SingularKernelError("features: the asked trajectories' kernel matrix is "
+                                      "singular even with jitter; increase jitter")
         whitened = np.zeros(count)
         known = min(len(self._whitened), count)
         whitened[:known] = self._whitened[:known]  # warm start; a new point starts at 0

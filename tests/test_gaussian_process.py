@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefgym.gaussian_process import GaussianProcessBelief
+from prefgym.gaussian_process import GaussianProcessBelief, SingularKernelError
 from prefgym.kernels import FourierFeatures
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import EQUAL, FullRanking, Preference, Query, WeakComparison
@@ -492,7 +492,7 @@ def test_the_fits_own_named_error_passes_through_with_the_belief_unchanged(monke
     singular = "features: the asked trajectories' kernel matrix is singular even with jitter"
 
     def fails(*args):
-        raise ValueError(singular)
+        raise SingularKernelError(singular)
 
     monkeypatch.setattr(belief, "_fit_state", fails)
     with pytest.raises(ValueError, match=f"^{singular}$"):
