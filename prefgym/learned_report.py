@@ -17,7 +17,7 @@ import numpy as np
 from prefgym._validation import positive_int
 from prefgym.baselines import BaselinePolicy, baseline_name, per_second_name
 from prefgym.batch import BATCH_METHODS
-from prefgym.benchmark import CompareConfig, compare
+from prefgym.benchmark import _OWN_OPTIONS, CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
@@ -72,7 +72,6 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)
     own = {k: env_options[k] for k in ("query_type", "query_size", "person") if k in env_options}
-    fixed = {"num_candidates", "budget", "batch_size", "action_mode", "belief", *own}
     learned = f"ppo:{model}"
     belief = env_options.get("belief", "particles")
     config = CompareConfig(envs=(env_id,), policies=(learned, *baselines), seeds=seeds,
@@ -80,7 +79,8 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            batch_size=probe.batch_size,
                            num_candidates=env_options.get("num_candidates", probe.num_candidates),
                            action_mode="candidates", beliefs=(belief,), **own,
-                           env_options={k: v for k, v in env_options.items() if k not in fixed})
+                           env_options={k: v for k, v in env_options.items()
+                                        if k not in _OWN_OPTIONS})
     groups = group_episodes(compare(config, progress=False))
     records = {name: groups[env_id, name, belief] for name in config.policies}
     measure = rating_measure(probe)  # alignment's area, or τ's where alignment does not apply
