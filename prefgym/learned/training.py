@@ -174,7 +174,7 @@ class TrainConfig:
         if self.agents and batch_size < 2:
             raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
                              "needs a batch_size of 2 or more")
-        rollout = _indices(self) * self.n_steps  # steps per update, cut into minibatches
+        rollout = _rollout(self)  # cut into minibatches
         if min(self.batch_size, rollout) < 2 or rollout % self.batch_size == 1:
             raise ValueError(f"batch_size: PPO normalises each minibatch's advantages, which "
                              f"a minibatch of one step makes NaN; expected minibatches of 2 "
@@ -217,17 +217,18 @@ class _Validation:
                 **{f"auc_{name}": value for name, value in self.baselines.items()}}
 
 
-def _indices(config: TrainConfig) -> int:
-    """How many envs MaskablePPO steps together: ``n_envs``, or with ``agents`` every
-    agent of the ``n_envs`` copies (b each)."""
-    return config.n_envs * (config.env_options["batch_size"] if config.agents else 1)
+def _rollout(config: TrainConfig) -> int:
+    """Steps per PPO update: ``n_steps`` of every env MaskablePPO steps together
+    (``n_envs``, or with ``agents`` every agent of the ``n_envs`` copies, b each)."""
+    agents = config.env_options["batch_size"] if config.agents else 1
+    return config.n_envs * agents * config.n_steps
 
 
 def planned_steps(config: TrainConfig) -> int:
     """The steps a run trains for: ``config.steps`` rounded up to whole rollouts
     (``n_steps`` of every env stepped together), as MaskablePPO collects them. With
     ``agents`` a step is one agent's pick: one query."""
-    rollout = _indices(config) * config.n_steps
+    rollout = _rollout(config)
     return -(-config.steps // rollout) * rollout
 
 
