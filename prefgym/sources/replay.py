@@ -69,16 +69,16 @@ def _check_reproduced(record: Mapping[str, Any], raw: np.ndarray) -> None:
     expected = np.asarray(record["raw_features"], dtype=np.float64)
     if np.array_equal(raw, expected):
         return
+    pool = _pool_info(record)
     if raw.shape != expected.shape:
         gap = f"{raw.size} values, not {expected.size}"
     else:
         difference = np.abs(raw - expected)
-        scale = np.asarray(_pool_info(record).get("scale", np.zeros_like(expected)), np.float64)
+        scale = np.asarray(pool.get("scale", np.zeros_like(expected)), np.float64)
         if scale.shape == expected.shape and np.all(difference <= REPLAY_TOLERANCE * scale):
             return
         gap = f"largest difference {np.max(difference):.3g}"
     what = f"record: the replayed raw features differ from its raw_features ({gap})"
-    pool = _pool_info(record)
     rebuild = f"rebuild the pool: {pool.get('command', 'prefgym build-pool ' + record['domain'])}"
     if pool.get("recipe_version", RECIPE_VERSION) != RECIPE_VERSION:
         raise ValueError(f"{what}; it was built by feature recipe {pool.get('recipe_version')} "
