@@ -53,9 +53,9 @@ EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.json"
 
 
-_OWN_OPTIONS = {"budget": "budget", "batch_size": "batch_size", "query_type": "query_type",
-                "query_size": "query_size", "num_candidates": "num_candidates",
-                "action_mode": "action_mode", "belief": "beliefs", "person": "person"}
+CONFIG_OPTIONS = {"budget": "budget", "batch_size": "batch_size", "query_type": "query_type",
+                  "query_size": "query_size", "num_candidates": "num_candidates",
+                  "action_mode": "action_mode", "belief": "beliefs", "person": "person"}
 """Env options a :class:`CompareConfig` sets from its own fields (option → field)."""
 
 
@@ -133,11 +133,11 @@ class CompareConfig:
             raise ValueError("beliefs: expected at least one belief")
         for belief in self.beliefs:
             choice(belief, "belief", BELIEFS)
-        own = sorted(set(self.env_options) & set(_OWN_OPTIONS))
+        own = sorted(set(self.env_options) & set(CONFIG_OPTIONS))
         if own:  # the episodes would be labelled with the field, and played with the option
             raise ValueError(f"env_options: {', '.join(own)} "
                              f"{'is' if len(own) == 1 else 'are'} set by the config's "
-                             f"{', '.join(_OWN_OPTIONS[name] for name in own)}; give "
+                             f"{', '.join(CONFIG_OPTIONS[name] for name in own)}; give "
                              f"{'it' if len(own) == 1 else 'them'} there")
         for name in ("envs", "policies", "beliefs"):
             check_distinct(list(getattr(self, name)), name)

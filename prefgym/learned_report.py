@@ -17,7 +17,7 @@ import numpy as np
 from prefgym._validation import positive_int
 from prefgym.baselines import BaselinePolicy, baseline_name, per_second_name
 from prefgym.batch import BATCH_METHODS
-from prefgym.benchmark import _OWN_OPTIONS, CompareConfig, compare
+from prefgym.benchmark import CONFIG_OPTIONS, CompareConfig, compare
 from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
@@ -80,7 +80,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            num_candidates=env_options.get("num_candidates", probe.num_candidates),
                            action_mode="candidates", beliefs=(belief,), **own,
                            env_options={k: v for k, v in env_options.items()
-                                        if k not in _OWN_OPTIONS})
+                                        if k not in CONFIG_OPTIONS})
     groups = group_episodes(compare(config, progress=False))
     records = {name: groups[env_id, name, belief] for name in config.policies}
     measure = rating_measure(probe)  # alignment's area, or τ's where alignment does not apply
