@@ -92,9 +92,13 @@ def distinct_members(ordered: np.ndarray) -> np.ndarray:
     return np.all(ordered[..., 1:] > ordered[..., :-1], axis=-1)
 
 
+_BROADCAST_LIMIT = 1 << 22  # elements of in_keys' broadcast temporary: 4 MiB of bools
+
+
 def in_keys(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Which ``keys`` (C,) occur in ``table`` (A,): a broadcast for small tables, else a sort."""
-    if table.size <= 64:
+    """Which ``keys`` (C,) occur in ``table`` (A,): a broadcast when its (C, A) temporary is
+    small (fast for the env's short lists), else a sort."""
+    if table.size <= 64 and keys.size * table.size <= _BROADCAST_LIMIT:
         return (keys[:, None] == table[None, :]).any(axis=1)
     return np.isin(keys, table)
 

@@ -9,7 +9,7 @@ import pytest
 
 import prefgym as pg
 from prefgym import acquisition as acq
-from prefgym.candidates import all_subsets, first_distinct, random_subsets, slate_keys
+from prefgym.candidates import all_subsets, first_distinct, in_keys, random_subsets, slate_keys
 
 
 @pytest.fixture
@@ -81,6 +81,20 @@ def test_first_distinct_of_a_large_pool_of_triples_does_not_overflow():
 def test_slate_keys_ignore_order():
     np.testing.assert_array_equal(slate_keys(np.array([[3, 1], [1, 3], [2, 0]]), 5),
                                   [8, 8, 2])
+
+
+def test_in_keys_of_many_keys_needs_no_keys_by_table_temporary():
+    import tracemalloc
+
+    keys = np.arange(2_000_000, dtype=np.int64)  # all pairs of N = 2000 have as many keys
+    table = np.arange(0, 128, 2, dtype=np.int64)  # 64 asked: the broadcast's size
+    tracemalloc.start()
+    found = in_keys(keys, table)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert np.flatnonzero(found).tolist() == table.tolist()
+    assert peak < 40 * 2**20  # the (C, A) bools were 128 MiB
+    np.testing.assert_array_equal(in_keys(keys[:100], table), np.isin(keys[:100], table))
 
 
 def test_scores_equal_the_acquisition_on_the_full_block(pool, rng):
