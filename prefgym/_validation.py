@@ -74,10 +74,20 @@ def as_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     return array
 
 
+_NORM_RANGE = (1e-150, 1e150)
+"""Norms whose squares neither overflow nor lose bits to underflow."""
+
+
 def as_unit_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     """A vector rescaled to unit length (must be non-zero)."""
     vector = as_vector(value, name, dim)
-    norm = np.linalg.norm(vector)
+    with np.errstate(over="ignore"):  # an infinite norm is handled below
+        norm = np.linalg.norm(vector)
+    if not _NORM_RANGE[0] <= norm <= _NORM_RANGE[1] and np.any(vector):
+        # its squares overflow (norm inf: the unit vector came out 0) or underflow (a
+        # non-zero vector read as zero): divided by its largest entry first
+        vector = vector / np.max(np.abs(vector))
+        norm = np.linalg.norm(vector)
     if norm == 0:
         raise ValueError(f"{name}: must be a non-zero vector")
     return vector / norm

@@ -13,11 +13,13 @@ from prefgym import (
     Demonstration,
     FullRanking,
     NoisyTeacher,
+    ParticleBelief,
     Preference,
     Query,
     SoftmaxUser,
     TrajectorySet,
     WeakComparison,
+    metrics,
 )
 from prefgym.users import RecordedUser
 
@@ -50,6 +52,16 @@ def test_weights_rescaled_to_unit_length() -> None:
     np.testing.assert_allclose(user.weights, [0.6, 0.8], rtol=1e-15)
     assert user.dim == 2
     np.testing.assert_allclose(SoftmaxUser([0.0, -2.0, 0.0]).weights, [0.0, -1.0, 0.0])
+
+
+def test_weights_far_from_unit_scale_keep_their_direction() -> None:
+    # their squares overflow (the norm was inf and w* came out 0, a person who answers 50/50)
+    # or underflow (a non-zero vector was refused as zero)
+    for scale in (1e200, 1e-170, 1e-320):
+        np.testing.assert_allclose(SoftmaxUser([3 * scale, 4 * scale]).weights, [0.6, 0.8],
+                                   rtol=1e-3 if scale == 1e-320 else 1e-15)
+    assert metrics.alignment(ParticleBelief(2, 10, rng=0), [1e200, 0.0]) == pytest.approx(
+        metrics.alignment(ParticleBelief(2, 10, rng=0), [1.0, 0.0]), rel=1e-15)
 
 
 def test_pair_probabilities_hand_computed() -> None:
