@@ -128,6 +128,28 @@ def test_distance_ignores_a_common_shift() -> None:
     np.testing.assert_allclose(query_distances(both), 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("exponent", [-600, 600])
+def test_distances_of_features_far_from_unit_scale(exponent: int) -> None:
+    # ~1e±180: the squared differences overflowed to inf (every distance inf) or underflowed
+    # to 0; scaled by a power of two, the distances are the unscaled ones, scaled, bit for bit
+    slates = np.random.default_rng(6).normal(size=(8, 2, 3))
+    np.testing.assert_array_equal(query_distances(np.ldexp(slates, exponent)),
+                                  np.ldexp(query_distances(slates), exponent))
+
+
+@pytest.mark.parametrize("name", ["medoids", "successive_elimination", "dpp"])
+def test_diversity_methods_do_not_depend_on_the_feature_scale(name: str) -> None:
+    # at 1e160 successive elimination kept all 12 (every distance inf), medoids raised
+    # "argmin of an empty sequence" and dpp's kernel was NaN
+    rng = np.random.default_rng(7)
+    scores, slates = rng.random(12), rng.normal(size=(12, 2, 3))
+    chosen = BATCH_METHODS[name](_candidates(scores, slates), 3)
+    assert len(chosen) == 3
+    for scale in (1e-170, 1e160):
+        np.testing.assert_array_equal(BATCH_METHODS[name](_candidates(scores, slates * scale), 3),
+                                      chosen)
+
+
 # --------------------------------------------------------------------------- every method
 
 
