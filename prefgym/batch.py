@@ -239,6 +239,7 @@ def dpp(
     exponent = _scale_exponent(np.array(sigma))  # D²/σ² of distances ~1e160 overflowed
     distances, sigma = np.ldexp(distances, -exponent), float(np.ldexp(sigma, -exponent))
     quality = np.maximum(scores, 1e-12) ** gamma
+    quality = np.ldexp(quality, -_scale_exponent(quality))  # regret's ~1e160: L overflowed
     kernel = quality[:, None] * np.exp(-np.square(distances) / (2 * sigma**2)) * quality[None, :]
     gains = np.diag(kernel).copy()
     factors = np.zeros((size, len(scores)))

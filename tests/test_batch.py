@@ -150,6 +150,14 @@ def test_diversity_methods_do_not_depend_on_the_feature_scale(name: str) -> None
                                       chosen)
 
 
+def test_dpp_does_not_depend_on_the_score_scale() -> None:
+    # regret's scores grow with the utilities: at 1e160 the kernel s_i·s_j overflowed
+    rng = np.random.default_rng(8)
+    scores, slates = rng.random(12), rng.normal(size=(12, 2, 3))
+    chosen = dpp(scores, slates, 4)
+    np.testing.assert_array_equal(dpp(scores * 2.0**540, slates, 4), chosen)
+
+
 # --------------------------------------------------------------------------- every method
 
 
