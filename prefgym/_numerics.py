@@ -1,4 +1,5 @@
-"""Stable log-sum-exp and softplus, the two reductions under every likelihood.
+"""Stable log-sum-exp and softplus, the two reductions under every likelihood, and the
+power-of-two rescaling that keeps squares of far-from-unit values finite.
 
 Written here rather than taken from SciPy because they sit in the hottest loops:
 ``scipy.special.logsumexp`` took 2× as long on a (1000, 200, 3) block and 20× as long on a
@@ -20,3 +21,17 @@ def logsumexp(values: np.ndarray) -> np.ndarray:
 def softplus(values: np.ndarray) -> np.ndarray:
     """``log(1 + e^x)`` without overflow, elementwise."""
     return np.maximum(values, 0.0) + np.log1p(np.exp(-np.abs(values)))
+
+
+SAFE_SCALE = (1e-100, 1e100)
+"""Magnitudes whose squares (and sums of them) stay normal floats."""
+
+
+def scale_exponent(values: np.ndarray) -> int:
+    """0 for values whose squares neither overflow nor underflow (ordinary features), else
+    the power of two that brings their largest magnitude into [0.5, 1): ``np.ldexp`` by it
+    is exact, so sums of squares keep their bits."""
+    largest = float(np.max(np.abs(values))) if values.size else 0.0
+    if largest == 0.0 or SAFE_SCALE[0] <= largest <= SAFE_SCALE[1]:
+        return 0
+    return int(np.frexp(largest)[1])

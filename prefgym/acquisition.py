@@ -24,6 +24,7 @@ from functools import cached_property
 import numpy as np
 from scipy.special import xlogy
 
+from prefgym._numerics import scale_exponent
 from prefgym._validation import choice, non_negative_float
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.queries import QueryType, top_two_gaps
@@ -335,9 +336,11 @@ def disagreement(plan: PlanInput, lam: float = _DISAGREEMENT_LAMBDA
     scores : ndarray, shape (S,)
     """
     a, b = _planning_pairs(plan)
-    gram = plan.pool_utilities.T @ plan.pool_utilities  # (M, M)
+    exponent = scale_exponent(plan.pool_utilities)  # utilities ~1e160: the Gram overflowed
+    utilities = np.ldexp(plan.pool_utilities, -exponent)
+    gram = utilities.T @ utilities  # (M, M)
     squared = np.diag(gram)[a] + np.diag(gram)[b] - 2 * gram[a, b]
-    distance = np.sqrt(np.maximum(squared, 0.0) / plan.pool_size)
+    distance = np.ldexp(np.sqrt(np.maximum(squared, 0.0) / plan.pool_size), exponent)
     density = _relative_density(plan.log_density)
     scores = density[a] * density[b] + lam * distance
     return _unique_slates(plan.best[a], plan.best[b], scores, plan.pool_size)

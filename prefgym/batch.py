@@ -23,12 +23,12 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.special import xlogy
 
+from prefgym._numerics import scale_exponent
 from prefgym.acquisition import CandidateBlock
 from prefgym.beliefs import UtilityBelief, systematic_resample
 from prefgym.queries import QueryType
 
 _DISTANCE_ELEMENTS = 1 << 20  # slate differences held at once by query_distances
-_SAFE_SCALE = (1e-100, 1e100)  # magnitudes whose squared sums stay normal floats
 
 # Above 6 dimensions nearly every point is a hull vertex and Qhull's cost explodes (100
 # random points in 8-D: 91 vertices, 46,000 facets, 0.5 s; 600 points in 6-D: 0.07 s).
@@ -88,7 +88,7 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     order = np.lexsort(slate_features.transpose(2, 0, 1), axis=-1)  # (B, K)
     canonical = np.take_along_axis(slate_features, order[..., None], axis=1)
     centred = canonical - canonical.mean(axis=1, keepdims=True)
-    exponent = _scale_exponent(centred)  # by a power of two: exact, the same distances
+    exponent = scale_exponent(centred)  # by a power of two: exact, the same distances
     centred = np.ldexp(centred, -exponent)
     squared = np.full((num, num), np.inf)
     rows = max(1, _DISTANCE_ELEMENTS // max(1, num * size * dim))
@@ -102,15 +102,6 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     distances = np.ldexp(np.sqrt(squared), exponent)
     np.fill_diagonal(distances, 0.0)
     return distances
-
-
-def _scale_exponent(values: np.ndarray) -> int:
-    """0 for values whose squares neither overflow nor underflow (ordinary features), else
-    the power of two that brings their largest magnitude into [0.5, 1)."""
-    largest = float(np.max(np.abs(values))) if values.size else 0.0
-    if largest == 0.0 or _SAFE_SCALE[0] <= largest <= _SAFE_SCALE[1]:
-        return 0
-    return int(np.frexp(largest)[1])
 
 
 def top_indices(scores: np.ndarray, count: int) -> np.ndarray:
@@ -236,10 +227,10 @@ def dpp(
     off_diagonal = distances[~np.eye(len(scores), dtype=bool)]
     sigma = float(np.median(off_diagonal)) if off_diagonal.size else 1.0
     sigma = sigma if sigma > 0 else 1.0
-    exponent = _scale_exponent(np.array(sigma))  # D²/σ² of distances ~1e160 overflowed
+    exponent = scale_exponent(np.array(sigma))  # D²/σ² of distances ~1e160 overflowed
     distances, sigma = np.ldexp(distances, -exponent), float(np.ldexp(sigma, -exponent))
     quality = np.maximum(scores, 1e-12) ** gamma
-    quality = np.ldexp(quality, -_scale_exponent(quality))  # regret's ~1e160: L overflowed
+    quality = np.ldexp(quality, -scale_exponent(quality))  # regret's ~1e160: L overflowed
     kernel = quality[:, None] * np.exp(-np.square(distances) / (2 * sigma**2)) * quality[None, :]
     gains = np.diag(kernel).copy()
     factors = np.zeros((size, len(scores)))

@@ -188,6 +188,17 @@ def test_disagreement_hand_case():
     np.testing.assert_allclose(scores, [max(a01, a02)])
 
 
+def test_disagreement_of_utilities_far_from_unit_scale():
+    # the hand case with every utility ×1e160: the Gram matrix overflowed (every score inf,
+    # a RuntimeWarning); now the diversity term, which dominates there, is the same RMS ×1e160
+    pool = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]) * 1e160
+    samples = np.array([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]])
+    log_density = np.log(np.array([0.5, 1.0, 0.25]))
+    slates, scores = acq.disagreement(plan_input(samples, log_density, pool), lam=0.01)
+    np.testing.assert_array_equal(slates, [[0, 2]])
+    np.testing.assert_allclose(scores, [0.01 * np.sqrt(2 / 3) * 1e160], rtol=1e-15)
+
+
 def test_disagreement_distance_is_the_weight_distance_on_standardised_features(rng):
     # On many standardised, uncorrelated features the RMS utility difference is ‖w_a − w_b‖.
     pool = rng.standard_normal((200_000, 3))
