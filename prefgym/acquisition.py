@@ -104,10 +104,11 @@ def volume_removal(log_probs: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Expected removed volume ``1 − Σ_r p̄_r²``, shape (C,).
 
     Maximising it prefers queries whose answers are hard to predict. (The reference
-    maximises ``Σ_r p̄_r²`` instead — the most predictable query — a sign error.)
+    maximises ``Σ_r p̄_r²`` instead — the most predictable query — a sign error.) At least
+    0: a certain answer under weights summing to 1 + 2⁻⁵² is 0, not −4e-16.
     """
     marginal = predictive(log_probs, weights)
-    return 1.0 - np.square(marginal).sum(axis=1)
+    return np.maximum(1.0 - np.square(marginal).sum(axis=1), 0.0)
 
 
 def ranking_error_reduction(log_probs: np.ndarray, weights: np.ndarray,

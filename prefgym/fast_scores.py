@@ -206,7 +206,7 @@ def _chunked(name: str, query_type: QueryType, pool: ExpUtilities, count: int,
         kernel(pool, take, [w[:c] for w in scratch.work], query_type, delta, marginal[:, rows],
                None if conditional is None else conditional[rows])
     if not information:
-        return 1.0 - np.square(marginal).sum(axis=0)
+        return np.maximum(1.0 - np.square(marginal).sum(axis=0), 0.0)  # as acquisition's
     entropy = -np.sum(marginal * np.log(np.maximum(marginal, 1e-300)), axis=0)
     return np.maximum((entropy - conditional) / _LN2, 0.0)
 

@@ -85,6 +85,19 @@ def test_scores_are_stable_for_huge_utilities():
     assert information[0] == pytest.approx(1.0)  # the samples disagree with certainty
 
 
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("top", [1, 100])  # the fast path, and log space for all four
+def test_volume_removal_of_a_certain_answer_is_zero_not_negative(precision, top):
+    # δ = 1e8: every sample answers "about equal" with certainty, so no volume is removed;
+    # the particle weights sum to 1 + 2⁻⁵², and 1 − p̄² came out −4.9e-15
+    belief = pg.ParticleBelief(2, num_samples=300, delta=1e8, rng=0)
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((5, 2)))
+    optimizer = pg.QueryOptimizer("volume_removal", query_type="weak", precision=precision,
+                                  top_candidates=top)
+    scores = optimizer.scores(belief, pool, [[0, 1], [1, 2], [2, 3], [3, 4]])
+    np.testing.assert_array_equal(scores, 0.0)
+
+
 def test_volume_removal_prefers_uncertain_queries():
     # The reference maximised Σ p̄², choosing the most predictable query; removed volume
     # must rank a 50/50 query above a 99/1 one.
