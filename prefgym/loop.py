@@ -9,6 +9,7 @@ answer and measures what was learned. The Gymnasium env, :func:`simulate`,
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -336,6 +337,10 @@ def simulate(
         raise ValueError(f"pool: feature dimension {pool.dim} must match the user's weights "
                          f"({None if weights is None else len(weights)}) and the belief "
                          f"({belief.dim})")
+    size = optimizer.query_type.size
+    if size <= len(pool) and num_queries > math.comb(len(pool), size):  # before any answer
+        raise ValueError(f"num_queries: the pool has only {math.comb(len(pool), size)} "
+                         f"distinct queries to ask, not {num_queries}")
     choosing, answering = np.random.SeedSequence(
         as_generator(rng).integers(2**63, size=2)).spawn(2)
     choosing = np.random.default_rng(choosing)

@@ -56,6 +56,18 @@ def test_simulate_asks_a_last_batch_that_only_fewer_slates_fill(rng):
                     pg.ParticleBelief(2, 20, rng=rng), 5, rng)
 
 
+def test_simulate_refuses_more_queries_than_the_pool_has_before_asking_any(rng):
+    # it asked all 3 pairs, updating the belief three times, and then raised
+    pool = pg.TrajectorySet(rng.standard_normal((3, 2)))
+    belief = pg.ParticleBelief(2, 20, rng=rng)
+    samples = belief.samples.copy()
+    with pytest.raises(ValueError, match="^num_queries: the pool has only 3 distinct queries "
+                                         "to ask, not 4$"):
+        pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0]), pg.QueryOptimizer(), belief, 4, rng)
+    assert belief.num_answers == 0 and belief.history == []
+    np.testing.assert_array_equal(belief.samples, samples)
+
+
 def test_simulate_rejects_mismatched_pieces(rng):
     pool = pg.TrajectorySet(rng.standard_normal((20, 3)))
     belief = pg.ParticleBelief(3, 50, rng=rng)
