@@ -51,12 +51,14 @@ def as_step_features(value: Any, count: int, dim: int) -> np.ndarray:
 
 
 def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
-    """A float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else any
-    d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
+    """A finite float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else
+    any d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
     array = _real_array(value, name, "(..., d)")
     if array.ndim == 0 or array.shape[-1] == 0 or (dim is not None and array.shape[-1] != dim):
         wanted = "d ≥ 1" if dim is None else f"d = {dim}"
         raise ValueError(f"{name}: expected shape (..., d) with {wanted}, got {array.shape}")
+    if not np.all(np.isfinite(array)):  # a belief's utilities of them were NaN, silently
+        raise ValueError(f"{name}: contains NaN or infinite values")
     return array
 
 

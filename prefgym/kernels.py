@@ -69,8 +69,6 @@ def _rows(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     rows = as_feature_rows(value, dim, name)
     if rows.ndim != 2:
         raise ValueError(f"{name}: expected shape (n, d), got {rows.shape}")
-    if not np.all(np.isfinite(rows)):
-        raise ValueError(f"{name}: contains NaN or infinite values")
     return rows
 
 

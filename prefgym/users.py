@@ -125,8 +125,6 @@ class SoftmaxUser:
         """
         features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
-        if not np.all(np.isfinite(features)):
-            raise ValueError("features: contains NaN or infinite values")
         return features @ self.weights
 
     def rewards(self, query: Query) -> np.ndarray:
@@ -245,8 +243,6 @@ class FunctionUser(SoftmaxUser):
         features = as_feature_rows(features)
         self._check_dim(features.shape[-1], "features", "the rows")
         rows = features.reshape(-1, features.shape[-1])
-        if not np.all(np.isfinite(rows)):  # the caller's fault, not reward_fn's
-            raise ValueError("features: contains NaN or infinite values")
         values = self.reward_fn(rows)
         if np.iscomplexobj(values):
             raise ValueError("reward_fn: expected it to return real numbers, got complex ones")

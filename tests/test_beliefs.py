@@ -199,6 +199,16 @@ def test_bad_options_are_rejected(options, name):
             cls(**arguments)
 
 
+@pytest.mark.parametrize("kind", ["particles", "mcmc", "gp", "ensemble"])
+def test_utilities_refuse_non_finite_features(kind):
+    # they were NaN or ±inf, silently (the GP's with a RuntimeWarning from its cosines)
+    belief = pg.make_belief(kind, pg.TrajectorySet(np.eye(2)), num_samples=4, rng=0)
+    for bad in ([[np.nan, 1.0]], [[np.inf, 1.0]], np.full((2, 3, 2), -np.inf)):
+        with pytest.raises(ValueError, match="^features: contains NaN or infinite values$"):
+            belief.utilities(bad)
+    assert belief.utilities([[0.5, 1.0]]).shape == (1, 4)
+
+
 def test_bad_beta_ranges_features_and_demonstrations_are_named():
     for bad in (None, 5):  # "object of type 'NoneType' has no len()"
         with pytest.raises(TypeError, match="^beta_range: expected .low, high."):
