@@ -123,6 +123,9 @@ class TrajectorySet:
 
     def __getitem__(self, index: Any) -> Trajectory | TrajectorySet:
         """An int gives a :class:`Trajectory`; a slice, mask or index array gives a subset."""
+        if isinstance(index, bool | np.bool_):  # an int to Python: pool[True] was pool[1]
+            raise TypeError(f"index: expected an int, a slice, a mask or an index array, "
+                            f"got the bool {index!r}")
         if isinstance(index, int | np.integer):
             i = int(index)
             if not -len(self) <= i < len(self):

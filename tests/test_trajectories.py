@@ -101,6 +101,13 @@ def test_int_index_out_of_range(pool: TrajectorySet, index: int) -> None:
         pool[index]
 
 
+@pytest.mark.parametrize("index", [True, np.bool_(False)])
+def test_a_bool_index_is_refused_not_read_as_a_trajectory(pool: TrajectorySet, index) -> None:
+    with pytest.raises(TypeError, match="index: .*bool"):
+        pool[index]
+    assert len(pool[np.array([True, False, True, False])]) == 2  # a mask still selects
+
+
 @pytest.mark.parametrize(
     ("index", "rows"),
     [
