@@ -104,14 +104,27 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     return distances
 
 
+def top_set(values: np.ndarray, count: int) -> np.ndarray:
+    """The indices of the ``count`` largest ``values`` (C,), in index order, with the lowest
+    indices of a tie at the cut: the same set on every CPU (which members of a tie
+    ``argpartition`` takes depends on its SIMD kernel)."""
+    if count >= values.size:
+        return np.arange(values.size)
+    if count <= 0:
+        return np.arange(0)
+    cut = values[np.argpartition(-values, count - 1)[count - 1]]
+    above = values > cut
+    if np.count_nonzero(above) < count:  # a tie at the cut: its lowest indices
+        tied = np.flatnonzero(values == cut)
+        above[tied[:count - np.count_nonzero(above)]] = True
+    return np.flatnonzero(above)
+
+
 def top_indices(scores: np.ndarray, count: int) -> np.ndarray:
     """The ``count`` highest-scoring indices of ``scores`` (C,), best first (ties by index)."""
     if count >= scores.size:
         return np.argsort(-scores, kind="stable")
-    # argpartition takes any members of a tie at the cut: the lowest indices of it are taken
-    cut = scores[np.argpartition(-scores, count - 1)[count - 1]]
-    above = np.flatnonzero(scores > cut)
-    top = np.concatenate([above, np.flatnonzero(scores == cut)[:count - len(above)]])
+    top = top_set(scores, count)
     return top[np.lexsort((top, -scores[top]))]
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym._validation import choice, positive_int
+from prefgym.batch import top_set
 from prefgym.beliefs import systematic_resample
 from prefgym.candidates import (
     all_subsets,
@@ -93,7 +94,7 @@ def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
     variances = np.concatenate([  # chunk by chunk: small temporaries stay in cache
         utility_variances(utilities(features[rows[start:start + _STREAM_ROWS]]), weights)
         for start in range(0, len(rows), _STREAM_ROWS)])
-    chosen = np.sort(rows[np.argpartition(-variances, focus - 1)[:focus]])
+    chosen = rows[top_set(variances, focus)]
     slates = chosen[draw_candidates(focus, size, num + asked.size, rng, _NOTHING_ASKED)]
     if asked.size:
         slates = slates[~in_keys(slate_keys(slates, pool_size), asked)]
@@ -285,8 +286,7 @@ def _screen_members(extremes: np.ndarray, spread: np.ndarray, size: int, screen:
     as s^K)."""
     pool_size = len(spread)
     target = min(pool_size, screen if size == 2 else max(size + 1, int(screen ** (2 / size))))
-    uncertain = (np.argpartition(-spread, target // 3)[:target // 3] if target < pool_size
-                 else np.arange(pool_size))
+    uncertain = top_set(spread, target // 3) if target < pool_size else np.arange(pool_size)
     chosen = np.union1d(extremes, uncertain)
     if len(chosen) > target:
         chosen = rng.choice(chosen, target, replace=False)
@@ -344,7 +344,7 @@ def _pass(others: np.ndarray, problem: _Problem, pool: fast_scores.ExpUtilities,
                                          problem.delta)
     scores[others] = -np.inf
     keep = min(shortlist, pool_size - len(others))
-    top = np.argpartition(-scores, keep - 1)[:keep]
+    top = top_set(scores, keep)
     slates = np.column_stack([np.broadcast_to(others, (len(top), len(others))), top])
     slates = slates[problem.unasked(slates)]
     if not len(slates):

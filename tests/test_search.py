@@ -202,6 +202,19 @@ def test_utility_variances_by_hand():
     np.testing.assert_allclose(utility_variances(utilities, weights), [0.75, 0.0])
 
 
+def test_a_tie_at_the_focus_cut_takes_its_lowest_rows_on_any_cpu():
+    # 3 distinct trajectories, each repeated: the variances tie in blocks of 100
+    features = np.repeat(np.random.default_rng(4).standard_normal((3, 4)), 100, axis=0)
+    pool = pg.TrajectorySet(features)
+    belief = _answered_belief(pool, 2, 3)
+    variances = utility_variances(belief.utilities(pool.features), belief.weights)
+    order = np.argsort(-variances[::100])  # the blocks, least certain first
+    slates = focused_slates(belief.utilities, pool.features, belief.weights, 2, 10_000, 150,
+                            NONE_ASKED, np.random.default_rng(0))
+    expected = np.r_[np.arange(100) + 100 * order[0], np.arange(50) + 100 * order[1]]
+    assert set(slates.ravel().tolist()) == set(expected.tolist())  # not argpartition's pick
+
+
 def test_focused_slates_come_from_the_least_certain_rows_of_a_sample():
     pool = pg.TrajectorySet(np.random.default_rng(2).standard_normal((25_000, 4)))
     belief = _answered_belief(pool, 6, 3, num_samples=100)
