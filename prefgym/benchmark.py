@@ -367,7 +367,9 @@ class EpisodeStore:
 
     def add(self, record: dict[str, Any]) -> None:
         """Append one finished episode durably."""
-        with self.path.open("a") as handle:
+        # unbuffered: an append the disk refuses is cut back and leaves no rest in a buffer
+        # for the close to write after it (a fragment line that every resume refused)
+        with self.path.open("ab", buffering=0) as handle:
             append_json_line(handle, record)
         self.records[_task_id(record)] = record
 

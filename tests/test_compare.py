@@ -455,6 +455,32 @@ def test_a_torn_last_line_is_repaired_atomically(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json", EPISODES_FILE]
 
 
+def test_an_episode_the_disk_refuses_leaves_no_fragment_for_the_resume(tmp_path):
+    # A full disk in the middle of a line (here a file-size limit): the journal was cut back,
+    # but the rest of the line, still in the handle's buffer, was written at the close, as a
+    # line of its own that every resume refused ("line N is not an episode record").
+    import resource
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (3000, resource.RLIM_INFINITY))
+
+    config = dataclasses.replace(SMALL, seeds=10)
+    code = ("import json, sys; from prefgym.benchmark import CompareConfig, compare; "
+            "compare(CompareConfig.from_dict(json.loads(sys.argv[1])), sys.argv[2], "
+            "progress=False)")
+    stopped = subprocess.run([sys.executable, "-c", code, json.dumps(config.as_dict()),
+                              str(tmp_path)], preexec_fn=small_files, capture_output=True,
+                             text=True, timeout=600)
+    assert stopped.returncode != 0 and "File too large" in stopped.stderr, stopped.stderr
+    journal = tmp_path / EPISODES_FILE
+    kept = journal.read_text()
+    assert kept.endswith("\n") and 0 < len(kept.splitlines()) < 10
+    assert all(json.loads(line)["seed"] == seed for seed, line in enumerate(kept.splitlines()))
+    episodes = compare(config, tmp_path, progress=False)
+    assert [e["seed"] for e in episodes] == list(range(10))
+    assert journal.read_text().startswith(kept) and len(journal.read_text().splitlines()) == 10
+
+
 def test_numpy_integers_are_taken_as_the_ints_they_are(tmp_path):
     config = CompareConfig(envs=SMALL.envs, policies=SMALL.policies, seeds=np.int64(2),
                            budget=np.int32(2), num_candidates=np.int64(50),
