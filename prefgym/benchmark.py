@@ -324,10 +324,14 @@ class EpisodeStore:
                 f"({_differences(stored.get('settings'), config.settings())}); use "
                 "another --out, or the options it was run with"
             )
-        if stored is None or stored.get("key") != config.key():  # a run that stored nothing
-            write_text_atomically(config_path, json.dumps(  # (stopped early) claims nothing
-                {"key": config.key(), "settings": config.settings()}, indent=2))
-        self.records = self._read(config.key())
+        try:
+            if stored is None or stored.get("key") != config.key():  # a run that stored
+                write_text_atomically(config_path, json.dumps(  # nothing claims nothing
+                    {"key": config.key(), "settings": config.settings()}, indent=2))
+            self.records = self._read(config.key())
+        except OSError as error:  # a full disk: the files are as they were
+            raise ValueError(f"out: cannot write into {str(self.out_dir)!r} "
+                             f"({error.strerror})") from None
 
     def _has_episodes(self) -> bool:
         """Whether the journal holds any line (a record, or one to be refused)."""
@@ -366,11 +370,18 @@ class EpisodeStore:
         return records
 
     def add(self, record: dict[str, Any]) -> None:
-        """Append one finished episode durably."""
+        """Append one finished episode durably; where the disk refuses it, a ValueError
+        naming ``out`` (the episodes before it stay in the journal)."""
         # unbuffered: an append the disk refuses is cut back and leaves no rest in a buffer
         # for the close to write after it (a fragment line that every resume refused)
-        with self.path.open("ab", buffering=0) as handle:
-            append_json_line(handle, record)
+        try:
+            with self.path.open("ab", buffering=0) as handle:
+                append_json_line(handle, record)
+        except OSError as error:
+            raise ValueError(f"out: cannot save an episode in {str(self.path)!r} "
+                             f"({error.strerror}); the episodes before it are saved: once "
+                             "it can be written, run the same command again to resume"
+                             ) from None
         self.records[_task_id(record)] = record
 
 

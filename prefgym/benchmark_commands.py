@@ -44,8 +44,13 @@ def _run_compare(args: argparse.Namespace) -> None:
                "policies": list(dict.fromkeys(e["policy"] for e in episodes)),
                "beliefs": list(dict.fromkeys(e["belief"] for e in episodes)),
                **config.settings()}
-    paths = write_report(args.out, episodes, max_bits,
-                         {"config": covered, "config_key": config.key()})
+    try:
+        paths = write_report(args.out, episodes, max_bits,
+                             {"config": covered, "config_key": config.key()})
+    except OSError as error:  # a full disk: each file is the old one or none
+        raise ValueError(f"out: cannot write the report into {str(args.out)!r} "
+                         f"({error.strerror}); every episode is saved: once it can be "
+                         "written, run the same command again to write it") from None
     print(format_table(summarize(episodes, max_bits)))
     paired = paired_differences(episodes)
     if paired:
