@@ -136,6 +136,45 @@ def test_the_rebuild_command_of_a_pool_with_actions_stores_them(cache):
     assert pool.metadata[0]["pool"]["command"].endswith("--seed 0 --store-actions")
 
 
+def test_a_full_disk_is_one_line_and_the_rerun_goes_on(cache, tmp_path, monkeypatch,
+                                                        capsys):
+    # an OSError traceback, at a shard and at the pool's cache entry
+    import errno
+
+    from prefgym import cli
+
+    real_fsync, allowed = os.fsync, [0]
+
+    def fsync(descriptor):
+        if allowed[0] == 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        allowed[0] -= 1
+        return real_fsync(descriptor)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    output = tmp_path / "pool.npz"
+    args = ["build-pool", "mountaincar", "--size", "12", "--horizon", "5", "--seed", "3",
+            "--quiet", "-o", str(output)]
+    for budget, done in ((4, 2), (20, 12)):  # 2 shards (a file and its folder each), then 10
+        allowed[0] = budget
+        assert cli.main(args) == 2
+        (work,) = cache.glob("mountaincar-*.work")
+        refused = (work / f"shard-{done:06d}.npz" if done < 12
+                   else work.with_suffix(".npz"))
+        assert capsys.readouterr().err.splitlines() == [
+            f"prefgym: error: cache: cannot write '{refused}' (No space left on device); the "
+            "finished shards are kept: once it can be written, run the same command again "
+            "to go on"]
+        assert sorted(p.name for p in work.iterdir()) == [f"shard-{k:06d}.npz"
+                                                          for k in range(done)]
+        assert not output.exists() and not list(cache.glob("*.npz"))
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    assert cli.main(args) == 0
+    _same(TrajectorySet.load(output),
+          build_pool("mountaincar", n=12, horizon=5, seed=3, progress=False, cache=False))
+    assert not list(cache.glob("*.work"))
+
+
 def test_a_build_without_the_cache_writes_no_shard(cache, monkeypatch):
     # Its shards went to a temporary folder, which a SIGKILL left behind for good.
     from prefgym.sources import build

@@ -158,7 +158,10 @@ def _build_shards(recipe: _Recipe, items: Sequence[_Item], work: Path | None, wo
             if work is None:
                 kept[index] = results
             else:
-                _write_shard(_shard_path(work, index), results)
+                try:
+                    _write_shard(_shard_path(work, index), results)
+                except OSError as error:
+                    raise _unwritable(_shard_path(work, index), error) from None
             bar.update(len(results))
     if work is None:
         return [r for k in range(len(shards)) for r in kept[k]]
@@ -456,8 +459,19 @@ def build_pool(
             records.append(record)
         pool = TrajectorySet(features, records, spec.feature_names)
         if cache:
-            pool.save(path)
+            try:
+                pool.save(path)
+            except OSError as error:
+                raise _unwritable(path, error) from None
     return pool
+
+
+def _unwritable(path: Path, error: OSError) -> ValueError:
+    """The error of a cache file the disk refuses (a full disk): it is as it was, and every
+    finished shard is kept."""
+    return ValueError(f"cache: cannot write {str(path)!r} ({error.strerror}); the finished "
+                      "shards are kept: once it can be written, run the same command again "
+                      "to go on")
 
 
 @contextlib.contextmanager
