@@ -303,7 +303,11 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
     with _claimed(Path(config.out)) as out:
-        return _train(config, out, progress)
+        try:
+            return _train(config, out, progress)
+        except OSError as error:  # a full disk: each checkpoint is whole or absent
+            raise ValueError(f"out: cannot write into {str(out)!r} ({error.strerror})"
+                             ) from None
 
 
 def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
