@@ -187,6 +187,25 @@ def test_render_to_an_impossible_output_is_one_line_before_any_work(
     assert "folder" in err
 
 
+def test_render_on_a_full_disk_is_one_line_and_keeps_the_old_clip(tmp_path, monkeypatch,
+                                                                  capsys):
+    # an OSError traceback from the encoder
+    import errno
+
+    def full(frames, path, fps):
+        path.write_bytes(b"GIF89a")  # part of it, then the disk is full
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    clip = tmp_path / "c.gif"
+    clip.write_bytes(b"the clip before")
+    monkeypatch.setattr(replay_module, "_write_gif", full)
+    status, err = _cli(["render", "mountaincar", "0", "-o", str(clip), "--stride", "50"],
+                       capsys)
+    assert (status, err) == (2, f"prefgym: error: --output: cannot write '{clip}' (No space "
+                                "left on device)\n")
+    assert clip.read_bytes() == b"the clip before" and sorted(tmp_path.iterdir()) == [clip]
+
+
 def test_render_of_a_truncated_pool_is_one_line(tmp_path, capsys):
     pool_file = tmp_path / "pool.npz"
     load_pool("mountaincar").save(pool_file)

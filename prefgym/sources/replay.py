@@ -363,4 +363,7 @@ def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stri
     positive_int(fps, "fps")  # before the rendering, not after it
     path = check_clip_output(record, path)
     frames = render_frames(record, stride, size)
-    return save_clip(frames, path, fps), len(frames)
+    try:
+        return save_clip(frames, path, fps), len(frames)
+    except OSError as error:  # a full disk: the clip at ``path`` is as it was
+        raise ValueError(f"output: cannot write {str(path)!r} ({error.strerror})") from None
