@@ -78,7 +78,9 @@ def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple], workers: int
     ray_address : str, optional
         An existing Ray cluster; default starts a local one and shuts it down at the end.
 
-    Closing the generator early (an error, SIGINT, SIGTERM) stops the local workers at once.
+    Closing the generator early (an error, SIGINT, SIGTERM) stops the local workers at once;
+    a local worker that dies (killed) ends the run with a ValueError the first time a result
+    is awaited for a second after it.
     """
     if backend == "ray":
         return _run_ray(function, tasks, workers, ray_address)
@@ -94,7 +96,27 @@ def _run_local(function: Callable[..., Any], tasks: Sequence[tuple],
     context = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
     with context.Pool(min(workers, len(tasks)), initializer=_start_worker) as pool:
         # leaving the block (also when the generator is closed) terminates the workers
-        yield from pool.imap_unordered(_call, [(function, task) for task in tasks])
+        started = list(pool._pool)  # they never exit on their own while the pool runs
+        results = pool.imap_unordered(_call, [(function, task) for task in tasks])
+        for _ in tasks:
+            yield _next_result(results, started)
+
+
+def _next_result(results: Any, workers: list[Any]) -> Any:
+    """The next result of ``results``, or a ValueError once one of ``workers`` has died (the
+    OOM killer, a ``kill -9``): the pool starts another, but the task it held never comes
+    back, and the run waited for it forever."""
+    while True:
+        try:
+            return results.next(timeout=1)
+        except multiprocessing.TimeoutError:
+            dead = next((w for w in workers if w.exitcode is not None), None)
+            if dead is not None:
+                how = (f"killed by {signal.Signals(-dead.exitcode).name}" if dead.exitcode < 0
+                       else f"exit status {dead.exitcode}")
+                raise ValueError(f"workers: a worker process died ({how}; out of memory?) "
+                                 "and its task with it; what finished is kept: run the same "
+                                 "command again to go on") from None
 
 
 def _start_worker() -> None:

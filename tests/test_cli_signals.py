@@ -41,3 +41,30 @@ def test_a_signal_stops_compare_in_one_line_keeping_the_episodes(tmp_path, signu
         os.killpg(child.pid, 0)
     records = [json.loads(x) for x in journal.read_text().splitlines()]
     assert 2 <= len(records) < 1000 and all(len(r["alignment"]) == 31 for r in records)
+
+
+def test_a_worker_killed_mid_task_stops_the_run_with_one_error_instead_of_a_hang():
+    # the OOM killer or a `kill -9` of one worker: the pool started another, the task it held
+    # never came back, and compare or build-pool waited for it forever
+    code = """if True:
+        import os, signal
+        from prefgym._backends import run_tasks
+
+        def die_at_two(value):
+            if value == 2:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return value
+
+        done = []
+        try:
+            for value in run_tasks(die_at_two, [(k,) for k in range(6)], workers=2):
+                done.append(value)
+        except ValueError as error:
+            print(sorted(done), error)
+    """
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == (
+        "[0, 1, 3, 4, 5] workers: a worker process died (killed by SIGKILL; out of memory?) "
+        "and its task with it; what finished is kept: run the same command again to go on\n")
