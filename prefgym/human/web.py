@@ -277,6 +277,12 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
                 return self._error(HTTPStatus.CONFLICT, str(error))
             except (ValueError, TypeError) as error:  # a bad body or answer
                 return self._error(HTTPStatus.BAD_REQUEST, str(error))
+            except OSError as error:  # a full disk: the file keeps what it had (no bug)
+                self.log_message("cannot write the session file %r (%s)",
+                                 str(app.session.path), error.strerror)
+                return self._error(HTTPStatus.SERVICE_UNAVAILABLE,
+                                   f"The answer could not be saved ({error.strerror}); "
+                                   "please tell the experimenter.")
             return self._json(HTTPStatus.OK, state)
 
     return Handler
