@@ -254,10 +254,18 @@ def test_a_full_disk_during_ask_is_one_line_and_keeps_the_answers_before(
         f"prefgym: error: --session: cannot save the answer to question 2 in '{session}' (No "
         "space left on device); the answers before it are saved: once the file can be "
         f"written, resume with: prefgym ask --session {session}"]
+    monkeypatch.setattr(os, "fsync", fsync)
+    allowed[0] = 1  # answer 2 is written, query 3 is not
+    monkeypatch.setattr("sys.stdin", io.StringIO("2\n"))
+    assert cli.main(["ask", "--session", str(session)]) == 2
+    assert capsys.readouterr().err.splitlines() == [  # it said the answer was not saved
+        f"prefgym: error: --session: the answer to question 2 is saved, but the next "
+        f"question cannot be written to '{session}' (No space left on device): once the "
+        f"file can be written, resume with: prefgym ask --session {session}"]
     monkeypatch.setattr(os, "fsync", real_fsync)
     with Session.resume(session) as resumed:
-        assert [entry["answer"] for entry in resumed.history] == [0]
-        assert resumed.pending.number == 2
+        assert [entry["answer"] for entry in resumed.history] == [0, 1]
+        assert resumed.pending.number == 3
 
 
 def test_old_option_spellings_still_work_with_a_warning(tmp_path):

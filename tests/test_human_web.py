@@ -240,6 +240,20 @@ def test_a_full_disk_is_a_503_the_page_shows_and_one_log_line(tmp_path, monkeypa
         full[0] = False  # the answer again, once the disk has room
         status, state = request(url + "answer", {"number": 1, "answer": 0})
         assert status == 200 and state["number"] == 2 and state["answered"] == 1
+        real_append = Session._append
+
+        def refuse_queries(session, record):  # the answer is written, the next query not
+            if record["kind"] == "query":
+                raise OSError(errno.ENOSPC, "No space left on device")
+            real_append(session, record)
+
+        monkeypatch.setattr(Session, "_append", refuse_queries)
+        capsys.readouterr()
+        status, reply = request(url + "answer", {"number": 2, "answer": 1})
+        assert (status, reply) == (503, {"error": "Your answer is saved, but the next question "
+                                                  "could not be prepared (No space left on "
+                                                  "device); please tell the experimenter."})
+        assert "cannot write the next query to" in capsys.readouterr().err
 
 
 def test_idle_and_half_sent_connections_hold_no_thread_nor_delay_answers(tmp_path):

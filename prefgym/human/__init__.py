@@ -11,8 +11,14 @@
 
 from prefgym.human.clips import ClipStore
 from prefgym.human.report import session_report
-from prefgym.human.session import PendingQuery, Session, SessionConfig, StaleAnswer
+from prefgym.human.session import (
+    NextQueryUnsaved,
+    PendingQuery,
+    Session,
+    SessionConfig,
+    StaleAnswer,
+)
 from prefgym.human.user import HumanUser, StopAsking, parse_answer
 
-__all__ = ["ClipStore", "HumanUser", "PendingQuery", "Session", "SessionConfig", "StaleAnswer",
-           "StopAsking", "parse_answer", "session_report"]
+__all__ = ["ClipStore", "HumanUser", "NextQueryUnsaved", "PendingQuery", "Session",
+           "SessionConfig", "StaleAnswer", "StopAsking", "parse_answer", "session_report"]

@@ -12,7 +12,7 @@ from prefgym._argtypes import add_deprecated, all_as_none, at_least, count_or_al
 from prefgym._files import write_text_atomically
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
-from prefgym.human.session import Session, SessionConfig
+from prefgym.human.session import NextQueryUnsaved, Session, SessionConfig
 from prefgym.queries import QUERY_TYPES
 
 # Session options a command line may set; None (not given) keeps the default or the file's.
@@ -76,6 +76,12 @@ def _ask(args: argparse.Namespace) -> None:
                 answer = person.read_answer(pending.query)
                 try:
                     session.submit(pending.number, answer)
+                except NextQueryUnsaved as error:  # a full disk after the answer
+                    raise ValueError(
+                        f"session: the answer to question {pending.number} is saved, but the "
+                        f"next question cannot be written to {str(session.path)!r} "
+                        f"({error.strerror}): once the file can be written, resume with: "
+                        f"prefgym ask --session {session.path}") from None
                 except OSError as error:  # a full disk: this answer is not in the file
                     raise ValueError(
                         f"session: cannot save the answer to question {pending.number} in "

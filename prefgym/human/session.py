@@ -62,6 +62,11 @@ class StaleAnswer(ValueError):
     """An answer for a query that is not the one waiting (answered already, or never asked)."""
 
 
+class NextQueryUnsaved(OSError):
+    """The answer is saved, but the file refused the next query (a full disk): resuming the
+    session shows that query again."""
+
+
 @dataclass(frozen=True)
 class SessionConfig:
     """What a session asks and how it chooses.
@@ -509,6 +514,9 @@ class Session:
             ``number`` is not the waiting query. Nothing changes.
         ValueError
             The answer is invalid for the query. Nothing changes.
+        OSError
+            The file refused the answer (a full disk): nothing changes. A
+            :class:`NextQueryUnsaved` when it took the answer and refused the next query.
         """
         if self.read_only:
             raise ValueError("session: opened read-only; nothing can be answered")
@@ -521,7 +529,10 @@ class Session:
         if answer is not None:
             answer = canonical_answer(self.pending.query.query_type, answer)
         self._accept(self.pending, answer, None)
-        self._advance()
+        try:
+            self._advance()
+        except OSError as error:
+            raise NextQueryUnsaved(error.errno, error.strerror) from error
 
     def _accept(self, pending: PendingQuery, answer: Any, recorded: dict[str, Any] | None
                 ) -> None:

@@ -47,7 +47,7 @@ from typing import Any
 from prefgym._validation import boolean, is_integer, positive_float, positive_int
 from prefgym.human.clips import ClipStore
 from prefgym.human.page import PAGE
-from prefgym.human.session import Session, StaleAnswer
+from prefgym.human.session import NextQueryUnsaved, Session, StaleAnswer
 from prefgym.human.user import answer_hint, question_text
 
 _MAX_BODY = 4096
@@ -277,6 +277,12 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
                 return self._error(HTTPStatus.CONFLICT, str(error))
             except (ValueError, TypeError) as error:  # a bad body or answer
                 return self._error(HTTPStatus.BAD_REQUEST, str(error))
+            except NextQueryUnsaved as error:  # the answer is in the file, the next query not
+                self.log_message("cannot write the next query to %r (%s)",
+                                 str(app.session.path), error.strerror)
+                return self._error(HTTPStatus.SERVICE_UNAVAILABLE,
+                                   f"Your answer is saved, but the next question could not be "
+                                   f"prepared ({error.strerror}); please tell the experimenter.")
             except OSError as error:  # a full disk: the file keeps what it had (no bug)
                 self.log_message("cannot write the session file %r (%s)",
                                  str(app.session.path), error.strerror)
