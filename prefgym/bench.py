@@ -39,7 +39,7 @@ from prefgym.candidates import all_subsets, random_subsets
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import FullRanking, Preference, Query, WeakComparison
 from prefgym.search import focused_slates
-from prefgym.stats import MARKS, bootstrap_half_width
+from prefgym.stats import bootstrap_half_width, marks_within
 from prefgym.trajectories import TrajectorySet
 from prefgym.users import SoftmaxUser
 
@@ -424,7 +424,7 @@ def efficiency(
         curves = np.array([e["alignment"] for e in groups[config.envs[0], name, "particles"]])
         mean, half = curves.mean(axis=0), bootstrap_half_width(curves)
         record: dict[str, Any] = {"bench": "efficiency", "acquisition": name, "seeds": seeds}
-        for mark in sorted({m for m in (*MARKS, num_queries) if m <= num_queries}):
+        for mark in marks_within(num_queries):
             record[f"alignment@{mark}"] = round(float(mean[mark]), 3)
             record[f"ci95@{mark}"] = round(float(half[mark]), 3)
         records.append(record)

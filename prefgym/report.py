@@ -20,10 +20,10 @@ import numpy as np
 from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
 from prefgym.stats import (
-    MARKS,
     bootstrap_mean,
     curve_areas,
     half_width,
+    marks_within,
     paired_difference,
     queries_to_reach,
     versions,
@@ -94,10 +94,9 @@ def summarize(episodes: Sequence[dict[str, Any]], max_bits: float) -> list[dict[
             "bits_per_query": np.array([mean_asked(r, "expected_bits") for r in records]),
             "ms_per_query": np.array([1e3 * mean_asked(r, "seconds") for r in records]),
         }
-        for mark in MARKS:
-            if mark <= budget:
-                per_seed[f"alignment@{mark}"] = align[:, mark]
-                per_seed[f"tau@{mark}"] = tau[:, mark]
+        for mark in marks_within(budget):
+            per_seed[f"alignment@{mark}"] = align[:, mark]
+            per_seed[f"tau@{mark}"] = tau[:, mark]
         row: dict[str, Any] = {"env": env_id, "belief": belief, "policy": policy,
                                "seeds": len(records)}
         for name, values in per_seed.items():
@@ -184,22 +183,31 @@ TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ
 """Printed once under :func:`format_table`'s table."""
 
 
+def _regret_name(row: dict[str, Any]) -> str:
+    """A summary row's final regret, ``regret@<budget>``."""
+    return next(name for name in row if name.startswith("regret@") and "_" not in name)
+
+
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The printed summary: alignment at 10/30, AUC, τ at 10/30, final regret and held-out
-    accuracy, bits/query, ms/query (mean ± 95% CI), with :data:`TABLE_NOTE` under it; a
-    belief column when the rows have more than one belief."""
+    """The printed summary: alignment and τ after 10 and 30 queries and at the end of the
+    budget (those the budget reaches), AUC, final regret and held-out accuracy, bits/query,
+    ms/query (mean ± 95% CI), with :data:`TABLE_NOTE` under it; a belief column when the
+    rows have more than one belief."""
     several = len({r["belief"] for r in rows}) > 1
-    header = ["env", *(["belief"] if several else []), "policy", "seeds", "align@10",
-              "align@30", "AUC", "τ@10", "τ@30", "regret", "acc", "bits/query", "ms/query"]
+    budgets = {int(_regret_name(r).removeprefix("regret@")) for r in rows}
+    marks = [mark for mark in sorted({10, 30} | budgets)
+             if any(f"alignment@{mark}" in r for r in rows)]
+    header = ["env", *(["belief"] if several else []), "policy", "seeds",
+              *(f"align@{mark}" for mark in marks), "AUC", *(f"τ@{mark}" for mark in marks),
+              "regret", "acc", "bits/query", "ms/query"]
     lines = []
     for r in rows:
-        regret = next(name for name in r if name.startswith("regret@") and "_" not in name)
         lines.append([
             r["env"].removeprefix("prefgym/"), *([r["belief"]] if several else []),
-            r["policy"], str(r["seeds"]), format_interval(r, "alignment@10", 3),
-            format_interval(r, "alignment@30", 3), format_interval(r, "auc", 3),
-            format_interval(r, "tau@10", 3), format_interval(r, "tau@30", 3),
-            format_interval(r, regret, 3), format_interval(r, "heldout_accuracy", 2),
+            r["policy"], str(r["seeds"]),
+            *(format_interval(r, f"alignment@{mark}", 3) for mark in marks),
+            format_interval(r, "auc", 3), *(format_interval(r, f"tau@{mark}", 3) for mark in marks),
+            format_interval(r, _regret_name(r), 3), format_interval(r, "heldout_accuracy", 2),
             f"{format_interval(r, 'bits_per_query', 3)} / {r['bits_ceiling']:.2f}",
             format_interval(r, "ms_per_query", 2)])
     return f"{aligned_table(header, lines)}\n{TABLE_NOTE}"

@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 
 MARKS = (10, 20, 30)
-"""Query counts at which alignment is reported."""
+"""Query counts at which alignment is reported (those within the budget, and the budget)."""
+
+
+def marks_within(budget: int) -> list[int]:
+    """The query counts to report for episodes of ``budget`` queries: the :data:`MARKS` it
+    reaches, and the budget itself (the end)."""
+    return sorted({mark for mark in MARKS if mark <= budget} | {budget})
 
 _BOOTSTRAP_RESAMPLES = 2000
 _VERSIONED = ("prefgym", "numpy", "scipy", "gymnasium", "highway-env", "mujoco", "pettingzoo",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 import warnings
@@ -326,6 +327,29 @@ def test_the_summary_table_has_the_columns_of_every_budget(tmp_path):
     assert [row["env"] for row in rows] == ["E", "F"]
     assert rows[0]["regret@2"] and not rows[0]["regret@11"] and rows[1]["regret@11"]
     assert all(path.exists() for path in paths.values())
+
+
+def test_the_printed_table_shows_alignment_and_tau_at_the_end_of_any_budget():
+    # a budget under 10 printed "-" in every alignment and τ column; 100 stopped at 30
+    from prefgym.report import format_table
+
+    def ramp(env, budget):
+        curve = [i / budget for i in range(budget + 1)]
+        return {**_episode(env, budget), "alignment": curve, "kendall_tau": curve[::-1]}
+
+    def header_and_row(*episodes):
+        lines = format_table(summarize(list(episodes), 1.0)).splitlines()
+        return (lines[0].split(), [cell.strip() for cell in re.split(r"\s{2,}", lines[1])])
+
+    header, row = header_and_row(ramp("E", 4))
+    assert header[:7] == ["env", "policy", "seeds", "align@4", "AUC", "τ@4", "regret"]
+    assert row[3] == "1.000 ± n/a" and row[5] == "0.000 ± n/a"  # align@4, τ@4 (one seed)
+    header, _ = header_and_row(ramp("E", 30))
+    assert header[3:8] == ["align@10", "align@30", "AUC", "τ@10", "τ@30"]  # as before
+    header, row = header_and_row(ramp("E", 100))
+    assert header[3:6] == ["align@10", "align@30", "align@100"] and row[5] == "1.000 ± n/a"
+    header, _ = header_and_row(ramp("E", 2), ramp("F", 11))
+    assert header[3:7] == ["align@2", "align@10", "align@11", "AUC"]
 
 
 def _episode(env, budget, policy="p", asked=None):
