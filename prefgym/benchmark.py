@@ -25,7 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import gymnasium as gym
 import numpy as np
@@ -51,6 +51,8 @@ from prefgym.report import REPORT_FILES
 
 EPISODES_FILE = "episodes.jsonl"
 CONFIG_FILE = "config.json"
+LOCK_FILE = ".compare.lock"
+"""Held (``flock``) by the one process that writes a results folder."""
 
 
 CONFIG_OPTIONS = {"budget": "budget", "batch_size": "batch_size", "query_type": "query_type",
@@ -306,6 +308,10 @@ class EpisodeStore:
     other settings is refused while the journal holds episodes, and replaced when it holds
     none (a run stopped before its first episode). ``config.json`` and the repaired journal
     are written atomically (a temporary file renamed into place).
+
+    One process at a time: the store holds :data:`LOCK_FILE`'s lock until :meth:`close`
+    (or the end of its ``with`` block), and a second store of the folder is refused — two
+    runs of other settings wrote their episodes into one journal that no resume could read.
     """
 
     def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
@@ -315,6 +321,26 @@ class EpisodeStore:
             if (self.out_dir / name).is_dir():
                 raise ValueError(f"out: {str(self.out_dir / name)!r} is a folder; the report "
                                  "writes a file there")
+        self._lock = _lock_folder(self.out_dir)
+        try:
+            self._open(config)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Let another process write the folder."""
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def __enter__(self) -> EpisodeStore:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _open(self, config: CompareConfig) -> None:
         self.path = self.out_dir / EPISODES_FILE
         config_path = self.out_dir / CONFIG_FILE
         stored = _read_config(config_path) if config_path.exists() else None
@@ -385,6 +411,27 @@ class EpisodeStore:
         self.records[_task_id(record)] = record
 
 
+def _lock_folder(folder: Path) -> IO[bytes] | None:
+    """``folder``'s :data:`LOCK_FILE`, opened and locked by this process, or a ValueError
+    when another holds it; None where there is no ``flock`` (not POSIX: no lock)."""
+    try:
+        import fcntl  # POSIX-only: here, so that importing prefgym works anywhere
+    except ImportError:
+        return None
+    try:
+        handle = (folder / LOCK_FILE).open("ab")
+    except OSError as error:
+        raise ValueError(f"out: cannot write into {str(folder)!r} ({error.strerror})") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise ValueError(f"out: another prefgym compare is writing into {str(folder)!r}; "
+                         "wait for it to finish (then run this again to add to its "
+                         "episodes), or use another --out") from None
+    return handle
+
+
 def _differences(old: Any, new: dict[str, Any]) -> str:
     """The settings that differ, as ``name old → new``."""
     if not isinstance(old, dict):
@@ -438,38 +485,40 @@ def compare(
     workers = check_backend(workers, backend, ray_address)
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
-    records = {} if store is None else store.records
-    models = {spec: model_digest(spec) for spec in config.policies}
-    for record in records.values():
-        stored = record.get("model_sha256")
-        if stored is not None and record["policy"] in models and stored != models[
-                record["policy"]]:
-            raise ValueError(f"policies: the model file of {record['policy']!r} is not the one "
-                             f"{str(store.path)!r} was run with (its SHA-256 changed); use "
-                             "another --out, or the model it was run with")
-    wanted = config.tasks()
-    todo = [t for t in wanted if _task_id(t) not in records]
-    payload = config.as_dict()
-    runner = run_tasks(run_episode, [(payload, task) for task in todo], workers, backend,
-                       ray_address)
-    with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
-              desc="episodes", unit="ep") as bar, contextlib.closing(runner):
-        for record in runner:
-            if store is None:
-                records[_task_id(record)] = record
-            else:
-                store.add(record)
-            bar.update()
-            if on_episode is not None:
-                on_episode(record)
-    return [records[_task_id(t)] for t in wanted]
+    with contextlib.nullcontext() if store is None else store:  # the folder is this run's
+        records = {} if store is None else store.records
+        models = {spec: model_digest(spec) for spec in config.policies}
+        for record in records.values():
+            stored = record.get("model_sha256")
+            if stored is not None and record["policy"] in models and stored != models[
+                    record["policy"]]:
+                raise ValueError(f"policies: the model file of {record['policy']!r} is not the one "
+                                 f"{str(store.path)!r} was run with (its SHA-256 changed); use "
+                                 "another --out, or the model it was run with")
+        wanted = config.tasks()
+        todo = [t for t in wanted if _task_id(t) not in records]
+        payload = config.as_dict()
+        runner = run_tasks(run_episode, [(payload, task) for task in todo], workers, backend,
+                           ray_address)
+        with tqdm(total=len(wanted), initial=len(wanted) - len(todo), disable=not progress,
+                  desc="episodes", unit="ep") as bar, contextlib.closing(runner):
+            for record in runner:
+                if store is None:
+                    records[_task_id(record)] = record
+                else:
+                    store.add(record)
+                bar.update()
+                if on_episode is not None:
+                    on_episode(record)
+        return [records[_task_id(t)] for t in wanted]
 
 
 def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str, Any]]:
     """Every episode ``out_dir`` holds for ``config``'s settings — of all the envs, policies
     and seeds ever run there, not only ``config``'s —, in ``config``'s order, then the rest
     in the order they were run."""
-    records = list(EpisodeStore(out_dir, config).records.values())
+    with EpisodeStore(out_dir, config) as store:
+        records = list(store.records.values())
     envs = {name: rank for rank, name in enumerate(dict.fromkeys(
         [*config.envs, *(r["env"] for r in records)]))}
     beliefs = {name: rank for rank, name in enumerate(dict.fromkeys(

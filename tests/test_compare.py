@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefgym.benchmark import EPISODES_FILE, CompareConfig, compare
+from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare
 from prefgym.report import (
     TABLE_NOTE,
     bootstrap_mean,
@@ -476,7 +476,31 @@ def test_a_torn_last_line_is_repaired_atomically(tmp_path):
     journal.write_text(complete + '{"env": "prefgym/Synth')
     compare(SMALL, tmp_path, progress=False)
     assert journal.read_text() == complete
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["config.json", EPISODES_FILE]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE, "config.json",
+                                                          EPISODES_FILE]
+
+
+def test_one_process_at_a_time_writes_a_results_folder(tmp_path):
+    # two runs of other settings into one folder both appended episodes: no resume could
+    # read the journal after that
+    from prefgym.benchmark import EpisodeStore
+
+    out = tmp_path / "run"
+    other = dataclasses.replace(SMALL, budget=3)
+    with EpisodeStore(out, SMALL):
+        with pytest.raises(ValueError, match="^out: another prefgym compare is writing into"):
+            EpisodeStore(out, other)
+        result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds",
+                         "1", "--budget", "2", "--out", str(out), "--quiet")
+        assert result.returncode == 2 and result.stderr.splitlines() == [
+            f"prefgym: error: --out: another prefgym compare is writing into '{out}'; wait "
+            "for it to finish (then run this again to add to its episodes), or use another "
+            "--out"]
+        assert not (out / EPISODES_FILE).exists()
+    assert len(compare(SMALL, out)) == 2  # the folder is free again
+    with pytest.raises(ValueError, match="holds results of a different configuration"):
+        EpisodeStore(out, other)
+    EpisodeStore(out, SMALL).close()  # a refused store let the lock go
 
 
 def test_an_episode_the_disk_refuses_leaves_no_fragment_for_the_resume(tmp_path):
