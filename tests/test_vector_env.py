@@ -118,6 +118,31 @@ def test_the_default_env_over_whole_episodes():
         assert_same(envs.step(actions), singles.step(actions), f"step {step}")
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP],
+                         ids=lambda m: m.value)
+@pytest.mark.parametrize(("limit", "batch_size"), [(3, 1), (5, 1), (2, 2)])
+def test_max_episode_steps_truncates_as_a_time_limit_does(limit, batch_size, mode):
+    # make_vec passes max_episode_steps to the vector entry point (sync mode: a TimeLimit
+    # on each env); the budget of 5 queries ends the episode too when the limit's steps
+    # spend it (5 steps of 1 query), and not before (3 steps of 1, 2 steps of 2)
+    options = {"budget": 5, "batch_size": batch_size, "max_episode_steps": limit}
+    envs, singles = native(3, mode, **options), reference(3, mode, **options)
+    assert envs.spec.kwargs["max_episode_steps"] == limit  # so the spec makes it again
+    assert_same(envs.reset(seed=2), singles.reset(seed=2), "reset")
+    rng = np.random.default_rng(0)
+    truncated = terminated = 0
+    for step in range(2 * limit + 1):  # two episodes (and an autoreset step)
+        actions = actions_for(envs, rng)
+        result = envs.step(actions)
+        assert_same(result, singles.step(actions), f"step {step}")
+        terminated += int(result[2].sum())
+        truncated += int(result[3].sum())
+    assert truncated == 6  # every env, at the limit, twice
+    assert terminated == (6 if limit * batch_size >= 5 else 0)
+    envs.close()
+    singles.close()
+
+
 def test_reset_mask_resets_only_those_envs():
     envs, singles = native(3, budget=5), reference(3, budget=5)
     assert_same(envs.reset(seed=0), singles.reset(seed=0))
@@ -198,7 +223,7 @@ def test_every_registered_id_has_the_native_vector_env(env_id):
     ({"candidate_search": True}, "candidate_search"),
     ({"focus_candidates": 50}, "focus_candidates"),
     ({"render_mode": "ansi"}, "render_mode"), ({"autoreset_mode": "Sometimes"}, "autoreset_mode"),
-    ({"budget": 0}, "budget"),
+    ({"budget": 0}, "budget"), ({"max_episode_steps": 0}, "max_episode_steps"),
 ])
 def test_unsupported_options_are_refused_by_name(options, name):
     with pytest.raises(ValueError, match=name):

@@ -63,7 +63,9 @@ class QuerySelectionVectorEnv(VectorEnv):
     ``vectorization_mode="sync"`` for them), and ``render_mode``. ``autoreset_mode``:
     ``AutoresetMode.NEXT_STEP`` (default, as ``SyncVectorEnv``), ``SAME_STEP`` (terminal
     observation and info in ``info["final_obs"]`` / ``info["final_info"]``) or
-    ``DISABLED``.
+    ``DISABLED``. ``max_episode_steps`` (which ``gym.make_vec`` passes on): an episode is
+    truncated after that many steps, as a ``TimeLimit`` on each env of a sync vector env
+    truncates it (None, the registered ids' value: the budget alone ends it).
 
     ## Reset
     ``reset(seed=s)`` seeds env e with s + e, ``reset(seed=[s_0, …])`` each env with its
@@ -80,8 +82,10 @@ class QuerySelectionVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, trajectories: Any = "synthetic",
                  render_mode: str | None = None,
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
-                 **options: Any) -> None:
+                 max_episode_steps: int | None = None, **options: Any) -> None:
         self.num_envs = positive_int(num_envs, "num_envs")
+        self.max_episode_steps = (None if max_episode_steps is None
+                                  else positive_int(max_episode_steps, "max_episode_steps"))
         if render_mode is not None:
             raise ValueError(f"render_mode: the vector env does not render, got "
                              f"{render_mode!r}; use vectorization_mode='sync' to render")
@@ -125,6 +129,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self._num_asked = np.zeros(count, dtype=np.intp)
         self.num_queries = np.zeros(count, dtype=np.int64)
         self.invalid_actions = np.zeros(count, dtype=np.int64)
+        self._elapsed = np.zeros(count, dtype=np.int64)  # steps this episode (TimeLimit's)
         self._measures = {name: np.zeros(count) for name in MEASURES}  # LearningLoop's
         self._true_rewards = np.zeros((count, len(self.trajectories)))
         self._rankings = TrueRankings(np.zeros((count, len(self.trajectories))))
@@ -204,6 +209,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         self._asked_keys[rows] = -1
         self.num_queries[rows] = 0
         self.invalid_actions[rows] = 0
+        self._elapsed[rows] = 0
         self._wasted[rows] = 0
         self._autoreset[rows] = False
         self._measure(rows)
@@ -231,11 +237,15 @@ class QuerySelectionVectorEnv(VectorEnv):
         terminated = np.zeros(count, dtype=bool)
         terminated[going] = self.num_queries[going] >= self.budget
         truncated = np.zeros(count, dtype=bool)
+        self._elapsed[going] += 1
+        if self.max_episode_steps is not None:
+            truncated[going] = self._elapsed[going] >= self.max_episode_steps
+        ended = terminated | truncated
         observation, infos = self._observe(), self._infos(np.ones(count, dtype=bool))
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._autoreset = terminated.copy()
-        elif self.autoreset_mode == AutoresetMode.SAME_STEP and terminated.any():
-            observation, infos = self._restart_same_step(terminated, observation)
+            self._autoreset = ended
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            observation, infos = self._restart_same_step(ended, observation)
         return observation, rewards, terminated, truncated, infos
 
     def _advance(self, rows: np.ndarray, indices: np.ndarray) -> np.ndarray:
