@@ -226,9 +226,14 @@ def parallel_env(
         b ≥ 2: the number of agents, one per query of the batch.
     **options
         The env's options (:meth:`QuerySelectionEnv.default_config`) and ``render_mode``;
-        ``action_mode`` may only be ``"candidates"``.
+        ``action_mode`` may only be ``"candidates"``, and ``max_episode_steps`` is refused
+        (the budget ends every episode).
     """
     batch_size = _check_batch_size(batch_size, "batch_size")
+    if options.get("max_episode_steps") is not None:  # a TimeLimit, lost with .unwrapped
+        raise ValueError(f"max_episode_steps: the agents step the base env itself, so a "
+                         f"TimeLimit would never truncate an episode; the budget ends every "
+                         f"one (give budget=), got {options['max_episode_steps']!r}")
     if options.get("action_mode", "candidates") != "candidates":
         raise ValueError(f"action_mode: agents pick from the candidate list; expected "
                          f"'candidates', got {options['action_mode']!r}")
