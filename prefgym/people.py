@@ -87,6 +87,10 @@ def _scaled_to_linear_spread(raw: RewardFunction, pool: TrajectorySet,
     return _Standardised(raw, float(np.mean(values)), linear_spread(pool.features) / spread)
 
 
+_GP_CHUNK_ROWS = 4096
+"""Rows of ψ (n, D) made at once by the ``"gp"`` person: 32 MiB with D = 1024."""
+
+
 class _GPDraw:
     """``ψ(φ)·θ``: one function drawn from a GP by random Fourier features ψ."""
 
@@ -94,7 +98,10 @@ class _GPDraw:
         self.fourier, self.theta = fourier, theta
 
     def __call__(self, features: np.ndarray) -> np.ndarray:
-        return self.fourier(features) @ self.theta
+        """Rows (n, d) → rewards (n,), in chunks of rows (no (n, D) array)."""
+        return np.concatenate([self.fourier(features[start:start + _GP_CHUNK_ROWS])
+                               @ self.theta
+                               for start in range(0, max(1, len(features)), _GP_CHUNK_ROWS)])
 
 
 class _RawUnitsReward:

@@ -192,6 +192,21 @@ def test_gp_person_is_fixed_by_its_seed_and_spread_like_a_linear_one(synthetic) 
     assert pickle.loads(pickle.dumps(first)).reward(point) == first.reward(point)
 
 
+def test_gp_person_of_a_large_pool_needs_no_pool_by_features_array() -> None:
+    import tracemalloc
+
+    pool = TrajectorySet(np.random.default_rng(0).standard_normal((20_000, 4)))
+    tracemalloc.start()
+    person = make_person("gp", pool, np.random.default_rng(1))
+    rewards = person.reward(pool.features)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 64 * 2**20  # ψ of the whole pool, (20,000, 1024) floats, was 156 MiB
+    draw = person.reward_fn.raw
+    assert np.array_equal(draw(pool.features), draw.fourier(pool.features) @ draw.theta)
+    assert abs(np.std(rewards) - linear_spread(pool.features)) < 1e-12
+
+
 def test_gp_people_are_not_linear(synthetic) -> None:
     scores = [_linear_r2(synthetic.features,
                          make_person("gp", synthetic, np.random.default_rng(s)).reward(
