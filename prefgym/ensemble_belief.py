@@ -111,6 +111,7 @@ LEARNING_RATE = 0.03
 
 _ADAM_BETAS = (0.9, 0.999)
 _ADAM_EPSILON = 1e-8
+_CHUNK_ELEMENTS = 1 << 22  # hidden units of :meth:`EnsembleBelief.utilities` at once: 32 MiB
 
 
 class _Networks:
@@ -301,7 +302,12 @@ class EnsembleBelief(EquallyWeighted):
         """
         array = as_feature_rows(features, self.dim)
         rows = array.reshape(-1, self.dim)
-        values = self._combined.outputs(rows, self._combined.hidden_units(rows))  # (M, n)
+        net = self._combined
+        values = np.empty((self.num_samples, len(rows)))  # (M, n)
+        step = max(1, _CHUNK_ELEMENTS // (self.num_samples * net.hidden))
+        for start in range(0, len(rows), step):  # hidden units (M, chunk, H) at a time
+            chunk = rows[start:start + step]
+            values[:, start:start + len(chunk)] = net.outputs(chunk, net.hidden_units(chunk))
         values *= self.beta
         return values.T.reshape(*array.shape[:-1], self.num_samples)
 

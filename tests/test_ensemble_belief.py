@@ -100,6 +100,22 @@ def test_utilities_shapes_and_rows(pool):
     assert not np.allclose(half.utilities(pool[:12]), flat)  # β enters the training too
 
 
+def test_utilities_of_a_large_pool_need_no_member_by_row_by_unit_array(pool):
+    import tracemalloc
+
+    belief = EnsembleBelief(4, 16, rng=0)
+    for query, given in random_answers(pool, pg.Preference(2), 3, nonlinear_reward, seed=2):
+        belief.update(query, given)
+    rows = np.random.default_rng(3).standard_normal((30_000, 4))
+    tracemalloc.start()
+    utilities = belief.utilities(rows)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 64 * 2**20  # the hidden units (16, 30,000, 32) of every row: a 242 MiB peak
+    net = belief._combined
+    assert np.array_equal(utilities, net.outputs(rows, net.hidden_units(rows)).T * belief.beta)
+
+
 @pytest.mark.parametrize("kind", [pg.Preference(2), pg.Preference(3), pg.WeakComparison(),
                                   pg.FullRanking(3)], ids=repr)
 def test_every_query_type_trains(kind, pool):
