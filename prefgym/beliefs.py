@@ -77,6 +77,19 @@ MOVE_STEPS = 5
 resampling."""
 
 
+DEMO_CHUNK_ELEMENTS = 1 << 20
+"""Utilities of a demonstration's pool made at once, (m, N) or (M, n): 8 MiB."""
+
+
+def demonstration_log_normalisers(weights: np.ndarray, pool: np.ndarray,
+                                  beta_demo: float) -> np.ndarray:
+    """``logsumexp_j β_D·w_m·φ_j`` of each sample over the pool: weights (M, d), pool
+    features (N, d) → (M,), a few samples at a time (no (M, N) array for a large pool)."""
+    step = max(1, DEMO_CHUNK_ELEMENTS // max(1, len(pool)))
+    return np.concatenate([logsumexp(beta_demo * (weights[start:start + step] @ pool.T))
+                           for start in range(0, max(1, len(weights)), step)])
+
+
 def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
     points = rng.standard_normal((num, dim))
@@ -423,7 +436,7 @@ class _AnswerLog:
             total += answer_log_likelihoods(kind, weights[None], betas[None], delta,
                                             features[None], responses[None])[0].sum(1)
         for feature_sum, count, pool in self._demos:
-            normaliser = logsumexp(beta_demo * (weights @ pool.T))
+            normaliser = demonstration_log_normalisers(weights, pool, beta_demo)
             total += beta_demo * (weights @ feature_sum) - count * normaliser
         return total
 

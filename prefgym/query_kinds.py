@@ -20,9 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefgym._numerics import logsumexp
 from prefgym.acquisition import mutual_information
-from prefgym.beliefs import Belief
+from prefgym.beliefs import DEMO_CHUNK_ELEMENTS, Belief, demonstration_log_normalisers
 from prefgym.queries import FullRanking, Preference, QueryType, WeakComparison
 from prefgym.trajectories import TrajectorySet
 
@@ -76,9 +75,17 @@ def demonstration_information(belief: Belief, pool: TrajectorySet) -> float:
         raise TypeError(f"pool: expected a TrajectorySet, got {type(pool).__name__}")
     if pool.dim != belief.dim:
         raise ValueError(f"pool: features have d = {pool.dim}, the belief d = {belief.dim}")
-    scaled = belief.beta_demo * (belief.samples @ pool.features.T)  # (M, N)
-    log_probs = scaled - logsumexp(scaled)[:, None]
-    return float(mutual_information(log_probs[None], belief.weights)[0])
+    # The information is a sum over the answers (each trajectory's term ≥ 0): the
+    # log-probabilities are made for a few thousand trajectories at a time.
+    normalisers = demonstration_log_normalisers(belief.samples, pool.features,
+                                                belief.beta_demo)  # (M,)
+    step = max(1, DEMO_CHUNK_ELEMENTS // belief.num_samples)
+    total = 0.0
+    for start in range(0, len(pool), step):
+        scaled = belief.beta_demo * (belief.samples @ pool.features[start:start + step].T)
+        log_probs = scaled - normalisers[:, None]  # (M, n)
+        total += float(mutual_information(log_probs[None], belief.weights)[0])
+    return total
 
 
 def check_kinds(names: object) -> tuple[QueryKind, ...]:

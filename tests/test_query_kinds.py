@@ -166,6 +166,27 @@ def test_demonstration_information_hand_computed():
         demonstration_information(belief, pool.features)
 
 
+def test_a_demonstration_over_a_large_pool_needs_no_samples_by_pool_array():
+    import tracemalloc
+
+    rng = np.random.default_rng(0)
+    pool = prefgym.TrajectorySet(rng.standard_normal((20_000, 4)))
+    belief = prefgym.ParticleBelief(dim=4, num_samples=200, rng=rng)
+    samples, weights = belief.samples.copy(), belief.weights.copy()
+    tracemalloc.start()
+    bits = demonstration_information(belief, pool)
+    belief.add_demonstrations(pool.features[[7]], pool)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 64 * 2**20  # (M, N) utilities, log-probabilities, ...: a 153 MiB peak
+    probabilities = softmax(belief.beta_demo * samples @ pool.features.T, axis=1)
+    marginal = weights @ probabilities
+    information = weights @ np.sum(probabilities * np.log2(probabilities / marginal), axis=1)
+    assert bits == pytest.approx(information, rel=1e-9)
+    np.testing.assert_allclose(belief.weights, weights * probabilities[:, 7]
+                               / (weights * probabilities[:, 7]).sum(), rtol=1e-9)
+
+
 def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():
     env = small_env()
     observation, _ = env.reset(seed=5)
