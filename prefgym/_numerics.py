@@ -31,7 +31,8 @@ def scale_exponent(values: np.ndarray) -> int:
     """0 for values whose squares neither overflow nor underflow (ordinary features), else
     the power of two that brings their largest magnitude into [0.5, 1): ``np.ldexp`` by it
     is exact, so sums of squares keep their bits."""
-    largest = float(np.max(np.abs(values))) if values.size else 0.0
+    # the largest and the negated smallest, not max |values|: no copy of a pool's utilities
+    largest = float(np.maximum(np.max(values), -np.min(values))) if values.size else 0.0
     if largest == 0.0 or SAFE_SCALE[0] <= largest <= SAFE_SCALE[1]:
         return 0
     return int(np.frexp(largest)[1])

@@ -31,6 +31,7 @@ from prefgym.queries import QueryType, top_two_gaps
 
 _LOG_FLOOR = np.finfo(np.float64).min  # stands in for log 0 so that 0·log 0 = 0
 _DISAGREEMENT_LAMBDA = 0.01
+_PLAN_ROWS_ELEMENTS = 1 << 18  # utilities a planner's argmax copies at once: 2 MiB
 RANKING_PAIRS = 1024
 """Distinct random pairs of trajectories whose order ``ranking_error_reduction`` is aimed at."""
 POOL_SCORES = frozenset({"ranking_error_reduction"})
@@ -288,8 +289,21 @@ class PlanInput:
 
     @cached_property
     def best(self) -> np.ndarray:
-        """Each sample's highest-utility trajectory, shape (M,)."""
-        return np.argmax(self.pool_utilities, axis=0)
+        """Each sample's highest-utility trajectory (the first of equals), shape (M,): a
+        few thousand rows at a time (an argmax over axis 0 copies all N × M utilities)."""
+        utilities = self.pool_utilities
+        samples = np.arange(utilities.shape[1])
+        step = max(1, _PLAN_ROWS_ELEMENTS // max(1, utilities.shape[1]))
+        best = np.argmax(utilities[:step], axis=0)
+        top = utilities[best, samples]
+        for start in range(step, len(utilities), step):
+            chunk = utilities[start:start + step]
+            index = np.argmax(chunk, axis=0)
+            values = chunk[index, samples]
+            better = (values > top) | (np.isnan(values) & ~np.isnan(top))  # argmax: NaN first
+            best[better] = index[better] + start
+            top[better] = values[better]
+        return best
 
     @property
     def pool_size(self) -> int:
@@ -338,7 +352,7 @@ def disagreement(plan: PlanInput, lam: float = _DISAGREEMENT_LAMBDA
     """
     a, b = _planning_pairs(plan)
     exponent = scale_exponent(plan.pool_utilities)  # utilities ~1e160: the Gram overflowed
-    utilities = np.ldexp(plan.pool_utilities, -exponent)
+    utilities = np.ldexp(plan.pool_utilities, -exponent) if exponent else plan.pool_utilities
     gram = utilities.T @ utilities  # (M, M)
     squared = np.diag(gram)[a] + np.diag(gram)[b] - 2 * gram[a, b]
     distance = np.ldexp(np.sqrt(np.maximum(squared, 0.0) / plan.pool_size), exponent)

@@ -221,6 +221,30 @@ def test_disagreement_distance_is_the_weight_distance_on_standardised_features(r
     assert rms == pytest.approx(np.linalg.norm(samples[0] - samples[1]), rel=0.01)
 
 
+def test_planners_copy_no_pool_utilities(rng):
+    import tracemalloc
+
+    pool = np.round(rng.standard_normal((20_000, 3)), 1)  # ties: the first best is kept
+    samples = pg.sample_unit_sphere(200, 3, rng)
+    plan = plan_input(samples, rng.standard_normal(200), pool, rng=0)
+    expected = [planner(plan_input(samples, plan.log_density, pool, rng=0))
+                for planner in (acq.disagreement, acq.regret, acq.thompson)]
+    tracemalloc.start()
+    found = [planner(plan) for planner in (acq.disagreement, acq.regret, acq.thompson)]
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 8 * 2**20  # the (20,000, 200) utilities, 31 MiB, were copied (and |U|)
+    np.testing.assert_array_equal(plan.best, np.argmax(plan.pool_utilities, axis=0))
+    for (slates, scores), (want_slates, want_scores) in zip(found, expected, strict=True):
+        np.testing.assert_array_equal(slates, want_slates)
+        np.testing.assert_array_equal(scores, want_scores)
+    utilities = plan.pool_utilities.copy()
+    utilities[[5000, 9000], 3] = np.nan  # np.argmax takes the first NaN, in a later chunk too
+    best = acq.PlanInput(utilities, plan.weights, plan.log_density, 2, 1, plan.asked, rng).best
+    np.testing.assert_array_equal(best, np.argmax(utilities, axis=0))
+    assert best[3] == 5000
+
+
 def test_regret_hand_case():
     pool = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
     samples = np.array([[1.0, 0.0], [0.0, 1.0]])
