@@ -42,6 +42,18 @@ def check_listable(pool_size: int, size: int) -> int:
     return total
 
 
+def check_drawable(pool_size: int, size: int, num: int) -> int:
+    """``min(num, C(N, K))``, the number of slates a draw of ``num`` gives, or a ValueError
+    naming ``num_candidates`` when that is more than :data:`MAX_ALL_SUBSETS`."""
+    count = min(num, math.comb(pool_size, size))
+    if count > MAX_ALL_SUBSETS:
+        raise ValueError(
+            f"num_candidates: {num:,} {size}-subsets of a pool of {pool_size} are too many "
+            f"to draw at once (more than {MAX_ALL_SUBSETS:,}); pass a number such as 10000"
+        )
+    return count
+
+
 def check_keyable(pool_size: int, size: int) -> None:
     """A ValueError naming ``query_size`` where :func:`slate_keys` would overflow int64
     (N^K > 2⁶³: asked slates would be asked again, new ones refused as asked)."""
@@ -195,7 +207,7 @@ def draw_candidates(
     num : int or None
         None: every unasked K-subset, in order (at most :data:`MAX_ALL_SUBSETS` subsets).
         An int: that many distinct unasked K-subsets drawn uniformly (all that remain, in
-        random order, when fewer do).
+        random order, when fewer do); at most :data:`MAX_ALL_SUBSETS` of them.
     rng : numpy.random.Generator
     asked : ndarray, shape (A,)
         :func:`slate_keys` of the slates to leave out.
@@ -204,6 +216,7 @@ def draw_candidates(
         check_listable(pool_size, size)
         slates = all_subsets(pool_size, size)
         return slates[~in_keys(slate_keys(slates, pool_size), asked)] if asked.size else slates
+    check_drawable(pool_size, size, num)
     total = math.comb(pool_size, size)
     drawn = random_subsets(pool_size, size, min(total, num + asked.size), rng)
     if len(drawn) == total:  # the whole set: put it in random order

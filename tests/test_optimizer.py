@@ -280,6 +280,29 @@ def test_a_query_type_of_ones_own_is_scored_in_log_space_and_never_searched(rng)
     assert isinstance(selection.queries[0].query_type, _Tempered)
 
 
+def test_more_random_candidates_than_can_be_drawn_are_refused_up_front(rng):
+    import tracemalloc
+
+    from prefgym.envs.query_env import QuerySelectionEnv
+
+    belief = pg.ParticleBelief(3, 16, rng=rng)
+    big = pg.TrajectorySet(rng.standard_normal((3200, 3)))  # 5,118,400 pairs
+    tracemalloc.start()
+    with pytest.raises(ValueError, match=r"^num_candidates: 100,000,000 2-subsets of a pool "
+                                         r"of 3200 are too many to draw .*5,000,000"):
+        pg.QueryOptimizer(num_candidates=10**8).select(belief, big, rng)
+    with pytest.raises(ValueError, match="^num_candidates: 5,118,400 2-subsets"):
+        QuerySelectionEnv(big, num_candidates=5_118_400)  # a (C, K) draw of 78 MiB and more
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 8 * 2**20  # the draw of 5,118,400 pairs (more than 300 MiB) is not begun
+    # as many as the pool has, or fewer than the bound, are drawn as before
+    small = pg.TrajectorySet(rng.standard_normal((30, 3)))
+    selection = pg.QueryOptimizer(num_candidates=10**8).select(belief, small, rng)
+    assert selection.num_candidates == 435
+    assert QuerySelectionEnv(small, num_candidates=10**8).action_space.n == 435
+
+
 def test_a_belief_asked_on_another_pool_is_named_unless_exclude_is_given(rng):
     big = pg.TrajectorySet(rng.standard_normal((50, 3)))
     small = pg.TrajectorySet(rng.standard_normal((10, 3)))

@@ -26,6 +26,7 @@ from gymnasium import spaces
 
 from prefgym.candidates import (
     all_subsets,
+    check_drawable,
     check_listable,
     distinct_members,
     in_keys,
@@ -93,8 +94,8 @@ class CandidateActions:
                  num_candidates: int | None) -> None:
         self.pool_size, self.size, self.batch_size = pool_size, size, batch_size
         self._fixed = num_candidates is None
-        total = check_listable(pool_size, size) if self._fixed else math.comb(pool_size, size)
-        self.num_candidates = total if self._fixed else min(num_candidates, total)
+        self.num_candidates = (check_listable(pool_size, size) if self._fixed
+                               else check_drawable(pool_size, size, num_candidates))
         if batch_size > self.num_candidates:
             raise ValueError(f"batch_size: {batch_size} is more than the "
                              f"{self.num_candidates} candidates")
