@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import signal
 
 import numpy as np
@@ -13,6 +15,23 @@ import prefgym as pg
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def disk_room(monkeypatch) -> list:
+    """A disk that fills up: ``os.fsync`` succeeds ``room[0]`` more times, then raises
+    ENOSPC as a full disk does (``room[0] = None``: as often as asked). It starts full."""
+    real_fsync, room = os.fsync, [0]
+
+    def fsync(descriptor):
+        if room[0] is not None:
+            if room[0] == 0:
+                raise OSError(errno.ENOSPC, "No space left on device")
+            room[0] -= 1
+        return real_fsync(descriptor)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return room
 
 
 def default_sigint() -> None:

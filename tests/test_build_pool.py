@@ -136,27 +136,15 @@ def test_the_rebuild_command_of_a_pool_with_actions_stores_them(cache):
     assert pool.metadata[0]["pool"]["command"].endswith("--seed 0 --store-actions")
 
 
-def test_a_full_disk_is_one_line_and_the_rerun_goes_on(cache, tmp_path, monkeypatch,
-                                                        capsys):
+def test_a_full_disk_is_one_line_and_the_rerun_goes_on(cache, tmp_path, disk_room, capsys):
     # an OSError traceback, at a shard and at the pool's cache entry
-    import errno
-
     from prefgym import cli
 
-    real_fsync, allowed = os.fsync, [0]
-
-    def fsync(descriptor):
-        if allowed[0] == 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        allowed[0] -= 1
-        return real_fsync(descriptor)
-
-    monkeypatch.setattr(os, "fsync", fsync)
     output = tmp_path / "pool.npz"
     args = ["build-pool", "mountaincar", "--size", "12", "--horizon", "5", "--seed", "3",
             "--quiet", "-o", str(output)]
     for budget, done in ((4, 2), (20, 12)):  # 2 shards (a file and its folder each), then 10
-        allowed[0] = budget
+        disk_room[0] = budget
         assert cli.main(args) == 2
         (work,) = cache.glob("mountaincar-*.work")
         refused = (work / f"shard-{done:06d}.npz" if done < 12
@@ -168,7 +156,7 @@ def test_a_full_disk_is_one_line_and_the_rerun_goes_on(cache, tmp_path, monkeypa
         assert sorted(p.name for p in work.iterdir()) == [f"shard-{k:06d}.npz"
                                                           for k in range(done)]
         assert not output.exists() and not list(cache.glob("*.npz"))
-    monkeypatch.setattr(os, "fsync", real_fsync)
+    disk_room[0] = None
     assert cli.main(args) == 0
     _same(TrajectorySet.load(output),
           build_pool("mountaincar", n=12, horizon=5, seed=3, progress=False, cache=False))

@@ -529,22 +529,10 @@ def test_an_episode_the_disk_refuses_leaves_no_fragment_for_the_resume(tmp_path)
     assert journal.read_text().startswith(kept) and len(journal.read_text().splitlines()) == 10
 
 
-def test_a_full_disk_is_one_line_and_the_rerun_resumes(tmp_path, monkeypatch, capsys):
+def test_a_full_disk_is_one_line_and_the_rerun_resumes(tmp_path, disk_room, capsys):
     # an OSError traceback, at config.json, at an episode and at the report
-    import errno
-    import os
-
     from prefgym import cli
 
-    real_fsync, allowed = os.fsync, [0]
-
-    def fsync(descriptor):
-        if allowed[0] == 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        allowed[0] -= 1
-        return real_fsync(descriptor)
-
-    monkeypatch.setattr(os, "fsync", fsync)
     out = tmp_path / "run"
     args = ["compare", "--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "2",
             "--budget", "2", "--num-candidates", "50", "--workers", "1", "--out", str(out),
@@ -557,12 +545,12 @@ def test_a_full_disk_is_one_line_and_the_rerun_resumes(tmp_path, monkeypatch, ca
             (1, f"cannot write the report into '{out}' (No space left on device); every "
                 "episode is saved: once it can be written, run the same command again to "
                 "write it")]:  # the second episode
-        allowed[0] = budget
+        disk_room[0] = budget
         assert cli.main(args) == 2
         assert capsys.readouterr().err.splitlines() == [f"prefgym: error: --out: {message}"]
     assert len((out / EPISODES_FILE).read_text().splitlines()) == 2
     assert not (out / "results.json").exists()
-    monkeypatch.setattr(os, "fsync", real_fsync)
+    disk_room[0] = None
     assert cli.main(args) == 0
     assert len(load_results(out / "results.json")["episodes"]) == 2
 

@@ -409,24 +409,17 @@ def test_open_refuses_a_config_the_file_was_not_started_with(tmp_path):
         assert session.config.seed == 1
 
 
-def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, monkeypatch):
+def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, disk_room):
     # it stayed in the file's buffer and was written later: a resume found an answer the
     # participant had been told failed (and a retry left two answer lines)
-    import errno
-    import os
-
     path = tmp_path / "s.jsonl"
+    disk_room[0] = None
     session = Session.create(path, SessionConfig(budget=3, seed=4))
     before = path.read_bytes()
-    real_fsync = os.fsync
-
-    def full_disk(descriptor):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(os, "fsync", full_disk)
+    disk_room[0] = 0
     with pytest.raises(OSError):
         session.submit(1, 0)
-    monkeypatch.setattr(os, "fsync", real_fsync)
+    disk_room[0] = None
     assert path.read_bytes() == before and not session.history
     session.submit(1, 1)  # the retry: one answer line, and the check chain intact
     session.close()

@@ -224,45 +224,32 @@ def test_ask_times_each_answer_from_its_prompt_not_from_before_its_clips(
 
 
 def test_a_full_disk_during_ask_is_one_line_and_keeps_the_answers_before(
-        tmp_path, monkeypatch, capsys):
+        tmp_path, monkeypatch, disk_room, capsys):
     # it was an OSError traceback, at the first answer and at the session file's creation
-    import errno
-    import os
-
     from prefgym import cli
     from prefgym.human.session import Session
 
-    real_fsync, allowed = os.fsync, [0]
-
-    def fsync(descriptor):
-        if allowed[0] == 0:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        allowed[0] -= 1
-        return real_fsync(descriptor)
-
-    monkeypatch.setattr(os, "fsync", fsync)
     full = tmp_path / "full.jsonl"
     monkeypatch.setattr("sys.stdin", io.StringIO(""))
     assert cli.main(["ask", "--session", str(full), "--budget", "3", "--seed", "1"]) == 2
     assert capsys.readouterr().err.splitlines() == [
         f"prefgym: error: --session: cannot write '{full}' (No space left on device)"]
     session = tmp_path / "s.jsonl"
-    allowed[0] = 5  # the header, its folder, query 1, answer 1, query 2
+    disk_room[0] = 5  # the header, its folder, query 1, answer 1, query 2
     monkeypatch.setattr("sys.stdin", io.StringIO("1\n2\n"))
     assert cli.main(["ask", "--session", str(session), "--budget", "3", "--seed", "1"]) == 2
     assert capsys.readouterr().err.splitlines() == [
         f"prefgym: error: --session: cannot save the answer to question 2 in '{session}' (No "
         "space left on device); the answers before it are saved: once the file can be "
         f"written, resume with: prefgym ask --session {session}"]
-    monkeypatch.setattr(os, "fsync", fsync)
-    allowed[0] = 1  # answer 2 is written, query 3 is not
+    disk_room[0] = 1  # answer 2 is written, query 3 is not
     monkeypatch.setattr("sys.stdin", io.StringIO("2\n"))
     assert cli.main(["ask", "--session", str(session)]) == 2
     assert capsys.readouterr().err.splitlines() == [  # it said the answer was not saved
         f"prefgym: error: --session: the answer to question 2 is saved, but the next "
         f"question cannot be written to '{session}' (No space left on device): once the "
         f"file can be written, resume with: prefgym ask --session {session}"]
-    monkeypatch.setattr(os, "fsync", real_fsync)
+    disk_room[0] = None
     with Session.resume(session) as resumed:
         assert [entry["answer"] for entry in resumed.history] == [0, 1]
         assert resumed.pending.number == 3

@@ -213,22 +213,14 @@ def test_a_bug_in_the_app_is_answered_500_and_logged(tmp_path, monkeypatch, caps
 
 
 def test_a_full_disk_is_a_503_the_page_shows_and_one_log_line(tmp_path, monkeypatch,
-                                                               capsys):
+                                                               disk_room, capsys):
     # a 500 "internal error; see the log", and a traceback there as for a bug
     import errno
-    import os
 
-    real_fsync, full = os.fsync, [False]
-
-    def fsync(descriptor):
-        if full[0]:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return real_fsync(descriptor)
-
-    monkeypatch.setattr(os, "fsync", fsync)
+    disk_room[0] = None
     with serving(tmp_path / "s.jsonl") as url:
         capsys.readouterr()
-        full[0] = True
+        disk_room[0] = 0
         status, reply = request(url + "answer", {"number": 1, "answer": 0})
         assert (status, reply) == (503, {"error": "The answer could not be saved (No space "
                                                   "left on device); please tell the "
@@ -237,7 +229,7 @@ def test_a_full_disk_is_a_503_the_page_shows_and_one_log_line(tmp_path, monkeypa
         assert len(log) == 2 and log[0].endswith(
             f"cannot write the session file '{tmp_path / 's.jsonl'}' (No space left on "
             "device)") and '"POST /s/<token>/answer HTTP/1.1" 503' in log[1]
-        full[0] = False  # the answer again, once the disk has room
+        disk_room[0] = None  # the answer again, once the disk has room
         status, state = request(url + "answer", {"number": 1, "answer": 0})
         assert status == 200 and state["number"] == 2 and state["answered"] == 1
         real_append = Session._append

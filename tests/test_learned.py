@@ -212,17 +212,10 @@ def test_train_command_writes_the_model_and_its_config_and_never_overwrites(tmp_
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
-def test_a_full_disk_during_training_is_one_line(tmp_path, monkeypatch, capsys):
+def test_a_full_disk_during_training_is_one_line(tmp_path, disk_room, capsys):
     # an OSError traceback from the first checkpoint
-    import errno
-    import os
-
     from prefgym import cli
 
-    def fsync(descriptor):
-        raise OSError(errno.ENOSPC, "No space left on device")
-
-    monkeypatch.setattr(os, "fsync", fsync)
     out = tmp_path / "run"
     assert cli.main(["train", "--steps", "128", "--out", str(out), "--n-envs", "1",
                      "--eval-seeds", "1", "--budget", "3", "--num-candidates", "8",
