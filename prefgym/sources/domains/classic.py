@@ -61,7 +61,8 @@ def lunarlander_features(rollout: Rollout) -> np.ndarray:
     Returns
     -------
     ndarray, shape (6,)
-        - ``mean_angle``: mean |body angle| (rad).
+        - ``mean_angle``: mean |body angle| over every observation, the reset one included
+          (rad; Box2D's angle, not wrapped: a full spin adds 2π).
         - ``final_distance``: distance from the pad centre at the end (half-screen units).
         - ``total_rotation``: Σ |Δ angle| over the flight (rad).
         - ``path_length``: Σ ‖Δ position‖ (half-screen units).

@@ -75,8 +75,9 @@ def lane_follower(lane: float, offset: float, speed: float, gain: float, noise: 
     ``noise`` is the std of Gaussian noise on both normalised actions. With ``period`` > 0
     the target lane moves one lane to the right every ``period`` of highway-env's
     simulation frames (``env.unwrapped.steps``: 2 per env step of ``highway-fast-v0`` at
-    ``policy_frequency`` 2, so every ⌈period / 2⌉ env steps; a weaver). The bundled pools
-    were built so; counting env steps would change them.
+    ``policy_frequency`` 2, so every period / 2 env steps, alternately ⌊period / 2⌋ and
+    ⌈period / 2⌉ for an odd period; a weaver). The bundled pools were built so; counting
+    env steps would change them.
     """
 
     def act(observation: Any, env: gym.Env, rng: np.random.Generator) -> np.ndarray:

@@ -59,8 +59,9 @@ def halfcheetah_features(rollout: Rollout) -> np.ndarray:
     Returns
     -------
     ndarray, shape (5,)
-        ``forward_progress`` x_T − x_0 (m), ``mean_pitch`` mean |torso pitch| (rad; > π/2
-        when flipped on its back), ``control_effort`` (see :func:`effort`), ``mean_height``
+        ``forward_progress`` x_T − x_0 (m), ``mean_pitch`` mean |torso pitch| (rad; the
+        hinge angle, not wrapped: > π/2 when flipped on its back, ~2π after a somersault),
+        ``control_effort`` (see :func:`effort`), ``mean_height``
         mean torso height z relative to the start (m) and ``speed_variability``, the std of
         the forward velocity over the steps (m/s).
     """
