@@ -9,6 +9,7 @@ See ``docs/people.md`` for the formulas.
   sphere (exactly ``sample_unit_sphere(1, d, rng)[0]``, the env's draw), or ``true_weights``.
 - ``"gp"`` — a smooth random function of the features, drawn from a Gaussian process with an
   RBF kernel (lengthscale half the pool's median distance) by random Fourier features.
+- ``"gp_smooth"`` — the same draw at the full median distance: smoother, closer to linear.
 - ``"driver_speed_band"`` (domain ``"driver"``) — a speed band, weaving penalised only near
   other cars, collisions and leaving the road.
 - ``"mountaincar_height"`` (domain ``"mountaincar"``) — only the climb past a point near the

@@ -200,7 +200,7 @@ class QuerySelectionEnv(gym.Env):
             "candidate_search": False,  # C candidates from the large-pool search, not drawn
             "focus_candidates": None,  # U: C candidates among the U least certain trajectories
             "belief": "particles",  # "particles" | "mcmc" | "gp" | "ensemble"
-            "person": "linear",  # "linear" | "gp" | a domain's own (prefgym.people)
+            "person": "linear",  # "linear" | "gp" | "gp_smooth" | a domain's own (prefgym.people)
             "num_samples": None,  # M; None: the belief's default (200; 16 networks)
             "beta": 1.0,  # person's (and belief's) rationality
             "delta": 1.0,  # weak-comparison margin
