@@ -290,14 +290,16 @@ def _raw_units(pool: TrajectorySet) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("pool: its metadata has no 'pool' record with the standardisation "
                          "'mean' and 'scale'; a domain person needs them to read raw units "
                          "(use prefgym.sources.load_pool or build_pool)")
+    # the first record's values are checked before the others are compared with them: a NaN
+    # shared by every record is not equal to itself, and was reported as a disagreement
+    mean = as_vector(first["mean"], "pool (metadata 'pool' mean)", pool.dim)
+    scale = as_vector(first["scale"], "pool (metadata 'pool' scale)", pool.dim)
     if any(record is not first and (not isinstance(record, dict)
                                     or not np.array_equal(record.get("mean"), first["mean"])
                                     or not np.array_equal(record.get("scale"), first["scale"]))
            for record in records):
         raise ValueError("pool: its trajectories carry different standardisations "
                          "(metadata 'pool' mean/scale); a domain person needs one")
-    mean = as_vector(first["mean"], "pool (metadata 'pool' mean)", pool.dim)
-    scale = as_vector(first["scale"], "pool (metadata 'pool' scale)", pool.dim)
     if np.any(scale <= 0):
         raise ValueError("pool: its metadata 'pool' scale has a value ≤ 0")
     return mean, scale

@@ -291,6 +291,27 @@ def test_domain_people_refuse_other_pools(name, pools, synthetic) -> None:
         make_person(name, stripped, np.random.default_rng(0))
 
 
+def test_a_nan_standardisation_is_reported_as_nan(pools) -> None:
+    """Every record carrying the same NaN scale (in records of their own, as a format-1 file
+    or a hand-made pool has them) is a NaN, not 'different standardisations'."""
+    home = pools["driver"]
+    records = [dict(record, pool=dict(record["pool"], scale=[float("nan")] * home.dim))
+               for record in home.metadata]
+    pool = TrajectorySet(home.features, records, home.feature_names)
+    with pytest.raises(ValueError, match="metadata 'pool' scale.*NaN"):
+        make_person("driver_speed_band", pool, np.random.default_rng(0))
+    assert "driver_speed_band" not in people_for(pool)
+    records[5] = dict(records[5], pool=dict(home.metadata[5]["pool"]))  # one finite, others NaN
+    with pytest.raises(ValueError, match="NaN"):
+        make_person("driver_speed_band", TrajectorySet(home.features, records, home.feature_names),
+                    np.random.default_rng(0))
+    records = [dict(record, pool=dict(record["pool"])) for record in home.metadata]
+    records[5]["pool"]["scale"] = [2.0] * home.dim  # finite, but another standardisation
+    with pytest.raises(ValueError, match="different standardisations"):
+        make_person("driver_speed_band", TrajectorySet(home.features, records, home.feature_names),
+                    np.random.default_rng(0))
+
+
 def test_make_person_argument_errors(synthetic) -> None:
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="person: unknown person 'nobody'.*linear, gp"):
