@@ -92,6 +92,10 @@ def demonstration_log_normalisers(weights: np.ndarray, pool: np.ndarray,
 
 def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarray:
     """``num`` points drawn uniformly on the unit sphere in R^dim, shape (num, dim)."""
+    num = positive_int(num, "num", minimum=0)
+    dim = positive_int(dim, "dim")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
     points = rng.standard_normal((num, dim))
     return points / np.linalg.norm(points, axis=1, keepdims=True)
 

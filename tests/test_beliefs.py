@@ -363,3 +363,20 @@ def test_answer_groups_stack_each_type_in_order_and_copies_are_independent():
     assert responses_b.tolist() == [1, 0] and members_b.tolist() == [[5, 6], [1, 2]]
     assert store.num_answers == 4 and twin.num_answers == 3
     assert twin.groups()[1][1].tolist() == [1]  # the copy did not see the later answer
+
+
+@pytest.mark.parametrize(
+    "arguments, error, message",
+    [
+        ((5, 3, None), TypeError, "^rng: expected a numpy.random.Generator"),  # AttributeError
+        ((5, 3, 0), TypeError, "^rng: expected a numpy.random.Generator"),
+        ((2.5, 3, np.random.default_rng(0)), TypeError, "^num: expected an integer"),
+        ((-1, 3, np.random.default_rng(0)), ValueError, "^num: expected an integer ≥ 0"),
+        ((5, True, np.random.default_rng(0)), TypeError, "^dim: expected an integer"),
+        ((5, 0, np.random.default_rng(0)), ValueError, "^dim: expected an integer ≥ 1"),
+    ],
+)
+def test_sample_unit_sphere_names_a_bad_argument(arguments, error, message):
+    with pytest.raises(error, match=message):
+        pg.sample_unit_sphere(*arguments)
+    assert pg.sample_unit_sphere(np.int64(2), 3, np.random.default_rng(0)).shape == (2, 3)
