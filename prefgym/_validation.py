@@ -176,5 +176,7 @@ def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
     if rng is None or is_integer(rng):
+        if rng is not None and rng < 0:  # numpy's "expected non-negative integer"
+            raise ValueError(f"{name}: expected a seed ≥ 0, got {rng}")
         return np.random.default_rng(rng)
     raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None")

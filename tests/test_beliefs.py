@@ -380,3 +380,17 @@ def test_sample_unit_sphere_names_a_bad_argument(arguments, error, message):
     with pytest.raises(error, match=message):
         pg.sample_unit_sphere(*arguments)
     assert pg.sample_unit_sphere(np.int64(2), 3, np.random.default_rng(0)).shape == (2, 3)
+
+
+def test_a_negative_seed_is_named():
+    # numpy's "expected non-negative integer" named nothing (beliefs, users, simulate, ...)
+    pool = pg.TrajectorySet(np.eye(3))
+    query = pg.Query.from_pool(pg.Preference(), (0, 1), pool)
+    calls = [lambda: pg.ParticleBelief(3, 10, rng=-1),
+             lambda: pg.SoftmaxUser([1.0, 0.0, 0.0]).respond(query, -1),
+             lambda: pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0, 0.0]), pg.QueryOptimizer(),
+                                 pg.ParticleBelief(3, 10, rng=0), 1, rng=-1)]
+    for call in calls:
+        with pytest.raises(ValueError, match="^rng: expected a seed ≥ 0, got -1$"):
+            call()
+    assert pg.ParticleBelief(3, 10, rng=np.int64(0)).num_samples == 10
