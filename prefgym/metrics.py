@@ -20,7 +20,7 @@ rewards ``R*`` of the pool are ``user.reward(pool.features)``), and any
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -81,6 +81,11 @@ def mean_cosine(belief: Belief, true_weights: Any) -> float:
 
 def _check_answers(belief: UtilityBelief, queries: Sequence[Query],
                    answers: Sequence[Any]) -> None:
+    for name, values in (("queries", queries), ("answers", answers)):
+        if (isinstance(values, str | bytes | Mapping) or not hasattr(values, "__len__")
+                or not hasattr(values, "__getitem__")):  # len() or answers[i] failed
+            raise TypeError(f"{name}: expected a sequence (a list), got "
+                            f"{type(values).__name__}")
     if len(queries) != len(answers):
         raise ValueError(f"answers: expected one answer per query ({len(queries)}), "
                          f"got {len(answers)}")

@@ -123,6 +123,21 @@ def test_held_out_answer_measures_check_their_queries(measure) -> None:
         measure(ParticleBelief(3, 10, rng=0), [(0, 1)], [0])
 
 
+@pytest.mark.parametrize("measure", [metrics.answer_accuracy, metrics.answer_log_likelihood])
+@pytest.mark.parametrize("name, bad", [("queries", None), ("queries", 3), ("answers", None),
+                                       ("answers", 0), ("answers", {0: 0})])
+def test_held_out_answer_measures_name_a_non_sequence(measure, name, bad) -> None:
+    # len() of None was "object of type 'NoneType' has no len()"; a dict a KeyError
+    pool = TrajectorySet(np.random.default_rng(0).standard_normal((6, 3)))
+    arguments = {"queries": [Query.from_pool(Preference(2), (0, 1), pool)], "answers": [0]}
+    arguments[name] = bad
+    with pytest.raises(TypeError, match=f"^{name}: expected a sequence"):
+        measure(ParticleBelief(3, 10, rng=0), **arguments)
+    arguments[name] = (np.array([0]) if name == "answers"
+                       else (Query.from_pool(Preference(2), (0, 1), pool),))
+    measure(ParticleBelief(3, 10, rng=0), **arguments)  # an array, a tuple: as before
+
+
 # ------------------------------------------------------------------------- mean utilities
 
 
