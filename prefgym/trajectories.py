@@ -71,7 +71,8 @@ class TrajectorySet:
         if metadata is None:
             records = [{} for _ in range(len(matrix))]
         else:
-            if isinstance(metadata, Mapping | str) or len(metadata) != len(matrix):
+            if (isinstance(metadata, Mapping | str) or not hasattr(metadata, "__len__")
+                    or len(metadata) != len(matrix)):
                 raise ValueError(
                     f"metadata: expected a sequence of {len(matrix)} dicts (one per trajectory)"
                 )
@@ -81,6 +82,10 @@ class TrajectorySet:
         if feature_names is None:
             names = [f"f{j}" for j in range(matrix.shape[1])]
         else:
+            if isinstance(feature_names, str | bytes) or not hasattr(feature_names, "__iter__"):
+                # a str of d characters was d one-letter names
+                raise TypeError(f"feature_names: expected a sequence of {matrix.shape[1]} "
+                                f"names, got {type(feature_names).__name__}")
             names = [str(n) for n in feature_names]
             if len(names) != matrix.shape[1]:
                 raise ValueError(

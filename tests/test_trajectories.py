@@ -279,7 +279,7 @@ def test_non_numeric_features() -> None:
         TrajectorySet(np.array([[1 + 2j, 0], [3, 1j]]))
 
 
-@pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}], {"seed": 1}, "abcd"])
+@pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}], {"seed": 1}, "abcd", 4, True])
 def test_wrong_metadata_length(metadata) -> None:
     with pytest.raises(ValueError, match="metadata"):
         TrajectorySet(FEATURES, metadata)
@@ -315,6 +315,14 @@ def test_metadata_entries_must_be_dicts() -> None:
 def test_wrong_feature_names_length(names) -> None:
     with pytest.raises(ValueError, match="feature_names"):
         TrajectorySet(FEATURES, feature_names=names)
+
+
+@pytest.mark.parametrize("names", ["abc", b"abc", 3, True])
+def test_feature_names_that_are_not_a_sequence_of_names(names) -> None:
+    # "abc" was the names a, b, c; 3 was "'int' object is not iterable"
+    with pytest.raises(TypeError, match="^feature_names: expected a sequence of 3 names"):
+        TrajectorySet(FEATURES, feature_names=names)
+    assert TrajectorySet(FEATURES, feature_names=("a", "b", "c")).feature_names == ["a", "b", "c"]
 
 
 @pytest.mark.parametrize(
