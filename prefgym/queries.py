@@ -437,9 +437,13 @@ class Query:
         features.flags.writeable = False
         object.__setattr__(self, "features", features)
         if self.slate is not None:  # what the optimizer leaves out as asked: one per member
-            slate = tuple(self.slate)
-            if (len(slate) != features.shape[0] or len(set(slate)) != len(slate)
-                    or not all(is_integer(i) and i >= 0 for i in slate)):
+            try:
+                slate = tuple(self.slate)
+            except TypeError:  # not iterable: "'int' object is not iterable"
+                slate = None
+            if (slate is None or len(slate) != features.shape[0]
+                    or not all(is_integer(i) and i >= 0 for i in slate)
+                    or len(set(slate)) != len(slate)):  # after: an array member is unhashable
                 raise ValueError(f"slate: expected {features.shape[0]} distinct pool indices "
                                  f"≥ 0, one per row of features, got {self.slate!r}")
             object.__setattr__(self, "slate", tuple(int(i) for i in slate))

@@ -421,6 +421,14 @@ def test_query_rejects_slate_larger_than_pool() -> None:
         Query.from_pool(Preference(3), [0, 1, 2], small)
 
 
+@pytest.mark.parametrize("slate", [3, 2.5, True, np.ones((2, 3)), [np.array([0, 1]), 1]])
+def test_query_names_a_slate_that_is_not_indices(slate) -> None:
+    # an int was "'int' object is not iterable", an array "unhashable type: 'numpy.ndarray'"
+    with pytest.raises(ValueError, match="^slate: expected 2 distinct pool indices"):
+        Query(Preference(2), np.ones((2, 3)), slate)
+    assert Query(Preference(2), np.ones((2, 3)), np.array([3, 1])).slate == (3, 1)
+
+
 def test_query_from_pool_needs_a_pool() -> None:
     with pytest.raises(TypeError, match="pool"):
         Query.from_pool(Preference(2), [0, 1], np.eye(3))
