@@ -621,6 +621,9 @@ class Belief(ABC):
                 return  # (0, d): nothing demonstrated
             features = as_feature_matrix(demonstrations, "demonstrations")
         else:
+            if not hasattr(demonstrations, "__iter__"):  # "'int' object is not iterable"
+                raise TypeError(f"demonstrations: expected Demonstration objects or an (n, d) "
+                                f"array, got {type(demonstrations).__name__}")
             demonstrations = list(demonstrations)  # a generator is read once
             if not all(isinstance(demo, Demonstration) for demo in demonstrations):
                 raise TypeError("demonstrations: expected Demonstration objects or an (n, d) array")

@@ -232,6 +232,15 @@ def test_bad_beta_ranges_features_and_demonstrations_are_named():
     np.testing.assert_array_equal(belief.weights, before)
 
 
+@pytest.mark.parametrize("bad", [None, 3, 2.5, True])
+def test_demonstrations_that_are_not_iterable_are_named(bad):
+    # they were "'NoneType' object is not iterable"
+    belief = pg.ParticleBelief(3, 20, rng=0)
+    with pytest.raises(TypeError, match="^demonstrations: expected Demonstration objects"):
+        belief.add_demonstrations(bad, pg.TrajectorySet(np.eye(3)))
+    assert belief.num_answers == 0
+
+
 def test_an_ess_threshold_of_zero_is_refused():
     with pytest.raises(ValueError, match=r"ess_threshold: expected a number in \(0, 1\]"):
         pg.ParticleBelief(2, 10, ess_threshold=0)
