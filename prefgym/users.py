@@ -22,7 +22,7 @@ from __future__ import annotations
 import inspect
 import numbers
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -443,8 +443,14 @@ class RecordedUser:
 
     def __init__(self, answers: Iterable[tuple[Any, Any]] = ()) -> None:
         self._answers: deque[tuple[tuple[int, ...], Any]] = deque()
-        for slate, answer in answers:
-            self.add(slate, answer)
+        if isinstance(answers, str | bytes | Mapping) or not hasattr(answers, "__iter__"):
+            raise TypeError(f"answers: expected (slate, answer) pairs, got "
+                            f"{type(answers).__name__}")
+        for number, pair in enumerate(answers):
+            if isinstance(pair, str | bytes) or not hasattr(pair, "__len__") or len(pair) != 2:
+                raise TypeError(f"answers: expected (slate, answer) pairs, got {pair!r} at "
+                                f"{number}")
+            self.add(*pair)
 
     def add(self, slate: Any, answer: Any) -> None:
         """Queue ``answer``, given to ``slate`` (pool indices)."""

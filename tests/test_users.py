@@ -312,6 +312,15 @@ def test_recorded_answers_name_a_bad_slate_or_query() -> None:
     assert recorded.respond(Query(Preference(2), np.eye(2), slate=(0, 1))) == 1
 
 
+@pytest.mark.parametrize("answers", [None, 3, "ab", {(0, 1): 0}, [((0, 1), 0), 5],
+                                     [((0, 1), 0, 1)], [[1.0] * 7]])
+def test_recorded_answers_that_are_not_pairs_are_named(answers) -> None:
+    # None was "'NoneType' object is not iterable", a triple "too many values to unpack"
+    with pytest.raises(TypeError, match="^answers: expected .slate, answer. pairs"):
+        RecordedUser(answers)
+    assert RecordedUser(zip([(0, 1), [2, 3]], [0, 1], strict=True)).pending == 2
+
+
 def test_no_mistakes_when_rate_is_zero() -> None:
     teacher = NoisyTeacher([1.0, 0.0], beta=1e3)
     query = _pair([0.0, 0.0], [1.0, 0.0])
