@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -256,7 +257,8 @@ class WeakComparison(QueryType):
     name = "weak"
 
     def __init__(self, size: int = 2) -> None:
-        if size != 2:
+        if not isinstance(size, numbers.Real) or size != 2:  # an array: "truth value ... is
+            # ambiguous"
             raise ValueError(f"size: a weak comparison compares exactly 2 trajectories, got {size}")
         super().__init__(2)
 

@@ -421,6 +421,14 @@ def test_query_rejects_slate_larger_than_pool() -> None:
         Query.from_pool(Preference(3), [0, 1, 2], small)
 
 
+@pytest.mark.parametrize("size", [3, 1, None, "2", np.array([2, 2]), np.ones((2, 3))])
+def test_weak_comparison_names_a_bad_size(size) -> None:
+    # an array was "The truth value of an array with more than one element is ambiguous"
+    with pytest.raises(ValueError, match="^size: a weak comparison compares exactly 2"):
+        WeakComparison(size)
+    assert WeakComparison(np.int64(2)).size == 2
+
+
 @pytest.mark.parametrize("slate", [3, 2.5, True, np.ones((2, 3)), [np.array([0, 1]), 1]])
 def test_query_names_a_slate_that_is_not_indices(slate) -> None:
     # an int was "'int' object is not iterable", an array "unhashable type: 'numpy.ndarray'"
