@@ -8,6 +8,7 @@ noise for both, see :mod:`prefgym.streams`).
 
 from __future__ import annotations
 
+import numbers
 import platform
 from collections.abc import Mapping, Sequence
 from importlib import metadata
@@ -15,8 +16,20 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._validation import _real_array, positive_float, renamed
+
 MARKS = (10, 20, 30)
 """Query counts at which alignment is reported (those within the budget, and the budget)."""
+
+
+def _curves(value: Any, name: str) -> np.ndarray:
+    """Curves (S, T + 1) with T ≥ 1 as float64 (NaN allowed: a measure that does not
+    apply), or a ValueError/TypeError naming ``name``."""
+    curves = _real_array(value, name, "(S, T + 1)")
+    if curves.ndim != 2 or curves.shape[0] == 0 or curves.shape[1] < 2:
+        raise ValueError(f"{name}: expected curves of shape (S, T + 1) with S ≥ 1 and "
+                         f"T ≥ 1, got shape {curves.shape}")
+    return curves
 
 
 def marks_within(budget: int) -> list[int]:
@@ -109,7 +122,7 @@ def area_under_curve(alignment: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (S,)
     """
-    alignment = np.asarray(alignment, dtype=np.float64)
+    alignment = _curves(alignment, "alignment")  # (S,) was IndexError, (S, 1) 0 / 0
     return np.trapezoid(alignment, axis=1) / (alignment.shape[1] - 1)
 
 
@@ -132,8 +145,12 @@ def area_under_time_curve(values: np.ndarray, seconds: np.ndarray, horizon: floa
     -------
     ndarray, shape (S,)
     """
-    values = np.asarray(values, dtype=np.float64)
-    seconds = np.asarray(seconds, dtype=np.float64)
+    values = _curves(values, "values")
+    seconds = _real_array(seconds, "seconds", "(S, T)")
+    if seconds.shape != (values.shape[0], values.shape[1] - 1):
+        raise ValueError(f"seconds: expected shape {(values.shape[0], values.shape[1] - 1)} "
+                         f"(S, T: one per query of values), got {seconds.shape}")
+    horizon = positive_float(horizon, "horizon")
     asked = np.isfinite(seconds)
     last = asked.sum(axis=1)  # queries asked per episode
     rows = np.arange(len(values))
@@ -151,7 +168,10 @@ def curve_areas(values: np.ndarray, seconds: np.ndarray | None = None,
     with a time budget ``horizon``, over the person's time (``seconds`` (S, T),
     :func:`area_under_time_curve`)."""
     if horizon is None:
-        return area_under_curve(values)
+        try:
+            return area_under_curve(values)
+        except (TypeError, ValueError) as error:  # named as this function's argument
+            raise renamed(error, "alignment", "values") from None
     if seconds is None:
         raise ValueError("seconds: a time budget (horizon) needs the seconds used after "
                          "each query, shape (S, T)")
@@ -160,6 +180,9 @@ def curve_areas(values: np.ndarray, seconds: np.ndarray | None = None,
 
 def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
     """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
+    alignment = _curves(alignment, "alignment")
+    if isinstance(level, bool) or not isinstance(level, numbers.Real) or np.isnan(level):
+        raise TypeError(f"level: expected a number, got {level!r}")
     reached = alignment >= level
     first = np.argmax(reached, axis=1).astype(np.float64)
     first[~reached.any(axis=1)] = np.nan

@@ -310,6 +310,33 @@ def test_paired_differences_refuse_unpaired_shapes():
         curve_areas(np.zeros((2, 4)), None, 180.0)
 
 
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda s: s.area_under_curve(None), "^alignment: expected curves of shape"),  # IndexError
+        (lambda s: s.area_under_curve([0.1, 0.2]), "^alignment: expected curves of shape"),
+        (lambda s: s.area_under_curve(np.ones((3, 1))), "^alignment: expected curves"),  # 0 / 0
+        (lambda s: s.area_under_curve(np.ones((2, 3, 4))), "^alignment: expected curves"),
+        (lambda s: s.curve_areas(np.ones(4)), "^values: expected curves"),
+        (lambda s: s.queries_to_reach([0.1, 0.9], 0.5), "^alignment: expected curves"),
+        (lambda s: s.queries_to_reach(np.ones((2, 3)), None), "^level: expected a number"),
+        (lambda s: s.queries_to_reach(np.ones((2, 3)), np.nan), "^level: expected a number"),
+        (lambda s: s.area_under_time_curve(np.ones((2, 4)), np.ones((2, 4)), 9.0),
+         r"^seconds: expected shape \(2, 3\)"),  # an IndexError
+        (lambda s: s.area_under_time_curve(np.ones((2, 4)), np.ones((2, 3)), 0.0),
+         "^horizon: expected a finite number > 0"),  # 0 / 0
+        (lambda s: s.curve_areas(np.ones((2, 4)), np.ones((2, 3)), "9"), "^horizon: expected"),
+    ],
+)
+def test_curve_statistics_name_a_bad_argument(call, message):
+    from prefgym import stats
+
+    with pytest.raises((TypeError, ValueError), match=message):
+        call(stats)
+    assert stats.area_under_curve([[0.0, 1.0]]).tolist() == [0.5]  # a list: as before
+    assert stats.queries_to_reach([[0.1, 0.9, np.nan]], np.float32(0.5)).tolist() == [1.0]
+
+
 def test_the_summary_table_has_the_columns_of_every_budget(tmp_path):
     import csv
 
