@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import _real_array, positive_float, renamed
+from prefgym._validation import _real_array, positive_float, positive_int, renamed
 
 MARKS = (10, 20, 30)
 """Query counts at which alignment is reported (those within the budget, and the budget)."""
@@ -35,6 +35,7 @@ def _curves(value: Any, name: str) -> np.ndarray:
 def marks_within(budget: int) -> list[int]:
     """The query counts to report for episodes of ``budget`` queries: the :data:`MARKS` it
     reaches, and the budget itself (the end)."""
+    budget = positive_int(budget, "budget")  # 2.5 was a mark, None a TypeError of "<="
     return sorted({mark for mark in MARKS if mark <= budget} | {budget})
 
 _BOOTSTRAP_RESAMPLES = 2000
@@ -55,7 +56,10 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
         With one value there is no interval: NaN bounds (not a zero-width interval, which
         reads as certain).
     """
-    values = np.asarray(values, dtype=np.float64)
+    values = _real_array(values, "values", "(S, ...)")
+    if values.ndim == 0 or len(values) == 0:  # an AxisError; "Mean of empty slice"
+        raise ValueError(f"values: expected shape (S, ...) with S ≥ 1 seeds, got "
+                         f"{values.shape}")
     mean = values.mean(axis=0)
     if len(values) < 2:
         return mean, np.full_like(mean, np.nan), np.full_like(mean, np.nan)

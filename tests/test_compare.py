@@ -279,6 +279,24 @@ def test_bootstrap_interval():
     np.testing.assert_allclose([same, lo, hi], 0.7)
 
 
+@pytest.mark.parametrize("values", [None, 0.5, [], np.empty((0, 3))])
+def test_bootstrap_names_values_without_seeds(values):
+    # a scalar was numpy's AxisError, an empty array the RuntimeWarning "Mean of empty slice"
+    with pytest.raises(ValueError, match=r"^values: expected shape \(S, ...\) with S ≥ 1"):
+        bootstrap_mean(values)
+
+
+@pytest.mark.parametrize("budget, error", [(None, TypeError), (2.5, TypeError),
+                                           (True, TypeError), (0, ValueError),
+                                           (-3, ValueError)])
+def test_marks_within_names_a_bad_budget(budget, error):
+    from prefgym.stats import marks_within
+
+    with pytest.raises(error, match="^budget: expected an integer"):  # 2.5 was [2.5]
+        marks_within(budget)
+    assert marks_within(np.int64(25)) == [10, 20, 25]
+
+
 def test_against_best_pairs_every_entry_with_the_best_baseline():
     from prefgym.stats import against_best
 
