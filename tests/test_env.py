@@ -340,6 +340,20 @@ def test_the_synthetic_ids_name_takes_the_synthetic_pool_options():
     assert env.trajectories.features.shape == (50, 3)
 
 
+@pytest.mark.parametrize("arguments, error, message", [
+    ({"pool_size": 2.5}, TypeError, "^pool_size: expected an integer"),  # numpy's TypeError
+    ({"pool_size": -1}, ValueError, "^pool_size: expected an integer ≥ 1"),
+    ({"dim": None}, TypeError, "^dim: expected an integer"),
+    ({"dim": 0}, ValueError, "^dim: expected an integer ≥ 1"),  # was named "features"
+    ({"rng": "abc"}, TypeError, "^rng: expected a numpy.random.Generator"),
+    ({"rng": -1}, ValueError, "^rng: expected a numpy.random.Generator"),
+])
+def test_synthetic_pool_names_a_bad_argument(arguments, error, message):
+    with pytest.raises(error, match=message):
+        pg.envs.synthetic_pool(**arguments)
+    assert pg.envs.synthetic_pool(np.int64(5), 2, [1, 2]).features.shape == (5, 2)
+
+
 def test_true_weights_beside_a_user_are_refused():
     # the user was put in the loop and the true weights were silently dropped
     env = QuerySelectionEnv("synthetic", budget=3)

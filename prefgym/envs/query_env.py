@@ -39,7 +39,14 @@ MAX_BUDGET = 100_000
 
 def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> TrajectorySet:
     """A pool of random linear features Φ ~ N(0, I), shape (pool_size, dim)."""
-    generator = np.random.default_rng(rng)
+    pool_size = positive_int(pool_size, "pool_size")  # 2.5 or None were numpy's errors
+    dim = positive_int(dim, "dim")
+    try:
+        generator = np.random.default_rng(rng)  # a seed sequence or a list of ints too
+    except (TypeError, ValueError) as error:
+        kind = ValueError if isinstance(error, ValueError) else TypeError  # -1: a value
+        raise kind(f"rng: expected a numpy.random.Generator, a seed ≥ 0 or None, got "
+                   f"{rng!r}") from error
     return TrajectorySet(generator.standard_normal((pool_size, dim)))
 
 
