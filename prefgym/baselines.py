@@ -224,14 +224,14 @@ def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
                         f"num_candidates and top_candidates (a skip threshold goes in the "
                         f"name: mutual_information(skips<T))")
     kind = re.fullmatch(r"mutual_information\[(\w+)\]", name) if isinstance(name, str) else None
-    if name == "mi_per_second" or kind:
+    if kind or (isinstance(name, str) and name == "mi_per_second"):  # an array: ambiguous
         # these ignore the batch method and options; BaselinePolicy checks its own
         choice(batch_method, "batch_method", BATCH_METHODS)
         QueryOptimizer(**options)  # their values, by name
         return InformationPerSecondPolicy(kind.group(1) if kind else None)
     parts = _BASELINE_NAME.fullmatch(name) if isinstance(name, str) else None
     acquisition = parts.group("acquisition") if parts else name
-    if acquisition not in acq.ACQUISITIONS:
+    if not isinstance(acquisition, str) or acquisition not in acq.ACQUISITIONS:
         choice(name, "policy", [*acq.ACQUISITIONS, "ACQUISITION+BATCH_METHOD",
                                 "mutual_information(skips<T)", "mi_per_second",
                                 "mutual_information[KIND]", "ppo:PATH"])

@@ -66,6 +66,13 @@ def test_bad_policy_names():
         policies.make("thompson")(obs, env)  # a planner needs the whole pool
 
 
+@pytest.mark.parametrize("name", [np.ones((2, 3)), np.array(["random", "thompson"]), None])
+def test_a_policy_name_that_is_not_a_str_is_named(name):
+    # an array was numpy's "truth value of an array ... is ambiguous"
+    with pytest.raises(ValueError, match="^policy: unknown value"):
+        policies.make(name)
+
+
 def test_the_policy_draws_from_its_own_stream():
     # Random over the pool: the same episode seed gives the same choices, and the env's
     # streams are untouched by the policy's draws (same person, same candidates).
