@@ -389,8 +389,10 @@ def test_slate_mode_asks_the_named_slates_and_wastes_the_rest():
 
 @pytest.mark.parametrize("mode, bad", [("candidates", 64), ("candidates", -1),
                                        ("candidates", 2.5), ("slates", [0, 200]),
-                                       ("slates", [0, 1, 2])])
+                                       ("slates", [0, 1, 2]), ("candidates", np.inf),
+                                       ("slates", [0.0, -np.inf]), ("slates", [np.inf, 1])])
 def test_actions_outside_the_action_space_are_errors(mode, bad):
+    # ±inf passed the "whole number" test: a RuntimeWarning of the int cast, then garbage
     env = QuerySelectionEnv("synthetic", action_mode=mode)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):

@@ -41,7 +41,8 @@ def action_indices(action: Any, shape: tuple[int, ...], high: int) -> np.ndarray
     ValueError (the vector env passes (E, count) actions, the single env (count,))."""
     array = np.asarray(action)
     if array.dtype == object or not (np.issubdtype(array.dtype, np.integer) or (
-            np.issubdtype(array.dtype, np.floating) and np.all(array == np.round(array)))):
+            np.issubdtype(array.dtype, np.floating) and np.all(np.isfinite(array))
+            and np.all(array == np.round(array)))):  # ±inf: a cast warning, then garbage
         raise ValueError(f"action: expected integers, got {action!r}")
     values = array.astype(np.int64)
     if values.size != math.prod(shape):
