@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numbers
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -111,6 +111,17 @@ def check_distinct(values: Sequence[Any], name: str) -> None:
     if twice:
         raise ValueError(f"{name}: {', '.join(map(repr, twice))} given twice; each would run "
                          "the same episodes again and count them as more seeds")
+
+
+def reset_options(options: Any) -> dict[str, Any]:
+    """A reset's ``options`` as a new dict (None: none), or a TypeError naming them (a str
+    or an int was ``dict()``'s "not iterable", an array numpy's "truth value ... ambiguous")."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"options: expected a dict of reset options or None, got "
+                        f"{type(options).__name__}")
+    return dict(options)
 
 
 def is_integer(value: Any) -> bool:

@@ -400,6 +400,21 @@ def test_actions_outside_the_action_space_are_errors(mode, bad):
     assert env.num_queries == 0 and env.invalid_actions == 0
 
 
+@pytest.mark.parametrize("options", ["user", 3, [("budget", 2)], np.ones((2, 3))])
+def test_reset_options_that_are_not_a_dict_are_named(options):
+    # a str was dict()'s "dictionary update sequence element #0 has length 1", an int
+    # "'int' object is not iterable", an array numpy's "truth value ... is ambiguous"
+    env = QuerySelectionEnv("synthetic", budget=3)
+    env.reset(seed=0)
+    env.step(0)
+    with pytest.raises(TypeError, match="^options: expected a dict of reset options"):
+        env.reset(seed=1, options=options)
+    assert env.num_queries == 1  # the running episode goes on
+    vector = pg.envs.QuerySelectionVectorEnv(2, budget=3)
+    with pytest.raises(TypeError, match="^options: expected a dict of reset options"):
+        vector.reset(seed=0, options=options)
+
+
 def test_the_same_query_at_the_same_step_gets_the_same_answer_noise():
     # Common random numbers: query t draws its answer from stream t, whatever came before.
     def answers(first, second, seed=5):

@@ -28,6 +28,7 @@ except ImportError as error:
     raise ImportError(f"prefgym.envs.batch_agents needs PettingZoo ({error}); install it "
                       "with: pip install 'prefgym[pettingzoo]'") from error
 
+from prefgym._validation import reset_options
 from prefgym.envs.query_env import RESET_OPTIONS, QuerySelectionEnv
 
 
@@ -138,7 +139,7 @@ class BatchSlotsEnv(ParallelEnv[str, dict[str, np.ndarray], int]):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
         """Reset the base env with ``seed``: every agent's observation and info."""
-        options = dict(options or {})
+        options = reset_options(options)
         # The base env refuses unknown reset options; PettingZoo's parallel_api_test sends
         # one ({"options": 1}) to check that reset takes them, so they are dropped here —
         # loudly, as a misspelt "true_weights" would otherwise go unnoticed.

@@ -9,7 +9,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from prefgym._validation import as_unit_vector, is_integer, positive_int
+from prefgym._validation import as_unit_vector, is_integer, positive_int, reset_options
 from prefgym.acquisition import mutual_information
 from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
@@ -161,7 +161,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         if not all(s is None or is_integer(s) and s >= 0 for s in seeds):
             raise ValueError(f"seed: expected integers ≥ 0 (or None), got {seeds!r}")
         seeds = [None if s is None else int(s) for s in seeds]  # Gymnasium seeds only ints
-        options = dict(options or {})
+        options = reset_options(options)
         mask = options.pop("reset_mask", None)
         if options:
             raise ValueError(f"options: unknown reset option(s) {sorted(options)}; the vector "
