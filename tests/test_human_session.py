@@ -426,3 +426,30 @@ def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, dis
     with Session.resume(path) as resumed:
         assert [entry["answer"] for entry in resumed.history] == [1]
     assert sum(1 for line in records(path) if line["kind"] == "answer") == 1
+
+
+def test_a_query_the_disk_refused_is_written_before_its_answer(tmp_path, disk_room):
+    # serve goes on after "your answer is saved, but the next question could not be
+    # prepared": the answer to that question was written with no query line before it (the
+    # file had query 3 only after a resume, after query 4, or not at all)
+    from prefgym.human.session import NextQueryUnsaved
+
+    path = tmp_path / "s.jsonl"
+    disk_room[0] = None
+    session = Session.create(path, SessionConfig(budget=4, seed=1))
+    session.submit(1, 0)
+    disk_room[0] = 1  # answer 2 is written, query 3 is not
+    with pytest.raises(NextQueryUnsaved):
+        session.submit(2, 1)
+    disk_room[0] = 0  # still full: answer 3 is refused, and nothing changes
+    with pytest.raises(OSError):
+        session.submit(3, 0)
+    assert len(session.history) == 2
+    disk_room[0] = None
+    session.submit(3, 0)
+    session.close()
+    assert [(r["kind"], r.get("number")) for r in records(path)][1:] == [
+        ("query", 1), ("answer", 1), ("query", 2), ("answer", 2), ("query", 3), ("answer", 3),
+        ("query", 4)]
+    with Session.resume(path) as resumed:
+        assert [entry["answer"] for entry in resumed.history] == [0, 1, 0]

@@ -528,6 +528,8 @@ class Session:
                               f"(query {self.pending.number}); was it answered already?")
         if answer is not None:
             answer = canonical_answer(self.pending.query.query_type, answer)
+        if self.pending.number not in self._queries:  # refused after the last answer
+            self._log_query(self.pending)  # before its answer, or nothing changes
         self._accept(self.pending, answer, None)
         try:
             self._advance()
@@ -590,9 +592,9 @@ class Session:
             return
         record = {"kind": "query", "number": pending.number, "slate": slate,
                   "holdout": pending.holdout, "time": _now()}
-        self._queries[pending.number] = record
         if not self.read_only:
             self._append(record)
+        self._queries[pending.number] = record  # once in the file: submit retries it
 
     def _append(self, record: dict[str, Any]) -> None:
         record["check"] = _check(self._chain, record)
