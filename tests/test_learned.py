@@ -225,6 +225,21 @@ def test_a_full_disk_during_training_is_one_line(tmp_path, disk_room, capsys):
     assert not list((out / "checkpoints").iterdir()) and not (out / "model.zip").exists()
 
 
+def test_an_oserror_that_is_not_the_disk_is_not_called_one(tmp_path, monkeypatch):
+    # every OSError of training was reported as "--out: cannot write into ..."
+    import errno
+    import os
+
+    def broken_pipe(descriptor):
+        raise OSError(errno.EPIPE, "Broken pipe")
+
+    monkeypatch.setattr(os, "fsync", broken_pipe)
+    config = TrainConfig(steps=128, out=str(tmp_path / "run"), n_envs=1, eval_seeds=1,
+                         env_options={"budget": 3, "num_candidates": 8, "pool_size": 20})
+    with pytest.raises(BrokenPipeError):
+        train(config, progress=False)
+
+
 @pytest.mark.parametrize("args, message", [
     (("train", "--steps", "0", "--out", "x"), "argument --steps"),
     (("train", "--steps", "10"), "the following arguments are required: --out"),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import importlib.util
 import json
 import math
@@ -299,6 +300,10 @@ def _claimed(out: Path) -> Iterator[Path]:
             out.rmdir()
 
 
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+"""The errors of a disk that takes no more (full, over quota or a file-size limit, read-only)."""
+
+
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
@@ -306,6 +311,8 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         try:
             return _train(config, out, progress)
         except OSError as error:  # a full disk: each checkpoint is whole or absent
+            if error.errno not in _DISK_FULL:  # not --out's (a closed stderr, ...)
+                raise
             raise ValueError(f"out: cannot write into {str(out)!r} ({error.strerror})"
                              ) from None
 
