@@ -419,3 +419,16 @@ def test_build_pool_refuses_an_output_it_cannot_write_before_any_rollout(tmp_pat
         assert result.returncode == 2 and result.stderr.splitlines() == [
             f"prefgym: error: --output: {given!r} is a folder; expected a file name"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pool.npz", "pools"]
+
+
+@pytest.mark.parametrize("raw", [None, "abc", [[1.0, 2.0], [3.0, float("nan")]], [1.0, 2.0], {}])
+def test_standardise_names_raw_that_is_not_a_finite_matrix(raw):
+    with pytest.raises((TypeError, ValueError), match="^raw: "):
+        standardise(raw)
+
+
+def test_standardise_takes_a_list_of_rows():
+    features, mean, scale = standardise([[0.0, 1.0], [2.0, 1.0]])
+    np.testing.assert_array_equal(features, [[-1.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_array_equal(mean, [1.0, 1.0])
+    np.testing.assert_array_equal(scale, [1.0, 1.0])

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import replaced_atomically
-from prefgym._validation import positive_int, renamed
+from prefgym._validation import as_feature_matrix, positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
@@ -194,6 +194,7 @@ def standardise(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     mean, scale : ndarray, shape (d,)
         Column means and standard deviations (1 where a column is constant).
     """
+    raw = as_feature_matrix(raw, "raw")  # a list was "'list' object has no attribute 'mean'"
     mean = raw.mean(axis=0)
     constant = np.ptp(raw, axis=0) == 0  # its std is rounding (~1e-17), not 0
     scale = np.where(constant, 1.0, raw.std(axis=0))
