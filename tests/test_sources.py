@@ -432,3 +432,12 @@ def test_standardise_takes_a_list_of_rows():
     np.testing.assert_array_equal(features, [[-1.0, 0.0], [1.0, 0.0]])
     np.testing.assert_array_equal(mean, [1.0, 1.0])
     np.testing.assert_array_equal(scale, [1.0, 1.0])
+
+
+@pytest.mark.parametrize(("seed", "n", "name"), [(None, 3, "seed"), (-1, 3, "seed"),
+                                                 (2.5, 3, "seed"), ("abc", 3, "seed"),
+                                                 (0, -3, "n"), (0, 2.5, "n"), (0, None, "n")])
+def test_trajectory_seeds_names_a_bad_seed_or_n(seed, n, name):
+    with pytest.raises((TypeError, ValueError), match=f"^{name}: "):
+        trajectory_seeds(seed, n)
+    assert trajectory_seeds(np.int64(3), 0) == []

@@ -251,4 +251,6 @@ def policy_generator(seed: int) -> np.random.Generator:
 
 def trajectory_seeds(seed: int, n: int) -> list[int]:
     """``n`` distinct per-trajectory reset seeds derived from one pool seed."""
+    # None drew other seeds every call; -3, 2.5 and "abc" were numpy's unnamed errors
+    seed, n = positive_int(seed, "seed", minimum=0), positive_int(n, "n", minimum=0)
     return [int(s) for s in np.random.default_rng(seed).choice(2**31 - 1, size=n, replace=False)]
