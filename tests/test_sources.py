@@ -441,3 +441,28 @@ def test_trajectory_seeds_names_a_bad_seed_or_n(seed, n, name):
     with pytest.raises((TypeError, ValueError), match=f"^{name}: "):
         trajectory_seeds(seed, n)
     assert trajectory_seeds(np.int64(3), 0) == []
+
+
+@pytest.mark.parametrize(("change", "name"), [
+    ({"seed": 2.5}, "seed"), ({"seed": float("inf")}, "seed"), ({"seed": None}, "seed"),
+    ({"seed": -1}, "seed"), ({"policy": "random"}, "policy"), ({"probe": "x"}, "probe"),
+    ({"on_step": 3}, "on_step"), ({"actions": {"a": 1}}, "actions"), ({"actions": 3}, "actions"),
+    ({"actions": "01"}, "actions")])
+def test_run_episode_names_a_bad_argument_before_stepping(change, name):
+    import gymnasium as gym
+
+    from prefgym.sources import run_episode, uniform_random
+
+    calls = []
+
+    class Counting(gym.Wrapper):
+        def reset(self, **kwargs):
+            calls.append("reset")
+            return super().reset(**kwargs)
+
+    env = Counting(gym.make("CartPole-v1"))
+    arguments = {"env": env, "horizon": 3, "seed": 0, "policy": uniform_random, **change}
+    with pytest.raises((TypeError, ValueError), match=f"^{name}: "):
+        run_episode(**arguments)
+    assert calls == []
+    assert len(run_episode(env, 3, np.int64(0), actions=np.array([0, 1]))) == 2

@@ -205,6 +205,14 @@ def run_episode(
     if actions is None and policy is None:
         raise ValueError("policy: give a policy or a list of recorded actions")
     horizon = positive_int(horizon, "horizon")  # 0 or −3 ran nothing; 2.5 failed in range()
+    seed = positive_int(seed, "seed", minimum=0)  # 2.5 ran seed 2; inf was an OverflowError
+    for name, value in (("policy", policy), ("probe", probe), ("on_step", on_step)):
+        if value is not None and not callable(value):  # was "'str' object is not callable"
+            raise TypeError(f"{name}: expected a callable or None, got {type(value).__name__}")
+    if actions is not None and (isinstance(actions, str | bytes | Mapping)
+                                or not isinstance(actions, Sequence | np.ndarray)):
+        raise TypeError(f"actions: expected a list of recorded actions, got "
+                        f"{type(actions).__name__}")
     rng = policy_generator(seed)
     observation, _ = env.reset(seed=int(seed))
     observations, applied, rewards, infos = [observation], [], [], []
