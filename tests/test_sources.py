@@ -466,3 +466,15 @@ def test_run_episode_names_a_bad_argument_before_stepping(change, name):
         run_episode(**arguments)
     assert calls == []
     assert len(run_episode(env, 3, np.int64(0), actions=np.array([0, 1]))) == 2
+
+
+@pytest.mark.parametrize(("change", "name"), [
+    ({"env_kwargs": "abc"}, "env_kwargs"), ({"env_kwargs": [1, 2]}, "env_kwargs"),
+    ({"env_kwargs": np.zeros((2, 2))}, "env_kwargs"), ({"feature_names": 2.5}, "feature_names"),
+    ({"feature_names": True}, "feature_names"), ({"feature_names": {"a": 1}}, "feature_names")])
+def test_rollout_pool_names_bad_env_kwargs_or_feature_names(change, name):
+    def features(rollout):
+        raise AssertionError("no rollout before the arguments are checked")
+
+    with pytest.raises(TypeError, match=f"^{name}: "):
+        rollout_pool("CartPole-v1", features, n=2, horizon=3, **change)

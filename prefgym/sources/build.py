@@ -19,7 +19,7 @@ import os
 import pickle
 import shutil
 import sys
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -266,9 +266,13 @@ def rollout_pool(
         raise TypeError("policy: expected a callable policy(observation, env, rng) -> action")
     if probe is not None and not callable(probe):
         raise TypeError("probe: expected a callable probe(env) -> dict, or None")
-    if feature_names is not None and (isinstance(feature_names, str)
+    if feature_names is not None and (isinstance(feature_names, str | Mapping)
+                                      or not isinstance(feature_names, Iterable)
                                       or not all(isinstance(n, str) for n in feature_names)):
         raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
+    if env_kwargs is not None and not isinstance(env_kwargs, Mapping):  # was dict()'s error
+        raise TypeError(f"env_kwargs: expected a dict of keyword arguments or None, got "
+                        f"{type(env_kwargs).__name__}")
     if isinstance(env, gym.Env):
         if workers != 1:
             raise ValueError("workers: an env instance can only be rolled out in one process; "
