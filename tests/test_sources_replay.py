@@ -275,3 +275,13 @@ def test_rollout_and_replay_arguments_are_named():
         record["policy"] = policy
         with pytest.raises(ValueError, match="^record: its behaviour policy"):
             replay(record)
+
+
+@pytest.mark.parametrize("features", ["abc", 3, [1.0]])
+def test_replay_names_a_features_that_is_not_callable_before_replaying(features, monkeypatch):
+    replay_module = importlib.import_module("prefgym.sources.replay")
+    pool = rollout_pool("CartPole-v1", lambda r: np.array([len(r)]), n=1, horizon=3)
+    monkeypatch.setattr(replay_module, "_replay", None)  # nothing is replayed
+    with pytest.raises(TypeError, match="^features: "):
+        replay(pool.metadata[0], features)
+

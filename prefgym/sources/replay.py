@@ -243,6 +243,9 @@ def replay(record: Mapping[str, Any], features: FeatureFn | None = None,
         the ``pip install`` that restores them (or the rebuild command when no version
         explains it).
     """
+    for name, value in (("features", features), ("probe", probe)):
+        if value is not None and not callable(value):  # features failed after the replay
+            raise TypeError(f"{name}: expected a callable or None, got {type(value).__name__}")
     return _replay(_check_record(record), features, probe)
 
 
