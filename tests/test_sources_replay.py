@@ -285,3 +285,14 @@ def test_replay_names_a_features_that_is_not_callable_before_replaying(features,
     with pytest.raises(TypeError, match="^features: "):
         replay(pool.metadata[0], features)
 
+
+@pytest.mark.parametrize(("frames", "path", "name"), [
+    ([np.zeros((4, 4, 3), np.uint8)], None, "path"), ([np.zeros((4, 4, 3), np.uint8)], 3, "path"),
+    (None, "clip.gif", "frames"), ({"a": 1}, "clip.gif", "frames"), ("abc", "clip.gif", "frames"),
+    ([1, 2, 3], "clip.gif", "frames"), ([np.zeros((4, 4, 3))], "clip.gif", "frames")])
+def test_save_clip_names_bad_frames_or_path_before_writing(frames, path, name, tmp_path,
+                                                           monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(TypeError, match=f"^{name}: "):
+        save_clip(frames, path)
+    assert list(tmp_path.iterdir()) == []

@@ -328,12 +328,21 @@ def save_clip(frames: Sequence[np.ndarray], path: str | Path, fps: int = 15) -> 
     the suffix) in one step: a half-written clip never has the final name. An MP4's frames
     of odd width or height get one more column or row (a copy of the last): H.264 takes
     only even sizes."""
+    if not isinstance(path, str | os.PathLike):  # Path(None) named nothing
+        raise TypeError(f"path: expected a .gif or .mp4 file name, got {type(path).__name__}")
     path = Path(path)
     fps = positive_int(fps, "fps")
     if path.suffix.lower() not in _CLIP_SUFFIXES:
         raise ValueError(f"path: expected a .gif or .mp4 file name, got {str(path)!r}")
+    if isinstance(frames, str | bytes | Mapping) or not isinstance(frames, Sequence | np.ndarray):
+        raise TypeError(f"frames: expected a list of H×W×3 uint8 images, got "
+                        f"{type(frames).__name__}")
     if len(frames) == 0:
         raise ValueError("frames: nothing to write (the env rendered no frames)")
+    for frame in frames:  # a list of numbers was numpy's "zero-dimensional arrays ..."
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim not in (2, 3):
+            raise TypeError(f"frames: expected H×W×3 uint8 images, got "
+                            f"{type(frame).__name__} {getattr(frame, 'dtype', '')}".rstrip())
     if not path.parent.is_dir():
         raise ValueError(f"path: the folder {str(path.parent)!r} does not exist")
     with tempfile.TemporaryDirectory(dir=path.parent, prefix=".clip-") as folder:
