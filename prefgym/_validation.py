@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numbers
+import os
 from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -172,6 +174,14 @@ def positive_int(value: Any, name: str, minimum: int = 1) -> int:
     if value < minimum:
         raise ValueError(f"{name}: expected an integer ≥ {minimum}, got {value}")
     return int(value)
+
+
+def as_path(value: Any, name: str = "path") -> Path:
+    """A ``Path`` from a str or path-like ``value``, or a TypeError naming ``name`` (``Path(None)``
+    was "expected str, bytes or os.PathLike object", naming nothing)."""
+    if not isinstance(value, str | os.PathLike):
+        raise TypeError(f"{name}: expected a file path (a str or Path), got {type(value).__name__}")
+    return Path(value)
 
 
 def choice(value: Any, name: str, valid: Iterable[str]) -> str:

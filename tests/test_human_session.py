@@ -453,3 +453,13 @@ def test_a_query_the_disk_refused_is_written_before_its_answer(tmp_path, disk_ro
         ("query", 4)]
     with Session.resume(path) as resumed:
         assert [entry["answer"] for entry in resumed.history] == [0, 1, 0]
+
+
+@pytest.mark.parametrize("path", [None, 3, ["s.jsonl"], {"path": "s.jsonl"}])
+def test_a_path_that_is_not_a_file_name_is_named(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    opening = [Session.create, Session.draft, Session.resume, Session.open, session_report]
+    for call in opening:
+        with pytest.raises(TypeError, match="^path: expected a file path"):
+            call(path)
+    assert list(tmp_path.iterdir()) == []

@@ -47,7 +47,7 @@ import numpy as np
 
 from prefgym import policies
 from prefgym._files import append_json_line, sync_directory
-from prefgym._validation import choice, positive_int
+from prefgym._validation import as_path, choice, positive_int
 from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
 from prefgym.queries import QUERY_TYPES, Query, QueryType
@@ -356,7 +356,7 @@ class Session:
         """A new session for ``path``, checked up to its first query but not yet written:
         every option is tried (env, policy, the first decision) before :meth:`begin` writes
         the file, so a refused session leaves nothing behind."""
-        path = Path(path)
+        path = as_path(path, "path")
         config = SessionConfig() if config is None else config
         if not isinstance(config, SessionConfig):
             raise TypeError("config: expected a SessionConfig")
@@ -408,7 +408,7 @@ class Session:
     @classmethod
     def resume(cls, path: str | Path, read_only: bool = False) -> Session:
         """Reopen the session at ``path`` exactly where it stopped."""
-        path = Path(path)
+        path = as_path(path, "path")
         if read_only:
             if not path.is_file():
                 raise ValueError(f"path: no session file at {str(path)!r}")
@@ -432,7 +432,7 @@ class Session:
     def open(cls, path: str | Path, config: SessionConfig | None = None) -> Session:
         """Resume ``path`` if it holds a session — started with ``config``, when one is given
         (a ``seed`` of None agrees with any) — else create one there with ``config``."""
-        path = Path(path)
+        path = as_path(path, "path")
         if path.exists() and path.stat().st_size > 0:
             session = cls.resume(path)
             if config is not None:
