@@ -198,3 +198,10 @@ def test_a_refused_serve_renders_no_clips_into_the_sessions_folder(tmp_path, mon
         assert app.state()["options"][0]["clip"] == f"clip/{session.pending.query.slate[0]}.gif"
     with pytest.raises(TypeError, match="clips: expected"):
         app.use_clips("clips")
+
+
+@pytest.mark.parametrize("directory", [None, 3, ["clips"]])
+def test_a_directory_that_is_not_a_path_is_named(pool, directory):
+    with pytest.raises(TypeError, match="^directory: "):
+        ClipStore(pool, directory)
+

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from prefgym._files import replaced_atomically
-from prefgym._validation import boolean, positive_int
+from prefgym._validation import as_path, boolean, positive_int
 from prefgym.trajectories import TrajectorySet
 
 _log = logging.getLogger(__name__)
@@ -122,7 +122,7 @@ class ClipStore:
         if not isinstance(pool, TrajectorySet):
             raise TypeError("pool: expected a TrajectorySet")
         self.pool = pool
-        self.directory = Path(directory)
+        self.directory = as_path(directory, "directory")
         self.fps = positive_int(fps, "fps")
         self.stride = positive_int(stride, "stride")
         self.size = None if size is None else positive_int(size, "size", minimum=16)
