@@ -205,3 +205,11 @@ def test_a_directory_that_is_not_a_path_is_named(pool, directory):
     with pytest.raises(TypeError, match="^directory: "):
         ClipStore(pool, directory)
 
+
+@pytest.mark.parametrize("index", [None, "0", 2.5, [0], -1, True])
+def test_an_index_that_is_not_a_trajectory_is_named(pool, tmp_path, index):
+    store = ClipStore(pool, tmp_path / "clips", cache=False)
+    for ask in (store.ready, store.path):
+        with pytest.raises(ValueError, match="^index: expected 0"):
+            ask(index)
+    assert not (tmp_path / "clips").exists()

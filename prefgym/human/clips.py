@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from prefgym._files import replaced_atomically
-from prefgym._validation import as_path, boolean, positive_int
+from prefgym._validation import as_path, boolean, is_integer, positive_int
 from prefgym.trajectories import TrajectorySet
 
 _log = logging.getLogger(__name__)
@@ -156,7 +156,7 @@ class ClipStore:
             return None
 
     def _clip(self, index: int, urgent: bool) -> Future:
-        if isinstance(index, bool) or not 0 <= index < len(self.pool):
+        if not is_integer(index) or not 0 <= index < len(self.pool):  # None: "'<=' not supported"
             raise ValueError(f"index: expected 0..{len(self.pool) - 1}, got {index}")
         with self._lock:
             future = self._clips.get(index)
