@@ -278,3 +278,10 @@ def test_export_errors_name_its_file_argument_not_a_library_name(tmp_path):
         result = run_prefgym("export", str(file))
         assert result.returncode == 2 and result.stderr.splitlines() == [
             f"prefgym: error: {message}"]
+
+
+@pytest.mark.parametrize("names", ["speed", 2.5, True, object()])
+def test_human_user_names_feature_names_that_are_not_a_list_of_names(names):
+    with pytest.raises(TypeError, match="^feature_names: expected a list of names"):
+        HumanUser(feature_names=names)
+    assert HumanUser(feature_names=("a", "b")).feature_names == ["a", "b"]

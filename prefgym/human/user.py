@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any, TextIO
 
 from prefgym._validation import boolean
@@ -123,6 +123,11 @@ class HumanUser:
         output: TextIO | None = None,
         allow_skip: bool = True,
     ) -> None:
+        if feature_names is not None and (isinstance(feature_names, str | bytes)
+                                          or not isinstance(feature_names, Iterable)):
+            # a str was split into one-letter names; 2.5 "'float' object is not iterable"
+            raise TypeError(f"feature_names: expected a list of names or None, got "
+                            f"{type(feature_names).__name__}")
         self.feature_names = None if feature_names is None else [str(n) for n in feature_names]
         self.clips = clips
         self._input = input
