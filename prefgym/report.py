@@ -19,6 +19,7 @@ import numpy as np
 
 from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
+from prefgym._validation import as_path
 from prefgym.stats import (
     bootstrap_mean,
     curve_areas,
@@ -360,4 +361,8 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
 
 def load_results(path: str | Path) -> dict[str, Any]:
     """Read a results.json written by :func:`write_report`."""
-    return json.loads(Path(path).read_text())
+    text = as_path(path, "path").read_text()
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:  # was json's "Expecting value: line 1 ...", unnamed
+        raise ValueError(f"path: {str(path)!r} is not a results.json ({error})") from None

@@ -661,3 +661,15 @@ def test_a_ray_address_with_no_cluster_is_one_line(tmp_path):
                      "--budget", "2", "--pool-size", "20", "--backend", "ray",
                      "--ray-address", "auto", "--quiet", "--out", str(tmp_path / "x"))  # traceback
     assert "--ray-address: cannot join a Ray cluster at 'auto'" in _one_error_line(result)
+
+
+@pytest.mark.parametrize("path", [None, 3, ["results.json"]])
+def test_load_results_names_a_path_that_is_not_a_file_name(path):
+    with pytest.raises(TypeError, match="^path: expected a file path"):
+        load_results(path)
+
+
+def test_load_results_names_a_file_that_is_not_json(tmp_path):
+    (tmp_path / "results.json").write_text("not json")
+    with pytest.raises(ValueError, match="^path: .* is not a results.json"):
+        load_results(tmp_path / "results.json")
