@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import positive_int
+from prefgym._validation import as_path, positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
@@ -328,9 +328,7 @@ def save_clip(frames: Sequence[np.ndarray], path: str | Path, fps: int = 15) -> 
     the suffix) in one step: a half-written clip never has the final name. An MP4's frames
     of odd width or height get one more column or row (a copy of the last): H.264 takes
     only even sizes."""
-    if not isinstance(path, str | os.PathLike):  # Path(None) named nothing
-        raise TypeError(f"path: expected a .gif or .mp4 file name, got {type(path).__name__}")
-    path = Path(path)
+    path = as_path(path)
     fps = positive_int(fps, "fps")
     if path.suffix.lower() not in _CLIP_SUFFIXES:
         raise ValueError(f"path: expected a .gif or .mp4 file name, got {str(path)!r}")
