@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 
-def _real_array(value: Any, name: str, shape: str) -> np.ndarray:
+def real_array(value: Any, name: str, shape: str) -> np.ndarray:
     """``value`` as a float64 array, or a TypeError naming ``name`` and the ``shape`` wanted
     (complex numbers too: float64 would keep their real parts, with only a warning)."""
     try:
@@ -28,7 +28,7 @@ def _real_array(value: Any, name: str, shape: str) -> np.ndarray:
 
 def as_feature_matrix(value: Any, name: str) -> np.ndarray:
     """A finite float64 array of shape (N, d) with N, d ≥ 1, or a ValueError/TypeError."""
-    array = _real_array(value, name, "(N, d)")
+    array = real_array(value, name, "(N, d)")
     if array.ndim != 2:
         raise ValueError(f"{name}: expected shape (N, d), got an array of shape {array.shape}")
     if array.shape[0] == 0:
@@ -43,7 +43,7 @@ def as_feature_matrix(value: Any, name: str) -> np.ndarray:
 def as_step_features(value: Any, count: int, dim: int) -> np.ndarray:
     """Per-step features as a finite, read-only float64 copy of shape (``count``, T, ``dim``),
     or a ValueError/TypeError naming ``step_features`` (complex numbers too)."""
-    steps = np.array(_real_array(value, "step_features", f"({count}, T, {dim})"))  # a copy
+    steps = np.array(real_array(value, "step_features", f"({count}, T, {dim})"))  # a copy
     if steps.ndim != 3 or steps.shape[0] != count or steps.shape[2] != dim:
         raise ValueError(f"step_features: expected shape ({count}, T, {dim}), got {steps.shape}")
     if not np.all(np.isfinite(steps)):
@@ -55,7 +55,7 @@ def as_step_features(value: Any, count: int, dim: int) -> np.ndarray:
 def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") -> np.ndarray:
     """A finite float64 array of feature rows, shape (..., d) — d = ``dim`` when given, else
     any d ≥ 1 — or a ValueError/TypeError (no copy of a float64 array)."""
-    array = _real_array(value, name, "(..., d)")
+    array = real_array(value, name, "(..., d)")
     if array.ndim == 0 or array.shape[-1] == 0 or (dim is not None and array.shape[-1] != dim):
         wanted = "d ≥ 1" if dim is None else f"d = {dim}"
         raise ValueError(f"{name}: expected shape (..., d) with {wanted}, got {array.shape}")

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import _real_array, positive_float, positive_int, renamed
+from prefgym._validation import positive_float, positive_int, real_array, renamed
 
 MARKS = (10, 20, 30)
 """Query counts at which alignment is reported (those within the budget, and the budget)."""
@@ -25,7 +25,7 @@ MARKS = (10, 20, 30)
 def _curves(value: Any, name: str) -> np.ndarray:
     """Curves (S, T + 1) with T ≥ 1 as float64 (NaN allowed: a measure that does not
     apply), or a ValueError/TypeError naming ``name``."""
-    curves = _real_array(value, name, "(S, T + 1)")
+    curves = real_array(value, name, "(S, T + 1)")
     if curves.ndim != 2 or curves.shape[0] == 0 or curves.shape[1] < 2:
         raise ValueError(f"{name}: expected curves of shape (S, T + 1) with S ≥ 1 and "
                          f"T ≥ 1, got shape {curves.shape}")
@@ -56,7 +56,7 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
         With one value there is no interval: NaN bounds (not a zero-width interval, which
         reads as certain).
     """
-    values = _real_array(values, "values", "(S, ...)")
+    values = real_array(values, "values", "(S, ...)")
     if values.ndim == 0 or len(values) == 0:  # an AxisError; "Mean of empty slice"
         raise ValueError(f"values: expected shape (S, ...) with S ≥ 1 seeds, got "
                          f"{values.shape}")
@@ -150,7 +150,7 @@ def area_under_time_curve(values: np.ndarray, seconds: np.ndarray, horizon: floa
     ndarray, shape (S,)
     """
     values = _curves(values, "values")
-    seconds = _real_array(seconds, "seconds", "(S, T)")
+    seconds = real_array(seconds, "seconds", "(S, T)")
     if seconds.shape != (values.shape[0], values.shape[1] - 1):
         raise ValueError(f"seconds: expected shape {(values.shape[0], values.shape[1] - 1)} "
                          f"(S, T: one per query of values), got {seconds.shape}")
