@@ -277,6 +277,16 @@ def test_rollout_and_replay_arguments_are_named():
             replay(record)
 
 
+@pytest.mark.parametrize(("name", "value"), [("horizon", float("inf")), ("horizon", None),
+                                           ("horizon", 0), ("seed", [1]), ("seed", -1),
+                                           ("seed", 2.5)])
+def test_a_record_whose_seed_or_horizon_is_not_a_count_is_named(name, value):
+    # inf was an OverflowError, None or a list int()'s TypeError, naming nothing
+    record = {**load_pool("mountaincar").metadata[5], name: value}
+    with pytest.raises(ValueError, match=f"^record: its {name} must be an integer"):
+        replay(record)
+
+
 @pytest.mark.parametrize("features", ["abc", 3, [1.0]])
 def test_replay_names_a_features_that_is_not_callable_before_replaying(features, monkeypatch):
     replay_module = importlib.import_module("prefgym.sources.replay")

@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import as_path, positive_int
+from prefgym._validation import as_path, is_integer, positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
@@ -51,6 +51,10 @@ def _check_record(record: Any) -> Mapping[str, Any]:
         raise ValueError(f"record: not a replay record (missing {sorted(missing)})")
     if "actions" not in record and "domain" not in record:
         raise ValueError("record: has neither recorded actions nor a built-in behaviour policy")
+    for name, least in (("seed", 0), ("horizon", 1)):  # inf was an OverflowError, None int()'s
+        value = record[name]
+        if not is_integer(value) or value < least:
+            raise ValueError(f"record: its {name} must be an integer ≥ {least}, got {value!r}")
     return record
 
 
