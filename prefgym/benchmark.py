@@ -483,6 +483,9 @@ def compare(
         Called with each newly finished episode record (after it is stored).
     """
     workers = check_backend(workers, backend, ray_address)
+    if on_episode is not None and not callable(on_episode):  # was called after the first episode
+        raise TypeError(f"on_episode: expected a callable or None, got "
+                        f"{type(on_episode).__name__}")
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
     with contextlib.nullcontext() if store is None else store:  # the folder is this run's

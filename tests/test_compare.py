@@ -673,3 +673,13 @@ def test_load_results_names_a_file_that_is_not_json(tmp_path):
     (tmp_path / "results.json").write_text("not json")
     with pytest.raises(ValueError, match="^path: .* is not a results.json"):
         load_results(tmp_path / "results.json")
+
+
+@pytest.mark.parametrize("on_episode", ["print", 5, [print]])
+def test_compare_refuses_an_on_episode_that_is_not_callable_before_any_episode(tmp_path,
+                                                                                on_episode):
+    # it was "'str' object is not callable", raised after the first episode was stored
+    out = tmp_path / "run"
+    with pytest.raises(TypeError, match=r"^on_episode: expected a callable or None"):
+        compare(SMALL, out, progress=False, on_episode=on_episode)
+    assert not out.exists()
