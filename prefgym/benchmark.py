@@ -299,6 +299,14 @@ def _is_record(value: Any) -> bool:
             and isinstance(value["seed"], int) and not isinstance(value["seed"], bool))
 
 
+def check_config(config: Any) -> CompareConfig:
+    """``config`` if it is a :class:`CompareConfig`, else a TypeError naming it (before any
+    folder is made: None was an AttributeError on ``.key()`` after ``out`` was created)."""
+    if not isinstance(config, CompareConfig):
+        raise TypeError(f"config: expected a CompareConfig, got {type(config).__name__}")
+    return config
+
+
 class EpisodeStore:
     """``out_dir/episodes.jsonl``: finished episodes, appended and fsynced one at a time.
 
@@ -315,6 +323,7 @@ class EpisodeStore:
     """
 
     def __init__(self, out_dir: str | Path, config: CompareConfig) -> None:
+        check_config(config)
         self.out_dir = make_folder(out_dir, "out")
         check_writable(self.out_dir, "out")
         for name in (EPISODES_FILE, CONFIG_FILE, *REPORT_FILES):
@@ -486,6 +495,7 @@ def compare(
     if on_episode is not None and not callable(on_episode):  # was called after the first episode
         raise TypeError(f"on_episode: expected a callable or None, got "
                         f"{type(on_episode).__name__}")
+    check_config(config)
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
     with contextlib.nullcontext() if store is None else store:  # the folder is this run's

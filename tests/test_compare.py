@@ -683,3 +683,17 @@ def test_compare_refuses_an_on_episode_that_is_not_callable_before_any_episode(t
     with pytest.raises(TypeError, match=r"^on_episode: expected a callable or None"):
         compare(SMALL, out, progress=False, on_episode=on_episode)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("config", [None, "random", {"envs": ["prefgym/Synthetic-v0"]}])
+def test_a_config_that_is_not_a_compare_config_is_refused_before_the_folder_is_made(tmp_path,
+                                                                                   config):
+    # it was "'NoneType' object has no attribute 'key'", after out was created
+    from prefgym.benchmark import EpisodeStore, stored_episodes
+
+    out = tmp_path / "run"
+    for call in (lambda: compare(config, out), lambda: EpisodeStore(out, config),
+                 lambda: stored_episodes(out, config)):
+        with pytest.raises(TypeError, match=r"^config: expected a CompareConfig"):
+            call()
+        assert not out.exists()
