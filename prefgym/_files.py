@@ -13,6 +13,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from prefgym._validation import as_path
+
 
 @contextlib.contextmanager
 def replaced_atomically(path: str | Path) -> Iterator[Path]:
@@ -69,7 +71,7 @@ def append_json_line(handle: IO[Any], record: Any) -> None:
 def make_folder(folder: str | Path, name: str) -> Path:
     """``folder``, created with its parents if missing, or a ValueError naming ``name``: a
     file stands there, or it cannot be made."""
-    folder = Path(folder)
+    folder = as_path(folder, name)  # Path(None) was "expected str, bytes or os.PathLike"
     if folder.exists() and not folder.is_dir():
         raise ValueError(f"{name}: {str(folder)!r} is a file, not a folder")
     try:

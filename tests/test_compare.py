@@ -697,3 +697,12 @@ def test_a_config_that_is_not_a_compare_config_is_refused_before_the_folder_is_m
         with pytest.raises(TypeError, match=r"^config: expected a CompareConfig"):
             call()
         assert not out.exists()
+
+
+@pytest.mark.parametrize("out", [None, 5, ["run"]])
+def test_an_out_folder_that_is_not_a_path_is_named(out):
+    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
+    from prefgym.benchmark import EpisodeStore
+
+    with pytest.raises(TypeError, match=r"^out: expected a file path"):
+        EpisodeStore(out, SMALL)
