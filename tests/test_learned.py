@@ -437,3 +437,12 @@ def test_the_learned_report_never_plays_the_imitation_seeds(trained):
     with pytest.raises(ValueError, match=r"^seeds: expected at most 10000, so that the test "
                                          r"never plays the imitation episodes"):
         auc_table(str(path), "prefgym/Synthetic-v0", 10_001, **SMALL)
+
+
+@pytest.mark.parametrize("path", [None, 5, ["model.zip"]])
+def test_model_file_names_a_path_that_is_not_one(path):
+    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
+    from prefgym.learned import model_file
+
+    with pytest.raises(TypeError, match=r"^path: expected a file path"):
+        model_file(path)

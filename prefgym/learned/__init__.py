@@ -14,6 +14,8 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from prefgym._validation import as_path
+
 _EXPORTS = {
     "LearnedPolicy": "prefgym.learned.agent",
     "load_policy": "prefgym.learned.agent",
@@ -34,7 +36,7 @@ def learned_path(name: Any) -> str | None:
 def model_file(path: str | Path) -> Path:
     """The file a saved policy is read from: ``model.zip`` in a folder (``prefgym train``'s
     ``--out``), else ``path`` itself."""
-    file = Path(path)
+    file = as_path(path)  # Path(None) was "expected str, bytes or os.PathLike object"
     return file / "model.zip" if file.is_dir() else file
 
 
