@@ -19,7 +19,7 @@ import numpy as np
 
 from prefgym._files import replaced_atomically, write_text_atomically
 from prefgym._text import aligned_table
-from prefgym._validation import as_path
+from prefgym._validation import as_path, choice
 from prefgym.stats import (
     bootstrap_mean,
     curve_areas,
@@ -234,12 +234,14 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     """The figure of alignment.png (``"alignment"``) or ranking.png (``"ranking"``: τ): one
     panel per env, a curve per policy (and belief; mean, 95 % bootstrap band; none where the
     measure does not apply), one legend for all panels below them."""
+    measure, ylabel, title = _FIGURES[choice(figure_name, "figure_name", _FIGURES)]  # KeyError
+    if not episodes:  # a ZeroDivisionError laying out no panels
+        raise ValueError("episodes: no episode to draw")
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    measure, ylabel, title = _FIGURES[figure_name]
     several = len({r["belief"] for r in episodes}) > 1
     envs = list(dict.fromkeys(r["env"] for r in episodes))
     labels = list(dict.fromkeys(curve_label(r, several) for r in episodes))

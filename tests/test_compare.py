@@ -706,3 +706,20 @@ def test_an_out_folder_that_is_not_a_path_is_named(out):
 
     with pytest.raises(TypeError, match=r"^out: expected a file path"):
         EpisodeStore(out, SMALL)
+
+
+@pytest.mark.parametrize("figure_name", ["tau", None, 0])
+def test_learning_figure_names_an_unknown_figure(figure_name):
+    # it was a bare KeyError: 'tau'
+    from prefgym.report import learning_figure
+
+    with pytest.raises(ValueError, match=r"^figure_name: unknown value .*alignment, ranking"):
+        learning_figure(compare(SMALL, progress=False), figure_name)
+
+
+def test_learning_figure_of_no_episodes_says_so():
+    # it was "ZeroDivisionError: integer division or modulo by zero"
+    from prefgym.report import learning_figure
+
+    with pytest.raises(ValueError, match=r"^episodes: no episode to draw"):
+        learning_figure([])
