@@ -341,9 +341,9 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
     ``header`` (the run's configuration, JSON-ready) heads results.json, with the library
     versions, the summary and every episode.
     """
+    out = as_path(out_dir, "out_dir")  # Path(None) was "expected str, bytes or os.PathLike"
     if not episodes:
         raise ValueError("episodes: no episode to report")
-    out = Path(out_dir)
     rows = summarize(episodes, max_bits)
     paths = {name: out / name for name in REPORT_FILES}
     results = {**header, "versions": versions(), "summary": rows,

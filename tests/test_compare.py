@@ -723,3 +723,12 @@ def test_learning_figure_of_no_episodes_says_so():
 
     with pytest.raises(ValueError, match=r"^episodes: no episode to draw"):
         learning_figure([])
+
+
+@pytest.mark.parametrize("out_dir", [None, 5])
+def test_write_report_names_an_out_dir_that_is_not_a_path(out_dir):
+    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
+    from prefgym.report import write_report
+
+    with pytest.raises(TypeError, match=r"^out_dir: expected a file path"):
+        write_report(out_dir, compare(SMALL, progress=False), 1.0, {})
