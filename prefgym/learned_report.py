@@ -34,6 +34,9 @@ def setting_baselines(env: QuerySelectionEnv) -> tuple[str, ...]:
     kind (several kinds of question, :class:`QueryKindsEnv`); mutual information with
     every batch method (batches); otherwise mutual information — also knowing the skip
     model when the person skips near-ties —, volume removal and random."""
+    if not isinstance(env, QuerySelectionEnv):  # None was "has no attribute 'batch_size'"
+        raise TypeError(f"env: expected a QuerySelectionEnv (gym.make(...).unwrapped), got "
+                        f"{type(env).__name__}")
     if isinstance(env, QueryKindsEnv):
         return (per_second_name(), *(per_second_name(kind.name) for kind in env.kinds))
     if env.batch_size > 1:

@@ -198,3 +198,15 @@ def test_an_expert_that_cannot_be_cloned_is_named_as_imitate(tmp_path, expert, m
                           env_options={"pool_size": 30, "num_candidates": 4, "budget": 4,
                                        "num_samples": 100}, n_envs=2, eval_seeds=2))
     assert not out.exists()
+
+
+@pytest.mark.parametrize("env", [None, "prefgym/Synthetic-v0", 5])
+def test_setting_baselines_names_an_env_that_is_not_one(env):
+    # it was "AttributeError: 'NoneType' object has no attribute 'batch_size'"
+    with pytest.raises(TypeError, match=r"^env: expected a QuerySelectionEnv"):
+        setting_baselines(env)
+
+
+def test_setting_baselines_refuses_a_wrapped_env_by_name():
+    with pytest.raises(TypeError, match=r"^env: expected a QuerySelectionEnv .*unwrapped"):
+        setting_baselines(gym.make("prefgym/Synthetic-v0"))
