@@ -696,3 +696,12 @@ def test_slates_whose_keys_would_overflow_are_refused(pool_size, size):
     with pytest.raises(ValueError, match=r"query_size: .*N\^K > 2\^63"):
         pg.QueryOptimizer(query_size=size, num_candidates=10).select(
             pg.ParticleBelief(2, 8), pool, 0)
+
+
+def test_check_env_id_names_an_array_id():
+    # it was numpy's "The truth value of an array with more than one element is ambiguous"
+    from prefgym.envs.registration import check_env_id
+
+    with pytest.raises(ValueError, match=r"^env_id: unknown id"):
+        check_env_id(np.array(["prefgym/Synthetic-v0", "prefgym/Driver-v0"]), "env_id")
+    assert check_env_id("prefgym/Synthetic-v0", "env_id") == "prefgym/Synthetic-v0"

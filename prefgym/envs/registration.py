@@ -50,7 +50,7 @@ def check_env_id(value: Any, name: str) -> str:
     """``value`` if it is a registered prefgym env id, else a ValueError naming ``name``
     and listing every one (pools and settings)."""
     known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
-    if value not in known:
+    if not isinstance(value, str) or value not in known:  # an array's `in` was ambiguous
         raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}")
     return value
 
