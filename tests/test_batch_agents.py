@@ -230,3 +230,10 @@ def test_agents_vec_env_reports_each_copys_episode_once_for_sb3s_logger():
         assert episode["r"] == pytest.approx(returns[copy], rel=1e-6)  # float32 rewards
     _, _, dones, infos = envs.step(np.zeros(6, dtype=np.int64))
     assert not dones.any() and not any("episode" in info for info in infos)
+
+
+@pytest.mark.parametrize("env_id", ["prefgym/Nope-v0", None, 5])
+def test_parallel_env_names_an_unknown_env_id(env_id):
+    # 'prefgym/Nope-v0' was Gymnasium's NameNotFound, None its "Expected id to be a string"
+    with pytest.raises(ValueError, match=r"^env_id: unknown id"):
+        parallel_env(env_id, 2)

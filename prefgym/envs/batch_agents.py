@@ -30,6 +30,7 @@ except ImportError as error:
 
 from prefgym._validation import reset_options
 from prefgym.envs.query_env import RESET_OPTIONS, QuerySelectionEnv
+from prefgym.envs.registration import check_env_id
 
 
 def _check_batch_size(batch_size: Any, name: str) -> int:
@@ -230,6 +231,7 @@ def parallel_env(
         ``action_mode`` may only be ``"candidates"``, and ``max_episode_steps`` is refused
         (the budget ends every episode).
     """
+    check_env_id(env_id, "env_id")  # 'x' was Gymnasium's NameNotFound, None its unnamed TypeError
     batch_size = _check_batch_size(batch_size, "batch_size")
     if options.get("max_episode_steps") is not None:  # a TimeLimit, lost with .unwrapped
         raise ValueError(f"max_episode_steps: the agents step the base env itself, so a "
