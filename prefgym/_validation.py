@@ -126,6 +126,19 @@ def reset_options(options: Any) -> dict[str, Any]:
     return dict(options)
 
 
+def reset_seed(seed: Any) -> int | None:
+    """A reset's ``seed``: None or an int ≥ 0 (a numpy integer as the int it is), else an
+    error naming it (Gymnasium's own refusal, ``error.Error``, names no argument, and True
+    was seed 1)."""
+    if seed is None:
+        return None
+    if not is_integer(seed):
+        raise TypeError(f"seed: expected an int ≥ 0 or None, got {type(seed).__name__}")
+    if seed < 0:
+        raise ValueError(f"seed: expected an int ≥ 0 or None, got {seed}")
+    return int(seed)
+
+
 def is_integer(value: Any) -> bool:
     """An int or a numpy integer, not a bool (which Python counts as an int)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)

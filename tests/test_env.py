@@ -415,6 +415,20 @@ def test_reset_options_that_are_not_a_dict_are_named(options):
         vector.reset(seed=0, options=options)
 
 
+@pytest.mark.parametrize(("seed", "error"), [("x", TypeError), (2.5, TypeError),
+                                             (True, TypeError), (-1, ValueError)])
+def test_a_reset_seed_that_is_not_a_count_is_named(seed, error):
+    # Gymnasium's error.Error("Seed must be a python integer"), naming nothing; True was 1
+    env = QuerySelectionEnv("synthetic", budget=3)
+    env.reset(seed=0)
+    env.step(0)
+    with pytest.raises(error, match="^seed: expected an int ≥ 0 or None"):
+        env.reset(seed=seed)
+    assert env.num_queries == 1  # the running episode goes on
+    first = env.reset(seed=np.int64(5))[0]  # a numpy integer is the int it is
+    np.testing.assert_array_equal(first["belief"], env.reset(seed=5)[0]["belief"])
+
+
 def test_the_same_query_at_the_same_step_gets_the_same_answer_noise():
     # Common random numbers: query t draws its answer from stream t, whatever came before.
     def answers(first, second, seed=5):

@@ -10,7 +10,14 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import fast_scores
-from prefgym._validation import boolean, choice, positive_float, positive_int, reset_options
+from prefgym._validation import (
+    boolean,
+    choice,
+    positive_float,
+    positive_int,
+    reset_options,
+    reset_seed,
+)
 from prefgym.belief_factory import (
     BELIEFS,
     DEFAULT_NUM_SAMPLES,
@@ -353,7 +360,7 @@ class QuerySelectionEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        options = reset_options(options)
+        seed, options = reset_seed(seed), reset_options(options)
         unknown = sorted(set(options) - set(RESET_OPTIONS))
         if unknown:
             raise ValueError(f"options: unknown reset option(s) {unknown}; expected any of "
