@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import positive_int
+from prefgym._validation import positive_int, renamed
 from prefgym.baselines import BaselinePolicy, baseline_name, per_second_name
 from prefgym.batch import BATCH_METHODS
 from prefgym.benchmark import CONFIG_OPTIONS, CompareConfig, compare
@@ -71,7 +71,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                          f"test never plays the imitation episodes (seeds {IMITATION_SEED} "
                          f"…), got {seeds}")
     check_env_id(env_id, "env_id")
-    load_policy(model)  # a clear error before any episode runs
+    _learned_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)
     own = {k: env_options[k] for k in ("query_type", "query_size", "person") if k in env_options}
@@ -107,6 +107,15 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
     return rows
 
 
+def _learned_policy(model: Any) -> Any:
+    """``load_policy(model)``, its errors naming ``model`` (this module's argument; the
+    loader calls it ``path``)."""
+    try:
+        return load_policy(model)
+    except (TypeError, ValueError) as error:
+        raise renamed(error, "path", "model") from None
+
+
 def decision_times(
     model: str, env_id: str = "prefgym/Driver-v0", queries: int = 5, seeds: int = 2,
     **env_options: Any,
@@ -130,7 +139,7 @@ def decision_times(
         raise ValueError(f"env_id: timing makes every K-subset of the pool a candidate, which "
                          f"{env_id} cannot ({str(error).removeprefix('num_candidates: ')})"
                          ) from None
-    policies = {"learned": load_policy(model),
+    policies = {"learned": _learned_policy(model),
                 "mutual_information": BaselinePolicy("mutual_information")}
     times = {label: float(evaluate(policy, env, seeds).seconds.mean())
              for label, policy in policies.items()}

@@ -439,6 +439,16 @@ def test_the_learned_report_never_plays_the_imitation_seeds(trained):
         auc_table(str(path), "prefgym/Synthetic-v0", 10_001, **SMALL)
 
 
+def test_the_learned_reports_name_their_model_argument(tmp_path):
+    # the loader's "path: no saved model at ..." named an argument they do not have
+    from prefgym.learned_report import auc_table, decision_times
+
+    missing = str(tmp_path / "model.zip")
+    for report in (auc_table, decision_times):
+        with pytest.raises(ValueError, match="^model: no saved model at"):
+            report(missing, "prefgym/Synthetic-v0")
+
+
 @pytest.mark.parametrize("path", [None, 5, ["model.zip"]])
 def test_model_file_names_a_path_that_is_not_one(path):
     # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
