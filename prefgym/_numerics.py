@@ -36,3 +36,10 @@ def scale_exponent(values: np.ndarray) -> int:
     if largest == 0.0 or SAFE_SCALE[0] <= largest <= SAFE_SCALE[1]:
         return 0
     return int(np.frexp(largest)[1])
+
+
+def rescaled(values: np.ndarray) -> tuple[np.ndarray, int]:
+    """``values`` times ``2^-e`` and ``e``, the :func:`scale_exponent`: the same array
+    (no copy) for ordinary values, else an exact power-of-two rescaling of it."""
+    exponent = scale_exponent(values)
+    return (np.ldexp(values, -exponent) if exponent else values), exponent

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._numerics import rescaled
+
 
 def real_array(value: Any, name: str, shape: str) -> np.ndarray:
     """``value`` as a float64 array, or a TypeError naming ``name`` and the ``shape`` wanted
@@ -78,20 +80,12 @@ def as_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     return array
 
 
-_NORM_RANGE = (1e-150, 1e150)
-"""Norms whose squares neither overflow nor lose bits to underflow."""
-
-
 def as_unit_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     """A vector rescaled to unit length (must be non-zero)."""
-    vector = as_vector(value, name, dim)
-    with np.errstate(over="ignore"):  # an infinite norm is handled below
-        norm = np.linalg.norm(vector)
-    if not _NORM_RANGE[0] <= norm <= _NORM_RANGE[1] and np.any(vector):
-        # its squares overflow (norm inf: the unit vector came out 0) or underflow (a
-        # non-zero vector read as zero): divided by its largest entry first
-        vector = vector / np.max(np.abs(vector))
-        norm = np.linalg.norm(vector)
+    # one far from unit scale first by a power of two (exact): its squares overflowed (norm
+    # inf: the unit vector came out 0) or underflowed (a non-zero vector read as zero)
+    vector, _ = rescaled(as_vector(value, name, dim))
+    norm = np.linalg.norm(vector)
     if norm == 0:
         raise ValueError(f"{name}: must be a non-zero vector")
     return vector / norm
