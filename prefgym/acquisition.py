@@ -24,7 +24,7 @@ from functools import cached_property
 import numpy as np
 from scipy.special import xlogy
 
-from prefgym._numerics import scale_exponent
+from prefgym._numerics import rescaled
 from prefgym._validation import choice, non_negative_float
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.queries import QueryType, top_two_gaps
@@ -351,8 +351,7 @@ def disagreement(plan: PlanInput, lam: float = _DISAGREEMENT_LAMBDA
     scores : ndarray, shape (S,)
     """
     a, b = _planning_pairs(plan)
-    exponent = scale_exponent(plan.pool_utilities)  # utilities ~1e160: the Gram overflowed
-    utilities = np.ldexp(plan.pool_utilities, -exponent) if exponent else plan.pool_utilities
+    utilities, exponent = rescaled(plan.pool_utilities)  # utilities ~1e160: the Gram overflowed
     gram = utilities.T @ utilities  # (M, M)
     squared = np.diag(gram)[a] + np.diag(gram)[b] - 2 * gram[a, b]
     distance = np.ldexp(np.sqrt(np.maximum(squared, 0.0) / plan.pool_size), exponent)

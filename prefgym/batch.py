@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.special import xlogy
 
-from prefgym._numerics import scale_exponent
+from prefgym._numerics import rescaled, scale_exponent
 from prefgym.acquisition import CandidateBlock
 from prefgym.beliefs import UtilityBelief, systematic_resample
 from prefgym.queries import QueryType
@@ -87,9 +87,8 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
     num, size, dim = slate_features.shape
     order = np.lexsort(slate_features.transpose(2, 0, 1), axis=-1)  # (B, K)
     canonical = np.take_along_axis(slate_features, order[..., None], axis=1)
-    centred = canonical - canonical.mean(axis=1, keepdims=True)
-    exponent = scale_exponent(centred)  # by a power of two: exact, the same distances
-    centred = np.ldexp(centred, -exponent)
+    # by a power of two where far from unit scale: exact, the same distances
+    centred, exponent = rescaled(canonical - canonical.mean(axis=1, keepdims=True))
     squared = np.full((num, num), np.inf)
     rows = max(1, _DISTANCE_ELEMENTS // max(1, num * size * dim))
     for permutation in itertools.permutations(range(size)):
@@ -99,7 +98,9 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
             np.minimum(squared[start:start + rows], np.einsum("rbkd,rbkd->rb", gaps, gaps),
                        out=squared[start:start + rows])
     np.minimum(squared, squared.T, out=squared)  # exactly symmetric: medoid ties hold
-    distances = np.ldexp(np.sqrt(squared), exponent)
+    distances = np.sqrt(squared)
+    if exponent:
+        np.ldexp(distances, exponent, out=distances)
     np.fill_diagonal(distances, 0.0)
     return distances
 
@@ -241,9 +242,9 @@ def dpp(
     sigma = float(np.median(off_diagonal)) if off_diagonal.size else 1.0
     sigma = sigma if sigma > 0 else 1.0
     exponent = scale_exponent(np.array(sigma))  # D²/σ² of distances ~1e160 overflowed
-    distances, sigma = np.ldexp(distances, -exponent), float(np.ldexp(sigma, -exponent))
-    quality = np.maximum(scores, 1e-12) ** gamma
-    quality = np.ldexp(quality, -scale_exponent(quality))  # regret's ~1e160: L overflowed
+    if exponent:
+        distances, sigma = np.ldexp(distances, -exponent), float(np.ldexp(sigma, -exponent))
+    quality, _ = rescaled(np.maximum(scores, 1e-12) ** gamma)  # regret's ~1e160: L overflowed
     kernel = quality[:, None] * np.exp(-np.square(distances) / (2 * sigma**2)) * quality[None, :]
     gains = np.diag(kernel).copy()
     factors = np.zeros((size, len(scores)))
