@@ -26,6 +26,7 @@ from scipy.special import xlogy
 from prefgym._numerics import rescaled, scale_exponent
 from prefgym.acquisition import CandidateBlock
 from prefgym.beliefs import UtilityBelief, systematic_resample
+from prefgym.candidates import top_set
 from prefgym.queries import QueryType
 
 _DISTANCE_ELEMENTS = 1 << 20  # slate differences held at once by query_distances
@@ -103,22 +104,6 @@ def query_distances(slate_features: np.ndarray) -> np.ndarray:
         np.ldexp(distances, exponent, out=distances)
     np.fill_diagonal(distances, 0.0)
     return distances
-
-
-def top_set(values: np.ndarray, count: int) -> np.ndarray:
-    """The indices of the ``count`` largest ``values`` (C,), in index order, with the lowest
-    indices of a tie at the cut: the same set on every CPU (which members of a tie
-    ``argpartition`` takes depends on its SIMD kernel)."""
-    if count >= values.size:
-        return np.arange(values.size)
-    if count <= 0:
-        return np.arange(0)
-    cut = values[np.argpartition(-values, count - 1)[count - 1]]
-    above = values > cut
-    if np.count_nonzero(above) < count:  # a tie at the cut: its lowest indices
-        tied = np.flatnonzero(values == cut)
-        above[tied[:count - np.count_nonzero(above)]] = True
-    return np.flatnonzero(above)
 
 
 def top_indices(scores: np.ndarray, count: int) -> np.ndarray:

@@ -191,6 +191,22 @@ def random_subsets(pool_size: int, size: int, num: int, rng: np.random.Generator
     return found[:num]
 
 
+def top_set(values: np.ndarray, count: int) -> np.ndarray:
+    """The indices of the ``count`` largest ``values`` (C,), in index order, with the lowest
+    indices of a tie at the cut: the same set on every CPU (which members of a tie
+    ``argpartition`` takes depends on its SIMD kernel)."""
+    if count >= values.size:
+        return np.arange(values.size)
+    if count <= 0:
+        return np.arange(0)
+    cut = values[np.argpartition(-values, count - 1)[count - 1]]
+    above = values > cut
+    if np.count_nonzero(above) < count:  # a tie at the cut: its lowest indices
+        tied = np.flatnonzero(values == cut)
+        above[tied[:count - np.count_nonzero(above)]] = True
+    return np.flatnonzero(above)
+
+
 def draw_candidates(
     pool_size: int,
     size: int,

@@ -40,7 +40,6 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym import fast_scores
 from prefgym._validation import choice, positive_int
-from prefgym.batch import top_set
 from prefgym.beliefs import systematic_resample
 from prefgym.candidates import (
     all_subsets,
@@ -48,6 +47,7 @@ from prefgym.candidates import (
     first_distinct,
     in_keys,
     slate_keys,
+    top_set,
 )
 from prefgym.queries import QueryType
 
