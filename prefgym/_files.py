@@ -81,14 +81,19 @@ def make_folder(folder: str | Path, name: str) -> Path:
     return folder
 
 
+def unwritable(folder: str | Path, name: str, error: OSError) -> ValueError:
+    """The ValueError naming ``name`` of a folder that refused a write with ``error``:
+    ``name: cannot write into 'folder' (strerror)``."""
+    return ValueError(f"{name}: cannot write into {str(folder)!r} ({error.strerror})")
+
+
 def check_writable(folder: str | Path, name: str) -> None:
     """A ValueError naming ``name`` unless a file can be created in ``folder`` — the only
     sure test (permissions, a read-only or immutable folder), made before any work."""
     try:
         tempfile.TemporaryFile(dir=folder).close()
     except OSError as error:
-        raise ValueError(f"{name}: cannot write into {str(folder)!r} ({error.strerror})"
-                         ) from None
+        raise unwritable(folder, name, error) from None
 
 
 def write_text_atomically(path: str | Path, text: str) -> None:

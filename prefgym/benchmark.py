@@ -37,6 +37,7 @@ from prefgym._files import (
     append_json_line,
     check_writable,
     make_folder,
+    unwritable,
     write_text_atomically,
 )
 from prefgym._validation import check_distinct, choice, positive_int
@@ -365,8 +366,7 @@ class EpisodeStore:
                     {"key": config.key(), "settings": config.settings()}, indent=2))
             self.records = self._read(config.key())
         except OSError as error:  # a full disk: the files are as they were
-            raise ValueError(f"out: cannot write into {str(self.out_dir)!r} "
-                             f"({error.strerror})") from None
+            raise unwritable(self.out_dir, "out", error) from None
 
     def _has_episodes(self) -> bool:
         """Whether the journal holds any line (a record, or one to be refused)."""
@@ -430,7 +430,7 @@ def _lock_folder(folder: Path) -> IO[bytes] | None:
     try:
         handle = (folder / LOCK_FILE).open("ab")
     except OSError as error:
-        raise ValueError(f"out: cannot write into {str(folder)!r} ({error.strerror})") from None
+        raise unwritable(folder, "out", error) from None
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

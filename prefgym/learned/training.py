@@ -38,7 +38,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
-from prefgym._files import check_writable, make_folder, replaced_atomically, write_text_atomically
+from prefgym._files import (
+    check_writable,
+    make_folder,
+    replaced_atomically,
+    unwritable,
+    write_text_atomically,
+)
 from prefgym._validation import boolean, is_integer, positive_int, renamed
 from prefgym.acquisition import PLANNERS
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
@@ -313,8 +319,7 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         except OSError as error:  # a full disk: each checkpoint is whole or absent
             if error.errno not in _DISK_FULL:  # not --out's (a closed stderr, ...)
                 raise
-            raise ValueError(f"out: cannot write into {str(out)!r} ({error.strerror})"
-                             ) from None
+            raise unwritable(out, "out", error) from None
 
 
 def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
