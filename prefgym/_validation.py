@@ -183,6 +183,14 @@ def positive_int(value: Any, name: str, minimum: int = 1) -> int:
     return int(value)
 
 
+def optional_callable(value: Any, name: str) -> Any:
+    """``value`` if it is None or callable, else a TypeError naming ``name`` (before any work:
+    a str was "'str' object is not callable" where it was first called)."""
+    if value is not None and not callable(value):
+        raise TypeError(f"{name}: expected a callable or None, got {type(value).__name__}")
+    return value
+
+
 def as_path(value: Any, name: str = "path") -> Path:
     """A ``Path`` from a str or path-like ``value``, or a TypeError naming ``name`` (``Path(None)``
     was "expected str, bytes or os.PathLike object", naming nothing)."""

@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import as_path, is_integer, positive_int
+from prefgym._validation import as_path, is_integer, optional_callable, positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
@@ -247,9 +247,8 @@ def replay(record: Mapping[str, Any], features: FeatureFn | None = None,
         the ``pip install`` that restores them (or the rebuild command when no version
         explains it).
     """
-    for name, value in (("features", features), ("probe", probe)):
-        if value is not None and not callable(value):  # features failed after the replay
-            raise TypeError(f"{name}: expected a callable or None, got {type(value).__name__}")
+    optional_callable(features, "features")  # it failed after the replay
+    optional_callable(probe, "probe")
     return _replay(_check_record(record), features, probe)
 
 

@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import positive_int
+from prefgym._validation import optional_callable, positive_int
 from prefgym.sources.versions import requirement
 
 
@@ -207,8 +207,7 @@ def run_episode(
     horizon = positive_int(horizon, "horizon")  # 0 or −3 ran nothing; 2.5 failed in range()
     seed = positive_int(seed, "seed", minimum=0)  # 2.5 ran seed 2; inf was an OverflowError
     for name, value in (("policy", policy), ("probe", probe), ("on_step", on_step)):
-        if value is not None and not callable(value):  # was "'str' object is not callable"
-            raise TypeError(f"{name}: expected a callable or None, got {type(value).__name__}")
+        optional_callable(value, name)
     if actions is not None and (isinstance(actions, str | bytes | Mapping)
                                 or not isinstance(actions, Sequence | np.ndarray)):
         raise TypeError(f"actions: expected a list of recorded actions, got "
