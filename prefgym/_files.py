@@ -81,10 +81,13 @@ def make_folder(folder: str | Path, name: str) -> Path:
     return folder
 
 
-def unwritable(folder: str | Path, name: str, error: OSError) -> ValueError:
-    """The ValueError naming ``name`` of a folder that refused a write with ``error``:
-    ``name: cannot write into 'folder' (strerror)``."""
-    return ValueError(f"{name}: cannot write into {str(folder)!r} ({error.strerror})")
+def unwritable(path: str | Path, name: str, error: OSError, *, folder: bool = True
+               ) -> ValueError:
+    """The ValueError naming ``name`` of a folder (or with ``folder=False`` a file) that
+    refused a write with ``error``: ``name: cannot write into 'path' (strerror)``, or
+    ``name: cannot write 'path' (strerror)``."""
+    return ValueError(f"{name}: cannot write {'into ' if folder else ''}{str(path)!r} "
+                      f"({error.strerror})")
 
 
 def check_writable(folder: str | Path, name: str) -> None:

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, all_as_none, at_least, count_or_all, path_text
-from prefgym._files import write_text_atomically
+from prefgym._files import unwritable, write_text_atomically
 from prefgym.acquisition import ACQUISITIONS
 from prefgym.human.clips import ClipStore
 from prefgym.human.session import NextQueryUnsaved, Session, SessionConfig
@@ -145,7 +145,7 @@ def _export(args: argparse.Namespace) -> None:
     try:
         write_text_atomically(args.output, text + "\n")
     except OSError as error:
-        raise ValueError(f"output: cannot write {args.output!r} ({error.strerror})") from None
+        raise unwritable(args.output, "output", error, folder=False) from None
     held_out = report["held_out"]
     fit = ("no held-out answers" if held_out is None else
            f"held-out accuracy {held_out['accuracy']:.2f} on {held_out['answers']} answers "

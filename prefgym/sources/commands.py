@@ -8,7 +8,7 @@ from pathlib import Path
 
 from prefgym._argtypes import add_deprecated, at_least, path_text, positive_count
 from prefgym._backends import add_backend_arguments
-from prefgym._files import check_writable
+from prefgym._files import check_writable, unwritable
 from prefgym.sources.domains import DOMAIN_NAMES
 from prefgym.trajectories import npz_path
 
@@ -33,7 +33,7 @@ def _build(args: argparse.Namespace) -> None:
     try:
         path = pool.save(output)
     except OSError as error:
-        raise ValueError(f"output: cannot write {str(output)!r} ({error.strerror})") from None
+        raise unwritable(output, "output", error, folder=False) from None
     print(f"{path}: {len(pool)} trajectories × {pool.dim} features "
           f"({', '.join(pool.feature_names)}), {path.stat().st_size / 1024:.0f} KB, "
           f"{time.perf_counter() - start:.1f} s")

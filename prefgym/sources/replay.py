@@ -21,6 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from prefgym._files import unwritable
 from prefgym._validation import as_path, is_integer, optional_callable, positive_int
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
@@ -379,4 +380,4 @@ def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stri
     try:
         return save_clip(frames, path, fps), len(frames)
     except OSError as error:  # a full disk: the clip at ``path`` is as it was
-        raise ValueError(f"output: cannot write {str(path)!r} ({error.strerror})") from None
+        raise unwritable(path, "output", error, folder=False) from None
