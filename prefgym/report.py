@@ -230,6 +230,14 @@ def curve_label(record: dict[str, Any], several_beliefs: bool) -> str:
     return f"{record['policy']} · {record['belief']}" if several_beliefs else record["policy"]
 
 
+def _legend_grid(labels: Sequence[str], width: float, entry_inches: float,
+                 most: int | None = None) -> tuple[int, int]:
+    """Columns and rows of a legend of ``labels``, entries ``entry_inches`` wide, across
+    ``width`` inches (at most ``most`` columns; at least one)."""
+    columns = max(1, min(len(labels), most or len(labels), int(width // entry_inches)))
+    return columns, -(-len(labels) // columns)
+
+
 def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") -> Any:
     """The figure of alignment.png (``"alignment"``) or ranking.png (``"ranking"``: τ): one
     panel per env, a curve per policy (and belief; mean, 95 % bootstrap band; none where the
@@ -249,9 +257,8 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     colors = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
-    entry_inches = 0.6 + 0.075 * max(map(len, labels))  # a line and its label at 9 pt
-    legend_columns = max(1, min(len(labels), int(4.2 * columns // entry_inches)))
-    legend_rows = -(-len(labels) // legend_columns)  # ~0.2 inch each: the figure grows
+    legend_columns, legend_rows = _legend_grid(  # a line and its label at 9 pt; rows of
+        labels, 4.2 * columns, 0.6 + 0.075 * max(map(len, labels)))  # ~0.2 inch grow it
     figure, axes = plt.subplots(rows, columns, squeeze=False, sharey=True,
                                 figsize=(4.2 * columns, 3.4 * rows + 0.6 + 0.2 * legend_rows),
                                 layout="constrained")
@@ -300,9 +307,8 @@ def _plot_time(path: Path, rows: Sequence[dict]) -> None:
     policies = list(dict.fromkeys(curve_label(r, several) for r in rows))
     width = 0.8 / len(policies)
     inches = min(14.0, 3.0 + 1.4 * len(envs))
-    entry_inches = 0.5 + 0.065 * max(map(len, policies))  # a patch and its label at 8 pt
-    legend_columns = max(1, min(len(policies), 6, int(inches // entry_inches)))
-    legend_rows = -(-len(policies) // legend_columns)  # ~0.17 inch each: the figure grows
+    legend_columns, legend_rows = _legend_grid(  # a patch and its label at 8 pt; rows of
+        policies, inches, 0.5 + 0.065 * max(map(len, policies)), most=6)  # ~0.17 inch grow it
     figure, axis = plt.subplots(figsize=(inches, 4.6 + 0.17 * (legend_rows - 1)))
     for k, policy in enumerate(policies):
         chosen = [next((r for r in rows if r["env"] == e and curve_label(r, several) == policy),
