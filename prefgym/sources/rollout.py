@@ -213,7 +213,7 @@ def run_episode(
         raise TypeError(f"actions: expected a list of recorded actions, got "
                         f"{type(actions).__name__}")
     rng = policy_generator(seed)
-    observation, _ = env.reset(seed=int(seed))
+    observation, _ = env.reset(seed=seed)
     observations, applied, rewards, infos = [observation], [], [], []
     states = [dict(probe(env))] if probe else []
     if on_step:
