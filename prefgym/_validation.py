@@ -170,7 +170,7 @@ def probability(value: Any, name: str, *, allow_one: bool = False) -> float:
 def boolean(value: Any, name: str) -> bool:
     """True or False (numpy's bool too) — not any truthy object: ``"False"`` is refused."""
     if not isinstance(value, bool | np.bool_):
-        raise TypeError(f"{name}: expected True or False, got {value!r}")
+        raise TypeError(f"{name}: expected True or False, got {type(value).__name__}")
     return bool(value)
 
 

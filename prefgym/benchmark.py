@@ -40,7 +40,7 @@ from prefgym._files import (
     unwritable,
     write_text_atomically,
 )
-from prefgym._validation import check_distinct, choice, optional_callable, positive_int
+from prefgym._validation import boolean, check_distinct, choice, optional_callable, positive_int
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
@@ -492,6 +492,7 @@ def compare(
         Called with each newly finished episode record (after it is stored).
     """
     workers = check_backend(workers, backend, ray_address)
+    progress = boolean(progress, "progress")
     optional_callable(on_episode, "on_episode")  # it was called after the first episode
     check_config(config)
     config.validate()

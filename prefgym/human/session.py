@@ -47,7 +47,7 @@ import numpy as np
 
 from prefgym import policies
 from prefgym._files import append_json_line, sync_directory
-from prefgym._validation import as_path, choice, positive_int
+from prefgym._validation import as_path, boolean, choice, positive_int
 from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
 from prefgym.queries import QUERY_TYPES, Query, QueryType
@@ -409,7 +409,7 @@ class Session:
     def resume(cls, path: str | Path, read_only: bool = False) -> Session:
         """Reopen the session at ``path`` exactly where it stopped."""
         path = as_path(path, "path")
-        if read_only:
+        if boolean(read_only, "read_only"):
             if not path.is_file():
                 raise ValueError(f"path: no session file at {str(path)!r}")
             return cls(path, parse_records(path.read_bytes(), path)[0], None)

@@ -313,6 +313,7 @@ _DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
     config.validate()
+    progress = boolean(progress, "progress")
     with _claimed(Path(config.out)) as out:
         try:
             return _train(config, out, progress)

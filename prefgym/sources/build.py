@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import replaced_atomically
-from prefgym._validation import as_feature_matrix, positive_int, renamed
+from prefgym._validation import as_feature_matrix, boolean, positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
@@ -260,6 +260,7 @@ def rollout_pool(
     n, horizon, workers = (positive_int(n, "n"), positive_int(horizon, "horizon"),
                            positive_int(workers, "workers"))
     seed = positive_int(seed, "seed", minimum=0)
+    progress = boolean(progress, "progress")
     if not callable(features):
         raise TypeError("features: expected a callable features(rollout) -> array")
     if not callable(policy):
@@ -415,6 +416,8 @@ def build_pool(
         record (saved once).
     """
     n = positive_int(n, "n")
+    progress, cache, store_actions = (boolean(progress, "progress"), boolean(cache, "cache"),
+                                      boolean(store_actions, "store_actions"))
     workers = check_backend(workers, backend, ray_address)
     if horizon is not None:
         horizon = positive_int(horizon, "horizon")
