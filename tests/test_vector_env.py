@@ -393,11 +393,25 @@ def test_bad_seeds_reset_no_env():
     env.step(np.array([0, 0]))
     weights = env.true_weights.copy()
     for seed, error in (([1, -1], ValueError), (2.5, TypeError), (True, TypeError),
-                        ([1, "a"], ValueError), ([1, 2, 3], ValueError)):
+                        ([1, "a"], TypeError), ([1, 2, 3], ValueError)):
         with pytest.raises(error, match="seed"):
             env.reset(seed=seed)  # [1, -1] gave env 0 a new person and kept its belief
     np.testing.assert_array_equal(env.true_weights, weights)
     assert env.num_queries.tolist() == [1, 1]
+
+
+@pytest.mark.parametrize("seed", [1.5, True, "x", np.float64(2.0), -1])
+def test_a_bad_seed_raises_the_single_envs_error(seed):
+    # a list with 1.5 or True in it was a ValueError, where the single env's is a TypeError
+    single = pg.QuerySelectionEnv("synthetic", budget=3)
+    with pytest.raises((TypeError, ValueError)) as expected:
+        single.reset(seed=seed)
+    vector = QuerySelectionVectorEnv(2, budget=3)
+    with pytest.raises(expected.type) as in_list:
+        vector.reset(seed=[0, seed])
+    assert str(in_list.value) == str(expected.value)
+    with pytest.raises(expected.type):
+        vector.reset(seed=seed)
 
 
 def test_numpy_integer_seeds_in_a_list_seed_their_envs():

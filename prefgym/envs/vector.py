@@ -9,7 +9,13 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from prefgym._validation import as_unit_vector, is_integer, positive_int, reset_options
+from prefgym._validation import (
+    as_unit_vector,
+    is_integer,
+    positive_int,
+    reset_options,
+    reset_seed,
+)
 from prefgym.acquisition import mutual_information
 from prefgym.belief_stack import ParticleStack
 from prefgym.candidates import slate_keys
@@ -147,20 +153,19 @@ class QuerySelectionVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """Reset every env (or those in ``options["reset_mask"]``); see the class docstring."""
         count = self.num_envs
+        # every seed is checked before any env is touched (a bad one resets none), each as
+        # the single env checks its seed (the same errors; a numpy integer made an int)
         if seed is None or is_integer(seed):
-            seeds = [None if seed is None else int(seed) + i for i in range(count)]
+            first = reset_seed(seed)
+            seeds = [None if first is None else first + i for i in range(count)]
         elif isinstance(seed, list | tuple):
-            seeds = list(seed)
-            if len(seeds) != count:
+            if len(seed) != count:
                 raise ValueError(f"seed: a list of seeds needs one per env ({count}), got "
-                                 f"{len(seeds)}")
+                                 f"{len(seed)}")
+            seeds = [reset_seed(s) for s in seed]
         else:
             raise TypeError(f"seed: expected an int, None or a list of {count} of them, got "
                             f"{type(seed).__name__}")
-        # every seed is checked before any env is touched: a bad one resets none
-        if not all(s is None or is_integer(s) and s >= 0 for s in seeds):
-            raise ValueError(f"seed: expected integers ≥ 0 (or None), got {seeds!r}")
-        seeds = [None if s is None else int(s) for s in seeds]  # Gymnasium seeds only ints
         options = reset_options(options)
         mask = options.pop("reset_mask", None)
         if options:
