@@ -68,6 +68,20 @@ def append_json_line(handle: IO[Any], record: Any) -> None:
         raise
 
 
+def lock_file(handle: IO[Any], *, wait: bool = False) -> bool:
+    """Lock ``handle``'s file for this process alone (``flock``, released when the handle is
+    closed): True once it is locked, False when another process holds it — or with ``wait``,
+    wait until it lets go (then True). POSIX-only: ``fcntl`` is imported here, in the call,
+    so that importing prefgym works anywhere (elsewhere the call raises ImportError)."""
+    import fcntl
+
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except BlockingIOError:
+        return False
+    return True
+
+
 def make_folder(folder: str | Path, name: str) -> Path:
     """``folder``, created with its parents if missing, or a ValueError naming ``name``: a
     file stands there, or it cannot be made."""

@@ -36,6 +36,7 @@ from prefgym._backends import check_backend, run_tasks
 from prefgym._files import (
     append_json_line,
     check_writable,
+    lock_file,
     make_folder,
     unwritable,
     write_text_atomically,
@@ -424,20 +425,19 @@ def _lock_folder(folder: Path) -> IO[bytes] | None:
     """``folder``'s :data:`LOCK_FILE`, opened and locked by this process, or a ValueError
     when another holds it; None where there is no ``flock`` (not POSIX: no lock)."""
     try:
-        import fcntl  # POSIX-only: here, so that importing prefgym works anywhere
-    except ImportError:
-        return None
-    try:
         handle = (folder / LOCK_FILE).open("ab")
     except OSError as error:
         raise unwritable(folder, "out", error) from None
     try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
+        taken = lock_file(handle)
+    except ImportError:
+        handle.close()
+        return None
+    if not taken:
         handle.close()
         raise ValueError(f"out: another prefgym compare is writing into {str(folder)!r}; "
                          "wait for it to finish (then run this again to add to its "
-                         "episodes), or use another --out") from None
+                         "episodes), or use another --out")
     return handle
 
 

@@ -46,7 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import policies
-from prefgym._files import append_json_line, sync_directory
+from prefgym._files import append_json_line, lock_file, sync_directory
 from prefgym._validation import as_path, boolean, choice, positive_int
 from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
@@ -256,8 +256,6 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
     The lock is taken before anything is read or written, on the file itself; ``create``
     makes the file (mode 0600) when it is missing.
     """
-    import fcntl  # POSIX-only: here, so that importing prefgym (which loads this) works anywhere
-
     flags = os.O_RDWR | os.O_APPEND | (os.O_CREAT if create else 0)
     try:
         descriptor = os.open(path, flags, 0o600)
@@ -268,12 +266,10 @@ def _open_locked(path: Path, create: bool) -> BinaryIO:
                          f"({error.strerror})") from None
     # unbuffered: an append that fails leaves nothing behind to be written later
     handle = os.fdopen(descriptor, "r+b", buffering=0)
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
+    if not lock_file(handle):
         handle.close()
         raise ValueError(f"session: {str(path)!r} is open in another prefgym process "
-                         "(one participant per session)") from None
+                         "(one participant per session)")
     return handle
 
 

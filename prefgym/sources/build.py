@@ -29,7 +29,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
-from prefgym._files import replaced_atomically
+from prefgym._files import lock_file, replaced_atomically
 from prefgym._validation import as_feature_matrix, boolean, positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
@@ -491,8 +491,6 @@ def _building(path: Path | None, progress: bool) -> Iterator[Path | None]:
     if path is None:
         yield None
         return
-    import fcntl  # POSIX-only: here, so that importing prefgym works anywhere
-
     work, lock = path.with_suffix(".work"), path.with_suffix(".lock")
     try:
         work.mkdir(parents=True, exist_ok=True)
@@ -502,13 +500,11 @@ def _building(path: Path | None, progress: bool) -> Iterator[Path | None]:
                          f"({error.strerror}); set PREFGYM_CACHE_DIR or build without the "
                          "cache") from None
     with handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not lock_file(handle):
             if progress:
                 print(f"prefgym: waiting for another build of this pool ({path.name})",
                       file=sys.stderr, flush=True)
-            fcntl.flock(handle, fcntl.LOCK_EX)
+            lock_file(handle, wait=True)
         try:
             yield work
         finally:
