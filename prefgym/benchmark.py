@@ -21,7 +21,7 @@ import hashlib
 import itertools
 import json
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -473,6 +473,7 @@ def compare(
     on_episode: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every episode of ``config`` that ``out_dir`` lacks; return all its episodes.
+    (:func:`comparing` does the same and keeps ``out_dir`` locked for what is written next.)
 
     Parameters
     ----------
@@ -491,6 +492,27 @@ def compare(
     on_episode : callable, optional
         Called with each newly finished episode record (after it is stored).
     """
+    with comparing(config, out_dir, workers=workers, backend=backend, ray_address=ray_address,
+                   progress=progress, on_episode=on_episode) as (episodes, _):
+        return episodes
+
+
+@contextlib.contextmanager
+def comparing(
+    config: CompareConfig,
+    out_dir: str | Path | None = None,
+    *,
+    workers: int = 1,
+    backend: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    on_episode: Callable[[dict[str, Any]], None] | None = None,
+) -> Iterator[tuple[list[dict[str, Any]], list[dict[str, Any]]]]:
+    """:func:`compare` (the same arguments) as a ``with`` block that keeps ``out_dir``
+    locked until it ends, so that what the block writes there (``prefgym compare``'s
+    report) no other compare can add episodes to in between. It yields ``(episodes,
+    stored)``: :func:`compare`'s result, and every episode the folder holds in
+    :func:`stored_episodes`' order (this run's, when ``out_dir`` is None)."""
     workers = check_backend(workers, backend, ray_address)
     progress = boolean(progress, "progress")
     optional_callable(on_episode, "on_episode")  # it was called after the first episode
@@ -522,7 +544,8 @@ def compare(
                 bar.update()
                 if on_episode is not None:
                     on_episode(record)
-        return [records[_task_id(t)] for t in wanted]
+        yield ([records[_task_id(t)] for t in wanted],
+               _in_config_order(list(records.values()), config))
 
 
 def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str, Any]]:
@@ -530,7 +553,12 @@ def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str
     and seeds ever run there, not only ``config``'s —, in ``config``'s order, then the rest
     in the order they were run."""
     with EpisodeStore(out_dir, config) as store:
-        records = list(store.records.values())
+        return _in_config_order(list(store.records.values()), config)
+
+
+def _in_config_order(records: list[dict[str, Any]], config: CompareConfig
+                     ) -> list[dict[str, Any]]:
+    """``records`` as :func:`stored_episodes` orders them."""
     envs = {name: rank for rank, name in enumerate(dict.fromkeys(
         [*config.envs, *(r["env"] for r in records)]))}
     beliefs = {name: rank for rank, name in enumerate(dict.fromkeys(

@@ -15,7 +15,7 @@ from prefgym.queries import QUERY_TYPES
 
 
 def _run_compare(args: argparse.Namespace) -> None:
-    from prefgym.benchmark import CompareConfig, compare, default_config, stored_episodes
+    from prefgym.benchmark import CompareConfig, comparing, default_config
     from prefgym.queries import make_query_type
     from prefgym.report import (
         format_paired,
@@ -36,21 +36,21 @@ def _run_compare(args: argparse.Namespace) -> None:
         action_mode=args.action_mode, beliefs=tuple(args.belief), person=args.person,
         env_options={} if args.pool_size is None else {"pool_size": args.pool_size},
     )
-    ran = compare(config, args.out, workers=args.workers, backend=args.backend,
-                  ray_address=args.ray_address, progress=not args.quiet)
-    episodes = stored_episodes(args.out, config)  # the report describes the whole folder
-    max_bits = make_query_type(config.query_type, config.query_size).max_bits
-    covered = {"envs": list(dict.fromkeys(e["env"] for e in episodes)),
-               "policies": list(dict.fromkeys(e["policy"] for e in episodes)),
-               "beliefs": list(dict.fromkeys(e["belief"] for e in episodes)),
-               **config.settings()}
-    try:
-        paths = write_report(args.out, episodes, max_bits,
-                             {"config": covered, "config_key": config.key()})
-    except OSError as error:  # a full disk: each file is the old one or none
-        raise ValueError(f"out: cannot write the report into {str(args.out)!r} "
-                         f"({error.strerror}); every episode is saved: once it can be "
-                         "written, run the same command again to write it") from None
+    # the folder stays locked until its report is written: no other compare adds to it between
+    with comparing(config, args.out, workers=args.workers, backend=args.backend,
+                   ray_address=args.ray_address, progress=not args.quiet) as (ran, episodes):
+        max_bits = make_query_type(config.query_type, config.query_size).max_bits
+        covered = {"envs": list(dict.fromkeys(e["env"] for e in episodes)),  # the whole folder
+                   "policies": list(dict.fromkeys(e["policy"] for e in episodes)),
+                   "beliefs": list(dict.fromkeys(e["belief"] for e in episodes)),
+                   **config.settings()}
+        try:
+            paths = write_report(args.out, episodes, max_bits,
+                                 {"config": covered, "config_key": config.key()})
+        except OSError as error:  # a full disk: each file is the old one or none
+            raise ValueError(f"out: cannot write the report into {str(args.out)!r} "
+                             f"({error.strerror}); every episode is saved: once it can be "
+                             "written, run the same command again to write it") from None
     print(format_table(summarize(episodes, max_bits)))
     paired = paired_differences(episodes)
     if paired:

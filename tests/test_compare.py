@@ -548,6 +548,33 @@ def test_one_process_at_a_time_writes_a_results_folder(tmp_path):
     EpisodeStore(out, SMALL).close()  # a refused store let the lock go
 
 
+def test_the_folder_stays_locked_while_the_report_is_written(tmp_path, monkeypatch):
+    # compare() let the lock go when it returned, before the command wrote the report: a
+    # second compare could add episodes to the folder in between
+    from prefgym import cli, report
+
+    out = tmp_path / "run"
+    second = []
+
+    def write_report(*args, **kwargs):  # the real report, after a second compare's attempt
+        try:
+            second.append(len(compare(SMALL, out, progress=False)))
+        except ValueError as error:
+            second.append(str(error))
+        return real(*args, **kwargs)
+
+    real = report.write_report
+    monkeypatch.setattr(report, "write_report", write_report)
+    assert cli.main(["compare", "--env", *SMALL.envs, "--policies", *SMALL.policies,
+                     "--seeds", "2", "--budget", "2", "--num-candidates", "50", "--out",
+                     str(out), "--quiet"]) == 0
+    assert second == [f"out: another prefgym compare is writing into '{out}'; wait for it "
+                      "to finish (then run this again to add to its episodes), or use "
+                      "another --out"]
+    assert len(load_results(out / "results.json")["episodes"]) == 2
+    assert len(compare(SMALL, out, progress=False)) == 2  # free once the report is written
+
+
 def test_an_episode_the_disk_refuses_leaves_no_fragment_for_the_resume(tmp_path):
     # A full disk in the middle of a line (here a file-size limit): the journal was cut back,
     # but the rest of the line, still in the handle's buffer, was written at the close, as a
