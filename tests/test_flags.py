@@ -16,14 +16,23 @@ from prefgym.human.session import Session
 from prefgym.sources import build_pool, rollout_pool
 
 
-def _train(folder: Path, **flag: Any) -> Any:
+def _train(folder: Path, progress: Any) -> Any:
     pytest.importorskip("sb3_contrib")
     from prefgym.learned import TrainConfig, train
 
     config = TrainConfig(steps=4, out=str(folder / "run"), n_envs=1, n_steps=4, batch_size=4,
                          n_epochs=1, eval_every=0, eval_seeds=1,
                          env_options={"budget": 2, "num_candidates": 4, "pool_size": 10})
-    return train(config, **flag)
+    return train(config, progress=progress)
+
+
+def _agents(agents: Any) -> None:
+    pytest.importorskip("sb3_contrib")
+    from prefgym.learned import TrainConfig
+
+    # agents was checked after the imitate check read it: 0 was "add agents=True"
+    TrainConfig(agents=agents, imitate="mutual_information",
+                env_options={"batch_size": 2}).validate()
 
 
 BOUNDARIES = {  # each with one flag set to the value; a small run where the value was taken
@@ -41,6 +50,7 @@ BOUNDARIES = {  # each with one flag set to the value; a small run where the val
     "Session.resume(read_only)": lambda folder, value: Session.resume(
         folder / "session.jsonl", read_only=value),
     "train(progress)": lambda folder, value: _train(folder, progress=value),
+    "TrainConfig(agents)": lambda folder, value: _agents(value),
 }
 
 

@@ -161,6 +161,7 @@ class TrainConfig:
             except (TypeError, ValueError) as error:
                 raise TypeError(f"{entry.name}: expected JSON values (a path as a str): "
                                 f"{error}") from None
+        boolean(self.agents, "agents")  # before the imitate check reads it
         if learned_path(self.imitate) is not None:
             raise ValueError(f"imitate: behaviour cloning copies a built-in baseline, not a "
                              f"learned policy ({self.imitate!r})")
@@ -177,7 +178,6 @@ class TrainConfig:
             if batch_size > 1 and not self.agents:
                 raise ValueError("imitate: cloning a batch policy is done slot by slot, in "
                                  "the PettingZoo view of the batch; add agents=True (--agents)")
-        boolean(self.agents, "agents")
         if self.agents and batch_size < 2:
             raise ValueError("agents: the PettingZoo view has one agent per batch slot; it "
                              "needs a batch_size of 2 or more")
