@@ -19,12 +19,18 @@ import prefgym  # noqa: E402
 from prefgym.learned import TrainConfig, load_policy, train  # noqa: E402
 from prefgym.learned.agent import LearnedPolicy  # noqa: E402
 from prefgym.learned.invariants import candidate_invariants  # noqa: E402
+from prefgym.learned.kind_policy import KindScorer  # noqa: E402
 from prefgym.learned.sb3_policy import CandidatePolicy  # noqa: E402
+from prefgym.learned.scorer import EquivariantScorer  # noqa: E402
 from prefgym.policies import make  # noqa: E402
 
 torch.set_num_threads(1)
 SMALL = {"budget": 8, "num_candidates": 12, "pool_size": 30, "num_samples": 100,
          "resample_pool": True}
+
+
+_SPACE_ENV = gym.make("prefgym/Synthetic-v0")
+SPACES = (_SPACE_ENV.observation_space, _SPACE_ENV.action_space)
 
 
 def fresh_policy(env: gym.Env, seed: int = 0) -> CandidatePolicy:
@@ -456,3 +462,17 @@ def test_model_file_names_a_path_that_is_not_one(path):
 
     with pytest.raises(TypeError, match=r"^path: expected a file path"):
         model_file(path)
+
+
+
+@pytest.mark.parametrize("make, name", [
+    (lambda value: CandidatePolicy(*SPACES, lambda _: 3e-4, hidden=value), "hidden"),
+    (lambda value: EquivariantScorer(4, value), "heads"),
+    (lambda value: KindScorer(value), "hidden"),
+])
+def test_a_bool_scorer_size_is_named_and_a_numpy_one_is_taken(make, name):
+    # True was torch's "empty(): argument 'size' ... must be tuple of ints", naming nothing;
+    # np.int64(4) was "hidden: expected a positive int, got np.int64(4)"
+    with pytest.raises(TypeError, match=rf"^{name}: expected an integer, got bool"):
+        make(True)
+    make(np.int64(4))

@@ -24,6 +24,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from prefgym._validation import positive_int
 from prefgym.learned.invariants import GLOBAL_FEATURES, MEMBER_FEATURES, candidate_invariants
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.learned.scorer import masked_pool
@@ -109,9 +110,7 @@ class KindScorer(nn.Module):
 
     def __init__(self, hidden: int = 16) -> None:
         super().__init__()
-        if not isinstance(hidden, int) or hidden < 1:
-            raise ValueError(f"hidden: expected a positive int, got {hidden!r}")
-        self.latent_dim_vf = hidden
+        self.latent_dim_vf = hidden = positive_int(hidden, "hidden")
         self.member_net = nn.Sequential(nn.Linear(MEMBER_FEATURES, hidden), nn.ReLU())
         self.demonstration = nn.Parameter(torch.zeros(hidden))
         self.candidate_net = nn.Sequential(

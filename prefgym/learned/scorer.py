@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from prefgym._validation import positive_int
 from prefgym.learned.invariants import GLOBAL_FEATURES, MEMBER_FEATURES, Invariants
 
 
@@ -43,11 +44,8 @@ class EquivariantScorer(nn.Module):
 
     def __init__(self, hidden: int = 16, heads: int = 1) -> None:
         super().__init__()
-        if not isinstance(hidden, int) or hidden < 1:
-            raise ValueError(f"hidden: expected a positive int, got {hidden!r}")
-        if not isinstance(heads, int) or heads < 1:
-            raise ValueError(f"heads: expected a positive int, got {heads!r}")
-        self.heads = heads
+        hidden = positive_int(hidden, "hidden")  # True was a torch "tuple of ints" error
+        self.heads = heads = positive_int(heads, "heads")
         self.latent_dim_vf = hidden
         # Small on purpose: scoring all 499,500 pairs of a 1000 pool must stay cheap.
         self.member_net = nn.Sequential(nn.Linear(MEMBER_FEATURES, hidden), nn.ReLU())
