@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._validation import reset_seed
+
 _POLICY_ENTROPY = 0x706F6C696379  # "policy": keeps policy streams apart from the env's
 
 
@@ -59,7 +61,10 @@ class Streams:
 
 
 def policy_generator(seed: int | None) -> np.random.Generator:
-    """A policy's generator for the episode reset with ``seed`` (None: fresh entropy)."""
+    """A policy's generator for the episode reset with ``seed`` (None: fresh entropy), or
+    an error naming ``seed`` (``int()`` made True seed 1 and 1.5 seed 1, and 'x' was
+    "invalid literal for int()")."""
+    seed = reset_seed(seed)
     if seed is None:
         return np.random.default_rng()
-    return np.random.default_rng([int(seed), _POLICY_ENTROPY])
+    return np.random.default_rng([seed, _POLICY_ENTROPY])

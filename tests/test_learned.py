@@ -476,3 +476,16 @@ def test_a_bool_scorer_size_is_named_and_a_numpy_one_is_taken(make, name):
     with pytest.raises(TypeError, match=rf"^{name}: expected an integer, got bool"):
         make(True)
     make(np.int64(4))
+
+
+@pytest.mark.parametrize("seed, error", [("x", TypeError), (True, TypeError),
+                                         (1.5, TypeError), (-1, ValueError)])
+def test_a_policy_seed_that_is_not_one_is_named(seed, error):
+    # int() made True seed 1 and 1.5 seed 1; 'x' was "invalid literal for int()", -1
+    # numpy's "expected non-negative integer"
+    from prefgym.baselines import BaselinePolicy
+
+    with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+        LearnedPolicy(fresh_policy(_SPACE_ENV), seed=seed)
+    with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+        BaselinePolicy("random").reset(seed)
