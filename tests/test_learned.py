@@ -372,6 +372,7 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
     ({"learning_rate": "0.001"}, TypeError, "learning_rate"),
     ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, ValueError, "seed"),
     ({"seed": 10_000}, ValueError, "seed"),  # trained on the validation episodes
+    ({"n_envs": 10_001}, ValueError, "n_envs"),  # "seed: ... in 0..-1", for seed 0
     ({"env_options": {**SMALL, "trajectories": Path("pool.npz")}}, TypeError, "env_options"),
     ({"eval_seeds": 10_001}, ValueError, "eval_seeds"),  # validated on the test seeds
     ({"env_options": {**SMALL, "action_mode": "slates"}}, ValueError,  # crashed after work

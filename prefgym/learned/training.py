@@ -131,6 +131,11 @@ class TrainConfig:
             if not is_integer(value) or value < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {value!r}")
         positive_int(self.eval_every, "eval_every", minimum=0)
+        if self.n_envs > VALIDATION_SEED:  # no seed was left: "seed: ... in 0..-10000"
+            raise ValueError(f"n_envs: expected at most {VALIDATION_SEED}, so that the "
+                             f"training envs (seeds seed … seed + n_envs − 1) never play the "
+                             f"validation episodes (seeds {VALIDATION_SEED} …), got "
+                             f"{self.n_envs}")
         if self.eval_seeds > TEST_SEED - VALIDATION_SEED:
             raise ValueError(f"eval_seeds: expected at most {TEST_SEED - VALIDATION_SEED}, so "
                              f"that validation never plays a report's test seeds ({TEST_SEED} "
