@@ -490,3 +490,14 @@ def test_a_policy_seed_that_is_not_one_is_named(seed, error):
         LearnedPolicy(fresh_policy(_SPACE_ENV), seed=seed)
     with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
         BaselinePolicy("random").reset(seed)
+
+
+def test_an_empty_out_is_refused_not_read_as_the_current_folder(tmp_path, monkeypatch):
+    # Path("") is "."; an empty current folder was trained into, another one was called
+    # "out: '.' is not empty (a previous run?)"
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"^out: expected a folder name, got ''$"):
+        train(TrainConfig(steps=64, out="", env_options=SMALL, n_envs=1, n_steps=64,
+                          batch_size=64, n_epochs=1, eval_every=0, eval_seeds=1),
+              progress=False)
+    assert not list(tmp_path.iterdir())

@@ -125,6 +125,8 @@ class TrainConfig:
         check_env_id(self.env_id, "env_id")
         if not isinstance(self.out, str):
             raise TypeError(f"out: expected a folder path as a str, got {type(self.out).__name__}")
+        if not self.out:  # Path("") is the current folder, trained into when it was empty
+            raise ValueError("out: expected a folder name, got ''")
         for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
                      "eval_seeds"):
             value = getattr(self, name)
