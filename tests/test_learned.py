@@ -501,3 +501,13 @@ def test_an_empty_out_is_refused_not_read_as_the_current_folder(tmp_path, monkey
                           batch_size=64, n_epochs=1, eval_every=0, eval_seeds=1),
               progress=False)
     assert not list(tmp_path.iterdir())
+
+
+def test_train_names_a_config_or_progress_that_is_not_one(tmp_path):
+    # a dict was "'dict' object has no attribute 'validate'"; progress="no" showed the bar
+    with pytest.raises(TypeError, match=r"^config: expected a TrainConfig, got dict"):
+        train({"steps": 64, "out": str(tmp_path / "run")})
+    with pytest.raises(TypeError, match=r"^progress: expected True or False, got 'no'"):
+        train(TrainConfig(steps=64, out=str(tmp_path / "run"), env_options=SMALL),
+              progress="no")
+    assert not list(tmp_path.iterdir())

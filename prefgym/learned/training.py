@@ -319,6 +319,9 @@ _DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
 
 def train(config: TrainConfig, *, progress: bool = True) -> Path:
     """Train a policy as ``config`` says; returns the path of the saved ``model.zip``."""
+    if not isinstance(config, TrainConfig):  # a dict was "'dict' object has no attribute"
+        raise TypeError(f"config: expected a TrainConfig, got {type(config).__name__}")
+    progress = boolean(progress, "progress")
     config.validate()
     progress = boolean(progress, "progress")
     with _claimed(Path(config.out)) as out:
