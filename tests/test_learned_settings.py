@@ -163,6 +163,27 @@ def test_cloning_makes_the_policy_agree_with_the_expert():
     assert after["loss"] < np.log(16)
 
 
+@pytest.mark.parametrize("options, error, name", [
+    ({"learning_rate": float("nan")}, ValueError, "learning_rate"),  # torch's, unnamed
+    ({"learning_rate": -1.0}, ValueError, "learning_rate"),
+    ({"learning_rate": "0.001"}, TypeError, "learning_rate"),  # a bare '<=' TypeError
+    ({"seed": "x"}, TypeError, "seed"),  # numpy's SeedSequence error
+    ({"seed": -1}, ValueError, "seed"),  # numpy's "expected non-negative integer"
+])
+def test_clone_names_a_bad_learning_rate_or_seed(options, error, name):
+    from prefgym.learned.imitation import clone, expert_decisions
+    from prefgym.learned.sb3_policy import CandidatePolicy
+
+    env_options = {"budget": 3, "num_candidates": 6, "pool_size": 20, "num_samples": 50}
+    env = gym.make("prefgym/Synthetic-v0", **env_options)
+    data = expert_decisions("random", "prefgym/Synthetic-v0", env_options, 4, 0)
+    policy = CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    with pytest.raises(error, match=f"^{name}: "):
+        clone(policy, *data, epochs=1, **options)
+    with pytest.raises(TypeError, match=r"^policy: expected a MaskableActorCriticPolicy"):
+        clone(object(), *data)  # "'object' object has no attribute 'parameters'"
+
+
 def test_one_pick_policies_refuse_a_batch_action_space():
     env = gym.make("prefgym/QueryKinds-v0", **KINDS)
     batch = gym.spaces.MultiDiscrete([env.action_space.n] * 2)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 
-from prefgym._validation import positive_int
+from prefgym._validation import as_generator, positive_float, positive_int
 from prefgym.baselines import baseline
 
 
@@ -86,10 +86,15 @@ def clone(policy: MaskableActorCriticPolicy, observations: dict[str, np.ndarray]
         fraction of decisions whose most likely legal action is the expert's, after
         training).
     """
+    if not isinstance(policy, MaskableActorCriticPolicy):  # was "has no attribute 'parameters'"
+        raise TypeError(f"policy: expected a MaskableActorCriticPolicy, got "
+                        f"{type(policy).__name__}")
     epochs = positive_int(epochs, "epochs")
     batch_size = positive_int(batch_size, "batch_size")
-    optimizer = torch.optim.Adam(policy.parameters(), lr=learning_rate)
-    generator = np.random.default_rng(seed)
+    # NaN and -1 were torch's "Invalid learning rate", a str a bare '<=' TypeError
+    optimizer = torch.optim.Adam(policy.parameters(),
+                                 lr=positive_float(learning_rate, "learning_rate"))
+    generator = as_generator(seed, "seed")
     count = len(actions)
     policy.set_training_mode(True)
     losses: list[float] = []
