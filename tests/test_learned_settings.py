@@ -184,6 +184,25 @@ def test_clone_names_a_bad_learning_rate_or_seed(options, error, name):
         clone(object(), *data)  # "'object' object has no attribute 'parameters'"
 
 
+
+def test_clone_names_decisions_that_are_none_or_do_not_line_up():
+    # none was numpy's "Mean of empty slice" and a ZeroDivisionError; masks of other
+    # decisions a numpy broadcast error
+    from prefgym.learned.imitation import clone, expert_decisions
+    from prefgym.learned.sb3_policy import CandidatePolicy
+
+    env_options = {"budget": 3, "num_candidates": 6, "pool_size": 20, "num_samples": 50}
+    env = gym.make("prefgym/Synthetic-v0", **env_options)
+    observations, actions, masks = expert_decisions("random", "prefgym/Synthetic-v0",
+                                                    env_options, 4, 0)
+    policy = CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    with pytest.raises(ValueError, match=r"^actions: expected at least one decision"):
+        clone(policy, {k: v[:0] for k, v in observations.items()}, actions[:0], masks[:0])
+    with pytest.raises(ValueError, match=r"^masks: expected one row per action \(4\), got 3"):
+        clone(policy, observations, actions, masks[:3])
+    with pytest.raises(ValueError, match=r"^observations\['belief'\]: expected one row"):
+        clone(policy, {**observations, "belief": observations["belief"][:2]}, actions, masks)
+
 def test_one_pick_policies_refuse_a_batch_action_space():
     env = gym.make("prefgym/QueryKinds-v0", **KINDS)
     batch = gym.spaces.MultiDiscrete([env.action_space.n] * 2)

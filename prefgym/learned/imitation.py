@@ -96,6 +96,13 @@ def clone(policy: MaskableActorCriticPolicy, observations: dict[str, np.ndarray]
                                  lr=positive_float(learning_rate, "learning_rate"))
     generator = as_generator(seed, "seed")
     count = len(actions)
+    if count == 0:  # numpy's "Mean of empty slice", then a ZeroDivisionError
+        raise ValueError("actions: expected at least one decision to clone, got none")
+    rows_of = {"masks": len(masks), **{f"observations[{key!r}]": len(value)
+                                       for key, value in observations.items()}}
+    for name, length in rows_of.items():  # a numpy broadcast error in the first batch
+        if length != count:
+            raise ValueError(f"{name}: expected one row per action ({count}), got {length}")
     policy.set_training_mode(True)
     losses: list[float] = []
     for _ in range(epochs):
