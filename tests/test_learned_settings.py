@@ -147,6 +147,24 @@ def test_expert_decisions_give_each_slot_the_picks_left_to_it():
     assert not masks[2][first[:2]].any() and masks[2][first[2]]
 
 
+
+@pytest.mark.parametrize("change, error, name", [
+    ({"env_id": "prefgym/Nope-v0"}, ValueError, "env_id"),  # gymnasium's NameNotFound
+    ({"env_options": None}, TypeError, "env_options"),  # "argument after ** must be"
+    ({"env_options": {"action_mode": "slates"}}, ValueError,
+     r"env_options\['action_mode'\]"),  # a KeyError 'action_mask' after an episode
+    ({"seed": "x"}, TypeError, "seed"),  # "can only concatenate str (not "int") to str"
+    ({"agents": "no"}, TypeError, "agents"),  # a truthy str: one-hot slots were added
+])
+def test_expert_decisions_name_a_bad_argument(change, error, name):
+    from prefgym.learned.imitation import expert_decisions
+
+    arguments = {"expert": "random", "env_id": "prefgym/Synthetic-v0",
+                 "env_options": {"budget": 3, "num_candidates": 6, "pool_size": 20},
+                 "decisions": 2, "seed": 0, **change}
+    with pytest.raises(error, match=f"^{name}: "):
+        expert_decisions(**arguments)
+
 def test_cloning_makes_the_policy_agree_with_the_expert():
     from prefgym.learned.imitation import clone, expert_decisions
     from prefgym.learned.sb3_policy import CandidatePolicy

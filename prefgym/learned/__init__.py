@@ -40,6 +40,19 @@ def model_file(path: str | Path) -> Path:
     return file / "model.zip" if file.is_dir() else file
 
 
+def candidate_env_options(options: Any) -> dict[str, Any]:
+    """``options``, the env options a policy is trained or cloned with, if they are a dict
+    whose env chooses among candidates (what a learned policy does), else an error naming
+    them."""
+    if not isinstance(options, dict):
+        raise TypeError(f"env_options: expected a dict of env options, got "
+                        f"{type(options).__name__}")
+    if options.get("action_mode", "candidates") != "candidates":
+        raise ValueError(f"env_options['action_mode']: a learned policy chooses among "
+                         f"candidates; expected 'candidates', got {options['action_mode']!r}")
+    return options
+
+
 def __getattr__(name: str) -> Any:
     if name not in _EXPORTS:
         raise AttributeError(f"module 'prefgym.learned' has no attribute {name!r}")

@@ -22,8 +22,10 @@ import numpy as np
 import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 
-from prefgym._validation import as_generator, positive_float, positive_int
+from prefgym._validation import as_generator, boolean, positive_float, positive_int
 from prefgym.baselines import baseline
+from prefgym.envs.registration import check_env_id
+from prefgym.learned import candidate_env_options
 
 
 def expert_decisions(expert: str, env_id: str, env_options: dict[str, Any], decisions: int,
@@ -39,7 +41,11 @@ def expert_decisions(expert: str, env_id: str, env_options: dict[str, Any], deci
     actions : ndarray of int, shape (n,)
     masks : ndarray of bool, shape (n, A)
     """
+    check_env_id(env_id, "env_id")  # gymnasium's NameNotFound
+    env_options = candidate_env_options(env_options)  # slates: a KeyError 'action_mask'
     decisions = positive_int(decisions, "decisions")
+    seed = positive_int(seed, "seed", minimum=0)  # 'x' was "can only concatenate str"
+    agents = boolean(agents, "agents")
     policy = baseline(expert)
     env = gym.make(env_id, **env_options)
     slots = env.unwrapped.batch_size if agents else 1

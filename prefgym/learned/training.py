@@ -51,7 +51,7 @@ from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseli
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import episode_auc, evaluate, rating_measure
-from prefgym.learned import learned_path
+from prefgym.learned import candidate_env_options, learned_path
 from prefgym.learned.agent import LearnedPolicy
 from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
@@ -142,14 +142,8 @@ class TrainConfig:
             raise ValueError(f"eval_seeds: expected at most {TEST_SEED - VALIDATION_SEED}, so "
                              f"that validation never plays a report's test seeds ({TEST_SEED} "
                              f"…), got {self.eval_seeds}")
-        if not isinstance(self.env_options, dict):
-            raise TypeError("env_options: expected a dict of env options")
-        batch_size = positive_int(self.env_options.get("batch_size", 1),
+        batch_size = positive_int(candidate_env_options(self.env_options).get("batch_size", 1),
                                   "env_options['batch_size']")
-        if self.env_options.get("action_mode", "candidates") != "candidates":
-            raise ValueError(f"env_options['action_mode']: a learned policy chooses among "
-                             f"candidates; expected 'candidates', got "
-                             f"{self.env_options['action_mode']!r}")
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
