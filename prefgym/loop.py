@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import as_generator, positive_int
+from prefgym._validation import as_generator, boolean, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, UtilityBelief, sample_log_likelihoods
 from prefgym.candidates import random_subsets, slate_keys
@@ -182,7 +182,8 @@ class LearningLoop:
         self._asked_keys: list[int] = []
         self._asked_sizes: list[int] = []  # K of each asked slate, beside its key
         self.asked: list[Asked] = []
-        reward = getattr(user, "reward", None) if ranking else None
+        # a str was read as true ("no": measured)
+        reward = getattr(user, "reward", None) if boolean(ranking, "ranking") else None
         self.true_rewards = None if not callable(reward) else _true_rewards(reward, pool)
         """The person's true reward of each pool trajectory, (N,), or None."""
         self._ranking = (None if self.true_rewards is None

@@ -109,3 +109,11 @@ def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
         wrong[place] = bad
         with pytest.raises(error, match=f"^{name}"):
             pg.LearningLoop(*wrong)
+
+
+def test_the_loop_names_a_ranking_flag_that_is_not_a_bool():
+    # "no" was read as true: the person's reward was measured after every answer
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
+    with pytest.raises(TypeError, match=r"^ranking: expected True or False, got 'no'"):
+        pg.LearningLoop(pool, pg.SoftmaxUser(np.ones(3)), pg.ParticleBelief(3, 16, rng=0),
+                        pg.Preference(2), pg.Streams.spawn(0), ranking="no")
