@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import subprocess
@@ -511,3 +512,25 @@ def test_train_names_a_config_or_progress_that_is_not_one(tmp_path):
         train(TrainConfig(steps=64, out=str(tmp_path / "run"), env_options=SMALL),
               progress="no")
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="lists open files on Linux")
+def test_training_leaves_no_file_of_its_run_open(tmp_path):
+    # sb3's logger was never closed: progress.csv stayed open until the garbage collector
+    # found the model (a ResourceWarning; on Windows the run could not be deleted)
+    import gc
+    import os
+
+    out = tmp_path / "run"
+    gc.disable()
+    try:
+        train(TrainConfig(steps=64, out=str(out), env_options=SMALL, n_envs=1, n_steps=64,
+                          batch_size=64, n_epochs=1, eval_every=0, eval_seeds=1),
+              progress=False)
+        opened = []
+        for descriptor in os.listdir("/proc/self/fd"):
+            with contextlib.suppress(OSError):  # the listing's own descriptor is gone
+                opened.append(os.readlink(f"/proc/self/fd/{descriptor}"))
+    finally:
+        gc.enable()
+    assert not [name for name in opened if name.startswith(str(out))]

@@ -342,7 +342,6 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
     if config.imitate is not None:  # before any file: a baseline that cannot act here fails now
         imitation = _imitate(model.policy, config)
     formats = ["csv"] + (["tensorboard"] if importlib.util.find_spec("tensorboard") else [])
-    model.set_logger(configure(str(out), formats))
     bar = tqdm(total=planned_steps(config), disable=not progress, unit="step", desc="train")
     record: dict[str, Any] = {}
     (out / "checkpoints").mkdir(exist_ok=True)
@@ -373,7 +372,10 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
             if config.eval_every and self.num_timesteps // config.eval_every > done:
                 validate(self.num_timesteps)
 
-    with (out / "evaluations.jsonl").open("w") as log, bar:
+    # closed at the end: progress.csv stayed open until the garbage collector found it
+    with (out / "evaluations.jsonl").open("w") as log, bar, contextlib.closing(
+            configure(str(out), formats)) as logger:
+        model.set_logger(logger)
         if config.imitate is not None:
             timing["imitation"] = imitation
             validate(0)
