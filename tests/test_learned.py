@@ -534,3 +534,20 @@ def test_training_leaves_no_file_of_its_run_open(tmp_path):
     finally:
         gc.enable()
     assert not [name for name in opened if name.startswith(str(out))]
+
+
+def test_an_empty_model_path_is_refused_not_read_as_the_current_folder(
+        trained, tmp_path, monkeypatch, capsys):
+    # Path("") is "."; the current folder's model.zip was loaded, and `learned report
+    # --model ''` reported on it
+    import shutil
+
+    from prefgym import cli
+
+    shutil.copy(trained[0], tmp_path / "model.zip")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=r"^path: expected a model file or its folder, got ''"):
+        load_policy("")
+    assert cli.main(["learned", "timing", "--model", ""]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "prefgym: error: --model: expected a model file or its folder, got ''"]

@@ -37,6 +37,8 @@ def model_file(path: str | Path) -> Path:
     """The file a saved policy is read from: ``model.zip`` in a folder (``prefgym train``'s
     ``--out``), else ``path`` itself."""
     file = as_path(path)  # Path(None) was "expected str, bytes or os.PathLike object"
+    if not str(path):  # Path("") is the current folder: its model.zip was read silently
+        raise ValueError("path: expected a model file or its folder, got ''")
     return file / "model.zip" if file.is_dir() else file
 
 
