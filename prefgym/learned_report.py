@@ -22,7 +22,7 @@ from prefgym.envs import QuerySelectionEnv
 from prefgym.envs.query_kinds_env import QueryKindsEnv
 from prefgym.envs.registration import check_env_id
 from prefgym.evaluation import evaluate, rating_measure
-from prefgym.learned import load_policy
+from prefgym.learned import candidate_env_options, load_policy
 from prefgym.learned.seeds import IMITATION_SEED, TEST_SEED
 from prefgym.report import curves, group_episodes, mean_asked, queries_asked, record_areas
 from prefgym.stats import against_best, bootstrap_half_width, half_width
@@ -71,6 +71,7 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                          f"test never plays the imitation episodes (seeds {IMITATION_SEED} "
                          f"…), got {seeds}")
     check_env_id(env_id, "env_id")
+    candidate_env_options(env_options)  # action_mode='slates' was played as candidates
     _learned_policy(model)  # a clear error before any episode runs
     probe = gym.make(env_id, **{**env_options, "action_mode": "candidates"}).unwrapped
     baselines = setting_baselines(probe)

@@ -551,3 +551,12 @@ def test_an_empty_model_path_is_refused_not_read_as_the_current_folder(
     assert cli.main(["learned", "timing", "--model", ""]) == 2
     assert capsys.readouterr().err.splitlines() == [
         "prefgym: error: --model: expected a model file or its folder, got ''"]
+
+
+def test_the_learned_report_refuses_slate_mode_rather_than_play_candidates(trained):
+    # action_mode='slates' was dropped: the table was of candidate mode, as if asked for
+    from prefgym.learned_report import auc_table
+
+    with pytest.raises(ValueError, match=r"^env_options\['action_mode'\]: a learned policy "
+                                         r"chooses among candidates"):
+        auc_table(str(trained[0]), "prefgym/Synthetic-v0", 2, action_mode="slates", **SMALL)
