@@ -317,7 +317,6 @@ def train(config: TrainConfig, *, progress: bool = True) -> Path:
         raise TypeError(f"config: expected a TrainConfig, got {type(config).__name__}")
     progress = boolean(progress, "progress")
     config.validate()
-    progress = boolean(progress, "progress")
     with _claimed(Path(config.out)) as out:
         try:
             return _train(config, out, progress)
