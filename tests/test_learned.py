@@ -508,7 +508,7 @@ def test_train_names_a_config_or_progress_that_is_not_one(tmp_path):
     # a dict was "'dict' object has no attribute 'validate'"; progress="no" showed the bar
     with pytest.raises(TypeError, match=r"^config: expected a TrainConfig, got dict"):
         train({"steps": 64, "out": str(tmp_path / "run")})
-    with pytest.raises(TypeError, match=r"^progress: expected True or False, got 'no'"):
+    with pytest.raises(TypeError, match=r"^progress: expected True or False, got str"):
         train(TrainConfig(steps=64, out=str(tmp_path / "run"), env_options=SMALL),
               progress="no")
     assert not list(tmp_path.iterdir())

@@ -114,6 +114,6 @@ def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
 def test_the_loop_names_a_ranking_flag_that_is_not_a_bool():
     # "no" was read as true: the person's reward was measured after every answer
     pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
-    with pytest.raises(TypeError, match=r"^ranking: expected True or False, got 'no'"):
+    with pytest.raises(TypeError, match=r"^ranking: expected True or False, got str"):
         pg.LearningLoop(pool, pg.SoftmaxUser(np.ones(3)), pg.ParticleBelief(3, 16, rng=0),
                         pg.Preference(2), pg.Streams.spawn(0), ranking="no")
