@@ -1,0 +1,109 @@
+"""The Python examples and commands of docs/*.md hold, as the README's do
+(tests/test_readme.py): each ```python block runs in a fresh interpreter, in an empty
+folder, and each `prefgym` command of a shell block parses."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shlex
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+
+
+def _blocks(language: str) -> list[tuple[str, str]]:
+    """(``doc:line``, code) of every fenced block of ``language`` ('' for a bare fence),
+    indented ones (inside a list item) included."""
+    found = []
+    for doc in DOCS:
+        opened = None  # (line number, indent, language, lines) of the open block
+        for number, line in enumerate(doc.read_text(encoding="utf-8").splitlines(), 1):
+            fence = re.fullmatch(r"( *)```(\w*)", line)
+            if opened is None and fence:
+                opened = (number, fence.group(1), fence.group(2), [])
+            elif opened is not None and line == f"{opened[1]}```":
+                if opened[2] == language:
+                    found.append((f"{doc.name}:{opened[0]}",
+                                  textwrap.dedent("\n".join(opened[3]) + "\n")))
+                opened = None
+            elif opened is not None:
+                opened[3].append(line)
+    return found
+
+
+BLOCKS = _blocks("python")
+# what a block needs beyond the core install, recognised by what it uses
+EXTRAS = {"prefgym/Driver-v0": "highway_env", 'load_pool("driver").metadata': "highway_env",
+          "prefgym.learned": "sb3_contrib", "prefgym/Reacher-v0": "mujoco"}
+# blocks that take minutes, recognised by what they do; each must match one block
+LONG = {
+    "steps=150_000": "trains a policy for 150,000 PPO steps (minutes)",
+    "n=100_000": "builds a 100,000-trajectory Reacher pool (5 min) and reads "
+                 "reacher-100k.npz, which the shell command before it builds",
+}
+
+
+def test_the_docs_have_their_examples():
+    assert len(BLOCKS) >= 7
+    for marker in LONG:
+        assert sum(marker in code for _, code in BLOCKS) == 1, marker
+
+
+@pytest.mark.parametrize("code", [code for _, code in BLOCKS],
+                         ids=[where for where, _ in BLOCKS])
+def test_a_docs_example_runs(code, tmp_path):
+    for marker, reason in LONG.items():
+        if marker in code:
+            pytest.skip(reason)
+    for marker, module in EXTRAS.items():
+        if marker in code and importlib.util.find_spec(module) is None:
+            pytest.skip(f"needs {module}")
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def _commands() -> list[tuple[str, str]]:
+    """(``doc:line``, command) of every command line of a shell block (continued lines
+    joined, comments and a leading ``$ `` dropped)."""
+    found = []
+    for where, code in _blocks("bash") + _blocks(""):
+        for line in code.replace("\\\n", " ").splitlines():
+            line = line.removeprefix("$ ").split(" #")[0].strip()
+            if line and not line.startswith(("prefgym:", "#")):
+                found.append((where, line))
+    return found
+
+
+COMMANDS = _commands()
+PREFGYM = [(where, line) for where, line in COMMANDS if line.startswith("prefgym ")]
+
+
+def test_the_docs_have_their_commands():
+    assert len(PREFGYM) >= 35
+
+
+@pytest.mark.parametrize("command", [line for _, line in PREFGYM],
+                         ids=[where for where, _ in PREFGYM])
+def test_a_docs_command_parses(command):
+    # every flag, choice and value a documented command uses is one the CLI takes; the
+    # commands themselves train and compare for minutes
+    from prefgym.cli import build_parser
+
+    try:
+        build_parser().parse_args(shlex.split(command)[1:])
+    except SystemExit as exit:
+        pytest.fail(f"{command!r} does not parse (exit {exit.code})")
+
+
+def test_the_docs_scripts_exist():
+    scripts = {word for _, line in COMMANDS for word in shlex.split(line)
+               if word.startswith("scripts/")}
+    assert scripts and [name for name in sorted(scripts) if not (ROOT / name).is_file()] == []
