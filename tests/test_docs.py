@@ -5,6 +5,7 @@ folder, and each `prefgym` command of a shell block parses."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 import shlex
 import subprocess
@@ -107,3 +108,16 @@ def test_the_docs_scripts_exist():
     scripts = {word for _, line in COMMANDS for word in shlex.split(line)
                if word.startswith("scripts/")}
     assert scripts and [name for name in sorted(scripts) if not (ROOT / name).is_file()] == []
+
+
+def test_the_session_format_is_as_documented(tmp_path):
+    # docs/human.md's example session file has the lines, fields and config a session writes
+    from prefgym.human import Session, SessionConfig
+
+    documented = [json.loads(line) for line in _blocks("json")[0][1].splitlines()]
+    with Session.create(tmp_path / "P07.jsonl", SessionConfig(budget=1, seed=0)) as session:
+        session.submit(session.pending.number, 0)
+    written = [json.loads(line) for line in (tmp_path / "P07.jsonl").read_text().splitlines()]
+    assert [list(line) for line in written] == [list(line) for line in documented]
+    assert list(written[0]["config"]) == list(documented[0]["config"])
+    assert list(written[0]["pool"]) == list(documented[0]["pool"])
