@@ -121,3 +121,18 @@ def test_the_session_format_is_as_documented(tmp_path):
     assert [list(line) for line in written] == [list(line) for line in documented]
     assert list(written[0]["config"]) == list(documented[0]["config"])
     assert list(written[0]["pool"]) == list(documented[0]["pool"])
+
+
+def test_the_report_is_as_documented(tmp_path):
+    # docs/human.md's Export section names every field of the report and of its history
+    from prefgym.human import Session, SessionConfig, session_report
+
+    with Session.create(tmp_path / "P07.jsonl", SessionConfig(budget=1, holdout=1, seed=0)) as s:
+        while not s.done:
+            s.submit(s.pending.number, 0)
+    report = session_report(tmp_path / "P07.jsonl")
+    text = (ROOT / "docs" / "human.md").read_text(encoding="utf-8")
+    export = text[text.index("## Export"):text.index("## Tests and CI")]
+    named = set(re.findall(r"`(\w+)`", export))
+    assert [key for key in [*report, *report["held_out"]] if key not in named] == []
+    assert "token" not in report["session"]
