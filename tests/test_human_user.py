@@ -119,6 +119,19 @@ def test_ask_takes_num_candidates_all_as_compare_and_train_do(tmp_path):
     assert header["config"]["candidates"] is None  # every K-subset
 
 
+def test_one_answer_is_one_answer(tmp_path):
+    # it printed "Stopped. 1 answers are saved" and "P.json: 1 answers, ... on 1 answers"
+    session = tmp_path / "one.jsonl"
+    stopped = run_prefgym("ask", "--session", str(session), "--budget", "1", "--holdout", "1",
+                          "--seed", "0", "--no-clips", stdin="1\nq\n")
+    assert stopped.returncode == 0, stopped.stderr
+    assert "Stopped. 1 answer is saved in" in stopped.stdout
+    run_prefgym("ask", "--session", str(session), stdin="2\n")
+    exported = run_prefgym("export", str(session), "-o", str(tmp_path / "one.json"))
+    assert exported.stdout.startswith(f"{tmp_path / 'one.json'}: 2 answers, held-out accuracy ")
+    assert " on 1 answer (chance 0.50)" in exported.stdout
+
+
 def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
     session = tmp_path / "p01.jsonl"
     first = run_prefgym("ask", "--session", str(session), "--budget", "4", "--seed", "3",

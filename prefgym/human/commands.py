@@ -95,11 +95,22 @@ def _ask(args: argparse.Namespace) -> None:
                         clip = clips.path(best) if clips is not None else None
                         print(f"Best trajectory so far: #{best}" + (f" ({clip})" if clip else ""))
         except StopAsking:
-            print(f"\nStopped. {len(session.history)} answers are saved in {session.path}; "
+            print(f"\nStopped. {_answers_saved(session)} in {session.path}; "
                   f"resume with: prefgym ask --session {session.path}")
             return
         print(f"\nDone: all answers are saved in {session.path}; "
               f"summarise with: prefgym export {session.path}")
+
+
+def _count(answers: int) -> str:
+    """'1 answer', 'N answers'."""
+    return f"{answers} answer" + ("" if answers == 1 else "s")
+
+
+def _answers_saved(session: Session) -> str:
+    """'1 answer is saved', 'N answers are saved'."""
+    count = len(session.history)
+    return f"{_count(count)} {'is' if count == 1 else 'are'} saved"
 
 
 def _serve(args: argparse.Namespace) -> None:
@@ -124,7 +135,7 @@ def _serve(args: argparse.Namespace) -> None:
         try:
             server.serve_forever()
         except KeyboardInterrupt:
-            print(f"Stopped. {len(session.history)} answers are saved in {session.path}.")
+            print(f"Stopped. {_answers_saved(session)} in {session.path}.")
         finally:
             server.server_close()
 
@@ -148,9 +159,9 @@ def _export(args: argparse.Namespace) -> None:
         raise unwritable(args.output, "output", error, folder=False) from None
     held_out = report["held_out"]
     fit = ("no held-out answers" if held_out is None else
-           f"held-out accuracy {held_out['accuracy']:.2f} on {held_out['answers']} answers "
+           f"held-out accuracy {held_out['accuracy']:.2f} on {_count(held_out['answers'])} "
            f"(chance {held_out['chance_accuracy']:.2f})")
-    print(f"{args.output}: {report['answered']} answers, {fit}")
+    print(f"{args.output}: {_count(report['answered'])}, {fit}")
 
 
 def _session_options(parser: argparse.ArgumentParser) -> None:
