@@ -136,3 +136,18 @@ def test_the_report_is_as_documented(tmp_path):
     named = set(re.findall(r"`(\w+)`", export))
     assert [key for key in [*report, *report["held_out"]] if key not in named] == []
     assert "token" not in report["session"]
+
+
+def test_every_flag_the_docs_name_exists():
+    # an option named in the prose (`--no-skip`, `--first-seed 10000`) is one of the prefgym
+    # command's or of a script's; `ray start`'s own are Ray's
+    from prefgym.cli import _leaf_parsers, build_parser
+
+    known = {option for parser in _leaf_parsers(build_parser()) for action in parser._actions
+             for option in action.option_strings}
+    for script in (ROOT / "scripts").glob("*.py"):
+        known |= set(re.findall(r'"(--[\w-]+)"', script.read_text(encoding="utf-8")))
+    unknown = [(doc.name, flag) for doc in DOCS
+               for line in doc.read_text(encoding="utf-8").splitlines() if "ray start" not in line
+               for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line) if flag not in known]
+    assert unknown == []
