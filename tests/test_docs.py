@@ -151,3 +151,24 @@ def test_every_flag_the_docs_name_exists():
                for line in doc.read_text(encoding="utf-8").splitlines() if "ray start" not in line
                for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line) if flag not in known]
     assert unknown == []
+
+
+def _anchors(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings: lower case, punctuation but - and _ dropped,
+    spaces as -."""
+    return {re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+            for heading in re.findall(r"^#+ (.*)$", page.read_text(encoding="utf-8"), re.M)}
+
+
+def test_every_link_of_the_docs_leads_somewhere():
+    broken = []
+    for doc in [*DOCS, ROOT / "README.md"]:
+        for target, anchor in re.findall(r"\]\(([^)#\s]*)(?:#([^)\s]+))?\)",
+                                          doc.read_text(encoding="utf-8")):
+            if target.startswith(("http://", "https://")):
+                continue
+            page = doc.parent / target if target else doc
+            if not page.exists() or (anchor and page.suffix == ".md"
+                                     and anchor not in _anchors(page)):
+                broken.append(f"{doc.name}: ({target}#{anchor})")
+    assert broken == []
