@@ -237,3 +237,22 @@ def test_parallel_env_names_an_unknown_env_id(env_id):
     # 'prefgym/Nope-v0' was Gymnasium's NameNotFound, None its "Expected id to be a string"
     with pytest.raises(ValueError, match=r"^env_id: unknown id"):
         parallel_env(env_id, 2)
+
+
+@pytest.mark.parametrize("seed, error", [("x", TypeError), (True, TypeError), (-1, ValueError)])
+def test_agents_vec_env_seed_names_a_bad_seed(seed, error):
+    # "x" was a bare TypeError at seed + e, True was seed 1
+    envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
+    with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+        envs.seed(seed)
+
+
+@pytest.mark.parametrize("count", [5, 7])
+def test_agents_vec_env_step_names_a_wrong_number_of_actions(count):
+    # numpy's "cannot reshape array of size 5 into shape (2,3)" named nothing
+    envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
+    envs.seed(0)
+    envs.reset()
+    with pytest.raises(ValueError, match=r"^actions: expected 6 actions \(one per index\), "
+                                         rf"got an array of shape \({count},\)"):
+        envs.step_async(np.zeros(count, dtype=np.int64))

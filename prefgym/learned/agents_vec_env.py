@@ -39,7 +39,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import positive_int
+from prefgym._validation import positive_int, reset_seed
 from prefgym.envs.batch_agents import BatchSlotsEnv, parallel_env
 
 
@@ -89,6 +89,7 @@ class AgentsVecEnv(VecEnv):
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Copy e is reset with ``seed + e`` at the next :meth:`reset` (every agent of a
         copy shares its seed); None: unseeded. The seed of each index, (E·b,)."""
+        seed = reset_seed(seed)  # "x" was a bare TypeError at seed + e, True was seed 1
         self._seeds = [None if seed is None else seed + row // self.agents_per_env
                        for row in range(self.num_envs)]
         return self._seeds
@@ -107,7 +108,11 @@ class AgentsVecEnv(VecEnv):
         return _stack(observations)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions).reshape(len(self.envs), self.agents_per_env)
+        picks = np.asarray(actions)
+        if picks.size != self.num_envs:  # numpy's "cannot reshape array" named nothing
+            raise ValueError(f"actions: expected {self.num_envs} actions (one per index), "
+                             f"got an array of shape {picks.shape}")
+        self._actions = picks.reshape(len(self.envs), self.agents_per_env)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
