@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -114,6 +115,31 @@ def test_invariants_match_numpy_and_do_not_depend_on_rotating_the_features():
                                    tensors[2], tensors[3])
     np.testing.assert_allclose(rotated.members[0].numpy(), members, atol=1e-6)
     np.testing.assert_allclose(rotated.globals[0].numpy(), globals_, atol=1e-6)
+
+
+def invariant_inputs(batch=2, count=4, size=2, dim=3) -> list:
+    """Zero tensors of the shapes candidate_invariants takes."""
+    return [torch.zeros(batch, dim + dim * (dim + 1) // 2 + 2),
+            torch.zeros(batch, count, size, dim), torch.zeros(batch, count, size, 2),
+            torch.ones(batch, count)]
+
+
+@pytest.mark.parametrize("mask_shape", [(2, 5), (2,), (1, 4), (2, 4, 1)])
+def test_invariants_name_a_mask_of_another_shape(mask_shape):
+    # a mask of any other shape was taken as it was
+    belief, candidates, utilities, _ = invariant_inputs()
+    with pytest.raises(ValueError, match=r"^mask: expected shape \(2, 4\), got "
+                                         + re.escape(str(mask_shape))):
+        candidate_invariants(belief, candidates, utilities, torch.ones(mask_shape))
+
+
+@pytest.mark.parametrize("shape", [(4, 2, 3), (2, 4, 2, 3, 1), ()])
+def test_invariants_name_candidates_that_are_not_4_d(shape):
+    # was "not enough values to unpack (expected 4, got 3)"
+    belief, _, utilities, mask = invariant_inputs()
+    with pytest.raises(ValueError, match=r"^candidates: expected shape \(B, C, K, d\), got "
+                                         + re.escape(str(shape))):
+        candidate_invariants(belief, torch.zeros(shape), utilities, mask)
 
 
 @pytest.mark.parametrize("batch_size", [1, 3])

@@ -62,6 +62,8 @@ def candidate_invariants(
     -------
     Invariants
     """
+    if candidates.ndim != 4:  # was "not enough values to unpack", naming nothing
+        raise ValueError(f"candidates: expected shape (B, C, K, d), got {tuple(candidates.shape)}")
     batch, count, size, dim = candidates.shape
     expected = dim + dim * (dim + 1) // 2 + 2
     if belief.shape != (batch, expected):
@@ -70,6 +72,8 @@ def candidate_invariants(
     if utilities.shape != (batch, count, size, 2):
         raise ValueError(f"utilities: expected shape {(batch, count, size, 2)}, "
                          f"got {tuple(utilities.shape)}")
+    if mask.shape != (batch, count):  # one of another shape was taken as it was
+        raise ValueError(f"mask: expected shape {(batch, count)}, got {tuple(mask.shape)}")
     rows, cols = torch.triu_indices(dim, dim)
     spread = belief[:, dim:expected - 2][:, rows == cols].sum(dim=1)  # tr Σ
     centred = candidates - candidates.mean(dim=2, keepdim=True)
