@@ -219,6 +219,30 @@ def test_bad_arguments_name_the_argument(tmp_path):
         learned(observation, env)
 
 
+def test_learned_policy_names_a_name_that_is_not_a_str():
+    with pytest.raises(TypeError, match=r"^name: expected a str, got int"):  # 5 was taken
+        LearnedPolicy(fresh_policy(_SPACE_ENV), name=5)
+
+
+def test_learned_policy_names_an_env_that_is_not_one():
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    observation, _ = env.reset(seed=0)
+    # was "'str' object has no attribute 'unwrapped'"
+    with pytest.raises(TypeError, match=r"^env: expected the gymnasium.Env .*, got str"):
+        LearnedPolicy(fresh_policy(env))(observation, "x")
+
+
+@pytest.mark.parametrize("count", [11, 13])
+def test_learned_policy_names_a_mask_of_another_length(count):
+    # was numpy's "operands could not be broadcast together", naming nothing
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    observation, _ = env.reset(seed=0)
+    wrong = {**observation, "action_mask": np.ones(count, dtype=np.int8)}
+    with pytest.raises(ValueError, match=r"^observation\['action_mask'\]: expected shape "
+                                         rf"\(12,\) \(the env's actions\), got \({count},\)"):
+        LearnedPolicy(fresh_policy(env))(wrong, env)
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
                           text=True, timeout=300)

@@ -46,6 +46,8 @@ class LearnedPolicy:
     ) -> None:
         if not isinstance(policy, CandidatePolicy):
             raise TypeError(f"policy: expected a CandidatePolicy, got {type(policy).__name__}")
+        if not isinstance(name, str):  # 5 was taken, and shown as 5 in tables
+            raise TypeError(f"name: expected a str, got {type(name).__name__}")
         self.policy = policy
         self.name = name
         self.deterministic = boolean(deterministic, "deterministic")
@@ -57,6 +59,9 @@ class LearnedPolicy:
 
     def __call__(self, observation: dict[str, np.ndarray], env: gym.Env) -> int | np.ndarray:
         """The next action: an int (``batch_size`` 1) or b distinct candidate indices."""
+        if not isinstance(env, gym.Env):  # a str was "'str' object has no attribute 'unwrapped'"
+            raise TypeError(f"env: expected the gymnasium.Env the observation is of, got "
+                            f"{type(env).__name__}")
         base = env.unwrapped
         if base.action_mode != "candidates":
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
@@ -68,8 +73,12 @@ class LearnedPolicy:
             raise ValueError(f"env: {self.name} was trained on observations with "
                              f"{sorted(trained_on)}; this env's have {sorted(observation)} "
                              "(a policy of another kind of env)")
-        logits = self.policy.candidate_logits(observation)
         mask = np.asarray(observation["action_mask"], dtype=bool)
+        wanted = base.observation_space["action_mask"].shape  # one per action of the env
+        if mask.shape != wanted:  # was numpy's broadcast error, or torch's, naming nothing
+            raise ValueError(f"observation['action_mask']: expected shape {wanted} (the env's "
+                             f"actions), got {mask.shape}")
+        logits = self.policy.candidate_logits(observation)
         picks: list[int] = []
         for slot in range(base.batch_size):
             legal = mask.copy()
