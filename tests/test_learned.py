@@ -243,6 +243,36 @@ def test_learned_policy_names_a_mask_of_another_length(count):
         LearnedPolicy(fresh_policy(env))(wrong, env)
 
 
+class Where:
+    """A path-like object that is not a Path (what os.fspath takes)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __fspath__(self) -> str:
+        return str(self.path)
+
+
+def test_load_policy_takes_a_path_like_object(tmp_path):
+    # it was refused ("path: expected a str or Path"), though model_file takes one
+    from sb3_contrib import MaskablePPO
+
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    MaskablePPO(CandidatePolicy, env, n_steps=16, batch_size=16, device="cpu").save(
+        tmp_path / "model.zip")
+    policy = load_policy(Where(tmp_path))
+    assert policy.name == f"ppo:{tmp_path}" and isinstance(policy.policy, CandidatePolicy)
+    with pytest.raises(TypeError, match=r"^path: expected a file path \(a str or Path\), got int"):
+        load_policy(5)
+
+
+@pytest.mark.parametrize("deterministic", ["yes", None])
+def test_load_policy_names_a_bad_deterministic_before_reading_the_path(tmp_path, deterministic):
+    # it was checked after loading: a missing model was named first, a good one read first
+    with pytest.raises(TypeError, match=r"^deterministic: expected True or False"):
+        load_policy(tmp_path / "missing.zip", deterministic=deterministic)
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
                           text=True, timeout=300)

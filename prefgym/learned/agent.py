@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import pickle
 import zipfile
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -99,13 +99,12 @@ class LearnedPolicy:
         return f"LearnedPolicy({self.name!r}, deterministic={self.deterministic})"
 
 
-def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolicy:
+def load_policy(path: str | os.PathLike, *, deterministic: bool = True) -> LearnedPolicy:
     """The policy saved by ``prefgym train`` at ``path`` (a ``model.zip`` or its folder).
 
     Sets torch to one thread (small networks run many times faster that way).
     """
-    if not isinstance(path, str | Path):
-        raise TypeError(f"path: expected a str or Path, got {type(path).__name__}")
+    deterministic = boolean(deterministic, "deterministic")  # before the model is read
     file = model_file(path)
     if not file.is_file():
         raise ValueError(f"path: no saved model at {str(file)!r}")
@@ -121,4 +120,4 @@ def load_policy(path: str | Path, *, deterministic: bool = True) -> LearnedPolic
     if not isinstance(model.policy, CandidatePolicy):
         raise ValueError(f"path: {str(file)!r} holds a {type(model.policy).__name__}, not a "
                          "prefgym CandidatePolicy")
-    return LearnedPolicy(model.policy, f"ppo:{path}", deterministic=deterministic)
+    return LearnedPolicy(model.policy, f"ppo:{os.fspath(path)}", deterministic=deterministic)
