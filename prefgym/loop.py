@@ -76,6 +76,7 @@ class HeldOut:
         softmax person answers all of them in one array computation, with the uniforms
         ``respond`` would draw one by one. Any other person answers as a copy of itself, so
         that these questions leave it as it was (a tiring teacher is not tired by them)."""
+        count = positive_int(count, "count")  # -1 and True were taken
         slates = random_subsets(len(pool), query_type.size, count, rng)
         features = pool.features[slates]
         if type(user).respond is SoftmaxUser.respond:  # the plain softmax model: all at once
@@ -174,6 +175,9 @@ class LearningLoop:
         if belief.dim != pool.dim:
             raise ValueError(f"belief: it has d = {belief.dim}, the pool's features d = "
                              f"{pool.dim}")
+        if query_type.size > len(pool):  # was the first slate's "indices must lie in 0..N-1"
+            raise ValueError(f"query_type: K = {query_type.size} is larger than the pool "
+                             f"(N = {len(pool)})")
         self.pool = pool
         self.user = user
         self.belief = belief

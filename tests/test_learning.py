@@ -111,6 +111,26 @@ def test_the_loop_checks_its_parts_and_asks_no_slate_of_a_bad_list():
             pg.LearningLoop(*wrong)
 
 
+def test_the_loop_refuses_a_query_larger_than_the_pool_before_asking():
+    # it was taken, and the first ask failed: "slate: indices must lie in 0..2"
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((3, 3)))
+    with pytest.raises(ValueError, match=r"^query_type: K = 4 is larger than the pool \(N = 3\)"):
+        pg.LearningLoop(pool, pg.SoftmaxUser(np.ones(3)), pg.ParticleBelief(3, 16, rng=0),
+                        pg.FullRanking(4), pg.Streams.spawn(0))
+
+
+@pytest.mark.parametrize("count, error", [(-1, ValueError), (0, ValueError), (True, TypeError),
+                                          (2.0, TypeError)])
+def test_held_out_questions_name_a_count_that_is_not_positive(count, error):
+    # -1 and 0 drew no question (accuracy NaN), True one
+    from prefgym.loop import HeldOut
+
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
+    with pytest.raises(error, match=r"^count: expected an integer"):
+        HeldOut.draw(pool, pg.SoftmaxUser(np.ones(3)), pg.Preference(2),
+                     np.random.default_rng(0), count)
+
+
 def test_the_loop_names_a_ranking_flag_that_is_not_a_bool():
     # "no" was read as true: the person's reward was measured after every answer
     pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
