@@ -456,6 +456,7 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
     ({"n_envs": 10_001}, ValueError, "n_envs"),  # "seed: ... in 0..-1", for seed 0
     ({"env_options": {**SMALL, "trajectories": Path("pool.npz")}}, TypeError, "env_options"),
     ({"eval_seeds": 10_001}, ValueError, "eval_seeds"),  # validated on the test seeds
+    ({"env_options": {**SMALL, 1: 2}}, TypeError, "env_options"),  # "keywords must be strings"
     ({"env_options": {**SMALL, "action_mode": "slates"}}, ValueError,  # crashed after work
      r"env_options\['action_mode'\]"),
     ({"env_options": {**SMALL, "batch_size": "5"}, "imitate": "random"}, TypeError,

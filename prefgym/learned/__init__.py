@@ -49,6 +49,9 @@ def candidate_env_options(options: Any) -> dict[str, Any]:
     if not isinstance(options, dict):
         raise TypeError(f"env_options: expected a dict of env options, got "
                         f"{type(options).__name__}")
+    named = [key for key in options if not isinstance(key, str)]
+    if named:  # was "keywords must be strings" where the env was made, after work
+        raise TypeError(f"env_options: expected option names (str keys), got {named[0]!r}")
     if options.get("action_mode", "candidates") != "candidates":
         raise ValueError(f"env_options['action_mode']: a learned policy chooses among "
                          f"candidates; expected 'candidates', got {options['action_mode']!r}")
