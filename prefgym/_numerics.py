@@ -1,4 +1,4 @@
-"""Stable log-sum-exp and softplus, the two reductions under every likelihood, and the
+"""Stable log-sum-exp, softmax and softplus, the reductions under every likelihood, and the
 power-of-two rescaling that keeps squares of far-from-unit values finite.
 
 Written here rather than taken from SciPy because they sit in the hottest loops:
@@ -16,6 +16,13 @@ def logsumexp(values: np.ndarray) -> np.ndarray:
     """``log Σ exp`` over the last axis of finite values, without overflow: (..., n) → (...)."""
     top = values.max(axis=-1)
     return top + np.log(np.exp(values - top[..., None]).sum(axis=-1))
+
+
+def softmax(values: np.ndarray) -> np.ndarray:
+    """``exp(x − max x) / Σ`` over the last axis, row by row: (..., n) → (..., n) — a
+    belief's weights from its log weights, a softmax choice's shares of its utilities."""
+    shares = np.exp(values - values.max(axis=-1, keepdims=True))
+    return shares / shares.sum(axis=-1, keepdims=True)
 
 
 def softplus(values: np.ndarray) -> np.ndarray:

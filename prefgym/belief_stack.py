@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from prefgym._numerics import softmax
 from prefgym.beliefs import (
     ESS_THRESHOLD,
     MOVE_STEPS,
@@ -26,7 +27,6 @@ from prefgym.beliefs import (
     linear_utilities,
     metropolis_step,
     needs_resampling,
-    normalised_weights,
     proposal_scales,
     sample_unit_sphere,
     stacked_linear_utilities,
@@ -84,7 +84,7 @@ class ParticleStack:
             self._rngs[row] = rng
         self._log_weights[rows] = 0.0
         self._log_target[rows] = 0.0
-        self.weights[rows] = normalised_weights(self._log_weights[rows])
+        self.weights[rows] = softmax(self._log_weights[rows])
         self.num_answers[rows] = 0
 
     # ------------------------------------------------------------------ views
@@ -118,7 +118,7 @@ class ParticleStack:
                                  responses[:, None]]
         self._log_weights[rows] += gained
         self._log_target[rows] += gained
-        self.weights[rows] = normalised_weights(self._log_weights[rows])
+        self.weights[rows] = softmax(self._log_weights[rows])
         degenerate = rows[needs_resampling(self.weights[rows], ESS_THRESHOLD)]
         if degenerate.size:
             self._resample(degenerate)
@@ -139,7 +139,7 @@ class ParticleStack:
                 lambda proposal, _: log_likelihood(proposal))
         self.samples[rows], self._log_target[rows] = samples, target
         self._log_weights[rows] = 0.0
-        self.weights[rows] = normalised_weights(self._log_weights[rows])
+        self.weights[rows] = softmax(self._log_weights[rows])
 
     def _history(self, rows: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """The log-likelihood of each row's answers as a function of samples, (r, M, d) →

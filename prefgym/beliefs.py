@@ -48,7 +48,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from prefgym._numerics import logsumexp
+from prefgym._numerics import logsumexp, softmax
 from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_matrix,
@@ -150,12 +150,6 @@ def answer_log_likelihoods(query_type: QueryType, weights: np.ndarray, betas: np
 def row_dots(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     """Row-by-row dot products (E, d), (E, d) → (E,), rounded as ``left[e] @ right[e]``."""
     return np.matmul(left[:, None, :], right[:, :, None])[:, 0, 0]
-
-
-def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
-    """``exp(l − max l) / Σ``, row by row: (..., M) → (..., M)."""
-    weights = np.exp(log_weights - log_weights.max(axis=-1, keepdims=True))
-    return weights / weights.sum(axis=-1, keepdims=True)
 
 
 def mean_directions(samples: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -703,7 +697,7 @@ class ParticleBelief(Belief):
     @_log_weights.setter
     def _log_weights(self, value: np.ndarray) -> None:
         self._log_weights_value = value
-        self._weights = normalised_weights(value)
+        self._weights = softmax(value)
 
     @property
     def weights(self) -> np.ndarray:

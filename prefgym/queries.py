@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._numerics import logsumexp, softplus
+from prefgym._numerics import logsumexp, softmax, softplus
 from prefgym._validation import (
     as_feature_matrix,
     as_step_features,
@@ -187,8 +187,7 @@ def _softmax_stage_derivatives(utilities: np.ndarray, chosen: np.ndarray,
     gradient (..., K), hessian (..., K, K).
     """
     masked = np.where(members > 0, utilities[..., None, :], -np.inf)  # (..., S, K)
-    shares = np.exp(masked - masked.max(axis=-1, keepdims=True))
-    shares /= shares.sum(axis=-1, keepdims=True)  # each stage's softmax, 0 outside it
+    shares = softmax(masked)  # each stage's softmax, 0 outside it
     size = utilities.shape[-1]
     picked = (chosen[..., None] == np.arange(size)).astype(np.float64)  # (..., S, K)
     gradient = (picked - shares).sum(axis=-2)
