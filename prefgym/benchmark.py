@@ -20,7 +20,6 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import numbers
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -41,7 +40,14 @@ from prefgym._files import (
     unwritable,
     write_text_atomically,
 )
-from prefgym._validation import boolean, check_distinct, choice, optional_callable, positive_int
+from prefgym._validation import (
+    boolean,
+    check_distinct,
+    choice,
+    is_integer,
+    optional_callable,
+    positive_int,
+)
 from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
@@ -116,7 +122,7 @@ class CompareConfig:
         for name in ("seeds", "budget", "batch_size", "query_size", "num_candidates",
                      "first_seed"):
             value = getattr(self, name)
-            if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+            if is_integer(value):
                 object.__setattr__(self, name, int(value))
 
     def validate(self) -> None:

@@ -81,7 +81,6 @@ M = 32 and 45 ms with M = 64 and 30 steps (one core, measured on a shared machin
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import numpy as np
@@ -90,6 +89,7 @@ from prefgym._threads import one_blas_thread
 from prefgym._validation import (
     as_feature_rows,
     as_generator,
+    is_integer,
     non_negative_float,
     positive_float,
     positive_int,
@@ -257,8 +257,7 @@ class EnsembleBelief(EquallyWeighted):
         rng: Any = None,
     ) -> None:
         self.dim = positive_int(dim, "dim")
-        if (isinstance(num_samples, numbers.Integral) and not isinstance(num_samples, bool)
-                and num_samples == 1):
+        if is_integer(num_samples) and num_samples == 1:
             raise ValueError("num_samples: an ensemble of 1 member has no disagreement; "
                              "expected an integer ≥ 2")
         self.num_samples = positive_int(num_samples, "num_samples", minimum=2)

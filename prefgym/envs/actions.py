@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from prefgym._validation import is_integer
 from prefgym.candidates import (
     all_subsets,
     check_drawable,
@@ -63,7 +64,7 @@ def within_budget(asking: Any, wasting: Any, room: Any) -> tuple[Any, Any]:
 
 def _indices(action: Any, count: int, high: int) -> list[int]:
     """``action`` as ``count`` integers in [0, high), or a ValueError."""
-    if count == 1 and isinstance(action, int | np.integer) and not isinstance(action, bool):
+    if count == 1 and is_integer(action):
         if not 0 <= action < high:  # the common case, checked without building an array
             raise ValueError(f"action: every index must lie in 0..{high - 1} (the action "
                              f"space), got {[int(action)]}")

@@ -28,13 +28,13 @@ except ImportError as error:
     raise ImportError(f"prefgym.envs.batch_agents needs PettingZoo ({error}); install it "
                       "with: pip install 'prefgym[pettingzoo]'") from error
 
-from prefgym._validation import reset_options
+from prefgym._validation import is_integer, reset_options
 from prefgym.envs.query_env import RESET_OPTIONS, QuerySelectionEnv
 from prefgym.envs.registration import check_env_id
 
 
 def _check_batch_size(batch_size: Any, name: str) -> int:
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int | np.integer):
+    if not is_integer(batch_size):
         raise TypeError(f"{name}: expected an integer, got {type(batch_size).__name__}")
     if batch_size < 2:
         raise ValueError(f"{name}: a batch of agents needs b ≥ 2 slots, got {batch_size} "

@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import numbers
 import os
 import secrets
 import time
@@ -47,7 +46,7 @@ import numpy as np
 
 from prefgym import policies
 from prefgym._files import append_json_line, lock_file, sync_directory
-from prefgym._validation import as_path, boolean, choice, positive_int
+from prefgym._validation import as_path, boolean, choice, is_integer, positive_int
 from prefgym._version import __version__
 from prefgym.envs.registration import env_ids
 from prefgym.queries import QUERY_TYPES, Query, QueryType
@@ -241,13 +240,13 @@ def _is_record(record: Any) -> bool:
     if not isinstance(record, dict) or record.get("kind") not in ("query", "answer"):
         return False
     number = record.get("number")
-    if isinstance(number, bool) or not isinstance(number, int) or number < 1:
+    if not is_integer(number) or number < 1:
         return False
     if record["kind"] == "answer":
         return "answer" in record
     slate = record.get("slate")
     return isinstance(record.get("holdout"), bool) and isinstance(slate, list) and all(
-        isinstance(i, int) and not isinstance(i, bool) for i in slate)
+        is_integer(i) for i in slate)
 
 
 def _open_locked(path: Path, create: bool) -> BinaryIO:
@@ -518,8 +517,7 @@ class Session:
             raise ValueError("session: opened read-only; nothing can be answered")
         if self.pending is None:
             raise StaleAnswer("number: the session is complete; no query is waiting")
-        if isinstance(number, bool) or not isinstance(number, numbers.Integral) or (
-                number != self.pending.number):
+        if not is_integer(number) or number != self.pending.number:
             raise StaleAnswer(f"number: query {number!r} is not the one waiting "
                               f"(query {self.pending.number}); was it answered already?")
         if answer is not None:
