@@ -96,8 +96,14 @@ def sample_unit_sphere(num: int, dim: int, rng: np.random.Generator) -> np.ndarr
     dim = positive_int(dim, "dim")
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
-    points = rng.standard_normal((num, dim))
-    return points / np.linalg.norm(points, axis=1, keepdims=True)
+    return _onto_sphere(rng.standard_normal((num, dim)))
+
+
+def _onto_sphere(points: np.ndarray) -> np.ndarray:
+    """``points`` (..., d), each row divided by its length in place (the arithmetic of
+    ``np.linalg.norm``, without its overhead), and returned."""
+    points /= np.sqrt(np.add.reduce(points * points, axis=-1, keepdims=True))
+    return points
 
 
 def linear_utilities(weights: np.ndarray, betas: np.ndarray, features: np.ndarray) -> np.ndarray:
@@ -241,10 +247,8 @@ def metropolis_step(
     samples, log_betas, log_target
         New arrays, the accepted moves applied.
     """
-    proposal = samples + np.asarray(scales)[..., None, None] * _draw(rngs, "standard_normal",
-                                                                      samples.shape)
-    # np.linalg.norm's own arithmetic, without its overhead
-    proposal /= np.sqrt(np.add.reduce(proposal * proposal, axis=-1, keepdims=True))
+    proposal = _onto_sphere(samples + np.asarray(scales)[..., None, None] * _draw(
+        rngs, "standard_normal", samples.shape))
     proposed_betas = log_betas
     if beta_bounds is not None:
         proposed_betas = log_betas + 0.1 * _draw(rngs, "standard_normal", log_betas.shape)
