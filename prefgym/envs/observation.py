@@ -38,6 +38,12 @@ from prefgym.trajectories import TrajectorySet
 _CHUNK_ELEMENTS = 1 << 17
 
 
+def _deviation(second: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """The standard deviation ``sqrt(E[x²] − E[x]²)`` from the first two moments, at least 0
+    (rounding can leave the difference slightly negative)."""
+    return np.sqrt(np.maximum(second - mean**2, 0.0))
+
+
 def linear_member_statistics(features: np.ndarray, samples: np.ndarray, betas: np.ndarray,
                              weights: np.ndarray) -> np.ndarray:
     """:func:`member_statistics` of E linear beliefs at once, from the moments of β·w.
@@ -73,7 +79,7 @@ def linear_member_statistics(features: np.ndarray, samples: np.ndarray, betas: n
     moments = spread[..., 0] * advantages[..., 0]
     for axis in range(1, dim):
         moments += spread[..., axis] * advantages[..., axis]
-    out[..., 1] = np.sqrt(np.maximum(moments - out[..., 0] ** 2, 0.0))
+    out[..., 1] = _deviation(moments, out[..., 0])
     return out.reshape(count, num, size, 2)
 
 
@@ -122,7 +128,7 @@ def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.nda
         out[..., 0] = mean_utility[slates] @ centring
         moments = gram[slates[:, :, None], slates[:, None, :]]  # (C, K, K)
         second = np.einsum("kl,clm,km->ck", centring, moments, centring)
-        out[..., 1] = np.sqrt(np.maximum(second - out[..., 0] ** 2, 0.0))
+        out[..., 1] = _deviation(second, out[..., 0])
         return out
     chunk = max(1, _CHUNK_ELEMENTS // (size * belief.num_samples))
     for start in range(0, count, chunk):
@@ -131,14 +137,14 @@ def member_statistics(belief: UtilityBelief, pool: TrajectorySet, slates: np.nda
         if size == 2:  # the members' advantages are ±(u_0 − u_1)/2
             half = 0.5 * (block[:, 0] - block[:, 1])
             mean = half @ weights
-            spread = np.sqrt(np.maximum(np.square(half) @ weights - mean**2, 0.0))
+            spread = _deviation(np.square(half) @ weights, mean)
             out[span, 0, 0], out[span, 1, 0] = mean, -mean
             out[span, :, 1] = spread[:, None]
             continue
         advantage = block - block.sum(axis=1, keepdims=True) * (1.0 / size)
         mean = advantage @ weights
         out[span, :, 0] = mean
-        out[span, :, 1] = np.sqrt(np.maximum(np.square(advantage) @ weights - mean**2, 0.0))
+        out[span, :, 1] = _deviation(np.square(advantage) @ weights, mean)
     return out
 
 
