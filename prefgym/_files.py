@@ -1,9 +1,11 @@
-"""Writing files so that a crash leaves either the old file or the new one, never half, and
-appending records that are on disk when the call returns."""
+"""Writing files so that a crash leaves either the old file or the new one, never half,
+appending records that are on disk when the call returns, and the short hash that keys a
+stored result by its recipe."""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import os
@@ -111,6 +113,13 @@ def check_writable(folder: str | Path, name: str) -> None:
         tempfile.TemporaryFile(dir=folder).close()
     except OSError as error:
         raise unwritable(folder, name, error) from None
+
+
+def recipe_digest(recipe: Any) -> str:
+    """A short hash of the JSON-able ``recipe`` (keys sorted, so their order does not
+    count): what keys a stored result by all that made it — ``prefgym compare``'s
+    configuration in its folder, a built pool's cache file."""
+    return hashlib.sha256(json.dumps(recipe, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def write_text_atomically(path: str | Path, text: str) -> None:

@@ -37,6 +37,7 @@ from prefgym._files import (
     check_writable,
     lock_file,
     make_folder,
+    recipe_digest,
     unwritable,
     write_text_atomically,
 )
@@ -211,8 +212,7 @@ class CompareConfig:
 
     def key(self) -> str:
         """A short hash of :meth:`settings`."""
-        encoded = json.dumps(self.settings(), sort_keys=True).encode()
-        return hashlib.sha256(encoded).hexdigest()[:16]
+        return recipe_digest(self.settings())
 
     def tasks(self) -> list[dict[str, Any]]:
         """One task per (env, belief, policy, seed), in a fixed order."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import hashlib
 import json
 import os
 import pickle
@@ -29,7 +28,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
-from prefgym._files import lock_file, replaced_atomically
+from prefgym._files import lock_file, recipe_digest, replaced_atomically
 from prefgym._validation import as_feature_matrix, boolean, is_integer, positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
@@ -435,7 +434,7 @@ def build_pool(
     recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": env_kwargs,
                   "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,
                   "recipe_version": RECIPE_VERSION, "versions": versions}
-    digest = hashlib.sha256(json.dumps(recipe_key, sort_keys=True).encode()).hexdigest()[:16]
+    digest = recipe_digest(recipe_key)
     path = cache_dir() / f"{spec.name}-{digest}.npz"
     with _building(path if cache else None, progress) as work:
         if cache and path.is_file():  # built before, or by the build this one waited for
