@@ -138,9 +138,15 @@ def is_integer(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
+def is_real(value: Any) -> bool:
+    """A real number (int, float, a numpy scalar, a Fraction), not a bool (which Python
+    counts as one)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def positive_float(value: Any, name: str) -> float:
     """A finite float > 0."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not is_real(value):
         raise TypeError(f"{name}: expected a positive number, got {type(value).__name__}")
     if not np.isfinite(value) or value <= 0:
         raise ValueError(f"{name}: expected a finite number > 0, got {value}")
@@ -149,7 +155,7 @@ def positive_float(value: Any, name: str) -> float:
 
 def non_negative_float(value: Any, name: str) -> float:
     """A finite float ≥ 0."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not is_real(value):
         raise TypeError(f"{name}: expected a number ≥ 0, got {type(value).__name__}")
     if not np.isfinite(value) or value < 0:
         raise ValueError(f"{name}: expected a finite number ≥ 0, got {value}")
@@ -158,7 +164,7 @@ def non_negative_float(value: Any, name: str) -> float:
 
 def probability(value: Any, name: str, *, allow_one: bool = False) -> float:
     """A float in [0, 1) (or [0, 1] with ``allow_one``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not is_real(value):
         raise TypeError(f"{name}: expected a number in [0, 1), got {type(value).__name__}")
     upper_ok = value <= 1 if allow_one else value < 1
     if not (0 <= value and upper_ok):

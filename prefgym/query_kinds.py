@@ -15,11 +15,11 @@ at 30 s. Users with timings from their own study set ``query_costs``.
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
+from prefgym._validation import is_real
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import DEMO_CHUNK_ELEMENTS, Belief, demonstration_log_normalisers
 from prefgym.queries import FullRanking, Preference, QueryType, WeakComparison
@@ -115,7 +115,7 @@ def check_costs(costs: object, kinds: tuple[QueryKind, ...]) -> np.ndarray:
         raise ValueError(f"query_costs: {extra} are not among the env's query_kinds "
                          f"{sorted(names)}")
     given = [costs.get(kind.name, kind.seconds) for kind in kinds]
-    if any(isinstance(value, bool) or not isinstance(value, numbers.Real) for value in given):
+    if not all(is_real(value) for value in given):
         raise TypeError(f"query_costs: expected numbers of seconds, got {costs!r}")
     seconds = np.array(given, dtype=float)
     if not np.all(np.isfinite(seconds)) or np.any(seconds <= 0):

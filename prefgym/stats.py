@@ -8,7 +8,6 @@ noise for both, see :mod:`prefgym.streams`).
 
 from __future__ import annotations
 
-import numbers
 import platform
 from collections.abc import Mapping, Sequence
 from importlib import metadata
@@ -16,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import positive_float, positive_int, real_array, renamed
+from prefgym._validation import is_real, positive_float, positive_int, real_array, renamed
 
 MARKS = (10, 20, 30)
 """Query counts at which alignment is reported (those within the budget, and the budget)."""
@@ -185,7 +184,7 @@ def curve_areas(values: np.ndarray, seconds: np.ndarray | None = None,
 def queries_to_reach(alignment: np.ndarray, level: float) -> np.ndarray:
     """First query count at which each curve (S, T+1) reaches ``level`` (NaN if never)."""
     alignment = _curves(alignment, "alignment")
-    if isinstance(level, bool) or not isinstance(level, numbers.Real) or np.isnan(level):
+    if not is_real(level) or np.isnan(level):
         raise TypeError(f"level: expected a number, got {level!r}")
     reached = alignment >= level
     first = np.argmax(reached, axis=1).astype(np.float64)

@@ -20,7 +20,6 @@ Every draw takes a ``numpy.random.Generator``.
 from __future__ import annotations
 
 import inspect
-import numbers
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol, runtime_checkable
@@ -33,6 +32,7 @@ from prefgym._validation import (
     as_generator,
     as_unit_vector,
     is_integer,
+    is_real,
     non_negative_float,
     positive_float,
     positive_int,
@@ -322,8 +322,7 @@ class NoisyTeacher(SoftmaxUser):
     ) -> None:
         super().__init__(weights, beta, delta, beta_demo)
         self.mistake_rate = probability(mistake_rate, "mistake_rate")
-        if skip_below is not None and (isinstance(skip_below, bool) or not isinstance(
-                skip_below, numbers.Real) or not np.isfinite(skip_below)):
+        if skip_below is not None and (not is_real(skip_below) or not np.isfinite(skip_below)):
             raise ValueError(f"skip_below: expected a finite number or None, got "
                              f"{skip_below!r}")
         self.skip_below = None if skip_below is None else float(skip_below)

@@ -21,7 +21,6 @@ import errno
 import importlib.util
 import json
 import math
-import numbers
 import os
 import time
 from collections.abc import Iterator
@@ -45,7 +44,7 @@ from prefgym._files import (
     unwritable,
     write_text_atomically,
 )
-from prefgym._validation import boolean, is_integer, positive_int, renamed
+from prefgym._validation import boolean, is_integer, is_real, positive_int, renamed
 from prefgym.acquisition import PLANNERS
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
@@ -146,7 +145,7 @@ class TrainConfig:
                                   "env_options['batch_size']")
         for name in ("learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            if not is_real(value):
                 raise TypeError(f"{name}: expected a number, got {value!r}")
             if not (0 <= value < math.inf if name == "ent_coef" else 0 < value <= 1):  # NaN too
                 bound = "finite and >= 0" if name == "ent_coef" else "in (0, 1]"
