@@ -793,9 +793,7 @@ class MCMCBelief(Belief):
                     "num_chains": 10}
         return cls(dim, **{**settings, **options})
 
-    @property
-    def weights(self) -> np.ndarray:
-        return np.full(self.num_samples, 1.0 / self.num_samples)
+    weights = EquallyWeighted.weights  # the chains' draws: π = 1/M
 
     def _incorporate(self, query: Query, response: int) -> None:
         self._refit()
