@@ -38,6 +38,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tqdm import tqdm
 
 from prefgym._files import (
+    append_json_line,
     check_writable,
     make_folder,
     replaced_atomically,
@@ -349,8 +350,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
         start = time.perf_counter()
         record.update(validation(model.policy, steps))
         timing["validation_seconds"] += time.perf_counter() - start
-        log.write(json.dumps(record) + "\n")
-        log.flush()
+        append_json_line(log, record)
         for key, value in record.items():
             model.logger.record(f"eval/{key}", value)
         _save(model, out / "checkpoints" / f"model_{steps}.zip")
