@@ -43,9 +43,11 @@ class Streams:
 
     @classmethod
     def spawn(cls, seed: Any) -> Streams:
-        """Streams from a ``SeedSequence`` (its next children), an int seed or None."""
+        """Streams from a ``SeedSequence`` (its next children), an int seed ≥ 0 or None, else
+        an error naming ``seed`` (True was seed 1 and [] seed None, silently; -1 and 1.5 were
+        numpy's "expected non-negative integer" and "SeedSequence expects int")."""
         sequence = seed if isinstance(seed, np.random.SeedSequence) else (
-            np.random.SeedSequence(seed))
+            np.random.SeedSequence(reset_seed(seed)))
         # A child's stream depends only on its place: a stream added at the end leaves
         # every earlier one (and so every episode) as it was.
         person, belief, candidates, pool, answers, heldout = sequence.spawn(6)

@@ -131,6 +131,17 @@ def test_held_out_questions_name_a_count_that_is_not_positive(count, error):
                      np.random.default_rng(0), count)
 
 
+def test_streams_spawn_names_a_seed_that_is_not_an_int_seed():
+    # True was seed 1 and [] no seed (fresh entropy), silently; -1 and 1.5 were numpy's
+    # "expected non-negative integer" and "SeedSequence expects int", naming nothing
+    for bad, error in ((True, TypeError), ([], TypeError), (1.5, TypeError), ("x", TypeError),
+                       (-1, ValueError)):
+        with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+            pg.Streams.spawn(bad)
+    same = pg.Streams.spawn(np.int64(3)).person.random(), pg.Streams.spawn(3).person.random()
+    assert same[0] == same[1]
+
+
 def test_the_loop_names_a_ranking_flag_that_is_not_a_bool():
     # "no" was read as true: the person's reward was measured after every answer
     pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
