@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from prefgym._files import replaced_atomically
-from prefgym._validation import as_feature_matrix, as_step_features
+from prefgym._validation import as_feature_matrix, as_path, as_step_features
 
 _FORMAT_VERSION = 2  # 2: metadata values equal in every record are stored once
 
@@ -183,8 +183,8 @@ class TrajectorySet:
     @classmethod
     def load(cls, path: str | Path) -> TrajectorySet:
         """Read a pool written by :meth:`save`; a missing, truncated or corrupt file is a
-        ValueError naming it."""
-        path = Path(path)
+        ValueError naming it, a ``path`` that is not a str or Path a TypeError."""
+        path = as_path(path)
         if not path.is_file():
             raise ValueError(f"path: no trajectory file at {str(path)!r}")
         arrays = _read_arrays(path)
@@ -218,8 +218,12 @@ class TrajectorySet:
 
 def npz_path(path: str | Path) -> Path:
     """The file :meth:`TrajectorySet.save` writes for ``path``: ``.npz`` added unless it
-    ends so (``pool`` → ``pool.npz``, ``pool.v2`` → ``pool.v2.npz``)."""
-    path = Path(path)
+    ends so (``pool`` → ``pool.npz``, ``pool.v2`` → ``pool.v2.npz``); a ``path`` that is
+    not a str or Path, or names no file ("", "/"), is an error naming it (``Path(None)`` was
+    "expected str, bytes or os.PathLike object", "" "PosixPath('.') has an empty name")."""
+    path = as_path(path)
+    if not path.name:
+        raise ValueError(f"path: expected a file path, got {str(path)!r}")
     return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
 
 

@@ -179,6 +179,19 @@ def test_save_accepts_str_path(pool: TrajectorySet, tmp_path) -> None:
     assert TrajectorySet.load(str(written)).metadata == METADATA
 
 
+def test_save_and_load_name_a_path_that_is_not_one(pool: TrajectorySet) -> None:
+    # Path(None) was "expected str, bytes or os.PathLike object, not NoneType", and "" was
+    # "PosixPath('.') has an empty name": neither named the argument
+    for bad in (None, 0, ["pool.npz"]):
+        with pytest.raises(TypeError, match=r"^path: expected a file path \(a str or Path\)"):
+            pool.save(bad)
+        with pytest.raises(TypeError, match=r"^path: expected a file path \(a str or Path\)"):
+            TrajectorySet.load(bad)
+    for bad in ("", "/"):
+        with pytest.raises(ValueError, match=r"^path: expected a file path"):
+            pool.save(bad)
+
+
 def test_load_missing_file(tmp_path) -> None:
     with pytest.raises(ValueError, match="path"):
         TrajectorySet.load(tmp_path / "nowhere.npz")
