@@ -11,13 +11,13 @@ from __future__ import annotations
 import copy
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from prefgym._validation import as_generator, boolean, positive_int
+from prefgym._validation import as_generator, boolean, is_integer, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, UtilityBelief, sample_log_likelihoods
 from prefgym.candidates import random_subsets, slate_keys
@@ -222,6 +222,16 @@ class LearningLoop:
         """Ask each slate in turn: answer, update the belief, measure; returns the records.
         ``query_type``: the kind of question, if not the loop's own (the slates' size)."""
         kind = self.query_type if query_type is None else query_type
+        # a generator was read by the checks below and then "zip() argument 2 is longer than
+        # argument 1"; an int was "'int' object is not iterable"; one slate (0, 1) "slate:
+        # expected 2 trajectory indices, got 0"
+        if isinstance(slates, str | bytes) or not isinstance(slates, Iterable):
+            raise TypeError(f"slates: expected a sequence of slates (each a sequence of pool "
+                            f"indices), got {type(slates).__name__}")
+        slates = list(slates)
+        if slates and all(is_integer(index) for index in slates):
+            raise ValueError(f"slates: expected a sequence of slates, got one slate "
+                             f"{tuple(int(index) for index in slates)}; ask [slate]")
         # every slate is checked before the first is asked: a bad one asks none
         queries = [Query.from_pool(kind, slate, self.pool) for slate in slates]
         records = []

@@ -142,6 +142,22 @@ def test_streams_spawn_names_a_seed_that_is_not_an_int_seed():
     assert same[0] == same[1]
 
 
+def test_the_loop_asks_slates_from_any_iterable_and_names_slates_that_are_none():
+    pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
+    loop = pg.LearningLoop(pool, pg.SoftmaxUser(np.ones(3)), pg.ParticleBelief(3, 16, rng=0),
+                           pg.Preference(2), pg.Streams.spawn(0))
+    # a generator was consumed by the checks, then "zip() argument 2 is longer than argument 1"
+    records = loop.ask(slate for slate in [(0, 1), (2, 3)])
+    assert [record.slate for record in records] == [(0, 1), (2, 3)]
+    for bad in (5, None, "01"):  # "'int' object is not iterable", naming nothing
+        with pytest.raises(TypeError, match=r"^slates: expected a sequence of slates"):
+            loop.ask(bad)
+    for bad in ((4, 5), np.array([4, 5])):  # one slate: "slate: expected 2 ..., got 4"
+        with pytest.raises(ValueError, match=r"^slates: .*got one slate \(4, 5\)"):
+            loop.ask(bad)
+    assert loop.asked_slates == [(0, 1), (2, 3)]
+
+
 def test_the_loop_names_a_ranking_flag_that_is_not_a_bool():
     # "no" was read as true: the person's reward was measured after every answer
     pool = pg.TrajectorySet(np.random.default_rng(0).standard_normal((10, 3)))
