@@ -90,6 +90,12 @@ def evaluate(
         raise TypeError("policy: expected a policy with reset(seed) and __call__(observation, "
                         "env) (see prefgym.policies.make)")
     if isinstance(env, str):
+        try:  # the lookup alone: gym.make's NameNotFound ("Environment `x` doesn't exist.")
+            gym.spec(env)  # named no argument
+        except gym.error.Error as error:
+            known = ", ".join(sorted(i for i in gym.registry if i.startswith("prefgym/")))
+            raise ValueError(f"env: unknown env id {env!r} ({error}); prefgym's ids are "
+                             f"{known}") from None
         env_options.setdefault("action_mode", getattr(policy, "action_mode", "candidates"))
         env = gym.make(env, **env_options)
     elif env_options:

@@ -153,6 +153,14 @@ def test_evaluate_shapes_and_determinism():
             evaluate(policy, other, seeds=1)
 
 
+def test_evaluate_names_an_env_id_that_is_not_registered():
+    # gym.make's NameNotFound ("Environment `x` doesn't exist.") named no argument
+    policy = policies.make("random")
+    for bad in ("x", "prefgym/Driver-v9", "nowhere/Pool-v0", "prefgym/Synthetic-v0 "):
+        with pytest.raises(ValueError, match=r"^env: unknown env id .*prefgym/Synthetic-v0"):
+            evaluate(policy, bad, seeds=1, budget=2)
+
+
 def test_mutual_information_reaches_090_and_beats_random():
     mi = evaluate(policies.make("mutual_information"), "prefgym/Synthetic-v0", seeds=20)
     rnd = evaluate(policies.make("random"), "prefgym/Synthetic-v0", seeds=20)
