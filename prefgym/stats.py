@@ -85,8 +85,10 @@ def paired_difference(values: np.ndarray, reference: np.ndarray
                       ) -> tuple[float, float, float]:
     """Mean of ``values − reference`` (both (S,), paired by seed) and its 95% bootstrap
     interval: (mean, low, high)."""
-    values = np.asarray(values, dtype=np.float64)
-    reference = np.asarray(reference, dtype=np.float64)
+    # a str or a list of episode dicts was "could not convert string to float: 'x'" or
+    # "float() argument must be ... not 'dict'", naming neither
+    values = real_array(values, "values", "(S,)")
+    reference = real_array(reference, "reference", "(S,)")
     if values.ndim != 1 or not len(values):
         raise ValueError(f"values: expected one value per seed, shape (S,), got shape "
                          f"{values.shape}")

@@ -324,6 +324,11 @@ def test_paired_differences_refuse_unpaired_shapes():
         paired_difference(np.array([1.0, 2.0, 3.0]), np.array([[0.0], [1.0], [2.0]]))
     with pytest.raises(ValueError, match="^values: expected one value per seed"):
         paired_difference(np.array([]), np.array([]))
+    for bad in ("x", [{"policy": "random"}], [1j, 2j]):  # numpy's messages, naming neither
+        with pytest.raises(TypeError, match="^values: expected "):
+            paired_difference(bad, np.zeros(1))
+        with pytest.raises(TypeError, match="^reference: expected "):
+            paired_difference(np.zeros(1), bad)
     with pytest.raises(ValueError, match="^seconds: a time budget"):  # an AxisError
         curve_areas(np.zeros((2, 4)), None, 180.0)
 
