@@ -298,3 +298,14 @@ def test_human_user_names_feature_names_that_are_not_a_list_of_names(names):
     with pytest.raises(TypeError, match="^feature_names: expected a list of names"):
         HumanUser(feature_names=names)
     assert HumanUser(feature_names=("a", "b")).feature_names == ["a", "b"]
+
+
+@pytest.mark.parametrize("stream", ["answers.txt", 1, ["1"]])
+def test_human_user_names_input_or_output_that_is_not_a_text_stream(stream):
+    # a file name was kept, then "'str' object has no attribute 'readline'" at the first
+    # question, once the question was shown
+    with pytest.raises(TypeError, match=r"^input: expected a text stream \(with readline"):
+        HumanUser(input=stream)
+    with pytest.raises(TypeError, match=r"^output: expected a text stream \(with write"):
+        HumanUser(output=stream)
+    HumanUser(input=io.StringIO("1\n"), output=io.StringIO())

@@ -130,6 +130,12 @@ class HumanUser:
                             f"{type(feature_names).__name__}")
         self.feature_names = None if feature_names is None else [str(n) for n in feature_names]
         self.clips = clips
+        # a file name ("answers.txt") was kept, then "'str' object has no attribute
+        # 'readline'" at the first question, after the question was shown
+        for stream, name, method in ((input, "input", "readline"), (output, "output", "write")):
+            if stream is not None and not callable(getattr(stream, method, None)):
+                raise TypeError(f"{name}: expected a text stream (with {method}()) or None, "
+                                f"got {type(stream).__name__}; open a file name first")
         self._input = input
         self._output = output
         self.allow_skip = boolean(allow_skip, "allow_skip")
