@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from prefgym.cli import main
-from prefgym.sources import build_pool, load_pool, render_frames, replay, rollout_pool, save_clip
+from prefgym.sources import (
+    build_pool,
+    load_pool,
+    render_clip,
+    render_frames,
+    replay,
+    rollout_pool,
+    save_clip,
+)
 from prefgym.sources.domains.classic import mountaincar_features
 
 replay_module = importlib.import_module("prefgym.sources.replay")  # the name `replay` is taken
@@ -305,4 +313,17 @@ def test_save_clip_names_bad_frames_or_path_before_writing(frames, path, name, t
     monkeypatch.chdir(tmp_path)
     with pytest.raises(TypeError, match=f"^{name}: "):
         save_clip(frames, path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_render_clip_names_its_path_argument_before_any_work(tmp_path):
+    # Path(None) was "expected str, bytes or os.PathLike object, not NoneType", and the
+    # other refusals named "output" (the command's flag), not render_clip's argument
+    record = load_pool("mountaincar").metadata[0]
+    for bad in (None, 3, ["c.gif"]):
+        with pytest.raises(TypeError, match=r"^path: expected a file path \(a str or Path\)"):
+            render_clip(record, bad)
+    for bad, wanted in (("c.txt", "a .gif or .mp4"), (tmp_path / "none" / "c.gif", "folder")):
+        with pytest.raises(ValueError, match=f"^path: .*{wanted}"):
+            render_clip(record, bad)
     assert list(tmp_path.iterdir()) == []

@@ -98,4 +98,4 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                         metavar="PIXELS",
                         help="at most about PIXELS×PIXELS (default: the env's own size)")
     add_deprecated(render, "--size", "--frame-size")  # build-pool's --size counts trajectories
-    render.set_defaults(run=_render)
+    render.set_defaults(run=_render, error_names={"path": "output"})

@@ -281,18 +281,18 @@ def check_clip_output(record: Mapping[str, Any], path: str | Path) -> Path:
     """Raise unless ``record`` can be rendered to ``path`` here: a .gif or .mp4 name in a
     folder that exists and is writable, the record's simulator and, for .mp4, imageio-ffmpeg
     installed — every problem named at once, before any work. Returns ``path``."""
-    path = Path(path)
+    path = as_path(path)  # Path(None): "expected str, bytes or os.PathLike object"
     record = _check_record(record)
     if path.suffix.lower() not in _CLIP_SUFFIXES:
-        raise ValueError(f"output: expected a .gif or .mp4 file name, got {str(path)!r}")
+        raise ValueError(f"path: expected a .gif or .mp4 file name, got {str(path)!r}")
     folder = path.parent
     problems = []
     if not folder.is_dir():
-        problems.append(f"output: the folder {str(folder)!r} does not exist")
+        problems.append(f"path: the folder {str(folder)!r} does not exist")
     elif not os.access(folder, os.W_OK):
-        problems.append(f"output: the folder {str(folder)!r} is not writable")
+        problems.append(f"path: the folder {str(folder)!r} is not writable")
     elif path.is_dir():
-        problems.append(f"output: {str(path)!r} is a folder")
+        problems.append(f"path: {str(path)!r} is a folder")
     if "domain" in record:
         from prefgym.sources.domains import get_domain
 
@@ -305,7 +305,7 @@ def check_clip_output(record: Mapping[str, Any], path: str | Path) -> Path:
             import imageio.v2  # noqa: F401
             import imageio_ffmpeg  # noqa: F401
         except ImportError as error:
-            problems.append(f"output: an .mp4 clip needs imageio and imageio-ffmpeg ({error}); "
+            problems.append(f"path: an .mp4 clip needs imageio and imageio-ffmpeg ({error}); "
                             "install them with: pip install 'prefgym[render]' (a .gif needs "
                             "neither)")
     if problems:
@@ -380,4 +380,4 @@ def render_clip(record: Mapping[str, Any], path: str | Path, fps: int = 15, stri
     try:
         return save_clip(frames, path, fps), len(frames)
     except OSError as error:  # a full disk: the clip at ``path`` is as it was
-        raise unwritable(path, "output", error, folder=False) from None
+        raise unwritable(path, "path", error, folder=False) from None
