@@ -108,6 +108,22 @@ def test_a_bool_index_is_refused_not_read_as_a_trajectory(pool: TrajectorySet, i
     assert len(pool[np.array([True, False, True, False])]) == 2  # a mask still selects
 
 
+@pytest.mark.parametrize("index", [1.5, "x", None, np.array([0.0, 1.0])])
+def test_an_index_that_selects_nothing_sensible_is_named(pool: TrajectorySet, index) -> None:
+    # numpy's IndexError "only integers, slices (`:`), ellipsis ..." named no argument
+    with pytest.raises(TypeError, match=r"^index: expected an int, a slice, a mask or an index"):
+        pool[index]
+
+
+def test_an_empty_or_out_of_range_selection_is_named(pool: TrajectorySet) -> None:
+    for empty in ([], slice(2, 2), np.zeros(4, dtype=bool)):  # "features: the pool is empty"
+        with pytest.raises(ValueError, match=r"^index: selects no trajectory"):
+            pool[empty]
+    for outside in ([0, 4], np.array([True, False])):  # numpy's "index 4 is out of bounds"
+        with pytest.raises(IndexError, match=r"^index: "):
+            pool[outside]
+
+
 @pytest.mark.parametrize(
     ("index", "rows"),
     [
