@@ -330,6 +330,29 @@ def test_synthetic_only_options_are_refused_on_other_pools(option):
         gym.make("prefgym/Driver-v0", **option)
 
 
+@pytest.mark.parametrize("trajectories", [None, 3, np.ones((4, 2))])
+def test_a_pool_of_the_wrong_type_is_named_not_the_synthetic_option_given_with_it(trajectories):
+    # "pool_size: only for synthetic pools; this env's pool is None, ..." blamed pool_size
+    with pytest.raises(TypeError, match=r"^trajectories: expected a TrajectorySet"):
+        QuerySelectionEnv(trajectories, pool_size=50)
+
+
+@pytest.mark.parametrize("reward", [0, "", [], False, np.array(["ranking"])])
+def test_a_reward_that_is_not_none_or_a_reward_name_is_refused(reward):
+    # 0, "" and [] were read as None (the default reward), silently; an array was numpy's
+    # "truth value of an array ... is ambiguous"
+    with pytest.raises(ValueError, match=r"^reward: unknown value"):
+        QuerySelectionEnv(reward=reward)
+    assert QuerySelectionEnv(reward=None).reward_mode == "alignment"
+
+
+@pytest.mark.parametrize("mode", [np.array(["ansi"]), np.array([]), ["ansi"]])
+def test_a_render_mode_that_is_not_a_str_is_named(mode):
+    # an array was numpy's "truth value of an array ... is ambiguous"; a list "unhashable"
+    with pytest.raises(ValueError, match=r"^render_mode: expected None, 'ansi' or 'rgb_array'"):
+        QuerySelectionEnv(render_mode=mode)
+
+
 def test_the_synthetic_ids_name_takes_the_synthetic_pool_options():
     # resolve_trajectories took the id as the synthetic pool, and the options check
     # refused its pool_size, dim, ... as "only for synthetic pools"

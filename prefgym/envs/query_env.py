@@ -237,14 +237,17 @@ class QuerySelectionEnv(gym.Env):
             raise TypeError(f"options: unknown {sorted(unknown)}; expected any of "
                             f"{', '.join(self.default_config())}")
         ignored = [name for name in _SYNTHETIC_OPTIONS if name in options]
-        if ignored and not is_synthetic(trajectories):
+        # a pool of the wrong type is named as such, not as the pool_size given with it
+        if ignored and isinstance(trajectories, TrajectorySet | str | Path) and not is_synthetic(
+                trajectories):
             raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
                              f"{trajectories!r}, which has its own size and features")
         config = {**self.default_config(), **options}
         for name in ("learn_beta", "resample_pool"):  # "no" learned β, resampled pools
             config[name] = boolean(config[name], name)
         self.config = config
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and (not isinstance(render_mode, str)  # an array: "ambiguous"
+                                        or render_mode not in self.metadata["render_modes"]):
             raise ValueError(f"render_mode: expected None, 'ansi' or 'rgb_array', got "
                              f"{render_mode!r}")
         self.render_mode = render_mode
@@ -268,8 +271,10 @@ class QuerySelectionEnv(gym.Env):
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
         self.linear = linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
-        self.reward_mode = choice(config["reward"] or ("alignment" if linear else "ranking"),
-                                  "reward", REWARDS)
+        # only None is the default: 0, "" or [] were read as it (``or``), an array "ambiguous"
+        reward = config["reward"]
+        self.reward_mode = choice(("alignment" if linear else "ranking") if reward is None
+                                  else reward, "reward", REWARDS)
         self.measure_ranking = boolean(config["measure_ranking"], "measure_ranking")
         if not self.measure_ranking and (self.reward_mode == "ranking" or not linear):
             raise ValueError("measure_ranking: False leaves Kendall's τ unmeasured, which "
