@@ -275,6 +275,9 @@ def test_rollout_and_replay_arguments_are_named():
         make_env("nomod:X-v0")  # a ModuleNotFoundError traceback
     with pytest.raises(TypeError, match="^env_kwargs: expected a dict"):
         make_env("CartPole-v1", [1])
+    for mode in (True, 1, ["rgb_array"]):  # gymnasium's "'bool' object has no attribute 'endswith'"
+        with pytest.raises(TypeError, match=r"^render_mode: expected a render mode name"):
+            make_env("CartPole-v1", render_mode=mode)
     for horizon in (0, -3, 2.5):  # ran nothing, or failed inside range()
         with pytest.raises((ValueError, TypeError), match="^horizon: "):
             run_episode(gym.make("CartPole-v1"), horizon, 0, policy=lambda o, e, r: 0)

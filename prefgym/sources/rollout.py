@@ -134,6 +134,9 @@ def make_env(env_id: str, env_kwargs: Mapping[str, Any] | None = None,
         raise TypeError(f"env_id: expected a non-empty string, got {env_id!r}")
     if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
         raise TypeError(f"env_kwargs: expected a dict of keyword arguments, got {env_kwargs!r}")
+    if render_mode is not None and not isinstance(render_mode, str):  # True was gymnasium's
+        raise TypeError(f"render_mode: expected a render mode name (e.g. 'rgb_array') or "
+                        f"None, got {type(render_mode).__name__}")  # AttributeError 'endswith'
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
