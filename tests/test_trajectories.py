@@ -116,7 +116,7 @@ def test_an_index_that_selects_nothing_sensible_is_named(pool: TrajectorySet, in
 
 
 def test_an_empty_or_out_of_range_selection_is_named(pool: TrajectorySet) -> None:
-    for empty in ([], slice(2, 2), np.zeros(4, dtype=bool)):  # "features: the pool is empty"
+    for empty in ([], np.array([]), slice(2, 2), np.zeros(4, dtype=bool)):  # "the pool is empty"
         with pytest.raises(ValueError, match=r"^index: selects no trajectory"):
             pool[empty]
     for outside in ([0, 4], np.array([True, False])):  # numpy's "index 4 is out of bounds"
