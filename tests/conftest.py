@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import errno
+import importlib.util
 import os
 import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -71,3 +74,14 @@ def angle_of(vector: np.ndarray) -> float:
 
 def angle_gap(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def run_example(code: str, folder, extras: dict[str, str]) -> None:
+    """Run a documented Python example in a fresh interpreter in ``folder``; skip it when it
+    uses a marker of ``extras`` (marker → the module it needs) whose module is missing."""
+    for marker, module in extras.items():
+        if marker in code and importlib.util.find_spec(module) is None:
+            pytest.skip(f"needs {module}")
+    done = subprocess.run([sys.executable, "-c", code], cwd=folder, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]

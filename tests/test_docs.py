@@ -4,16 +4,14 @@ folder, and each `prefgym` command of a shell block parses."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 import shlex
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import pytest
+from conftest import run_example
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted((ROOT / "docs").glob("*.md"))
@@ -63,12 +61,7 @@ def test_a_docs_example_runs(code, tmp_path):
     for marker, reason in LONG.items():
         if marker in code:
             pytest.skip(reason)
-    for marker, module in EXTRAS.items():
-        if marker in code and importlib.util.find_spec(module) is None:
-            pytest.skip(f"needs {module}")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_example(code, tmp_path, EXTRAS)
 
 
 def _commands() -> list[tuple[str, str]]:

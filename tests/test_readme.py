@@ -3,14 +3,12 @@ block in a fresh interpreter, in an empty folder."""
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_example
 
 from prefgym.users import NoisyTeacher
 
@@ -27,13 +25,7 @@ def test_the_readme_has_its_examples():
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_a_readme_example_runs(index, tmp_path):
-    code = BLOCKS[index]
-    for marker, module in EXTRAS.items():
-        if marker in code and importlib.util.find_spec(module) is None:
-            pytest.skip(f"needs {module}")
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_example(BLOCKS[index], tmp_path, EXTRAS)
 
 
 def test_the_readme_names_every_export():
