@@ -547,7 +547,6 @@ def test_model_file_names_a_path_that_is_not_one(path):
         model_file(path)
 
 
-
 @pytest.mark.parametrize("make, name", [
     (lambda value: CandidatePolicy(*SPACES, lambda _: 3e-4, hidden=value), "hidden"),
     (lambda value: EquivariantScorer(4, value), "heads"),

@@ -147,7 +147,6 @@ def test_expert_decisions_give_each_slot_the_picks_left_to_it():
     assert not masks[2][first[:2]].any() and masks[2][first[2]]
 
 
-
 @pytest.mark.parametrize("change, error, name", [
     ({"env_id": "prefgym/Nope-v0"}, ValueError, "env_id"),  # gymnasium's NameNotFound
     ({"env_options": None}, TypeError, "env_options"),  # "argument after ** must be"
@@ -164,6 +163,7 @@ def test_expert_decisions_name_a_bad_argument(change, error, name):
                  "decisions": 2, "seed": 0, **change}
     with pytest.raises(error, match=f"^{name}: "):
         expert_decisions(**arguments)
+
 
 def test_cloning_makes_the_policy_agree_with_the_expert():
     from prefgym.learned.imitation import clone, expert_decisions
@@ -202,7 +202,6 @@ def test_clone_names_a_bad_learning_rate_or_seed(options, error, name):
         clone(object(), *data)  # "'object' object has no attribute 'parameters'"
 
 
-
 def test_clone_names_decisions_that_are_none_or_do_not_line_up():
     # none was numpy's "Mean of empty slice" and a ZeroDivisionError; masks of other
     # decisions a numpy broadcast error
@@ -220,6 +219,7 @@ def test_clone_names_decisions_that_are_none_or_do_not_line_up():
         clone(policy, observations, actions, masks[:3])
     with pytest.raises(ValueError, match=r"^observations\['belief'\]: expected one row"):
         clone(policy, {**observations, "belief": observations["belief"][:2]}, actions, masks)
+
 
 def test_one_pick_policies_refuse_a_batch_action_space():
     env = gym.make("prefgym/QueryKinds-v0", **KINDS)
