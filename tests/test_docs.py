@@ -148,9 +148,11 @@ def test_every_flag_the_docs_name_exists():
 
 def _anchors(page: Path) -> set[str]:
     """GitHub's anchors of a page's headings: lower case, punctuation but - and _ dropped,
-    spaces as -."""
+    spaces as -. A ``# comment`` line of a fenced code block is no heading."""
+    text = re.sub(r"^( *)```.*?^\1```$", "", page.read_text(encoding="utf-8"),
+                  flags=re.M | re.S)
     return {re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
-            for heading in re.findall(r"^#+ (.*)$", page.read_text(encoding="utf-8"), re.M)}
+            for heading in re.findall(r"^#+ (.*)$", text, re.M)}
 
 
 def test_every_link_of_the_docs_leads_somewhere():
