@@ -107,7 +107,8 @@ def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
 
-    documented = [json.loads(line) for line in _blocks("json")[0][1].splitlines()]
+    example = next(code for where, code in _blocks("json") if where.startswith("human.md:"))
+    documented = [json.loads(line) for line in example.splitlines()]
     with Session.create(tmp_path / "P07.jsonl", SessionConfig(budget=1, seed=0)) as session:
         session.submit(session.pending.number, 0)
     written = [json.loads(line) for line in (tmp_path / "P07.jsonl").read_text().splitlines()]
