@@ -22,7 +22,8 @@ def softmax(values: np.ndarray) -> np.ndarray:
     """``exp(x − max x) / Σ`` over the last axis, row by row: (..., n) → (..., n) — a
     belief's weights from its log weights, a softmax choice's shares of its utilities."""
     shares = np.exp(values - values.max(axis=-1, keepdims=True))
-    return shares / shares.sum(axis=-1, keepdims=True)
+    shares /= shares.sum(axis=-1, keepdims=True)  # in place: no second array of the shape
+    return shares
 
 
 def softplus(values: np.ndarray) -> np.ndarray:
