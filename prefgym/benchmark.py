@@ -304,7 +304,7 @@ _RECORD_FIELDS = ("env", "belief", "policy", "seed", "config_key", *MEASURES,
 
 def _is_record(value: Any) -> bool:
     return (isinstance(value, dict) and all(name in value for name in _RECORD_FIELDS)
-            and isinstance(value["seed"], int) and not isinstance(value["seed"], bool))
+            and is_integer(value["seed"]))
 
 
 def check_config(config: Any) -> CompareConfig:
