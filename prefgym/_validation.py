@@ -221,4 +221,5 @@ def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
         if rng is not None and rng < 0:  # numpy's "expected non-negative integer"
             raise ValueError(f"{name}: expected a seed ≥ 0, got {rng}")
         return np.random.default_rng(rng)
-    raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None")
+    raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None, got "
+                    f"{type(rng).__name__}")

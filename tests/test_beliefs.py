@@ -403,3 +403,11 @@ def test_a_negative_seed_is_named():
         with pytest.raises(ValueError, match="^rng: expected a seed ≥ 0, got -1$"):
             call()
     assert pg.ParticleBelief(3, 10, rng=np.int64(0)).num_samples == 10
+
+
+@pytest.mark.parametrize("rng, kind", [("x", "str"), (1.5, "float"), (True, "bool")])
+def test_an_rng_that_is_not_one_is_named_with_its_type(rng, kind):
+    # as_generator's message said what it expected, not what it got (clone's seed uses it too)
+    with pytest.raises(TypeError, match=r"^rng: expected a numpy\.random\.Generator, an int "
+                                        rf"seed or None, got {kind}$"):
+        pg.ParticleBelief(3, 10, rng=rng)
