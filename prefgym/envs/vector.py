@@ -153,6 +153,7 @@ class QuerySelectionVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
         """Reset every env (or those in ``options["reset_mask"]``); see the class docstring."""
         count = self.num_envs
+        first = None  # the one int seed (seeding the vector env's own np_random), if given
         # every seed is checked before any env is touched (a bad one resets none), each as
         # the single env checks its seed (the same errors; a numpy integer made an int)
         if seed is None or is_integer(seed):
@@ -180,8 +181,8 @@ class QuerySelectionVectorEnv(VectorEnv):
         elif not self._started and not mask.all():
             raise ValueError("options['reset_mask']: the first reset must reset every env")
         rows = np.flatnonzero(mask)
-        if isinstance(seed, int | np.integer):
-            super().reset(seed=int(seed))
+        if first is not None:
+            super().reset(seed=first)
         self._reset_rows(rows, [seeds[row] for row in rows.tolist()])
         self._draw_candidates(rows)
         return self._observe(), self._infos(mask)
