@@ -370,8 +370,9 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
             if config.eval_every and self.num_timesteps // config.eval_every > done:
                 validate(self.num_timesteps)
 
-    # closed at the end: progress.csv stayed open until the garbage collector found it
-    with (out / "evaluations.jsonl").open("w") as log, bar, contextlib.closing(
+    # the log unbuffered (append_json_line then leaves no part of a refused line in it); the
+    # logger closed at the end (progress.csv stayed open until the garbage collector ran)
+    with (out / "evaluations.jsonl").open("ab", buffering=0) as log, bar, contextlib.closing(
             configure(str(out), formats)) as logger:
         model.set_logger(logger)
         if config.imitate is not None:
