@@ -20,7 +20,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -477,9 +477,9 @@ def compare(
     ray_address: str | None = None,
     progress: bool = True,
     on_episode: Callable[[dict[str, Any]], None] | None = None,
+    on_finish: Callable[[list[dict[str, Any]]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every episode of ``config`` that ``out_dir`` lacks; return all its episodes.
-    (:func:`comparing` does the same and keeps ``out_dir`` locked for what is written next.)
 
     Parameters
     ----------
@@ -497,31 +497,16 @@ def compare(
         Show a tqdm bar.
     on_episode : callable, optional
         Called with each newly finished episode record (after it is stored).
+    on_finish : callable, optional
+        Called once the last episode is stored, with every episode ``out_dir`` holds in
+        :func:`stored_episodes`' order (this run's, when ``out_dir`` is None), while
+        ``out_dir`` is still locked: what it writes there (``prefgym compare``'s report), no
+        other compare can add episodes to in between.
     """
-    with comparing(config, out_dir, workers=workers, backend=backend, ray_address=ray_address,
-                   progress=progress, on_episode=on_episode) as (episodes, _):
-        return episodes
-
-
-@contextlib.contextmanager
-def comparing(
-    config: CompareConfig,
-    out_dir: str | Path | None = None,
-    *,
-    workers: int = 1,
-    backend: str = "local",
-    ray_address: str | None = None,
-    progress: bool = True,
-    on_episode: Callable[[dict[str, Any]], None] | None = None,
-) -> Iterator[tuple[list[dict[str, Any]], list[dict[str, Any]]]]:
-    """:func:`compare` (the same arguments) as a ``with`` block that keeps ``out_dir``
-    locked until it ends, so that what the block writes there (``prefgym compare``'s
-    report) no other compare can add episodes to in between. It yields ``(episodes,
-    stored)``: :func:`compare`'s result, and every episode the folder holds in
-    :func:`stored_episodes`' order (this run's, when ``out_dir`` is None)."""
     workers = check_backend(workers, backend, ray_address)
     progress = boolean(progress, "progress")
     optional_callable(on_episode, "on_episode")  # it was called after the first episode
+    optional_callable(on_finish, "on_finish")
     check_config(config)
     config.validate()
     store = None if out_dir is None else EpisodeStore(out_dir, config)
@@ -550,8 +535,9 @@ def comparing(
                 bar.update()
                 if on_episode is not None:
                     on_episode(record)
-        yield ([records[_task_id(t)] for t in wanted],
-               _in_config_order(list(records.values()), config))
+        if on_finish is not None:
+            on_finish(_in_config_order(list(records.values()), config))
+        return [records[_task_id(t)] for t in wanted]
 
 
 def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str, Any]]:

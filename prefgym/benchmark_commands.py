@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from prefgym._argtypes import all_as_none, count_or_all, path_text, positive_count
 from prefgym._backends import add_backend_arguments
@@ -15,7 +16,7 @@ from prefgym.queries import QUERY_TYPES
 
 
 def _run_compare(args: argparse.Namespace) -> None:
-    from prefgym.benchmark import CompareConfig, comparing, default_config
+    from prefgym.benchmark import CompareConfig, compare, default_config
     from prefgym.queries import make_query_type
     from prefgym.report import (
         format_paired,
@@ -36,21 +37,27 @@ def _run_compare(args: argparse.Namespace) -> None:
         action_mode=args.action_mode, beliefs=tuple(args.belief), person=args.person,
         env_options={} if args.pool_size is None else {"pool_size": args.pool_size},
     )
-    # the folder stays locked until its report is written: no other compare adds to it between
-    with comparing(config, args.out, workers=args.workers, backend=args.backend,
-                   ray_address=args.ray_address, progress=not args.quiet) as (ran, episodes):
-        max_bits = make_query_type(config.query_type, config.query_size).max_bits
-        covered = {"envs": list(dict.fromkeys(e["env"] for e in episodes)),  # the whole folder
+    max_bits = make_query_type(config.query_type, config.query_size).max_bits
+    written: dict[str, Any] = {}
+
+    def report(episodes: list[dict[str, Any]]) -> None:
+        """The report of the whole folder, written while compare still holds its lock."""
+        covered = {"envs": list(dict.fromkeys(e["env"] for e in episodes)),
                    "policies": list(dict.fromkeys(e["policy"] for e in episodes)),
                    "beliefs": list(dict.fromkeys(e["belief"] for e in episodes)),
                    **config.settings()}
         try:
-            paths = write_report(args.out, episodes, max_bits,
-                                 {"config": covered, "config_key": config.key()})
+            written["paths"] = write_report(args.out, episodes, max_bits,
+                                            {"config": covered, "config_key": config.key()})
         except OSError as error:  # a full disk: each file is the old one or none
             raise ValueError(f"out: cannot write the report into {str(args.out)!r} "
                              f"({error.strerror}); every episode is saved: once it can be "
                              "written, run the same command again to write it") from None
+        written["episodes"] = episodes
+
+    ran = compare(config, args.out, workers=args.workers, backend=args.backend,
+                  ray_address=args.ray_address, progress=not args.quiet, on_finish=report)
+    episodes, paths = written["episodes"], written["paths"]
     print(format_table(summarize(episodes, max_bits)))
     paired = paired_differences(episodes)
     if paired:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare
+from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare, stored_episodes
 from prefgym.report import (
     TABLE_NOTE,
     bootstrap_mean,
@@ -580,6 +580,27 @@ def test_the_folder_stays_locked_while_the_report_is_written(tmp_path, monkeypat
     assert len(compare(SMALL, out, progress=False)) == 2  # free once the report is written
 
 
+def test_on_finish_sees_the_whole_folder_under_its_lock(tmp_path):
+    # what prefgym compare's report is written from: every episode of the folder, in
+    # stored_episodes' order, while a second compare into it is still refused
+    out = tmp_path / "run"
+    compare(SMALL, out, progress=False)
+    more = CompareConfig(envs=SMALL.envs, policies=SMALL.policies, seeds=3, budget=SMALL.budget,
+                         num_candidates=SMALL.num_candidates)
+    seen = []
+
+    def finish(episodes):
+        seen.append([(e["policy"], e["seed"]) for e in episodes])
+        with pytest.raises(ValueError, match="another prefgym compare is writing"):
+            compare(SMALL, out, progress=False)
+
+    ran = compare(more, out, progress=False, on_finish=finish)
+    assert seen == [[(e["policy"], e["seed"]) for e in stored_episodes(out, more)]]
+    assert len(seen[0]) == len(ran) == 3 * len(SMALL.policies) * len(SMALL.envs)
+    with pytest.raises(TypeError, match="^on_finish: expected a callable or None"):
+        compare(SMALL, out, progress=False, on_finish=1)
+
+
 def test_an_episode_the_disk_refuses_leaves_no_fragment_for_the_resume(tmp_path):
     # A full disk in the middle of a line (here a file-size limit): the journal was cut back,
     # but the rest of the line, still in the handle's buffer, was written at the close, as a
@@ -721,7 +742,7 @@ def test_compare_refuses_an_on_episode_that_is_not_callable_before_any_episode(t
 def test_a_config_that_is_not_a_compare_config_is_refused_before_the_folder_is_made(tmp_path,
                                                                                    config):
     # it was "'NoneType' object has no attribute 'key'", after out was created
-    from prefgym.benchmark import EpisodeStore, stored_episodes
+    from prefgym.benchmark import EpisodeStore
 
     out = tmp_path / "run"
     for call in (lambda: compare(config, out), lambda: EpisodeStore(out, config),
