@@ -133,6 +133,18 @@ def reset_seed(seed: Any) -> int | None:
     return int(seed)
 
 
+def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.ndarray:
+    """An SB3 vec env's ``actions`` as an array of ``count`` actions (one per index) of
+    ``shape`` each, or a ValueError naming them (numpy's reshape error, or zip's "argument 2
+    is longer than argument 1" in a sync vector env, named nothing)."""
+    picks = np.asarray(actions)
+    if picks.shape != (count, *shape):
+        each = f" of shape {shape}" if shape else ""
+        raise ValueError(f"actions: expected {count} actions{each} (one per index), got an "
+                         f"array of shape {picks.shape}")
+    return picks
+
+
 def is_integer(value: Any) -> bool:
     """An int or a numpy integer, not a bool (which Python counts as an int)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)

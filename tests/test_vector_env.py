@@ -4,6 +4,7 @@ stacked pieces it is made of, its refusals, and MaskablePPO training through the
 from __future__ import annotations
 
 import math
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -499,3 +500,24 @@ def test_the_sb3_adapter_splits_the_infos_of_gymnasiums_episode_statistics(vecto
     for info, total in zip(infos, returns, strict=True):
         assert info["episode"]["l"] == 2 and info["num_queries"] == 2
         assert info["episode"]["r"] == pytest.approx(total)
+
+
+@pytest.mark.parametrize("vectorization", ["native", "sync"])
+@pytest.mark.parametrize("actions", [[0], [0, 1, 2], [[0], [1]], 0])
+def test_the_sb3_adapter_names_actions_not_one_per_env(vectorization, actions):
+    # a sync vector env's was zip's "argument 2 is longer than argument 1" (or "Unable to
+    # iterate"), the native env's named its own "action"
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    make = native if vectorization == "native" else reference
+    envs = VectorEnvAdapter(make(2, AutoresetMode.SAME_STEP, budget=3))
+    envs.seed(0)
+    envs.reset()
+    shape = re.escape(str(np.shape(actions)))
+    with pytest.raises(ValueError, match=r"^actions: expected 2 actions \(one per index\), "
+                                         rf"got an array of shape {shape}$"):
+        envs.step_async(actions)
+    batched = VectorEnvAdapter(make(2, AutoresetMode.SAME_STEP, budget=3, batch_size=2))
+    with pytest.raises(ValueError, match=r"^actions: expected 2 actions of shape \(2,\)"):
+        batched.step_async(np.zeros((2, 3), dtype=np.int64))

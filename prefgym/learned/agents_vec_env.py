@@ -39,7 +39,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import positive_int, reset_seed
+from prefgym._validation import positive_int, reset_seed, vec_actions
 from prefgym.envs.batch_agents import BatchSlotsEnv, parallel_env
 
 
@@ -108,10 +108,7 @@ class AgentsVecEnv(VecEnv):
         return _stack(observations)
 
     def step_async(self, actions: np.ndarray) -> None:
-        picks = np.asarray(actions)
-        if picks.size != self.num_envs:  # numpy's "cannot reshape array" named nothing
-            raise ValueError(f"actions: expected {self.num_envs} actions (one per index), "
-                             f"got an array of shape {picks.shape}")
+        picks = vec_actions(actions, self.num_envs)
         self._actions = picks.reshape(len(self.envs), self.agents_per_env)
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -38,6 +38,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from prefgym._validation import vec_actions
+
 
 class VectorEnvAdapter(VecEnv):
     """A Gymnasium ``VectorEnv`` with ``SAME_STEP`` autoreset, as an SB3 ``VecEnv``.
@@ -87,7 +89,7 @@ class VectorEnvAdapter(VecEnv):
         super().set_options(options)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
+        self._actions = vec_actions(actions, self.num_envs, self.action_space.shape)
 
     def step_wait(self) -> VecEnvStepReturn:
         observation, rewards, terminated, truncated, infos = self.env.step(self._actions)
