@@ -521,3 +521,15 @@ def test_the_sb3_adapter_names_actions_not_one_per_env(vectorization, actions):
     batched = VectorEnvAdapter(make(2, AutoresetMode.SAME_STEP, budget=3, batch_size=2))
     with pytest.raises(ValueError, match=r"^actions: expected 2 actions of shape \(2,\)"):
         batched.step_async(np.zeros((2, 3), dtype=np.int64))
+
+
+@pytest.mark.parametrize("seed, error", [("x", TypeError), (True, TypeError), (-1, ValueError)])
+def test_the_sb3_adapter_seed_names_a_bad_seed(seed, error):
+    # "x" was a bare TypeError at seed + e, True was seed 1, -1 seeds -1 and 0
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    envs = VectorEnvAdapter(native(2, AutoresetMode.SAME_STEP, budget=3))
+    with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+        envs.seed(seed)
+    assert envs.seed(np.int64(4)) == [4, 5]

@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import vec_actions
+from prefgym._validation import reset_seed, vec_actions
 
 
 class VectorEnvAdapter(VecEnv):
@@ -71,6 +71,11 @@ class VectorEnvAdapter(VecEnv):
         return cls(gym.make_vec(env_id, num_envs=num_envs,
                                 vectorization_mode="vector_entry_point",
                                 autoreset_mode=AutoresetMode.SAME_STEP, **options))
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Env e is reset with ``seed + e`` at the next :meth:`reset` (None: SB3 draws a
+        seed)."""
+        return super().seed(reset_seed(seed))  # "x" was a bare TypeError, True was seed 1
 
     def reset(self) -> dict[str, np.ndarray]:
         seeds = None if all(seed is None for seed in self._seeds) else list(self._seeds)
