@@ -8,6 +8,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from prefgym._numerics import rescaled
@@ -131,6 +132,15 @@ def reset_seed(seed: Any) -> int | None:
     if seed < 0:
         raise ValueError(f"seed: expected an int ≥ 0 or None, got {seed}")
     return int(seed)
+
+
+def policy_env(env: Any) -> Any:
+    """The env a policy is called with, unwrapped, or a TypeError naming ``env`` (a str was
+    "'str' object has no attribute 'unwrapped'")."""
+    if not isinstance(env, gym.Env):
+        raise TypeError(f"env: expected the gymnasium.Env the observation is of, got "
+                        f"{type(env).__name__}")
+    return env.unwrapped
 
 
 def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.ndarray:

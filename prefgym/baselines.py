@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import acquisition as acq
-from prefgym._validation import choice, renamed
+from prefgym._validation import choice, policy_env, renamed
 from prefgym.batch import BATCH_METHODS
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import QUERY_KINDS
@@ -109,7 +109,7 @@ class BaselinePolicy:
     def __call__(self, observation: Any, env: gym.Env) -> Any:
         """The next action for ``env`` (wrapped or not; the observation itself is not needed:
         the belief and candidate list are read from the env's public views)."""
-        base = env.unwrapped
+        base = policy_env(env)
         if self.skip_ties and getattr(base.belief, "learn_beta", False):
             # utilities β_m·w·φ with a β per sample: the threshold β·skip_ties of the env's β
             # would predict other skips than the teacher's (w*·φ gaps below skip_ties)
@@ -180,7 +180,7 @@ class InformationPerSecondPolicy:
         """The next action: never a masked one, unless its kind has no legal candidate left
         (none, or it costs more than the time left): then its kind's first, which the env
         wastes."""
-        base = env.unwrapped
+        base = policy_env(env)
         if not hasattr(base, "action_start"):
             raise ValueError(f"policy: {self.name} chooses among kinds of question; it "
                              f"needs prefgym/QueryKinds-v0 (a QueryKindsEnv), got "

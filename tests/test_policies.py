@@ -215,3 +215,12 @@ def test_a_skip_aware_policys_name_reads_back_as_the_same_policy():
 def test_baseline_options_are_checked_for_every_baseline(call, error, message):
     with pytest.raises(error, match=message):
         call()
+
+
+@pytest.mark.parametrize("name", ["mutual_information", "mi_per_second"])
+@pytest.mark.parametrize("env", ["prefgym/Synthetic-v0", None])
+def test_a_baseline_names_an_env_that_is_not_one(name, env):
+    # was "'str' object has no attribute 'unwrapped'" (NoneType's likewise)
+    with pytest.raises(TypeError, match=r"^env: expected the gymnasium.Env the observation is "
+                                        rf"of, got {type(env).__name__}$"):
+        policies.make(name)({}, env)

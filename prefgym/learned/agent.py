@@ -13,7 +13,7 @@ import torch
 from sb3_contrib import MaskablePPO
 from scipy.special import softmax
 
-from prefgym._validation import boolean
+from prefgym._validation import boolean, policy_env
 from prefgym.learned import model_file
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.streams import policy_generator
@@ -59,10 +59,7 @@ class LearnedPolicy:
 
     def __call__(self, observation: dict[str, np.ndarray], env: gym.Env) -> int | np.ndarray:
         """The next action: an int (``batch_size`` 1) or b distinct candidate indices."""
-        if not isinstance(env, gym.Env):  # a str was "'str' object has no attribute 'unwrapped'"
-            raise TypeError(f"env: expected the gymnasium.Env the observation is of, got "
-                            f"{type(env).__name__}")
-        base = env.unwrapped
+        base = policy_env(env)
         if base.action_mode != "candidates":
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
                              "the env with action_mode='candidates'")
