@@ -143,6 +143,27 @@ def policy_env(env: Any) -> Any:
     return env.unwrapped
 
 
+def observed_mask(observation: Any, base: Any) -> np.ndarray:
+    """The ``action_mask`` of an ``observation`` of the unwrapped env ``base``, as booleans,
+    or an error naming the observation: not a dict (a TypeError), without a key of the env's
+    observations, or a mask not of the env's shape (a ValueError; they were a KeyError and
+    numpy's broadcast error, naming nothing)."""
+    try:  # a dict or any mapping (its keys, at no cost to a decision)
+        keys = observation.keys()
+    except AttributeError:
+        raise TypeError(f"observation: expected the env's observation (a dict), got "
+                        f"{type(observation).__name__}") from None
+    spaces = base.observation_space.spaces
+    if not spaces.keys() <= keys:
+        raise ValueError(f"observation: expected the env's keys {sorted(spaces)}, got "
+                         f"{sorted(keys)} (not this env's observation)")
+    mask = np.asarray(observation["action_mask"], dtype=bool)
+    if mask.shape != spaces["action_mask"].shape:
+        raise ValueError(f"observation['action_mask']: expected shape "
+                         f"{spaces['action_mask'].shape} (the env's actions), got {mask.shape}")
+    return mask
+
+
 def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.ndarray:
     """An SB3 vec env's ``actions`` as an array of ``count`` actions (one per index) of
     ``shape`` each, or a ValueError naming them (numpy's reshape error, or zip's "argument 2

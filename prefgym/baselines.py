@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import acquisition as acq
-from prefgym._validation import choice, policy_env, renamed
+from prefgym._validation import choice, observed_mask, policy_env, renamed
 from prefgym.batch import BATCH_METHODS
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import QUERY_KINDS
@@ -185,7 +185,7 @@ class InformationPerSecondPolicy:
             raise ValueError(f"policy: {self.name} chooses among kinds of question; it "
                              f"needs prefgym/QueryKinds-v0 (a QueryKindsEnv), got "
                              f"{type(base).__name__}")
-        legal = np.asarray(observation["action_mask"], dtype=bool).copy()
+        legal = observed_mask(observation, base).copy()
         if self.kind is not None:
             if self.kind not in base.action_start:
                 raise ValueError(f"kind: {self.kind!r} is not among the env's query_kinds "

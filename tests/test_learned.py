@@ -640,3 +640,11 @@ def test_the_learned_report_refuses_slate_mode_rather_than_play_candidates(train
     with pytest.raises(ValueError, match=r"^env_options\['action_mode'\]: a learned policy "
                                          r"chooses among candidates"):
         auc_table(str(trained[0]), "prefgym/Synthetic-v0", 2, action_mode="slates", **SMALL)
+
+
+def test_learned_policy_names_an_observation_that_is_not_a_dict():
+    # was "'NoneType' object is not iterable", naming nothing
+    env = gym.make("prefgym/Synthetic-v0", **SMALL)
+    with pytest.raises(TypeError, match=r"^observation: expected the env's observation \(a "
+                                        r"dict\), got NoneType"):
+        LearnedPolicy(fresh_policy(env))(None, env)

@@ -423,3 +423,19 @@ def test_a_time_budget_of_more_questions_than_an_episode_holds_is_refused():
                       time_budget=1e6)
     assert QueryKindsEnv(query_kinds=("preference",), query_costs={"preference": 1.0},
                          time_budget=1e6, budget=50).budget == 50
+
+
+@pytest.mark.parametrize("change, error, named", [
+    (lambda observation: None, TypeError, r"observation: expected the env's observation"),
+    (lambda observation: {k: v for k, v in observation.items() if k != "bits"}, ValueError,
+     r"observation: expected the env's keys .*'bits'"),
+    (lambda observation: {**observation, "action_mask": observation["action_mask"][:-1]},
+     ValueError, r"observation\['action_mask'\]: expected shape \(17,\) \(the env's actions\), "
+                 r"got \(16,\)"),
+])
+def test_the_per_second_policy_names_an_observation_not_the_envs(change, error, named):
+    # a missing key was a KeyError, a short mask numpy's "operands could not be broadcast"
+    env = gym.make("prefgym/QueryKinds-v0", **SMALL)
+    observation, _ = env.reset(seed=0)
+    with pytest.raises(error, match=f"^{named}"):
+        make("mi_per_second")(change(observation), env)

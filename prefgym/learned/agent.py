@@ -13,7 +13,7 @@ import torch
 from sb3_contrib import MaskablePPO
 from scipy.special import softmax
 
-from prefgym._validation import boolean, policy_env
+from prefgym._validation import boolean, observed_mask, policy_env
 from prefgym.learned import model_file
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.streams import policy_generator
@@ -63,6 +63,7 @@ class LearnedPolicy:
         if base.action_mode != "candidates":
             raise ValueError("env: a learned policy chooses among the env's candidates; make "
                              "the env with action_mode='candidates'")
+        mask = observed_mask(observation, base)
         trained_on = set(self.policy.observation_space.spaces) - self.policy.own_keys
         lists = {key for key in trained_on if key.endswith("_candidates")}  # kinds of question
         if not trained_on <= set(observation) or lists != {
@@ -70,11 +71,6 @@ class LearnedPolicy:
             raise ValueError(f"env: {self.name} was trained on observations with "
                              f"{sorted(trained_on)}; this env's have {sorted(observation)} "
                              "(a policy of another kind of env)")
-        mask = np.asarray(observation["action_mask"], dtype=bool)
-        wanted = base.observation_space["action_mask"].shape  # one per action of the env
-        if mask.shape != wanted:  # was numpy's broadcast error, or torch's, naming nothing
-            raise ValueError(f"observation['action_mask']: expected shape {wanted} (the env's "
-                             f"actions), got {mask.shape}")
         logits = self.policy.candidate_logits(observation)
         picks: list[int] = []
         for slot in range(base.batch_size):
