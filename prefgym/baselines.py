@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym import acquisition as acq
-from prefgym._validation import choice, observed_mask, policy_env, renamed
+from prefgym._validation import choice, observed_mask, policy_env, renamed, reset_seed
 from prefgym.batch import BATCH_METHODS
 from prefgym.optimizer import QueryOptimizer
 from prefgym.query_kinds import QUERY_KINDS
@@ -174,7 +174,9 @@ class InformationPerSecondPolicy:
         self.name = per_second_name(kind)
 
     def reset(self, seed: int | None = None) -> None:
-        """Nothing to reseed: the choice is deterministic."""
+        """Nothing to reseed: the choice is deterministic (``seed`` is checked as
+        :class:`BaselinePolicy`'s is: "x" and -1 were taken)."""
+        reset_seed(seed)
 
     def __call__(self, observation: dict[str, np.ndarray], env: gym.Env) -> int:
         """The next action: never a masked one, unless its kind has no legal candidate left

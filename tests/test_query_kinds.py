@@ -439,3 +439,10 @@ def test_the_per_second_policy_names_an_observation_not_the_envs(change, error, 
     observation, _ = env.reset(seed=0)
     with pytest.raises(error, match=f"^{named}"):
         make("mi_per_second")(change(observation), env)
+
+
+@pytest.mark.parametrize("seed, error", [("x", TypeError), (True, TypeError), (-1, ValueError)])
+def test_the_per_second_policy_reset_names_a_bad_seed(seed, error):
+    # taken silently, where every other policy's reset(seed) names it
+    with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
+        make("mi_per_second").reset(seed)
