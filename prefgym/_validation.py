@@ -176,6 +176,23 @@ def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.nda
     return picks
 
 
+def vec_indices(indices: Any, count: int) -> list[int]:
+    """An SB3 vec env's ``indices`` (None: all ``count``, an int, or ints) as a list of
+    indices in 0..count-1 (a negative one counts from the end, as Python's), or an error
+    naming them (7 of 3 was numpy's or a list's IndexError, or taken; "a" was taken)."""
+    if indices is None:
+        return list(range(count))
+    rows = [indices] if is_integer(indices) else indices
+    if not isinstance(rows, Iterable) or isinstance(rows, str | bytes):
+        raise TypeError(f"indices: expected None, an int or ints, got {type(indices).__name__}")
+    rows = list(rows)
+    if not all(is_integer(row) for row in rows):
+        raise TypeError(f"indices: expected None, an int or ints, got {indices!r}")
+    if not all(-count <= row < count for row in rows):
+        raise ValueError(f"indices: expected indices in 0..{count - 1}, got {indices!r}")
+    return [int(row) % count for row in rows]
+
+
 def is_integer(value: Any) -> bool:
     """An int or a numpy integer, not a bool (which Python counts as an int)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)

@@ -256,3 +256,11 @@ def test_agents_vec_env_step_names_a_wrong_number_of_actions(count):
     with pytest.raises(ValueError, match=r"^actions: expected 6 actions \(one per index\), "
                                          rf"got an array of shape \({count},\)"):
         envs.step_async(np.zeros(count, dtype=np.int64))
+
+
+@pytest.mark.parametrize("indices, error", [(6, ValueError), ("a", TypeError)])
+def test_agents_vec_env_names_indices_not_of_its_agents(indices, error):
+    # 6 was a list's "index out of range", "a" "unsupported operand type(s) for //"
+    envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
+    with pytest.raises(error, match=r"^indices: expected "):
+        envs.get_attr("agents", indices=indices)

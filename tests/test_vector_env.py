@@ -533,3 +533,21 @@ def test_the_sb3_adapter_seed_names_a_bad_seed(seed, error):
     with pytest.raises(error, match=r"^seed: expected an int ≥ 0 or None"):
         envs.seed(seed)
     assert envs.seed(np.int64(4)) == [4, 5]
+
+
+@pytest.mark.parametrize("indices, error", [(7, ValueError), ([0, -3], ValueError),
+                                            ("a", TypeError), ([0, 1.0], TypeError)])
+def test_the_sb3_adapter_names_indices_not_of_its_envs(indices, error):
+    # 7 was numpy's IndexError at env_method("action_masks") and taken by get_attr, as was
+    # "a" (one index, "a")
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    envs = VectorEnvAdapter(native(2, AutoresetMode.SAME_STEP, budget=3))
+    envs.reset()
+    with pytest.raises(error, match=r"^indices: expected "):
+        envs.env_method("action_masks", indices=indices)
+    with pytest.raises(error, match=r"^indices: expected "):
+        envs.get_attr("num_envs", indices=indices)
+    np.testing.assert_array_equal(envs.env_method("action_masks", indices=[-1])[0],
+                                  envs.action_masks()[1])

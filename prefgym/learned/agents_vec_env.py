@@ -39,7 +39,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import positive_int, reset_seed, vec_actions
+from prefgym._validation import positive_int, reset_seed, vec_actions, vec_indices
 from prefgym.envs.batch_agents import BatchSlotsEnv, parallel_env
 
 
@@ -147,7 +147,7 @@ class AgentsVecEnv(VecEnv):
         """Each index's copy number and agent."""
         agents = self.envs[0].possible_agents
         return [(row // self.agents_per_env, agents[row % self.agents_per_env])
-                for row in self._get_indices(indices)]
+                for row in vec_indices(indices, self.num_envs)]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         return [getattr(self.envs[copy], attr_name) for copy, _ in self._rows(indices)]

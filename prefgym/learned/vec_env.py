@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import reset_seed, vec_actions
+from prefgym._validation import reset_seed, vec_actions, vec_indices
 
 
 class VectorEnvAdapter(VecEnv):
@@ -135,7 +135,7 @@ class VectorEnvAdapter(VecEnv):
         return np.stack(self.env.call("action_masks"))
 
     def _indices(self, indices: VecEnvIndices) -> Sequence[int]:
-        return list(self._get_indices(indices))
+        return vec_indices(indices, self.num_envs)
 
     def has_attr(self, attr_name: str) -> bool:
         return attr_name == "action_masks" or hasattr(self.env, attr_name)
