@@ -176,6 +176,15 @@ def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.nda
     return picks
 
 
+def pending_actions(actions: np.ndarray | None) -> np.ndarray:
+    """The actions an SB3 vec env's ``step_async`` stored, for its ``step_wait``, or a
+    RuntimeError: none stored, or taken by a step already (the adapter's vector env was
+    stepped with None, "expected integers, got None", or the last actions again)."""
+    if actions is None:
+        raise RuntimeError("step_wait: call step_async(actions) first")
+    return actions
+
+
 def vec_indices(indices: Any, count: int) -> list[int]:
     """An SB3 vec env's ``indices`` (None: all ``count``, an int, or ints) as a list of
     indices in 0..count-1 (a negative one counts from the end, as Python's), or an error

@@ -551,3 +551,21 @@ def test_the_sb3_adapter_names_indices_not_of_its_envs(indices, error):
         envs.get_attr("num_envs", indices=indices)
     np.testing.assert_array_equal(envs.env_method("action_masks", indices=[-1])[0],
                                   envs.action_masks()[1])
+
+
+@pytest.mark.parametrize("vectorization", ["native", "sync"])
+def test_the_sb3_adapter_steps_only_after_step_async(vectorization):
+    # the vector env was stepped with None ("expected integers, got None" natively, "Unable
+    # to iterate" in a sync one), and a second step_wait stepped the last actions again
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    make = native if vectorization == "native" else reference
+    envs = VectorEnvAdapter(make(2, AutoresetMode.SAME_STEP, budget=3))
+    envs.reset()
+    with pytest.raises(RuntimeError, match=r"^step_wait: call step_async\(actions\) first"):
+        envs.step_wait()
+    envs.step_async(np.array([0, 1]))
+    envs.step_wait()
+    with pytest.raises(RuntimeError, match=r"^step_wait: call step_async\(actions\) first"):
+        envs.step_wait()

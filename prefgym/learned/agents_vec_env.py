@@ -39,7 +39,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import positive_int, reset_seed, vec_actions, vec_indices
+from prefgym._validation import pending_actions, positive_int, reset_seed, vec_actions, vec_indices
 from prefgym.envs.batch_agents import BatchSlotsEnv, parallel_env
 
 
@@ -112,10 +112,9 @@ class AgentsVecEnv(VecEnv):
         self._actions = picks.reshape(len(self.envs), self.agents_per_env)
 
     def step_wait(self) -> VecEnvStepReturn:
-        if self._actions is None:
-            raise RuntimeError("step_wait: call step_async(actions) first")
+        actions, self._actions = pending_actions(self._actions), None
         observations, rewards, dones, infos = [], [], [], []
-        for copy, (env, picks) in enumerate(zip(self.envs, self._actions, strict=True)):
+        for copy, (env, picks) in enumerate(zip(self.envs, actions, strict=True)):
             agents = env.agents
             observation, reward, terminated, truncated, info = env.step(
                 dict(zip(agents, picks, strict=True)))
@@ -135,7 +134,6 @@ class AgentsVecEnv(VecEnv):
             rewards += [reward[agent] for agent in agents]
             dones += ended
             infos += [info[agent] for agent in agents]
-        self._actions = None
         return (_stack(observations), np.array(rewards, dtype=np.float32), np.array(dones),
                 infos)
 

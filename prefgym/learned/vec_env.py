@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import reset_seed, vec_actions, vec_indices
+from prefgym._validation import pending_actions, reset_seed, vec_actions, vec_indices
 
 
 class VectorEnvAdapter(VecEnv):
@@ -97,7 +97,8 @@ class VectorEnvAdapter(VecEnv):
         self._actions = vec_actions(actions, self.num_envs, self.action_space.shape)
 
     def step_wait(self) -> VecEnvStepReturn:
-        observation, rewards, terminated, truncated, infos = self.env.step(self._actions)
+        actions, self._actions = pending_actions(self._actions), None
+        observation, rewards, terminated, truncated, infos = self.env.step(actions)
         dones = terminated | truncated
         split = self._split(infos)
         rows = np.flatnonzero(dones).tolist()
