@@ -451,7 +451,10 @@ def test_a_folder_in_use_by_another_run_is_refused_and_a_failed_run_leaves_none(
     ({"ent_coef": float("inf")}, ValueError, "ent_coef"),  # so did this
     ({"out": 5}, TypeError, "out"),  # a bare TypeError from pathlib
     ({"learning_rate": "0.001"}, TypeError, "learning_rate"),
-    ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, ValueError, "seed"),
+    ({"seed": -1}, ValueError, "seed"), ({"seed": 1.5}, TypeError, "seed"),
+    ({"seed": "0"}, TypeError, "seed"),  # a wrong type was a ValueError, as -1 is
+    ({"steps": "256"}, TypeError, "steps"), ({"n_envs": 1.5}, TypeError, "n_envs"),
+    ({"hidden": 0}, ValueError, "hidden"), ({"n_epochs": True}, TypeError, "n_epochs"),
     ({"seed": 10_000}, ValueError, "seed"),  # trained on the validation episodes
     ({"n_envs": 10_001}, ValueError, "n_envs"),  # "seed: ... in 0..-1", for seed 0
     ({"env_options": {**SMALL, "trajectories": Path("pool.npz")}}, TypeError, "env_options"),

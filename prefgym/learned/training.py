@@ -128,10 +128,8 @@ class TrainConfig:
         if not self.out:  # Path("") is the current folder, trained into when it was empty
             raise ValueError("out: expected a folder name, got ''")
         for name in ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs",
-                     "eval_seeds"):
-            value = getattr(self, name)
-            if not is_integer(value) or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+                     "eval_seeds"):  # "10" or 1.5 a TypeError, 0 a ValueError (both were one)
+            positive_int(getattr(self, name), name)
         positive_int(self.eval_every, "eval_every", minimum=0)
         if self.n_envs > VALIDATION_SEED:  # no seed was left: "seed: ... in 0..-10000"
             raise ValueError(f"n_envs: expected at most {VALIDATION_SEED}, so that the "
@@ -152,7 +150,9 @@ class TrainConfig:
                 bound = "finite and >= 0" if name == "ent_coef" else "in (0, 1]"
                 raise ValueError(f"{name}: expected a number {bound}, got {value!r}")
         last = VALIDATION_SEED - self.n_envs  # training envs are seeded seed … seed + n_envs − 1
-        if not is_integer(self.seed) or not 0 <= self.seed <= last:
+        if not is_integer(self.seed):  # 1.5 or "0" was a ValueError, as -1 is
+            raise TypeError(f"seed: expected an integer, got {type(self.seed).__name__}")
+        if not 0 <= self.seed <= last:
             raise ValueError(f"seed: expected an integer in 0..{last}, so that training never "
                              f"plays the validation episodes (seeds {VALIDATION_SEED} …) or a "
                              f"report's test seeds, got {self.seed!r}")
