@@ -223,6 +223,15 @@ def test_bad_arguments_are_refused_before_any_work(cache, kwargs, message):
     assert not cache.exists()
 
 
+@pytest.mark.parametrize("seed, error", [("x", TypeError), (None, TypeError),
+                                         (True, TypeError), (1.5, TypeError), (-1, ValueError)])
+def test_a_bad_seed_is_a_type_or_value_error_as_rollout_pools(cache, seed, error):
+    # a wrong type was a ValueError here, where rollout_pool's is a TypeError
+    with pytest.raises(error, match="^seed: "):
+        build_pool("mountaincar", n=5, seed=seed, progress=False)
+    assert not cache.exists()
+
+
 @pytest.mark.parametrize("args, line", [
     (["--ray-address", "127.0.0.1:6379"],
      "prefgym: error: --ray-address: a Ray cluster is only used with the ray backend "

@@ -29,7 +29,7 @@ from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import lock_file, recipe_digest, replaced_atomically
-from prefgym._validation import as_feature_matrix, boolean, is_integer, positive_int, renamed
+from prefgym._validation import as_feature_matrix, boolean, positive_int, renamed
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
@@ -420,8 +420,7 @@ def build_pool(
     workers = check_backend(workers, backend, ray_address)
     if horizon is not None:
         horizon = positive_int(horizon, "horizon")
-    if not is_integer(seed) or seed < 0:
-        raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+    seed = positive_int(seed, "seed", minimum=0)  # "x" or None a TypeError, as rollout_pool's
     spec = domain if isinstance(domain, Domain) else get_domain(domain)
     cache = cache and spec.name in DOMAIN_NAMES and spec == get_domain(spec.name)
     horizon = spec.horizon if horizon is None else horizon
