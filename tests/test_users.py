@@ -430,3 +430,12 @@ def test_myopic_discount_without_step_features_uses_totals() -> None:
 def test_bad_teacher_options(kwargs: dict, name: str) -> None:
     with pytest.raises(ValueError, match=name):
         NoisyTeacher([1.0, 0.0], **kwargs)
+
+
+@pytest.mark.parametrize(("skip_below", "error"), [
+    ("a", TypeError), (True, TypeError), ([0.5], TypeError),  # were ValueErrors, as inf is
+    (math.inf, ValueError), (math.nan, ValueError),
+])
+def test_a_bad_skip_below_is_a_type_or_value_error(skip_below, error) -> None:
+    with pytest.raises(error, match="^skip_below: "):
+        NoisyTeacher([1.0, 0.0], skip_below=skip_below)
