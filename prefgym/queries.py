@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from prefgym._validation import (
     as_step_features,
     choice,
     is_integer,
+    is_real,
     positive_float,
     positive_int,
     renamed,
@@ -256,8 +256,10 @@ class WeakComparison(QueryType):
     name = "weak"
 
     def __init__(self, size: int = 2) -> None:
-        if not isinstance(size, numbers.Real) or size != 2:  # an array: "truth value ... is
-            # ambiguous"
+        if not is_real(size):  # an array: "truth value ... is ambiguous"; "2" a ValueError
+            raise TypeError(f"size: a weak comparison compares exactly 2 trajectories, got "
+                            f"{type(size).__name__}")
+        if size != 2:
             raise ValueError(f"size: a weak comparison compares exactly 2 trajectories, got {size}")
         super().__init__(2)
 

@@ -421,10 +421,13 @@ def test_query_rejects_slate_larger_than_pool() -> None:
         Query.from_pool(Preference(3), [0, 1, 2], small)
 
 
-@pytest.mark.parametrize("size", [3, 1, None, "2", np.array([2, 2]), np.ones((2, 3))])
-def test_weak_comparison_names_a_bad_size(size) -> None:
+@pytest.mark.parametrize("size, error", [
+    (3, ValueError), (1, ValueError), (None, TypeError), ("2", TypeError), (True, TypeError),
+    (np.array([2, 2]), TypeError), (np.ones((2, 3)), TypeError),  # wrong types: ValueErrors
+])
+def test_weak_comparison_names_a_bad_size(size, error) -> None:
     # an array was "The truth value of an array with more than one element is ambiguous"
-    with pytest.raises(ValueError, match="^size: a weak comparison compares exactly 2"):
+    with pytest.raises(error, match="^size: a weak comparison compares exactly 2"):
         WeakComparison(size)
     assert WeakComparison(np.int64(2)).size == 2
 
