@@ -500,6 +500,9 @@ class Demonstration:
         features = features[0].copy()  # as a Query's: the caller's array stays theirs
         features.flags.writeable = False
         object.__setattr__(self, "features", features)
-        if self.index is not None and not (is_integer(self.index) and self.index >= 0):
+        if self.index is not None and not is_integer(self.index):  # "a" was a ValueError
+            raise TypeError(f"index: expected the trajectory's index in its pool (an integer "
+                            f"≥ 0) or None, got {type(self.index).__name__}")
+        if self.index is not None and self.index < 0:
             raise ValueError(f"index: expected the trajectory's index in its pool (an integer "
                              f"≥ 0) or None, got {self.index!r}")

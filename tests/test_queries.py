@@ -321,9 +321,9 @@ def test_a_demonstrations_index_is_checked() -> None:
     from prefgym.queries import Demonstration
 
     assert Demonstration(np.ones(2), 3).index == 3 and Demonstration(np.ones(2)).index is None
-    for bad in (-3, "a", 1.5):
-        with pytest.raises(ValueError, match="^index: expected the trajectory's index"):
-            Demonstration(np.ones(2), bad)
+    for bad, error in ((-3, ValueError), ("a", TypeError), (1.5, TypeError), (True, TypeError)):
+        with pytest.raises(error, match="^index: expected the trajectory's index"):
+            Demonstration(np.ones(2), bad)  # a wrong type was a ValueError, as -3 is
 
 
 # --------------------------------------------------------------------------- construction
