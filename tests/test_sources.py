@@ -310,6 +310,14 @@ def test_bad_input_names_the_argument():
         load_pool("nope")
 
 
+@pytest.mark.parametrize("name", [None, 3, np.empty(0), np.array(["driver", "swimmer"]),
+                                  Path("driver")])
+def test_load_pool_names_a_name_not_a_str(name):
+    # an array was numpy's "The truth value of an array ... is ambiguous"; None a ValueError
+    with pytest.raises(TypeError, match="^name: expected a bundled pool name"):
+        load_pool(name)
+
+
 def test_every_pool_option_takes_the_same_names():
     # render took env ids and not Paths; the env (train --pool, trajectories=) the reverse
     from prefgym.envs.query_env import resolve_trajectories

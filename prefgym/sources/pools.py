@@ -38,6 +38,8 @@ def is_synthetic(source: object) -> bool:
 
 def load_pool(name: str) -> TrajectorySet:
     """The bundled pool ``name`` (a value of :data:`BUNDLED_POOLS`), standardised features."""
+    if not isinstance(name, str):  # an array was numpy's "truth value ... is ambiguous"
+        raise TypeError(f"name: expected a bundled pool name (a str), got {type(name).__name__}")
     if name not in BUNDLED_POOLS.values():
         raise ValueError(f"name: unknown bundled pool {name!r}; "
                          f"expected one of {sorted(BUNDLED_POOLS.values())}")
