@@ -219,6 +219,24 @@ def test_a_feature_function_of_the_wrong_shape_is_named():
                          feature_names=names)
 
 
+def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
+    # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
+    # was used up by the check, and the pool got no names
+    def features(rollout):
+        return np.array([float(np.sum(rollout.rewards)), float(len(rollout))])
+
+    for names in (np.array(["reward", "length"]), (name for name in ["reward", "length"])):
+        pool = rollout_pool("CartPole-v1", features, n=2, horizon=3, feature_names=names)
+        assert list(pool.feature_names) == ["reward", "length"]
+
+    def no_rollout(rollout):
+        raise AssertionError("no rollout before the arguments are checked")
+
+    for names in ([], np.empty(0, dtype=str)):
+        with pytest.raises(ValueError, match="^feature_names: expected a name per feature"):
+            rollout_pool("CartPole-v1", no_rollout, n=2, horizon=3, feature_names=names)
+
+
 def test_observations_of_a_tuple_space_with_parts_of_other_shapes_are_kept():
     import gymnasium as gym
 

@@ -266,10 +266,15 @@ def rollout_pool(
         raise TypeError("policy: expected a callable policy(observation, env, rng) -> action")
     if probe is not None and not callable(probe):
         raise TypeError("probe: expected a callable probe(env) -> dict, or None")
-    if feature_names is not None and (isinstance(feature_names, str | Mapping)
-                                      or not isinstance(feature_names, Iterable)
-                                      or not all(isinstance(n, str) for n in feature_names)):
-        raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
+    if feature_names is not None:  # as a list: an array's truth value was ambiguous, after
+        # the rollouts, and a generator was used up by this check
+        if isinstance(feature_names, str | Mapping) or not isinstance(feature_names, Iterable):
+            raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
+        feature_names = list(feature_names)
+        if not all(isinstance(n, str) for n in feature_names):
+            raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
+        if not feature_names:
+            raise ValueError("feature_names: expected a name per feature, got none")
     if env_kwargs is not None and not isinstance(env_kwargs, Mapping):  # was dict()'s error
         raise TypeError(f"env_kwargs: expected a dict of keyword arguments or None, got "
                         f"{type(env_kwargs).__name__}")
