@@ -86,9 +86,8 @@ def _check_answers(belief: UtilityBelief, queries: Sequence[Query],
                 or not hasattr(values, "__getitem__")):  # len() or answers[i] failed
             raise TypeError(f"{name}: expected a sequence (a list), got "
                             f"{type(values).__name__}")
-    if len(queries) != len(answers):
-        raise ValueError(f"answers: expected one answer per query ({len(queries)}), "
-                         f"got {len(answers)}")
+    # the queries first: none, or an array of numbers, was "answers: expected one answer
+    # per query (0)" for one answer
     if len(queries) == 0:
         raise ValueError("queries: expected at least one held-out query")
     for query in queries:
@@ -99,6 +98,9 @@ def _check_answers(belief: UtilityBelief, queries: Sequence[Query],
         if query.features.shape[1] != dim:
             raise ValueError(f"queries: features have d = {query.features.shape[1]}, the "
                              f"belief d = {dim}")
+    if len(queries) != len(answers):
+        raise ValueError(f"answers: expected one answer per query ({len(queries)}), "
+                         f"got {len(answers)}")
 
 
 def answer_log_likelihood(

@@ -124,6 +124,18 @@ def test_held_out_answer_measures_check_their_queries(measure) -> None:
 
 
 @pytest.mark.parametrize("measure", [metrics.answer_accuracy, metrics.answer_log_likelihood])
+@pytest.mark.parametrize("queries, error, message", [
+    ([], ValueError, "^queries: expected at least one held-out query"),
+    (np.empty(0), ValueError, "^queries: expected at least one held-out query"),
+    (np.ones((2, 3)), TypeError, "^queries: expected prefgym Query objects, got ndarray")])
+def test_held_out_answer_measures_name_bad_queries_before_counting_answers(
+        measure, queries, error, message) -> None:
+    # these were "answers: expected one answer per query (0)" (or (2)), for one answer
+    with pytest.raises(error, match=message):
+        measure(ParticleBelief(3, 10, rng=0), queries, [0])
+
+
+@pytest.mark.parametrize("measure", [metrics.answer_accuracy, metrics.answer_log_likelihood])
 @pytest.mark.parametrize("name, bad", [("queries", None), ("queries", 3), ("answers", None),
                                        ("answers", 0), ("answers", {0: 0})])
 def test_held_out_answer_measures_name_a_non_sequence(measure, name, bad) -> None:
