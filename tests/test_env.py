@@ -337,6 +337,17 @@ def test_a_pool_of_the_wrong_type_is_named_not_the_synthetic_option_given_with_i
         QuerySelectionEnv(trajectories, pool_size=50)
 
 
+@pytest.mark.parametrize("trajectories, message", [
+    ("x", r"^trajectories: 'x' is not a .npz file, a bundled pool"),
+    ("missing.npz", r"^trajectories: no trajectory file at 'missing.npz'")])
+def test_a_name_of_no_pool_is_named_not_the_synthetic_option_given_with_it(trajectories,
+                                                                          message):
+    # "pool_size: only for synthetic pools; this env's pool is 'x', which has its own size
+    # and features" blamed pool_size, and called 'x' a pool
+    with pytest.raises(ValueError, match=message):
+        QuerySelectionEnv(trajectories, pool_size=50)
+
+
 @pytest.mark.parametrize("reward", [0, "", [], False, np.array(["ranking"])])
 def test_a_reward_that_is_not_none_or_a_reward_name_is_refused(reward):
     # 0, "" and [] were read as None (the default reward), silently; an array was numpy's

@@ -240,6 +240,8 @@ class QuerySelectionEnv(gym.Env):
         # a pool of the wrong type is named as such, not as the pool_size given with it
         if ignored and isinstance(trajectories, TrajectorySet | str | Path) and not is_synthetic(
                 trajectories):
+            # and one that is no pool ('x', a missing .npz) as that, not as the option
+            resolve_trajectories(trajectories, options)
             raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
                              f"{trajectories!r}, which has its own size and features")
         config = {**self.default_config(), **options}
