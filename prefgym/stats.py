@@ -55,6 +55,8 @@ def bootstrap_mean(values: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.nd
         With one value there is no interval: NaN bounds (not a zero-width interval, which
         reads as certain).
     """
+    # -1 or 1.5 were numpy's unnamed errors; True, None or [] drew with another seed
+    seed = positive_int(seed, "seed", minimum=0)
     values = real_array(values, "values", "(S, ...)")
     if values.ndim == 0 or len(values) == 0:  # an AxisError; "Mean of empty slice"
         raise ValueError(f"values: expected shape (S, ...) with S ≥ 1 seeds, got "

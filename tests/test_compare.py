@@ -286,6 +286,17 @@ def test_bootstrap_names_values_without_seeds(values):
         bootstrap_mean(values)
 
 
+@pytest.mark.parametrize("seed, error", [(-1, ValueError), (1.5, TypeError), ("x", TypeError),
+                                         (True, TypeError), (None, TypeError), ([], TypeError)])
+def test_bootstrap_names_a_bad_seed(seed, error):
+    # -1 was numpy's "expected non-negative integer", 1.5 "SeedSequence expects int";
+    # True, None and [] drew with another seed, silently
+    with pytest.raises(error, match="^seed: "):
+        bootstrap_mean(np.arange(5.0), seed=seed)
+    assert bootstrap_mean(np.arange(5.0), seed=np.int64(3))[1] == bootstrap_mean(
+        np.arange(5.0), seed=3)[1]
+
+
 @pytest.mark.parametrize("budget, error", [(None, TypeError), (2.5, TypeError),
                                            (True, TypeError), (0, ValueError),
                                            (-3, ValueError)])
