@@ -71,8 +71,11 @@ class TrajectorySet:
         if metadata is None:
             records = [{} for _ in range(len(matrix))]
         else:
-            if (isinstance(metadata, Mapping | str) or not hasattr(metadata, "__len__")
-                    or len(metadata) != len(matrix)):
+            if isinstance(metadata, Mapping | str) or not hasattr(metadata, "__len__"):
+                raise TypeError(  # True or a dict was a ValueError, as a sequence too short
+                    f"metadata: expected a sequence of {len(matrix)} dicts (one per "
+                    f"trajectory), got {type(metadata).__name__}")
+            if len(metadata) != len(matrix):
                 raise ValueError(
                     f"metadata: expected a sequence of {len(matrix)} dicts (one per trajectory)"
                 )

@@ -308,9 +308,16 @@ def test_non_numeric_features() -> None:
         TrajectorySet(np.array([[1 + 2j, 0], [3, 1j]]))
 
 
-@pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}], {"seed": 1}, "abcd", 4, True])
+@pytest.mark.parametrize("metadata", [METADATA[:3], METADATA + [{}]])
 def test_wrong_metadata_length(metadata) -> None:
-    with pytest.raises(ValueError, match="metadata"):
+    with pytest.raises(ValueError, match="^metadata: expected a sequence of 4 dicts"):
+        TrajectorySet(FEATURES, metadata)
+
+
+@pytest.mark.parametrize("metadata", [{"seed": 1}, "abcd", 4, True])
+def test_metadata_not_a_sequence_is_a_type_error(metadata) -> None:
+    # these were ValueErrors, as a sequence of the wrong length is
+    with pytest.raises(TypeError, match="^metadata: expected a sequence of 4 dicts"):
         TrajectorySet(FEATURES, metadata)
 
 
