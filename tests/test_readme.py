@@ -3,6 +3,7 @@ block in a fresh interpreter, in an empty folder."""
 
 from __future__ import annotations
 
+import argparse
 import inspect
 import re
 from pathlib import Path
@@ -44,3 +45,20 @@ def test_the_readme_names_every_teacher_option():
     options = [name for name, parameter in inspect.signature(NoisyTeacher).parameters.items()
                if parameter.kind is inspect.Parameter.KEYWORD_ONLY]
     assert entry.group(1).split(", ") == options
+
+
+def test_the_readme_compare_synopsis_names_every_option():
+    # the synopsis under "`prefgym compare`" left out --quiet, which `--help` lists
+    from prefgym.cli import build_parser
+
+    synopsis = re.search(r"```bash\n(prefgym compare \[.*?)```",
+                         README.read_text(encoding="utf-8"), re.S).group(1)
+    parser = build_parser()
+    commands = next(action for action in parser._actions
+                    if isinstance(action, argparse._SubParsersAction))
+    compare = commands.choices["compare"]
+    options = {option for action in compare._actions for option in action.option_strings
+               if option.startswith("--") and option != "--help"
+               and action.help is not argparse.SUPPRESS}
+    named = set(re.findall(r"--[a-z][a-z-]*", synopsis))
+    assert sorted(options - named) == []
