@@ -498,8 +498,9 @@ def compare(
     on_episode : callable, optional
         Called with each newly finished episode record (after it is stored).
     on_finish : callable, optional
-        Called once the last episode is stored, with every episode ``out_dir`` holds in
-        :func:`stored_episodes`' order (this run's, when ``out_dir`` is None), while
+        Called once the last episode is stored, with every episode ``out_dir`` holds for
+        ``config``'s settings (this run's, when ``out_dir`` is None) — in ``config``'s order,
+        then the others in the order they were run —, while
         ``out_dir`` is still locked: what it writes there (``prefgym compare``'s report), no
         other compare can add episodes to in between.
     """
@@ -540,17 +541,11 @@ def compare(
         return [records[_task_id(t)] for t in wanted]
 
 
-def stored_episodes(out_dir: str | Path, config: CompareConfig) -> list[dict[str, Any]]:
-    """Every episode ``out_dir`` holds for ``config``'s settings — of all the envs, policies
-    and seeds ever run there, not only ``config``'s —, in ``config``'s order, then the rest
-    in the order they were run."""
-    with EpisodeStore(out_dir, config) as store:
-        return _in_config_order(list(store.records.values()), config)
-
-
 def _in_config_order(records: list[dict[str, Any]], config: CompareConfig
                      ) -> list[dict[str, Any]]:
-    """``records`` as :func:`stored_episodes` orders them."""
+    """``records`` — every episode a folder holds for ``config``'s settings, of all the envs,
+    policies and seeds ever run there — in ``config``'s order, then the rest in the order
+    they were run."""
     envs = {name: rank for rank, name in enumerate(dict.fromkeys(
         [*config.envs, *(r["env"] for r in records)]))}
     beliefs = {name: rank for rank, name in enumerate(dict.fromkeys(

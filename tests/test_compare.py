@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare, stored_episodes
+from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare
 from prefgym.report import (
     TABLE_NOTE,
     bootstrap_mean,
@@ -592,12 +592,13 @@ def test_the_folder_stays_locked_while_the_report_is_written(tmp_path, monkeypat
 
 
 def test_on_finish_sees_the_whole_folder_under_its_lock(tmp_path):
-    # what prefgym compare's report is written from: every episode of the folder, in
-    # stored_episodes' order, while a second compare into it is still refused
+    # what prefgym compare's report is written from: every episode of the folder (also those
+    # of seeds this run did not ask for), in config's order, while a second compare into
+    # it is still refused
     out = tmp_path / "run"
-    compare(SMALL, out, progress=False)
     more = CompareConfig(envs=SMALL.envs, policies=SMALL.policies, seeds=3, budget=SMALL.budget,
                          num_candidates=SMALL.num_candidates)
+    compare(more, out, progress=False)
     seen = []
 
     def finish(episodes):
@@ -605,9 +606,9 @@ def test_on_finish_sees_the_whole_folder_under_its_lock(tmp_path):
         with pytest.raises(ValueError, match="another prefgym compare is writing"):
             compare(SMALL, out, progress=False)
 
-    ran = compare(more, out, progress=False, on_finish=finish)
-    assert seen == [[(e["policy"], e["seed"]) for e in stored_episodes(out, more)]]
-    assert len(seen[0]) == len(ran) == 3 * len(SMALL.policies) * len(SMALL.envs)
+    ran = compare(SMALL, out, progress=False, on_finish=finish)
+    assert seen == [[("random", 0), ("random", 1), ("random", 2)]]
+    assert [e["seed"] for e in ran] == [0, 1]
     with pytest.raises(TypeError, match="^on_finish: expected a callable or None"):
         compare(SMALL, out, progress=False, on_finish=1)
 
@@ -756,8 +757,7 @@ def test_a_config_that_is_not_a_compare_config_is_refused_before_the_folder_is_m
     from prefgym.benchmark import EpisodeStore
 
     out = tmp_path / "run"
-    for call in (lambda: compare(config, out), lambda: EpisodeStore(out, config),
-                 lambda: stored_episodes(out, config)):
+    for call in (lambda: compare(config, out), lambda: EpisodeStore(out, config)):
         with pytest.raises(TypeError, match=r"^config: expected a CompareConfig"):
             call()
         assert not out.exists()
