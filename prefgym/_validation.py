@@ -121,16 +121,16 @@ def reset_options(options: Any) -> dict[str, Any]:
     return dict(options)
 
 
-def reset_seed(seed: Any) -> int | None:
+def reset_seed(seed: Any, name: str = "seed") -> int | None:
     """A reset's ``seed``: None or an int ≥ 0 (a numpy integer as the int it is), else an
     error naming it (Gymnasium's own refusal, ``error.Error``, names no argument, and True
     was seed 1)."""
     if seed is None:
         return None
     if not is_integer(seed):
-        raise TypeError(f"seed: expected an int ≥ 0 or None, got {type(seed).__name__}")
+        raise TypeError(f"{name}: expected an int ≥ 0 or None, got {type(seed).__name__}")
     if seed < 0:
-        raise ValueError(f"seed: expected an int ≥ 0 or None, got {seed}")
+        raise ValueError(f"{name}: expected an int ≥ 0 or None, got {seed}")
     return int(seed)
 
 
@@ -286,9 +286,7 @@ def as_generator(rng: Any, name: str = "rng") -> np.random.Generator:
     """A ``numpy.random.Generator`` (an int or None seeds a new one)."""
     if isinstance(rng, np.random.Generator):
         return rng
-    if rng is None or is_integer(rng):
-        if rng is not None and rng < 0:  # numpy's "expected non-negative integer"
-            raise ValueError(f"{name}: expected a seed ≥ 0, got {rng}")
-        return np.random.default_rng(rng)
+    if rng is None or is_integer(rng):  # -1 was numpy's "expected non-negative integer"
+        return np.random.default_rng(reset_seed(rng, name))
     raise TypeError(f"{name}: expected a numpy.random.Generator, an int seed or None, got "
                     f"{type(rng).__name__}")

@@ -400,7 +400,7 @@ def test_a_negative_seed_is_named():
              lambda: pg.simulate(pool, pg.SoftmaxUser([1.0, 0.0, 0.0]), pg.QueryOptimizer(),
                                  pg.ParticleBelief(3, 10, rng=0), 1, rng=-1)]
     for call in calls:
-        with pytest.raises(ValueError, match="^rng: expected a seed ≥ 0, got -1$"):
+        with pytest.raises(ValueError, match="^rng: expected an int ≥ 0 or None, got -1$"):
             call()
     assert pg.ParticleBelief(3, 10, rng=np.int64(0)).num_samples == 10
 
