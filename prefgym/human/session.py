@@ -522,8 +522,8 @@ class Session:
                               f"(query {self.pending.number}); was it answered already?")
         if answer is not None:
             answer = canonical_answer(self.pending.query.query_type, answer)
-        if self.pending.number not in self._queries:  # refused after the last answer
-            self._log_query(self.pending)  # before its answer, or nothing changes
+        self._log_query(self.pending)  # refused after the last answer: written now, before
+        # its answer (a query already in the file is left as it is)
         self._accept(self.pending, answer, None)
         try:
             self._advance()
