@@ -322,13 +322,15 @@ class NoisyTeacher(SoftmaxUser):
     ) -> None:
         super().__init__(weights, beta, delta, beta_demo)
         self.mistake_rate = probability(mistake_rate, "mistake_rate")
-        if skip_below is not None and not is_real(skip_below):  # "a" was a ValueError, as inf
-            raise TypeError(f"skip_below: expected a finite number or None, got "
-                            f"{type(skip_below).__name__}")
-        if skip_below is not None and not np.isfinite(skip_below):
-            raise ValueError(f"skip_below: expected a finite number or None, got "
-                             f"{skip_below!r}")
-        self.skip_below = None if skip_below is None else float(skip_below)
+        if skip_below is not None:
+            if not is_real(skip_below):  # "a" was a ValueError, as inf
+                raise TypeError(f"skip_below: expected a finite number or None, got "
+                                f"{type(skip_below).__name__}")
+            if not np.isfinite(skip_below):
+                raise ValueError(f"skip_below: expected a finite number or None, got "
+                                 f"{skip_below!r}")
+            skip_below = float(skip_below)
+        self.skip_below = skip_below
         self.skip_ties = non_negative_float(skip_ties, "skip_ties")
         self.fatigue = non_negative_float(fatigue, "fatigue")
         self.questions = 0
