@@ -436,7 +436,7 @@ def build_pool(
                          f"expected a horizon of at most {limit}, got {horizon}")
     env_kwargs = copy.deepcopy(spec.env_kwargs)  # the records' own: editing one spares the domain
     recipe_key = {"domain": spec.name, "env": env_id, "env_kwargs": env_kwargs,
-                  "n": n, "horizon": horizon, "seed": int(seed), "actions": store_actions,
+                  "n": n, "horizon": horizon, "seed": seed, "actions": store_actions,
                   "recipe_version": RECIPE_VERSION, "versions": versions}
     digest = recipe_digest(recipe_key)
     path = cache_dir() / f"{spec.name}-{digest}.npz"
@@ -448,7 +448,7 @@ def build_pool(
                 raise ValueError(f"cache: {error.args[0].removeprefix('path: ')}; delete it "
                                  f"to build the pool again, or build with --no-cache "
                                  f"(cache=False)") from None
-        seeds = trajectory_seeds(int(seed), n)
+        seeds = trajectory_seeds(seed, n)
         items = [(s, *spec.sample_policy(np.random.default_rng([s, 2]))) for s in seeds]
         recipe = _Recipe(env_id, env_kwargs, horizon, spec.features, spec.policies, spec.probe,
                          actions=store_actions)
@@ -457,7 +457,7 @@ def build_pool(
         raw = _check_raw(results, spec.feature_names)
         features, mean, scale = standardise(raw)
         pool_info = {"mean": mean.tolist(), "scale": scale.tolist(),
-                     "command": rebuild_command(spec.name, n, horizon, int(seed), store_actions),
+                     "command": rebuild_command(spec.name, n, horizon, seed, store_actions),
                      "recipe_version": RECIPE_VERSION, "versions": versions}
         records = []
         for (s, name, params), result in zip(items, results, strict=True):
