@@ -522,8 +522,9 @@ class Session:
                               f"(query {self.pending.number}); was it answered already?")
         if answer is not None:
             answer = canonical_answer(self.pending.query.query_type, answer)
-        self._log_query(self.pending)  # refused after the last answer: written now, before
-        # its answer (a query already in the file is left as it is)
+        # a query the file refused after the last answer is written now, before its answer
+        # (one already in the file is left as it is)
+        self._log_query(self.pending)
         self._accept(self.pending, answer, None)
         try:
             self._advance()
