@@ -12,6 +12,7 @@ import numpy as np
 
 from prefgym._validation import check_distinct, choice, is_integer
 from prefgym.envs.query_env import QuerySelectionEnv
+from prefgym.envs.registration import registered_ids
 from prefgym.loop import MEASURES
 from prefgym.stats import curve_areas
 
@@ -93,9 +94,8 @@ def evaluate(
         try:  # the lookup alone: gym.make's NameNotFound ("Environment `x` doesn't exist.")
             gym.spec(env)  # named no argument
         except gym.error.Error as error:
-            known = ", ".join(sorted(i for i in gym.registry if i.startswith("prefgym/")))
             raise ValueError(f"env: unknown env id {env!r} ({error}); prefgym's ids are "
-                             f"{known}") from None
+                             f"{', '.join(registered_ids())}") from None
         env_options.setdefault("action_mode", getattr(policy, "action_mode", "candidates"))
         env = gym.make(env, **env_options)
     elif env_options:

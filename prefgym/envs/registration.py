@@ -46,10 +46,16 @@ def setting_ids() -> list[str]:
     return [env_id(stem) for stem in _settings()]
 
 
+def registered_ids() -> list[str]:
+    """Every ``prefgym/`` id in Gymnasium's registry (pools and settings, and any a user
+    registered under the namespace), sorted."""
+    return sorted(i for i in gym.registry if i.startswith("prefgym/"))
+
+
 def check_env_id(value: Any, name: str) -> str:
     """``value`` if it is a registered prefgym env id, else a ValueError naming ``name``
-    and listing every one (pools and settings)."""
-    known = sorted(i for i in gym.registry if i.startswith("prefgym/"))
+    and listing every one (:func:`registered_ids`)."""
+    known = registered_ids()
     if not isinstance(value, str) or value not in known:  # an array's `in` was ambiguous
         raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}")
     return value
