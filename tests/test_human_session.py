@@ -14,7 +14,7 @@ import pytest
 
 from prefgym import cli
 from prefgym.human.report import session_report
-from prefgym.human.session import Session, SessionConfig, StaleAnswer
+from prefgym.human.session import NextQueryUnsaved, Session, SessionConfig, StaleAnswer
 from prefgym.queries import EQUAL
 from prefgym.users import SoftmaxUser
 
@@ -417,8 +417,9 @@ def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, dis
     session = Session.create(path, SessionConfig(budget=3, seed=4))
     before = path.read_bytes()
     disk_room[0] = 0
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="No space left on device") as refused:
         session.submit(1, 0)
+    assert not isinstance(refused.value, NextQueryUnsaved)  # the answer, not the next query
     disk_room[0] = None
     assert path.read_bytes() == before and not session.history
     session.submit(1, 1)  # the retry: one answer line, and the check chain intact
@@ -432,8 +433,6 @@ def test_a_query_the_disk_refused_is_written_before_its_answer(tmp_path, disk_ro
     # serve goes on after "your answer is saved, but the next question could not be
     # prepared": the answer to that question was written with no query line before it (the
     # file had query 3 only after a resume, after query 4, or not at all)
-    from prefgym.human.session import NextQueryUnsaved
-
     path = tmp_path / "s.jsonl"
     disk_room[0] = None
     session = Session.create(path, SessionConfig(budget=4, seed=1))
@@ -442,8 +441,9 @@ def test_a_query_the_disk_refused_is_written_before_its_answer(tmp_path, disk_ro
     with pytest.raises(NextQueryUnsaved):
         session.submit(2, 1)
     disk_room[0] = 0  # still full: answer 3 is refused, and nothing changes
-    with pytest.raises(OSError):
+    with pytest.raises(OSError, match="No space left on device") as refused:
         session.submit(3, 0)
+    assert not isinstance(refused.value, NextQueryUnsaved)  # the answer, not the next query
     assert len(session.history) == 2
     disk_room[0] = None
     session.submit(3, 0)
