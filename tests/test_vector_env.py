@@ -395,7 +395,7 @@ def test_bad_seeds_reset_no_env():
     weights = env.true_weights.copy()
     for seed, error in (([1, -1], ValueError), (2.5, TypeError), (True, TypeError),
                         ([1, "a"], TypeError), ([1, 2, 3], ValueError)):
-        with pytest.raises(error, match="seed"):
+        with pytest.raises(error, match="^seed: "):
             env.reset(seed=seed)  # [1, -1] gave env 0 a new person and kept its belief
     np.testing.assert_array_equal(env.true_weights, weights)
     assert env.num_queries.tolist() == [1, 1]
