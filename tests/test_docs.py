@@ -15,13 +15,14 @@ from conftest import run_example
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted((ROOT / "docs").glob("*.md"))
+README = ROOT / "README.md"  # its Python examples are tests/test_readme.py's; its commands here
 
 
-def _blocks(language: str) -> list[tuple[str, str]]:
+def _blocks(language: str, pages: list[Path] = DOCS) -> list[tuple[str, str]]:
     """(``doc:line``, code) of every fenced block of ``language`` ('' for a bare fence),
     indented ones (inside a list item) included."""
     found = []
-    for doc in DOCS:
+    for doc in pages:
         opened = None  # (line number, indent, language, lines) of the open block
         for number, line in enumerate(doc.read_text(encoding="utf-8").splitlines(), 1):
             fence = re.fullmatch(r"( *)```(\w*)", line)
@@ -65,13 +66,15 @@ def test_a_docs_example_runs(code, tmp_path):
 
 
 def _commands() -> list[tuple[str, str]]:
-    """(``doc:line``, command) of every command line of a shell block (continued lines
-    joined, comments and a leading ``$ `` dropped)."""
+    """(``doc:line``, command) of every command line of a shell block of the docs and the
+    README (continued lines joined, comments and a leading ``$ `` dropped; a synopsis,
+    ``prefgym compare [--env ID ...]``, is tests/test_readme.py's)."""
     found = []
-    for where, code in _blocks("bash") + _blocks(""):
+    pages = [*DOCS, README]
+    for where, code in _blocks("bash", pages) + _blocks("", pages):
         for line in code.replace("\\\n", " ").splitlines():
             line = line.removeprefix("$ ").split(" #")[0].strip()
-            if line and not line.startswith(("prefgym:", "#")):
+            if line and not line.startswith(("prefgym:", "#")) and " [--" not in line:
                 found.append((where, line))
     return found
 
@@ -93,8 +96,9 @@ def test_a_docs_command_parses(command):
 
     try:
         build_parser().parse_args(shlex.split(command)[1:])
-    except SystemExit as exit:
-        pytest.fail(f"{command!r} does not parse (exit {exit.code})")
+    except SystemExit as exit:  # `prefgym --help` prints its help and exits 0
+        if exit.code != 0:
+            pytest.fail(f"{command!r} does not parse (exit {exit.code})")
 
 
 def test_the_docs_scripts_exist():
@@ -141,7 +145,7 @@ def test_every_flag_the_docs_name_exists():
              for option in action.option_strings}
     for script in (ROOT / "scripts").glob("*.py"):
         known |= set(re.findall(r'"(--[\w-]+)"', script.read_text(encoding="utf-8")))
-    unknown = [(doc.name, flag) for doc in DOCS
+    unknown = [(doc.name, flag) for doc in [*DOCS, README]
                for line in doc.read_text(encoding="utf-8").splitlines() if "ray start" not in line
                for flag in re.findall(r"(?<![\w-])(--[a-z][\w-]*)", line) if flag not in known]
     assert unknown == []
@@ -158,7 +162,7 @@ def _anchors(page: Path) -> set[str]:
 
 def test_every_link_of_the_docs_leads_somewhere():
     broken = []
-    for doc in [*DOCS, ROOT / "README.md"]:
+    for doc in [*DOCS, README]:
         for target, anchor in re.findall(r"\]\(([^)#\s]*)(?:#([^)\s]+))?\)",
                                           doc.read_text(encoding="utf-8")):
             if target.startswith(("http://", "https://")):
