@@ -181,6 +181,18 @@ def test_cloning_makes_the_policy_agree_with_the_expert():
     assert after["loss"] < np.log(16)
 
 
+def random_decisions() -> tuple:
+    """A fresh candidate policy and 4 decisions of the random expert (observations, actions,
+    masks) on a small synthetic env: what clone's refusals are tried on."""
+    from prefgym.learned.imitation import expert_decisions
+    from prefgym.learned.sb3_policy import CandidatePolicy
+
+    env_options = {"budget": 3, "num_candidates": 6, "pool_size": 20, "num_samples": 50}
+    env = gym.make("prefgym/Synthetic-v0", **env_options)
+    data = expert_decisions("random", "prefgym/Synthetic-v0", env_options, 4, 0)
+    return CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4), *data
+
+
 @pytest.mark.parametrize("options, error, name", [
     ({"learning_rate": float("nan")}, ValueError, "learning_rate"),  # torch's, unnamed
     ({"learning_rate": -1.0}, ValueError, "learning_rate"),
@@ -189,13 +201,9 @@ def test_cloning_makes_the_policy_agree_with_the_expert():
     ({"seed": -1}, ValueError, "seed"),  # numpy's "expected non-negative integer"
 ])
 def test_clone_names_a_bad_learning_rate_or_seed(options, error, name):
-    from prefgym.learned.imitation import clone, expert_decisions
-    from prefgym.learned.sb3_policy import CandidatePolicy
+    from prefgym.learned.imitation import clone
 
-    env_options = {"budget": 3, "num_candidates": 6, "pool_size": 20, "num_samples": 50}
-    env = gym.make("prefgym/Synthetic-v0", **env_options)
-    data = expert_decisions("random", "prefgym/Synthetic-v0", env_options, 4, 0)
-    policy = CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    policy, *data = random_decisions()
     with pytest.raises(error, match=f"^{name}: "):
         clone(policy, *data, epochs=1, **options)
     with pytest.raises(TypeError, match=r"^policy: expected a MaskableActorCriticPolicy"):
@@ -205,14 +213,9 @@ def test_clone_names_a_bad_learning_rate_or_seed(options, error, name):
 def test_clone_names_decisions_that_are_none_or_do_not_line_up():
     # none was numpy's "Mean of empty slice" and a ZeroDivisionError; masks of other
     # decisions a numpy broadcast error
-    from prefgym.learned.imitation import clone, expert_decisions
-    from prefgym.learned.sb3_policy import CandidatePolicy
+    from prefgym.learned.imitation import clone
 
-    env_options = {"budget": 3, "num_candidates": 6, "pool_size": 20, "num_samples": 50}
-    env = gym.make("prefgym/Synthetic-v0", **env_options)
-    observations, actions, masks = expert_decisions("random", "prefgym/Synthetic-v0",
-                                                    env_options, 4, 0)
-    policy = CandidatePolicy(env.observation_space, env.action_space, lambda _: 3e-4)
+    policy, observations, actions, masks = random_decisions()
     with pytest.raises(ValueError, match=r"^actions: expected at least one decision"):
         clone(policy, {k: v[:0] for k, v in observations.items()}, actions[:0], masks[:0])
     with pytest.raises(ValueError, match=r"^masks: expected one row per action \(4\), got 3"):
