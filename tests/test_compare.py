@@ -728,12 +728,6 @@ def test_a_ray_address_with_no_cluster_is_one_line(tmp_path):
     assert "--ray-address: cannot join a Ray cluster at 'auto'" in _one_error_line(result)
 
 
-@pytest.mark.parametrize("path", [None, 3, ["results.json"]])
-def test_load_results_names_a_path_that_is_not_a_file_name(path):
-    with pytest.raises(TypeError, match="^path: expected a file path"):
-        load_results(path)
-
-
 def test_load_results_names_a_file_that_is_not_json(tmp_path):
     (tmp_path / "results.json").write_text("not json")
     with pytest.raises(ValueError, match="^path: .* is not a results.json"):
@@ -763,15 +757,6 @@ def test_a_config_that_is_not_a_compare_config_is_refused_before_the_folder_is_m
         assert not out.exists()
 
 
-@pytest.mark.parametrize("out", [None, 5, ["run"]])
-def test_an_out_folder_that_is_not_a_path_is_named(out):
-    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
-    from prefgym.benchmark import EpisodeStore
-
-    with pytest.raises(TypeError, match=r"^out: expected a file path"):
-        EpisodeStore(out, SMALL)
-
-
 @pytest.mark.parametrize("figure_name", ["tau", None, 0])
 def test_learning_figure_names_an_unknown_figure(figure_name):
     # it was a bare KeyError: 'tau'
@@ -789,10 +774,23 @@ def test_learning_figure_of_no_episodes_says_so():
         learning_figure([])
 
 
-@pytest.mark.parametrize("out_dir", [None, 5])
-def test_write_report_names_an_out_dir_that_is_not_a_path(out_dir):
-    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
+def _write_report(out_dir):
     from prefgym.report import write_report
 
-    with pytest.raises(TypeError, match=r"^out_dir: expected a file path"):
-        write_report(out_dir, compare(SMALL, progress=False), 1.0, {})
+    write_report(out_dir, compare(SMALL, progress=False), 1.0, {})
+
+
+def _episode_store(out):
+    from prefgym.benchmark import EpisodeStore
+
+    EpisodeStore(out, SMALL)
+
+
+@pytest.mark.parametrize("bad", [None, 3, ["results.json"]])
+@pytest.mark.parametrize("call, name", [(load_results, "path"), (_episode_store, "out"),
+                                        (_write_report, "out_dir")],
+                         ids=["load_results", "EpisodeStore", "write_report"])
+def test_a_path_argument_that_is_not_a_path_is_named(call, name, bad):
+    # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
+    with pytest.raises(TypeError, match=rf"^{name}: expected a file path"):
+        call(bad)
