@@ -227,7 +227,7 @@ def test_every_registered_id_has_the_native_vector_env(env_id):
     ({"budget": 0}, "budget"), ({"max_episode_steps": 0}, "max_episode_steps"),
 ])
 def test_unsupported_options_are_refused_by_name(options, name):
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(ValueError, match=f"^{name}: "):
         QuerySelectionVectorEnv(2, **options)
 
 
