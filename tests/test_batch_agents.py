@@ -108,7 +108,7 @@ def test_bad_arguments_name_the_argument():
         parallel_env(batch_size=2.0, **SMALL)
     with pytest.raises(ValueError, match="action_mode: .*'candidates'"):
         parallel_env(batch_size=3, action_mode="slates", **SMALL)
-    with pytest.raises(ValueError, match="max_episode_steps: .*budget"):  # was not applied
+    with pytest.raises(ValueError, match="^max_episode_steps: .*budget"):  # was not applied
         parallel_env(batch_size=3, max_episode_steps=2, **SMALL)
     slates = gym.make("prefgym/Synthetic-v0", batch_size=3, action_mode="slates", **SMALL)
     with pytest.raises(ValueError, match="env: .*action_mode='candidates'"):

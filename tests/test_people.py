@@ -298,16 +298,17 @@ def test_a_nan_standardisation_is_reported_as_nan(pools) -> None:
     records = [dict(record, pool=dict(record["pool"], scale=[float("nan")] * home.dim))
                for record in home.metadata]
     pool = TrajectorySet(home.features, records, home.feature_names)
-    with pytest.raises(ValueError, match="metadata 'pool' scale.*NaN"):
+    with pytest.raises(ValueError, match=r"^pool \(metadata 'pool' scale\): contains NaN"):
         make_person("driver_speed_band", pool, np.random.default_rng(0))
     assert "driver_speed_band" not in people_for(pool)
     records[5] = dict(records[5], pool=dict(home.metadata[5]["pool"]))  # one finite, others NaN
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(ValueError, match=r"^pool \(metadata 'pool' scale\): contains NaN"):
         make_person("driver_speed_band", TrajectorySet(home.features, records, home.feature_names),
                     np.random.default_rng(0))
     records = [dict(record, pool=dict(record["pool"])) for record in home.metadata]
     records[5]["pool"]["scale"] = [2.0] * home.dim  # finite, but another standardisation
-    with pytest.raises(ValueError, match="different standardisations"):
+    with pytest.raises(ValueError, match="^pool: its trajectories carry different "
+                                         "standardisations"):
         make_person("driver_speed_band", TrajectorySet(home.features, records, home.feature_names),
                     np.random.default_rng(0))
 
