@@ -559,7 +559,7 @@ def test_one_process_at_a_time_writes_a_results_folder(tmp_path):
             "--out"]
         assert not (out / EPISODES_FILE).exists()
     assert len(compare(SMALL, out)) == 2  # the folder is free again
-    with pytest.raises(ValueError, match="holds results of a different configuration"):
+    with pytest.raises(ValueError, match=r"^out: .* holds results of a different configuration"):
         EpisodeStore(out, other)
     EpisodeStore(out, SMALL).close()  # a refused store let the lock go
 
@@ -603,7 +603,7 @@ def test_on_finish_sees_the_whole_folder_under_its_lock(tmp_path):
 
     def finish(episodes):
         seen.append([(e["policy"], e["seed"]) for e in episodes])
-        with pytest.raises(ValueError, match="another prefgym compare is writing"):
+        with pytest.raises(ValueError, match="^out: another prefgym compare is writing into"):
             compare(SMALL, out, progress=False)
 
     ran = compare(SMALL, out, progress=False, on_finish=finish)

@@ -411,7 +411,7 @@ def test_a_bad_seed_raises_the_single_envs_error(seed):
     with pytest.raises(expected.type) as in_list:
         vector.reset(seed=[0, seed])
     assert str(in_list.value) == str(expected.value)
-    with pytest.raises(expected.type):
+    with pytest.raises(expected.type, match="^seed: "):
         vector.reset(seed=seed)
 
 
