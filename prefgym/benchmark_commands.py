@@ -19,6 +19,7 @@ def _run_compare(args: argparse.Namespace) -> None:
     from prefgym.benchmark import CompareConfig, compare, default_config
     from prefgym.queries import make_query_type
     from prefgym.report import (
+        few_seeds_note,
         format_paired,
         format_table,
         paired_differences,
@@ -58,7 +59,11 @@ def _run_compare(args: argparse.Namespace) -> None:
     ran = compare(config, args.out, workers=args.workers, backend=args.backend,
                   ray_address=args.ray_address, progress=not args.quiet, on_finish=report)
     episodes, paths = written["episodes"], written["paths"]
-    print(format_table(summarize(episodes, max_bits)))
+    rows = summarize(episodes, max_bits)
+    print(format_table(rows))
+    note = few_seeds_note(rows)
+    if note:
+        print(note)
     paired = paired_differences(episodes)
     if paired:
         print(f"\n{format_paired(paired)}")

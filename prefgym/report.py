@@ -184,6 +184,23 @@ TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ
 """Printed once under :func:`format_table`'s table."""
 
 
+FEW_SEEDS = 10
+"""Below this many seeds compare's printed report warns that its intervals are too narrow."""
+
+
+def few_seeds_note(rows: Sequence[dict[str, Any]]) -> str | None:
+    """A warning line when a summary row (:func:`summarize`) has 2 to :data:`FEW_SEEDS` − 1
+    seeds, else None. A percentile-bootstrap interval of a mean is too narrow on a few
+    values: at 5 seeds a 95 % interval holds the true mean ~84 % of the time for normal
+    values (``scripts/bootstrap_coverage.py``)."""
+    fewest = min((r["seeds"] for r in rows), default=FEW_SEEDS)
+    if not 2 <= fewest < FEW_SEEDS:
+        return None  # one seed prints no interval at all
+    return (f"Only {fewest} seeds: these 95 % intervals are too narrow to support a claim "
+            "(a bootstrap interval of a mean covers it ~84 % of the time at 5 seeds, ~50 % "
+            "at 2); use --seeds 20 or more.")
+
+
 def _regret_name(row: dict[str, Any]) -> str:
     """A summary row's final regret, ``regret@<budget>``."""
     return next(name for name in row if name.startswith("regret@") and "_" not in name)

@@ -248,6 +248,30 @@ def test_the_table_says_once_what_its_numbers_are(tmp_path):
     assert result.stdout.count(TABLE_NOTE) == 1
     assert "95 % bootstrap interval over seeds" in TABLE_NOTE
     assert "the most one answer can carry" in TABLE_NOTE
+    assert result.stdout.count("Only 2 seeds: these 95 % intervals are too narrow") == 1
+
+
+def test_few_seeds_are_warned_about_from_two_to_nine():
+    from prefgym.report import few_seeds_note
+
+    assert few_seeds_note([{"seeds": 20}, {"seeds": 10}]) is None
+    assert few_seeds_note([{"seeds": 1}]) is None  # one seed prints no interval to distrust
+    assert few_seeds_note([{"seeds": 20}, {"seeds": 5}]).startswith("Only 5 seeds:")
+    assert few_seeds_note([]) is None
+
+
+def test_a_bootstrap_interval_of_two_values_covers_the_mean_half_the_time():
+    # with two values the 95 % percentile interval is [min, max], which holds the mean of a
+    # symmetric distribution with probability 1/2: the coverage script's first figure
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "bootstrap_coverage", Path(__file__).parents[1] / "scripts" / "bootstrap_coverage.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    values = np.random.default_rng(0).standard_normal((2, 4000))
+    assert script.coverage(values, 0.0) == pytest.approx(0.5, abs=0.025)
+    assert script.coverage(values, 10.0) == 0.0
 
 
 def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tmp_path):
