@@ -67,6 +67,29 @@ def as_feature_rows(value: Any, dim: int | None = None, name: str = "features") 
     return array
 
 
+def as_feature_names(value: Any, dim: int | None = None,
+                     name: str = "feature_names") -> list[str] | None:
+    """``value``, one name per feature column (``dim`` of them when given, else at least
+    one), as a new list of str, or None for None; else a TypeError naming ``name`` (a str,
+    bytes or a dict, whose characters or keys were taken for names, something not iterable,
+    or names that are not str) or a ValueError (the wrong number of names). Any iterable is
+    read once: a generator, an array of str."""
+    if value is None:
+        return None
+    wanted = "a list of names" if dim is None else f"a sequence of {dim} names"
+    if isinstance(value, str | bytes | Mapping) or not isinstance(value, Iterable):
+        raise TypeError(f"{name}: expected {wanted} or None, got {type(value).__name__}")
+    names = list(value)
+    odd = [n for n in names if not isinstance(n, str)]
+    if odd:
+        raise TypeError(f"{name}: expected {wanted} (each a str), got {odd[0]!r} among them")
+    if dim is not None and len(names) != dim:
+        raise ValueError(f"{name}: expected {dim} names, got {len(names)}")
+    if not names:
+        raise ValueError(f"{name}: expected a name per feature, got none")
+    return [str(n) for n in names]  # an array's numpy str as a str
+
+
 def as_vector(value: Any, name: str, dim: int | None = None) -> np.ndarray:
     """A finite float64 vector, optionally of length ``dim``."""
     try:

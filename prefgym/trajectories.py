@@ -16,7 +16,12 @@ from typing import Any
 import numpy as np
 
 from prefgym._files import replaced_atomically
-from prefgym._validation import as_feature_matrix, as_path, as_step_features
+from prefgym._validation import (
+    as_feature_matrix,
+    as_feature_names,
+    as_path,
+    as_step_features,
+)
 
 _FORMAT_VERSION = 2  # 2: metadata values equal in every record are stored once
 
@@ -82,18 +87,9 @@ class TrajectorySet:
             if not all(isinstance(m, Mapping) for m in metadata):
                 raise TypeError("metadata: every entry must be a dict")
             records = [dict(m) for m in metadata]
-        if feature_names is None:
+        names = as_feature_names(feature_names, matrix.shape[1])
+        if names is None:
             names = [f"f{j}" for j in range(matrix.shape[1])]
-        else:
-            if isinstance(feature_names, str | bytes) or not hasattr(feature_names, "__iter__"):
-                # a str of d characters was d one-letter names
-                raise TypeError(f"feature_names: expected a sequence of {matrix.shape[1]} "
-                                f"names, got {type(feature_names).__name__}")
-            names = [str(n) for n in feature_names]
-            if len(names) != matrix.shape[1]:
-                raise ValueError(
-                    f"feature_names: expected {matrix.shape[1]} names, got {len(names)}"
-                )
         matrix = matrix.copy()
         matrix.flags.writeable = False
         self._features = matrix

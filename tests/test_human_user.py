@@ -84,8 +84,14 @@ def test_human_user_stops_cleanly_on_quit_and_end_of_input():
 def test_feature_table_and_bad_names():
     table = feature_table(query(Preference(2)), ["a", "b"])
     assert table.splitlines()[1].split() == ["a", "+0.00", "+2.00"]
-    with pytest.raises(ValueError, match="feature_names"):
+    with pytest.raises(ValueError, match="^feature_names: expected 2 names, got 1$"):
         feature_table(query(Preference(2)), ["a"])
+    # "ab" was the names a and b; no names at all were refused only when a slate was shown
+    with pytest.raises(TypeError, match="^feature_names: expected a sequence of 2 names or "
+                                        "None, got str$"):
+        feature_table(query(Preference(2)), "ab")
+    with pytest.raises(ValueError, match="^feature_names: expected a name per feature"):
+        HumanUser(feature_names=[])
     with pytest.raises(TypeError, match="query"):
         HumanUser().show("not a query")
 
@@ -293,8 +299,9 @@ def test_export_errors_name_its_file_argument_not_a_library_name(tmp_path):
             f"prefgym: error: {message}"]
 
 
-@pytest.mark.parametrize("names", ["speed", 2.5, True, object()])
+@pytest.mark.parametrize("names", ["speed", 2.5, True, object(), {"a": 1}, ["a", None]])
 def test_human_user_names_feature_names_that_are_not_a_list_of_names(names):
+    # a dict was its keys, None the name "None" (as rollout_pool and TrajectorySet refuse)
     with pytest.raises(TypeError, match="^feature_names: expected a list of names"):
         HumanUser(feature_names=names)
     assert HumanUser(feature_names=("a", "b")).feature_names == ["a", "b"]

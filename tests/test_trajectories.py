@@ -353,9 +353,10 @@ def test_wrong_feature_names_length(names) -> None:
         TrajectorySet(FEATURES, feature_names=names)
 
 
-@pytest.mark.parametrize("names", ["abc", b"abc", 3, True])
+@pytest.mark.parametrize("names", ["abc", b"abc", 3, True, {"a": 1, "b": 2, "c": 3}, [1, 2, 3]])
 def test_feature_names_that_are_not_a_sequence_of_names(names) -> None:
-    # "abc" was the names a, b, c; 3 was "'int' object is not iterable"
+    # "abc" was the names a, b, c; 3 was "'int' object is not iterable"; a dict was its keys
+    # and [1, 2, 3] the names "1", "2", "3" (rollout_pool refused both)
     with pytest.raises(TypeError, match="^feature_names: expected a sequence of 3 names"):
         TrajectorySet(FEATURES, feature_names=names)
     assert TrajectorySet(FEATURES, feature_names=("a", "b", "c")).feature_names == ["a", "b", "c"]

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any, TextIO
 
-from prefgym._validation import boolean
+from prefgym._validation import as_feature_names, boolean
 from prefgym.queries import EQUAL, FullRanking, Preference, Query, QueryType, WeakComparison
 
 SKIP = ("s", "skip")
@@ -82,11 +82,8 @@ def question_text(query_type: QueryType) -> str:
 
 def feature_table(query: Query, feature_names: Sequence[str] | None = None) -> str:
     """The slate's features as a text table, one column per member numbered from 1."""
-    names = list(feature_names) if feature_names is not None else [
+    names = as_feature_names(feature_names, query.features.shape[1]) or [
         f"f{j}" for j in range(query.features.shape[1])]
-    if len(names) != query.features.shape[1]:
-        raise ValueError(f"feature_names: expected {query.features.shape[1]} names, "
-                         f"got {len(names)}")
     width = max(len(n) for n in names)
     lines = [" " * width + "".join(f"{i:>10}" for i in range(1, query.query_type.size + 1))]
     for name, column in zip(names, query.features.T, strict=True):
@@ -123,12 +120,8 @@ class HumanUser:
         output: TextIO | None = None,
         allow_skip: bool = True,
     ) -> None:
-        if feature_names is not None and (isinstance(feature_names, str | bytes)
-                                          or not isinstance(feature_names, Iterable)):
-            # a str was split into one-letter names; 2.5 "'float' object is not iterable"
-            raise TypeError(f"feature_names: expected a list of names or None, got "
-                            f"{type(feature_names).__name__}")
-        self.feature_names = None if feature_names is None else [str(n) for n in feature_names]
+        # a str was split into one-letter names; 2.5 "'float' object is not iterable"
+        self.feature_names = as_feature_names(feature_names)
         self.clips = clips
         # a file name ("answers.txt") was kept, then "'str' object has no attribute
         # 'readline'" at the first question, after the question was shown

@@ -18,7 +18,7 @@ import os
 import pickle
 import shutil
 import sys
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,13 @@ from tqdm.auto import tqdm
 
 from prefgym._backends import check_backend, run_tasks
 from prefgym._files import lock_file, recipe_digest, replaced_atomically
-from prefgym._validation import as_feature_matrix, boolean, positive_int, renamed
+from prefgym._validation import (
+    as_feature_matrix,
+    as_feature_names,
+    boolean,
+    positive_int,
+    renamed,
+)
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
 from prefgym.sources.rollout import (
     FeatureFn,
@@ -266,15 +272,9 @@ def rollout_pool(
         raise TypeError("policy: expected a callable policy(observation, env, rng) -> action")
     if probe is not None and not callable(probe):
         raise TypeError("probe: expected a callable probe(env) -> dict, or None")
-    if feature_names is not None:  # as a list: an array's truth value was ambiguous, after
-        # the rollouts, and a generator was used up by this check
-        if isinstance(feature_names, str | Mapping) or not isinstance(feature_names, Iterable):
-            raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
-        feature_names = list(feature_names)
-        if not all(isinstance(n, str) for n in feature_names):
-            raise TypeError(f"feature_names: expected a list of names, got {feature_names!r}")
-        if not feature_names:
-            raise ValueError("feature_names: expected a name per feature, got none")
+    # as a list: an array's truth value was ambiguous, after the rollouts, and a generator
+    # was used up by the check
+    feature_names = as_feature_names(feature_names)
     if env_kwargs is not None and not isinstance(env_kwargs, Mapping):  # was dict()'s error
         raise TypeError(f"env_kwargs: expected a dict of keyword arguments or None, got "
                         f"{type(env_kwargs).__name__}")
