@@ -380,12 +380,19 @@ def test_the_synthetic_ids_name_takes_the_synthetic_pool_options():
     ({"dim": None}, TypeError, "^dim: expected an integer"),
     ({"dim": 0}, ValueError, "^dim: expected an integer ≥ 1"),  # was named "features"
     ({"rng": "abc"}, TypeError, "^rng: expected a numpy.random.Generator"),
-    ({"rng": -1}, ValueError, "^rng: expected a numpy.random.Generator"),
+    ({"rng": -1}, ValueError, "^rng: expected an int ≥ 0 or None, got -1$"),
+    # as every other rng: a list of ints and True (seed 1) were taken here alone
+    ({"rng": [1, 2]}, TypeError, "^rng: expected a numpy.random.Generator, an int seed or "
+                                 "None, got list$"),
+    ({"rng": True}, TypeError, "^rng: expected a numpy.random.Generator, an int seed or "
+                               "None, got bool$"),
 ])
 def test_synthetic_pool_names_a_bad_argument(arguments, error, message):
     with pytest.raises(error, match=message):
         pg.envs.synthetic_pool(**arguments)
-    assert pg.envs.synthetic_pool(np.int64(5), 2, [1, 2]).features.shape == (5, 2)
+    pool = pg.envs.synthetic_pool(np.int64(5), 2, np.int64(3))
+    np.testing.assert_array_equal(pool.features,
+                                  np.random.default_rng(3).standard_normal((5, 2)))
 
 
 def test_true_weights_beside_a_user_are_refused():

@@ -11,6 +11,7 @@ import numpy as np
 
 from prefgym import fast_scores
 from prefgym._validation import (
+    as_generator,
     boolean,
     choice,
     positive_float,
@@ -48,13 +49,8 @@ def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> Trajecto
     """A pool of random linear features Φ ~ N(0, I), shape (pool_size, dim)."""
     pool_size = positive_int(pool_size, "pool_size")  # 2.5 or None were numpy's errors
     dim = positive_int(dim, "dim")
-    try:
-        generator = np.random.default_rng(rng)  # a seed sequence or a list of ints too
-    except (TypeError, ValueError) as error:
-        kind = ValueError if isinstance(error, ValueError) else TypeError  # -1: a value
-        raise kind(f"rng: expected a numpy.random.Generator, a seed ≥ 0 or None, got "
-                   f"{rng!r}") from error
-    return TrajectorySet(generator.standard_normal((pool_size, dim)))
+    # as every rng: a list of ints or a seed sequence, and True (seed 1), were taken here alone
+    return TrajectorySet(as_generator(rng).standard_normal((pool_size, dim)))
 
 
 def resolve_trajectories(trajectories: Any, config: dict[str, Any]) -> TrajectorySet:
