@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prefgym._numerics import logsumexp
 from prefgym._validation import is_real
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import DEMO_CHUNK_ELEMENTS, Belief, demonstration_log_normalisers
@@ -77,12 +78,16 @@ def demonstration_information(belief: Belief, pool: TrajectorySet) -> float:
         raise ValueError(f"pool: features have d = {pool.dim}, the belief d = {belief.dim}")
     # The information is a sum over the answers (each trajectory's term ≥ 0): the
     # log-probabilities are made for a few thousand trajectories at a time.
-    normalisers = demonstration_log_normalisers(belief.samples, pool.features,
-                                                belief.beta_demo)  # (M,)
     step = max(1, DEMO_CHUNK_ELEMENTS // belief.num_samples)
+    # in one chunk (M·N ≤ 2²⁰, every bundled pool) the normalisers are the logsumexp of the
+    # very utilities scored: taken from them, not made a second time
+    normalisers = None if step >= len(pool) else demonstration_log_normalisers(
+        belief.samples, pool.features, belief.beta_demo)  # (M,)
     total = 0.0
     for start in range(0, len(pool), step):
         scaled = belief.beta_demo * (belief.samples @ pool.features[start:start + step].T)
+        if normalisers is None:
+            normalisers = logsumexp(scaled)
         log_probs = scaled - normalisers[:, None]  # (M, n)
         total += float(mutual_information(log_probs[None], belief.weights)[0])
     return total
