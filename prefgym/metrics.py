@@ -345,7 +345,7 @@ def _belief_and_truth(belief: Any, pool: Any, true_rewards: Any,
         raise ValueError(f"pool: expected at least {minimum} trajectories to rank, "
                          f"got {len(pool)}")
     truth = as_vector(true_rewards, "true_rewards", len(pool))
-    return mean_utilities(belief, pool.features), truth
+    return pool_mean_utilities(belief, pool), truth
 
 
 def kendall_tau(belief: UtilityBelief, pool: TrajectorySet, true_rewards: Any) -> float:

@@ -183,6 +183,10 @@ def test_tau_rho_of_a_belief_use_its_mean_utilities(belief) -> None:
         scipy.stats.spearmanr(means, truth).statistic, abs=1e-12)
     with pytest.raises(ValueError, match=r"true_rewards: expected shape \(40,\)"):
         kendall_tau(belief, pool, truth[:-1])
+    # a pool of another d was named "features", an argument none of them has
+    for measure in (kendall_tau, spearman_rho, utility_regret):
+        with pytest.raises(ValueError, match="^pool: features have d = 2, the belief d = 3$"):
+            measure(belief, TrajectorySet(np.ones((40, 2))), truth)
     with pytest.raises(ValueError, match="true_rewards: contains NaN"):
         spearman_rho(belief, pool, np.full(40, np.inf))
     with pytest.raises(ValueError, match="pool: expected at least 2"):
