@@ -157,6 +157,30 @@ def test_the_terminal_shows_the_table_at_once_then_each_clip_as_it_is_ready(pool
     assert len(out.chunks) == 3 and out.chunks[1].startswith("clip 1: ")
 
 
+def test_a_clip_that_fails_costs_only_its_own_trajectory(pool, tmp_path, caplog):
+    # one failed render turned clips off for the rest of the session: every later question
+    # went without its video
+    from prefgym.trajectories import TrajectorySet
+
+    records = [dict(record) for record in pool.metadata]
+    records[1]["raw_features"] = [0.0, 0.0, 0.0]  # its replay does not reproduce it
+    broken = TrajectorySet(pool.features, records)
+    store = ClipStore(broken, tmp_path / "clips", cache=False)
+    out = Chunks()
+    person = HumanUser(pool.feature_names, store, output=out)
+    with caplog.at_level("WARNING", logger="prefgym.human.clips"):
+        person.show(Query.from_pool(Preference(2), [1, 2], broken))
+        assert out.chunks[-1] == f"clip 2: {store.path(2)}\n"  # the other one is shown
+        assert "clip 1" not in "".join(out.chunks)
+        assert store.path(1) is None  # asked again: no second render, no second warning
+    [warning] = [record.getMessage() for record in caplog.records]
+    assert warning.startswith("no clip of trajectory 1 (ValueError: record: the replayed raw "
+                              "features differ from its raw_features")
+    assert warning.endswith("); showing its features only")
+    assert store.available and store.ready(1)
+    assert store.path(0).read_bytes()[:6] == b"GIF89a"  # and the later ones still render
+
+
 def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):
     monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path / "cache"))
     session = Session.create(tmp_path / "s.jsonl", SessionConfig(

@@ -8,8 +8,9 @@ pygame surfaces) from clip to clip. :meth:`ClipStore.prefetch` queues clips as s
 is chosen; :meth:`ClipStore.path` moves a clip to the front of the queue and waits for it.
 A clip is cached under ``<cache_dir()>/clips/`` by a hash of its record and its look, so every
 session on the same pool reuses it, and linked into the store's folder. A pool without
-replay records (such as the synthetic one), or a machine without the simulator, has no clips;
-callers then show the feature table alone.
+replay records (such as the synthetic one) has no clips, and a trajectory whose clip cannot be
+rendered (its replay fails, the simulator or renderer is missing) has none either — a warning
+names it once, the other trajectories' clips still render; callers then show the feature table.
 """
 
 from __future__ import annotations
@@ -95,6 +96,13 @@ class _RenderThread:
 _RENDERER = _RenderThread()
 
 
+def _done(result: Any) -> Future:
+    """A future that already holds ``result``."""
+    future: Future = Future()
+    future.set_result(result)
+    return future
+
+
 def _record_key(value: Any) -> Any:
     return value.tolist() if hasattr(value, "tolist") else str(value)
 
@@ -142,17 +150,21 @@ class ClipStore:
 
     def path(self, index: int) -> Path | None:
         """The clip of trajectory ``index``, rendered first if needed (ahead of the queue);
-        None when there is none."""
+        None when there is none: no replay records, or its rendering failed (a warning names
+        the trajectory and the error, once; the other trajectories' clips still render)."""
         future = self._clip(index, urgent=True)
         if not self.available:
             return None
         try:
             return future.result()
-        except Exception as error:  # a missing simulator or renderer: fall back to tables
-            if self.available:
-                _log.warning("no clips for this pool (%s: %s); showing features only",
-                             type(error).__name__, error)
-            self.available = False
+        except Exception as error:  # its replay fails, a missing renderer: its features only
+            with self._lock:
+                first = self._clips.get(index) is future
+                if first:  # asked again: None at once, no second warning
+                    self._clips[index] = _done(None)
+            if first:
+                _log.warning("no clip of trajectory %d (%s: %s); showing its features only",
+                             index, type(error).__name__, error)
             return None
 
     def _clip(self, index: int, urgent: bool) -> Future:
@@ -166,8 +178,7 @@ class ClipStore:
                 # other clips under the same index
                 target = self.directory / f"{index}-{key[:16]}.gif"
                 if target.exists() or not self.available:
-                    future = Future()
-                    future.set_result(target)
+                    future = _done(target)
                 else:
                     source = clip_cache_dir() / f"{key}.gif" if self.cache else target
                     future = _RENDERER.submit(partial(self._render, index, source, target),
