@@ -328,6 +328,19 @@ def test_bad_input_names_the_argument():
         load_pool("nope")
 
 
+def test_unknown_names_list_the_known_ones_readably(capsys):
+    # "expected one of ['driver', 'mountaincar', …]": a Python list, unlike every other message
+    from prefgym.cli import main
+
+    assert main(["build-pool", "nope"]) == 2
+    assert capsys.readouterr().err == (
+        "prefgym: error: domain: unknown domain 'nope'; expected one of driver, mountaincar, "
+        "lunarlander, swimmer, halfcheetah, reacher, multiwalker\n")
+    with pytest.raises(ValueError, match="^name: unknown bundled pool 'nope'; expected one of "
+                                         r"[a-z]+(, [a-z]+)+$"):
+        load_pool("nope")
+
+
 @pytest.mark.parametrize("name", [None, 3, np.empty(0), np.array(["driver", "swimmer"]),
                                   Path("driver")])
 def test_load_pool_names_a_name_not_a_str(name):

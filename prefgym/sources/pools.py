@@ -42,7 +42,7 @@ def load_pool(name: str) -> TrajectorySet:
         raise TypeError(f"name: expected a bundled pool name (a str), got {type(name).__name__}")
     if name not in BUNDLED_POOLS.values():
         raise ValueError(f"name: unknown bundled pool {name!r}; "
-                         f"expected one of {sorted(BUNDLED_POOLS.values())}")
+                         f"expected one of {', '.join(sorted(BUNDLED_POOLS.values()))}")
     resource = resources.files("prefgym.sources") / "data" / f"{name}.npz"
     with resources.as_file(resource) as path:
         return TrajectorySet.load(path)

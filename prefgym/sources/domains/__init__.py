@@ -75,7 +75,8 @@ class Domain:
 def get_domain(name: str) -> Domain:
     """The built-in domain called ``name`` (imports its simulator)."""
     if not isinstance(name, str) or name not in _MODULES:  # a list was "unhashable"
-        raise ValueError(f"domain: unknown domain {name!r}; expected one of {list(DOMAIN_NAMES)}")
+        raise ValueError(f"domain: unknown domain {name!r}; expected one of "
+                         f"{', '.join(DOMAIN_NAMES)}")
     module_name, extra = _MODULES[name]
     try:
         module = importlib.import_module(f"prefgym.sources.domains.{module_name}")
