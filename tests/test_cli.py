@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 
@@ -99,6 +100,8 @@ def test_every_option_of_every_command_says_what_it_does_and_its_default():
             assert shown in text
             if not any(action.default is unset for unset in (None, False, argparse.SUPPRESS)):
                 assert "default" in shown, f"{name} {action.option_strings}: no default shown"
+            # one form, the formatter's: "(default 15)" by hand read apart from "(default: 15)"
+            assert not re.search(r"\bdefault(?!: )", shown), (name, shown)
             if action.choices:  # listed in the usage, or in the help when named by a metavar
                 listed = ("{" + ",".join(action.choices) + "}" in text
                           or ", ".join(action.choices) in shown)
@@ -107,6 +110,11 @@ def test_every_option_of_every_command_says_what_it_does_and_its_default():
     assert "--query-type {preference,weak,ranking}" in train
     assert "--reward {alignment,ranking,info_gain}" in train
     assert "--env ID env id (default: prefgym/Synthetic-v0)" in train
+    serve = " ".join(commands["prefgym serve"].format_help().split())
+    assert "--port PORT port (0: any free port) (default: 8000)" in serve
+    assert "--budget T queries that teach the belief (default: 10)" in serve
+    render = " ".join(commands["prefgym render"].format_help().split())
+    assert "--fps FPS frames per second (default: 15)" in render
     compare = " ".join(commands["prefgym compare"].format_help().split())
     for shown in ("--seeds N how many seeds", "(default: 20)", "--budget T queries per "
                   "episode (default: 30)", "--workers W local processes (default: 2)",

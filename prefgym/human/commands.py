@@ -166,31 +166,31 @@ def _export(args: argparse.Namespace) -> None:
 
 def _session_options(parser: argparse.ArgumentParser) -> None:
     defaults = SessionConfig()
-    parser.add_argument("--env", metavar="ID", help=f"env id (default {defaults.env})")
+    parser.add_argument("--env", metavar="ID", help=f"env id (default: {defaults.env})")
     parser.add_argument("--policy", metavar="NAME",
                         help=f"one of {', '.join(ACQUISITIONS)}, or ppo:PATH "
-                             f"(default {defaults.policy})")
+                             f"(default: {defaults.policy})")
     parser.add_argument("--budget", type=at_least(1), metavar="T",
-                        help=f"queries that teach the belief (default {defaults.budget})")
+                        help=f"queries that teach the belief (default: {defaults.budget})")
     parser.add_argument("--query-type", choices=list(QUERY_TYPES),
                         help="best-of-K, A/B/about equal, or a full ranking "
-                             f"(default {defaults.query_type})")
+                             f"(default: {defaults.query_type})")
     parser.add_argument("--query-size", type=at_least(2), metavar="K",
-                        help=f"trajectories per query (default {defaults.query_size})")
+                        help=f"trajectories per query (default: {defaults.query_size})")
     parser.add_argument("--holdout", type=at_least(0), metavar="N",
                         help="random queries asked after the budget to test the estimate "
-                             f"(default {defaults.holdout})")
+                             f"(default: {defaults.holdout})")
     parser.add_argument("--num-candidates", dest="candidates", type=count_or_all,
                         metavar="N|all",
                         help="random candidate queries a baseline scores per decision, or "
-                             f"'all' (every K-subset; default {defaults.candidates:,})")
+                             f"'all' (every K-subset; default: {defaults.candidates:,})")
     add_deprecated(parser, "--candidates", "--num-candidates")
     parser.add_argument("--seed", type=at_least(0), metavar="S",
                         help="seed of the session (default: drawn and recorded)")
     parser.add_argument("--participant", help="participant id, recorded in the file")
     parser.add_argument("--session", type=path_text, metavar="FILE",
                         help="session file (.jsonl); resumed if it exists "
-                             "(default prefgym-session-<time>.jsonl)")
+                             "(default: prefgym-session-<time>.jsonl)")
     parser.add_argument("--no-clips", action="store_true", help="show feature tables only")
     parser.add_argument("--no-skip", action="store_true", help="do not offer 'skip'")
     parser.set_defaults(error_names={"path": "session", "size": "query_size",
@@ -215,10 +215,10 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                     "random token); every answer is saved at once and --session FILE resumes.")
     _session_options(serve)
     serve.add_argument("--host", default="127.0.0.1",
-                       help="address to bind, IPv4 or IPv6 (default 127.0.0.1; anything but "
-                            "loopback is reachable from the network over plain HTTP)")
+                       help="address to bind, IPv4 or IPv6 (anything but loopback is reachable "
+                            "from the network over plain HTTP)")
     serve.add_argument("--port", type=at_least(0, 65535), default=8000,
-                       help="port (default 8000; 0 = any free port)")
+                       help="port (0: any free port)")
     serve.set_defaults(run=_serve)
 
     export = commands.add_parser(

@@ -73,7 +73,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                        "started here)")
     add_backend_arguments(build)
     build.add_argument("-o", "--output", type=path_text, default=None, metavar="FILE",
-                       help="output file (default <domain>.npz)")
+                       help="output file (default: <domain>.npz)")
     build.add_argument("--store-actions", action="store_true",
                        help="also store every action in the records (large files)")
     build.add_argument("--no-cache", action="store_true",
@@ -91,9 +91,9 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     render.add_argument("-o", "--output", type=path_text, required=True,
                         help="clip file (.gif or .mp4)")
     render.add_argument("--fps", type=positive_count, default=15,
-                        help="frames per second (default 15)")
+                        help="frames per second")
     render.add_argument("--stride", type=positive_count, default=1,
-                        help="keep every STRIDE-th frame and the last (default 1: all)")
+                        help="keep every STRIDE-th frame and the last (1: all)")
     render.add_argument("--frame-size", dest="size", type=at_least(16), default=None,
                         metavar="PIXELS",
                         help="at most about PIXELS×PIXELS (default: the env's own size)")
