@@ -115,6 +115,9 @@ def test_every_option_of_every_command_says_what_it_does_and_its_default():
     assert "--budget T queries that teach the belief (default: 10)" in serve
     render = " ".join(commands["prefgym render"].format_help().split())
     assert "--fps FPS frames per second (default: 15)" in render
+    for command in ("render", "build-pool", "export"):  # render's was "-o OUTPUT, --output OUTPUT"
+        assert "-o FILE, --output FILE" in commands[f"prefgym {command}"].format_help()
+    assert " -o FILE " in commands["prefgym render"].format_usage()
     compare = " ".join(commands["prefgym compare"].format_help().split())
     for shown in ("--seeds N how many seeds", "(default: 20)", "--budget T queries per "
                   "episode (default: 30)", "--workers W local processes (default: 2)",

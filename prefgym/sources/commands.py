@@ -88,7 +88,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
                     "MP4 with imageio-ffmpeg).")
     render.add_argument("pool", help="bundled pool name, prefgym/<Name>-v0 id or .npz path")
     render.add_argument("index", type=at_least(0), help="trajectory index in the pool")
-    render.add_argument("-o", "--output", type=path_text, required=True,
+    render.add_argument("-o", "--output", type=path_text, required=True, metavar="FILE",
                         help="clip file (.gif or .mp4)")
     render.add_argument("--fps", type=positive_count, default=15,
                         help="frames per second")
