@@ -440,15 +440,16 @@ class Query:
         features.flags.writeable = False
         object.__setattr__(self, "features", features)
         if self.slate is not None:  # what the optimizer leaves out as asked: one per member
-            try:
-                slate = tuple(self.slate)
+            wanted = f"{features.shape[0]} distinct pool indices ≥ 0, one per row of features"
+            try:  # a str or bytes iterates, as letters or small ints
+                slate = None if isinstance(self.slate, str | bytes) else tuple(self.slate)
             except TypeError:  # not iterable: "'int' object is not iterable"
                 slate = None
-            if (slate is None or len(slate) != features.shape[0]
-                    or not all(is_integer(i) and i >= 0 for i in slate)
-                    or len(set(slate)) != len(slate)):  # after: an array member is unhashable
-                raise ValueError(f"slate: expected {features.shape[0]} distinct pool indices "
-                                 f"≥ 0, one per row of features, got {self.slate!r}")
+            if slate is None or not all(is_integer(i) for i in slate):
+                raise TypeError(f"slate: expected {wanted} (integers), got {self.slate!r}")
+            if (len(slate) != features.shape[0] or not all(i >= 0 for i in slate)
+                    or len(set(slate)) != len(slate)):
+                raise ValueError(f"slate: expected {wanted}, got {self.slate!r}")
             object.__setattr__(self, "slate", tuple(int(i) for i in slate))
         if self.step_features is not None:
             object.__setattr__(self, "step_features",

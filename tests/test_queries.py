@@ -432,10 +432,13 @@ def test_weak_comparison_names_a_bad_size(size, error) -> None:
     assert WeakComparison(np.int64(2)).size == 2
 
 
-@pytest.mark.parametrize("slate", [3, 2.5, True, np.ones((2, 3)), [np.array([0, 1]), 1]])
+@pytest.mark.parametrize("slate", [3, 2.5, True, "x", "01", b"\x00\x01", [0, "1"], [0.0, 1.0],
+                                   [True, 2], np.ones((2, 3)), [np.array([0, 1]), 1]])
 def test_query_names_a_slate_that_is_not_indices(slate) -> None:
-    # an int was "'int' object is not iterable", an array "unhashable type: 'numpy.ndarray'"
-    with pytest.raises(ValueError, match="^slate: expected 2 distinct pool indices"):
+    # an int was "'int' object is not iterable", an array "unhashable type: 'numpy.ndarray'";
+    # then a ValueError for a wrong type, and bytes were taken as indices
+    with pytest.raises(TypeError, match="^slate: expected 2 distinct pool indices ≥ 0, one per "
+                                        r"row of features \(integers\), got "):
         Query(Preference(2), np.ones((2, 3)), slate)
     assert Query(Preference(2), np.ones((2, 3)), np.array([3, 1])).slate == (3, 1)
 
