@@ -289,6 +289,14 @@ def optional_callable(value: Any, name: str) -> Any:
     return value
 
 
+def attribute_name(value: Any, name: str) -> str:
+    """``value`` if it is a str (an attribute or method name), else a TypeError naming
+    ``name`` (getattr's was "attribute name must be string", naming nothing)."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected a name (a str), got {type(value).__name__}")
+    return value
+
+
 def as_path(value: Any, name: str = "path") -> Path:
     """A ``Path`` from a str or path-like ``value``, or a TypeError naming ``name`` (``Path(None)``
     was "expected str, bytes or os.PathLike object", naming nothing)."""

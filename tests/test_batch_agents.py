@@ -264,3 +264,14 @@ def test_agents_vec_env_names_indices_not_of_its_agents(indices, error):
     envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
     with pytest.raises(error, match=r"^indices: expected "):
         envs.get_attr("agents", indices=indices)
+
+
+def test_agents_vec_env_names_an_attribute_name_that_is_not_a_str():
+    # getattr's "attribute name must be string, not 'int'", naming no argument
+    envs = AgentsVecEnv.make(num_copies=2, batch_size=3, **SMALL)
+    for call in (envs.get_attr, lambda name: envs.set_attr(name, 1)):
+        with pytest.raises(TypeError, match=r"^attr_name: expected a name \(a str\), got int$"):
+            call(3)
+    with pytest.raises(TypeError, match=r"^method_name: expected a name \(a str\), got int$"):
+        envs.env_method(3)
+    assert envs.get_attr("render_mode", indices=[0]) == [None]

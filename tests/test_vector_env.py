@@ -553,6 +553,22 @@ def test_the_sb3_adapter_names_indices_not_of_its_envs(indices, error):
                                   envs.action_masks()[1])
 
 
+@pytest.mark.parametrize("name", [3, None, b"num_envs"])
+def test_the_sb3_adapter_names_an_attribute_name_that_is_not_a_str(name):
+    # getattr's "attribute name must be string, not 'int'", naming no argument
+    pytest.importorskip("stable_baselines3")
+    from prefgym.learned.vec_env import VectorEnvAdapter
+
+    envs = VectorEnvAdapter(native(2, AutoresetMode.SAME_STEP, budget=3))
+    got = type(name).__name__
+    for call in (envs.get_attr, envs.has_attr, lambda name: envs.set_attr(name, 1)):
+        with pytest.raises(TypeError, match=rf"^attr_name: expected a name \(a str\), got {got}$"):
+            call(name)
+    with pytest.raises(TypeError, match=rf"^method_name: expected a name \(a str\), got {got}$"):
+        envs.env_method(name)
+    assert envs.get_attr("num_envs") == [2, 2] and envs.has_attr("action_masks")
+
+
 @pytest.mark.parametrize("vectorization", ["native", "sync"])
 def test_the_sb3_adapter_steps_only_after_step_async(vectorization):
     # the vector env was stepped with None ("expected integers, got None" natively, "Unable

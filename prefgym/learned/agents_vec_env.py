@@ -39,7 +39,14 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import pending_actions, positive_int, reset_seed, vec_actions, vec_indices
+from prefgym._validation import (
+    attribute_name,
+    pending_actions,
+    positive_int,
+    reset_seed,
+    vec_actions,
+    vec_indices,
+)
 from prefgym.envs.batch_agents import BatchSlotsEnv, parallel_env
 
 
@@ -148,9 +155,11 @@ class AgentsVecEnv(VecEnv):
                 for row in vec_indices(indices, self.num_envs)]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        attribute_name(attr_name, "attr_name")
         return [getattr(self.envs[copy], attr_name) for copy, _ in self._rows(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        attribute_name(attr_name, "attr_name")
         for copy in {copy for copy, _ in self._rows(indices)}:
             setattr(self.envs[copy], attr_name, value)
 
@@ -158,6 +167,7 @@ class AgentsVecEnv(VecEnv):
                    **method_kwargs: Any) -> list[Any]:
         """Call the method once on each copy the indices name; each index gets its copy's
         result (of ``action_masks``: its agent's mask, (C,))."""
+        attribute_name(method_name, "method_name")
         rows = self._rows(indices)
         results = {copy: getattr(self.envs[copy], method_name)(*method_args, **method_kwargs)
                    for copy in dict.fromkeys(copy for copy, _ in rows)}

@@ -38,7 +38,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
-from prefgym._validation import pending_actions, reset_seed, vec_actions, vec_indices
+from prefgym._validation import (
+    attribute_name,
+    pending_actions,
+    reset_seed,
+    vec_actions,
+    vec_indices,
+)
 
 
 class VectorEnvAdapter(VecEnv):
@@ -139,18 +145,21 @@ class VectorEnvAdapter(VecEnv):
         return vec_indices(indices, self.num_envs)
 
     def has_attr(self, attr_name: str) -> bool:
-        return attr_name == "action_masks" or hasattr(self.env, attr_name)
+        return (attribute_name(attr_name, "attr_name") == "action_masks"
+                or hasattr(self.env, attr_name))
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self.env, attr_name)
+        value = getattr(self.env, attribute_name(attr_name, "attr_name"))
         return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        attribute_name(attr_name, "attr_name")
         raise AttributeError(f"attr_name: the envs of a vector env share their attributes; "
                              f"set {attr_name!r} on the vector env itself")
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
+        attribute_name(method_name, "method_name")
         rows = self._indices(indices)
         if method_name == "action_masks":
             masks = self.action_masks()
