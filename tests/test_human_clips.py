@@ -196,6 +196,26 @@ def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):
     session.close()
 
 
+def test_the_web_page_loses_only_the_clip_that_fails(tmp_path, monkeypatch, caplog):
+    # after one failed clip the page offered no clip for any later question
+    monkeypatch.setenv("PREFGYM_CACHE_DIR", str(tmp_path / "cache"))
+    with Session.create(tmp_path / "s.jsonl", SessionConfig(
+            env="prefgym/MountainCar-v0", budget=3, seed=1, candidates=200)) as session:
+        bad, good = session.pending.query.slate
+        session.pool.metadata[bad]["raw_features"] = [0.0, 0.0, 0.0]  # replays differently
+        app = SessionApp(session, ClipStore(session.pool, tmp_path / "clips"))
+        with caplog.at_level("WARNING", logger="prefgym.human.clips"):
+            assert app.clip(bad) is None  # a 404: the page shows its feature table
+        assert app.clip(good)[:6] == b"GIF89a"
+        app.answer({"number": 1, "answer": 0})
+        later = [index for index in session.pending.query.slate if index != bad]
+        assert [option["clip"] for option in app.state()["options"]
+                if option["clip"] != f"clip/{bad}.gif"] == [f"clip/{i}.gif" for i in later]
+        assert app.clip(later[0])[:6] == b"GIF89a"
+    [warning] = [record.getMessage() for record in caplog.records]
+    assert warning.startswith(f"no clip of trajectory {bad} (ValueError: record: ")
+
+
 def test_a_refused_serve_renders_no_clips_into_the_sessions_folder(tmp_path, monkeypatch):
     # the waiting query's clips were queued before the address was bound: a port in use
     # left a "<session>.clips" folder behind
