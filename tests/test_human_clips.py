@@ -7,6 +7,7 @@ import importlib
 import threading
 import time
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -179,6 +180,37 @@ def test_a_clip_that_fails_costs_only_its_own_trajectory(pool, tmp_path, caplog)
     assert warning.endswith("); showing its features only")
     assert store.available and store.ready(1)
     assert store.path(0).read_bytes()[:6] == b"GIF89a"  # and the later ones still render
+
+
+def test_clips_turn_off_with_one_warning_when_the_first_ones_all_fail(pool, tmp_path, caplog):
+    # a missing simulator fails every clip: not a warning per trajectory for the whole study
+    from prefgym.human.clips import FAILURES_BEFORE_NO_CLIPS
+    from prefgym.trajectories import TrajectorySet
+
+    records = [dict(record, raw_features=[0.0, 0.0, 0.0]) for record in pool.metadata]
+    doubled = TrajectorySet(np.concatenate([pool.features] * 2), records * 2)
+    store = ClipStore(doubled, tmp_path / "clips", cache=False)
+    with caplog.at_level("WARNING", logger="prefgym.human.clips"):
+        assert [store.path(index) for index in range(len(doubled))] == [None] * len(doubled)
+    warnings = [record.getMessage() for record in caplog.records]
+    assert FAILURES_BEFORE_NO_CLIPS == 3 and len(warnings) == 3 and not store.available
+    assert [w.startswith("no clip of trajectory") for w in warnings] == [True, True, False]
+    assert warnings[2].startswith("no clips for this pool: the first 3 all failed (the last, "
+                                  "of trajectory 2: ValueError: record: the replayed raw")
+
+
+def test_failures_after_a_clip_rendered_are_those_trajectories_alone(pool, tmp_path, caplog):
+    from prefgym.trajectories import TrajectorySet
+
+    records = [dict(record) for record in pool.metadata]
+    records = records + [dict(record, raw_features=[0.0, 0.0, 0.0]) for record in records]
+    doubled = TrajectorySet(np.concatenate([pool.features] * 2), records)
+    store = ClipStore(doubled, tmp_path / "clips", cache=False)
+    assert store.path(0).read_bytes()[:6] == b"GIF89a"
+    with caplog.at_level("WARNING", logger="prefgym.human.clips"):
+        assert [store.path(index) for index in (3, 4, 5)] == [None] * 3
+    assert len(caplog.records) == 3 and store.available
+    assert store.path(1).read_bytes()[:6] == b"GIF89a"
 
 
 def test_the_web_app_queues_each_waiting_querys_clips(tmp_path, monkeypatch):

@@ -11,6 +11,8 @@ session on the same pool reuses it, and linked into the store's folder. A pool w
 replay records (such as the synthetic one) has no clips, and a trajectory whose clip cannot be
 rendered (its replay fails, the simulator or renderer is missing) has none either — a warning
 names it once, the other trajectories' clips still render; callers then show the feature table.
+When the first :data:`FAILURES_BEFORE_NO_CLIPS` clips all fail (a missing simulator, another
+version of it), no clip can be expected: clips are turned off for the store, with one warning.
 """
 
 from __future__ import annotations
@@ -96,6 +98,10 @@ class _RenderThread:
 _RENDERER = _RenderThread()
 
 
+FAILURES_BEFORE_NO_CLIPS = 3
+"""Failed clips, before any has rendered, after which a store renders no more."""
+
+
 def _done(result: Any) -> Future:
     """A future that already holds ``result``."""
     future: Future = Future()
@@ -138,6 +144,7 @@ class ClipStore:
         self.available = has_replay_records(pool)
         self._clips: dict[int, Future] = {}
         self._lock = threading.Lock()
+        self._failed = 0  # clips that failed before any rendered (None once one has)
 
     def prefetch(self, indices: Iterable[int]) -> None:
         """Queue the clips of ``indices`` (in order) for rendering in the background."""
@@ -156,16 +163,28 @@ class ClipStore:
         if not self.available:
             return None
         try:
-            return future.result()
+            clip = future.result()
         except Exception as error:  # its replay fails, a missing renderer: its features only
             with self._lock:
                 first = self._clips.get(index) is future
                 if first:  # asked again: None at once, no second warning
                     self._clips[index] = _done(None)
-            if first:
+                    if self._failed is not None:
+                        self._failed += 1
+                none_yet = first and self._failed == FAILURES_BEFORE_NO_CLIPS
+                if none_yet:
+                    self.available = False
+            if none_yet:
+                _log.warning("no clips for this pool: the first %d all failed (the last, of "
+                             "trajectory %d: %s: %s); showing features only",
+                             FAILURES_BEFORE_NO_CLIPS, index, type(error).__name__, error)
+            elif first:
                 _log.warning("no clip of trajectory %d (%s: %s); showing its features only",
                              index, type(error).__name__, error)
             return None
+        with self._lock:
+            self._failed = None  # one rendered: later failures are those trajectories'
+        return clip
 
     def _clip(self, index: int, urgent: bool) -> Future:
         if not is_integer(index) or not 0 <= index < len(self.pool):  # None: "'<=' not supported"
