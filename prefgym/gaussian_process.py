@@ -287,11 +287,8 @@ class GaussianProcessBelief(EquallyWeighted):
                 else:
                     self._fit_state(self.lengthscale, self.outputscale, self.linear_variance)
                 self._draw_samples()
-        except SingularKernelError:  # the fit's own, named
-            raise
-        except (np.linalg.LinAlgError, ValueError) as error:
-            # utilities far beyond |u| ≈ 1e4 (LinAlgError), features whose kernel overflows
-            # (scipy's ValueError: infs or NaNs): no fit
+        except np.linalg.LinAlgError as error:  # scipy's is numpy's
+            # utilities far beyond |u| ≈ 1e4, features whose kernel overflows: no fit
             raise ValueError(f"query: the Laplace fit failed with this answer ({error}); the "
                              f"belief is unchanged (features this far apart need a smaller "
                              f"output scale or standardised features)") from None
@@ -342,6 +339,8 @@ class GaussianProcessBelief(EquallyWeighted):
         self.linear_variance = linear_variance
         count = len(self._points)
         gram = self._covariance(self._points, self._points)
+        if not np.all(np.isfinite(gram)):  # scipy's check_finite was a bare ValueError
+            raise np.linalg.LinAlgError("the kernel matrix has infs or NaNs")
         scale = self.jitter * (outputscale + self.linear_variance)
         for attempt in range(6):  # more jitter for a near-singular K_nn
             try:

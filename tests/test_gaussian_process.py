@@ -502,6 +502,25 @@ def test_the_fits_own_named_error_passes_through_with_the_belief_unchanged(monke
     np.testing.assert_array_equal(belief.utilities(rows), before)
 
 
+def test_a_value_error_that_is_not_the_fits_passes_through_unworded(monkeypatch):
+    # every ValueError of the update was caught as "the Laplace fit failed ... features this
+    # far apart", hiding a bug in the sampling (or the answer store) behind wrong advice
+    belief = GaussianProcessBelief(2, 16, rng=0)
+    rows = np.random.default_rng(9).standard_normal((4, 2))
+    belief.update(Query(Preference(2), rows[:2]), 0)
+    before = belief.utilities(rows)
+
+    def fails():
+        raise ValueError("a bug in the sampling")
+
+    monkeypatch.setattr(belief, "_draw_samples", fails)
+    with pytest.raises(ValueError, match="^a bug in the sampling$"):
+        belief.update(Query(Preference(2), rows[2:]), 1)
+    monkeypatch.undo()
+    assert belief.num_answers == 1
+    np.testing.assert_array_equal(belief.utilities(rows), before)
+
+
 def test_utilities_of_frozen_rows_are_kept_until_the_next_update():
     rng = np.random.default_rng(3)
     pool = TrajectorySet(rng.standard_normal((40, 3)))  # read-only features
