@@ -9,6 +9,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec, load_env_creator
 
 from prefgym._validation import check_distinct, choice, is_integer
 from prefgym.envs.query_env import QuerySelectionEnv
@@ -77,6 +78,26 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
     return seeds
 
 
+def _query_env(spec: EnvSpec, options: dict[str, Any]) -> gym.Env:
+    """``gym.make(spec, **options)``, or a ValueError naming ``env`` when the id's env is not
+    a query env: before any work for a class entry point (CartPole was its own TypeError on
+    the action_mode passed), else after the make, with the env made closed."""
+    entry = spec.entry_point
+    creator = load_env_creator(entry) if isinstance(entry, str) else entry
+    if isinstance(creator, type) and not issubclass(creator, QuerySelectionEnv):
+        raise _not_a_query_env(spec.id, creator.__name__)
+    env = gym.make(spec, **options)
+    if not isinstance(env.unwrapped, QuerySelectionEnv):
+        env.close()
+        raise _not_a_query_env(spec.id, type(env.unwrapped).__name__)
+    return env
+
+
+def _not_a_query_env(env_id: str, made: str) -> ValueError:
+    return ValueError(f"env: {env_id!r} makes {made}, not a QuerySelectionEnv; expected the "
+                      f"id of a prefgym query env, such as {', '.join(registered_ids())}")
+
+
 def evaluate(
     policy: Any, env: str | gym.Env, seeds: int | Iterable[int] = 20, **env_options: Any
 ) -> EvaluationResult:
@@ -92,12 +113,12 @@ def evaluate(
                         "env) (see prefgym.policies.make)")
     if isinstance(env, str):
         try:  # the lookup alone: gym.make's NameNotFound ("Environment `x` doesn't exist.")
-            gym.spec(env)  # named no argument
+            spec = gym.spec(env)  # named no argument
         except gym.error.Error as error:
             raise ValueError(f"env: unknown env id {env!r} ({error}); prefgym's ids are "
                              f"{', '.join(registered_ids())}") from None
         env_options.setdefault("action_mode", getattr(policy, "action_mode", "candidates"))
-        env = gym.make(env, **env_options)
+        env = _query_env(spec, env_options)
     elif env_options:
         raise TypeError("env_options: only allowed when env is an id to gym.make")
     if not isinstance(getattr(env, "unwrapped", None), QuerySelectionEnv):

@@ -161,6 +161,38 @@ def test_evaluate_names_an_env_id_that_is_not_registered():
             evaluate(policy, bad, seeds=1, budget=2)
 
 
+def test_evaluate_names_an_env_id_that_makes_no_query_env():
+    # CartPole was its own "unexpected keyword argument 'action_mode'" from gym.make; an id
+    # whose factory takes any options was "expected a prefgym env id", a TypeError, and the
+    # env it made was left open
+    policy = policies.make("random")
+    with pytest.raises(ValueError, match=r"^env: 'CartPole-v1' makes CartPoleEnv, not a "
+                                         r"QuerySelectionEnv; expected .*Synthetic-v0"):
+        evaluate(policy, "CartPole-v1", seeds=1)
+
+    class Other(gym.Env):
+        observation_space = action_space = gym.spaces.Discrete(2)
+        closed = False
+
+        def close(self):
+            Other.closed = True
+
+    gym.register("tests/Other-v0", entry_point=lambda **options: Other())
+    gym.register("tests/Pool-v0", entry_point="prefgym.envs.query_env:QuerySelectionEnv",
+                 kwargs={"trajectories": "synthetic"})
+    try:
+        with pytest.raises(ValueError, match=r"^env: 'tests/Other-v0' makes Other, not a "
+                                             r"QuerySelectionEnv; expected the id of"):
+            evaluate(policy, "tests/Other-v0", seeds=1)
+        assert Other.closed
+        # a user's id of a query env is evaluated as prefgym's own
+        mine = evaluate(policy, "tests/Pool-v0", seeds=[2], budget=3)
+    finally:
+        del gym.registry["tests/Other-v0"], gym.registry["tests/Pool-v0"]
+    ours = evaluate(policy, "prefgym/Synthetic-v0", seeds=[2], budget=3)
+    np.testing.assert_array_equal(mine.alignment, ours.alignment)
+
+
 def test_mutual_information_reaches_090_and_beats_random():
     mi = evaluate(policies.make("mutual_information"), "prefgym/Synthetic-v0", seeds=20)
     rnd = evaluate(policies.make("random"), "prefgym/Synthetic-v0", seeds=20)
