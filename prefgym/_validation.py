@@ -166,12 +166,12 @@ def policy_env(env: Any) -> Any:
     return env.unwrapped
 
 
-def observed_mask(observation: Any, base: Any) -> np.ndarray:
-    """The ``action_mask`` of an ``observation`` of the unwrapped env ``base``, as booleans,
-    or an error naming the observation: not a dict (a TypeError), without a key of the env's
-    observations, or a mask not of the env's shape (a ValueError; they were a KeyError and
-    numpy's broadcast error, naming nothing)."""
-    try:  # a dict or any mapping (its keys, at no cost to a decision)
+def policy_observation(observation: Any, base: Any) -> Any:
+    """``observation`` when it is one of the unwrapped env ``base``'s: a dict or any mapping
+    (else a TypeError) with the env's keys, each value of its space's shape (else a
+    ValueError naming the observation or the entry; they were a KeyError and numpy's
+    broadcast error, naming nothing, or no error at all for a policy that reads the env)."""
+    try:  # a dict or any mapping (its keys and shapes, at no cost to a decision)
         keys = observation.keys()
     except AttributeError:
         raise TypeError(f"observation: expected the env's observation (a dict), got "
@@ -180,11 +180,20 @@ def observed_mask(observation: Any, base: Any) -> np.ndarray:
     if not spaces.keys() <= keys:
         raise ValueError(f"observation: expected the env's keys {sorted(spaces)}, got "
                          f"{sorted(keys)} (not this env's observation)")
-    mask = np.asarray(observation["action_mask"], dtype=bool)
-    if mask.shape != spaces["action_mask"].shape:
-        raise ValueError(f"observation['action_mask']: expected shape "
-                         f"{spaces['action_mask'].shape} (the env's actions), got {mask.shape}")
-    return mask
+    for key, space in spaces.items():
+        value = observation[key]  # np.shape of an array alone costs ~1 µs a key
+        shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
+        if shape != space.shape:
+            whose = "the env's actions" if key == "action_mask" else "the env's"
+            raise ValueError(f"observation[{key!r}]: expected shape {space.shape} ({whose}), "
+                             f"got {shape}")
+    return observation
+
+
+def observed_mask(observation: Any, base: Any) -> np.ndarray:
+    """The ``action_mask`` of an ``observation`` of the unwrapped env ``base`` (candidate
+    mode), as booleans, once :func:`policy_observation` has checked it."""
+    return np.asarray(policy_observation(observation, base)["action_mask"], dtype=bool)
 
 
 def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.ndarray:

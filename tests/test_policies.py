@@ -33,6 +33,32 @@ def test_every_baseline_acts_through_the_action_space_of_a_wrapped_env(name, bat
     assert len(asked) == 4  # four distinct slates: nothing asked twice
 
 
+@pytest.mark.parametrize("mode, change, error, named", [
+    ("candidates", lambda obs, other: None, TypeError,
+     r"observation: expected the env's observation \(a dict\), got NoneType"),
+    ("candidates", lambda obs, other: {"belief": obs["belief"]}, ValueError,
+     r"observation: expected the env's keys \['action_mask', 'belief', 'candidates', "
+     r"'utilities'\], got \['belief'\] \(not this env's observation\)"),
+    ("candidates", lambda obs, other: other, ValueError,  # another env's: 64 candidates
+     r"observation\['action_mask'\]: expected shape \(8,\) \(the env's actions\), got "
+     r"\(64,\)"),
+    ("slates", lambda obs, other: {"belief": obs["belief"][:-1]}, ValueError,
+     r"observation\['belief'\]: expected shape \(16,\) \(the env's\), got \(15,\)"),
+])
+def test_baselines_name_an_observation_not_the_envs_before_any_work(mode, change, error, named):
+    # the observation was not read: another env's, or none at all, was taken silently
+    env = gym.make("prefgym/Synthetic-v0", action_mode=mode, budget=5, num_candidates=8)
+    obs, _ = env.reset(seed=1)
+    other, _ = gym.make("prefgym/Synthetic-v0").reset(seed=1)
+    policy = policies.make("random")
+    policy.reset(1)
+    state = policy._rng.bit_generator.state
+    with pytest.raises(error, match=f"^{named}$"):
+        policy(change(obs, other), env)
+    assert policy._rng.bit_generator.state == state  # nothing drawn
+    assert env.action_space.contains(policy(obs, env))  # and the env's own is taken
+
+
 @pytest.mark.parametrize("name", ["mutual_information", "volume_removal", "random"])
 def test_candidate_mode_baselines_return_legal_actions(name):
     env = gym.make("prefgym/Synthetic-v0", budget=5, num_candidates=8)
