@@ -80,8 +80,9 @@ def focused_slates(utilities: Callable[[np.ndarray], np.ndarray], features: np.n
     trajectories the belief is least sure of, shape (S, K), S ≤ num.
 
     Uncertainty is :func:`utility_variances`, on :data:`FOCUS_ROWS` pool rows drawn from
-    ``rng`` (every row of a smaller pool): the pairs mutual information likes best are made
-    of such trajectories, and finding them costs O(min(N, 10⁴)·M·d) for any pool size.
+    ``rng`` (every row of a smaller pool; a ``focus`` above their count is taken as that
+    count): the pairs mutual information likes best are made of such trajectories, and
+    finding them costs O(min(N, 10⁴)·M·d) for any pool size.
     ``utilities`` is the belief's (features (n, d) → (n, M)); ``asked`` holds the
     :func:`~prefgym.candidates.slate_keys` of slates to leave out.
     """

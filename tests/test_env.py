@@ -258,6 +258,9 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"focus_candidates": 2}, ValueError, "focus_candidates: expected more than K = 2"),
         ({"focus_candidates": 0}, ValueError, "focus_candidates"),
         ({"focus_candidates": 1.5}, TypeError, "focus_candidates"),
+        ({"focus_candidates": 10_001}, ValueError,  # was 10,000, silently
+         r"^focus_candidates: expected at most 10,000 \(the pool rows the belief's "
+         r"uncertainty is judged on\), got 10,001$"),
         ({"focus_candidates": 50, "action_mode": "slates"}, ValueError,
          "focus_candidates: needs .*action_mode='slates'"),
         ({"focus_candidates": 50, "candidate_search": True}, ValueError,

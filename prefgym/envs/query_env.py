@@ -34,7 +34,7 @@ from prefgym.envs.rewards import REWARD_MEASURES, REWARDS
 from prefgym.loop import Asked, HeldOut, LearningLoop
 from prefgym.people import check_person, check_person_teacher, make_person
 from prefgym.queries import Query, make_query_type
-from prefgym.search import focused_slates, search_slates
+from prefgym.search import FOCUS_ROWS, focused_slates, search_slates
 from prefgym.sources.pools import is_synthetic, resolve_pool
 from prefgym.streams import Streams
 from prefgym.trajectories import TrajectorySet
@@ -112,10 +112,11 @@ class QuerySelectionEnv(gym.Env):
     from the candidate stream) finds under the current belief, so a policy can choose well
     among pools far too large to draw good candidates from at random; it needs an integer
     ``num_candidates`` (candidate mode), and the list may hold fewer than C (the rest masked).
-    ``focus_candidates=U`` is the cheap alternative: the C candidates are drawn uniformly
-    among the U trajectories the belief is least sure of (utility variance over its samples,
-    judged on 10,000 random pool rows: :func:`prefgym.search.focused_slates`), in about
-    10 ms whatever the pool size; C(U, K) below C leaves the rest of the list masked.
+    ``focus_candidates=U`` (at most 10,000) is the cheap alternative: the C candidates are
+    drawn uniformly among the U trajectories the belief is least sure of (utility variance
+    over its samples, judged on 10,000 random pool rows, or on every row of a smaller pool,
+    whose U is then at most N: :func:`prefgym.search.focused_slates`), in about 10 ms
+    whatever the pool size; C(U, K) below C leaves the rest of the list masked.
 
     ## Observation Space
     ``Dict`` (:mod:`prefgym.envs.observation`):
@@ -208,7 +209,7 @@ class QuerySelectionEnv(gym.Env):
             "budget": 30,  # queries per episode
             "num_candidates": 64,  # C; None = every K-subset of the pool (candidate mode)
             "candidate_search": False,  # C candidates from the large-pool search, not drawn
-            "focus_candidates": None,  # U: C candidates among the U least certain trajectories
+            "focus_candidates": None,  # U ≤ 10,000: C candidates among the U least certain
             "belief": "particles",  # "particles" | "mcmc" | "gp" | "ensemble"
             "person": "linear",  # "linear" | "gp" | "gp_smooth" | a domain's own (prefgym.people)
             "num_samples": None,  # M; None: the belief's default (200; 16 networks)
@@ -332,6 +333,9 @@ class QuerySelectionEnv(gym.Env):
         if wanted is None:
             return None
         focus = positive_int(wanted, "focus_candidates")
+        if focus > FOCUS_ROWS:  # was taken as 10,000 silently: uncertainty is judged on those
+            raise ValueError(f"focus_candidates: expected at most {FOCUS_ROWS:,} (the pool "
+                             f"rows the belief's uncertainty is judged on), got {focus:,}")
         self._check_candidate_list("focus_candidates")
         if self.candidate_search:
             raise ValueError("focus_candidates: the candidates come from the large-pool "
