@@ -1,4 +1,15 @@
-"""Choosing the kind of question and the question, under a budget of the person's time."""
+"""Choosing the kind of question and the question, under a budget of the person's time.
+
+Candidate draws after a demonstration (a known limit, kept: changing it would change the
+episodes, and the training runs, of every policy that asks for one). Every step redraws
+each slate kind's list from the candidate stream, C + A slates where A counts the slates
+asked so far, of any size. A demonstration asks no slate, so it adds nothing to A: the
+lists after it draw one slate fewer than after a question, and the stream shifts. Two
+episodes that differ only in asking for a demonstration instead of a question therefore
+meet different candidates from then on, while episodes that differ only in the kind of
+slate asked draw the same slates (their lists differ only where an asked one is left out).
+A masked action adds nothing to A either (as in the base env).
+"""
 
 from __future__ import annotations
 
@@ -32,8 +43,9 @@ _SLACK = 1e-9  # seconds: ratios and sums of costs miss by an ulp (0.3 / 0.1 = 2
 def _padded_keys(keys: np.ndarray, count: int, span: int) -> np.ndarray:
     """A kind's asked slate keys (A_K,) and ``count − A_K`` keys no slate of its size has
     (from ``span`` = N^K up): a list draws C + ``count`` slates whatever the sizes of the
-    slates asked, so its random stream depends on how many questions were asked, not on
-    their kinds (policies that asked other kinds meet the same candidates more often)."""
+    slates asked, so its random stream depends on how many slates were asked, not on their
+    kinds (policies that asked other slate kinds meet the same candidates more often; a
+    demonstration asks no slate: see the module docstring)."""
     return np.concatenate([keys, span + np.arange(count - len(keys), dtype=np.int64)])
 
 
