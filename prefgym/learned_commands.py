@@ -93,8 +93,12 @@ def _run_train(args: argparse.Namespace) -> None:
 
 def _run_report(args: argparse.Namespace) -> None:
     from prefgym.learned_report import auc_table
+    from prefgym.report import few_seeds_note
 
     print_records(auc_table(args.model, args.env, args.seeds, **_env_options(args)))
+    note = few_seeds_note([{"seeds": args.seeds}])
+    if note:
+        print(note)
 
 
 def _run_timing(args: argparse.Namespace) -> None:

@@ -368,6 +368,15 @@ def test_learned_report_names_pool_for_a_missing_pool_file(trained, tmp_path):
         f"prefgym: error: --pool: no trajectory file at '{missing}'"]
 
 
+def test_learned_report_warns_that_few_seeds_give_too_narrow_intervals(trained):
+    path, _ = trained
+    result = run_cli("learned", "report", "--model", str(path), "--seeds", "2", "--budget", "3",
+                     "--num-candidates", "12", "--pool-size", "30", "--num-samples", "100")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[-1].startswith(
+        "Only 2 seeds: these 95 % intervals are too narrow to support a claim")
+
+
 def test_learned_timing_takes_budget_and_the_old_queries_with_a_warning(tmp_path):
     result = run_cli("learned", "timing", "--model", str(tmp_path / "missing.zip"),
                      "--queries", "3")
