@@ -15,6 +15,20 @@ import pytest
 import prefgym as pg
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _sb3_logs_in_the_test_folder(tmp_path_factory):
+    """stable-baselines3's ``learn`` without a logger of ours makes an empty
+    ``$TMPDIR/SB3-<time>`` folder each time (four a run, left in /tmp for good): here they
+    go into one folder of the tests' own temporary tree instead."""
+    previous = os.environ.get("SB3_LOGDIR")
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3-logs"))
+    yield
+    if previous is None:
+        del os.environ["SB3_LOGDIR"]
+    else:
+        os.environ["SB3_LOGDIR"] = previous
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
