@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import numbers
 import os
 from collections.abc import Iterable, Mapping, Sequence
@@ -314,11 +315,26 @@ def as_path(value: Any, name: str = "path") -> Path:
     return Path(value)
 
 
+def did_you_mean(value: Any, valid: Iterable[str]) -> str:
+    """``"; did you mean X?"`` naming the one of the ``valid`` names closest to ``value``
+    (difflib's), else ``""`` (none close, or ``value`` no str). A name is also matched by
+    its part after a namespace: ``Synthetic-v0`` suggests ``prefgym/Synthetic-v0``."""
+    if not isinstance(value, str):
+        return ""
+    names: dict[str, str] = {}
+    for option in valid:
+        names.setdefault(option, option)
+        names.setdefault(option.rpartition("/")[2], option)
+    close = difflib.get_close_matches(value, list(names), n=1)
+    return f"; did you mean {names[close[0]]}?" if close else ""
+
+
 def choice(value: Any, name: str, valid: Iterable[str]) -> str:
-    """One of the ``valid`` names."""
+    """One of the ``valid`` names (an unknown one's error suggests the closest)."""
     options = list(valid)
     if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{name}: unknown value {value!r}; expected one of {', '.join(options)}")
+        raise ValueError(f"{name}: unknown value {value!r}; expected one of "
+                         f"{', '.join(options)}{did_you_mean(value, options)}")
     return value
 
 

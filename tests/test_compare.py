@@ -146,6 +146,8 @@ def _one_error_line(result: subprocess.CompletedProcess) -> str:
     [
         (["--env", "prefgym/Nope-v0"], "--env: unknown id 'prefgym/Nope-v0'"),
         (["--policies", "oracle"], "--policies: unknown value 'oracle'"),
+        (["--env", "Synthetic-v0"], "; did you mean prefgym/Synthetic-v0?"),
+        (["--policies", "mutual_informaton"], "; did you mean mutual_information?"),
         (["--budget", "0"], "--budget"),
         (["--batch-size", "20000", "--num-candidates", "all"], "--batch-size: "),
         (["--batch-size", "5", "--num-candidates", "3"], "--batch-size: 5 is more than"),

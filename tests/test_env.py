@@ -763,3 +763,16 @@ def test_check_env_id_names_an_array_id():
     with pytest.raises(ValueError, match=r"^env_id: unknown id"):
         check_env_id(np.array(["prefgym/Synthetic-v0", "prefgym/Driver-v0"]), "env_id")
     assert check_env_id("prefgym/Synthetic-v0", "env_id") == "prefgym/Synthetic-v0"
+
+
+@pytest.mark.parametrize("value, suggestion", [
+    ("Synthetic-v0", "prefgym/Synthetic-v0"),  # the namespace forgotten
+    ("prefgym/Synthetc-v0", "prefgym/Synthetic-v0"),
+    ("Driver-v1", "prefgym/Driver-v0"),
+])
+def test_check_env_id_suggests_the_closest_id(value, suggestion):
+    from prefgym.envs.registration import check_env_id
+
+    with pytest.raises(ValueError, match=rf"^env_id: unknown id '{value}'; .*; did you mean "
+                                         rf"{suggestion}\?$"):
+        check_env_id(value, "env_id")

@@ -92,6 +92,24 @@ def test_bad_policy_names():
         policies.make("thompson")(obs, env)  # a planner needs the whole pool
 
 
+@pytest.mark.parametrize("make, name, message", [
+    (policies.make, "mutual_informaton", r"^policy: unknown value .*; did you mean "
+                                         r"mutual_information\?$"),
+    (lambda name: pg.make_belief(name, None), "particle",
+     r"^belief: unknown value .*; did you mean particles\?$"),
+    (pg.make_query_type, "preferance", r"^query_type: .*; did you mean preference\?$"),
+])
+def test_a_misspelt_name_suggests_the_closest(make, name, message):
+    # the shared choice check: an unknown name's error listed the names, suggested none
+    with pytest.raises(ValueError, match=message):
+        make(name)
+
+
+def test_a_name_close_to_none_suggests_nothing():
+    with pytest.raises(ValueError, match="ppo:PATH$"):
+        policies.make("oracle")
+
+
 @pytest.mark.parametrize("name", [np.ones((2, 3)), np.array(["random", "thompson"]), None])
 def test_a_policy_name_that_is_not_a_str_is_named(name):
     # an array was numpy's "truth value of an array ... is ambiguous"

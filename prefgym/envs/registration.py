@@ -13,6 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from prefgym._validation import did_you_mean
 from prefgym.sources.pools import BUNDLED_POOLS, env_id
 from prefgym.users import TIRING_TEACHER
 
@@ -54,10 +55,11 @@ def registered_ids() -> list[str]:
 
 def check_env_id(value: Any, name: str) -> str:
     """``value`` if it is a registered prefgym env id, else a ValueError naming ``name``
-    and listing every one (:func:`registered_ids`)."""
+    and listing every one (:func:`registered_ids`) and the closest."""
     known = registered_ids()
     if not isinstance(value, str) or value not in known:  # an array's `in` was ambiguous
-        raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}")
+        raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}"
+                         f"{did_you_mean(value, known)}")
     return value
 
 
