@@ -17,6 +17,7 @@ from typing import Any, NoReturn
 from prefgym._argtypes import add_deprecated, at_least, positive_count
 from prefgym._text import print_records
 from prefgym._threads import limit_threads
+from prefgym._validation import did_you_mean
 from prefgym._version import __version__
 from prefgym.acquisition import ACQUISITIONS
 
@@ -51,6 +52,14 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"prefgym: error: {message}\n")
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        """argparse's "invalid choice" error, with the closest choice suggested."""
+        try:
+            super()._check_value(action, value)
+        except argparse.ArgumentError as error:
+            raise argparse.ArgumentError(
+                action, f"{error.message}{did_you_mean(value, action.choices)}") from None
 
 
 class _Terminated(BaseException):

@@ -80,6 +80,35 @@ def test_bad_arguments_give_one_line_and_status_2():
         assert "Traceback" not in result.stderr
 
 
+@pytest.mark.parametrize("args, start, closest", [
+    (("comapre",), "argument command: invalid choice: 'comapre' (choose from 'bench', ",
+     "compare"),
+    (("bench", "sped"), "argument bench: invalid choice: 'sped' ", "speed"),
+    (("learned", "reprot"), "argument learned: invalid choice: 'reprot' ", "report"),
+    (("compare", "--belief", "partcles"), "argument --belief: invalid choice: 'partcles' ",
+     "particles"),
+    (("bench", "efficiency", "--policies", "mutual_informaton"),
+     "argument --policies: invalid choice: 'mutual_informaton' ", "mutual_information"),
+])
+def test_an_invalid_choice_suggests_the_closest(args, start, closest, capsys):
+    from prefgym.cli import main
+
+    with pytest.raises(SystemExit) as caught:
+        main(list(args))
+    assert caught.value.code == 2
+    line = capsys.readouterr().err
+    assert line.startswith(f"prefgym: error: {start}")
+    assert line.endswith(f"); did you mean {closest}?\n") and line.count("\n") == 1
+
+
+def test_an_invalid_choice_close_to_none_suggests_nothing(capsys):
+    from prefgym.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["compare", "--belief", "gaussian"])
+    assert capsys.readouterr().err.endswith("'gp', 'ensemble')\n")
+
+
 def _commands():
     from prefgym.cli import _leaf_parsers, build_parser
 
