@@ -45,10 +45,23 @@ class _HelpFormatter(argparse.HelpFormatter):
 
 
 class _Parser(argparse.ArgumentParser):
+    """The parser of ``prefgym`` and of each command. One given no sub-command where it has
+    some (``prefgym``, ``prefgym bench``) prints its help, the list of them, on stderr and
+    exits 2: argparse's own error for a required one named only the missing "command"."""
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)
         kwargs.setdefault("allow_abbrev", False)  # --n is not silently --num-candidates
         super().__init__(*args, **kwargs)
+
+    def parse_known_args(self, args: Any = None,
+                         namespace: Any = None) -> tuple[argparse.Namespace, list[str]]:
+        parsed, extras = super().parse_known_args(args, namespace)
+        groups = [a for a in self._actions if isinstance(a, argparse._SubParsersAction)]
+        if any(getattr(parsed, group.dest) is None for group in groups):
+            self.print_help(sys.stderr)
+            self.exit(2)
+        return parsed, extras
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"prefgym: error: {message}\n")
@@ -149,10 +162,10 @@ def build_parser() -> argparse.ArgumentParser:
         "count (seeds 0 … N−1); --policy NAME is one policy, --policies NAME … several. "
         "Bad arguments print one line and exit 2.")
     parser.add_argument("--version", action="version", version=f"prefgym {__version__}")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    commands = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     bench = commands.add_parser("bench", help="print speed and data-efficiency figures")
-    benches = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    benches = bench.add_subparsers(dest="bench", parser_class=_Parser)
     speed = benches.add_parser(
         "speed", help="time MI selection (all slates, large-pool search), belief updates, "
         "env steps and the vector env (several minutes)")

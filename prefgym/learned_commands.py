@@ -145,7 +145,7 @@ def add_commands(commands: argparse._SubParsersAction) -> None:
     train.set_defaults(run=_run_train, error_names=_ERROR_NAMES)
 
     learned = commands.add_parser("learned", help="results of a trained policy")
-    tools = learned.add_subparsers(dest="learned", required=True, parser_class=type(learned))
+    tools = learned.add_subparsers(dest="learned", parser_class=type(learned))
     report = tools.add_parser(
         "report", help="AUC (of alignment, or Kendall's tau where alignment does not apply) "
                        "against the setting's baselines",

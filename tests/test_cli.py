@@ -71,13 +71,31 @@ def test_bad_arguments_give_one_line_and_status_2():
     for args in (("bench", "fast"), ("bench", "efficiency", "--seeds", "0"),
                  ("bench", "efficiency", "--acquisitions", "bogus"),
                  ("bench", "search", "--pool-size", "8"),  # 8 has 28 < 31 pairs
-                 ("compare", "--n", "2"),  # no abbreviations: --n is not --num-candidates
-                 ()):
+                 ("compare", "--n", "2")):  # no abbreviations: --n is not --num-candidates
         result = run(*args)
         assert result.returncode == 2
         assert len(result.stderr.strip().splitlines()) == 1
         assert result.stderr.startswith("prefgym: error:")
         assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("args, commands", [
+    ((), ["bench", "build-pool", "render", "compare", "train", "learned", "ask", "serve",
+          "export"]),
+    (("bench",), ["speed", "efficiency", "search", "beliefs", "nonlinear"]),
+    (("learned",), ["report", "timing"]),
+])
+def test_no_command_prints_the_commands_and_status_2(args, commands, capsys):
+    # it was one line: "prefgym: error: the following arguments are required: command"
+    from prefgym.cli import main
+
+    with pytest.raises(SystemExit) as caught:
+        main(list(args))
+    assert caught.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith(f"usage: {' '.join(['prefgym', *args])} [-h]")
+    assert "{" + ",".join(commands) + "}" in err
+    assert "the following arguments are required" not in err
 
 
 @pytest.mark.parametrize("args, start, closest", [
