@@ -21,6 +21,7 @@ import numpy as np
 from prefgym import acquisition as acq
 from prefgym._validation import (
     choice,
+    did_you_mean,
     observed_mask,
     policy_env,
     policy_observation,
@@ -250,7 +251,8 @@ def baseline(name: str, batch_method: str = "greedy", **options: Any) -> Any:
         batch_method = parts.group("method")
         if batch_method not in BATCH_METHODS:
             raise ValueError(f"policy: unknown batch method {batch_method!r} in {name!r}; "
-                             f"expected one of {', '.join(BATCH_METHODS)}")
+                             f"expected one of {', '.join(BATCH_METHODS)}"
+                             f"{did_you_mean(batch_method, BATCH_METHODS)}")
     try:
         skips = float(parts.group("skips")) if parts and parts.group("skips") else 0.0
     except ValueError:

@@ -36,7 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import as_feature_matrix, as_unit_vector, as_vector, positive_float
+from prefgym._validation import (
+    as_feature_matrix,
+    as_unit_vector,
+    as_vector,
+    did_you_mean,
+    positive_float,
+)
 from prefgym.beliefs import sample_unit_sphere
 from prefgym.kernels import FourierFeatures, median_lengthscale
 from prefgym.trajectories import TrajectorySet
@@ -339,7 +345,7 @@ def check_person(name: Any, pool: TrajectorySet) -> str:
     """
     if not isinstance(name, str) or name not in PEOPLE:
         raise ValueError(f"person: unknown person {name!r}; expected one of "
-                         f"{', '.join(PEOPLE)}")
+                         f"{', '.join(PEOPLE)}{did_you_mean(name, PEOPLE)}")
     if not isinstance(pool, TrajectorySet):
         raise TypeError("pool: expected a TrajectorySet")
     problem = _misfit(name, pool)

@@ -346,6 +346,9 @@ def test_check_person_returns_the_name_or_refuses(pools, synthetic) -> None:
     assert check_person("driver_speed_band", pools["driver"]) == "driver_speed_band"
     with pytest.raises(ValueError, match="unknown person 'GP'"):
         check_person("GP", synthetic)
+    with pytest.raises(ValueError, match=r"unknown person 'gp_smoth'; .*; did you mean "
+                                         r"gp_smooth\?$"):
+        check_person("gp_smoth", synthetic)
     with pytest.raises(ValueError, match="domain 'driver'"):
         check_person("mountaincar_height", pools["driver"])
 

@@ -98,6 +98,8 @@ def test_bad_policy_names():
     (lambda name: pg.make_belief(name, None), "particle",
      r"^belief: unknown value .*; did you mean particles\?$"),
     (pg.make_query_type, "preferance", r"^query_type: .*; did you mean preference\?$"),
+    (policies.make, "mutual_information+greedi",
+     r"^policy: unknown batch method 'greedi' .*; did you mean greedy\?$"),
 ])
 def test_a_misspelt_name_suggests_the_closest(make, name, message):
     # the shared choice check: an unknown name's error listed the names, suggested none

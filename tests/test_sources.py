@@ -341,6 +341,16 @@ def test_unknown_names_list_the_known_ones_readably(capsys):
         load_pool("nope")
 
 
+def test_a_misspelt_domain_or_pool_suggests_the_closest(capsys):
+    from prefgym.cli import main
+
+    assert main(["build-pool", "drivr"]) == 2
+    assert capsys.readouterr().err.endswith("multiwalker; did you mean driver?\n")
+    with pytest.raises(ValueError, match=r"^name: unknown bundled pool 'swimer'; .*; did you "
+                                         r"mean swimmer\?$"):
+        load_pool("swimer")
+
+
 @pytest.mark.parametrize("name", [None, 3, np.empty(0), np.array(["driver", "swimmer"]),
                                   Path("driver")])
 def test_load_pool_names_a_name_not_a_str(name):

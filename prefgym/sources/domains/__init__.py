@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from prefgym._validation import did_you_mean
 from prefgym.sources.rollout import FeatureFn, Policy, Probe
 
 _MODULES = {  # domain name -> (module, pip extra that installs its simulator)
@@ -76,7 +77,7 @@ def get_domain(name: str) -> Domain:
     """The built-in domain called ``name`` (imports its simulator)."""
     if not isinstance(name, str) or name not in _MODULES:  # a list was "unhashable"
         raise ValueError(f"domain: unknown domain {name!r}; expected one of "
-                         f"{', '.join(DOMAIN_NAMES)}")
+                         f"{', '.join(DOMAIN_NAMES)}{did_you_mean(name, DOMAIN_NAMES)}")
     module_name, extra = _MODULES[name]
     try:
         module = importlib.import_module(f"prefgym.sources.domains.{module_name}")
