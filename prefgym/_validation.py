@@ -317,15 +317,16 @@ def as_path(value: Any, name: str = "path") -> Path:
 
 def did_you_mean(value: Any, valid: Iterable[str]) -> str:
     """``"; did you mean X?"`` naming the one of the ``valid`` names closest to ``value``
-    (difflib's), else ``""`` (none close, or ``value`` no str). A name is also matched by
-    its part after a namespace: ``Synthetic-v0`` suggests ``prefgym/Synthetic-v0``."""
+    (difflib's, ignoring case), else ``""`` (none close, or ``value`` no str). A name is
+    also matched by its part after a namespace: ``Synthetic-v0`` suggests
+    ``prefgym/Synthetic-v0``."""
     if not isinstance(value, str):
         return ""
     names: dict[str, str] = {}
     for option in valid:
-        names.setdefault(option, option)
-        names.setdefault(option.rpartition("/")[2], option)
-    close = difflib.get_close_matches(value, list(names), n=1)
+        names.setdefault(option.lower(), option)
+        names.setdefault(option.rpartition("/")[2].lower(), option)
+    close = difflib.get_close_matches(value.lower(), list(names), n=1)
     return f"; did you mean {names[close[0]]}?" if close else ""
 
 

@@ -344,7 +344,7 @@ def test_check_person_returns_the_name_or_refuses(pools, synthetic) -> None:
 
     assert check_person("gp", synthetic) == "gp"
     assert check_person("driver_speed_band", pools["driver"]) == "driver_speed_band"
-    with pytest.raises(ValueError, match="unknown person 'GP'"):
+    with pytest.raises(ValueError, match=r"unknown person 'GP'; .*; did you mean gp\?$"):
         check_person("GP", synthetic)
     with pytest.raises(ValueError, match=r"unknown person 'gp_smoth'; .*; did you mean "
                                          r"gp_smooth\?$"):
