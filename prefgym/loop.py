@@ -17,17 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import as_generator, boolean, is_integer, positive_int
+from prefgym._validation import as_generator, as_unit_vector, boolean, is_integer, positive_int
 from prefgym.acquisition import mutual_information
 from prefgym.beliefs import Belief, UtilityBelief, sample_log_likelihoods
 from prefgym.candidates import random_subsets, slate_keys
 from prefgym.metrics import (
     TrueRankings,
-    alignment,
-    mean_cosine,
+    alignments,
+    mean_cosines,
     pool_mean_utilities,
     predicted_hits,
-    regrets,
 )
 from prefgym.optimizer import QueryOptimizer
 from prefgym.queries import Query, QueryType
@@ -192,6 +191,11 @@ class LearningLoop:
         """The person's true reward of each pool trajectory, (N,), or None."""
         self._ranking = (None if self.true_rewards is None
                          else TrueRankings(self.true_rewards[None]))
+        truth = getattr(user, "weights", None)
+        # where alignment applies (known weights, a belief over linear weights), as a unit
+        # vector once: the measures after every answer need no checks of it
+        self._truth = (as_unit_vector(truth, "true_weights", belief.dim)
+                       if truth is not None and isinstance(belief, Belief) else None)
         self._measure()
 
     @property
@@ -272,31 +276,25 @@ class LearningLoop:
         """The measures that apply to this person and belief: ``alignment`` and
         ``mean_cosine`` (known true weights, a linear belief), ``kendall_tau`` and
         ``regret`` (a known true reward); the others are NaN."""
-        return ((WEIGHT_MEASURES if self._true_weights() is not None else ())
+        return ((WEIGHT_MEASURES if self._truth is not None else ())
                 + (RANKING_MEASURES if self.true_rewards is not None else ()))
-
-    def _true_weights(self) -> Any:
-        """The person's true weights where alignment applies (known weights, a belief over
-        linear weights), else None."""
-        truth = getattr(self.user, "weights", None)
-        return truth if isinstance(self.belief, Belief) else None
 
     def _measure(self) -> None:
         """``alignment`` and ``mean_cosine`` with the user's true weights (NaN when the
         person has no known weights or the belief no weight samples), ``kendall_tau`` and
         ``regret`` against the true rewards (NaN when unknown)."""
-        truth = self._true_weights()
-        if truth is None:
+        if self._truth is None:
             self.alignment = self.mean_cosine = float("nan")
-        else:
-            self.alignment = alignment(self.belief, truth)
-            self.mean_cosine = mean_cosine(self.belief, truth)
-        if self.true_rewards is None:
+        else:  # the arithmetic of metrics.alignment and mean_cosine, without their checks
+            samples, weights = self.belief.samples[None], self.belief.weights[None]
+            self.alignment = float(alignments(samples, weights, self._truth[None])[0])
+            self.mean_cosine = float(mean_cosines(samples, weights, self._truth[None])[0])
+        if self._ranking is None:
             self.kendall_tau = self.regret = float("nan")
             return
-        estimate = pool_mean_utilities(self.belief, self.pool)
-        self.kendall_tau = float(self._ranking.kendall_taus(estimate[None])[0])
-        self.regret = float(regrets(estimate[None], self.true_rewards[None])[0])
+        estimate = pool_mean_utilities(self.belief, self.pool)[None]
+        self.kendall_tau = float(self._ranking.kendall_taus(estimate)[0])
+        self.regret = float(self._ranking.regrets(estimate)[0])
 
 
 @dataclass

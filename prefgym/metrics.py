@@ -271,7 +271,7 @@ def kendall_taus(estimates: Any, truths: Any) -> np.ndarray:
 class TrueRankings:
     """E rows of true rewards (E, N), prepared once — an episode's person over its pool,
     one row per env — so that Kendall's τ of estimates against them costs a few passes
-    over N² booleans per row.
+    over N² booleans per row, and their regrets no checks of the truths.
 
     The one τ-b count of the library (:func:`kendall_taus` prepares its truths here too):
     up to N = :data:`KENDALL_PAIRS_MAX_N` each truth's pairwise order is kept and the
@@ -319,6 +319,12 @@ class TrueRankings:
                                 - np.count_nonzero(mine & self._below[row]))
             counts[1, place] = np.count_nonzero(mine)
         return _normalised(counts[0], counts[1], self._pairs[rows])
+
+    def regrets(self, estimates: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """:func:`regrets` of each estimate row (r, N) under the true rewards of ``rows``
+        (default: all), shape (r,), without checking the estimates again."""
+        rows = np.arange(len(self.truths)) if rows is None else rows
+        return _regrets(estimates, self.truths[rows])
 
 
 def spearman_rhos(estimates: Any, truths: Any) -> np.ndarray:

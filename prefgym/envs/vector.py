@@ -29,7 +29,6 @@ from prefgym.metrics import (
     alignments,
     linear_mean_utilities,
     mean_cosines,
-    regrets,
 )
 from prefgym.people import make_person
 from prefgym.streams import Streams
@@ -321,7 +320,7 @@ class QuerySelectionVectorEnv(VectorEnv):
         estimates = linear_mean_utilities(samples, self.belief.betas[rows], weights,
                                           self.trajectories.features)
         measures["kendall_tau"][rows] = self._rankings.kendall_taus(estimates, rows)
-        measures["regret"][rows] = regrets(estimates, self._true_rewards[rows])
+        measures["regret"][rows] = self._rankings.regrets(estimates, rows)
 
     def _draw_candidates(self, rows: np.ndarray) -> None:
         if self.num_candidates is None:
