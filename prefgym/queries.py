@@ -473,7 +473,15 @@ class Query:
         if len(set(indices.tolist())) != indices.size:
             raise ValueError(f"slate: a query must not show one trajectory twice, got {slate!r}")
         steps = None if pool.step_features is None else pool.step_features[indices]
-        return cls(query_type, pool.features[indices], tuple(int(i) for i in indices), steps)
+        # the pool's rows were checked when it was made: read-only copies of them, without
+        # a second pass of __post_init__'s checks (what every env step asks through)
+        query = cls.__new__(cls)
+        for name, value in (("query_type", query_type), ("features", pool.features[indices]),
+                            ("slate", tuple(int(i) for i in indices)), ("step_features", steps)):
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+            object.__setattr__(query, name, value)
+        return query
 
     def __repr__(self) -> str:
         return f"Query({self.query_type!r}, slate={self.slate})"
