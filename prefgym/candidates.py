@@ -142,11 +142,12 @@ def first_distinct(draws: np.ndarray, pool_size: int
     # a stable sort lines equal keys up in draw order: the first of each run is kept
     marked = np.where(valid, keys, -1)
     order = np.argsort(marked, axis=1, kind="stable")
-    lined_up = np.take_along_axis(marked, order, axis=1)
+    rows = np.arange(count)[:, None]  # indexing with it: take/put_along_axis cost ~10 µs more
+    lined_up = marked[rows, order]
     leaders = np.ones((count, length), dtype=bool)
     np.not_equal(lined_up[:, 1:], lined_up[:, :-1], out=leaders[:, 1:])
     kept = np.zeros((count, length), dtype=bool)
-    np.put_along_axis(kept, order, leaders, axis=1)
+    kept[rows, order] = leaders
     return ordered, keys, kept & valid
 
 
