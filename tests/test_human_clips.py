@@ -199,6 +199,22 @@ def test_clips_turn_off_with_one_warning_when_the_first_ones_all_fail(pool, tmp_
                                   "of trajectory 2: ValueError: record: the replayed raw")
 
 
+def test_a_failed_clip_asked_again_is_not_taken_for_one_that_rendered(pool, tmp_path, caplog):
+    # asking again for a failed clip (the next question shows it again, the page reloads)
+    # answered None without an error, which counted as a clip rendered: clips stayed on,
+    # with a warning for every trajectory of the study
+    from prefgym.trajectories import TrajectorySet
+
+    records = [dict(record, raw_features=[0.0, 0.0, 0.0]) for record in pool.metadata]
+    store = ClipStore(TrajectorySet(pool.features, records), tmp_path / "clips", cache=False)
+    with caplog.at_level("WARNING", logger="prefgym.human.clips"):
+        assert [store.path(index) for index in (0, 1, 0, 2)] == [None] * 4
+    warnings = [record.getMessage() for record in caplog.records]
+    assert len(warnings) == 3 and not store.available
+    assert warnings[2].startswith("no clips for this pool: the first 3 all failed (the last, "
+                                  "of trajectory 2: ")
+
+
 def test_failures_after_a_clip_rendered_are_those_trajectories_alone(pool, tmp_path, caplog):
     from prefgym.trajectories import TrajectorySet
 

@@ -182,8 +182,9 @@ class ClipStore:
                 _log.warning("no clip of trajectory %d (%s: %s); showing its features only",
                              index, type(error).__name__, error)
             return None
-        with self._lock:
-            self._failed = None  # one rendered: later failures are those trajectories'
+        if clip is not None:  # None: a failed clip asked again, not one that rendered
+            with self._lock:
+                self._failed = None  # one rendered: later failures are those trajectories'
         return clip
 
     def _clip(self, index: int, urgent: bool) -> Future:
