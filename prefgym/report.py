@@ -185,7 +185,8 @@ TABLE_NOTE = ("± is a 95 % bootstrap interval over seeds. align@T: alignment Σ
 
 
 FEW_SEEDS = 10
-"""Below this many seeds compare's printed report warns that its intervals are too narrow."""
+"""Below this many seeds the printed reports of compare and ``prefgym learned report`` warn
+that their intervals are too narrow."""
 
 
 def few_seeds_note(rows: Sequence[dict[str, Any]]) -> str | None:
@@ -193,9 +194,10 @@ def few_seeds_note(rows: Sequence[dict[str, Any]]) -> str | None:
     seeds, else None. A percentile-bootstrap interval of a mean is too narrow on a few
     values: at 5 seeds a 95 % interval holds the true mean ~84 % of the time for normal
     values (``scripts/bootstrap_coverage.py``)."""
-    fewest = min((r["seeds"] for r in rows), default=FEW_SEEDS)
-    if not 2 <= fewest < FEW_SEEDS:
-        return None  # one seed prints no interval at all
+    # one seed prints no interval at all: the fewest among the rows with one
+    fewest = min((r["seeds"] for r in rows if r["seeds"] >= 2), default=FEW_SEEDS)
+    if fewest >= FEW_SEEDS:
+        return None
     return (f"Only {fewest} seeds: these 95 % intervals are too narrow to support a claim "
             "(a bootstrap interval of a mean covers it ~84 % of the time at 5 seeds, ~50 % "
             "at 2); use --seeds 20 or more.")
