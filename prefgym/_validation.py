@@ -330,11 +330,12 @@ def did_you_mean(value: Any, valid: Iterable[str]) -> str:
     return f"; did you mean {names[close[0]]}?" if close else ""
 
 
-def choice(value: Any, name: str, valid: Iterable[str]) -> str:
-    """One of the ``valid`` names (an unknown one's error suggests the closest)."""
+def choice(value: Any, name: str, valid: Iterable[str], what: str = "value") -> str:
+    """One of the ``valid`` names, else a ValueError naming ``name``: "unknown ``what``",
+    the valid names and the closest."""
     options = list(valid)
     if not isinstance(value, str) or value not in options:
-        raise ValueError(f"{name}: unknown value {value!r}; expected one of "
+        raise ValueError(f"{name}: unknown {what} {value!r}; expected one of "
                          f"{', '.join(options)}{did_you_mean(value, options)}")
     return value
 

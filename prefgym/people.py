@@ -40,7 +40,7 @@ from prefgym._validation import (
     as_feature_matrix,
     as_unit_vector,
     as_vector,
-    did_you_mean,
+    choice,
     positive_float,
 )
 from prefgym.beliefs import sample_unit_sphere
@@ -343,9 +343,7 @@ def check_person(name: Any, pool: TrajectorySet) -> str:
     TypeError
         ``pool`` is not a TrajectorySet.
     """
-    if not isinstance(name, str) or name not in PEOPLE:
-        raise ValueError(f"person: unknown person {name!r}; expected one of "
-                         f"{', '.join(PEOPLE)}{did_you_mean(name, PEOPLE)}")
+    choice(name, "person", PEOPLE, what="person")
     if not isinstance(pool, TrajectorySet):
         raise TypeError("pool: expected a TrajectorySet")
     problem = _misfit(name, pool)

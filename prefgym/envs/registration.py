@@ -13,7 +13,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from prefgym._validation import did_you_mean
+from prefgym._validation import choice
 from prefgym.sources.pools import BUNDLED_POOLS, env_id
 from prefgym.users import TIRING_TEACHER
 
@@ -56,11 +56,7 @@ def registered_ids() -> list[str]:
 def check_env_id(value: Any, name: str) -> str:
     """``value`` if it is a registered prefgym env id, else a ValueError naming ``name``
     and listing every one (:func:`registered_ids`) and the closest."""
-    known = registered_ids()
-    if not isinstance(value, str) or value not in known:  # an array's `in` was ambiguous
-        raise ValueError(f"{name}: unknown id {value!r}; expected one of {', '.join(known)}"
-                         f"{did_you_mean(value, known)}")
-    return value
+    return choice(value, name, registered_ids(), what="id")  # an array's `in` was ambiguous
 
 
 def register_envs() -> None:

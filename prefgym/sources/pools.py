@@ -9,7 +9,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from prefgym._validation import did_you_mean, renamed
+from prefgym._validation import choice, renamed
 from prefgym.trajectories import TrajectorySet
 
 #: env-id stem (``prefgym/<stem>-v0``) → bundled pool name.
@@ -40,10 +40,7 @@ def load_pool(name: str) -> TrajectorySet:
     """The bundled pool ``name`` (a value of :data:`BUNDLED_POOLS`), standardised features."""
     if not isinstance(name, str):  # an array was numpy's "truth value ... is ambiguous"
         raise TypeError(f"name: expected a bundled pool name (a str), got {type(name).__name__}")
-    if name not in BUNDLED_POOLS.values():
-        known = sorted(BUNDLED_POOLS.values())
-        raise ValueError(f"name: unknown bundled pool {name!r}; expected one of "
-                         f"{', '.join(known)}{did_you_mean(name, known)}")
+    choice(name, "name", sorted(BUNDLED_POOLS.values()), what="bundled pool")
     resource = resources.files("prefgym.sources") / "data" / f"{name}.npz"
     with resources.as_file(resource) as path:
         return TrajectorySet.load(path)

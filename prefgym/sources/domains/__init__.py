@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from prefgym._validation import did_you_mean
+from prefgym._validation import choice
 from prefgym.sources.rollout import FeatureFn, Policy, Probe
 
 _MODULES = {  # domain name -> (module, pip extra that installs its simulator)
@@ -75,9 +75,7 @@ class Domain:
 
 def get_domain(name: str) -> Domain:
     """The built-in domain called ``name`` (imports its simulator)."""
-    if not isinstance(name, str) or name not in _MODULES:  # a list was "unhashable"
-        raise ValueError(f"domain: unknown domain {name!r}; expected one of "
-                         f"{', '.join(DOMAIN_NAMES)}{did_you_mean(name, DOMAIN_NAMES)}")
+    choice(name, "domain", DOMAIN_NAMES, what="domain")  # a list was "unhashable"
     module_name, extra = _MODULES[name]
     try:
         module = importlib.import_module(f"prefgym.sources.domains.{module_name}")
