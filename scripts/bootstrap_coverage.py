@@ -1,5 +1,6 @@
 """How often prefgym's 95 % bootstrap interval of a mean covers the true mean, by number of
-seeds: the figures behind the README's "Statistics" note and compare's few-seeds warning.
+seeds: the figures behind the README's "How far the intervals can be trusted" (which leaves
+out the 3-seed row) and the few-seeds warning of compare and learned report.
 
     python scripts/bootstrap_coverage.py [--trials 4000] [--seed 1]
 
