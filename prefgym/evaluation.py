@@ -80,11 +80,12 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
 
 def _query_env(spec: EnvSpec, options: dict[str, Any]) -> gym.Env:
     """``gym.make(spec, **options)``, or a ValueError naming ``env`` when the id's env is not
-    a query env: before any work for a class entry point (CartPole was its own TypeError on
-    the action_mode passed), else after the make, with the env made closed."""
+    a query env: before any work for an env class entry point (CartPole was its own
+    TypeError on the action_mode passed), else (a factory, a wrapper class: its env may be a
+    query env) after the make, with the env made closed."""
     entry = spec.entry_point
     creator = load_env_creator(entry) if isinstance(entry, str) else entry
-    if isinstance(creator, type) and not issubclass(creator, QuerySelectionEnv):
+    if isinstance(creator, type) and not issubclass(creator, (QuerySelectionEnv, gym.Wrapper)):
         raise _not_a_query_env(spec.id, creator.__name__)
     env = gym.make(spec, **options)
     if not isinstance(env.unwrapped, QuerySelectionEnv):

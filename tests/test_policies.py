@@ -239,6 +239,25 @@ def test_evaluate_names_an_env_id_that_makes_no_query_env():
     np.testing.assert_array_equal(mine.alignment, ours.alignment)
 
 
+def test_evaluate_runs_an_id_whose_class_wraps_a_query_env():
+    # a registered gymnasium.Wrapper class around a QuerySelectionEnv was refused before the
+    # make ("makes Wrapped, not a QuerySelectionEnv"): evaluate takes wrapped query envs
+    from prefgym.envs.query_env import QuerySelectionEnv
+
+    class Wrapped(gym.Wrapper):
+        def __init__(self, **options):
+            super().__init__(QuerySelectionEnv(**options))
+
+    gym.register("tests/Wrapped-v0", entry_point=Wrapped, kwargs={"trajectories": "synthetic"})
+    policy = policies.make("random")
+    try:
+        mine = evaluate(policy, "tests/Wrapped-v0", seeds=[2], budget=3)
+    finally:
+        del gym.registry["tests/Wrapped-v0"]
+    ours = evaluate(policy, "prefgym/Synthetic-v0", seeds=[2], budget=3)
+    np.testing.assert_array_equal(mine.alignment, ours.alignment)
+
+
 def test_mutual_information_reaches_090_and_beats_random():
     mi = evaluate(policies.make("mutual_information"), "prefgym/Synthetic-v0", seeds=20)
     rnd = evaluate(policies.make("random"), "prefgym/Synthetic-v0", seeds=20)
