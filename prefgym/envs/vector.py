@@ -136,7 +136,6 @@ class QuerySelectionVectorEnv(VectorEnv):
         self.invalid_actions = np.zeros(count, dtype=np.int64)
         self._elapsed = np.zeros(count, dtype=np.int64)  # steps this episode (TimeLimit's)
         self._measures = {name: np.zeros(count) for name in MEASURES}  # LearningLoop's
-        self._true_rewards = np.zeros((count, len(self.trajectories)))
         self._rankings = TrueRankings(np.zeros((count, len(self.trajectories))))
         self._heldout: list[HeldOut | None] = [None] * count
         self._records: list[list[Asked]] = [[] for _ in range(count)]
@@ -188,7 +187,7 @@ class QuerySelectionVectorEnv(VectorEnv):
 
     def _reset_rows(self, rows: np.ndarray, seeds: list[int | None]) -> None:
         """A new person and a fresh belief in each of ``rows`` (QuerySelectionEnv.reset)."""
-        streams = []
+        streams, rewards = [], []
         for row, seed in zip(rows.tolist(), seeds, strict=True):
             if seed is not None or self._np_randoms[row] is None:
                 self._np_randoms[row], _ = seeding.np_random(seed)
@@ -197,14 +196,14 @@ class QuerySelectionVectorEnv(VectorEnv):
                                  self.delta)
             self.true_weights[row] = person.weights
             self._truths[row] = as_unit_vector(person.weights, "true_weights")
-            self._true_rewards[row] = person.reward(self.trajectories.features)
+            rewards.append(person.reward(self.trajectories.features))
             if self._ranking:
                 self._heldout[row] = HeldOut.draw(self.trajectories, person, self.query_type,
                                                   stream.heldout)
             self._streams[row] = stream
             self._records[row] = []
             streams.append(stream)
-        self._rankings.reset(rows, self._true_rewards[rows])
+        self._rankings.reset(rows, np.reshape(rewards, (len(rows), -1)))
         self.belief.reset(rows, [stream.belief for stream in streams])
         keys = np.stack([stream.answer_key for stream in streams])
         steps = np.arange(self.budget, dtype=np.uint64)
