@@ -59,6 +59,8 @@ class _Parser(argparse.ArgumentParser):
         parsed, extras = super().parse_known_args(args, namespace)
         groups = [a for a in self._actions if isinstance(a, argparse._SubParsersAction)]
         if any(getattr(parsed, group.dest) is None for group in groups):
+            if extras:  # `prefgym --bogus`: one line naming what was typed, not the help
+                self.error(f"unrecognized arguments: {' '.join(extras)}")
             self.print_help(sys.stderr)
             self.exit(2)
         return parsed, extras

@@ -98,6 +98,18 @@ def test_no_command_prints_the_commands_and_status_2(args, commands, capsys):
     assert "the following arguments are required" not in err
 
 
+@pytest.mark.parametrize("args", [("--bogus",), ("bench", "--bogus")])
+def test_an_unknown_flag_without_a_command_is_one_line_not_the_help(args, capsys):
+    from prefgym.cli import main
+
+    with pytest.raises(SystemExit) as caught:
+        main(list(args))
+    assert caught.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [
+        "prefgym: error: unrecognized arguments: --bogus"]
+
+
 @pytest.mark.parametrize("args, start, closest", [
     (("comapre",), "argument command: invalid choice: 'comapre' (choose from 'bench', ",
      "compare"),
