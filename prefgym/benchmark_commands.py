@@ -61,7 +61,7 @@ def _run_compare(args: argparse.Namespace) -> None:
     episodes, paths = written["episodes"], written["paths"]
     rows = summarize(episodes, max_bits)
     print(format_table(rows))
-    note = few_seeds_note(rows)
+    note = few_seeds_note(row["seeds"] for row in rows)
     if note:
         print(note)
     paired = paired_differences(episodes)

@@ -96,7 +96,7 @@ def _run_report(args: argparse.Namespace) -> None:
     from prefgym.report import few_seeds_note
 
     print_records(auc_table(args.model, args.env, args.seeds, **_env_options(args)))
-    note = few_seeds_note([{"seeds": args.seeds}])
+    note = few_seeds_note([args.seeds])
     if note:
         print(note)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -189,13 +189,13 @@ FEW_SEEDS = 10
 that their intervals are too narrow."""
 
 
-def few_seeds_note(rows: Sequence[dict[str, Any]]) -> str | None:
-    """A warning line when a summary row (:func:`summarize`) has 2 to :data:`FEW_SEEDS` − 1
-    seeds, else None. A percentile-bootstrap interval of a mean is too narrow on a few
-    values: at 5 seeds a 95 % interval holds the true mean ~84 % of the time for normal
-    values (``scripts/bootstrap_coverage.py``)."""
-    # one seed prints no interval at all: the fewest among the rows with one
-    fewest = min((r["seeds"] for r in rows if r["seeds"] >= 2), default=FEW_SEEDS)
+def few_seeds_note(seed_counts: Iterable[int]) -> str | None:
+    """A warning line when a table's intervals rest on 2 to :data:`FEW_SEEDS` − 1 seeds (the
+    fewest of ``seed_counts``, one per row, that have an interval: one seed has none), else
+    None. A percentile-bootstrap interval of a mean is too narrow on a few values: at 5
+    seeds a 95 % interval holds the true mean ~84 % of the time for normal values
+    (``scripts/bootstrap_coverage.py``)."""
+    fewest = min((count for count in seed_counts if count >= 2), default=FEW_SEEDS)
     if fewest >= FEW_SEEDS:
         return None
     return (f"Only {fewest} seeds: these 95 % intervals are too narrow to support a claim "

@@ -256,12 +256,12 @@ def test_the_table_says_once_what_its_numbers_are(tmp_path):
 def test_few_seeds_are_warned_about_from_two_to_nine():
     from prefgym.report import few_seeds_note
 
-    assert few_seeds_note([{"seeds": 20}, {"seeds": 10}]) is None
-    assert few_seeds_note([{"seeds": 1}]) is None  # one seed prints no interval to distrust
-    assert few_seeds_note([{"seeds": 20}, {"seeds": 5}]).startswith("Only 5 seeds:")
+    assert few_seeds_note([20, 10]) is None
+    assert few_seeds_note([1]) is None  # one seed prints no interval to distrust
+    assert few_seeds_note([20, 5]).startswith("Only 5 seeds:")
     assert few_seeds_note([]) is None
     # a row of one seed (no interval) beside one of 5: the 5-seed intervals are still narrow
-    assert few_seeds_note([{"seeds": 1}, {"seeds": 5}]).startswith("Only 5 seeds:")
+    assert few_seeds_note([1, 5]).startswith("Only 5 seeds:")
 
 
 def test_a_bootstrap_interval_of_two_values_covers_the_mean_half_the_time():
