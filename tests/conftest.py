@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import importlib.util
+import io
+import logging
 import os
 import signal
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -55,6 +59,49 @@ def default_sigint() -> None:
     """A child process's ``preexec_fn``: it handles SIGINT as at a terminal (a shell that runs
     the tests in the background would have it ignored, and the child would inherit that)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def prefgym_in_process(*args: str, stdin: str = "", cwd=None) -> subprocess.CompletedProcess:
+    """``prefgym *args`` run by ``prefgym.cli.main`` in this process, reading ``stdin``, in
+    the folder ``cwd`` (None: this one). Its exit status, stdout and stderr are those
+    ``python -m prefgym`` gives (the warnings a fresh interpreter shows, and logged ones,
+    are printed on its stderr), without the seconds a fresh interpreter takes to import
+    prefgym (and torch). For the tests of what a command says and writes; a test of the
+    process itself (its signals, its environment, its imports) must start one."""
+    from prefgym.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.ExitStack() as stack:
+        shown = stack.enter_context(warnings.catch_warnings(record=True))
+        warnings.resetwarnings()  # a fresh interpreter's filters, not pytest's
+        warnings.simplefilter("default")
+        for category in (DeprecationWarning, PendingDeprecationWarning, ImportWarning,
+                         ResourceWarning):
+            warnings.simplefilter("ignore", category)
+        if cwd is not None:
+            stack.enter_context(contextlib.chdir(cwd))
+        stack.enter_context(contextlib.redirect_stdout(out))
+        stack.enter_context(contextlib.redirect_stderr(err))
+        logged = logging.StreamHandler(err)  # where logging's last resort would print
+        logged.setLevel(logging.WARNING)
+        logging.getLogger().addHandler(logged)
+        stack.callback(logging.getLogger().removeHandler, logged)
+        previous_stdin, sys.stdin = sys.stdin, io.StringIO(stdin)
+        stack.callback(setattr, sys, "stdin", previous_stdin)
+        try:
+            status = main(list(args))
+        except SystemExit as exit_:  # argparse's errors, --help and --version
+            status = exit_.code
+            if status is None:
+                status = 0
+            elif not isinstance(status, int):  # as the interpreter exits on sys.exit("text")
+                print(status, file=sys.stderr)
+                status = 1
+    for warning in shown:
+        err.write(warnings.formatwarning(warning.message, warning.category, warning.filename,
+                                         warning.lineno, warning.line))
+    return subprocess.CompletedProcess(["prefgym", *args], status, out.getvalue(),
+                                       err.getvalue())
 
 
 def grid_posterior_mean_angle(

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import prefgym_in_process
 
 from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare
 from prefgym.report import (
@@ -30,12 +31,24 @@ SMALL = CompareConfig(envs=("prefgym/Synthetic-v0",), policies=("random",), seed
                       num_candidates=50)
 
 
+@pytest.fixture(scope="module")
+def tiny() -> list[dict]:
+    """The episodes of TINY, run in this process (for the tests that only read them)."""
+    return compare(TINY, progress=False)
+
+
 def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """``prefgym compare *args``, in this process."""
+    return prefgym_in_process("compare", *args)
+
+
+def run_process(*args: str) -> subprocess.CompletedProcess:
+    """``prefgym compare *args`` in a process of its own."""
     return subprocess.run([sys.executable, "-m", "prefgym", "compare", *args],
                           capture_output=True, text=True, timeout=600)
 
 
-def test_tiny_compare_end_to_end(tmp_path):
+def test_tiny_compare_end_to_end(tmp_path, tiny):
     out = tmp_path / "run"
     result = run_cli("--env", "prefgym/Synthetic-v0", "prefgym/Driver-v0",
                      "--policies", "mutual_information", "random", "--seeds", "2",
@@ -54,9 +67,8 @@ def test_tiny_compare_end_to_end(tmp_path):
     # results.json round-trips: the summary recomputed from its episodes is the stored one.
     assert summarize(results["episodes"], 1.0) == results["summary"]  # pairs: 1 bit at most
     # The same numbers as an in-process run of the same config.
-    direct = compare(TINY, tmp_path / "direct", progress=False)
     stored = {(r["env"], r["policy"], r["seed"]): r["alignment"] for r in results["episodes"]}
-    for record in direct:
+    for record in tiny:
         np.testing.assert_allclose(record["alignment"],
                                    stored[record["env"], record["policy"], record["seed"]])
     csv_lines = (out / "summary.csv").read_text().splitlines()
@@ -67,7 +79,7 @@ class _Interrupt(Exception):
     pass
 
 
-def test_interrupted_run_resumes_without_redoing_or_losing(tmp_path):
+def test_interrupted_run_resumes_without_redoing_or_losing(tmp_path, tiny):
     out = tmp_path / "run"
     seen = []
 
@@ -89,8 +101,7 @@ def test_interrupted_run_resumes_without_redoing_or_losing(tmp_path):
     done_first = {(r["env"], r["policy"], r["seed"]) for r in seen}
     assert not done_first & {(r["env"], r["policy"], r["seed"]) for r in resumed}
     assert len(episodes) == 8
-    fresh = compare(TINY, tmp_path / "fresh", progress=False)
-    for a, b in zip(episodes, fresh, strict=True):
+    for a, b in zip(episodes, tiny, strict=True):  # as a fresh run
         assert (a["env"], a["policy"], a["seed"]) == (b["env"], b["policy"], b["seed"])
         np.testing.assert_allclose(a["alignment"], b["alignment"])
     assert len((out / EPISODES_FILE).read_text().splitlines()) == 8
@@ -115,19 +126,17 @@ def test_a_run_stopped_before_its_first_episode_does_not_claim_the_folder(tmp_pa
     assert json.loads((tmp_path / "config.json").read_text())["settings"]["budget"] == 6
 
 
-def test_local_processes_match_in_process(tmp_path):
-    one = compare(TINY, tmp_path / "one", progress=False)
+def test_local_processes_match_in_process(tmp_path, tiny):
     two = compare(TINY, tmp_path / "two", workers=2, progress=False)
-    for a, b in zip(one, two, strict=True):
+    for a, b in zip(tiny, two, strict=True):
         np.testing.assert_allclose(a["alignment"], b["alignment"])
         np.testing.assert_allclose(a["expected_bits"], b["expected_bits"])
 
 
-def test_ray_backend_matches_local(tmp_path):
+def test_ray_backend_matches_local(tmp_path, tiny):
     pytest.importorskip("ray")
-    local = compare(TINY, tmp_path / "local", progress=False)
     remote = compare(TINY, tmp_path / "ray", backend="ray", workers=2, progress=False)
-    for a, b in zip(local, remote, strict=True):
+    for a, b in zip(tiny, remote, strict=True):
         assert (a["env"], a["policy"], a["seed"]) == (b["env"], b["policy"], b["seed"])
         np.testing.assert_allclose(a["alignment"], b["alignment"])
         np.testing.assert_allclose(a["mean_cosine"], b["mean_cosine"])
@@ -278,10 +287,10 @@ def test_a_bootstrap_interval_of_two_values_covers_the_mean_half_the_time():
     assert script.coverage(values, 10.0) == 0.0
 
 
-def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tmp_path):
+def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tiny):
     import matplotlib.pyplot as plt
 
-    figure = learning_figure(compare(TINY, progress=False))
+    figure = learning_figure(tiny)
     panels = [axis for axis in figure.axes if axis.get_visible()]
     assert len(panels) == 2 and all(axis.get_legend() is None for axis in panels)
     assert "E[cos(w, w*)]" in panels[0].get_ylabel()
@@ -510,11 +519,10 @@ def test_a_report_of_many_curves_and_of_none(tmp_path):
         write_report(tmp_path / "empty", [], 1.0, {})
 
 
-def test_results_json_is_plain_json(tmp_path):
+def test_results_json_is_plain_json(tmp_path, tiny):
     from prefgym.report import write_report
 
-    episodes = compare(TINY, tmp_path, progress=False)
-    paths = write_report(tmp_path, episodes, 1.0, {"config": TINY.as_dict(),
+    paths = write_report(tmp_path, tiny, 1.0, {"config": TINY.as_dict(),
                                                    "config_key": TINY.key()})
     data = json.loads(paths["results.json"].read_text())
     assert data["config_key"] == TINY.key() and data["config"]["seeds"] == 2
@@ -579,8 +587,8 @@ def test_one_process_at_a_time_writes_a_results_folder(tmp_path):
     with EpisodeStore(out, SMALL):
         with pytest.raises(ValueError, match="^out: another prefgym compare is writing into"):
             EpisodeStore(out, other)
-        result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds",
-                         "1", "--budget", "2", "--out", str(out), "--quiet")
+        result = run_process("--env", "prefgym/Synthetic-v0", "--policies", "random",
+                             "--seeds", "1", "--budget", "2", "--out", str(out), "--quiet")
         assert result.returncode == 2 and result.stderr.splitlines() == [
             f"prefgym: error: --out: another prefgym compare is writing into '{out}'; wait "
             "for it to finish (then run this again to add to its episodes), or use another "
@@ -750,9 +758,10 @@ def test_atomic_replacement_keeps_the_old_file_on_failure(tmp_path):
 
 def test_a_ray_address_with_no_cluster_is_one_line(tmp_path):
     pytest.importorskip("ray")
-    result = run_cli("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds", "1",
-                     "--budget", "2", "--pool-size", "20", "--backend", "ray",
-                     "--ray-address", "auto", "--quiet", "--out", str(tmp_path / "x"))  # traceback
+    result = run_process("--env", "prefgym/Synthetic-v0", "--policies", "random", "--seeds",
+                         "1", "--budget", "2", "--pool-size", "20", "--backend", "ray",
+                         "--ray-address", "auto", "--quiet", "--out",
+                         str(tmp_path / "x"))  # traceback
     assert "--ray-address: cannot join a Ray cluster at 'auto'" in _one_error_line(result)
 
 
