@@ -7,12 +7,12 @@ import hashlib
 import json
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import prefgym_in_process
 
 pytest.importorskip("sb3_contrib")
 torch = pytest.importorskip("torch")
@@ -274,8 +274,8 @@ def test_load_policy_names_a_bad_deterministic_before_reading_the_path(tmp_path,
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
-                          text=True, timeout=300)
+    """``prefgym *args``, in this process."""
+    return prefgym_in_process(*args)
 
 
 def test_train_command_writes_the_model_and_its_config_and_never_overwrites(tmp_path):
@@ -350,8 +350,7 @@ def test_an_oserror_that_is_not_the_disk_is_not_called_one(tmp_path, monkeypatch
     (("train", "--steps", "10", "--out", ""), "argument --out: expected a file or folder name"),
 ])
 def test_bad_command_lines_print_one_line_and_exit_2(args, message, tmp_path):
-    result = subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
-                            text=True, timeout=120, cwd=tmp_path)
+    result = prefgym_in_process(*args, cwd=tmp_path)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"prefgym: error: {message}"), lines
