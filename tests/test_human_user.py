@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import io
 import json
-import subprocess
-import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import prefgym_in_process
 
 import prefgym  # noqa: F401 (registers the envs)
 from prefgym.human.user import HumanUser, StopAsking, feature_table, parse_answer
@@ -112,8 +111,8 @@ def test_human_user_in_the_env_like_any_user():
 
 
 def run_prefgym(*args, stdin=""):
-    return subprocess.run([sys.executable, "-m", "prefgym", *args], input=stdin,
-                          capture_output=True, text=True, timeout=120)
+    """``prefgym *args`` in this process, reading ``stdin``."""
+    return prefgym_in_process(*args, stdin=stdin)
 
 
 def test_ask_takes_num_candidates_all_as_compare_and_train_do(tmp_path):
@@ -185,8 +184,7 @@ def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
 ])
 def test_prefgym_commands_reject_bad_options_before_writing(tmp_path, args, message):
     session = ("--session", "s.jsonl") if args[0] != "export" else ()
-    result = subprocess.run([sys.executable, "-m", "prefgym", *args, *session],
-                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    result = prefgym_in_process(*args, *session, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"prefgym: error: {message}"), lines
