@@ -9,11 +9,12 @@ import subprocess
 import sys
 
 import pytest
+from conftest import prefgym_in_process
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
-                          text=True, timeout=300)
+    """``prefgym *args``, in this process."""
+    return prefgym_in_process(*args)
 
 
 def test_help_lists_the_commands():
@@ -72,7 +73,8 @@ def test_bad_arguments_give_one_line_and_status_2():
                  ("bench", "efficiency", "--acquisitions", "bogus"),
                  ("bench", "search", "--pool-size", "8"),  # 8 has 28 < 31 pairs
                  ("compare", "--n", "2")):  # no abbreviations: --n is not --num-candidates
-        result = run(*args)
+        result = subprocess.run([sys.executable, "-m", "prefgym", *args], capture_output=True,
+                                text=True, timeout=300)  # the process's own status
         assert result.returncode == 2
         assert len(result.stderr.strip().splitlines()) == 1
         assert result.stderr.startswith("prefgym: error:")
