@@ -4,13 +4,12 @@ info keys, errors, determinism, observation), compare with several beliefs, and 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import scipy.stats
+from conftest import prefgym_in_process
 from gymnasium.utils.env_checker import check_env
 
 import prefgym  # noqa: F401  (registers the envs)
@@ -429,8 +428,7 @@ def test_summarize_and_table(compared):
 
 # ---------------------------------------------------------------- 10. CLI
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "prefgym", "compare", *args],
-                          capture_output=True, text=True, timeout=120)
+    return prefgym_in_process("compare", *args)
 
 
 def test_cli_compare_two_beliefs(tmp_path):
