@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import prefgym_in_process
 
 import prefgym as pg
 from prefgym.sources import (
@@ -433,9 +434,8 @@ def test_custom_source_example_runs():
 
 
 def _build_pool_command(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "prefgym", "build-pool", "mountaincar",
-                           "--horizon", "5", "--no-cache", "--quiet", *args],
-                          capture_output=True, text=True, timeout=120, cwd=cwd)
+    return prefgym_in_process("build-pool", "mountaincar", "--horizon", "5", "--no-cache",
+                              "--quiet", *args, cwd=cwd)
 
 
 def test_build_pool_command_names_pool_size_and_keeps_n_with_a_warning(tmp_path):
