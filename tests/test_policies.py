@@ -272,8 +272,9 @@ def test_maskable_ppo_trains_on_the_env():
     sb3_contrib = pytest.importorskip("sb3_contrib")
     torch.set_num_threads(1)
     env = gym.make("prefgym/Synthetic-v0")
-    model = sb3_contrib.MaskablePPO("MultiInputPolicy", env, seed=0).learn(2048)
-    assert model.num_timesteps == 2048
+    # one rollout and its update (the README's example trains the default 2048 steps)
+    model = sb3_contrib.MaskablePPO("MultiInputPolicy", env, n_steps=256, seed=0).learn(256)
+    assert model.num_timesteps == 256
     obs, _ = env.reset(seed=0)
     mask = env.get_wrapper_attr("action_masks")()
     action, _ = model.predict(obs, action_masks=mask, deterministic=True)
