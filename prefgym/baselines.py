@@ -6,8 +6,8 @@ ones) and names the chosen slates; in candidate mode it scores the env's candida
 names the best candidates, as a learned policy would. It reads only public views — the
 observation, ``env.unwrapped.belief`` and ``.trajectories``, the asked slates and the
 candidate list — and draws from its own generator, seeded at :meth:`BaselinePolicy.reset`
-from the episode's seed. Any Gymnasium wrapper that passes the env's observations on may
-sit between it and the env (the observation is checked to be the env's).
+from the episode's seed. Any Gymnasium wrapper may sit between it and the env: the
+observation is not read (so ``FlattenObservation``'s, say, is as good as the env's own).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from prefgym._validation import (
     did_you_mean,
     observed_mask,
     policy_env,
-    policy_observation,
     renamed,
     reset_seed,
 )
@@ -116,10 +115,9 @@ class BaselinePolicy:
         return self._optimizers[key]
 
     def __call__(self, observation: Any, env: gym.Env) -> Any:
-        """The next action for ``env`` (wrapped or not; the observation is checked to be the
-        env's, not read: the belief and candidate list are read from the env's public views)."""
+        """The next action for ``env`` (wrapped or not; the observation itself is not needed:
+        the belief and candidate list are read from the env's public views)."""
         base = policy_env(env)
-        policy_observation(observation, base)  # another env's was taken, unread
         if self.skip_ties and getattr(base.belief, "learn_beta", False):
             # utilities β_m·w·φ with a β per sample: the threshold β·skip_ties of the env's β
             # would predict other skips than the teacher's (w*·φ gaps below skip_ties)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.wrappers import FlattenObservation
 
 import prefgym as pg
 from prefgym import policies
@@ -33,30 +34,18 @@ def test_every_baseline_acts_through_the_action_space_of_a_wrapped_env(name, bat
     assert len(asked) == 4  # four distinct slates: nothing asked twice
 
 
-@pytest.mark.parametrize("mode, change, error, named", [
-    ("candidates", lambda obs, other: None, TypeError,
-     r"observation: expected the env's observation \(a dict\), got NoneType"),
-    ("candidates", lambda obs, other: {"belief": obs["belief"]}, ValueError,
-     r"observation: expected the env's keys \['action_mask', 'belief', 'candidates', "
-     r"'utilities'\], got \['belief'\] \(not this env's observation\)"),
-    ("candidates", lambda obs, other: other, ValueError,  # another env's: 64 candidates
-     r"observation\['action_mask'\]: expected shape \(8,\) \(the env's actions\), got "
-     r"\(64,\)"),
-    ("slates", lambda obs, other: {"belief": obs["belief"][:-1]}, ValueError,
-     r"observation\['belief'\]: expected shape \(16,\) \(the env's\), got \(15,\)"),
-])
-def test_baselines_name_an_observation_not_the_envs_before_any_work(mode, change, error, named):
-    # the observation was not read: another env's, or none at all, was taken silently
-    env = gym.make("prefgym/Synthetic-v0", action_mode=mode, budget=5, num_candidates=8)
+@pytest.mark.parametrize("mode", ["slates", "candidates"])
+def test_baselines_act_through_a_wrapper_that_changes_the_observations(mode):
+    # the baselines read the env's public views, not the observation: a FlattenObservation
+    # in between (for an MLP policy trained on the same env) must not stop them
+    env = FlattenObservation(gym.make("prefgym/Synthetic-v0", action_mode=mode, budget=3,
+                                      num_candidates=8))
     obs, _ = env.reset(seed=1)
-    other, _ = gym.make("prefgym/Synthetic-v0").reset(seed=1)
-    policy = policies.make("random")
+    policy = policies.make("mutual_information")
     policy.reset(1)
-    state = policy._rng.bit_generator.state
-    with pytest.raises(error, match=f"^{named}$"):
-        policy(change(obs, other), env)
-    assert policy._rng.bit_generator.state == state  # nothing drawn
-    assert env.action_space.contains(policy(obs, env))  # and the env's own is taken
+    for _ in range(3):
+        obs, *_, info = env.step(policy(obs, env))
+    assert obs.ndim == 1 and info["num_queries"] == 3 and info["invalid_actions"] == 0
 
 
 @pytest.mark.parametrize("name", ["mutual_information", "volume_removal", "random"])
