@@ -234,10 +234,9 @@ class QuerySelectionEnv(gym.Env):
             raise TypeError(f"options: unknown {sorted(unknown)}; expected any of "
                             f"{', '.join(self.default_config())}")
         ignored = [name for name in _SYNTHETIC_OPTIONS if name in options]
-        # a pool of the wrong type is named as such, not as the pool_size given with it
-        if ignored and isinstance(trajectories, TrajectorySet | str | Path) and not is_synthetic(
-                trajectories):
-            # and one that is no pool ('x', a missing .npz) as that, not as the option
+        if ignored and not is_synthetic(trajectories):
+            # a pool of the wrong type, or one that is no pool ('x', a missing .npz), is named
+            # as such (resolve_trajectories' errors), not as the pool_size given with it
             resolve_trajectories(trajectories, options)
             raise ValueError(f"{ignored[0]}: only for synthetic pools; this env's pool is "
                              f"{trajectories!r}, which has its own size and features")
