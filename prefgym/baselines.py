@@ -3,11 +3,11 @@
 A :class:`BaselinePolicy` returns an action in whichever mode the env is in: in slate mode
 the method as published — it scores the pool (every K-subset or ``num_candidates`` random
 ones) and names the chosen slates; in candidate mode it scores the env's candidate list and
-names the best candidates, as a learned policy would. It reads only public views — the
-observation, ``env.unwrapped.belief`` and ``.trajectories``, the asked slates and the
-candidate list — and draws from its own generator, seeded at :meth:`BaselinePolicy.reset`
-from the episode's seed. Any Gymnasium wrapper may sit between it and the env: the
-observation is not read (so ``FlattenObservation``'s, say, is as good as the env's own).
+names the best candidates, as a learned policy would. It reads only public views —
+``env.unwrapped.belief`` and ``.trajectories``, the asked slates and the candidate list —
+and draws from its own generator, seeded at :meth:`BaselinePolicy.reset` from the episode's
+seed. Any Gymnasium wrapper may sit between it and the env: the observation is not read (so
+``FlattenObservation``'s, say, is as good as the env's own).
 """
 
 from __future__ import annotations
