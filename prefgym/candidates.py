@@ -45,12 +45,7 @@ def check_listable(pool_size: int, size: int) -> int:
 def check_drawable(pool_size: int, size: int, num: int) -> int:
     """``min(num, C(N, K))``, the number of slates a draw of ``num`` gives, or a ValueError
     naming ``num_candidates`` when that is more than :data:`MAX_ALL_SUBSETS`."""
-    return _drawable(pool_size, size, num, math.comb(pool_size, size))
-
-
-def _drawable(pool_size: int, size: int, num: int, total: int) -> int:
-    """:func:`check_drawable`, given the number ``total`` of K-subsets, C(N, K)."""
-    count = min(num, total)
+    count = min(num, math.comb(pool_size, size))
     if count > MAX_ALL_SUBSETS:
         raise ValueError(
             f"num_candidates: {num:,} {size}-subsets of a pool of {pool_size} are too many "
@@ -238,8 +233,8 @@ def draw_candidates(
         check_listable(pool_size, size)
         slates = all_subsets(pool_size, size)
         return slates[~in_keys(slate_keys(slates, pool_size), asked)] if asked.size else slates
+    check_drawable(pool_size, size, num)
     total = math.comb(pool_size, size)
-    _drawable(pool_size, size, num, total)
     drawn = random_subsets(pool_size, size, min(total, num + asked.size), rng)
     if len(drawn) == total:  # the whole set: put it in random order
         drawn = drawn[rng.permutation(total)]
