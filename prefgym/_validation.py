@@ -167,11 +167,11 @@ def policy_env(env: Any) -> Any:
     return env.unwrapped
 
 
-def policy_observation(observation: Any, base: Any) -> Any:
-    """``observation`` when it is one of the unwrapped env ``base``'s: a dict or any mapping
-    (else a TypeError) with the env's keys, each value of its space's shape (else a
-    ValueError naming the observation or the entry; they were a KeyError and numpy's
-    broadcast error, naming nothing, or no error at all for a policy that reads the env)."""
+def observed_mask(observation: Any, base: Any) -> np.ndarray:
+    """The ``action_mask`` of an ``observation`` of the unwrapped env ``base`` (candidate
+    mode), as booleans: the observation a dict or any mapping (else a TypeError) with the
+    env's keys, each value of its space's shape (else a ValueError naming the observation
+    or the entry; they were a KeyError and numpy's broadcast error, naming nothing)."""
     try:  # a dict or any mapping (its keys and shapes, at no cost to a decision)
         keys = observation.keys()
     except AttributeError:
@@ -188,13 +188,7 @@ def policy_observation(observation: Any, base: Any) -> Any:
             whose = "the env's actions" if key == "action_mask" else "the env's"
             raise ValueError(f"observation[{key!r}]: expected shape {space.shape} ({whose}), "
                              f"got {shape}")
-    return observation
-
-
-def observed_mask(observation: Any, base: Any) -> np.ndarray:
-    """The ``action_mask`` of an ``observation`` of the unwrapped env ``base`` (candidate
-    mode), as booleans, once :func:`policy_observation` has checked it."""
-    return np.asarray(policy_observation(observation, base)["action_mask"], dtype=bool)
+    return np.asarray(observation["action_mask"], dtype=bool)
 
 
 def vec_actions(actions: Any, count: int, shape: tuple[int, ...] = ()) -> np.ndarray:
