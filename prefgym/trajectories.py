@@ -137,11 +137,11 @@ class TrajectorySet:
             return Trajectory(self._features[i].copy(), dict(self._metadata[i]))
         # numpy's IndexError for 1.5, "x" or None ("only integers, slices ..."), named nothing;
         # an empty selection was "features: the pool is empty"
-        empty = ValueError("index: selects no trajectory; a pool holds at least one")
+        empty = "index: selects no trajectory; a pool holds at least one"
         if not isinstance(index, slice):
             array = np.asarray(index)
             if array.size == 0:  # [] or an empty float array: numpy's IndexError
-                raise empty
+                raise ValueError(empty)
             if array.dtype.kind not in "iub":
                 raise TypeError(f"index: expected an int, a slice, a mask or an index array, "
                                 f"got {type(index).__name__} of {array.dtype}")
@@ -150,7 +150,7 @@ class TrajectorySet:
         except IndexError as error:  # out of range, a mask of another length
             raise IndexError(f"index: {error}") from None
         if rows.size == 0:
-            raise empty
+            raise ValueError(empty)
         steps = None if self._step_features is None else self._step_features[rows]
         return TrajectorySet(
             self._features[rows], [self._metadata[i] for i in rows], self._feature_names, steps
