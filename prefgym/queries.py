@@ -477,7 +477,7 @@ class Query:
         # a second pass of __post_init__'s checks (what every env step asks through)
         query = cls.__new__(cls)
         for name, value in (("query_type", query_type), ("features", pool.features[indices]),
-                            ("slate", tuple(int(i) for i in indices)), ("step_features", steps)):
+                            ("slate", tuple(indices.tolist())), ("step_features", steps)):
             if isinstance(value, np.ndarray):
                 value.flags.writeable = False
             object.__setattr__(query, name, value)
