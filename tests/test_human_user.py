@@ -191,6 +191,24 @@ def test_prefgym_commands_reject_bad_options_before_writing(tmp_path, args, mess
     assert not list(tmp_path.iterdir())  # a refused session leaves no file behind
 
 
+def test_the_commands_ask_prints_work_when_pasted_for_a_path_with_spaces(tmp_path):
+    # "resume with: prefgym ask --session my study/p 1.jsonl" split into three words
+    import shlex
+
+    session = tmp_path / "my study" / "p 1.jsonl"
+    first = run_prefgym("ask", "--session", str(session), "--budget", "2", "--seed", "1",
+                        "--no-clips", stdin="1\nq\n")
+    assert first.returncode == 0, first.stderr
+    resume = shlex.split(first.stdout.rsplit("resume with: ", 1)[1])
+    assert resume == ["prefgym", "ask", "--session", str(session)]
+    second = run_prefgym(*resume[1:], "--no-clips", stdin="2\n")
+    assert second.returncode == 0, second.stderr
+    assert f"Resuming {session}: 1 of 2 answered." in second.stdout
+    export = shlex.split(second.stdout.rsplit("summarise with: ", 1)[1])
+    assert export == ["prefgym", "export", str(session)]
+    assert json.loads(run_prefgym(*export[1:]).stdout)["answered"] == 2
+
+
 def test_a_session_or_export_that_cannot_be_written_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -81,13 +82,13 @@ def _ask(args: argparse.Namespace) -> None:
                         f"session: the answer to question {pending.number} is saved, but the "
                         f"next question cannot be written to {str(session.path)!r} "
                         f"({error.strerror}): once the file can be written, resume with: "
-                        f"prefgym ask --session {session.path}") from None
+                        f"{_resume_command(session)}") from None
                 except OSError as error:  # a full disk: this answer is not in the file
                     raise ValueError(
                         f"session: cannot save the answer to question {pending.number} in "
                         f"{str(session.path)!r} ({error.strerror}); the answers before it are "
-                        "saved: once the file can be written, resume with: prefgym ask "
-                        f"--session {session.path}") from None
+                        "saved: once the file can be written, resume with: "
+                        f"{_resume_command(session)}") from None
                 if not pending.holdout:
                     print(_estimate_line(session))
                     if args.show_best:
@@ -96,10 +97,15 @@ def _ask(args: argparse.Namespace) -> None:
                         print(f"Best trajectory so far: #{best}" + (f" ({clip})" if clip else ""))
         except StopAsking:
             print(f"\nStopped. {_answers_saved(session)} in {session.path}; "
-                  f"resume with: prefgym ask --session {session.path}")
+                  f"resume with: {_resume_command(session)}")
             return
         print(f"\nDone: all answers are saved in {session.path}; "
-              f"summarise with: prefgym export {session.path}")
+              f"summarise with: prefgym export {shlex.quote(str(session.path))}")
+
+
+def _resume_command(session: Session) -> str:
+    """The command that resumes ``session`` at the terminal, its path quoted for a shell."""
+    return f"prefgym ask --session {shlex.quote(str(session.path))}"
 
 
 def _count(answers: int) -> str:
