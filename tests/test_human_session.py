@@ -14,7 +14,13 @@ import pytest
 
 from prefgym import cli
 from prefgym.human.report import session_report
-from prefgym.human.session import NextQueryUnsaved, Session, SessionConfig, StaleAnswer
+from prefgym.human.session import (
+    NextQueryUnsaved,
+    Session,
+    SessionConfig,
+    SessionFileReplaced,
+    StaleAnswer,
+)
 from prefgym.queries import EQUAL
 from prefgym.users import SoftmaxUser
 
@@ -427,6 +433,50 @@ def test_an_answer_the_disk_refused_leaves_no_trace_in_the_journal(tmp_path, dis
     with Session.resume(path) as resumed:
         assert [entry["answer"] for entry in resumed.history] == [1]
     assert sum(1 for line in records(path) if line["kind"] == "answer") == 1
+
+
+@pytest.mark.parametrize("how", ["replaced", "removed"])
+def test_no_answer_is_written_once_the_path_names_another_file(tmp_path, how):
+    # an editor that saves by writing a copy and renaming it over the session file: every
+    # later answer went into the old file, which no path names, and was lost at close
+    path = tmp_path / "s.jsonl"
+    session = Session.create(path, SessionConfig(budget=3, seed=4))
+    session.submit(1, 0)
+    kept = path.read_bytes()
+    if how == "replaced":
+        (tmp_path / "copy").write_bytes(kept)
+        (tmp_path / "copy").replace(path)
+    else:
+        path.unlink()
+    with pytest.raises(SessionFileReplaced, match="another program replaced, moved or removed"):
+        session.submit(2, 1)
+    assert session.pending.number == 2 and len(session.history) == 1  # nothing changed
+    session.close()
+    if how == "replaced":
+        assert path.read_bytes() == kept
+        with Session.resume(path) as resumed:  # query 2 is asked again, not lost unseen
+            assert [entry["answer"] for entry in resumed.history] == [0]
+            assert resumed.pending.number == 2
+    else:
+        assert not path.exists()
+
+
+def test_a_session_opened_by_a_relative_path_writes_on_from_another_folder(
+        tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    session = Session.create("s.jsonl", SessionConfig(budget=3, seed=4))
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")  # the same file, by another path
+    session.submit(1, 0)
+    session.close()
+    assert [r["kind"] for r in records(tmp_path / "s.jsonl")] == [
+        "header", "query", "answer", "query"]
+    drafted = Session.draft("t.jsonl", SessionConfig(budget=3, seed=4))
+    monkeypatch.chdir(tmp_path)
+    drafted.begin()  # written here, where the path now leads
+    drafted.submit(1, 0)
+    drafted.close()
+    assert len(records(tmp_path / "t.jsonl")) == 4
 
 
 def test_a_query_the_disk_refused_is_written_before_its_answer(tmp_path, disk_room):

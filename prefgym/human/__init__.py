@@ -16,9 +16,11 @@ from prefgym.human.session import (
     PendingQuery,
     Session,
     SessionConfig,
+    SessionFileReplaced,
     StaleAnswer,
 )
 from prefgym.human.user import HumanUser, StopAsking, parse_answer
 
 __all__ = ["ClipStore", "HumanUser", "NextQueryUnsaved", "PendingQuery", "Session",
-           "SessionConfig", "StaleAnswer", "StopAsking", "parse_answer", "session_report"]
+           "SessionConfig", "SessionFileReplaced", "StaleAnswer", "StopAsking", "parse_answer",
+           "session_report"]

@@ -11,7 +11,9 @@ be named.
 
 One process writes a session: it holds an exclusive ``flock`` on the file from before its
 first byte is written (creating) or read (resuming) until it closes, and a file is only ever
-changed once it is known to be a session and locked.
+changed once it is known to be a session and locked. It writes only while the path still names
+that file: once another program has replaced, moved or removed it (an editor saving a copy
+over it), answers are refused rather than written where no path leads.
 
 Queries are asked through the env like any other: the policy's action goes to
 ``env.step``, whose person is a :class:`~prefgym.users.RecordedUser` holding the answers
@@ -31,6 +33,7 @@ After the budget, ``holdout`` random unasked queries are asked that the belief n
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
@@ -59,6 +62,12 @@ VERSION = 2  # 2: every line has a check
 
 class StaleAnswer(ValueError):
     """An answer for a query that is not the one waiting (answered already, or never asked)."""
+
+
+class SessionFileReplaced(OSError):
+    """The session's path no longer names the file this session holds open: another program
+    replaced, moved or removed it (an editor saving it, a sync tool). Nothing more is
+    written, since whatever was written would be in no file at that path."""
 
 
 class NextQueryUnsaved(OSError):
@@ -249,6 +258,15 @@ def _is_record(record: Any) -> bool:
         is_integer(i) for i in slate)
 
 
+def _still_at(path: Path, handle: BinaryIO) -> bool:
+    """Whether ``path`` still names the file that ``handle`` has open."""
+    try:
+        named = os.stat(path)
+    except OSError:  # removed, or moved away
+        return False
+    return os.path.samestat(named, os.fstat(handle.fileno()))
+
+
 def _open_locked(path: Path, create: bool) -> BinaryIO:
     """``path`` opened to read and append, under this process's exclusive lock.
 
@@ -292,6 +310,7 @@ class Session:
     def __init__(self, path: Path, records: list[dict[str, Any]],
                  handle: BinaryIO | None) -> None:
         self.path = path
+        self._location = path.absolute()  # where it is, whatever the working folder is later
         self.header = records[0]
         self._records = records
         try:
@@ -385,6 +404,7 @@ class Session:
         # closed it) a file that is not empty. An empty file (a creator that died before
         # writing) is claimed like a missing one.
         handle = _open_locked(self.path, create=True)
+        self._location = self.path.absolute()  # the working folder may have changed since
         try:
             if os.fstat(handle.fileno()).st_size > 0:
                 raise ValueError(f"path: {str(self.path)!r} already exists and is not empty; "
@@ -511,7 +531,8 @@ class Session:
             The answer is invalid for the query. Nothing changes.
         OSError
             The file refused the answer (a full disk): nothing changes. A
-            :class:`NextQueryUnsaved` when it took the answer and refused the next query.
+            :class:`NextQueryUnsaved` when it took the answer and refused the next query; a
+            :class:`SessionFileReplaced` when the path no longer names the session's file.
         """
         if self.read_only:
             raise ValueError("session: opened read-only; nothing can be answered")
@@ -592,6 +613,9 @@ class Session:
         self._queries[pending.number] = record  # once in the file: submit retries it
 
     def _append(self, record: dict[str, Any]) -> None:
+        if not _still_at(self._location, self._handle):
+            raise SessionFileReplaced(errno.ESTALE, "another program replaced, moved or "
+                                      "removed the file since this session opened it")
         record["check"] = _check(self._chain, record)
         append_json_line(self._handle, record)
         self._chain = record["check"]  # only once it is in the file
