@@ -231,6 +231,31 @@ def test_a_file_that_replays_differently_is_refused_naming_the_cause(tmp_path, e
     assert path.read_bytes() == before
 
 
+@pytest.mark.parametrize("field, value, problem", [
+    ("budget", -1, "budget: expected an integer ≥ 1, got -1"),
+    ("policy", "bogus", "policy: unknown value 'bogus'"),
+    ("query_size", 9, "query_size: a weak comparison compares exactly 2"),
+])
+def test_a_header_edited_into_an_invalid_config_is_the_files_fault(tmp_path, field, value,
+                                                                    problem):
+    # 'budget: expected ...' was raised as is, which prefgym ask printed as '--budget: …'
+    # (and export as 'budget: …'), though no such option was given
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, SessionConfig(budget=3, seed=4, query_type="weak")) as session:
+        session.submit(1, 0)
+    lines = records(path)
+    lines[0]["config"][field] = value
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    before = path.read_bytes()
+    message = (f"^session: {re.escape(repr(str(path)))} line 1 \\(the header\\) was changed "
+               f"after prefgym wrote it and is not valid \\({re.escape(problem)}")
+    with pytest.raises(ValueError, match=message):
+        Session.resume(path)
+    with pytest.raises(ValueError, match=message):
+        session_report(path)
+    assert path.read_bytes() == before
+
+
 def test_an_edited_answer_that_is_not_an_answer_is_refused_naming_its_line(tmp_path):
     path = tmp_path / "s.jsonl"
     with Session.create(path, SessionConfig(budget=3, seed=4)) as session:

@@ -317,14 +317,21 @@ class Session:
             self.config = SessionConfig(**self.header["config"])
             self.token: str = self.header["token"]
             recorded_pool = self.header["pool"]["sha256"]
-        except (KeyError, TypeError) as error:
+            self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
+            self.env = gym.make(self.config.env, **self.config.env_options(),
+                                action_mode=self.policy.action_mode)
+        except (KeyError, TypeError, ValueError) as error:
+            # the file's fault, not an option's ("budget: expected ..." named --budget)
+            if _first_edited(records[:1]) is not None:
+                raise ValueError(f"session: {str(path)!r} line 1 (the header) was changed after "
+                                 f"prefgym wrote it and is not valid ({error}); restore that "
+                                 "line to resume or export the session") from None
+            if isinstance(error, ValueError):  # as prefgym wrote it: a policy file gone, ...
+                raise
             raise ValueError(f"session: {str(path)!r} has a malformed header ({error})") from None
         self.read_only = handle is None
         self._handle = handle
         self._chain = records[-1].get("check", "")
-        self.policy = policies.make(self.config.policy, num_candidates=self.config.candidates)
-        self.env = gym.make(self.config.env, **self.config.env_options(),
-                            action_mode=self.policy.action_mode)
         base = self.env.unwrapped
         self.pool: TrajectorySet = base.trajectories
         if pool_fingerprint(self.pool) != recorded_pool:
