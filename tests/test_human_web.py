@@ -152,6 +152,8 @@ def test_bad_requests_get_4xx_and_change_nothing(served):
         (url + "answer", {"number": 2, "answer": "equal"}, "application/json", 400),
         (url + "answer", {"number": 2, "answer": 0, "extra": 1}, "application/json", 400),
         (url + "answer", [2, 0], "application/json", 400),
+        # which answer was meant? json.loads alone kept the last one, and 200 recorded it
+        (url + "answer", b'{"number": 2, "answer": 1, "answer": 0}', "application/json", 400),
         (url + "answer", {"number": 2.0, "answer": 0}, "application/json", 400),  # not 409
         (url + "answer", {"number": "2", "answer": 0}, "application/json", 400),
         (url + "answer", {"number": 1, "answer": 0}, "application/json", 409),  # replayed
@@ -168,6 +170,8 @@ def test_bad_requests_get_4xx_and_change_nothing(served):
             assert reply["error"]
     assert path.read_bytes() == before
     assert request(url + "state")[1]["number"] == 2
+    assert request(url + "answer", b'{"number": 2, "number": 2, "answer": 0}')[1] == {
+        "error": "body: 'number' is given twice; expected each name once"}
 
 
 def test_malformed_requests_get_4xx_never_a_dropped_connection(served):

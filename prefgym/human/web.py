@@ -12,9 +12,9 @@ whoever was given the URL can answer:
 ==============================  ==================================================
 
 Answers are validated on the server: a wrong token is 404, a body that is not a JSON object
-with an answer valid for the waiting query is 400 (415 without a JSON content type, 411
-without a plain Content-Length, 413 when too large), and an answer to a query that is not the
-one waiting (a replay, a second tab) is 409. None of these change the session.
+(each name once) with an answer valid for the waiting query is 400 (415 without a JSON content
+type, 411 without a plain Content-Length, 413 when too large), and an answer to a query that is
+not the one waiting (a replay, a second tab) is 409. None of these change the session.
 
 :class:`SessionServer` reads every request in one thread that never blocks: a connection
 costs no thread until its whole request has arrived, gets 408 and is closed when that takes
@@ -181,6 +181,20 @@ def _content_length(value: str | None) -> int | None:
     return int(text) if _LENGTH.fullmatch(text) else None
 
 
+class _RepeatedName(ValueError):
+    """A JSON object in a request names one member twice."""
+
+
+def _json_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A parsed JSON object's ``pairs`` as a dict, refusing a name given twice: which value
+    was meant is not in the body (``json.loads`` alone keeps the last)."""
+    names = [name for name, _ in pairs]
+    repeated = next((name for name in names if names.count(name) > 1), None)
+    if repeated is not None:
+        raise _RepeatedName(f"body: {repeated!r} is given twice; expected each name once")
+    return dict(pairs)
+
+
 def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
     route = re.compile(rf"^/s/{re.escape(token)}/(state|answer|clip/([0-9]{{1,9}})\.gif)?$")
 
@@ -267,8 +281,10 @@ def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
             raw = self.rfile.read(length)
             if len(raw) < length:
                 return self._error(HTTPStatus.BAD_REQUEST, "body shorter than its Content-Length")
-            try:
-                body = json.loads(raw.decode("utf-8"))  # JSON on the wire is UTF-8 (RFC 8259)
+            try:  # JSON on the wire is UTF-8 (RFC 8259)
+                body = json.loads(raw.decode("utf-8"), object_pairs_hook=_json_object)
+            except _RepeatedName as error:
+                return self._error(HTTPStatus.BAD_REQUEST, str(error))
             except (ValueError, RecursionError):  # not UTF-8, not JSON, or nested too deep
                 return self._error(HTTPStatus.BAD_REQUEST, "body: expected a JSON object in UTF-8")
             try:
