@@ -209,6 +209,27 @@ def test_the_commands_ask_prints_work_when_pasted_for_a_path_with_spaces(tmp_pat
     assert json.loads(run_prefgym(*export[1:]).stdout)["answered"] == 2
 
 
+def test_ctrl_c_at_a_question_says_what_is_saved_and_how_to_resume(tmp_path, monkeypatch):
+    # it printed only "prefgym: interrupted", unlike q at the same prompt
+    session = tmp_path / "s.jsonl"
+    typed = iter(["1"])
+
+    def read_answer(self, query):
+        answer = next(typed, None)
+        if answer is None:
+            raise KeyboardInterrupt
+        return parse_answer(answer, query.query_type)
+
+    monkeypatch.setattr(HumanUser, "read_answer", read_answer)
+    result = run_prefgym("ask", "--session", str(session), "--budget", "3", "--seed", "1",
+                         "--no-clips")
+    assert result.returncode == 130 and result.stderr == "prefgym: interrupted\n"
+    assert result.stdout.endswith(f"\nStopped. 1 answer is saved in {session}; resume with: "
+                                  f"prefgym ask --session {session}\n")
+    assert [r["kind"] for r in map(json.loads, session.read_text().splitlines())] == [
+        "header", "query", "answer", "query"]
+
+
 def test_a_session_or_export_that_cannot_be_written_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

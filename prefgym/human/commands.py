@@ -95,9 +95,11 @@ def _ask(args: argparse.Namespace) -> None:
                         best = session.best_trajectory()
                         clip = clips.path(best) if clips is not None else None
                         print(f"Best trajectory so far: #{best}" + (f" ({clip})" if clip else ""))
-        except StopAsking:
+        except (StopAsking, KeyboardInterrupt) as stop:
             print(f"\nStopped. {_answers_saved(session)} in {session.path}; "
                   f"resume with: {_resume_command(session)}")
+            if isinstance(stop, KeyboardInterrupt):
+                raise  # Ctrl-C: "prefgym: interrupted", exit status 130
             return
         print(f"\nDone: all answers are saved in {session.path}; "
               f"summarise with: prefgym export {shlex.quote(str(session.path))}")
