@@ -386,6 +386,19 @@ def test_prefgym_serve_on_ipv6_loopback_and_a_warning_beyond_loopback(tmp_path, 
     assert "Traceback" not in log.read_text()
 
 
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 0), (signal.SIGTERM, 143)])
+def test_a_stopped_serve_says_how_many_answers_are_saved(tmp_path, signum, status):
+    # a SIGTERM (a process manager stopping it) printed no count, only "prefgym: terminated"
+    path = tmp_path / "s.jsonl"
+    server, url = start_server("--session", str(path), "--port", "0", "--budget", "3",
+                               "--no-clips")
+    assert request(url + "answer", {"number": 1, "answer": 0})[0] == 200
+    server.send_signal(signum)
+    out, _ = server.communicate(timeout=30)
+    assert server.returncode == status
+    assert out.splitlines()[-1] == f"Stopped. 1 answer is saved in {path}."
+
+
 playwright = pytest.importorskip("playwright.sync_api", reason="needs playwright ([web] extra)")
 needs_chromium = pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
                                     reason=f"needs Debian's chromium at {CHROMIUM}")

@@ -143,9 +143,10 @@ def _serve(args: argparse.Namespace) -> None:
         try:
             server.serve_forever()
         except KeyboardInterrupt:
-            print(f"Stopped. {_answers_saved(session)} in {session.path}.")
-        finally:
+            pass  # Ctrl-C: how serving ends
+        finally:  # a SIGTERM too; counted once the answers being saved are in the file
             server.server_close()
+            print(f"Stopped. {_answers_saved(session)} in {session.path}.")
 
 
 def _export(args: argparse.Namespace) -> None:
