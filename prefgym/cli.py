@@ -2,13 +2,16 @@
 
 Bad arguments print one line (``prefgym: error: …``) naming the flag, and exit with status
 2, no traceback. SIGINT exits 130, SIGTERM 143, both after an orderly shutdown (worker
-processes stopped, finished episodes kept).
+processes stopped, finished episodes kept). A reader of stdout that goes away (``prefgym
+export f | head``) ends the command quietly with 141, as SIGPIPE ends other programs.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import select
 import signal
 import sys
 from collections.abc import Sequence
@@ -83,6 +86,16 @@ class _Terminated(BaseException):
 
 def _terminate(signum: int, frame: Any) -> NoReturn:
     raise _Terminated
+
+
+def _stdout_reader_gone() -> bool:
+    """Whether stdout is a pipe whose reading end is closed (``| head`` after its lines)."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(event & select.POLLERR for _, event in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll here, or stdout is no file
+        return False
 
 
 def _leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
@@ -245,6 +258,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _Terminated:
         print("prefgym: terminated", file=sys.stderr)
         return 128 + signal.SIGTERM
+    except BrokenPipeError:
+        if not _stdout_reader_gone():
+            raise
+        # What is still buffered for the gone reader would raise again at exit's flush.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return 128 + signal.SIGPIPE
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0

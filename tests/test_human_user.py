@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import signal
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -135,6 +139,21 @@ def test_one_answer_is_one_answer(tmp_path):
     exported = run_prefgym("export", str(session), "-o", str(tmp_path / "one.json"))
     assert exported.stdout.startswith(f"{tmp_path / 'one.json'}: 2 answers, held-out accuracy ")
     assert " on 1 answer (chance 0.50)" in exported.stdout
+
+
+def test_export_into_a_pipe_whose_reader_left_ends_quietly(tmp_path):
+    # `prefgym export f | head -1`: head exits after its line; the rest has nowhere to go.
+    session = tmp_path / "p.jsonl"
+    run_prefgym("ask", "--session", str(session), "--budget", "1", "--holdout", "1",
+                "--seed", "0", "--no-clips", stdin="1\n")
+    reader, writer = os.pipe()
+    os.close(reader)  # gone before the command writes its first byte
+    try:
+        done = subprocess.run([sys.executable, "-m", "prefgym", "export", str(session)],
+                              stdout=writer, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(writer)
+    assert (done.returncode, done.stderr) == (128 + signal.SIGPIPE, "")  # was a traceback
 
 
 def test_prefgym_ask_from_scripted_stdin_then_resume_and_export(tmp_path):
