@@ -579,6 +579,30 @@ def test_a_double_click_or_a_held_key_answers_one_question(browser, tmp_path):
 
 
 @needs_chromium
+def test_an_answer_from_a_second_window_says_so_to_the_participant(browser, tmp_path):
+    # the page showed the server's "number: query 1 is not the one waiting (query 2); …"
+    path = tmp_path / "s.jsonl"
+    with serving(path) as url:
+        first, second = browser.new_page(), browser.new_page()
+        try:
+            for page in (first, second):
+                page.goto(url)
+                page.wait_for_selector("text=Question 1 of 4")
+            first.locator("button.choose").nth(0).click()
+            first.wait_for_selector("text=Question 2 of 4")
+            second.locator("button.choose").nth(1).click()  # still shows question 1
+            second.wait_for_selector("text=Question 2 of 4")
+            assert second.locator("#status").inner_text() == (
+                "That question was answered already (in another window?); here is the one "
+                "waiting now.")
+        finally:
+            first.close()
+            second.close()
+    with Session.open(path) as session:
+        assert [entry["answer"] for entry in session.history] == [0]
+
+
+@needs_chromium
 def test_a_clip_that_fails_shows_the_features_instead(browser, tmp_path):
     # a machine without the simulator: the first question showed two broken images
     pytest.importorskip("highway_env")

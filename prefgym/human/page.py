@@ -223,7 +223,9 @@ async function send(answer) {
     const body = await response.json().catch(() => ({}));
     if (response.ok) { $("status").textContent = ""; render(body); }
     else {
-      $("status").textContent = body.error || `Error ${response.status}`;
+      $("status").textContent = response.status === 409  // answered in another window
+        ? "That question was answered already (in another window?); here is the one waiting now."
+        : body.error || `Error ${response.status}`;
       await refresh(true);  // the message stays beside the question now waiting
     }
   } catch (error) {
