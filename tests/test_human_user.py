@@ -342,6 +342,10 @@ def test_old_option_spellings_still_work_with_a_warning(tmp_path):
     assert clash.returncode == 2 and clash.stderr.splitlines() == [
         f"prefgym: error: --num-candidates: {session} was started with 50, not 60; "
         "omit it to resume"]
+    every = run_prefgym("ask", "--session", str(session), "--num-candidates", "all")
+    assert every.returncode == 2 and every.stderr.splitlines() == [  # was "not None"
+        f"prefgym: error: --num-candidates: {session} was started with 50, not None (every "
+        "K-subset); omit it to resume"]
 
 
 def test_export_errors_name_its_file_argument_not_a_library_name(tmp_path):

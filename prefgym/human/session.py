@@ -258,6 +258,13 @@ def _is_record(record: Any) -> bool:
         is_integer(i) for i in slate)
 
 
+def _option_text(name: str, value: Any) -> str:
+    """A config value as a message shows it: ``candidates=None`` is every K-subset."""
+    if name == "candidates" and value is None:
+        return "None (every K-subset)"
+    return repr(value)
+
+
 def _still_at(path: Path, handle: BinaryIO) -> bool:
     """Whether ``path`` still names the file that ``handle`` has open."""
     try:
@@ -470,8 +477,9 @@ class Session:
         for name, value in given.items():
             if recorded[name] != value:
                 self.close()
-                raise ValueError(f"{name}: {self.path} was started with {recorded[name]!r}, "
-                                 f"not {value!r}; omit it to resume")
+                raise ValueError(f"{name}: {self.path} was started with "
+                                 f"{_option_text(name, recorded[name])}, not "
+                                 f"{_option_text(name, value)}; omit it to resume")
 
     def close(self) -> None:
         """Release the session file and the environment."""
