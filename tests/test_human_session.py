@@ -538,3 +538,29 @@ def test_a_path_that_is_not_a_file_name_is_named(path, tmp_path, monkeypatch):
         with pytest.raises(TypeError, match="^path: expected a file path"):
             call(path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_session_whose_policy_model_moved_names_the_file_not_an_option(tmp_path):
+    # 'policy: no saved model at …' was raised as is: prefgym ask printed '--policy: …' for an
+    # option nobody gave, and export a bare 'policy: …'
+    import gymnasium as gym
+    from sb3_contrib import MaskablePPO
+
+    from prefgym.learned.sb3_policy import CandidatePolicy
+
+    model = tmp_path / "model.zip"
+    config = SessionConfig(budget=2, holdout=0, candidates=20, seed=0, policy=f"ppo:{model}")
+    env = gym.make(config.env, **config.env_options(), action_mode="candidates")
+    MaskablePPO(CandidatePolicy, env, n_steps=16, batch_size=16, device="cpu").save(model)
+    path = tmp_path / "s.jsonl"
+    with Session.create(path, config) as session:
+        session.submit(1, 0)
+    model.rename(tmp_path / "elsewhere.zip")
+    message = (f"session: {str(path)!r} was started with options that cannot be made here "
+               f"(policy: no saved model at {str(model)!r}); make them available")
+    for read_only in (False, True):
+        with pytest.raises(ValueError, match="^" + re.escape(message)):
+            Session.resume(path, read_only=read_only)
+    draft = SessionConfig(policy=f"ppo:{model}")
+    with pytest.raises(ValueError, match=r"^policy: no saved model at "):  # still the option's
+        Session.draft(tmp_path / "new.jsonl", draft)

@@ -309,13 +309,16 @@ class Session:
     path : Path
     records : list of dict
         The file's records, header first.
+    from_file : bool
+        Whether the records were read from a file (False: a :meth:`draft`'s header, whose
+        options are the caller's own).
     handle : binary file or None
         ``path`` open for appending under this process's lock (see :func:`_open_locked`);
         None: read-only (for reports), never written, need not be complete.
     """
 
     def __init__(self, path: Path, records: list[dict[str, Any]],
-                 handle: BinaryIO | None) -> None:
+                 handle: BinaryIO | None, *, from_file: bool = True) -> None:
         self.path = path
         self._location = path.absolute()  # where it is, whatever the working folder is later
         self.header = records[0]
@@ -333,8 +336,14 @@ class Session:
                 raise ValueError(f"session: {str(path)!r} line 1 (the header) was changed after "
                                  f"prefgym wrote it and is not valid ({error}); restore that "
                                  "line to resume or export the session") from None
-            if isinstance(error, ValueError):  # as prefgym wrote it: a policy file gone, ...
-                raise
+            if isinstance(error, ValueError):
+                if not from_file:  # a draft's own option: named as the option it is
+                    raise
+                # as prefgym wrote it: a policy's model moved, an env id not registered here
+                raise ValueError(f"session: {str(path)!r} was started with options that "
+                                 f"cannot be made here ({error}); make them available as "
+                                 "when it was started (a relative path counts from the folder "
+                                 "it was started in) to resume or export it") from None
             raise ValueError(f"session: {str(path)!r} has a malformed header ({error})") from None
         self.read_only = handle is None
         self._handle = handle
@@ -399,7 +408,7 @@ class Session:
                      "sha256": pool_fingerprint(pool)},
         }
         header["check"] = _check("", header)
-        return cls(path, [header], None)
+        return cls(path, [header], None, from_file=False)
 
     def begin(self) -> None:
         """Write a :meth:`draft` to its file: the header and the waiting query."""
