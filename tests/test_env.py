@@ -261,6 +261,8 @@ def test_trajectory_set_and_path_sources(tmp_path, rng):
         ({"focus_candidates": 10_001}, ValueError,  # was 10,000, silently
          r"^focus_candidates: expected at most 10,000 \(the pool rows the belief's "
          r"uncertainty is judged on\), got 10,001$"),
+        ({"num_demonstrations": 100_001}, ValueError,  # 10⁹ was drawn at reset, for hours
+         r"^num_demonstrations: expected at most 100,000 per episode, got 100,001$"),
         ({"focus_candidates": 50, "action_mode": "slates"}, ValueError,
          "focus_candidates: needs .*action_mode='slates'"),
         ({"focus_candidates": 50, "candidate_search": True}, ValueError,

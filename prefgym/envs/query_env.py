@@ -43,6 +43,9 @@ _SYNTHETIC_OPTIONS = ("pool_size", "dim", "pool_seed", "resample_pool")
 RESET_OPTIONS = ("true_weights", "user")
 MAX_BUDGET = 100_000
 """The most queries an episode may ask (a budget of 2·10⁹ ran for minutes before failing)."""
+MAX_DEMONSTRATIONS = 100_000
+"""The most demonstrations an episode may start from (every reset draws them all: 10⁵ take
+~4 s, and 10⁹ ran for hours, filling the memory, before any error)."""
 
 
 def synthetic_pool(pool_size: int = 200, dim: int = 4, rng: Any = 0) -> TrajectorySet:
@@ -155,8 +158,8 @@ class QuerySelectionEnv(gym.Env):
     ``options={"user": person}`` puts any object with ``respond(query, rng)`` in the loop
     instead (a ``HumanUser``, a custom model); without true ``weights`` alignment is
     reported as NaN, without a true ``reward(features)`` τ and regret are, and the reward
-    must be one that can be measured. With ``num_demonstrations`` the (linear) belief
-    starts from that many demonstrations.
+    must be one that can be measured. With ``num_demonstrations`` (at most 100,000) the
+    (linear) belief starts from that many demonstrations.
 
     ## Info
     ``alignment`` and ``mean_cosine`` (a linear person and belief only), ``kendall_tau``
@@ -284,6 +287,9 @@ class QuerySelectionEnv(gym.Env):
                              "reward='ranking' (change in Kendall's τ) or 'info_gain'")
         self.num_demonstrations = positive_int(config["num_demonstrations"],
                                                "num_demonstrations", minimum=0)
+        if self.num_demonstrations > MAX_DEMONSTRATIONS:
+            raise ValueError(f"num_demonstrations: expected at most {MAX_DEMONSTRATIONS:,} per "
+                             f"episode, got {self.num_demonstrations:,}")
         for name, value in (("num_demonstrations", self.num_demonstrations),
                             ("learn_beta", config["learn_beta"])):
             if value and self.belief_name not in LINEAR_BELIEFS:
