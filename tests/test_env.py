@@ -274,6 +274,23 @@ def test_bad_options(options, error, name):
         gym.make("prefgym/Synthetic-v0", **options)
 
 
+@pytest.mark.parametrize(
+    "options, error, message",
+    [({"budget": "x"}, TypeError, "^budget: expected an integer, got str"),
+     ({"query_type": "pairs"}, ValueError, "^query_type: "),
+     ({"num_samples": 0}, ValueError, "^num_samples: expected an integer ≥ 1, got 0$"),
+     ({"beta": 0}, ValueError, "^beta: ")],
+)
+def test_options_that_need_no_pool_are_checked_before_it_is_made(monkeypatch, options, error,
+                                                                 message):
+    def made(*args):  # a bad budget waited for a pool of 10⁷ rows to be drawn first
+        raise AssertionError("the pool was made before the options were checked")
+
+    monkeypatch.setattr("prefgym.envs.query_env.resolve_trajectories", made)
+    with pytest.raises(error, match=message):
+        QuerySelectionEnv("synthetic", pool_size=10**7, **options)
+
+
 def test_bad_trajectories():
     with pytest.raises(TypeError, match="trajectories"):
         QuerySelectionEnv(42)

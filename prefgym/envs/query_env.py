@@ -253,10 +253,6 @@ class QuerySelectionEnv(gym.Env):
                              f"{render_mode!r}")
         self.render_mode = render_mode
         self._picture: Any = None  # the rgb_array figure, made on the first render
-        self.trajectories = resolve_trajectories(trajectories, config)
-        if self.trajectories.dim < 2:
-            raise ValueError(f"trajectories: the pool has d = {self.trajectories.dim} feature; "
-                             "expected d ≥ 2 (reward weights live on the unit sphere)")
         self.action_mode = choice(config["action_mode"], "action_mode", ACTION_MODES)
         self.query_type = make_query_type(config["query_type"], config["query_size"])
         self.batch_size = positive_int(config["batch_size"], "batch_size")
@@ -265,12 +261,18 @@ class QuerySelectionEnv(gym.Env):
             raise ValueError(f"budget: expected at most {MAX_BUDGET:,} queries per episode, "
                              f"got {self.budget:,}")
         self.belief_name = choice(config["belief"], "belief", BELIEFS)
-        self.person = check_person(config["person"], self.trajectories)
         self.num_samples = (DEFAULT_NUM_SAMPLES[self.belief_name] if config["num_samples"] is None
                             else positive_int(config["num_samples"], "num_samples",
                                               MIN_NUM_SAMPLES.get(self.belief_name, 1)))
         self.beta = positive_float(config["beta"], "beta")
         self.delta = positive_float(config["delta"], "delta")
+        # the options above need no pool: they are checked before it is drawn or loaded (a
+        # bad budget waited for a pool of 10⁷ rows, and pool_size=10¹² failed as a MemoryError)
+        self.trajectories = resolve_trajectories(trajectories, config)
+        if self.trajectories.dim < 2:
+            raise ValueError(f"trajectories: the pool has d = {self.trajectories.dim} feature; "
+                             "expected d ≥ 2 (reward weights live on the unit sphere)")
+        self.person = check_person(config["person"], self.trajectories)
         self.linear = linear = self.person == "linear" and self.belief_name in LINEAR_BELIEFS
         # only None is the default: 0, "" or [] were read as it (``or``), an array "ambiguous"
         reward = config["reward"]
