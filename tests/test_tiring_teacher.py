@@ -69,6 +69,15 @@ def test_bad_teacher_options_are_named(options, name) -> None:
         gym.make("prefgym/Synthetic-v0", teacher=options)
 
 
+def test_the_teacher_options_are_those_checked_at_make() -> None:
+    options = {"mistake_rate": 0.1}
+    env = gym.make("prefgym/Synthetic-v0", teacher=options, budget=3)
+    options["mistake_rate"] = 5.0  # the env kept the caller's dict: reset made this teacher
+    env.reset(seed=0)
+    assert env.unwrapped.user.mistake_rate == 0.1
+    assert env.unwrapped.config["teacher"] == {"mistake_rate": 0.1}
+
+
 def test_an_unknown_teacher_option_is_named_at_make() -> None:
     with pytest.raises(ValueError, match=r"teacher: unknown NoisyTeacher option\(s\) \['nope'\]"):
         gym.make("prefgym/Synthetic-v0", teacher={"nope": 1})

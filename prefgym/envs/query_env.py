@@ -299,6 +299,8 @@ class QuerySelectionEnv(gym.Env):
                                  f"({', '.join(LINEAR_BELIEFS)}), got belief="
                                  f"{self.belief_name!r}")
         check_person_teacher(self.person, config["teacher"])
+        if config["teacher"] is not None:  # the caller's dict, changed later, changed the person
+            config["teacher"] = dict(config["teacher"])
         pool_size, size = len(self.trajectories), self.query_type.size
         if size > pool_size:
             raise ValueError(f"query_size: K = {size} is larger than the pool (N = {pool_size})")
