@@ -221,6 +221,11 @@ def test_a_demonstration_conditions_the_belief_on_the_shown_trajectory():
      r"query_kinds: best_of_3 show more trajectories than the pool holds \(2\)"),
     ({"query_costs": {"weak": "a"}}, "query_costs: expected numbers"),
     ({"query_costs": {"weak": True}}, "query_costs: expected numbers"),
+    # arrays were compared with the one value taken: numpy's "truth value ... ambiguous"
+    ({"batch_size": np.array([1, 2])}, "^batch_size: expected an integer, got ndarray"),
+    ({"action_mode": np.array(["candidates", "slates"])}, "^action_mode: unknown value"),
+    ({"candidate_search": np.array([1, 0])}, "^candidate_search: expected True or False"),
+    ({"batch_size": "1"}, "^batch_size: expected an integer, got str"),
 ])
 def test_bad_options_are_named(options, name):
     with pytest.raises((ValueError, TypeError), match=name):

@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from prefgym._validation import positive_float, positive_int
+from prefgym._validation import boolean, choice, positive_float, positive_int
 from prefgym.belief_factory import LINEAR_BELIEFS
 from prefgym.beliefs import Belief, UtilityBelief
 from prefgym.candidates import check_keyable
-from prefgym.envs.actions import CandidateActions, action_indices
+from prefgym.envs.actions import ACTION_MODES, CandidateActions, action_indices
 from prefgym.envs.observation import ObservationEncoder
 from prefgym.envs.query_env import MAX_BUDGET, QuerySelectionEnv, read_only
 from prefgym.optimizer import QueryOptimizer
@@ -158,15 +158,20 @@ class QueryKindsEnv(QuerySelectionEnv):
         if costs.min() > time_budget:
             raise ValueError(f"time_budget: {time_budget:g} s is less than the cheapest "
                              f"question ({costs.min():g} s)")
-        for name, value, wanted in (("action_mode", config["action_mode"], "candidates"),
-                                    ("batch_size", config["batch_size"], 1)):
+        # each checked as the base env checks it first: an array was numpy's "ambiguous"
+        for name, value, wanted in (
+                ("action_mode", choice(config["action_mode"], "action_mode", ACTION_MODES),
+                 "candidates"),
+                ("batch_size", positive_int(config["batch_size"], "batch_size"), 1)):
             if value != wanted:
                 raise ValueError(f"{name}: this env asks one question per step from its "
                                  f"candidates; expected {wanted!r}, got {value!r}")
         if config["num_candidates"] is None:
             raise ValueError("num_candidates: expected C random candidates per kind (an int)")
-        for name in ("candidate_search", "focus_candidates"):
-            if config[name]:
+        for name, drawn in (("candidate_search", boolean(config["candidate_search"],
+                                                          "candidate_search")),
+                            ("focus_candidates", config["focus_candidates"] is not None)):
+            if drawn:
                 raise ValueError(f"{name}: this env draws its C candidates per kind "
                                  f"uniformly; got {name}={config[name]!r}")
         budget = (math.floor(time_budget / costs.min() + _SLACK) if config["budget"] is None
