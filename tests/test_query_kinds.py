@@ -386,6 +386,11 @@ def test_the_renders_show_the_time_spent_of_the_time_budget():
     assert picture._picture.heading.get_text().startswith("queries 2/30   seconds 36/180   ")
 
 
+def test_the_text_render_before_reset_names_the_kinds_env():
+    # it said "QuerySelectionEnv (not reset)", the base env's name
+    assert QueryKindsEnv(render_mode="ansi").render() == "QueryKindsEnv (not reset)\n"
+
+
 def test_the_budget_holds_every_question_the_time_pays_for():
     # 0.3 / 0.1 is 2.9999999999999996 in floats: the budget was 2 and the episode ended with
     # 0.1 s and four legal actions left

@@ -601,7 +601,7 @@ class QuerySelectionEnv(gym.Env):
         if self.render_mode != "ansi":
             return None
         if self._loop is None:
-            return "QuerySelectionEnv (not reset)\n"
+            return f"{type(self).__name__} (not reset)\n"
         loop = self._loop
         names = self.trajectories.feature_names
         _, _, estimate = self._belief_picture()
