@@ -155,6 +155,17 @@ def test_ask_outside_the_candidates_and_its_validation():
         with pytest.raises(ValueError, match="slate"):
             env.ask(bad)
     assert env.num_queries == 2  # nothing was asked by the rejected calls
+    with pytest.raises(ValueError, match=r"^slates: expected integer trajectory indices, got "
+                                         r"float64 values \(\[\[0.0, 1.0\]\]\)$"):
+        env.ask([[0.0, 1.0]])  # was "expected 1 to 2 slates of 2 …, got shape (1, 2)"
+    with pytest.raises(ValueError, match=r"^slates: expected 1 to 2 slates of 2 trajectory "
+                                         r"indices, got shape \(3, 2\)$"):
+        env.ask([[1, 2]] * 3)
+    single = QuerySelectionEnv("synthetic", budget=4)
+    single.reset(seed=0)
+    with pytest.raises(ValueError, match=r"^slates: expected 1 slate of 2 trajectory indices, "
+                                         r"got shape \(2, 2\)$"):  # was "1 to 1 slates"
+        single.ask([[1, 2], [3, 4]])
 
 
 def test_same_seed_same_episode_different_seeds_differ():

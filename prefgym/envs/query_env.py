@@ -466,10 +466,13 @@ class QuerySelectionEnv(gym.Env):
         if array.ndim == 1:
             array = array[None]
         size = self.query_type.size
-        if (array.ndim != 2 or array.shape[1] != size or not 1 <= len(array) <= self.batch_size
-                or not np.issubdtype(array.dtype, np.integer)):
-            raise ValueError(f"slates: expected 1 to {self.batch_size} slates of {size} "
-                             f"trajectory indices, got shape {array.shape}")
+        if array.ndim != 2 or array.shape[1] != size or not 1 <= len(array) <= self.batch_size:
+            count = "1 slate" if self.batch_size == 1 else f"1 to {self.batch_size} slates"
+            raise ValueError(f"slates: expected {count} of {size} trajectory indices, got "
+                             f"shape {array.shape}")
+        if not np.issubdtype(array.dtype, np.integer):  # the shape was named as the fault
+            raise ValueError(f"slates: expected integer trajectory indices, got {array.dtype} "
+                             f"values ({array.tolist()})")
         for slate in array:  # validates indices and distinct members before anything changes
             Query.from_pool(self.query_type, slate, self.trajectories)
         return self._advance(list(array), 0)
