@@ -220,6 +220,21 @@ def test_a_feature_function_of_the_wrong_shape_is_named():
                          feature_names=names)
 
 
+def test_a_feature_function_of_the_wrong_type_is_named_and_complex_values_refused():
+    # complex features kept their real parts (numpy's ComplexWarning only): a silently other
+    # pool; strings and dicts were numpy's unnamed "could not convert string to float"
+    for function, message in ((lambda r: np.array([1 + 2j, 1.0]), "real numbers"),
+                              (lambda r: ["a", "b"], "a numeric array"),
+                              (lambda r: {"effort": 1.0}, "a numeric array")):
+        with pytest.raises(TypeError, match=f"^features: expected {message}"):
+            rollout_pool("CartPole-v1", function, n=2, horizon=3)
+        record = rollout_pool("CartPole-v1", lambda r: [1.0, 2.0], n=1, horizon=3).metadata[0]
+        with pytest.raises(TypeError, match=f"^features: expected {message}"):
+            replay(record, function)
+    pool = rollout_pool("CartPole-v1", lambda r: [len(r), True], n=2, horizon=3)  # ints, bools
+    np.testing.assert_array_equal(pool.features, [[3.0, 1.0], [3.0, 1.0]])
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

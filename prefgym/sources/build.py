@@ -34,6 +34,7 @@ from prefgym._validation import (
     as_feature_names,
     boolean,
     positive_int,
+    real_array,
     renamed,
 )
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
@@ -97,7 +98,9 @@ def _run_shard(recipe: _Recipe, index: int, items: Sequence[_Item],
         for seed, name, params in items:
             policy = recipe.policies[name](**params)
             rollout = run_episode(env, recipe.horizon, seed, policy, recipe.probe)
-            raw = np.asarray(recipe.features(rollout), dtype=np.float64)
+            # complex values lost their imaginary parts (a warning only); a str or a dict was
+            # numpy's unnamed "could not convert"
+            raw = real_array(recipe.features(rollout), "features", "(d,)")
             actions = ([encode_action(a, env.action_space) for a in rollout.actions]
                        if recipe.actions else None)
             results.append(_Result(raw, actions, len(rollout)))

@@ -22,7 +22,13 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._files import unwritable
-from prefgym._validation import as_path, is_integer, optional_callable, positive_int
+from prefgym._validation import (
+    as_path,
+    is_integer,
+    optional_callable,
+    positive_int,
+    real_array,
+)
 from prefgym.sources.build import RECIPE_VERSION
 from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
 from prefgym.sources.versions import needs, version_changes
@@ -213,7 +219,7 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
     finally:
         if frames is None:
             env.close()
-    raw = None if features is None else np.asarray(features(rollout), dtype=np.float64)
+    raw = None if features is None else real_array(features(rollout), "features", "(d,)")
     if check:
         _check_reproduced(record, raw)
     return rollout, raw
