@@ -203,6 +203,10 @@ class TrajectorySet:
             raise ValueError(f"path: no trajectory file at {str(path)!r}")
         arrays = _read_arrays(path)
         missing = {"features", "feature_names", "metadata"} - set(arrays)
+        if "metadata" in arrays and arrays["metadata"].dtype == np.uint8:
+            # format 2's UTF-8 metadata leaves out what every record shares, stored apart: a
+            # file whose zip directory lost that entry loaded records short of those keys
+            missing |= {"format_version", "shared_metadata"} - set(arrays)
         if missing:
             raise ValueError(f"path: {str(path)!r} is not a TrajectorySet file "
                              f"(missing {sorted(missing)})")
@@ -308,6 +312,9 @@ def _join_shared(shared: dict[str, Any], own: list[dict[str, Any]]) -> list[dict
     had its keys in another order comes back equal, in that order); every record gets the
     same shared objects, not copies."""
     values, order = shared.get("values", {}), shared.get("order", [])
+    if not isinstance(values, dict) or not isinstance(order, list) or not set(values) <= set(order):
+        raise ValueError('shared_metadata: expected {"values": {...}, "order": [...]}, every '
+                         'key of values in order')
     if not values:
         return own
     return [{**{k: r[k] if k in r else values[k] for k in order if k in r or k in values}, **r}

@@ -270,6 +270,30 @@ def test_a_file_with_unreadable_parts_is_a_value_error_naming_it(pool, tmp_path,
         TrajectorySet.load(target)
 
 
+def test_a_file_that_lost_its_shared_metadata_is_refused_not_read_short(tmp_path) -> None:
+    # a damaged zip directory dropped the shared_metadata entry (and format_version): the
+    # file loaded, every record short of the keys the records share
+    pool = TrajectorySet(np.eye(2), [{"seed": 0, "env": "E-v0"}, {"seed": 1, "env": "E-v0"}])
+    with np.load(pool.save(tmp_path / "pool.npz")) as stored:
+        arrays = dict(stored)
+    assert TrajectorySet.load(tmp_path / "pool.npz").metadata[1] == {"seed": 1, "env": "E-v0"}
+    target = tmp_path / "odd.npz"
+    for lost in (["shared_metadata"], ["format_version", "shared_metadata"]):
+        np.savez(target, **{k: v for k, v in arrays.items() if k not in lost})
+        with pytest.raises(ValueError) as caught:
+            TrajectorySet.load(target)
+        assert str(caught.value) == f"path: '{target}' is not a TrajectorySet file (missing {lost})"
+    for shared in (b'{"values": {"env": "E-v0"}}', b'{"values": ["E-v0"], "order": []}'):
+        np.savez(target, **{**arrays, "shared_metadata": np.frombuffer(shared, np.uint8)})
+        with pytest.raises(ValueError, match=rf"^path: '{target}' holds no valid pool "
+                                             r"\(shared_metadata: expected"):
+            TrajectorySet.load(target)
+    format_1 = {"features": arrays["features"], "feature_names": arrays["feature_names"],
+                "metadata": np.array(json.dumps(pool.metadata)), "format_version": np.array(1)}
+    np.savez(target, **format_1)  # a format 1 file has neither, and still loads
+    assert TrajectorySet.load(target).metadata == pool.metadata
+
+
 # --------------------------------------------------------------------------- bad input
 
 
