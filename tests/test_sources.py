@@ -235,6 +235,23 @@ def test_a_feature_function_of_the_wrong_type_is_named_and_complex_values_refuse
     np.testing.assert_array_equal(pool.features, [[3.0, 1.0], [3.0, 1.0]])
 
 
+def test_a_policy_action_the_space_cannot_hold_is_named_not_cast():
+    # the JSON round trip cast 1.7 and "1" to the action 1, and Pendulum stepped two torques
+    # as the first: a pool of other trajectories than the policy's
+    for env, action, error, message in (
+            ("CartPole-v1", 1.7, TypeError, r"an integer action for Discrete\(2\), got 1\.7"),
+            ("CartPole-v1", "1", TypeError, r"an integer action for Discrete\(2\), got '1'"),
+            ("CartPole-v1", 2, ValueError, r"an action in Discrete\(2\), got 2"),
+            ("Pendulum-v1", [0.5, -0.5], ValueError, r"an action of shape \(1,\) .*got shape "
+                                                     r"\(2,\)")):
+        with pytest.raises(error, match=f"^policy: expected {message} at step 0$"):
+            rollout_pool(env, _pendulum_effort, n=2, horizon=3,
+                         policy=lambda o, e, r, action=action: action)
+    pool = rollout_pool("CartPole-v1", lambda r: [float(np.sum(r.actions))], n=1, horizon=4,
+                        policy=lambda o, e, r: np.int64(1))  # a numpy integer is one
+    assert pool.metadata[0]["actions"] == [1, 1, 1, 1] and pool.features[0, 0] == 4.0
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

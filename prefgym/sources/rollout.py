@@ -224,7 +224,11 @@ def run_episode(
     terminated = truncated = False
     steps = horizon if actions is None else min(horizon, len(actions))
     for t in range(steps):
-        chosen = policy(observation, env, rng) if actions is None else actions[t]
+        if actions is None:
+            chosen = policy(observation, env, rng)
+            _check_policy_action(chosen, env.action_space, t)
+        else:
+            chosen = actions[t]
         action = decode_action(encode_action(chosen, env.action_space), env.action_space)
         observation, reward, terminated, truncated, info = env.step(action)
         observations.append(observation)
@@ -240,6 +244,26 @@ def run_episode(
     stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
     return Rollout(_stack(observations), _stack(applied), np.asarray(rewards), infos,
                    stacked, bool(terminated), bool(truncated), int(horizon))
+
+
+def _check_policy_action(action: Any, space: gym.Space, step: int) -> None:
+    """A TypeError or ValueError naming ``policy`` unless its ``action`` (at ``step``) is one
+    of a Discrete ``space``'s or has a Box ``space``'s shape: the JSON round trip cast 1.7 or
+    "1" to the action 1, and two torques for Pendulum's one stepped it with the first (its
+    bounds are the env's to apply; other spaces are not checked)."""
+    if isinstance(space, gym.spaces.Discrete):
+        integral = (isinstance(action, int | np.integer)
+                    or isinstance(action, np.ndarray) and action.shape == ()
+                    and action.dtype.kind in "iu")
+        if not integral:
+            raise TypeError(f"policy: expected an integer action for {space}, got {action!r} "
+                            f"at step {step}")
+        if not space.contains(action):
+            raise ValueError(f"policy: expected an action in {space}, got {action!r} at step "
+                             f"{step}")
+    elif isinstance(space, gym.spaces.Box) and np.shape(action) != space.shape:
+        raise ValueError(f"policy: expected an action of shape {space.shape} for {space}, got "
+                         f"shape {np.shape(action)} at step {step}")
 
 
 def _stack(values: list[Any]) -> np.ndarray:
