@@ -252,6 +252,32 @@ def test_a_policy_action_the_space_cannot_hold_is_named_not_cast():
     assert pool.metadata[0]["actions"] == [1, 1, 1, 1] and pool.features[0, 0] == 4.0
 
 
+def test_a_probe_that_returns_no_dict_or_other_keys_is_named():
+    # a list was dict()'s "cannot convert dictionary update sequence element #0"; a key first
+    # returned after a step was dropped from rollout.states, and one missing there a KeyError
+    def probe(keys_after_reset, keys_after_step):
+        def read(env):
+            keys = keys_after_step if read.calls else keys_after_reset
+            read.calls += 1
+            return {key: float(env.unwrapped.state[0]) for key in keys}
+        read.calls = 0
+        return read
+
+    for made, error, message in (
+            (lambda: (lambda env: [1.0]), TypeError,
+             "expected a dict of simulator state, got list after the reset"),
+            (lambda: probe(["x"], ["x", "crash"]), ValueError,
+             "expected the keys it returned after the reset \\('x'\\) after every step, got "
+             "'x', 'crash' after step 1"),
+            (lambda: probe(["x", "crash"], ["x"]), ValueError, ".*, got 'x' after step 1")):
+        with pytest.raises(error, match=f"^probe: {message}$"):
+            rollout_pool("CartPole-v1", lambda r: [float(len(r))], n=1, horizon=3,
+                         probe=made())
+    pool = rollout_pool("CartPole-v1", lambda r: [float(r.states["x"].shape[0])], n=1,
+                        horizon=3, probe=probe(["x"], ["x"]))
+    assert pool.features[0, 0] == 4.0  # the reset and 3 steps
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

@@ -218,7 +218,7 @@ def run_episode(
     rng = policy_generator(seed)
     observation, _ = env.reset(seed=seed)
     observations, applied, rewards, infos = [observation], [], [], []
-    states = [dict(probe(env))] if probe else []
+    states = [_probed(probe, env, None)] if probe else []
     if on_step:
         on_step(env)
     terminated = truncated = False
@@ -236,7 +236,7 @@ def run_episode(
         rewards.append(float(reward))
         infos.append(info)
         if probe:
-            states.append(dict(probe(env)))
+            states.append(_probed(probe, env, states[0], t + 1))
         if on_step:
             on_step(env)
         if terminated or truncated:
@@ -244,6 +244,24 @@ def run_episode(
     stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
     return Rollout(_stack(observations), _stack(applied), np.asarray(rewards), infos,
                    stacked, bool(terminated), bool(truncated), int(horizon))
+
+
+def _probed(probe: Probe, env: gym.Env, first: Mapping[str, Any] | None,
+            step: int = 0) -> dict[str, Any]:
+    """``probe(env)`` after ``step`` as a dict with the keys of ``first``, what it returned
+    after the reset (None: this is it), else an error naming ``probe``: a list was dict()'s
+    "cannot convert dictionary update sequence", a key first seen after a step was dropped
+    and one missing there a KeyError."""
+    state = probe(env)
+    when = "the reset" if first is None else f"step {step}"
+    if not isinstance(state, Mapping):
+        raise TypeError(f"probe: expected a dict of simulator state, got "
+                        f"{type(state).__name__} after {when}")
+    if first is not None and state.keys() != first.keys():
+        raise ValueError(f"probe: expected the keys it returned after the reset "
+                         f"({', '.join(map(repr, first))}) after every step, got "
+                         f"{', '.join(map(repr, state)) or 'none'} after {when}")
+    return dict(state)
 
 
 def _check_policy_action(action: Any, space: gym.Space, step: int) -> None:
