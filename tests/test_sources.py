@@ -278,6 +278,23 @@ def test_a_probe_that_returns_no_dict_or_other_keys_is_named():
     assert pool.features[0, 0] == 4.0  # the reset and 3 steps
 
 
+def test_probe_values_whose_shape_changes_arrive_one_object_a_step():
+    # the cars within range, say: numpy's "inhomogeneous shape" ValueError ended the pool
+    calls = []
+
+    def probe(env):
+        calls.append(env)
+        return {"near": np.arange((len(calls) - 1) % 3, dtype=float), "x": 1.0}
+
+    rollouts = []
+    pool = rollout_pool("CartPole-v1", lambda r: rollouts.append(r) or [float(len(r))], n=1,
+                        horizon=4, probe=probe, policy=lambda o, e, r: 0)
+    near = rollouts[0].states["near"]
+    assert near.dtype == object and near.shape == (1 + int(pool.features[0, 0]),)
+    assert [list(v) for v in near] == [[], [0.0], [0.0, 1.0], [], [0.0]][:len(near)]
+    assert rollouts[0].states["x"].dtype == np.float64  # stackable values as before
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

@@ -54,7 +54,9 @@ class Rollout:
     infos : list of dict, length T
         The ``info`` of every step.
     states : dict of str to ndarray, each of shape (T + 1, ...)
-        What the probe read after ``reset`` and after every step (empty without a probe).
+        What the probe read after ``reset`` and after every step (empty without a probe); a
+        value whose shape changes between steps (the cars within range) as an object array
+        of shape (T + 1,), one value a step.
     terminated, truncated : bool
         How the episode ended (both False when it was cut at the horizon).
     horizon : int
@@ -241,7 +243,7 @@ def run_episode(
             on_step(env)
         if terminated or truncated:
             break
-    stacked = {key: np.asarray([s[key] for s in states]) for key in states[0]} if states else {}
+    stacked = {key: _stack([s[key] for s in states]) for key in states[0]} if states else {}
     return Rollout(_stack(observations), _stack(applied), np.asarray(rewards), infos,
                    stacked, bool(terminated), bool(truncated), int(horizon))
 
@@ -285,8 +287,9 @@ def _check_policy_action(action: Any, space: gym.Space, step: int) -> None:
 
 
 def _stack(values: list[Any]) -> np.ndarray:
-    """Observations or actions as one array; a Tuple space's with parts of other shapes
-    (numpy cannot stack them) one object a step, as a Dict space's are."""
+    """Observations, actions or a probe's values as one array; a Tuple space's with parts of
+    other shapes, or values of shapes that change (numpy cannot stack them), one object a
+    step, as a Dict space's are."""
     try:
         return np.asarray(values)
     except ValueError:  # "inhomogeneous shape"
