@@ -167,7 +167,9 @@ class TrajectorySet:
         ``pool`` info, its env id, ...) is stored once, not N times; :meth:`load` gives
         every record that same object back.
         """
-        path = npz_path(path)
+        given, path = as_path(path), npz_path(path)
+        if given.is_dir():  # it wrote <folder>.npz beside the folder
+            raise ValueError(f"path: {str(given)!r} is a folder; expected a file name")
         extra = {} if self._step_features is None else {"step_features": self._step_features}
         seen: set[int] = set()  # containers shared by records (a built pool's info) once
         for number, record in enumerate(self._metadata):

@@ -189,6 +189,17 @@ def test_save_adds_npz_suffix(pool: TrajectorySet, tmp_path, name: str, expected
     np.testing.assert_array_equal(TrajectorySet.load(written).features, FEATURES)
 
 
+def test_save_refuses_a_folder_instead_of_writing_beside_it(pool, tmp_path) -> None:
+    # save("results/") wrote results.npz next to the folder, not a file in it
+    folder = tmp_path / "results"
+    folder.mkdir()
+    for given in (folder, f"{folder}/"):
+        with pytest.raises(ValueError, match=f"^path: '{folder}' is a folder; expected a "
+                                             f"file name$"):
+            pool.save(given)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results"] and not any(folder.iterdir())
+
+
 def test_save_accepts_str_path(pool: TrajectorySet, tmp_path) -> None:
     written = pool.save(str(tmp_path / "as_str"))
     assert written == tmp_path / "as_str.npz"
