@@ -170,6 +170,8 @@ class TrajectorySet:
         given, path = as_path(path), npz_path(path)
         if given.is_dir():  # it wrote <folder>.npz beside the folder
             raise ValueError(f"path: {str(given)!r} is a folder; expected a file name")
+        if not path.parent.is_dir():  # was a FileNotFoundError naming a temporary file
+            raise ValueError(f"path: cannot write {str(path)!r}: no folder {str(path.parent)!r}")
         extra = {} if self._step_features is None else {"step_features": self._step_features}
         seen: set[int] = set()  # containers shared by records (a built pool's info) once
         for number, record in enumerate(self._metadata):

@@ -200,6 +200,16 @@ def test_save_refuses_a_folder_instead_of_writing_beside_it(pool, tmp_path) -> N
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results"] and not any(folder.iterdir())
 
 
+def test_save_into_a_folder_that_does_not_exist_names_it(pool, tmp_path) -> None:
+    # a FileNotFoundError naming a temporary file: '.../missing/.pool.npz.3f9c...tmp'
+    target = tmp_path / "missing" / "pool"
+    with pytest.raises(ValueError) as caught:
+        pool.save(target)
+    assert str(caught.value) == (f"path: cannot write '{target}.npz': no folder "
+                                 f"'{tmp_path / 'missing'}'")
+    assert not (tmp_path / "missing").exists()
+
+
 def test_save_accepts_str_path(pool: TrajectorySet, tmp_path) -> None:
     written = pool.save(str(tmp_path / "as_str"))
     assert written == tmp_path / "as_str.npz"
