@@ -295,6 +295,26 @@ def test_probe_values_whose_shape_changes_arrive_one_object_a_step():
     assert rollouts[0].states["x"].dtype == np.float64  # stackable values as before
 
 
+def test_a_feature_function_that_refills_one_array_gives_each_trajectory_its_row():
+    # every row of the pool (and every replay's result) was that one array: the last
+    # trajectory's features N times
+    buffer = np.zeros(2)
+
+    def refilled(rollout):
+        buffer[:] = len(rollout), rollout.observations[-1][0]
+        return buffer
+
+    def fresh(rollout):
+        return np.array([len(rollout), rollout.observations[-1][0]], dtype=float)
+
+    pool = rollout_pool("CartPole-v1", refilled, n=4, horizon=30, seed=1)
+    expected = rollout_pool("CartPole-v1", fresh, n=4, horizon=30, seed=1).features
+    assert len(np.unique(expected[:, 0])) > 1  # the trajectories differ
+    np.testing.assert_array_equal(pool.features, expected)
+    replayed = [replay(record, refilled)[1] for record in pool.metadata]
+    np.testing.assert_array_equal(replayed, expected)
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

@@ -99,8 +99,9 @@ def _run_shard(recipe: _Recipe, index: int, items: Sequence[_Item],
             policy = recipe.policies[name](**params)
             rollout = run_episode(env, recipe.horizon, seed, policy, recipe.probe)
             # complex values lost their imaginary parts (a warning only); a str or a dict was
-            # numpy's unnamed "could not convert"
-            raw = real_array(recipe.features(rollout), "features", "(d,)")
+            # numpy's unnamed "could not convert". A copy: an array the function refills and
+            # returns every time made every row of the pool the last trajectory's
+            raw = np.array(real_array(recipe.features(rollout), "features", "(d,)"))
             actions = ([encode_action(a, env.action_space) for a in rollout.actions]
                        if recipe.actions else None)
             results.append(_Result(raw, actions, len(rollout)))

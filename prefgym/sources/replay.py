@@ -219,7 +219,9 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
     finally:
         if frames is None:
             env.close()
-    raw = None if features is None else real_array(features(rollout), "features", "(d,)")
+    # a copy: not the array a feature function refills and returns every time
+    raw = None if features is None else np.array(real_array(features(rollout), "features",
+                                                            "(d,)"))
     if check:
         _check_reproduced(record, raw)
     return rollout, raw
