@@ -315,6 +315,19 @@ def test_a_feature_function_that_refills_one_array_gives_each_trajectory_its_row
     np.testing.assert_array_equal(replayed, expected)
 
 
+def test_a_probe_that_returns_a_view_of_the_simulator_records_every_step():
+    # MuJoCo's data.qpos changes in place: every step of rollout.states was the last state
+    pytest.importorskip("mujoco")
+    rollouts = []
+    rollout_pool("Reacher-v5", lambda r: rollouts.append(r) or [0.0], n=1, horizon=4,
+                 probe=lambda env: {"qpos": env.unwrapped.data.qpos})
+    (rollout,) = rollouts
+    qpos = rollout.states["qpos"]
+    assert qpos.shape == (5, 4) and len(np.unique(qpos[:, 0])) == 5
+    # Reacher-v5's observation starts cos(q0), cos(q1), sin(q0), sin(q1)
+    np.testing.assert_allclose(np.cos(qpos[:, :2]), rollout.observations[:, :2], rtol=1e-12)
+
+
 def test_feature_names_of_any_iterable_are_taken_and_none_refused_before_any_work():
     # an array was numpy's "truth value ... is ambiguous" after the rollouts; a generator
     # was used up by the check, and the pool got no names

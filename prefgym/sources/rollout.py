@@ -253,7 +253,8 @@ def _probed(probe: Probe, env: gym.Env, first: Mapping[str, Any] | None,
     """``probe(env)`` after ``step`` as a dict with the keys of ``first``, what it returned
     after the reset (None: this is it), else an error naming ``probe``: a list was dict()'s
     "cannot convert dictionary update sequence", a key first seen after a step was dropped
-    and one missing there a KeyError."""
+    and one missing there a KeyError. Its arrays are copied: a view of the simulator's state
+    (MuJoCo's ``data.qpos``) changes in place, and every step read as the last one."""
     state = probe(env)
     when = "the reset" if first is None else f"step {step}"
     if not isinstance(state, Mapping):
@@ -263,7 +264,8 @@ def _probed(probe: Probe, env: gym.Env, first: Mapping[str, Any] | None,
         raise ValueError(f"probe: expected the keys it returned after the reset "
                          f"({', '.join(map(repr, first))}) after every step, got "
                          f"{', '.join(map(repr, state)) or 'none'} after {when}")
-    return dict(state)
+    return {key: value.copy() if isinstance(value, np.ndarray) else value
+            for key, value in state.items()}
 
 
 def _check_policy_action(action: Any, space: gym.Space, step: int) -> None:
