@@ -225,10 +225,12 @@ def run_episode(
         on_step(env)
     terminated = truncated = False
     steps = horizon if actions is None else min(horizon, len(actions))
+    check_action = _action_check(env.action_space) if actions is None else None
     for t in range(steps):
         if actions is None:
             chosen = policy(observation, env, rng)
-            _check_policy_action(chosen, env.action_space, t)
+            if check_action:
+                check_action(chosen, t)
         else:
             chosen = actions[t]
         action = decode_action(encode_action(chosen, env.action_space), env.action_space)
@@ -268,24 +270,34 @@ def _probed(probe: Probe, env: gym.Env, first: Mapping[str, Any] | None,
             for key, value in state.items()}
 
 
-def _check_policy_action(action: Any, space: gym.Space, step: int) -> None:
-    """A TypeError or ValueError naming ``policy`` unless its ``action`` (at ``step``) is one
-    of a Discrete ``space``'s or has a Box ``space``'s shape: the JSON round trip cast 1.7 or
-    "1" to the action 1, and two torques for Pendulum's one stepped it with the first (its
-    bounds are the env's to apply; other spaces are not checked)."""
+def _action_check(space: gym.Space) -> Callable[[Any, int], None] | None:
+    """``check(action, step)`` raising a TypeError or ValueError naming ``policy`` unless a
+    policy's ``action`` is one of a Discrete ``space``'s or has a Box ``space``'s shape: the
+    JSON round trip cast 1.7 or "1" to the action 1, and two torques for Pendulum's one
+    stepped it with the first (bounds are the env's to apply). None for other spaces."""
+    if isinstance(space, gym.spaces.Box):
+        shape = space.shape
+
+        def check_box(action: Any, step: int) -> None:
+            got = action.shape if type(action) is np.ndarray else np.shape(action)
+            if got != shape:
+                raise ValueError(f"policy: expected an action of shape {shape} for {space}, "
+                                 f"got shape {got} at step {step}")
+        return check_box
     if isinstance(space, gym.spaces.Discrete):
-        integral = (isinstance(action, int | np.integer)
-                    or isinstance(action, np.ndarray) and action.shape == ()
-                    and action.dtype.kind in "iu")
-        if not integral:
-            raise TypeError(f"policy: expected an integer action for {space}, got {action!r} "
-                            f"at step {step}")
-        if not space.contains(action):
-            raise ValueError(f"policy: expected an action in {space}, got {action!r} at step "
-                             f"{step}")
-    elif isinstance(space, gym.spaces.Box) and np.shape(action) != space.shape:
-        raise ValueError(f"policy: expected an action of shape {space.shape} for {space}, got "
-                         f"shape {np.shape(action)} at step {step}")
+        low, high = int(space.start), int(space.start + space.n)
+
+        def check_discrete(action: Any, step: int) -> None:
+            value = (action.item() if isinstance(action, np.ndarray) and action.shape == ()
+                     and action.dtype.kind in "iu" else action)
+            if not isinstance(value, int | np.integer):
+                raise TypeError(f"policy: expected an integer action for {space}, got "
+                                f"{action!r} at step {step}")
+            if not low <= value < high:
+                raise ValueError(f"policy: expected an action in {space}, got {action!r} at "
+                                 f"step {step}")
+        return check_discrete
+    return None
 
 
 def _stack(values: list[Any]) -> np.ndarray:
