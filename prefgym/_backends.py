@@ -8,10 +8,12 @@ task's result never depends on where it ran, so every backend gives the same ans
 from __future__ import annotations
 
 import argparse
+import ctypes
 import multiprocessing
 import os
 import signal
 import socket
+import sys
 from collections.abc import Callable, Generator, Sequence
 from typing import Any
 
@@ -19,6 +21,7 @@ from prefgym._threads import limit_threads
 from prefgym._validation import choice, positive_int
 
 BACKENDS = ("local", "ray")
+_PR_SET_PDEATHSIG = 1  # prctl(2) option: the signal a process gets when its parent dies
 
 
 def check_backend(workers: int, backend: str, ray_address: str | None) -> int:
@@ -124,7 +127,24 @@ def _start_worker() -> None:
     whatever handler it was forked with, and SIGINT is the parent's to handle."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with_parent()
     limit_threads()
+
+
+def _end_with_parent() -> None:
+    """On Linux, have the kernel send this worker SIGTERM when the process that started it
+    dies (a ``kill -9`` of compare or build-pool): it went on with its task for no one, then
+    printed a BrokenPipeError traceback. Elsewhere nothing."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError:
+        return
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # it died before the prctl
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _call(packed: tuple[Callable[..., Any], tuple]) -> Any:

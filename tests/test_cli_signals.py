@@ -68,3 +68,31 @@ def test_a_worker_killed_mid_task_stops_the_run_with_one_error_instead_of_a_hang
     assert result.stdout == (
         "[0, 1, 3, 4, 5] workers: a worker process died (killed by SIGKILL; out of memory?) "
         "and its task with it; what finished is kept: run the same command again to go on\n")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG)")
+def test_workers_end_with_a_parent_killed_by_sigkill(tmp_path):
+    # the workers of a `kill -9`-ed compare or build-pool went on with their tasks for no
+    # one, then printed BrokenPipeError tracebacks into the terminal
+    code = f"""if True:
+        import os, time
+        from prefgym._backends import run_tasks
+
+        def slow(value):
+            open(os.path.join({str(tmp_path)!r}, str(os.getpid())), "w").close()
+            time.sleep(30)
+            return value
+
+        for _ in run_tasks(slow, [(k,) for k in range(4)], workers=2):
+            pass
+    """
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.iterdir())) < 2:
+        assert child.poll() is None and time.monotonic() < deadline, child.communicate()
+        time.sleep(0.05)
+    child.kill()
+    # the pipes close once no worker holds them: within seconds, with nothing written
+    stdout, stderr = child.communicate(timeout=10)
+    assert (stdout, stderr) == ("", "")
