@@ -20,7 +20,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -125,6 +125,10 @@ class CompareConfig:
             value = getattr(self, name)
             if is_integer(value):
                 object.__setattr__(self, name, int(value))
+        if isinstance(self.env_options, Mapping):  # a copy, numpy scalars as Python's
+            object.__setattr__(self, "env_options", {
+                key: value.item() if isinstance(value, np.generic) else value
+                for key, value in self.env_options.items()})
 
     def validate(self) -> None:
         """Check every name and option, and that each policy can act in each env (one
@@ -144,6 +148,7 @@ class CompareConfig:
             raise ValueError("beliefs: expected at least one belief")
         for belief in self.beliefs:
             choice(belief, "belief", BELIEFS)
+        _check_env_options(self.env_options)
         own = sorted(set(self.env_options) & set(CONFIG_OPTIONS))
         if own:  # the episodes would be labelled with the field, and played with the option
             raise ValueError(f"env_options: {', '.join(own)} "
@@ -229,6 +234,23 @@ class CompareConfig:
         data["envs"], data["policies"] = tuple(data["envs"]), tuple(data["policies"])
         data["beliefs"] = tuple(data["beliefs"])
         return cls(**data)
+
+
+def _check_env_options(options: Any) -> None:
+    """A TypeError naming ``env_options`` unless it is a dict of JSON values by option name
+    (the config is written as JSON: None was "not iterable", a set or an object the "not
+    JSON serializable" of the first config.json, after each policy's trial decision)."""
+    if not isinstance(options, dict):
+        raise TypeError(f"env_options: expected a dict of env options, got "
+                        f"{type(options).__name__}")
+    names = [name for name in options if not isinstance(name, str)]
+    if names:
+        raise TypeError(f"env_options: expected option names (str), got {names[0]!r}")
+    try:
+        json.dumps(options)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"env_options: expected JSON values (numbers, str, lists, dicts), "
+                        f"as the config is written as JSON ({error})") from None
 
 
 @lru_cache(maxsize=32)

@@ -732,6 +732,39 @@ def test_env_options_the_config_sets_itself_are_refused():
         config.validate()
 
 
+@pytest.mark.parametrize(("options", "message"), [
+    (None, "expected a dict of env options, got NoneType"),
+    ([("pool_size", 20)], "expected a dict of env options, got list"),
+    ({1: 20}, "expected option names (str), got 1"),
+    ({"pool_size": 20, "beta": {0.1}}, "expected JSON values"),
+])
+def test_env_options_that_cannot_be_written_are_refused_before_any_decision(
+        monkeypatch, options, message):
+    # None was "'NoneType' object is not iterable", a set "Object of type set is not JSON
+    # serializable" from config.json, after every policy's trial decision
+    import prefgym.policies
+
+    monkeypatch.setattr(prefgym.policies, "make", lambda *a, **k: pytest.fail("work done"))
+    config = dataclasses.replace(SMALL, env_options=options)
+    with pytest.raises(TypeError, match=f"^env_options: {re.escape(message)}"):
+        config.validate()
+
+
+def test_numpy_env_options_are_the_numbers_they_are(tmp_path):
+    # np.int64(20) passed validate, then config.json refused it ("Object of type int64 is
+    # not JSON serializable")
+    given = {"pool_size": np.int64(20)}
+    config = dataclasses.replace(SMALL, env_options=given)
+    assert config.env_options == {"pool_size": 20}
+    assert type(config.env_options["pool_size"]) is int
+    assert config.key() == dataclasses.replace(SMALL, env_options={"pool_size": 20}).key()
+    given["pool_size"] = 30  # the config holds a copy
+    episodes = compare(config, tmp_path / "out", progress=False)
+    assert [(e["seed"], len(e["alignment"])) for e in episodes] == [(0, 3), (1, 3)]
+    stored = json.loads((tmp_path / "out" / "config.json").read_text())
+    assert stored["settings"]["env_options"] == {"pool_size": 20}
+
+
 def test_out_must_be_a_folder_that_can_be_made(tmp_path):
     file = tmp_path / "file"
     file.write_text("keep me")
