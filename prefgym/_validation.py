@@ -276,12 +276,14 @@ def boolean(value: Any, name: str) -> bool:
     return bool(value)
 
 
-def positive_int(value: Any, name: str, minimum: int = 1) -> int:
-    """An int ≥ ``minimum``."""
+def positive_int(value: Any, name: str, minimum: int = 1, maximum: int | None = None) -> int:
+    """An int ≥ ``minimum`` (and ≤ ``maximum``, when given)."""
     if not is_integer(value):
         raise TypeError(f"{name}: expected an integer, got {type(value).__name__}")
     if value < minimum:
         raise ValueError(f"{name}: expected an integer ≥ {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name}: expected an integer ≤ {maximum:,}, got {value:,}")
     return int(value)
 
 

@@ -53,6 +53,7 @@ from prefgym.batch import BATCH_METHODS
 from prefgym.belief_factory import BELIEFS
 from prefgym.envs.actions import ACTION_MODES
 from prefgym.envs.registration import check_env_id
+from prefgym.evaluation import MAX_SEEDS
 from prefgym.learned import learned_path, model_file
 from prefgym.loop import MEASURES
 from prefgym.queries import QUERY_TYPES
@@ -81,7 +82,8 @@ class CompareConfig:
     policies : tuple of str
         Acquisition names or ``ppo:PATH`` learned policies.
     seeds : int
-        Episodes per (env, policy): seeds 0..seeds−1 (the same people for every policy).
+        Episodes per (env, policy): seeds 0..seeds−1 (the same people for every policy), at
+        most :data:`~prefgym.evaluation.MAX_SEEDS`.
     budget, batch_size, query_type, query_size : env options
     batch_method : str
         For the baselines.
@@ -157,7 +159,7 @@ class CompareConfig:
                              f"{'it' if len(own) == 1 else 'them'} there")
         for name in ("envs", "policies", "beliefs"):
             check_distinct(list(getattr(self, name)), name)
-        positive_int(self.seeds, "seeds")
+        positive_int(self.seeds, "seeds", maximum=MAX_SEEDS)
         positive_int(self.first_seed, "first_seed", minimum=0)
         if self.action_mode is not None:
             choice(self.action_mode, "action_mode", ACTION_MODES)

@@ -11,11 +11,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec, load_env_creator
 
-from prefgym._validation import check_distinct, choice, is_integer
+from prefgym._validation import check_distinct, choice, is_integer, positive_int
 from prefgym.envs.query_env import QuerySelectionEnv
 from prefgym.envs.registration import registered_ids
 from prefgym.loop import MEASURES
 from prefgym.stats import curve_areas
+
+MAX_SEEDS = 100_000
+"""The most episodes a count of seeds may ask for (per policy and env): 10⁹ filled the memory
+with their seed list and 10³⁰ was an unnamed OverflowError, before any episode."""
 
 
 @dataclass
@@ -64,7 +68,7 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
     if is_integer(seeds):
         if seeds < 1:
             raise ValueError(f"seeds: expected a positive count or a list of seeds, got {seeds}")
-        return list(range(int(seeds)))
+        return list(range(positive_int(seeds, "seeds", maximum=MAX_SEEDS)))
     if not isinstance(seeds, Iterable) or isinstance(seeds, str | bytes):
         raise TypeError(f"seeds: expected a positive count or a list of seeds, got "
                         f"{type(seeds).__name__}")
@@ -105,8 +109,9 @@ def evaluate(
     """Run ``policy`` for one full episode per seed of ``env`` (an id or an instance).
 
     Each episode is ``env.reset(seed=s)`` and ``policy.reset(s)``, then ``env.step(policy(
-    observation, env))`` until it ends. ``env_options`` are passed to ``gym.make`` when
-    ``env`` is an id; the env's ``action_mode`` defaults to the policy's.
+    observation, env))`` until it ends; ``seeds`` is a count (seeds 0 … seeds − 1, at most
+    :data:`MAX_SEEDS`) or a list of distinct seeds. ``env_options`` are passed to
+    ``gym.make`` when ``env`` is an id; the env's ``action_mode`` defaults to the policy's.
     """
     seed_list = _seed_list(seeds)
     if not callable(policy) or not callable(getattr(policy, "reset", None)):

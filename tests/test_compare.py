@@ -722,6 +722,18 @@ def test_one_name_as_a_str_is_refused_naming_the_field(field):
         config.validate()
 
 
+def test_more_seeds_than_an_evaluation_holds_are_refused_before_any_decision(monkeypatch):
+    # passed validate: the task list of 10³⁰ seeds (or --seeds 2147483647) then filled the
+    # memory after every policy's trial decision
+    import prefgym.policies
+
+    monkeypatch.setattr(prefgym.policies, "make", lambda *a, **k: pytest.fail("work done"))
+    for count in (10**30, 100_001):
+        with pytest.raises(ValueError, match=rf"^seeds: expected an integer ≤ 100,000, got "
+                                             rf"{count:,}$"):
+            dataclasses.replace(SMALL, seeds=count).validate()
+
+
 def test_env_options_the_config_sets_itself_are_refused():
     # they won over the fields: episodes labelled 'particles' with a budget of 2 were
     # played by a GP belief over 4 queries

@@ -188,6 +188,16 @@ def test_evaluate_shapes_and_determinism():
             evaluate(policy, other, seeds=1)
 
 
+def test_evaluate_refuses_more_seeds_than_it_can_hold_before_any_episode():
+    # 10³⁰ was the unnamed "Python int too large to convert to C ssize_t" and 10⁹ filled the
+    # memory with its list of seeds
+    policy = policies.make("random")
+    for count in (10**30, 10**9, 100_001):
+        with pytest.raises(ValueError, match=rf"^seeds: expected an integer ≤ 100,000, got "
+                                             rf"{count:,}$"):
+            evaluate(policy, "prefgym/Synthetic-v0", seeds=count, budget=2)
+
+
 def test_evaluate_names_an_env_id_that_is_not_registered():
     # gym.make's NameNotFound ("Environment `x` doesn't exist.") named no argument
     policy = policies.make("random")
