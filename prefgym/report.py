@@ -260,7 +260,8 @@ def _legend_grid(labels: Sequence[str], width: float, entry_inches: float,
 def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") -> Any:
     """The figure of alignment.png (``"alignment"``) or ranking.png (``"ranking"``: τ): one
     panel per env, a curve per policy (and belief; mean, 95 % bootstrap band; none where the
-    measure does not apply), one legend for all panels below them."""
+    measure does not apply: a note in a panel left without one), one legend below all panels
+    of the curves drawn (a label keeps its colour in both figures)."""
     measure, ylabel, title = _FIGURES[choice(figure_name, "figure_name", _FIGURES)]  # KeyError
     if not episodes:  # a ZeroDivisionError laying out no panels
         raise ValueError("episodes: no episode to draw")
@@ -274,23 +275,32 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     labels = list(dict.fromkeys(curve_label(r, several) for r in episodes))
     cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     colors = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
+    groups = group_episodes(episodes)
+    measured = {key: values for key, records in groups.items()
+                if not np.isnan(values := curves(records, measure)).any()}
+    shown = {curve_label(groups[key][0], several) for key in measured}
+    drawn = [label for label in labels if label in shown]  # an entry without its curve
+    # read as a curve hidden under another
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
     legend_columns, legend_rows = _legend_grid(  # a line and its label at 9 pt; rows of
-        labels, 4.2 * columns, 0.6 + 0.075 * max(map(len, labels)))  # ~0.2 inch grow it
+        drawn, 4.2 * columns,  # ~0.2 inch grow it
+        0.6 + 0.075 * max(map(len, drawn), default=0))
     figure, axes = plt.subplots(rows, columns, squeeze=False, sharey=True,
                                 figsize=(4.2 * columns, 3.4 * rows + 0.6 + 0.2 * legend_rows),
                                 layout="constrained")
     for axis, env_id in zip(axes.flat, envs, strict=False):
-        for (env, _, _), records in group_episodes(episodes).items():
-            values = curves(records, measure)
-            if env != env_id or np.isnan(values).any():
+        for key, values in measured.items():
+            if key[0] != env_id:
                 continue
-            label = curve_label(records[0], several)
+            label = curve_label(groups[key][0], several)
             mean, low, high = bootstrap_mean(values)
             steps = np.arange(len(mean))
             axis.plot(steps, mean, color=colors[label], label=label)
             axis.fill_between(steps, low, high, color=colors[label], alpha=0.2)
+        if not axis.lines:
+            axis.text(0.5, 0.5, f"{title} does not apply\nto these episodes", ha="center",
+                      va="center", transform=axis.transAxes, color="0.4")
         axis.set_title(env_id.removeprefix("prefgym/"))
         axis.set_xlabel("queries")
         axis.grid(alpha=0.3)
@@ -299,9 +309,10 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     for axis in axes[:, 0]:
         axis.set_ylabel(ylabel)
     figure.suptitle(f"{title} vs queries: mean over seeds, 95 % bootstrap band")
-    handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in labels]
-    figure.legend(handles, labels, loc="outside lower center", frameon=False, fontsize=9,
-                  ncol=legend_columns)
+    handles = [matplotlib.lines.Line2D([], [], color=colors[p], lw=2) for p in drawn]
+    if drawn:
+        figure.legend(handles, drawn, loc="outside lower center", frameon=False, fontsize=9,
+                      ncol=legend_columns)
     return figure
 
 

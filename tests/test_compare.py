@@ -299,6 +299,32 @@ def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(t
     plt.close(figure)
 
 
+def test_learning_figure_legend_names_only_the_curves_it_draws():
+    # the GP belief's alignment (which does not apply) drew no curve but kept its legend
+    # entries, read as curves hidden under the others; a gp person's was an empty panel
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_hex
+
+    particles = compare(SMALL, progress=False)
+    gp = [{**e, "belief": "gp", "alignment": [None] * len(e["alignment"])} for e in particles]
+    figure = learning_figure(particles + gp, "alignment")
+    (legend,) = figure.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["random · particles"]
+    assert [to_hex(line.get_color()) for line in figure.axes[0].lines] == ["#1f77b4"]
+    plt.close(figure)
+    figure = learning_figure(particles + gp, "ranking")  # both drawn, in the same colours
+    (legend,) = figure.legends
+    assert [t.get_text() for t in legend.get_texts()] == ["random · particles", "random · gp"]
+    assert [to_hex(line.get_color()) for line in figure.axes[0].lines] == ["#1f77b4",
+                                                                          "#ff7f0e"]
+    plt.close(figure)
+    figure = learning_figure(gp, "alignment")
+    assert figure.legends == [] and len(figure.axes[0].lines) == 0
+    assert [t.get_text() for t in figure.axes[0].texts] == [
+        "Alignment does not apply\nto these episodes"]
+    plt.close(figure)
+
+
 def test_compare_results_are_ignored_by_git():
     root = Path(__file__).resolve().parents[1]
     if not (root / ".git").exists():
