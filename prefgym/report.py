@@ -399,8 +399,17 @@ def write_report(out_dir: str | Path, episodes: Sequence[dict[str, Any]], max_bi
 
 def load_results(path: str | Path) -> dict[str, Any]:
     """Read a results.json written by :func:`write_report`."""
-    text = as_path(path, "path").read_text()
+    file = as_path(path, "path")
+    if file.is_dir():  # the compare --out folder was IsADirectoryError
+        raise ValueError(f"path: {str(path)!r} is a folder; expected the results.json in it "
+                         f"({str(file / 'results.json')!r})")
     try:
-        return json.loads(text)
+        results = json.loads(file.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:  # a figure was "'utf-8' codec can't decode byte 0x89"
+        raise ValueError(f"path: {str(path)!r} is not a results.json (not text)") from None
     except json.JSONDecodeError as error:  # was json's "Expecting value: line 1 ...", unnamed
         raise ValueError(f"path: {str(path)!r} is not a results.json ({error})") from None
+    if not isinstance(results, dict) or not {"summary", "episodes"} <= results.keys():
+        raise ValueError(f"path: {str(path)!r} is not a results.json (no summary and "
+                         "episodes)")
+    return results

@@ -842,6 +842,25 @@ def test_load_results_names_a_file_that_is_not_json(tmp_path):
         load_results(tmp_path / "results.json")
 
 
+def test_load_results_names_a_folder_a_figure_or_another_json(tmp_path):
+    # the --out folder was IsADirectoryError, alignment.png a UnicodeDecodeError and
+    # config.json came back as if it were results
+    from prefgym.report import write_report
+
+    compare(SMALL, tmp_path, progress=False, on_finish=lambda episodes: write_report(
+        tmp_path, episodes, 1.0, {"config": SMALL.as_dict()}))
+    with pytest.raises(ValueError, match=rf"^path: '{tmp_path}' is a folder; expected the "
+                                         rf"results.json in it \('{tmp_path}/results.json'\)$"):
+        load_results(tmp_path)
+    with pytest.raises(ValueError, match=r"^path: .*alignment.png' is not a results.json "
+                                         r"\(not text\)$"):
+        load_results(tmp_path / "alignment.png")
+    with pytest.raises(ValueError, match=r"^path: .*config.json' is not a results.json \(no "
+                                         r"summary and episodes"):
+        load_results(tmp_path / "config.json")
+    assert len(load_results(tmp_path / "results.json")["episodes"]) == 2
+
+
 @pytest.mark.parametrize("on_episode", ["print", 5, [print]])
 def test_compare_refuses_an_on_episode_that_is_not_callable_before_any_episode(tmp_path,
                                                                                 on_episode):
