@@ -85,7 +85,13 @@ def auc_table(model: str, env_id: str, seeds: int = 20, **env_options: Any) -> l
                            action_mode="candidates", beliefs=(belief,), **own,
                            env_options={k: v for k, v in env_options.items()
                                         if k not in CONFIG_OPTIONS})
-    groups = group_episodes(compare(config, progress=False))
+    try:
+        episodes = compare(config, progress=False)
+    except ValueError as error:  # compare names the policy it cannot run by its argument
+        if not str(error).startswith(f"policies: {learned!r} "):
+            raise
+        raise renamed(error, "policies", "model") from None
+    groups = group_episodes(episodes)
     records = {name: groups[env_id, name, belief] for name in config.policies}
     measure = rating_measure(probe)  # alignment's area, or τ's where alignment does not apply
     areas = {name: record_areas(group, measure) for name, group in records.items()}

@@ -549,6 +549,22 @@ def test_the_learned_reports_name_their_model_argument(tmp_path):
             report(missing, "prefgym/Synthetic-v0")
 
 
+def test_the_learned_report_names_its_model_when_the_model_cannot_act_in_the_env(trained):
+    # compare's check of the policy it cannot run named "policies", which the report (and
+    # `prefgym learned report`, whose flag is --model) has not
+    from prefgym.learned_report import auc_table
+
+    path = str(trained[0])
+    with pytest.raises(ValueError, match=rf"^model: 'ppo:{re.escape(path)}' cannot act in "
+                                         r"prefgym/QueryKinds-v0 .*another kind of env"):
+        auc_table(path, "prefgym/QueryKinds-v0", 2, pool_size=30, num_candidates=4)
+    result = prefgym_in_process("learned", "report", "--model", path, "--env",
+                                "prefgym/QueryKinds-v0", "--seeds", "2", "--pool-size", "30")
+    assert result.returncode == 2
+    assert result.stderr.startswith(f"prefgym: error: --model: 'ppo:{path}' cannot act in "
+                                    "prefgym/QueryKinds-v0"), result.stderr
+
+
 @pytest.mark.parametrize("path", [None, 5, ["model.zip"]])
 def test_model_file_names_a_path_that_is_not_one(path):
     # it was Path()'s "expected str, bytes or os.PathLike object, not NoneType"
