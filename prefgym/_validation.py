@@ -240,6 +240,21 @@ def is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
+def plain_numbers(config: Any, integers: Iterable[str], reals: Iterable[str] = ()) -> None:
+    """Make ``config``'s fields ``integers`` that hold a numpy integer plain ints, and its
+    ``reals`` that hold another real (a numpy float, a Fraction) floats: the numbers they
+    count as, which JSON writes (a frozen dataclass too). Other values are left to its
+    checks."""
+    for name in integers:
+        value = getattr(config, name)
+        if is_integer(value) and not isinstance(value, int):
+            object.__setattr__(config, name, int(value))
+    for name in reals:
+        value = getattr(config, name)
+        if is_real(value) and not isinstance(value, (int, float)):
+            object.__setattr__(config, name, float(value))
+
+
 def positive_float(value: Any, name: str) -> float:
     """A finite float > 0."""
     if not is_real(value):

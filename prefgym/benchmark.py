@@ -47,6 +47,7 @@ from prefgym._validation import (
     choice,
     is_integer,
     optional_callable,
+    plain_numbers,
     positive_int,
 )
 from prefgym.batch import BATCH_METHODS
@@ -122,11 +123,8 @@ class CompareConfig:
 
     def __post_init__(self) -> None:
         # numpy integers count as the plain ints they are (the config is written as JSON)
-        for name in ("seeds", "budget", "batch_size", "query_size", "num_candidates",
-                     "first_seed"):
-            value = getattr(self, name)
-            if is_integer(value):
-                object.__setattr__(self, name, int(value))
+        plain_numbers(self, ("seeds", "budget", "batch_size", "query_size", "num_candidates",
+                             "first_seed"))
         if isinstance(self.env_options, Mapping):  # a copy, numpy scalars as Python's
             object.__setattr__(self, "env_options", {
                 key: value.item() if isinstance(value, np.generic) else value

@@ -483,6 +483,20 @@ def test_bad_training_options_are_named_before_any_work(tmp_path, options, error
     assert not (tmp_path / "run").exists()
 
 
+def test_numpy_numbers_in_a_train_config_count_as_the_plain_ones(tmp_path):
+    # the integers passed positive_int, then the JSON check refused them ("seed: expected
+    # JSON values ... int64 is not JSON serializable"): no run from np.arange(...) seeds
+    config = TrainConfig(steps=np.int64(64), out=str(tmp_path / "run"), env_options=SMALL,
+                         seed=np.int64(3), n_envs=np.int64(2), n_steps=np.int64(32),
+                         batch_size=np.int64(64), n_epochs=np.int64(1), eval_every=np.int64(0),
+                         eval_seeds=np.int64(2), learning_rate=np.float32(1e-3))
+    path = train(config, progress=False)
+    saved = json.loads((path.parent / "config.json").read_text())["config"]
+    assert (saved["seed"], saved["steps"], saved["n_envs"], saved["eval_seeds"]) == (3, 64, 2, 2)
+    assert saved["learning_rate"] == float(np.float32(1e-3))
+    assert type(config.seed) is int and type(config.learning_rate) is float
+
+
 @pytest.mark.parametrize("draw", [{"focus_candidates": 10}, {"candidate_search": True}])
 def test_training_on_focused_or_searched_candidates_validates_against_mi_over_the_pool(
         tmp_path, draw):

@@ -45,7 +45,14 @@ from prefgym._files import (
     unwritable,
     write_text_atomically,
 )
-from prefgym._validation import boolean, is_integer, is_real, positive_int, renamed
+from prefgym._validation import (
+    boolean,
+    is_integer,
+    is_real,
+    plain_numbers,
+    positive_int,
+    renamed,
+)
 from prefgym.acquisition import PLANNERS
 from prefgym.baselines import BaselinePolicy, InformationPerSecondPolicy, baseline
 from prefgym.envs.query_kinds_env import QueryKindsEnv
@@ -57,6 +64,10 @@ from prefgym.learned.kind_policy import KindPolicy
 from prefgym.learned.sb3_policy import CandidatePolicy
 from prefgym.learned.seeds import IMITATION_SEED, TEST_SEED, VALIDATION_SEED
 from prefgym.stats import bootstrap_half_width, versions
+
+_INTEGERS = ("steps", "n_envs", "hidden", "n_steps", "batch_size", "n_epochs", "eval_seeds",
+             "eval_every", "seed", "imitate_decisions")
+"""TrainConfig's integer fields."""
 
 
 @dataclass
@@ -119,6 +130,11 @@ class TrainConfig:
     agents: bool = False
     imitate: str | None = None
     imitate_decisions: int = 20_000
+
+    def __post_init__(self) -> None:
+        # numpy numbers count as the plain ones they are (config.json is written as JSON)
+        plain_numbers(self, _INTEGERS, ("learning_rate", "gamma", "gae_lambda", "clip_range",
+                                        "ent_coef"))
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
