@@ -375,6 +375,9 @@ class GaussianProcessBelief(EquallyWeighted):
             whitened, value = candidate, new_value
             if converged:
                 break
+        else:  # utilities far beyond |u| ≈ 1e4: the steps overshoot, f̂ is no mode
+            raise np.linalg.LinAlgError(f"Newton's method found no mode in {_NEWTON_STEPS} "
+                                        "steps")
         _, curvature = self._derivatives(cholesky @ whitened)
         precision = np.linalg.cholesky(cholesky.T @ curvature @ cholesky + np.eye(count))
         self._cholesky, self._whitened, self._precision = cholesky, whitened, precision

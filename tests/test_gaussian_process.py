@@ -482,6 +482,21 @@ def test_an_update_whose_fit_fails_in_scipy_leaves_state_unchanged():
     assert belief.rng.bit_generator.state == before[2]
 
 
+def test_a_newton_fit_that_finds_no_mode_is_refused_with_the_belief_unchanged():
+    # |u| ~ 1e5 (β = 30, features ~1e4), past the likelihoods' 1e4: Newton's steps
+    # overshoot, and after 100 of them the fit of A > B then B > A kept a point that is no
+    # mode (by symmetry the mode has f̂_0 = f̂_1) — silently
+    rows = np.random.default_rng(0).standard_normal((2, 2)) * 1e4
+    belief = GaussianProcessBelief(2, 16, beta=30.0, lengthscale=1e4, outputscale=1e8, rng=0)
+    belief.update(Query(Preference(2), rows), 0)
+    before = (belief.latent_mean, belief.utilities(rows))
+    with pytest.raises(ValueError, match="^query: the Laplace fit failed .*found no mode"):
+        belief.update(Query(Preference(2), rows), 1)
+    assert belief.num_answers == 1
+    np.testing.assert_array_equal(belief.latent_mean, before[0])
+    np.testing.assert_array_equal(belief.utilities(rows), before[1])
+
+
 def test_the_fits_own_named_error_passes_through_with_the_belief_unchanged(monkeypatch):
     # it was re-worded as "the Laplace fit failed ... features this far apart need a smaller
     # output scale", advice that is wrong for a kernel matrix singular even with jitter
