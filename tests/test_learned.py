@@ -689,3 +689,21 @@ def test_learned_policy_names_an_observation_that_is_not_a_dict():
     with pytest.raises(TypeError, match=r"^observation: expected the env's observation \(a "
                                         r"dict\), got NoneType"):
         LearnedPolicy(fresh_policy(env))(None, env)
+
+
+def test_a_killed_runs_checkpoints_keep_their_config(tmp_path, monkeypatch):
+    # config.json was written only at the end: a run killed after hours of checkpoints left
+    # no record of the env options, seed or versions they were trained with
+    from sb3_contrib import MaskablePPO
+
+    def killed(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(MaskablePPO, "learn", killed)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainConfig(steps=256, out=str(out), env_options=SMALL, seed=3), progress=False)
+    summary = json.loads((out / "config.json").read_text())
+    assert summary["config"]["seed"] == 3 and summary["config"]["env_options"] == SMALL
+    assert summary["trained_steps"] is None and summary["final_validation"] is None
+    assert summary["versions"]["prefgym"] == prefgym.__version__

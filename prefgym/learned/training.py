@@ -3,7 +3,8 @@
 ``train(config)`` writes to ``config.out``:
 
 - ``model.zip`` — the final model (``prefgym.policies.load`` / ``make("ppo:PATH")``);
-- ``config.json`` — the full configuration, library versions, steps and wall time;
+- ``config.json`` — the full configuration, library versions, steps and wall time (written
+  at the start too, with null steps and times, so a killed run's checkpoints keep theirs);
 - ``evaluations.jsonl`` — one line per validation: the learned policy's area under the
   alignment curve on held-out seeds (Kendall τ's for a non-linear person or belief:
   ``measure``), next to mutual information's over the same candidates and over the pool
@@ -172,7 +173,7 @@ class TrainConfig:
             raise ValueError(f"seed: expected an integer in 0..{last}, so that training never "
                              f"plays the validation episodes (seeds {VALIDATION_SEED} …) or a "
                              f"report's test seeds, got {self.seed!r}")
-        for entry in dataclasses.fields(self):  # config.json, written last, records them all
+        for entry in dataclasses.fields(self):  # config.json records them all
             try:
                 json.dumps(getattr(self, entry.name))
             except (TypeError, ValueError) as error:
@@ -361,6 +362,7 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
     record: dict[str, Any] = {}
     (out / "checkpoints").mkdir(exist_ok=True)
     timing = {"validation_seconds": 0.0}
+    _write_summary(out, config)  # now: the checkpoints of a killed run keep their config
 
     def validate(steps: int) -> None:
         start = time.perf_counter()
@@ -401,13 +403,20 @@ def _train(config: TrainConfig, out: Path, progress: bool) -> Path:
     seconds = time.perf_counter() - start
     path = out / "model.zip"
     _save(model, path)
-    summary = {"config": dataclasses.asdict(config), "trained_steps": model.num_timesteps,
-               "wall_seconds": round(seconds, 1),
-               "validation_seconds": round(timing["validation_seconds"], 1),
-               "imitation": timing.get("imitation"),
-               "final_validation": record, "versions": versions()}
-    write_text_atomically(out / "config.json", json.dumps(summary, indent=2) + "\n")
+    _write_summary(out, config, trained_steps=model.num_timesteps,
+                   wall_seconds=round(seconds, 1),
+                   validation_seconds=round(timing["validation_seconds"], 1),
+                   imitation=timing.get("imitation"), final_validation=record)
     return path
+
+
+def _write_summary(out: Path, config: TrainConfig, **done: Any) -> None:
+    """``config.json``: the configuration and versions, with the ``done`` run's steps, times
+    and final validation (null while it trains)."""
+    summary = {"config": dataclasses.asdict(config), "trained_steps": None,
+               "wall_seconds": None, "validation_seconds": None, "imitation": None,
+               "final_validation": None, **done, "versions": versions()}
+    write_text_atomically(out / "config.json", json.dumps(summary, indent=2) + "\n")
 
 
 def _save(model: MaskablePPO, path: Path) -> None:
