@@ -3,22 +3,36 @@
 Usage: python scripts/collect_runs.py runs/
 """
 
-import json
-import sys
+import argparse
 from pathlib import Path
 
-from prefgym.report import format_interval
+from prefgym.report import format_interval, load_results
 
 
-def main(folder: str) -> None:
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", nargs="?", default="runs",
+                        help="the folder of the compare runs, one results.json in each of its "
+                             "folders (default: runs)")
+    folder = Path(parser.parse_args().folder)
+    if not folder.is_dir():  # a missing folder or a file printed an empty table, exit 0
+        parser.error(f"folder: {str(folder)!r} is not a folder")
+    paths = sorted(folder.glob("*/results.json"))
+    if not paths:
+        parser.error(f"folder: no compare run in {str(folder)!r} (expected "
+                     f"{str(folder / '*' / 'results.json')!r})")
+    try:
+        runs = [(path.parent.name, load_results(path)) for path in paths]
+    except ValueError as error:
+        parser.error(str(error))
     print("| run | env | policy | align@10 | align@20 | align@30 | AUC | queries to 0.9 "
           "(median of the seeds that reached it, reached/seeds) | bits/query | ms/query |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for path in sorted(Path(folder).glob("*/results.json")):
-        for row in json.loads(path.read_text())["summary"]:
+    for run, results in runs:
+        for row in results["summary"]:
             reach = row["queries_to_0.9_median"]
             reach = "-" if reach is None else f"{reach:.0f}"
-            cells = [path.parent.name, row["env"].removeprefix("prefgym/"), row["policy"],
+            cells = [run, row["env"].removeprefix("prefgym/"), row["policy"],
                      *(format_interval(row, name) for name in
                        ("alignment@10", "alignment@20", "alignment@30", "auc")),
                      "-" if row["reached_0.9"] is None  # alignment does not apply
@@ -29,4 +43,4 @@ def main(folder: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "runs")
+    main()

@@ -287,6 +287,27 @@ def test_a_bootstrap_interval_of_two_values_covers_the_mean_half_the_time():
     assert script.coverage(values, 10.0) == 0.0
 
 
+def test_collect_runs_prints_a_row_per_policy_and_refuses_a_folder_without_runs(tmp_path, tiny):
+    # README: `python scripts/collect_runs.py runs`; a missing or empty folder printed an
+    # empty table and exited 0
+    from prefgym.report import write_report
+
+    (tmp_path / "pairwise").mkdir()
+    write_report(tmp_path / "pairwise", tiny, 1.0, {})
+    script = str(Path(__file__).parents[1] / "scripts" / "collect_runs.py")
+    table = subprocess.run([sys.executable, script, str(tmp_path)], capture_output=True,
+                           text=True, check=True).stdout.splitlines()
+    assert [line.split(" | ")[:3] for line in table[2:]] == [
+        ["| pairwise", env, policy] for env in ("Synthetic-v0", "Driver-v0")
+        for policy in ("mutual_information", "random")]
+    for folder, error in ((tmp_path / "missing", f"{str(tmp_path / 'missing')!r} is not a"),
+                          (tmp_path / "pairwise", "no compare run in")):
+        done = subprocess.run([sys.executable, script, str(folder)], capture_output=True,
+                              text=True)
+        assert (done.returncode, done.stdout) == (2, "")
+        assert done.stderr.splitlines()[-1].startswith(f"collect_runs.py: error: folder: {error}")
+
+
 def test_alignment_figure_defines_alignment_and_has_one_legend_for_every_panel(tiny):
     import matplotlib.pyplot as plt
 
