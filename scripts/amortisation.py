@@ -23,6 +23,7 @@ import time
 import gymnasium as gym
 
 import prefgym
+from prefgym._argtypes import at_least
 from prefgym.learned import load_policy
 from prefgym.learned_report import TEST_SEED
 from prefgym.policies import make
@@ -32,11 +33,11 @@ from prefgym.stats import area_under_curve, bootstrap_half_width, paired_differe
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="a model.zip saved by prefgym train")
-    parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--pool-size", type=int, default=100_000)
-    parser.add_argument("--num-candidates", type=int, default=4096,
+    parser.add_argument("--seeds", type=at_least(1), default=10)
+    parser.add_argument("--pool-size", type=at_least(1), default=100_000)
+    parser.add_argument("--num-candidates", type=at_least(1), default=4096,
                         help="pairs the learned policy scores per step")
-    parser.add_argument("--focus", type=int, default=64,
+    parser.add_argument("--focus", type=at_least(1), default=64,
                         help="trajectories the focused candidates are drawn among")
     args = parser.parse_args()
     prefgym.limit_threads()

@@ -16,6 +16,7 @@ import argparse
 
 import numpy as np
 
+from prefgym._argtypes import at_least
 from prefgym.stats import bootstrap_mean
 
 SEEDS = (2, 3, 5, 10, 20, 40)
@@ -31,7 +32,8 @@ def coverage(values: np.ndarray, true_mean: float) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=4000, help="trials per S (default 4000)")
+    parser.add_argument("--trials", type=at_least(1), default=4000,
+                        help="trials per S (default 4000)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)

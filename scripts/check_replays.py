@@ -16,6 +16,7 @@ import argparse
 
 import numpy as np
 
+from prefgym._argtypes import at_least
 from prefgym.sources import load_pool
 from prefgym.sources.domains import get_domain
 from prefgym.sources.replay import REPLAY_TOLERANCE, replay
@@ -25,7 +26,7 @@ from prefgym.sources.versions import version_changes
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("pool", help="a bundled pool's name (driver, reacher, ...)")
-    parser.add_argument("--count", type=int, default=None,
+    parser.add_argument("--count", type=at_least(1), default=None,
                         help="replay only the first COUNT trajectories (default: all)")
     args = parser.parse_args()
     pool = load_pool(args.pool)

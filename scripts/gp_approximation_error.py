@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 
+from prefgym._argtypes import at_least
 from prefgym.gaussian_process import GaussianProcessBelief
 from prefgym.kernels import median_lengthscale
 from prefgym.queries import Preference, Query
@@ -93,10 +94,11 @@ def measure(num_features, features, answers, points, lengthscale, samples, chunk
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--samples", type=int, default=20000, help="M, in chunks")
-    parser.add_argument("--chunk", type=int, default=2000)
-    parser.add_argument("--answers", type=int, default=30)
-    parser.add_argument("--features", type=int, nargs="+", default=[128, 256, 512, 1024, 2048])
+    parser.add_argument("--samples", type=at_least(1), default=20000, help="M, in chunks")
+    parser.add_argument("--chunk", type=at_least(1), default=2000)
+    parser.add_argument("--answers", type=at_least(0), default=30)
+    parser.add_argument("--features", type=at_least(1), nargs="+",
+                        default=[128, 256, 512, 1024, 2048])
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     pool = rng.standard_normal((1000, 4))

@@ -33,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 import prefgym as pg  # registers the ids
+from prefgym._argtypes import at_least
 from prefgym.acquisition import CandidateBlock, mutual_information, predictive
 from prefgym.beliefs import mean_directions
 from prefgym.evaluation import episode_auc
@@ -181,10 +182,10 @@ def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> No
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=100, help="how many seeds")
+    parser.add_argument("--seeds", type=at_least(1), default=100, help="how many seeds")
     parser.add_argument("--first-seed", type=int, default=TEST_SEED,
                         help=f"the first seed (default {TEST_SEED}, the test seeds)")
-    parser.add_argument("--batch-size", type=int, default=5, help="b of the batch setting")
+    parser.add_argument("--batch-size", type=at_least(1), default=5, help="b of the batch setting")
     parser.add_argument("--skip-ties", type=float, default=TIRING_TEACHER["skip_ties"],
                         help="the tiring teacher's skip threshold (default: the env's, "
                              f"{TIRING_TEACHER['skip_ties']:g})")

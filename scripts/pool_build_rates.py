@@ -18,6 +18,7 @@ import argparse
 import os
 import time
 
+from prefgym._argtypes import at_least
 from prefgym._threads import limit_threads
 from prefgym.sources import DOMAIN_NAMES, build_pool, get_domain
 
@@ -51,7 +52,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--domains", nargs="+", default=list(DOMAIN_NAMES),
                         choices=DOMAIN_NAMES, metavar="NAME")
-    parser.add_argument("--workers", nargs="+", type=int, default=[1, 2], metavar="W")
+    parser.add_argument("--workers", nargs="+", type=at_least(1), default=[1, 2], metavar="W")
     parser.add_argument("--sizes", nargs="+", default=[], metavar="DOMAIN=N",
                         help="pool size per domain (defaults: "
                         + ", ".join(f"{k}={v}" for k, v in SIZES.items()) + ")")

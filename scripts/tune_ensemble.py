@@ -28,6 +28,7 @@ import numpy as np
 
 import prefgym as pg
 import prefgym.belief_factory as factory
+from prefgym._argtypes import at_least
 from prefgym.ensemble_belief import EnsembleBelief
 from prefgym.policies import make
 from prefgym.queries import Query, make_query_type
@@ -115,8 +116,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--setting", action="append", default=None,
                         help="ensemble options, e.g. 'M=32,hidden=16,prior_scale=2' "
                              "(keys: M H s wd steps lr or the constructor's names); repeat")
-    parser.add_argument("--budget", type=int, default=30)
-    parser.add_argument("--candidates", type=int, default=1000)
+    parser.add_argument("--budget", type=at_least(1), default=30)
+    parser.add_argument("--candidates", type=at_least(1), default=1000)
     parser.add_argument("--random", action="store_true",
                         help="also run the ensemble with random queries (MI − random)")
     parser.add_argument("--timing", action="store_true",

@@ -20,6 +20,7 @@ import gymnasium as gym
 import prefgym  # noqa: F401  (registers the ids)
 import prefgym.belief_stack as belief_stack
 from prefgym import limit_threads
+from prefgym._argtypes import at_least
 from prefgym.bench import vector_steps_per_second
 
 
@@ -36,8 +37,8 @@ def steps_per_second(num_envs: int, num_steps: int, moves: int, ranking: bool) -
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--envs", type=int, default=16)
-    parser.add_argument("--steps", type=int, default=6400)
+    parser.add_argument("--envs", type=at_least(1), default=16)
+    parser.add_argument("--steps", type=at_least(1), default=6400)
     args = parser.parse_args()
     limit_threads()
     default_moves = belief_stack.MOVE_STEPS

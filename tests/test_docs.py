@@ -107,6 +107,30 @@ def test_the_docs_scripts_exist():
     assert scripts and [name for name in sorted(scripts) if not (ROOT / name).is_file()] == []
 
 
+@pytest.mark.parametrize("script, option", [
+    ("amortisation", "--seeds"), ("bootstrap_coverage", "--trials"),
+    ("check_replays", "--count"), ("gp_approximation_error", "--samples"),
+    ("headroom", "--seeds"), ("pool_build_rates", "--workers"),
+    ("tune_ensemble", "--budget"), ("vector_env_floor", "--envs")])
+def test_a_script_refuses_a_count_of_zero_before_any_work(monkeypatch, capsys, script, option):
+    # a count of 0 was a traceback from deep inside (headroom, vector_env_floor,
+    # check_replays) or a table of nan (bootstrap_coverage, gp_approximation_error)
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(script, ROOT / "scripts" / f"{script}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    pool = ["driver"] if script == "check_replays" else []
+    model = ["--model", "model.zip"] if script == "amortisation" else []
+    monkeypatch.setattr(sys, "argv", [f"{script}.py", *pool, *model, option, "0"])
+    with pytest.raises(SystemExit) as exit:
+        module.main()
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"{script}.py: error: argument {option}: expected a positive integer, got '0'")
+
+
 def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
