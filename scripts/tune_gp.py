@@ -40,14 +40,18 @@ CASES = {  # person: (env id, env options)
 
 
 def parse_setting(name: str) -> dict:
-    """``f<frac>_o<out>_l<lin>[_fit]``, e.g. ``f0.5_o1_l1_fit``."""
-    setting = {"fit": False}
-    for part in name.split("_"):
-        if part == "fit":
-            setting["fit"] = True
-        else:
-            setting[{"f": "frac", "o": "out", "l": "lin"}[part[0]]] = float(part[1:])
-    return setting
+    """``f<frac>_o<out>_l<lin>[_fit]``, e.g. ``f0.5_o1_l1_fit``; ValueError for another name."""
+    keys = {"f": "frac", "o": "out", "l": "lin"}
+    parts = name.split("_")
+    fit = parts[-1] == "fit"
+    try:
+        setting = {keys[part[:1]]: float(part[1:]) for part in parts[:len(parts) - fit]}
+    except (KeyError, ValueError):  # was a KeyError or float()'s error after the linear runs
+        setting = {}
+    if len(parts) - fit != len(keys) or sorted(setting) != sorted(keys.values()):
+        raise ValueError(f"--settings: expected f<frac>_o<out>_l<lin>[_fit], e.g. "
+                         f"f0.5_o1_l1_fit, got {name!r}")
+    return {"fit": fit, **setting}
 
 
 def gp_options(setting: dict, pool) -> dict:
@@ -87,15 +91,21 @@ def main() -> None:
     parser.add_argument("--json", help="append each row as a JSON line to this file")
     args = parser.parse_args()
     seeds = range(*args.seeds)
+    if not seeds:  # min() of the empty range was a traceback
+        parser.error(f"--seeds: expected FIRST < STOP, got {args.seeds[0]} {args.seeds[1]}")
     if min(seeds) < 20:
         parser.error("seeds 0–19 are the held-out evaluation seeds; tune on seeds ≥ 100")
+    try:
+        settings = {name: parse_setting(name) for name in args.settings}
+    except ValueError as error:
+        parser.error(str(error))
     print(f"{'setting':<22} {'person':<20} {'tau linear':>10} {'tau gp':>8} "
           f"{'gp − linear [95% CI]':>28} {'s':>6}", flush=True)
     for person in args.people:
         linear = run(person, "particles", seeds, None, args.policy)
-        for name in args.settings:
+        for name, setting in settings.items():
             start = time.time()
-            gp = run(person, "gp", seeds, parse_setting(name), args.policy)
+            gp = run(person, "gp", seeds, setting, args.policy)
             mean, low, high = paired_difference(gp, linear)
             print(f"{name:<22} {person:<20} {linear.mean():>10.3f} {gp.mean():>8.3f} "
                   f"{mean:>+10.3f} [{low:+.3f}, {high:+.3f}] {time.time() - start:>6.0f}",

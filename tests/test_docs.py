@@ -131,6 +131,27 @@ def test_a_script_refuses_a_count_of_zero_before_any_work(monkeypatch, capsys, s
         f"{script}.py: error: argument {option}: expected a positive integer, got '0'")
 
 
+@pytest.mark.parametrize("arguments, error", [
+    (["--settings", "f0.5_o1_l1", "f0.5_o1"], "--settings: expected f<frac>_o<out>_l<lin>[_fit], "
+     "e.g. f0.5_o1_l1_fit, got 'f0.5_o1'"),
+    (["--seeds", "120", "100"], "--seeds: expected FIRST < STOP, got 120 100")])
+def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys, arguments,
+                                                               error):
+    # a misspelt setting was a traceback after the linear runs; an empty range min()'s error
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("tune_gp", ROOT / "scripts" / "tune_gp.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "run", lambda *args: pytest.fail("a run started"))
+    monkeypatch.setattr(sys, "argv", ["tune_gp.py", "--seeds", "100", "101", *arguments])
+    with pytest.raises(SystemExit) as exit:
+        module.main()
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == f"tune_gp.py: error: {error}"
+
+
 def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
