@@ -17,7 +17,7 @@ import argparse
 import numpy as np
 
 from prefgym._argtypes import at_least
-from prefgym.sources import load_pool
+from prefgym.sources import BUNDLED_POOLS, load_pool
 from prefgym.sources.domains import get_domain
 from prefgym.sources.replay import REPLAY_TOLERANCE, replay
 from prefgym.sources.versions import version_changes
@@ -25,7 +25,8 @@ from prefgym.sources.versions import version_changes
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("pool", help="a bundled pool's name (driver, reacher, ...)")
+    parser.add_argument("pool", choices=sorted(BUNDLED_POOLS.values()),
+                        help="a bundled pool's name")
     parser.add_argument("--count", type=at_least(1), default=None,
                         help="replay only the first COUNT trajectories (default: all)")
     args = parser.parse_args()

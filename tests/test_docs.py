@@ -131,6 +131,24 @@ def test_a_script_refuses_a_count_of_zero_before_any_work(monkeypatch, capsys, s
         f"{script}.py: error: argument {option}: expected a positive integer, got '0'")
 
 
+def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
+    # it was load_pool's ValueError, as a traceback
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("check_replays",
+                                                  ROOT / "scripts" / "check_replays.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(sys, "argv", ["check_replays.py", "drivr"])
+    with pytest.raises(SystemExit) as exit:
+        module.main()
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "check_replays.py: error: argument pool: invalid choice: 'drivr' (choose from 'driver', "
+        "'halfcheetah', 'lunarlander', 'mountaincar', 'multiwalker', 'reacher', 'swimmer')")
+
+
 @pytest.mark.parametrize("arguments, error", [
     (["--settings", "f0.5_o1_l1", "f0.5_o1"], "--settings: expected f<frac>_o<out>_l<lin>[_fit], "
      "e.g. f0.5_o1_l1_fit, got 'f0.5_o1'"),
