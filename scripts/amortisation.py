@@ -45,7 +45,10 @@ def main() -> None:
     common = {"pool_size": args.pool_size, "budget": 30, "measure_ranking": False}
     offered = {"num_candidates": args.num_candidates, **common}
     focused = {"focus_candidates": args.focus, **offered}
-    learned = load_policy(args.model)
+    try:
+        learned = load_policy(args.model)
+    except ValueError as error:  # a missing file or another zip was a traceback
+        parser.error(f"--model: {str(error).removeprefix('path: ')}")
     runs = {
         "mutual_information (search)": (make("mutual_information"), {
             "action_mode": "slates", **common}),

@@ -149,6 +149,24 @@ def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
         "'halfcheetah', 'lunarlander', 'mountaincar', 'multiwalker', 'reacher', 'swimmer')")
 
 
+def test_amortisation_names_a_model_that_is_not_there(monkeypatch, capsys, tmp_path):
+    # it was load_policy's ValueError, as a traceback
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("amortisation",
+                                                  ROOT / "scripts" / "amortisation.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    model = tmp_path / "model.zip"
+    monkeypatch.setattr(sys, "argv", ["amortisation.py", "--model", str(model)])
+    with pytest.raises(SystemExit) as exit:
+        module.main()
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"amortisation.py: error: --model: no saved model at {str(model)!r}")
+
+
 @pytest.mark.parametrize("arguments, error", [
     (["--settings", "f0.5_o1_l1", "f0.5_o1"], "--settings: expected f<frac>_o<out>_l<lin>[_fit], "
      "e.g. f0.5_o1_l1_fit, got 'f0.5_o1'"),
