@@ -21,6 +21,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import inspect
 import time
 from typing import Any
 
@@ -45,24 +46,44 @@ _KEYS = {"M": "num_samples", "H": "hidden", "s": "prior_scale", "wd": "weight_de
 _TYPES = {"num_samples": int, "hidden": int, "train_steps": int}
 
 
+_OPTIONS = [name for name in inspect.signature(EnsembleBelief).parameters
+            if name not in ("dim", "rng")]
+
+
 def parse_setting(text: str) -> dict[str, Any]:
-    """``"M=32,prior_scale=2"`` → ``{"num_samples": 32, "prior_scale": 2.0}``; "default" → {}."""
+    """``"M=32,prior_scale=2"`` → ``{"num_samples": 32, "prior_scale": 2.0}``; "default" → {};
+    ValueError for an unknown key or a value of the wrong kind."""
     options: dict[str, Any] = {}
     if text.strip() in ("", "default"):
         return options
     for item in text.split(","):
-        key, value = (part.strip() for part in item.split("="))
+        key, equals, value = (part.strip() for part in item.partition("="))
         key = _KEYS.get(key, key)
-        options[key] = _TYPES.get(key, float)(value)
+        if not equals or key not in _OPTIONS:
+            raise ValueError(f"expected KEY=VALUE items, KEY one of "
+                             f"{', '.join([*_KEYS, *_OPTIONS])}; got {item.strip()!r}")
+        try:
+            options[key] = _TYPES.get(key, float)(value)
+        except ValueError:
+            kind = "an integer" if key in _TYPES else "a number"
+            raise ValueError(f"{key}: expected {kind}, got {value!r}") from None
     return options
 
 
 def seed_list(text: str) -> list[int]:
     """``"100-119"`` or ``"100,105,107"``."""
-    if "-" in text:
-        first, last = text.split("-")
-        return list(range(int(first), int(last) + 1))
-    return [int(part) for part in text.split(",")]
+    try:
+        if "-" in text:
+            first, last = text.split("-")
+            seeds = list(range(int(first), int(last) + 1))
+        else:
+            seeds = [int(part) for part in text.split(",")]
+    except ValueError:
+        seeds = []
+    if not seeds:  # FIRST > LAST was an IndexError after the linear runs
+        raise argparse.ArgumentTypeError(
+            f"expected FIRST-LAST (FIRST ≤ LAST) or seeds separated by commas, got {text!r}")
+    return seeds
 
 
 def _use_options(options: dict[str, Any]) -> None:
@@ -123,7 +144,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--timing", action="store_true",
                         help="CPU time of an update at 30 answers per setting")
     args = parser.parse_args(argv)
-    settings = args.setting or ["default"]
+    try:  # a bad one was a traceback after the linear runs
+        settings = [(text, parse_setting(text)) for text in args.setting or ["default"]]
+    except ValueError as error:
+        parser.error(f"--setting: {error}")
     if any(seed < 100 for seed in args.seeds):
         print("warning: seeds < 100 include the held-out evaluation seeds 0–19")
     original = factory._FACTORIES["ensemble"]
@@ -139,8 +163,7 @@ def main(argv: list[str] | None = None) -> None:
     for person in args.people:
         linear, _ = final_tau("mutual_information", person, "particles", args.seeds,
                               args.budget, args.candidates)
-        for setting in settings:
-            options = parse_setting(setting)
+        for setting, options in settings:
             _use_options(options)
             try:
                 ensemble, seconds = final_tau("mutual_information", person, "ensemble",

@@ -188,6 +188,32 @@ def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, cap
     assert capsys.readouterr().err.splitlines()[-1] == f"tune_gp.py: error: {error}"
 
 
+@pytest.mark.parametrize("arguments, error", [
+    (["--setting", "M=32", "--setting", "M=x"], "--setting: num_samples: expected an integer, "
+     "got 'x'"),
+    (["--setting", "hiden=8"], "--setting: expected KEY=VALUE items, KEY one of M, H, s, wd, "
+     "steps, lr, num_samples, hidden, prior_scale, weight_decay, train_steps, learning_rate, "
+     "beta, delta; got 'hiden=8'"),
+    (["--seeds", "119-100"], "argument --seeds: expected FIRST-LAST (FIRST ≤ LAST) or seeds "
+     "separated by commas, got '119-100'")])
+def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys,
+                                                                     arguments, error):
+    # a bad setting was a traceback after the linear runs, an empty range an IndexError
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("tune_ensemble",
+                                                  ROOT / "scripts" / "tune_ensemble.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "final_tau", lambda *args: pytest.fail("a run started"))
+    monkeypatch.setattr(sys, "argv", ["tune_ensemble.py"])  # the prog of its usage line
+    with pytest.raises(SystemExit) as exit:
+        module.main(arguments)
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == f"tune_ensemble.py: error: {error}"
+
+
 def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
