@@ -44,6 +44,16 @@ def measure(domain: str, size: int, workers: int) -> tuple[float, float]:
     return size / seconds, steps / seconds
 
 
+def _size(text: str) -> tuple[str, int]:
+    """An argparse type: ``DOMAIN=N`` → ``(DOMAIN, N)``, a built-in domain and a positive
+    count."""
+    domain, equals, count = text.partition("=")
+    if not equals or domain not in DOMAIN_NAMES:
+        raise argparse.ArgumentTypeError(f"expected DOMAIN=N, DOMAIN one of "
+                                         f"{', '.join(DOMAIN_NAMES)}, got {text!r}")
+    return domain, at_least(1)(count)
+
+
 def _load() -> str:
     return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -53,11 +63,11 @@ def main() -> None:
     parser.add_argument("--domains", nargs="+", default=list(DOMAIN_NAMES),
                         choices=DOMAIN_NAMES, metavar="NAME")
     parser.add_argument("--workers", nargs="+", type=at_least(1), default=[1, 2], metavar="W")
-    parser.add_argument("--sizes", nargs="+", default=[], metavar="DOMAIN=N",
+    parser.add_argument("--sizes", nargs="+", type=_size, default=[], metavar="DOMAIN=N",
                         help="pool size per domain (defaults: "
                         + ", ".join(f"{k}={v}" for k, v in SIZES.items()) + ")")
     args = parser.parse_args()
-    sizes = {**SIZES, **{k: int(v) for k, v in (item.split("=") for item in args.sizes)}}
+    sizes = {**SIZES, **dict(args.sizes)}
     limit_threads()
     print(f"{os.cpu_count()} CPUs, {_load()}\n")
     columns = " | ".join(f"{w} worker{'s' * (w > 1)}: traj/s (steps/s)" for w in args.workers)

@@ -214,6 +214,29 @@ def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatc
     assert capsys.readouterr().err.splitlines()[-1] == f"tune_ensemble.py: error: {error}"
 
 
+@pytest.mark.parametrize("size, error", [
+    ("driver=x", "expected a positive integer, got 'x'"),
+    ("drivr=24", "expected DOMAIN=N, DOMAIN one of driver, mountaincar, lunarlander, swimmer, "
+     "halfcheetah, reacher, multiwalker, got 'drivr=24'")])
+def test_pool_build_rates_refuses_a_size_before_any_build(monkeypatch, capsys, size, error):
+    # driver=x was int()'s error as a traceback; a size for no domain was ignored
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("pool_build_rates",
+                                                  ROOT / "scripts" / "pool_build_rates.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "build_pool", lambda *args, **kwargs: pytest.fail("a build"))
+    monkeypatch.setattr(sys, "argv", ["pool_build_rates.py", "--domains", "driver", "--sizes",
+                                      size])
+    with pytest.raises(SystemExit) as exit:
+        module.main()
+    assert exit.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        f"pool_build_rates.py: error: argument --sizes: {error}")
+
+
 def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
