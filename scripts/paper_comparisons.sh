@@ -2,6 +2,12 @@
 # Re-runs the comparisons of the APReL paper's claims (README, "Reproducing the paper").
 # Usage: bash scripts/paper_comparisons.sh [OUT_DIR] [ENV_ID ...]   (default: runs/, Synthetic + Driver)
 set -euo pipefail
+usage="Usage: bash scripts/paper_comparisons.sh [OUT_DIR] [ENV_ID ...]"
+case ${1:-} in  # --help was taken for OUT_DIR, and compare refused --out --help/pairwise
+  -h|--help) echo "$usage   (default: runs/, Synthetic + Driver)"; exit 0 ;;
+  -*) echo "paper_comparisons.sh: error: OUT_DIR: expected a folder name, got '$1' ($usage)" >&2
+      exit 2 ;;
+esac
 out=${1:-runs}
 shift || true
 envs=("$@")

@@ -237,6 +237,24 @@ def test_pool_build_rates_refuses_a_size_before_any_build(monkeypatch, capsys, s
         f"pool_build_rates.py: error: argument --sizes: {error}")
 
 
+def test_paper_comparisons_prints_its_usage_and_refuses_an_option(tmp_path):
+    # --help was taken for OUT_DIR: the first compare ran with --out --help/pairwise
+    import subprocess
+
+    script = str(ROOT / "scripts" / "paper_comparisons.sh")
+    usage = "Usage: bash scripts/paper_comparisons.sh [OUT_DIR] [ENV_ID ...]"
+    shown = subprocess.run(["bash", script, "--help"], capture_output=True, text=True,
+                           cwd=tmp_path)
+    assert (shown.returncode, shown.stdout, shown.stderr) == (
+        0, f"{usage}   (default: runs/, Synthetic + Driver)\n", "")
+    refused = subprocess.run(["bash", script, "--seeds"], capture_output=True, text=True,
+                             cwd=tmp_path)
+    assert (refused.returncode, refused.stdout, refused.stderr) == (
+        2, "", f"paper_comparisons.sh: error: OUT_DIR: expected a folder name, got '--seeds' "
+        f"({usage})\n")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_session_format_is_as_documented(tmp_path):
     # docs/human.md's example session file has the lines, fields and config a session writes
     from prefgym.human import Session, SessionConfig
