@@ -4,6 +4,8 @@ Run: ``python examples/train_query_policy.py`` (needs ``pip install -e ".[rl]"``
 The full-size run of docs/learned.md is ``prefgym train --steps 200000 ...``.
 """
 
+import time
+
 import torch
 
 import prefgym
@@ -13,8 +15,8 @@ from prefgym.stats import area_under_curve
 
 torch.set_num_threads(1)
 options = {"resample_pool": True, "reward": "info_gain"}  # a fresh pool every episode
-path = train(TrainConfig(steps=20_000, out="runs/example", env_options=options,
-                         eval_every=10_000))
+out = time.strftime("runs/example-%Y%m%d-%H%M%S")  # train refuses a folder used before
+path = train(TrainConfig(steps=20_000, out=out, env_options=options, eval_every=10_000))
 
 test_seeds = range(20_000, 20_010)  # never seen in training or validation
 for policy in (load_policy(path), make("mutual_information")):
