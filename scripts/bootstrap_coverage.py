@@ -34,7 +34,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=at_least(1), default=4000,
                         help="trials per S (default 4000)")
-    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    parser.add_argument("--seed", type=at_least(0), default=1, help="random seed (default 1)")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     print("| seeds S | normal values | lognormal values (σ = 1) |")

@@ -93,7 +93,7 @@ def measure(num_features, features, answers, points, lengthscale, samples, chunk
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=at_least(0), default=0)
     parser.add_argument("--samples", type=at_least(1), default=20000, help="M, in chunks")
     parser.add_argument("--chunk", type=at_least(1), default=2000)
     parser.add_argument("--answers", type=at_least(0), default=30)

@@ -183,7 +183,7 @@ def _table(title: str, areas: dict[str, np.ndarray], baselines: list[str]) -> No
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=at_least(1), default=100, help="how many seeds")
-    parser.add_argument("--first-seed", type=int, default=TEST_SEED,
+    parser.add_argument("--first-seed", type=at_least(0), default=TEST_SEED,
                         help=f"the first seed (default {TEST_SEED}, the test seeds)")
     parser.add_argument("--batch-size", type=at_least(1), default=5, help="b of the batch setting")
     parser.add_argument("--skip-ties", type=float, default=TIRING_TEACHER["skip_ties"],

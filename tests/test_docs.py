@@ -115,6 +115,21 @@ def test_the_docs_scripts_exist():
 def test_a_script_refuses_a_count_of_zero_before_any_work(monkeypatch, capsys, script, option):
     # a count of 0 was a traceback from deep inside (headroom, vector_env_floor,
     # check_replays) or a table of nan (bootstrap_coverage, gp_approximation_error)
+    assert _script_refusal(monkeypatch, capsys, script, option, "0") == (
+        f"{script}.py: error: argument {option}: expected a positive integer, got '0'")
+
+
+@pytest.mark.parametrize("script, option", [
+    ("bootstrap_coverage", "--seed"), ("gp_approximation_error", "--seed"),
+    ("headroom", "--first-seed")])
+def test_a_script_refuses_a_negative_seed_before_any_work(monkeypatch, capsys, script, option):
+    # numpy's "expected non-negative integer" as a traceback
+    assert _script_refusal(monkeypatch, capsys, script, option, "-1") == (
+        f"{script}.py: error: argument {option}: expected an integer ≥ 0, got '-1'")
+
+
+def _script_refusal(monkeypatch, capsys, script, option, value):
+    """The last line ``scripts/SCRIPT.py … OPTION VALUE`` prints as it exits with status 2."""
     import importlib.util
     import sys
 
@@ -123,12 +138,11 @@ def test_a_script_refuses_a_count_of_zero_before_any_work(monkeypatch, capsys, s
     spec.loader.exec_module(module)
     pool = ["driver"] if script == "check_replays" else []
     model = ["--model", "model.zip"] if script == "amortisation" else []
-    monkeypatch.setattr(sys, "argv", [f"{script}.py", *pool, *model, option, "0"])
+    monkeypatch.setattr(sys, "argv", [f"{script}.py", *pool, *model, option, value])
     with pytest.raises(SystemExit) as exit:
         module.main()
     assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == (
-        f"{script}.py: error: argument {option}: expected a positive integer, got '0'")
+    return capsys.readouterr().err.splitlines()[-1]
 
 
 def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
