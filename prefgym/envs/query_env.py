@@ -156,10 +156,11 @@ class QuerySelectionEnv(gym.Env):
     query), the belief's moves, the candidate draws and a resampled pool, so every policy
     meets the same person and the same answer noise; any other reset option is refused.
     ``options={"user": person}`` puts any object with ``respond(query, rng)`` in the loop
-    instead (a ``HumanUser``, a custom model); without true ``weights`` alignment is
-    reported as NaN, without a true ``reward(features)`` τ and regret are, and the reward
-    must be one that can be measured. With ``num_demonstrations`` (at most 100,000) the
-    (linear) belief starts from that many demonstrations.
+    instead (a ``HumanUser``, a custom model); without true ``weights`` alignment and
+    mean cosine are left out of ``info`` (not NaN), without a true ``reward(features)`` τ
+    and regret are, and the reward must be one that can be measured. With
+    ``num_demonstrations`` (at most 100,000) the (linear) belief starts from that many
+    demonstrations.
 
     ## Info
     ``alignment`` and ``mean_cosine`` (a linear person and belief only), ``kendall_tau``
