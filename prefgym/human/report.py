@@ -54,10 +54,11 @@ def session_report(path: str | Path) -> dict[str, Any]:
     -------
     dict
         ``session`` (the header, without the access token), ``answered``, ``complete``,
-        ``estimate`` (unit weights by feature name), ``best_trajectory``, ``held_out``
-        (``accuracy``, ``chance_accuracy``, mean ``log_likelihood`` in nats, or None without
-        held-out answers) and ``history`` (every answered query with the final belief's
-        probability of the answer given).
+        ``estimate`` (unit weights by feature name), ``effective_sample_size``,
+        ``best_trajectory``, ``held_out`` (``answers``, ``accuracy``, ``chance_accuracy``,
+        mean ``log_likelihood`` in nats, or None without held-out answers) and ``history``
+        (every answered query, skipped ones included, with the final belief's probability
+        of the answer given: None for a skip).
     """
     session = Session.resume(path, read_only=True)
     try:
