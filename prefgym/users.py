@@ -76,7 +76,9 @@ class User(Protocol):
     ``query.query_type`` (or None for "can't tell"). Optional: ``weights`` (d,), the true
     reward weights, and ``demonstrate(pool, rng, num)``."""
 
-    def respond(self, query: Query, rng: np.random.Generator) -> Any: ...
+    def respond(self, query: Query, rng: np.random.Generator) -> Any:
+        """The answer to ``query``, in the form of ``query.query_type.responses``, or None
+        for "can't tell"."""
 
 
 class SoftmaxUser:
@@ -475,6 +477,8 @@ class RecordedUser:
         self._answers.clear()
 
     def respond(self, query: Query, rng: Any = None) -> Any:
+        """The next recorded answer (``rng`` is not used); a ValueError when none is left
+        or it was given to another slate than ``query.slate``."""
         if not isinstance(query, Query):
             raise TypeError(f"query: expected a Query, got {type(query).__name__}")
         if not self._answers:
