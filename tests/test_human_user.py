@@ -376,3 +376,14 @@ def test_human_user_names_input_or_output_that_is_not_a_text_stream(stream):
     with pytest.raises(TypeError, match=r"^output: expected a text stream \(with write"):
         HumanUser(output=stream)
     HumanUser(input=io.StringIO("1\n"), output=io.StringIO())
+
+
+@pytest.mark.parametrize("clips", ["clips/", 1, object()])
+def test_human_user_names_clips_that_are_not_a_clip_store(clips):
+    # the docstring's ClipStore was not checked: a folder name was kept, then
+    # "'str' object has no attribute 'available'" once the first table was shown
+    with pytest.raises(TypeError, match=r"^clips: expected a prefgym.human.ClipStore or None, "
+                                        rf"got {type(clips).__name__}$"):
+        HumanUser(clips=clips, output=io.StringIO())
+    person = HumanUser(clips=None, input=io.StringIO("2\n"), output=io.StringIO())
+    assert person.respond(Query(Preference(2), np.eye(2))) == 1

@@ -242,3 +242,11 @@ class ClipStore:
 
     def __repr__(self) -> str:
         return f"ClipStore({str(self.directory)!r}, available={self.available})"
+
+
+def as_clip_store(clips: Any) -> ClipStore | None:
+    """``clips`` if it is a :class:`ClipStore` or None, else a TypeError naming it."""
+    if clips is not None and not isinstance(clips, ClipStore):
+        raise TypeError(f"clips: expected a prefgym.human.ClipStore or None, got "
+                        f"{type(clips).__name__}")
+    return clips

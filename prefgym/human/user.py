@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from typing import Any, TextIO
 
 from prefgym._validation import as_feature_names, boolean
+from prefgym.human.clips import as_clip_store
 from prefgym.queries import EQUAL, FullRanking, Preference, Query, QueryType, WeakComparison
 
 SKIP = ("s", "skip")
@@ -122,7 +123,8 @@ class HumanUser:
     ) -> None:
         # a str was split into one-letter names; 2.5 "'float' object is not iterable"
         self.feature_names = as_feature_names(feature_names)
-        self.clips = clips
+        self.clips = as_clip_store(clips)  # a str was kept, then an AttributeError after the
+        # first question's table was shown
         # a file name ("answers.txt") was kept, then "'str' object has no attribute
         # 'readline'" at the first question, after the question was shown
         for stream, name, method in ((input, "input", "readline"), (output, "output", "write")):

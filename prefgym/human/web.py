@@ -45,7 +45,7 @@ from http.server import BaseHTTPRequestHandler
 from typing import Any
 
 from prefgym._validation import boolean, is_integer, positive_float, positive_int
-from prefgym.human.clips import ClipStore
+from prefgym.human.clips import ClipStore, as_clip_store
 from prefgym.human.page import PAGE
 from prefgym.human.session import NextQueryUnsaved, Session, StaleAnswer
 from prefgym.human.user import answer_hint, question_text
@@ -90,8 +90,7 @@ class SessionApp:
         """Show ``clips`` from now on, the waiting query's queued at once (``prefgym serve``
         sets them once it has bound its address and written the session file, so that a
         refused command renders nothing into the session's folder)."""
-        if clips is not None and not isinstance(clips, ClipStore):
-            raise TypeError("clips: expected a prefgym.human.ClipStore or None")
+        clips = as_clip_store(clips)
         with self._lock:
             self.clips = clips
         self._prefetch()
