@@ -292,6 +292,16 @@ def test_a_refused_serve_renders_no_clips_into_the_sessions_folder(tmp_path, mon
         app.use_clips("clips")
 
 
+def test_the_web_app_names_clips_that_are_not_a_clip_store(tmp_path):
+    # the docstring's ClipStore was checked by use_clips only: SessionApp(session, "clips")
+    # was "'str' object has no attribute 'prefetch'"
+    with Session.create(tmp_path / "s.jsonl", SessionConfig(budget=2, seed=1)) as session:
+        with pytest.raises(TypeError, match="^clips: expected a prefgym.human.ClipStore or "
+                                            "None, got str$"):
+            SessionApp(session, "clips")
+        assert SessionApp(session, None).clips is None
+
+
 @pytest.mark.parametrize("directory", [None, 3, ["clips"]])
 def test_a_directory_that_is_not_a_path_is_named(pool, directory):
     with pytest.raises(TypeError, match="^directory: "):

@@ -81,7 +81,7 @@ class SessionApp:
         if not isinstance(session, Session):
             raise TypeError("session: expected a prefgym.human.Session")
         self.session = session
-        self.clips = clips
+        self.clips = as_clip_store(clips)  # a str failed in _prefetch: no .prefetch
         self.allow_skip = boolean(allow_skip, "allow_skip")
         self._lock = threading.Lock()
         self._prefetch()
