@@ -309,12 +309,12 @@ class Session:
     path : Path
     records : list of dict
         The file's records, header first.
-    from_file : bool
-        Whether the records were read from a file (False: a :meth:`draft`'s header, whose
-        options are the caller's own).
     handle : binary file or None
         ``path`` open for appending under this process's lock (see :func:`_open_locked`);
         None: read-only (for reports), never written, need not be complete.
+    from_file : bool
+        Whether the records were read from a file (False: a :meth:`draft`'s header, whose
+        options are the caller's own).
     """
 
     def __init__(self, path: Path, records: list[dict[str, Any]],
