@@ -346,7 +346,8 @@ class QueryOptimizer:
     def choose(self, scores: np.ndarray, slates: np.ndarray, pool: TrajectorySet,
                belief: UtilityBelief) -> np.ndarray:
         """Indices of the ``batch_size`` slates (C, K) to ask, given their scores (C,) under
-        ``belief``: the batch method's pick among the top B = ``top_candidates`` (at least b)."""
+        ``belief``: the batch method's pick among the top B = ``top_candidates`` (at least b);
+        all C of them when C < b."""
         self._check(belief, pool)
         slates = checked_slates(slates, self.query_type.size, len(pool), "slates")
         try:
