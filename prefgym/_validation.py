@@ -330,13 +330,14 @@ def did_you_mean(value: Any, valid: Iterable[str]) -> str:
     """``"; did you mean X?"`` naming the one of the ``valid`` names closest to ``value``
     (difflib's, ignoring case), else ``""`` (none close, or ``value`` no str). A name is
     also matched by its part after a namespace: ``Synthetic-v0`` suggests
-    ``prefgym/Synthetic-v0``."""
+    ``prefgym/Synthetic-v0``, and a flag by its name: ``sedes`` suggests ``--seeds``."""
     if not isinstance(value, str):
         return ""
     names: dict[str, str] = {}
     for option in valid:
         names.setdefault(option.lower(), option)
         names.setdefault(option.rpartition("/")[2].lower(), option)
+        names.setdefault(option.lstrip("-").lower(), option)
     close = difflib.get_close_matches(value.lower(), list(names), n=1)
     return f"; did you mean {names[close[0]]}?" if close else ""
 

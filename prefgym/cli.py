@@ -50,7 +50,8 @@ class _HelpFormatter(argparse.HelpFormatter):
 class _Parser(argparse.ArgumentParser):
     """The parser of ``prefgym`` and of each command. One given no sub-command where it has
     some (``prefgym``, ``prefgym bench``) prints its help, the list of them, on stderr and
-    exits 2: argparse's own error for a required one named only the missing "command"."""
+    exits 2: argparse's own error for a required one named only the missing "command". A
+    command given a flag it does not have suggests the closest one it has."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", _HelpFormatter)
@@ -66,6 +67,11 @@ class _Parser(argparse.ArgumentParser):
                 self.error(f"unrecognized arguments: {' '.join(extras)}")
             self.print_help(sys.stderr)
             self.exit(2)
+        if extras and not groups:  # a command's misspelt flag: suggest its closest option
+            typed = next((extra.partition("=")[0].lstrip("-") for extra in extras
+                          if extra.startswith("-")), None)
+            self.error(f"unrecognized arguments: {' '.join(extras)}"
+                       f"{did_you_mean(typed, self._option_string_actions)}")
         return parsed, extras
 
     def error(self, message: str) -> NoReturn:

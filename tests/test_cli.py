@@ -141,6 +141,24 @@ def test_an_invalid_choice_close_to_none_suggests_nothing(capsys):
     assert capsys.readouterr().err.endswith("'gp', 'ensemble')\n")
 
 
+@pytest.mark.parametrize("args, line", [
+    (("compare", "--sedes", "3"), "unrecognized arguments: --sedes 3; did you mean --seeds?"),
+    (("build-pool", "reacher", "--num-workers=2"),
+     "unrecognized arguments: --num-workers=2; did you mean --workers?"),
+    (("learned", "report", "--model", "m.zip", "--ressample-pool"),
+     "unrecognized arguments: --ressample-pool; did you mean --resample-pool?"),
+    (("compare", "--bogus"), "unrecognized arguments: --bogus"),  # none close
+])
+def test_a_misspelt_flag_suggests_the_closest_flag_of_its_command(args, line, capsys):
+    from prefgym.cli import main
+
+    with pytest.raises(SystemExit) as caught:
+        main(list(args))
+    assert caught.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [f"prefgym: error: {line}"]
+
+
 def _commands():
     from prefgym.cli import _leaf_parsers, build_parser
 
