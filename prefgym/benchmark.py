@@ -184,7 +184,12 @@ class CompareConfig:
             names[same] = spec
         for env_id, belief, (spec, policy) in itertools.product(self.envs, self.beliefs,
                                                                 policies.items()):
-            env = gym.make(env_id, **self.env_kwargs(policy.action_mode, belief))
+            try:
+                env = gym.make(env_id, **self.env_kwargs(policy.action_mode, belief))
+            except ValueError as error:  # the policy's own mode, not a typed action_mode
+                if self.action_mode is not None or not str(error).startswith("action_mode:"):
+                    raise
+                raise ValueError(f"policies: {spec!r} cannot act in {env_id} ({error})") from None
             try:
                 observation, _ = env.reset(seed=self.first_seed)
                 policy.reset(self.first_seed)

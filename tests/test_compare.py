@@ -167,6 +167,9 @@ def _one_error_line(result: subprocess.CompletedProcess) -> str:
         # K = N is a legal query, but no planner can propose one: refused before any episode
         (["--policies", "random", "disagreement", "--pool-size", "6", "--query-size", "6"],
          "--policies: 'disagreement' cannot act in prefgym/Synthetic-v0"),
+        # the baselines' own slate mode, not an --action-mode typed, is what this env refuses
+        (["--env", "prefgym/QueryKinds-v0", "--policies", "mutual_information"],
+         "--policies: 'mutual_information' cannot act in prefgym/QueryKinds-v0 (action_mode: "),
         # K = N of N = 200: more slates than int64 keys tell apart
         (["--query-size", "200"], "--query-size: slates of K = 200 of a pool of N = 200"),
         (["--policies", "random", "random"], "--policies: 'random' given twice"),
