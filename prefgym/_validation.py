@@ -318,6 +318,18 @@ def attribute_name(value: Any, name: str) -> str:
     return value
 
 
+def option_dict(value: Any, name: str = "env_options") -> dict[str, Any]:
+    """``value`` if it is a dict of options by name (str keys: ``**`` takes no other), else
+    a TypeError naming ``name`` (None was "not iterable", a list "not a mapping", an int key
+    "keywords must be strings", all where the env was made, after work)."""
+    if not isinstance(value, dict):
+        raise TypeError(f"{name}: expected a dict of env options, got {type(value).__name__}")
+    keys = [key for key in value if not isinstance(key, str)]
+    if keys:
+        raise TypeError(f"{name}: expected option names (str), got {keys[0]!r}")
+    return value
+
+
 def as_path(value: Any, name: str = "path") -> Path:
     """A ``Path`` from a str or path-like ``value``, or a TypeError naming ``name`` (``Path(None)``
     was "expected str, bytes or os.PathLike object", naming nothing)."""

@@ -46,6 +46,7 @@ from prefgym._validation import (
     check_distinct,
     choice,
     is_integer,
+    option_dict,
     optional_callable,
     plain_numbers,
     positive_int,
@@ -245,12 +246,7 @@ def _check_env_options(options: Any) -> None:
     """A TypeError naming ``env_options`` unless it is a dict of JSON values by option name
     (the config is written as JSON: None was "not iterable", a set or an object the "not
     JSON serializable" of the first config.json, after each policy's trial decision)."""
-    if not isinstance(options, dict):
-        raise TypeError(f"env_options: expected a dict of env options, got "
-                        f"{type(options).__name__}")
-    names = [name for name in options if not isinstance(name, str)]
-    if names:
-        raise TypeError(f"env_options: expected option names (str), got {names[0]!r}")
+    option_dict(options)
     try:
         json.dumps(options)
     except (TypeError, ValueError) as error:

@@ -14,7 +14,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from prefgym._validation import as_path
+from prefgym._validation import as_path, option_dict
 
 _EXPORTS = {
     "LearnedPolicy": "prefgym.learned.agent",
@@ -46,12 +46,7 @@ def candidate_env_options(options: Any) -> dict[str, Any]:
     """``options``, the env options a policy is trained or cloned with, if they are a dict
     whose env chooses among candidates (what a learned policy does), else an error naming
     them."""
-    if not isinstance(options, dict):
-        raise TypeError(f"env_options: expected a dict of env options, got "
-                        f"{type(options).__name__}")
-    named = [key for key in options if not isinstance(key, str)]
-    if named:  # was "keywords must be strings" where the env was made, after work
-        raise TypeError(f"env_options: expected option names (str keys), got {named[0]!r}")
+    options = option_dict(options)
     if options.get("action_mode", "candidates") != "candidates":
         raise ValueError(f"env_options['action_mode']: a learned policy chooses among "
                          f"candidates; expected 'candidates', got {options['action_mode']!r}")
