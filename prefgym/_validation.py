@@ -240,10 +240,12 @@ def is_real(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
-def plain_numbers(config: Any, integers: Iterable[str], reals: Iterable[str] = ()) -> None:
-    """Make ``config``'s fields ``integers`` that hold a numpy integer plain ints, and its
-    ``reals`` that hold another real (a numpy float, a Fraction) floats: the numbers they
-    count as, which JSON writes (a frozen dataclass too). Other values are left to its
+def plain_numbers(config: Any, integers: Iterable[str], reals: Iterable[str] = (),
+                  mappings: Iterable[str] = ()) -> None:
+    """Make ``config``'s fields ``integers`` that hold a numpy integer plain ints, its
+    ``reals`` that hold another real (a numpy float, a Fraction) floats, and the numpy
+    scalars in its mapping fields ``mappings`` (copied into a dict) Python's: the numbers
+    they count as, which JSON writes (a frozen dataclass too). Other values are left to its
     checks."""
     for name in integers:
         value = getattr(config, name)
@@ -253,6 +255,12 @@ def plain_numbers(config: Any, integers: Iterable[str], reals: Iterable[str] = (
         value = getattr(config, name)
         if is_real(value) and not isinstance(value, (int, float)):
             object.__setattr__(config, name, float(value))
+    for name in mappings:
+        value = getattr(config, name)
+        if isinstance(value, Mapping):
+            object.__setattr__(config, name, {
+                key: item.item() if isinstance(item, np.generic) else item
+                for key, item in value.items()})
 
 
 def positive_float(value: Any, name: str) -> float:

@@ -20,7 +20,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -125,11 +125,7 @@ class CompareConfig:
     def __post_init__(self) -> None:
         # numpy integers count as the plain ints they are (the config is written as JSON)
         plain_numbers(self, ("seeds", "budget", "batch_size", "query_size", "num_candidates",
-                             "first_seed"))
-        if isinstance(self.env_options, Mapping):  # a copy, numpy scalars as Python's
-            object.__setattr__(self, "env_options", {
-                key: value.item() if isinstance(value, np.generic) else value
-                for key, value in self.env_options.items()})
+                             "first_seed"), mappings=("env_options",))
 
     def validate(self) -> None:
         """Check every name and option, and that each policy can act in each env (one

@@ -486,7 +486,8 @@ def test_bad_training_options_are_named_before_any_work(tmp_path, options, error
 def test_numpy_numbers_in_a_train_config_count_as_the_plain_ones(tmp_path):
     # the integers passed positive_int, then the JSON check refused them ("seed: expected
     # JSON values ... int64 is not JSON serializable"): no run from np.arange(...) seeds
-    config = TrainConfig(steps=np.int64(64), out=str(tmp_path / "run"), env_options=SMALL,
+    options = {**SMALL, "budget": np.int64(SMALL["budget"])}  # as CompareConfig takes them
+    config = TrainConfig(steps=np.int64(64), out=str(tmp_path / "run"), env_options=options,
                          seed=np.int64(3), n_envs=np.int64(2), n_steps=np.int64(32),
                          batch_size=np.int64(64), n_epochs=np.int64(1), eval_every=np.int64(0),
                          eval_seeds=np.int64(2), learning_rate=np.float32(1e-3))
@@ -495,6 +496,7 @@ def test_numpy_numbers_in_a_train_config_count_as_the_plain_ones(tmp_path):
     assert (saved["seed"], saved["steps"], saved["n_envs"], saved["eval_seeds"]) == (3, 64, 2, 2)
     assert saved["learning_rate"] == float(np.float32(1e-3))
     assert type(config.seed) is int and type(config.learning_rate) is float
+    assert saved["env_options"] == SMALL and type(config.env_options["budget"]) is int
 
 
 @pytest.mark.parametrize("draw", [{"focus_candidates": 10}, {"candidate_search": True}])

@@ -135,7 +135,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         # numpy numbers count as the plain ones they are (config.json is written as JSON)
         plain_numbers(self, _INTEGERS, ("learning_rate", "gamma", "gae_lambda", "clip_range",
-                                        "ent_coef"))
+                                        "ent_coef"), ("env_options",))
 
     def validate(self) -> None:
         """Raise ValueError/TypeError naming the first bad field."""
