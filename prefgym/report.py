@@ -279,8 +279,8 @@ def learning_figure(episodes: Sequence[dict], figure_name: str = "alignment") ->
     measured = {key: values for key, records in groups.items()
                 if not np.isnan(values := curves(records, measure)).any()}
     shown = {curve_label(groups[key][0], several) for key in measured}
-    drawn = [label for label in labels if label in shown]  # an entry without its curve
-    # read as a curve hidden under another
+    # only the curves drawn get a legend entry: one without its curve read as hidden
+    drawn = [label for label in labels if label in shown]
     columns = min(len(envs), 4)
     rows = -(-len(envs) // columns)
     legend_columns, legend_rows = _legend_grid(  # a line and its label at 9 pt; rows of
