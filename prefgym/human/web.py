@@ -26,6 +26,7 @@ open. Whole requests are answered by a few worker threads
 
 from __future__ import annotations
 
+import collections
 import errno
 import http.client
 import io
@@ -187,11 +188,12 @@ class _RepeatedName(ValueError):
 def _json_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     """A parsed JSON object's ``pairs`` as a dict, refusing a name given twice: which value
     was meant is not in the body (``json.loads`` alone keeps the last)."""
-    names = [name for name, _ in pairs]
-    repeated = next((name for name in names if names.count(name) > 1), None)
-    if repeated is not None:
+    members = dict(pairs)
+    if len(members) < len(pairs):
+        counts = collections.Counter(name for name, _ in pairs)
+        repeated = next(name for name, _ in pairs if counts[name] > 1)
         raise _RepeatedName(f"body: {repeated!r} is given twice; expected each name once")
-    return dict(pairs)
+    return members
 
 
 def _handler(app: SessionApp, token: str) -> type[BaseHTTPRequestHandler]:
