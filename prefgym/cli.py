@@ -61,7 +61,7 @@ class _Parser(argparse.ArgumentParser):
     def parse_known_args(self, args: Any = None,
                          namespace: Any = None) -> tuple[argparse.Namespace, list[str]]:
         parsed, extras = super().parse_known_args(args, namespace)
-        groups = [a for a in self._actions if isinstance(a, argparse._SubParsersAction)]
+        groups = _command_groups(self)
         if any(getattr(parsed, group.dest) is None for group in groups):
             if extras:  # `prefgym --bogus`: one line naming what was typed, not the help
                 self.error(f"unrecognized arguments: {' '.join(extras)}")
@@ -104,9 +104,14 @@ def _stdout_reader_gone() -> bool:
         return False
 
 
+def _command_groups(parser: argparse.ArgumentParser) -> list[argparse._SubParsersAction]:
+    """``parser``'s groups of sub-commands (none for a parser that runs a command)."""
+    return [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+
+
 def _leaf_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
     """The parsers below ``parser`` that run a command."""
-    groups = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    groups = _command_groups(parser)
     if not groups:
         return [parser]
     return [leaf for group in groups for child in dict.fromkeys(group.choices.values())
