@@ -130,15 +130,27 @@ def test_a_script_refuses_a_negative_seed_before_any_work(monkeypatch, capsys, s
 
 def _script_refusal(monkeypatch, capsys, script, option, value):
     """The last line ``scripts/SCRIPT.py … OPTION VALUE`` prints as it exits with status 2."""
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location(script, ROOT / "scripts" / f"{script}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     pool = ["driver"] if script == "check_replays" else []
     model = ["--model", "model.zip"] if script == "amortisation" else []
-    monkeypatch.setattr(sys, "argv", [f"{script}.py", *pool, *model, option, value])
+    return _refusal(monkeypatch, capsys, _script(script), [*pool, *model, option, value])
+
+
+def _script(name):
+    """``scripts/NAME.py`` as a module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _refusal(monkeypatch, capsys, module, argv):
+    """The last line ``module.main()`` prints for the command line ``argv`` (sys.argv[1:]) as
+    it exits with status 2."""
+    import sys
+
+    monkeypatch.setattr(sys, "argv", [f"{module.__name__}.py", *argv])
     with pytest.raises(SystemExit) as exit:
         module.main()
     assert exit.value.code == 2
@@ -147,37 +159,15 @@ def _script_refusal(monkeypatch, capsys, script, option, value):
 
 def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
     # it was load_pool's ValueError, as a traceback
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("check_replays",
-                                                  ROOT / "scripts" / "check_replays.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    monkeypatch.setattr(sys, "argv", ["check_replays.py", "drivr"])
-    with pytest.raises(SystemExit) as exit:
-        module.main()
-    assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == (
+    assert _refusal(monkeypatch, capsys, _script("check_replays"), ["drivr"]) == (
         "check_replays.py: error: argument pool: invalid choice: 'drivr' (choose from 'driver', "
         "'halfcheetah', 'lunarlander', 'mountaincar', 'multiwalker', 'reacher', 'swimmer')")
 
 
 def test_amortisation_names_a_model_that_is_not_there(monkeypatch, capsys, tmp_path):
     # it was load_policy's ValueError, as a traceback
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("amortisation",
-                                                  ROOT / "scripts" / "amortisation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     model = tmp_path / "model.zip"
-    monkeypatch.setattr(sys, "argv", ["amortisation.py", "--model", str(model)])
-    with pytest.raises(SystemExit) as exit:
-        module.main()
-    assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == (
+    assert _refusal(monkeypatch, capsys, _script("amortisation"), ["--model", str(model)]) == (
         f"amortisation.py: error: --model: no saved model at {str(model)!r}")
 
 
@@ -188,18 +178,10 @@ def test_amortisation_names_a_model_that_is_not_there(monkeypatch, capsys, tmp_p
 def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys, arguments,
                                                                error):
     # a misspelt setting was a traceback after the linear runs; an empty range min()'s error
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("tune_gp", ROOT / "scripts" / "tune_gp.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _script("tune_gp")
     monkeypatch.setattr(module, "run", lambda *args: pytest.fail("a run started"))
-    monkeypatch.setattr(sys, "argv", ["tune_gp.py", "--seeds", "100", "101", *arguments])
-    with pytest.raises(SystemExit) as exit:
-        module.main()
-    assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == f"tune_gp.py: error: {error}"
+    assert _refusal(monkeypatch, capsys, module, ["--seeds", "100", "101", *arguments]) == (
+        f"tune_gp.py: error: {error}")
 
 
 @pytest.mark.parametrize("arguments, error", [
@@ -213,19 +195,10 @@ def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, cap
 def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys,
                                                                      arguments, error):
     # a bad setting was a traceback after the linear runs, an empty range an IndexError
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("tune_ensemble",
-                                                  ROOT / "scripts" / "tune_ensemble.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _script("tune_ensemble")
     monkeypatch.setattr(module, "final_tau", lambda *args: pytest.fail("a run started"))
-    monkeypatch.setattr(sys, "argv", ["tune_ensemble.py"])  # the prog of its usage line
-    with pytest.raises(SystemExit) as exit:
-        module.main(arguments)
-    assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == f"tune_ensemble.py: error: {error}"
+    assert _refusal(monkeypatch, capsys, module, arguments) == (
+        f"tune_ensemble.py: error: {error}")
 
 
 @pytest.mark.parametrize("size, error", [
@@ -234,20 +207,9 @@ def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatc
      "halfcheetah, reacher, multiwalker, got 'drivr=24'")])
 def test_pool_build_rates_refuses_a_size_before_any_build(monkeypatch, capsys, size, error):
     # driver=x was int()'s error as a traceback; a size for no domain was ignored
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("pool_build_rates",
-                                                  ROOT / "scripts" / "pool_build_rates.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _script("pool_build_rates")
     monkeypatch.setattr(module, "build_pool", lambda *args, **kwargs: pytest.fail("a build"))
-    monkeypatch.setattr(sys, "argv", ["pool_build_rates.py", "--domains", "driver", "--sizes",
-                                      size])
-    with pytest.raises(SystemExit) as exit:
-        module.main()
-    assert exit.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1] == (
+    assert _refusal(monkeypatch, capsys, module, ["--domains", "driver", "--sizes", size]) == (
         f"pool_build_rates.py: error: argument --sizes: {error}")
 
 
