@@ -34,7 +34,6 @@ from prefgym._validation import (
     as_feature_names,
     boolean,
     positive_int,
-    real_array,
     renamed,
 )
 from prefgym.sources.domains import DOMAIN_NAMES, Domain, get_domain
@@ -43,6 +42,7 @@ from prefgym.sources.rollout import (
     Policy,
     Probe,
     encode_action,
+    feature_values,
     make_env,
     resolve_env_id,
     run_episode,
@@ -98,10 +98,7 @@ def _run_shard(recipe: _Recipe, index: int, items: Sequence[_Item],
         for seed, name, params in items:
             policy = recipe.policies[name](**params)
             rollout = run_episode(env, recipe.horizon, seed, policy, recipe.probe)
-            # complex values lost their imaginary parts (a warning only); a str or a dict was
-            # numpy's unnamed "could not convert". A copy: an array the function refills and
-            # returns every time made every row of the pool the last trajectory's
-            raw = np.array(real_array(recipe.features(rollout), "features", "(d,)"))
+            raw = feature_values(recipe.features, rollout)
             actions = ([encode_action(a, env.action_space) for a in rollout.actions]
                        if recipe.actions else None)
             results.append(_Result(raw, actions, len(rollout)))

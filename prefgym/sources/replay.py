@@ -22,15 +22,16 @@ import gymnasium as gym
 import numpy as np
 
 from prefgym._files import unwritable
-from prefgym._validation import (
-    as_path,
-    is_integer,
-    optional_callable,
-    positive_int,
-    real_array,
-)
+from prefgym._validation import as_path, is_integer, optional_callable, positive_int
 from prefgym.sources.build import RECIPE_VERSION
-from prefgym.sources.rollout import FeatureFn, Probe, Rollout, make_env, run_episode
+from prefgym.sources.rollout import (
+    FeatureFn,
+    Probe,
+    Rollout,
+    feature_values,
+    make_env,
+    run_episode,
+)
 from prefgym.sources.versions import needs, version_changes
 
 _CLIP_SUFFIXES = (".gif", ".mp4")
@@ -219,9 +220,7 @@ def _replay(record: Mapping[str, Any], features: FeatureFn | None, probe: Probe 
     finally:
         if frames is None:
             env.close()
-    # a copy: not the array a feature function refills and returns every time
-    raw = None if features is None else np.array(real_array(features(rollout), "features",
-                                                            "(d,)"))
+    raw = None if features is None else feature_values(features, rollout)
     if check:
         _check_reproduced(record, raw)
     return rollout, raw

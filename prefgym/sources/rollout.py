@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from prefgym._validation import optional_callable, positive_int
+from prefgym._validation import optional_callable, positive_int, real_array
 from prefgym.sources.versions import requirement
 
 
@@ -311,6 +311,14 @@ def _stack(values: list[Any]) -> np.ndarray:
         for t, value in enumerate(values):
             stacked[t] = value
         return stacked
+
+
+def feature_values(features: FeatureFn, rollout: Rollout) -> np.ndarray:
+    """``features(rollout)``, one trajectory's d features (d,), as a new float64 array, or a
+    TypeError naming ``features``: complex values lost their imaginary parts (a warning only),
+    a str or a dict was numpy's unnamed "could not convert". A copy: an array the function
+    refills and returns every time made every row of a pool the last trajectory's."""
+    return np.array(real_array(features(rollout), "features", "(d,)"))
 
 
 def policy_generator(seed: int) -> np.random.Generator:
