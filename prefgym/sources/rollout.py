@@ -258,14 +258,14 @@ def _probed(probe: Probe, env: gym.Env, first: Mapping[str, Any] | None,
     and one missing there a KeyError. Its arrays are copied: a view of the simulator's state
     (MuJoCo's ``data.qpos``) changes in place, and every step read as the last one."""
     state = probe(env)
-    when = "the reset" if first is None else f"step {step}"
     if not isinstance(state, Mapping):
+        when = "the reset" if first is None else f"step {step}"
         raise TypeError(f"probe: expected a dict of simulator state, got "
                         f"{type(state).__name__} after {when}")
     if first is not None and state.keys() != first.keys():
         raise ValueError(f"probe: expected the keys it returned after the reset "
                          f"({', '.join(map(repr, first))}) after every step, got "
-                         f"{', '.join(map(repr, state)) or 'none'} after {when}")
+                         f"{', '.join(map(repr, state)) or 'none'} after step {step}")
     return {key: value.copy() if isinstance(value, np.ndarray) else value
             for key, value in state.items()}
 
