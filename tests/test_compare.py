@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import prefgym_in_process
+from conftest import load_script, prefgym_in_process
 
 from prefgym.benchmark import EPISODES_FILE, LOCK_FILE, CompareConfig, compare
 from prefgym.report import (
@@ -279,12 +279,7 @@ def test_few_seeds_are_warned_about_from_two_to_nine():
 def test_a_bootstrap_interval_of_two_values_covers_the_mean_half_the_time():
     # with two values the 95 % percentile interval is [min, max], which holds the mean of a
     # symmetric distribution with probability 1/2: the coverage script's first figure
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "bootstrap_coverage", Path(__file__).parents[1] / "scripts" / "bootstrap_coverage.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("bootstrap_coverage")
     values = np.random.default_rng(0).standard_normal((2, 4000))
     assert script.coverage(values, 0.0) == pytest.approx(0.5, abs=0.025)
     assert script.coverage(values, 10.0) == 0.0

@@ -11,7 +11,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from conftest import run_example
+from conftest import load_script, run_example
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted((ROOT / "docs").glob("*.md"))
@@ -132,17 +132,7 @@ def _script_refusal(monkeypatch, capsys, script, option, value):
     """The last line ``scripts/SCRIPT.py … OPTION VALUE`` prints as it exits with status 2."""
     pool = ["driver"] if script == "check_replays" else []
     model = ["--model", "model.zip"] if script == "amortisation" else []
-    return _refusal(monkeypatch, capsys, _script(script), [*pool, *model, option, value])
-
-
-def _script(name):
-    """``scripts/NAME.py`` as a module."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _refusal(monkeypatch, capsys, load_script(script), [*pool, *model, option, value])
 
 
 def _refusal(monkeypatch, capsys, module, argv):
@@ -159,7 +149,7 @@ def _refusal(monkeypatch, capsys, module, argv):
 
 def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
     # it was load_pool's ValueError, as a traceback
-    assert _refusal(monkeypatch, capsys, _script("check_replays"), ["drivr"]) == (
+    assert _refusal(monkeypatch, capsys, load_script("check_replays"), ["drivr"]) == (
         "check_replays.py: error: argument pool: invalid choice: 'drivr' (choose from 'driver', "
         "'halfcheetah', 'lunarlander', 'mountaincar', 'multiwalker', 'reacher', 'swimmer')")
 
@@ -167,7 +157,7 @@ def test_check_replays_refuses_a_pool_that_is_not_bundled(monkeypatch, capsys):
 def test_amortisation_names_a_model_that_is_not_there(monkeypatch, capsys, tmp_path):
     # it was load_policy's ValueError, as a traceback
     model = tmp_path / "model.zip"
-    assert _refusal(monkeypatch, capsys, _script("amortisation"), ["--model", str(model)]) == (
+    assert _refusal(monkeypatch, capsys, load_script("amortisation"), ["--model", str(model)]) == (
         f"amortisation.py: error: --model: no saved model at {str(model)!r}")
 
 
@@ -178,7 +168,7 @@ def test_amortisation_names_a_model_that_is_not_there(monkeypatch, capsys, tmp_p
 def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys, arguments,
                                                                error):
     # a misspelt setting was a traceback after the linear runs; an empty range min()'s error
-    module = _script("tune_gp")
+    module = load_script("tune_gp")
     monkeypatch.setattr(module, "run", lambda *args: pytest.fail("a run started"))
     assert _refusal(monkeypatch, capsys, module, ["--seeds", "100", "101", *arguments]) == (
         f"tune_gp.py: error: {error}")
@@ -195,7 +185,7 @@ def test_tune_gp_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, cap
 def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatch, capsys,
                                                                      arguments, error):
     # a bad setting was a traceback after the linear runs, an empty range an IndexError
-    module = _script("tune_ensemble")
+    module = load_script("tune_ensemble")
     monkeypatch.setattr(module, "final_tau", lambda *args: pytest.fail("a run started"))
     assert _refusal(monkeypatch, capsys, module, arguments) == (
         f"tune_ensemble.py: error: {error}")
@@ -207,7 +197,7 @@ def test_tune_ensemble_refuses_a_setting_or_seed_range_before_any_run(monkeypatc
      "halfcheetah, reacher, multiwalker, got 'drivr=24'")])
 def test_pool_build_rates_refuses_a_size_before_any_build(monkeypatch, capsys, size, error):
     # driver=x was int()'s error as a traceback; a size for no domain was ignored
-    module = _script("pool_build_rates")
+    module = load_script("pool_build_rates")
     monkeypatch.setattr(module, "build_pool", lambda *args, **kwargs: pytest.fail("a build"))
     assert _refusal(monkeypatch, capsys, module, ["--domains", "driver", "--sizes", size]) == (
         f"pool_build_rates.py: error: argument --sizes: {error}")
